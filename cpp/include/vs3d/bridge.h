@@ -1,0 +1,163 @@
+// The C++ side of the vs3d vision bridge (see src/vision/ffi.rs).
+//
+// This is the only header the cxx bridge includes. It must stay free of ViSP and OpenCV
+// headers: every wrapper is a pimpl whose implementation lives in cpp/src/*.cpp. Shared structs
+// (CameraIntrinsics, Pose, Keypoint, ...) are defined by the cxx-generated header
+// "vs3d/src/vision/ffi.rs.h" and only forward-declared here.
+//
+// Error convention: every function may throw; the implementation catches vpException,
+// cv::Exception and std::exception and rethrows std::runtime_error carrying ViSP's message, which
+// cxx turns into a Rust `Err(cxx::Exception)` (all bridge functions return `Result`).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+
+#include "rust/cxx.h"
+
+namespace vs3d {
+
+struct CameraIntrinsics;
+struct Pose;
+struct CameraTwist;
+struct Keypoint;
+struct Match;
+struct BackTrack;
+struct KltParams;
+struct KeypointMatcherParams;
+struct RenderedFrame;
+struct Quad;
+enum class InteractionMatrixKind : std::uint8_t;
+
+// ---------------------------------------------------------------------------------------------
+// 1. vpKeyPoint: detect + describe + match (ratio test) of the current image against a reference.
+class KeypointMatcher {
+public:
+  explicit KeypointMatcher(const KeypointMatcherParams &params);
+  ~KeypointMatcher();
+  KeypointMatcher(const KeypointMatcher &) = delete;
+  KeypointMatcher &operator=(const KeypointMatcher &) = delete;
+
+  std::uint32_t build_reference(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
+                                std::uint32_t stride);
+  rust::Vec<Match> match_image(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
+                               std::uint32_t stride);
+  rust::Vec<Keypoint> reference_keypoints() const;
+
+  struct Impl;
+
+private:
+  std::unique_ptr<Impl> impl_;
+};
+
+std::unique_ptr<KeypointMatcher> new_keypoint_matcher(const KeypointMatcherParams &params);
+
+// ---------------------------------------------------------------------------------------------
+// 2. vpKltOpencv: pyramidal Lucas-Kanade with stable ids.
+class KltTracker {
+public:
+  explicit KltTracker(const KltParams &params);
+  ~KltTracker();
+  KltTracker(const KltTracker &) = delete;
+  KltTracker &operator=(const KltTracker &) = delete;
+
+  void set_params(const KltParams &params);
+  KltParams params() const;
+  rust::Vec<Keypoint> init_detect(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
+                                  std::uint32_t stride);
+  void init_with_points(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
+                        std::uint32_t stride, rust::Slice<const Keypoint> points);
+  void add_points(rust::Slice<const Keypoint> points);
+  rust::Vec<Keypoint> track(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
+                            std::uint32_t stride);
+  rust::Vec<BackTrack> track_backward(rust::Slice<const Keypoint> points) const;
+  rust::Vec<Keypoint> track_forward_backward(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
+                                             std::uint32_t height, std::uint32_t stride, double max_fb_error_px);
+  rust::Vec<Keypoint> features() const;
+
+  struct Impl;
+
+private:
+  std::unique_ptr<Impl> impl_;
+};
+
+std::unique_ptr<KltTracker> new_klt_tracker(const KltParams &params);
+
+// ---------------------------------------------------------------------------------------------
+// 3. vpSimulatorCamera: a free-flying camera integrated with the exponential map.
+class SimCamera {
+public:
+  SimCamera();
+  ~SimCamera();
+  SimCamera(const SimCamera &) = delete;
+  SimCamera &operator=(const SimCamera &) = delete;
+
+  void set_sampling_time(double dt);
+  double sampling_time() const;
+  void set_max_translation_velocity(double v_max);
+  void set_max_rotation_velocity(double w_max);
+  double max_translation_velocity() const;
+  double max_rotation_velocity() const;
+  void set_position(const Pose &world_from_cam);
+  Pose position() const;
+  void set_velocity(const CameraTwist &twist);
+
+  struct Impl;
+
+private:
+  std::unique_ptr<Impl> impl_;
+};
+
+std::unique_ptr<SimCamera> new_sim_camera();
+
+// ---------------------------------------------------------------------------------------------
+// 4. vpImageSimulator: textured planar quads rendered with a z-buffer, plus the depth map.
+class SceneRenderer {
+public:
+  SceneRenderer();
+  ~SceneRenderer();
+  SceneRenderer(const SceneRenderer &) = delete;
+  SceneRenderer &operator=(const SceneRenderer &) = delete;
+
+  void add_quad_from_file(const Quad &quad, rust::Str path);
+  void add_quad_from_pixels(const Quad &quad, rust::Slice<const std::uint8_t> grey,
+                            std::uint32_t width, std::uint32_t height, std::uint32_t stride);
+  std::uint32_t num_quads() const;
+  void set_bilinear(bool on);
+  void set_background(std::uint8_t grey);
+  RenderedFrame render(const CameraIntrinsics &intrinsics, const Pose &cam_from_world) const;
+
+  struct Impl;
+
+private:
+  std::unique_ptr<Impl> impl_;
+};
+
+std::unique_ptr<SceneRenderer> new_scene_renderer();
+
+// ---------------------------------------------------------------------------------------------
+// 5. vpServo + n x vpFeaturePoint3D: the reference control law v = -lambda L^+ e.
+class ServoReference {
+public:
+  explicit ServoReference(InteractionMatrixKind kind);
+  ~ServoReference();
+  ServoReference(const ServoReference &) = delete;
+  ServoReference &operator=(const ServoReference &) = delete;
+
+  CameraTwist compute(rust::Slice<const double> current, rust::Slice<const double> target, double lambda);
+  rust::Vec<double> interaction_matrix() const;
+  rust::Vec<double> error() const;
+
+  struct Impl;
+
+private:
+  std::unique_ptr<Impl> impl_;
+};
+
+std::unique_ptr<ServoReference> new_servo_reference(InteractionMatrixKind kind);
+
+// ---------------------------------------------------------------------------------------------
+// vpExponentialMap::direct(v, dt): cam_old_from_cam_new as a homogeneous matrix.
+Pose vp_exponential_map(const CameraTwist &twist, double dt);
+
+} // namespace vs3d

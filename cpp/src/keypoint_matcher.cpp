@@ -1,0 +1,131 @@
+// KeypointMatcher: a thin wrapper over vpKeyPoint (detect, describe, kNN match + ratio test).
+//
+// ViSP 3.5 quirks handled here:
+// - getMatchQueryToTrainKeyPoints() returns 2N pairs, the first N default-constructed (it sizes
+//   the vector and then push_backs); we use getMatches() with getQueryKeyPoints(matches = true)
+//   and getTrainKeyPoints() instead.
+// - setMaxFeatures() only affects ORB and SIFT and only when the detector is (re)created, so we
+//   call it before re-initialising the detector and additionally cap every detector's output with
+//   cv::KeyPointsFilter::retainBest, so that max_features means the same for FAST/AKAZE.
+#include "common.h"
+
+#include <opencv2/features2d.hpp>
+#include <visp3/vision/vpKeyPoint.h>
+
+namespace vs3d {
+
+struct KeypointMatcher::Impl {
+  vpKeyPoint kp;
+  std::uint32_t max_features;
+  bool has_reference = false;
+
+  explicit Impl(const KeypointMatcherParams &p)
+    : kp(std::string(p.detector), std::string(p.extractor), std::string(p.matcher),
+         vpKeyPoint::ratioDistanceThreshold),
+      max_features(p.max_features)
+  {
+    // Be explicit: ratio filtering needs the kNN (k = 2) matcher.
+    kp.setFilterMatchingType(vpKeyPoint::ratioDistanceThreshold);
+    kp.setMatchingRatioThreshold(p.ratio);
+    if (max_features > 0) {
+      kp.setMaxFeatures(static_cast<int>(max_features));
+      kp.setDetector(std::string(p.detector));
+      kp.setExtractor(std::string(p.extractor));
+    }
+  }
+
+  void detect_describe(const vpImage<unsigned char> &I, std::vector<cv::KeyPoint> &kps, cv::Mat &desc)
+  {
+    kps.clear();
+    kp.detect(I, kps);
+    if (max_features > 0 && kps.size() > max_features)
+      cv::KeyPointsFilter::retainBest(kps, static_cast<int>(max_features));
+    // The extractor may drop keypoints (e.g. too close to the border): kps is updated in place.
+    kp.extract(I, kps, desc);
+  }
+};
+
+KeypointMatcher::KeypointMatcher(const KeypointMatcherParams &params) : impl_(new Impl(params)) {}
+KeypointMatcher::~KeypointMatcher() = default;
+
+std::unique_ptr<KeypointMatcher> new_keypoint_matcher(const KeypointMatcherParams &params)
+{
+  return detail::guarded("KeypointMatcher::new", [&] {
+    if (!(params.ratio > 0.0 && params.ratio <= 1.0))
+      throw std::invalid_argument("ratio must be in ]0, 1], got " + std::to_string(params.ratio));
+    return std::unique_ptr<KeypointMatcher>(new KeypointMatcher(params));
+  });
+}
+
+std::uint32_t KeypointMatcher::build_reference(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
+                                               std::uint32_t height, std::uint32_t stride)
+{
+  return detail::guarded("KeypointMatcher::build_reference", [&] {
+    const vpImage<unsigned char> I = detail::to_vp_image(grey, width, height, stride);
+    std::vector<cv::KeyPoint> kps;
+    cv::Mat desc;
+    impl_->detect_describe(I, kps, desc);
+    if (kps.empty())
+      throw std::runtime_error("no keypoint found in the reference image");
+    // No 3D model: vpKeyPoint only needs 3D points for its pose/RANSAC functions.
+    const std::vector<cv::Point3f> no_3d(kps.size(), cv::Point3f(0.f, 0.f, 0.f));
+    const unsigned int n = impl_->kp.buildReference(I, kps, desc, no_3d, false, -1);
+    impl_->has_reference = true;
+    return static_cast<std::uint32_t>(n);
+  });
+}
+
+rust::Vec<Match> KeypointMatcher::match_image(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
+                                              std::uint32_t height, std::uint32_t stride)
+{
+  return detail::guarded("KeypointMatcher::match_image", [&] {
+    if (!impl_->has_reference)
+      throw std::runtime_error("build_reference() must be called before match_image()");
+    const vpImage<unsigned char> I = detail::to_vp_image(grey, width, height, stride);
+    std::vector<cv::KeyPoint> kps;
+    cv::Mat desc;
+    impl_->detect_describe(I, kps, desc);
+    rust::Vec<Match> out;
+    if (kps.empty())
+      return out;
+    impl_->kp.matchPoint(kps, desc);
+
+    const std::vector<cv::DMatch> matches = impl_->kp.getMatches();
+    std::vector<cv::KeyPoint> query, train;
+    impl_->kp.getQueryKeyPoints(query, true); // filtered query keypoints, indexed by queryIdx
+    impl_->kp.getTrainKeyPoints(train);
+    out.reserve(matches.size());
+    for (const cv::DMatch &m : matches) {
+      if (m.queryIdx < 0 || static_cast<std::size_t>(m.queryIdx) >= query.size() || m.trainIdx < 0 ||
+          static_cast<std::size_t>(m.trainIdx) >= train.size())
+        throw std::runtime_error("vpKeyPoint returned a match index out of range");
+      const cv::KeyPoint &q = query[static_cast<std::size_t>(m.queryIdx)];
+      const cv::KeyPoint &t = train[static_cast<std::size_t>(m.trainIdx)];
+      Match r{};
+      r.query_index = static_cast<std::uint32_t>(m.queryIdx);
+      r.train_index = static_cast<std::uint32_t>(m.trainIdx);
+      r.distance = m.distance;
+      r.query_u = q.pt.x;
+      r.query_v = q.pt.y;
+      r.train_u = t.pt.x;
+      r.train_v = t.pt.y;
+      out.push_back(r);
+    }
+    return out;
+  });
+}
+
+rust::Vec<Keypoint> KeypointMatcher::reference_keypoints() const
+{
+  return detail::guarded("KeypointMatcher::reference_keypoints", [&] {
+    std::vector<cv::KeyPoint> train;
+    impl_->kp.getTrainKeyPoints(train);
+    rust::Vec<Keypoint> out;
+    out.reserve(train.size());
+    for (std::size_t i = 0; i < train.size(); ++i)
+      out.push_back(Keypoint{static_cast<std::int64_t>(i), train[i].pt.x, train[i].pt.y});
+    return out;
+  });
+}
+
+} // namespace vs3d

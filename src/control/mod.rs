@@ -1,0 +1,7 @@
+//! The 3D-feature control law (eq. 9) in two implementations, and velocity saturation.
+
+mod law;
+mod saturation;
+
+pub use law::*;
+pub use saturation::*;

@@ -1,0 +1,170 @@
+//! Two-phase FoV recovery (Section III-B).
+//!
+//! 1. Find γ' with `z` fixed at its initial value such that the sphere centred at
+//!    `s'_Σ = [x_s(γ'), y_s(γ'), z_s(0)]` projects (42) inside `V`.
+//! 2. Phase 1: `v = λ (s_Σ − s'_Σ)`, `ω = 0` — a pure translation, so every feature moves on a
+//!    straight line towards its image at the waypoint and none can leave `V`.
+//! 3. Phase 2: the law (9).
+//!
+//! **Switch rule** (the paper says "sufficiently close"): γ' is chosen so that the waypoint
+//! ellipse is inside with `margin + slack` pixels; phase 2 starts at the first step at which the
+//! *current* sphere's ellipse is inside with `margin` pixels, i.e. the sufficient condition of
+//! Section III-A holds from here on. Since phase 1 converges exponentially to the waypoint where
+//! the ellipse has `slack` pixels to spare, the switch happens in finite time (after roughly
+//! `ln(d₀/d_slack)/λ` seconds).
+
+use super::{project_sphere, PixelEllipse, Sphere};
+use crate::camera::Intrinsics;
+use crate::control::Twist;
+use crate::geometry::centroid;
+use nalgebra::Vector3;
+use serde::Serialize;
+use thiserror::Error;
+
+/// Extra pixels of margin the waypoint gets beyond the requested margin, so that the switch to
+/// phase 2 happens in finite time (see the module doc).
+pub const RECOVERY_SLACK_PX: f64 = 5.0;
+
+/// γ' is searched on a grid of this many steps over [0, 1] (resolution 10⁻³ of the segment).
+const GAMMA_STEPS: usize = 1000;
+
+#[derive(Debug, Error, PartialEq)]
+pub enum FovError {
+    #[error("the target features' FoV ellipse does not lie inside the image (min margin {0:?} px): no FoV guarantee is possible; choose a target view with the object farther from the image border")]
+    TargetOutside(Option<f64>),
+    #[error("no waypoint on the centroid segment at the initial depth brings the FoV ellipse inside the image (the object is too close to the camera at z = {z:.3} m for its radius {radius:.3} m); start farther away or run without --fov-guard")]
+    NoWaypoint { z: f64, radius: f64 },
+}
+
+/// The phase-1 waypoint.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RecoveryPlan {
+    pub gamma: f64,
+    pub waypoint: [f64; 3],
+    pub ellipse: PixelEllipse,
+}
+
+/// Find the smallest γ' ∈ [0, 1] whose waypoint `[x_s(γ'), y_s(γ'), z_s(0)]` gives an ellipse
+/// inside V with `margin` pixels.
+pub fn plan_recovery(k: &Intrinsics, start: &Vector3<f64>, target: &Vector3<f64>, radius: f64, margin: f64) -> Option<RecoveryPlan> {
+    (0..=GAMMA_STEPS).find_map(|i| {
+        let g = i as f64 / GAMMA_STEPS as f64;
+        let c = target * g + start * (1.0 - g);
+        let w = Vector3::new(c.x, c.y, start.z);
+        project_sphere(k, &Sphere { centre: w, radius })
+            .filter(|e| e.inside(k, margin))
+            .map(|ellipse| RecoveryPlan { gamma: g, waypoint: [w.x, w.y, w.z], ellipse })
+    })
+}
+
+/// Phase of the guarded controller: 1 = FoV recovery translation, 2 = the law (9).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Phase {
+    Recovery = 1,
+    Servo = 2,
+}
+
+/// The two-phase guard as a small state machine.
+#[derive(Debug, Clone)]
+pub struct FovGuard {
+    pub plan: Option<RecoveryPlan>,
+    pub phase: Phase,
+    pub margin: f64,
+    pub radius: f64,
+}
+
+impl FovGuard {
+    /// Decide at t = 0: if the sufficient condition holds, go straight to phase 2; otherwise plan
+    /// the phase-1 waypoint.
+    pub fn new(k: &Intrinsics, current: &[Vector3<f64>], target: &[Vector3<f64>], margin: f64) -> Result<FovGuard, FovError> {
+        let s0 = Sphere::wrapping(current);
+        let st = Sphere::wrapping(target);
+        let radius = s0.radius.max(st.radius);
+        let et = project_sphere(k, &Sphere { centre: st.centre, radius });
+        if !et.is_some_and(|e| e.inside(k, margin)) {
+            return Err(FovError::TargetOutside(et.map(|e| e.min_margin(k))));
+        }
+        let e0 = project_sphere(k, &Sphere { centre: s0.centre, radius });
+        if e0.is_some_and(|e| e.inside(k, margin)) {
+            return Ok(FovGuard { plan: None, phase: Phase::Servo, margin, radius });
+        }
+        let plan = plan_recovery(k, &s0.centre, &st.centre, radius, margin + RECOVERY_SLACK_PX)
+            .ok_or(FovError::NoWaypoint { z: s0.centre.z, radius })?;
+        Ok(FovGuard { plan: Some(plan), phase: Phase::Recovery, margin, radius })
+    }
+
+    /// In phase 1, the recovery twist `v = λ (s_Σ − s'_Σ)`, `ω = 0`; `None` once in phase 2
+    /// (the caller then applies the law). Applies the switch rule first.
+    pub fn step(&mut self, k: &Intrinsics, current: &[Vector3<f64>], lambda: f64) -> Option<Twist> {
+        if self.phase == Phase::Servo {
+            return None;
+        }
+        let plan = self.plan?;
+        let c = centroid(current);
+        let e = project_sphere(k, &Sphere { centre: c, radius: self.radius });
+        if e.is_some_and(|e| e.inside(k, self.margin)) {
+            self.phase = Phase::Servo;
+            return None;
+        }
+        let w = Vector3::from(plan.waypoint);
+        Some(Twist { v: (c - w) * lambda, w: Vector3::zeros() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(cx: f64, cy: f64, z: f64) -> Vec<Vector3<f64>> {
+        let mut v = Vec::new();
+        for i in -2..=2 {
+            for j in -2..=2 {
+                v.push(Vector3::new(cx + 0.02 * i as f64, cy + 0.02 * j as f64, z + 0.005 * (i * j) as f64));
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn no_recovery_when_condition_holds() {
+        let k = Intrinsics::d435i();
+        let t = grid(0.0, 0.0, 0.5);
+        let g = FovGuard::new(&k, &t, &t, 0.0).unwrap();
+        assert_eq!(g.phase, Phase::Servo);
+    }
+
+    #[test]
+    fn recovery_translation_reaches_condition() {
+        let k = Intrinsics::d435i();
+        let t = grid(0.0, 0.0, 0.5);
+        let c = grid(0.2, 0.1, 0.45); // near the image corner
+        let mut g = FovGuard::new(&k, &c, &t, 0.0).unwrap();
+        assert_eq!(g.phase, Phase::Recovery);
+        let plan = g.plan.unwrap();
+        assert!(plan.gamma > 0.0 && plan.gamma <= 1.0);
+        assert!((plan.waypoint[2] - crate::geometry::centroid(&c).z).abs() < 1e-12, "z stays at z_s(0)");
+        // Integrate phase 1 exactly (pure translation) and check the switch comes in finite time
+        // with ω = 0 throughout.
+        let mut cur = c.clone();
+        let dt = 0.01;
+        let mut steps = 0;
+        while let Some(tw) = g.step(&k, &cur, 1.0) {
+            assert_eq!(tw.w, Vector3::zeros());
+            for p in cur.iter_mut() {
+                *p -= tw.v * dt;
+            }
+            steps += 1;
+            assert!(steps < 5000, "phase 1 never ended");
+        }
+        assert_eq!(g.phase, Phase::Servo);
+        let e = project_sphere(&k, &Sphere::wrapping(&cur)).unwrap();
+        assert!(e.inside(&k, 0.0));
+    }
+
+    #[test]
+    fn target_outside_is_an_error() {
+        let k = Intrinsics::d435i();
+        let t = grid(0.3, 0.0, 0.4);
+        assert!(matches!(FovGuard::new(&k, &t, &t, 0.0), Err(FovError::TargetOutside(_))));
+    }
+}

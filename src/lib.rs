@@ -1,0 +1,14 @@
+//! vs3d — visual servoing with 3D point features from an RGB-D camera, after
+//! M. Costanzo, G. De Maria, C. Natale, A. Russo, *Stability and Convergence Analysis of 3D
+//! Feature-Based Visual Servoing*, IEEE RA-L 2022.
+//!
+//! The core (camera, geometry, features, control, analysis, fov, sim) depends on nalgebra only.
+
+pub mod analysis;
+pub mod camera;
+pub mod control;
+pub mod features;
+pub mod fov;
+pub mod geometry;
+pub mod report;
+pub mod sim;

@@ -1,0 +1,339 @@
+//! Geometric closed-loop simulation (sampled data): the twist is computed from the current
+//! features, held for `dt`, and the camera moves by the exact SE(3) exponential of the body
+//! twist, as `vpSimulatorCamera` does. Features that leave the image are lost for good (as a KLT
+//! track would be), unless the run ignores the FoV (`ignore_fov`, the idealised setting of
+//! Section II).
+
+pub mod basin;
+
+use crate::camera::Intrinsics;
+use crate::control::{law_unchecked, projection_norms, Saturation, Twist};
+use crate::features::{validate_points, FeatureError};
+use crate::fov::{FovError, FovGuard, Phase, RecoveryPlan};
+use crate::geometry::{centroid, rotation_from_axis_angle, se3_exp, GeometryError};
+use crate::report::{FeatureTrack, Sample};
+use nalgebra::Vector3;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::Serialize;
+use thiserror::Error;
+
+/// A run has converged when ‖e‖ falls to this fraction of ‖e(0)‖ (the `time_to_1pct` criterion).
+pub const CONVERGED_FRACTION: f64 = 0.01;
+
+#[derive(Debug, Error)]
+pub enum SimError {
+    #[error("invalid simulation parameter: {0}")]
+    Invalid(String),
+    #[error(transparent)]
+    Features(#[from] FeatureError),
+    #[error(transparent)]
+    Geometry(#[from] GeometryError),
+    #[error(transparent)]
+    Fov(#[from] FovError),
+    #[error(transparent)]
+    Law(#[from] crate::control::LawError),
+}
+
+/// Which point eq. (11) rotates about when building the initial features.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Pivot {
+    /// `s_i = R s*_i + p` — eq. (11) literally: a rotation about the camera centre.
+    Camera,
+    /// `s_i = s*_Σ + p + R (s*_i − s*_Σ)`: a rotation about the target centroid.
+    Centroid,
+}
+
+/// Build the initial features from the target and a displacement `(r, θ, p)`.
+pub fn displace(target: &[Vector3<f64>], axis: &Vector3<f64>, angle: f64, p: &Vector3<f64>, pivot: Pivot) -> Result<Vec<Vector3<f64>>, GeometryError> {
+    let r = rotation_from_axis_angle(axis, angle)?;
+    Ok(match pivot {
+        Pivot::Camera => target.iter().map(|s| r * s + p).collect(),
+        Pivot::Centroid => {
+            let c = centroid(target);
+            target.iter().map(|s| c + p + r * (s - c)).collect()
+        }
+    })
+}
+
+/// Measurement noise of an RGB-D camera: pixel noise on (u, v) and depth noise on z.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Noise {
+    /// Standard deviation of the pixel noise (px).
+    pub pixel_sigma: f64,
+    /// Standard deviation of the depth noise (m).
+    pub depth_sigma: f64,
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    pub camera: Intrinsics,
+    pub lambda: f64,
+    pub dt: f64,
+    pub duration: f64,
+    /// No image bounds, no feature is ever lost (Section II's setting).
+    pub ignore_fov: bool,
+    /// Two-phase FoV recovery (Section III-B).
+    pub fov_guard: bool,
+    /// Margin (px) used by the FoV guard and condition.
+    pub margin_px: f64,
+    pub saturation: Saturation,
+    pub noise: Option<Noise>,
+    /// Stop as soon as ‖e‖ ≤ 1% ‖e(0)‖ (used by `basin`).
+    pub stop_when_converged: bool,
+    /// Keep per-feature pixel tracks (for the image-plane plot).
+    pub record_tracks: bool,
+}
+
+impl SimConfig {
+    pub fn validate(&self) -> Result<(), SimError> {
+        crate::control::check_gain(self.lambda)?;
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(SimError::Invalid(format!("dt must be a positive number of seconds, got {}", self.dt)));
+        }
+        if !(self.duration.is_finite() && self.duration > 0.0) {
+            return Err(SimError::Invalid(format!("duration must be positive, got {}", self.duration)));
+        }
+        if self.duration / self.dt > 1e7 {
+            return Err(SimError::Invalid(format!("duration/dt = {:.0} steps is more than 10⁷; increase dt", self.duration / self.dt)));
+        }
+        if !(self.margin_px.is_finite() && self.margin_px >= 0.0) {
+            return Err(SimError::Invalid(format!("margin must be ≥ 0 px, got {}", self.margin_px)));
+        }
+        if let Some(n) = self.noise {
+            if !(n.pixel_sigma >= 0.0 && n.pixel_sigma.is_finite() && n.depth_sigma >= 0.0 && n.depth_sigma.is_finite()) {
+                return Err(SimError::Invalid("noise standard deviations must be finite and ≥ 0".into()));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Summary of a run (`summary.json`, `--json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// ‖e‖ ended at or below 1% of ‖e(0)‖ and the run was not stopped early for lack of features.
+    pub converged: bool,
+    /// First t with ‖e‖ ≤ 0.01 ‖e(0)‖; null if never.
+    pub time_to_1pct: Option<f64>,
+    pub initial_error_norm: f64,
+    pub final_error_norm: f64,
+    /// The first twist commanded, `[vx, vy, vz, wx, wy, wz]`.
+    pub initial_twist: [f64; 6],
+    /// Fewest features in the image at any step.
+    pub min_visible: usize,
+    /// Fewest features in the control law at any step.
+    pub min_features: usize,
+    /// Times where d²‖e‖/dt² changes sign.
+    pub inflection_times: Vec<f64>,
+    pub steps: usize,
+    pub duration: f64,
+    /// Why the loop stopped the camera early, if it did.
+    pub stop_reason: Option<String>,
+    /// The run covered the whole requested duration (or stopped on convergence when asked).
+    pub completed: bool,
+    /// FoV recovery: the waypoint plan (null if not needed) and when phase 2 started.
+    pub recovery: Option<RecoveryPlan>,
+    pub phase2_start: Option<f64>,
+    /// Steps at which saturation scaled the twist down.
+    pub saturated_steps: usize,
+}
+
+pub struct SimResult {
+    pub samples: Vec<Sample>,
+    pub tracks: Vec<FeatureTrack>,
+    pub summary: Summary,
+    /// True feature positions at the end (camera frame).
+    pub final_points: Vec<Vector3<f64>>,
+}
+
+/// Run the geometric closed loop from `initial` (true features, camera frame) to `target`.
+pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -> Result<SimResult, SimError> {
+    cfg.validate()?;
+    if target.len() != initial.len() {
+        return Err(FeatureError::SizeMismatch { current: initial.len(), target: target.len() }.into());
+    }
+    validate_points("target", target, true)?;
+    validate_points("initial", initial, false)?;
+    let k = &cfg.camera;
+    let n = target.len();
+    let steps = (cfg.duration / cfg.dt).round().max(1.0) as usize;
+    let mut pts: Vec<Vector3<f64>> = initial.to_vec();
+    let mut active = vec![true; n];
+    let mut guard = if cfg.fov_guard { Some(FovGuard::new(k, initial, target, cfg.margin_px)?) } else { None };
+    let recovery = guard.as_ref().and_then(|g| g.plan);
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.noise.map(|n| n.seed).unwrap_or(0));
+    let px_noise = cfg.noise.and_then(|n| Normal::new(0.0, n.pixel_sigma).ok());
+    let z_noise = cfg.noise.and_then(|n| Normal::new(0.0, n.depth_sigma).ok());
+
+    let mut samples = Vec::with_capacity(steps + 1);
+    let mut tracks: Vec<FeatureTrack> = if cfg.record_tracks {
+        (0..n).map(|i| FeatureTrack { id: i as u64, points: Vec::new(), target: k.project(&target[i]) }).collect()
+    } else {
+        Vec::new()
+    };
+    let mut cur = Vec::with_capacity(n);
+    let mut tgt = Vec::with_capacity(n);
+    let mut stop_reason = None;
+    let mut min_visible = usize::MAX;
+    let mut min_features = usize::MAX;
+    let mut e0 = None;
+    let mut time_to_1pct = None;
+    let mut phase2_start = if guard.as_ref().is_some_and(|g| g.phase == Phase::Recovery) { None } else { Some(0.0) };
+    let mut saturated_steps = 0;
+    let mut n_active_prev = usize::MAX;
+    for step in 0..=steps {
+        let t = step as f64 * cfg.dt;
+        // Visibility and feature loss.
+        let mut visible = 0;
+        for i in 0..n {
+            let sees = k.sees(&pts[i], 0.0);
+            visible += sees as usize;
+            if !cfg.ignore_fov && !sees {
+                active[i] = false;
+            }
+        }
+        min_visible = min_visible.min(visible);
+        // Measured features.
+        cur.clear();
+        tgt.clear();
+        for i in (0..n).filter(|&i| active[i]) {
+            let p = pts[i];
+            let m = match (px_noise, z_noise, k.project(&p)) {
+                (Some(pn), Some(zn), Some((u, v))) => {
+                    let z = p.z + zn.sample(&mut rng);
+                    let (u, v) = (u + pn.sample(&mut rng), v + pn.sample(&mut rng));
+                    k.back_project(u, v, z).unwrap_or(p)
+                }
+                _ => p,
+            };
+            cur.push(m);
+            tgt.push(target[i]);
+        }
+        let n_active = cur.len();
+        min_features = min_features.min(n_active);
+        // The set changes only when features are lost (or every step with noise): validate then.
+        let valid = if n_active != n_active_prev || cfg.noise.is_some() { validate_points("current", &cur, false) } else { Ok(()) };
+        n_active_prev = n_active;
+        if let Err(e) = valid {
+            stop_reason = Some(format!("t = {t:.3} s: {e}; camera stopped (zero twist)"));
+            samples.push(Sample { t, error_norm: f64::NAN, e_i_norm: f64::NAN, e_n_norm: f64::NAN, twist: [0.0; 6], visible, n_features: n_active, phase: 2 });
+            // Do not leave NaN in the record: use the last finite norms.
+            if let Some(prev) = samples.iter().rev().nth(1).copied() {
+                let last = samples.last_mut().expect("just pushed");
+                last.error_norm = prev.error_norm;
+                last.e_i_norm = prev.e_i_norm;
+                last.e_n_norm = prev.e_n_norm;
+            } else {
+                samples.pop();
+            }
+            break;
+        }
+        let (en, ein, enn) = projection_norms(&cur, &tgt)?;
+        let e0v = *e0.get_or_insert(en);
+        if time_to_1pct.is_none() && en <= CONVERGED_FRACTION * e0v {
+            time_to_1pct = Some(t);
+        }
+        // Control.
+        let phase_twist = guard.as_mut().and_then(|g| g.step(k, &cur, cfg.lambda));
+        let phase = if phase_twist.is_some() { 1u8 } else { 2u8 };
+        if phase == 2 && phase2_start.is_none() {
+            phase2_start = Some(t);
+        }
+        let raw = match phase_twist {
+            Some(tw) => tw,
+            None => law_unchecked(&cur, &tgt, cfg.lambda)?,
+        };
+        let sat = cfg.saturation.apply(&raw);
+        if sat.scale < 1.0 {
+            saturated_steps += 1;
+        }
+        let tw: Twist = sat.twist;
+        samples.push(Sample { t, error_norm: en, e_i_norm: ein, e_n_norm: enn, twist: tw.to_array(), visible, n_features: n_active, phase });
+        if cfg.record_tracks {
+            for (i, p) in pts.iter().enumerate() {
+                if let Some((u, v)) = k.project(p) {
+                    tracks[i].points.push((u, v, phase));
+                }
+            }
+        }
+        if cfg.stop_when_converged && time_to_1pct.is_some() {
+            break;
+        }
+        if step == steps {
+            break;
+        }
+        // Hold the twist for dt: points move into the new camera frame.
+        let new_from_old = se3_exp(&tw.v, &tw.w, cfg.dt).inverse();
+        for p in pts.iter_mut() {
+            *p = new_from_old.apply(p);
+        }
+    }
+    let initial_error_norm = e0.unwrap_or(0.0);
+    let final_error_norm = samples.last().map(|s| s.error_norm).unwrap_or(initial_error_norm);
+    let completed = stop_reason.is_none();
+    let summary = Summary {
+        converged: completed && final_error_norm <= CONVERGED_FRACTION * initial_error_norm,
+        time_to_1pct,
+        initial_error_norm,
+        final_error_norm,
+        initial_twist: samples.first().map(|s| s.twist).unwrap_or([0.0; 6]),
+        min_visible: if min_visible == usize::MAX { 0 } else { min_visible },
+        min_features: if min_features == usize::MAX { 0 } else { min_features },
+        inflection_times: inflection_times(&samples, cfg.noise.is_some(), cfg.dt),
+        steps: samples.len(),
+        duration: samples.last().map(|s| s.t).unwrap_or(0.0),
+        stop_reason,
+        completed,
+        recovery,
+        phase2_start,
+        saturated_steps,
+    };
+    Ok(SimResult { samples, tracks, summary, final_points: pts })
+}
+
+/// Times at which the second difference of ‖e(t)‖ changes sign.
+///
+/// Second differences smaller than `1e-13 ‖e(0)‖` are round-off and ignored, as is the tail
+/// once ‖e‖ < 10⁻⁴ ‖e(0)‖. With measurement noise the series is first smoothed by a centred
+/// moving average over 0.2 s. The time reported is the sample where the new sign first appears.
+pub fn inflection_times(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
+    let mut e: Vec<f64> = samples.iter().map(|s| s.error_norm).collect();
+    if e.len() < 3 {
+        return Vec::new();
+    }
+    if smooth {
+        let w = ((0.1 / dt).round() as usize).max(1);
+        let orig = e.clone();
+        for i in 0..e.len() {
+            let a = i.saturating_sub(w);
+            let b = (i + w).min(orig.len() - 1);
+            e[i] = orig[a..=b].iter().sum::<f64>() / (b - a + 1) as f64;
+        }
+    }
+    let e0 = e[0].abs().max(f64::MIN_POSITIVE);
+    let eps = 1e-13 * e0;
+    let mut out = Vec::new();
+    let mut last_sign = 0i8;
+    for i in 1..e.len() - 1 {
+        if e[i] < 1e-4 * e0 {
+            break;
+        }
+        let d2 = e[i + 1] - 2.0 * e[i] + e[i - 1];
+        if d2.abs() <= eps {
+            continue;
+        }
+        let s = if d2 > 0.0 { 1 } else { -1 };
+        if last_sign != 0 && s != last_sign {
+            out.push(samples[i].t);
+        }
+        last_sign = s;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests;
