@@ -261,3 +261,27 @@ mod tests {
         assert!(!d.warning);
     }
 }
+
+/// The random-sample cloud of Fig. 1: `(‖e_N‖, ‖e_I‖)` for `count` rigid displacements of the
+/// target (eq. 11 literally) with `r` uniform on the sphere, `θ` uniform in [−π, π] and `p`
+/// uniform in the box `[−h, h]³`. Points outside the cloud violate the rigid constraint.
+pub fn rigid_cloud(target: &[Vector3<f64>], count: usize, h: f64, seed: u64) -> Vec<(f64, f64)> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(count);
+    while out.len() < count {
+        let v = Vector3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+        let nv: f64 = v.norm();
+        if !(1e-3..=1.0).contains(&nv) {
+            continue;
+        }
+        let th = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let p = Vector3::new(rng.gen_range(-h..h), rng.gen_range(-h..h), rng.gen_range(-h..h));
+        let Ok(rot) = crate::geometry::rotation_from_axis_angle(&v, th) else { continue };
+        let cur: Vec<_> = target.iter().map(|s| rot * s + p).collect();
+        if let Ok((_, ei, en)) = crate::control::projection_norms(&cur, target) {
+            out.push((en, ei));
+        }
+    }
+    out
+}

@@ -321,7 +321,16 @@ mod tests {
             let a = law(&cur, &tgt, 1.0).unwrap();
             let b = law_svd(&cur, &tgt, 1.0).unwrap();
             let scale = b.to_vector6().norm().max(1e-12);
-            prop_assert!((a.to_vector6() - b.to_vector6()).norm() / scale < 1e-8);
+            // nalgebra's SVD itself is only good to ~1e-8 relative on these far-from-origin sets
+            // (the normal-equation residual below shows the closed form is the more exact one).
+            prop_assert!((a.to_vector6() - b.to_vector6()).norm() / scale < 1e-7, "closed {:?} svd {:?}", a, b);
+            let l = interaction_matrix(&cur);
+            let e: Vec<_> = cur.iter().zip(&tgt).map(|(s, t)| s - t).collect();
+            let rhs = l.transpose() * stack(&e) * (-1.0);
+            let lhs = l.transpose() * &l;
+            let res_a = (&lhs * a.to_vector6() - &rhs).norm();
+            let res_b = (&lhs * b.to_vector6() - &rhs).norm();
+            prop_assert!(res_a <= 1e-10 * rhs.norm().max(1e-12) + 1e-14, "closed-form normal residual {res_a} (svd {res_b})");
         }
 
         /// e = e_I + e_N, e_I ∈ Im(L) (Lᵀ e_N = 0), and e_I equals L L⁺ e from the SVD.

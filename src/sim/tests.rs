@@ -102,7 +102,7 @@ fn equilibria_axis_stability_matches_claims() {
 fn features_lost_without_guard_and_kept_with_it() {
     // Start near the image border: the target is centred, the start shifted sideways and close.
     let t = paper_target();
-    let init = displace(&t, &Vector3::z(), 60f64.to_radians(), &Vector3::new(0.04, 0.025, -0.08), Pivot::Centroid).unwrap();
+    let init = displace(&t, &Vector3::z(), 60f64.to_radians(), &Vector3::new(0.05, 0.03, -0.02), Pivot::Centroid).unwrap();
     let mut c = cfg(0.5, 20.0);
     c.ignore_fov = false;
     let k = c.camera;

@@ -1,0 +1,121 @@
+//! `vs3d basin`: Monte-Carlo check of almost-global convergence (Proposition 3).
+
+use super::args::*;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use vs3d::control::Saturation;
+use vs3d::sim::basin::{run_basin, BasinConfig};
+use vs3d::sim::SimConfig;
+
+/// Monte-Carlo over random initial displacements (axis uniform on the sphere, angle uniform in
+/// a range, translation uniform in a box), each simulated until ‖e‖ ≤ 1% ‖e(0)‖; runs on all
+/// cores. Image bounds are ignored unless `--respect-fov` (Proposition 3 is about the ideal
+/// setting of Section II).
+#[derive(Debug, Args)]
+pub struct Basin {
+    /// Target features s* (JSON points file); default: the bundled 37-point target.
+    #[arg(long)]
+    target: Option<PathBuf>,
+    /// Number of random starts.
+    #[arg(long, default_value = "1000")]
+    trials: usize,
+    /// Seed; trial i uses a generator derived from (seed, i), so results do not depend on threads.
+    #[arg(long, default_value = "0")]
+    seed: u64,
+    /// Smallest initial angle (degrees).
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    angle_min: f64,
+    /// Largest initial angle (degrees, ≤ 180).
+    #[arg(long, default_value = "180", value_parser = parse_non_negative)]
+    angle_max: f64,
+    /// Half-widths X,Y,Z of the translation box (m).
+    #[arg(long, default_value = "0.1,0.1,0.1", value_parser = parse_vec3)]
+    translation_box: [f64; 3],
+    /// Rotation about the camera centre (eq. 11) or the target centroid.
+    #[arg(long, value_enum, default_value_t = super::simulate::PivotArg::Camera)]
+    pivot: super::simulate::PivotArg,
+    /// Gain λ (1/s).
+    #[arg(long, default_value = "1.0", value_parser = parse_finite, allow_hyphen_values = true)]
+    lambda: f64,
+    /// Control period (s).
+    #[arg(long, default_value = "0.0333333333333", value_parser = parse_finite, allow_hyphen_values = true)]
+    dt: f64,
+    /// Give up on a start after this many simulated seconds.
+    #[arg(long, default_value = "60", value_parser = parse_finite, allow_hyphen_values = true)]
+    duration: f64,
+    /// Lose features that leave the image (default: ignore image bounds).
+    #[arg(long)]
+    respect_fov: bool,
+    /// How many of the worst starts to report.
+    #[arg(long, default_value = "10")]
+    worst: usize,
+    /// Write basin.json into this directory.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the result as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+impl Basin {
+    pub fn run(self) -> anyhow::Result<i32> {
+        vs3d::control::check_gain(self.lambda)?;
+        if self.angle_max > 180.0 {
+            anyhow::bail!("--angle-max must be ≤ 180°, got {}", self.angle_max);
+        }
+        let target = load_target(&self.target)?;
+        vs3d::features::validate_points("target", &target, true)?;
+        let sim = SimConfig {
+            camera: vs3d::camera::Intrinsics::d435i(),
+            lambda: self.lambda,
+            dt: self.dt,
+            duration: self.duration,
+            ignore_fov: !self.respect_fov,
+            fov_guard: false,
+            margin_px: 0.0,
+            saturation: Saturation::default(),
+            noise: None,
+            stop_when_converged: true,
+            record_tracks: false,
+        };
+        let cfg = BasinConfig {
+            trials: self.trials,
+            seed: self.seed,
+            angle_min: self.angle_min.to_radians(),
+            angle_max: self.angle_max.to_radians(),
+            translation_box: self.translation_box,
+            pivot: self.pivot.into(),
+            sim,
+            worst: self.worst,
+        };
+        let pb = ProgressBar::new(self.trials as u64);
+        if std::io::stderr().is_terminal() {
+            pb.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} trials  {elapsed} (eta {eta})").unwrap_or_else(|_| ProgressStyle::default_bar()));
+        } else {
+            pb.set_draw_target(ProgressDrawTarget::hidden());
+        }
+        let t0 = std::time::Instant::now();
+        let res = run_basin(&cfg, &target, &|| pb.inc(1))?;
+        pb.finish_and_clear();
+        let mut v = serde_json::to_value(&res)?;
+        v["wall_time_s"] = t0.elapsed().as_secs_f64().into();
+        if let Some(dir) = &self.out {
+            ensure_dir(dir)?;
+            vs3d::report::write_json(&dir.join("basin.json"), &v)?;
+        }
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&v)?);
+        } else {
+            let f = |x: Option<f64>| x.map(|t| format!("{t:.2} s")).unwrap_or_else(|| "-".into());
+            println!("{} / {} starts converged to 1% of ‖e(0)‖ ({:.2}%) in {:.1} s wall time", res.converged, res.trials, 100.0 * res.converged_fraction, t0.elapsed().as_secs_f64());
+            println!("time to 1%: median {}, p95 {}, max {}", f(res.time_to_1pct.median), f(res.time_to_1pct.p95), f(res.time_to_1pct.max));
+            println!("slowest starts:");
+            for t in &res.worst {
+                println!("  #{:<6} θ = {:7.2}°  r = [{:+.3}, {:+.3}, {:+.3}]  p = [{:+.3}, {:+.3}, {:+.3}]  t1% = {}", t.index, t.angle_deg, t.axis[0], t.axis[1], t.axis[2], t.translation[0], t.translation[1], t.translation[2], f(t.time_to_1pct));
+            }
+        }
+        Ok(0)
+    }
+}

@@ -1,0 +1,107 @@
+//! `vs3d diagnose`: the law, projections, rigid fit, equilibria, slow-start and FoV for one pair.
+
+use super::args::*;
+use anyhow::Context;
+use clap::Args;
+use serde_json::json;
+use std::path::PathBuf;
+use vs3d::analysis::{equilibria, slow_start};
+use vs3d::control::{law, projection_norms};
+use vs3d::features::FeatureSet;
+use vs3d::fov;
+
+/// Diagnose one current/target feature pair: twist of the law (9), ‖e‖, ‖e_I‖, ‖e_N‖, the rigid
+/// fit s ≈ R s* + p (11), the three undesired equilibria (13)–(16), a slow-start warning
+/// (Section II-C) and the FoV condition (Section III-A).
+#[derive(Debug, Args)]
+pub struct Diagnose {
+    /// Target features s* (JSON points file).
+    #[arg(long)]
+    target: PathBuf,
+    /// Current features s (JSON points file, matched to the target by order).
+    #[arg(long)]
+    current: PathBuf,
+    /// Gain λ > 0 of the law v = −λ L⁺ e.
+    #[arg(long, default_value = "0.2", value_parser = parse_finite)]
+    lambda: f64,
+    /// Camera preset for the FoV analysis.
+    #[arg(long, default_value = "d435i")]
+    camera: String,
+    /// Margin in pixels kept from the image border by the FoV condition.
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    margin: f64,
+    /// Print one JSON object instead of the readable report.
+    #[arg(long)]
+    json: bool,
+}
+
+impl Diagnose {
+    pub fn run(self) -> anyhow::Result<i32> {
+        vs3d::control::check_gain(self.lambda)?;
+        let k = camera(&self.camera)?;
+        let target = load_points(&self.target)?;
+        let current = load_points(&self.current)?;
+        let fs = FeatureSet::from_matched(current, target).context("invalid feature pair")?;
+        let tw = law(&fs.current, &fs.target, self.lambda)?;
+        let (en, ei, enn) = projection_norms(&fs.current, &fs.target)?;
+        let eqs = equilibria(&fs.target)?;
+        let (fit, slow) = slow_start(&fs.current, &fs.target, self.lambda, &eqs)?;
+        let f = fov::analyse(&k, &fs.current, &fs.target, self.margin);
+        let out = json!({
+            "n": fs.len(),
+            "lambda": self.lambda,
+            "twist": tw.to_array(),
+            "error_norm": en,
+            "e_I_norm": ei,
+            "e_N_norm": enn,
+            "rigid": {
+                "rotation_angle_deg": fit.angle.to_degrees(),
+                "rotation_axis": arr(&fit.axis),
+                "translation": arr(&fit.cur_from_des.trans),
+                "rms_residual": fit.rms_residual,
+            },
+            "equilibria": eqs.iter().map(|e| json!({
+                "name": e.name.to_string(),
+                "axis": e.axis,
+                "eigenvalue": e.eigenvalue,
+                "error_norm": e.error_norm,
+                "translation": e.translation,
+                "kind": e.kind,
+            })).collect::<Vec<_>>(),
+            "slow_start": slow,
+            "fov": f,
+        });
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&out)?);
+            return Ok(0);
+        }
+        let t = tw.to_array();
+        println!("vs3d diagnose — {} matched features, λ = {}", fs.len(), self.lambda);
+        println!();
+        println!("twist (9)       v = [{:+.5}, {:+.5}, {:+.5}] m/s   ω = [{:+.5}, {:+.5}, {:+.5}] rad/s", t[0], t[1], t[2], t[3], t[4], t[5]);
+        println!("                ‖v‖ = {:.2} cm/s, ‖ω‖ = {:.3} °/s", tw.v.norm() * 100.0, tw.w.norm().to_degrees());
+        println!("error           ‖e‖ = {en:.6} m   ‖e_I‖ = {ei:.6} m   ‖e_N‖ = {enn:.6} m");
+        println!(
+            "rigid fit (11)  θ = {:.3}°  r = [{:+.4}, {:+.4}, {:+.4}]  p = [{:+.4}, {:+.4}, {:+.4}] m  RMS residual = {:.3} mm",
+            fit.angle.to_degrees(), fit.axis.x, fit.axis.y, fit.axis.z,
+            fit.cur_from_des.trans.x, fit.cur_from_des.trans.y, fit.cur_from_des.trans.z, fit.rms_residual * 1e3
+        );
+        println!();
+        println!("undesired equilibria (13)–(16), θ̂ = π, r̂ eigenvector of M̂:");
+        for e in &eqs {
+            println!("  {}  μ = {:.6e} m²  r̂ = [{:+.4}, {:+.4}, {:+.4}]  ‖ê‖ = {:.6} m  ({:?})", e.name, e.eigenvalue, e.axis[0], e.axis[1], e.axis[2], e.error_norm, e.kind);
+        }
+        println!();
+        println!("{}{}", if slow.warning { "WARNING: " } else { "" }, slow.message);
+        println!();
+        let yn = |b: bool| if b { "yes" } else { "NO" };
+        let mm = |m: Option<f64>| m.map(|m| format!("{m:+.1} px")).unwrap_or_else(|| "sphere reaches the camera plane".into());
+        println!("FoV (Section III-A, margin {} px):", self.margin);
+        println!("  every current feature in the image:  {}  (min margin {})", yn(f.features_in_image), mm(f.features_margin_px));
+        println!("  initial ellipse (42) inside:         {}  ({})", yn(f.initial_inside), mm(f.initial_margin_px));
+        println!("  target ellipse (42) inside:          {}  ({})", yn(f.target_inside), mm(f.target_margin_px));
+        println!("  sufficient condition holds:          {}", yn(f.guaranteed));
+        println!("  whole swept region inside:           {}", yn(f.swept_inside));
+        Ok(0)
+    }
+}
