@@ -10,5 +10,8 @@ pub mod control;
 pub mod features;
 pub mod fov;
 pub mod geometry;
+pub mod pipeline;
 pub mod report;
 pub mod sim;
+#[cfg(feature = "vision")] pub mod vision;
+

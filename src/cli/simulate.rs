@@ -144,7 +144,11 @@ impl Simulate {
                 let title = format!("θ0 = {}°, r = [{}, {}, {}], λ = {}", self.angle, self.axis[0], self.axis[1], self.axis[2], self.lambda);
                 plots::error_and_twist(&dir.join("error_twist.png"), &res.samples, &title)?;
                 let h = self.translation.iter().fold(0.05f64, |a, x| a.max(x.abs() * 1.5));
-                let cloud = rigid_cloud(&target, 3000, h, 1);
+                // Fig. 1's cloud, clipped to the part of the plane the trajectory lives in so
+                // the trajectory stays readable.
+                let ei_max = res.samples.iter().map(|s| s.e_i_norm).fold(0.0, f64::max);
+                let en_max = res.samples.iter().map(|s| s.e_n_norm).chain(eqs.iter().map(|e| e.error_norm)).fold(0.0, f64::max);
+                let cloud: Vec<_> = rigid_cloud(&target, 20000, h, 1).into_iter().filter(|(en, ei)| *ei <= 2.5 * ei_max && *en <= 1.1 * en_max).collect();
                 let lines: Vec<(String, f64)> = eqs.iter().map(|e| (format!("ρ{}", e.name), e.error_norm)).collect();
                 plots::projection_plane(&dir.join("projection_plane.png"), &res.samples, &lines, &cloud, &title)?;
                 let c0 = vs3d::geometry::centroid(&initial);
