@@ -1,0 +1,182 @@
+//! The per-frame feature set with stable ids: tracked pixels + depth → `s_i`, paired by id with
+//! the target's `s*_i`; invalid depth, leaving the image and rigid inconsistency drop a pair
+//! from both `s` and `s*` (for good: a dropped track is not re-admitted).
+
+use super::depth::DepthImage;
+use super::ransac::prune_inconsistent;
+use crate::camera::Intrinsics;
+use crate::features::{FeatureSet, MIN_FEATURES};
+use crate::geometry::RigidFit;
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// A tracked pixel with its stable id.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackedPixel {
+    pub id: u64,
+    pub u: f64,
+    pub v: f64,
+}
+
+/// Why pairs left the control (cumulative counts).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Drops {
+    /// The tracker lost the point.
+    pub lost: usize,
+    /// The point left the image (with margin).
+    pub outside: usize,
+    /// Zero/missing depth or a depth edge at the point.
+    pub depth: usize,
+    /// Its 3D pair broke the rigid-motion constraint of the others.
+    pub inconsistent: usize,
+}
+
+/// One frame's usable features.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    pub set: FeatureSet,
+    /// Pixels of the features in `set`, same order.
+    pub pixels: Vec<(f64, f64)>,
+    /// Rigid fit `s ≈ R s* + p` over the kept pairs.
+    pub rigid: Option<RigidFit>,
+    /// Ids dropped in this frame (the tracker should forget them).
+    pub dropped: Vec<u64>,
+}
+
+/// The matched target features by id, and the rules that drop pairs.
+#[derive(Debug, Clone)]
+pub struct FeatureBook {
+    targets: BTreeMap<u64, Vector3<f64>>,
+    /// Rigid-consistency threshold (m); `None` disables the check.
+    pub consistency: Option<f64>,
+    /// Pixels kept from the border: a feature closer than this is treated as leaving the image.
+    pub border_px: f64,
+    pub drops: Drops,
+}
+
+impl FeatureBook {
+    pub fn new(ids: &[u64], targets: &[Vector3<f64>], consistency: Option<f64>, border_px: f64) -> Self {
+        FeatureBook { targets: ids.iter().copied().zip(targets.iter().copied()).collect(), consistency, border_px, drops: Drops::default() }
+    }
+
+    pub fn len(&self) -> usize {
+        self.targets.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.targets.is_empty()
+    }
+    pub fn target(&self, id: u64) -> Option<Vector3<f64>> {
+        self.targets.get(&id).copied()
+    }
+
+    /// Build this frame's set from the tracker output and the depth image. Returns `Err` with a
+    /// reason when fewer than [`MIN_FEATURES`] usable (non-collinear) pairs remain: the caller
+    /// must then stop the camera.
+    pub fn frame(&mut self, k: &Intrinsics, depth: &DepthImage, tracked: &[TrackedPixel]) -> Result<Frame, String> {
+        let mut dropped = Vec::new();
+        let seen: std::collections::BTreeSet<u64> = tracked.iter().map(|t| t.id).collect();
+        for id in self.targets.keys().copied().collect::<Vec<_>>() {
+            if !seen.contains(&id) {
+                self.targets.remove(&id);
+                self.drops.lost += 1;
+            }
+        }
+        let mut ids = Vec::new();
+        let mut cur = Vec::new();
+        let mut tgt = Vec::new();
+        let mut px = Vec::new();
+        for t in tracked {
+            let Some(st) = self.targets.get(&t.id).copied() else { continue };
+            if !k.in_image(t.u, t.v, self.border_px) {
+                self.targets.remove(&t.id);
+                self.drops.outside += 1;
+                dropped.push(t.id);
+                continue;
+            }
+            match depth.lookup(t.u, t.v).ok().and_then(|z| k.back_project(t.u, t.v, z).ok()) {
+                Some(s) => {
+                    ids.push(t.id);
+                    cur.push(s);
+                    tgt.push(st);
+                    px.push((t.u, t.v));
+                }
+                None => {
+                    self.targets.remove(&t.id);
+                    self.drops.depth += 1;
+                    dropped.push(t.id);
+                }
+            }
+        }
+        if cur.len() < MIN_FEATURES {
+            return Err(format!("only {} usable features remain (need {MIN_FEATURES}): {} lost by the tracker, {} left the image, {} without valid depth, {} inconsistent", cur.len(), self.drops.lost, self.drops.outside, self.drops.depth, self.drops.inconsistent));
+        }
+        let mut rigid = None;
+        if let Some(thr) = self.consistency {
+            let (keep, fit) = prune_inconsistent(&cur, &tgt, thr, MIN_FEATURES).map_err(|e| e.to_string())?;
+            rigid = Some(fit);
+            let mut i = 0;
+            ids.retain(|id| {
+                let k = keep[i];
+                i += 1;
+                if !k {
+                    dropped.push(*id);
+                }
+                k
+            });
+            let filt = |v: &mut Vec<Vector3<f64>>| {
+                let mut j = 0;
+                v.retain(|_| {
+                    j += 1;
+                    keep[j - 1]
+                });
+            };
+            filt(&mut cur);
+            filt(&mut tgt);
+            let mut j = 0;
+            px.retain(|_| {
+                j += 1;
+                keep[j - 1]
+            });
+            // Ids dropped earlier in this frame are already gone from `targets`.
+            for id in &dropped {
+                if self.targets.remove(id).is_some() {
+                    self.drops.inconsistent += 1;
+                }
+            }
+        }
+        let set = FeatureSet::with_ids(ids, cur, tgt).map_err(|e| format!("the remaining features cannot drive 6 DoF: {e}"))?;
+        if rigid.is_none() {
+            rigid = crate::geometry::rigid_fit(&set.current, &set.target).ok();
+        }
+        Ok(Frame { set, pixels: px, rigid, dropped })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn drops_by_reason_and_keeps_ids_paired() {
+        let k = Intrinsics::new(500.0, 500.0, 50.0, 50.0, 100, 100).unwrap();
+        let depth = DepthImage::new(100, 100, (0..10000).map(|i| if i % 100 < 10 && i / 100 < 10 { 0.0 } else { 0.5 }).collect()).unwrap();
+        let pix: Vec<TrackedPixel> = (0..12).map(|i| TrackedPixel { id: i, u: 15.0 + 6.0 * (i % 4) as f64, v: 15.0 + 20.0 * (i / 4) as f64 }).collect();
+        let targets: Vec<_> = pix.iter().map(|p| k.back_project(p.u, p.v, 0.5).unwrap()).collect();
+        let ids: Vec<u64> = (0..12).collect();
+        let mut book = FeatureBook::new(&ids, &targets, Some(0.005), 2.0);
+        let mut tracked = pix.clone();
+        tracked.retain(|t| t.id != 3); // lost by the tracker
+        tracked[0].u = 5.0; // moved into the depth hole (id 0)
+        tracked[0].v = 5.0;
+        tracked[1].u = 99.5; // left the image (id 1)
+        let f = book.frame(&k, &depth, &tracked).unwrap();
+        assert_eq!(book.drops.lost, 1);
+        assert_eq!(book.drops.depth, 1);
+        assert_eq!(book.drops.outside, 1);
+        assert_eq!(f.set.len(), 9);
+        for (id, s) in f.set.ids.iter().zip(&f.set.current) {
+            assert!((s - book.target(*id).unwrap()).norm() < 1e-12);
+        }
+    }
+}
