@@ -43,18 +43,36 @@ pub enum FeatureError {
     DuplicateId(u64),
 }
 
-/// Relative thickness of a point set (see [`COLLINEAR_THICKNESS`]) and its RMS spread.
+/// Largest eigenvalue of a symmetric 3×3 matrix, in closed form (Smith, CACM 1961): no
+/// iteration, so the per-frame validation stays in the tens of nanoseconds.
+pub fn sym3_max_eigenvalue(m: &Matrix3<f64>) -> f64 {
+    let p1 = m[(0, 1)].powi(2) + m[(0, 2)].powi(2) + m[(1, 2)].powi(2);
+    let q = m.trace() / 3.0;
+    let p2 = (m[(0, 0)] - q).powi(2) + (m[(1, 1)] - q).powi(2) + (m[(2, 2)] - q).powi(2) + 2.0 * p1;
+    if p2 <= 0.0 {
+        return q;
+    }
+    let p = (p2 / 6.0).sqrt();
+    let b = (m - Matrix3::identity() * q) / p;
+    let r = (b.determinant() / 2.0).clamp(-1.0, 1.0);
+    q + 2.0 * p * (r.acos() / 3.0).cos()
+}
+
+/// Relative thickness of a point set (see [`COLLINEAR_THICKNESS`]) and its RMS spread (m).
 pub fn thickness(points: &[Vector3<f64>]) -> (f64, f64) {
     let c = centroid(points);
-    let m: Matrix3<f64> = points.iter().map(|p| (p - c) * (p - c).transpose()).sum();
-    let mut ev: Vec<f64> = m.symmetric_eigenvalues().iter().map(|x| x.max(0.0)).collect();
-    ev.sort_by(|a, b| b.total_cmp(a));
-    let tr: f64 = ev.iter().sum();
+    let mut m = Matrix3::zeros();
+    for p in points {
+        let q = p - c;
+        m += q * q.transpose();
+    }
+    let tr = m.trace();
     let spread = (tr / points.len().max(1) as f64).sqrt();
-    if tr <= 0.0 {
+    if !(tr > 0.0) {
         return (0.0, spread);
     }
-    (((ev[1] + ev[2]) / tr).sqrt(), spread)
+    let c1 = sym3_max_eigenvalue(&m).min(tr);
+    (((tr - c1).max(0.0) / tr).sqrt(), spread)
 }
 
 /// Check one point set: enough points, finite, optionally in front of the camera, not collinear.
@@ -161,6 +179,14 @@ mod tests {
             Vector3::new(0.1, 0.1, 0.5),
             Vector3::new(-0.1, 0.1, 0.5),
         ]
+    }
+
+    #[test]
+    fn closed_form_eigenvalue_matches_nalgebra() {
+        let m = Matrix3::new(2.0, 0.3, -0.1, 0.3, 1.0, 0.2, -0.1, 0.2, 0.5);
+        let ev = m.symmetric_eigenvalues();
+        assert!((sym3_max_eigenvalue(&m) - ev.max()).abs() < 1e-12);
+        assert_eq!(sym3_max_eigenvalue(&Matrix3::identity()), 1.0);
     }
 
     #[test]

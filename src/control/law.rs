@@ -25,7 +25,7 @@
 //! SVD pseudo-inverse on random, noisy, non-rigid sets.
 
 use crate::features::{validate_points, FeatureError};
-use crate::geometry::{centroid, skew};
+use crate::geometry::skew;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector6};
 use thiserror::Error;
 
@@ -135,35 +135,61 @@ pub fn law_svd(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64) -
     Ok(t)
 }
 
-/// `x = L⁺ e` in closed form (see the module doc). The law is `−λ x`.
-fn pinv_times_error(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result<Twist, LawError> {
-    let n = current.len() as f64;
-    let c = centroid(current);
-    let mut g = Matrix3::zeros();
-    let mut torque = Vector3::zeros();
-    let mut mean_e = Vector3::zeros();
+/// First and second moments of the points and the error, accumulated in one pass about the
+/// first point `o` (shifting keeps the raw-moment formulas free of cancellation when the points
+/// are far from the camera relative to their spread).
+struct Moments {
+    n: f64,
+    /// Centroid `c`.
+    c: Vector3<f64>,
+    /// `ē = (1/n) Σ e_i`.
+    mean_e: Vector3<f64>,
+    /// Scatter `C = Σ q_i q_iᵀ`, `q_i = s_i − c`.
+    scatter: Matrix3<f64>,
+    /// `Σ q_i × e_i`.
+    torque: Vector3<f64>,
+    finite: bool,
+}
+
+fn moments(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Moments {
+    let o = current.first().copied().unwrap_or_else(Vector3::zeros);
+    let mut sd = Vector3::zeros(); // Σ d_i, d_i = s_i − o
+    let mut se = Vector3::zeros(); // Σ e_i
+    let mut sdd = [0.0f64; 6]; // Σ d dᵀ (xx, yy, zz, xy, xz, yz)
+    let mut sde = Vector3::zeros(); // Σ d_i × e_i
     for (s, t) in current.iter().zip(target) {
-        let q = s - c;
+        let d = s - o;
         let e = s - t;
-        let qq = q.norm_squared();
-        // G += ‖q‖² I − q qᵀ
-        g[(0, 0)] += qq - q.x * q.x;
-        g[(1, 1)] += qq - q.y * q.y;
-        g[(2, 2)] += qq - q.z * q.z;
-        g[(0, 1)] -= q.x * q.y;
-        g[(0, 2)] -= q.x * q.z;
-        g[(1, 2)] -= q.y * q.z;
-        torque += q.cross(&e);
-        mean_e += e;
+        sd += d;
+        se += e;
+        sdd[0] += d.x * d.x;
+        sdd[1] += d.y * d.y;
+        sdd[2] += d.z * d.z;
+        sdd[3] += d.x * d.y;
+        sdd[4] += d.x * d.z;
+        sdd[5] += d.y * d.z;
+        sde += d.cross(&e);
     }
-    g[(1, 0)] = g[(0, 1)];
-    g[(2, 0)] = g[(0, 2)];
-    g[(2, 1)] = g[(1, 2)];
-    mean_e /= n;
-    // L⁺e = argmin ‖L x − e‖: ω_x = −G⁻¹ Σ q_i × e_i, v'_x = −ē, v_x = v'_x + c × ω_x.
+    let n = current.len() as f64;
+    let md = sd / n;
+    let raw = Matrix3::new(sdd[0], sdd[3], sdd[4], sdd[3], sdd[1], sdd[5], sdd[4], sdd[5], sdd[2]);
+    let scatter = raw - md * sd.transpose();
+    // Σ q × e = Σ (d − d̄) × e = Σ d × e − d̄ × Σ e
+    let torque = sde - md.cross(&se);
+    let finite = scatter.iter().chain(se.iter()).chain(torque.iter()).all(|x| x.is_finite());
+    Moments { n, c: o + md, mean_e: se / n, scatter, torque, finite }
+}
+
+/// `x = L⁺ e` in closed form (see the module doc). The law is `−λ x`.
+/// With `G = tr(C) I − C = Σ(‖q‖² I − q qᵀ)`: `ω_x = −G⁻¹ Σ q_i × e_i`, `v_x = −ē + c × ω_x`.
+fn pinv_from_moments(m: &Moments) -> Result<Twist, LawError> {
+    if !m.finite {
+        return Err(LawError::NonFinite);
+    }
+    let g = Matrix3::identity() * m.scatter.trace() - m.scatter;
     let chol = g.cholesky().ok_or(LawError::RankDeficient(5))?;
-    let w = -chol.solve(&torque);
-    let v = -mean_e + c.cross(&w);
+    let w = -chol.solve(&m.torque);
+    let v = -m.mean_e + m.c.cross(&w);
     let t = Twist { v, w };
     if !t.is_finite() {
         return Err(LawError::NonFinite);
@@ -171,10 +197,49 @@ fn pinv_times_error(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result
     Ok(t)
 }
 
+/// Rank check from the moments: the same rule as [`validate_points`] (count, spread,
+/// collinearity), without another pass over the points.
+fn check_moments(m: &Moments, len: usize) -> Result<(), LawError> {
+    use crate::features::{sym3_max_eigenvalue, COLLINEAR_THICKNESS, MIN_FEATURES, MIN_SPREAD};
+    if len < MIN_FEATURES {
+        return Err(FeatureError::TooFew(len).into());
+    }
+    if !m.finite {
+        return Err(LawError::NonFinite);
+    }
+    let tr = m.scatter.trace();
+    let spread = (tr.max(0.0) / m.n).sqrt();
+    if spread < MIN_SPREAD {
+        return Err(FeatureError::Coincident { which: "current", spread }.into());
+    }
+    let thick = ((tr - sym3_max_eigenvalue(&m.scatter).min(tr)).max(0.0) / tr).sqrt();
+    if thick < COLLINEAR_THICKNESS {
+        return Err(FeatureError::Collinear { which: "current", thickness: thick }.into());
+    }
+    Ok(())
+}
+
+fn pinv_times_error(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result<Twist, LawError> {
+    pinv_from_moments(&moments(current, target))
+}
+
 /// Eq. (9) in the exact O(n) closed form: `ω = λ G⁻¹ Σ q_i × e_i`, `v = λ ē + s_Σ × ω`.
+/// One pass over the points; rejects invalid gains, mismatched sizes, non-finite values and
+/// sets that cannot drive 6 DoF (see `features`).
 pub fn law(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64) -> Result<Twist, LawError> {
-    check_sets(current, target, lambda)?;
-    Ok(pinv_times_error(current, target)?.scale(-lambda))
+    check_gain(lambda)?;
+    if current.len() != target.len() {
+        return Err(LawError::SizeMismatch(current.len(), target.len()));
+    }
+    if let Some((i, p)) = current.iter().enumerate().find(|(_, p)| !p.iter().all(|x| x.is_finite())) {
+        return Err(FeatureError::NonFinite { which: "current", index: i, value: [p.x, p.y, p.z] }.into());
+    }
+    if let Some((i, p)) = target.iter().enumerate().find(|(_, p)| !p.iter().all(|x| x.is_finite())) {
+        return Err(FeatureError::NonFinite { which: "target", index: i, value: [p.x, p.y, p.z] }.into());
+    }
+    let m = moments(current, target);
+    check_moments(&m, current.len())?;
+    Ok(pinv_from_moments(&m)?.scale(-lambda))
 }
 
 /// Same as [`law`] without the input validation, for inner loops whose sets are already known
