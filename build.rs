@@ -1,8 +1,160 @@
 //! Builds the C++ side (cpp/, ViSP + OpenCV) when the `vision` feature is on.
+//!
+//! Steps (feature `vision` only):
+//! 1. `cxx_build::bridge("src/vision/ffi.rs")` generates the bridge code and headers
+//!    (`$OUT_DIR/cxxbridge/include/{rust/cxx.h, vs3d/src/vision/ffi.rs.h}`);
+//! 2. the `cmake` crate builds `cpp/` (`find_package(VISP)`) into the static library `vs3d_cpp`,
+//!    given those headers, and installs `share/vs3d_link_libs.txt`: the absolute paths of all the
+//!    libraries the ViSP modules need, resolved by CMake from ViSP's imported targets;
+//! 3. the generated glue is compiled (`vs3d_bridge`, include dir `cpp/include` only: the bridge
+//!    header is a pimpl and includes no ViSP/OpenCV header);
+//! 4. link order: `vs3d_bridge`, `vs3d_cpp`, then the ViSP/OpenCV shared libraries read from
+//!    the file of step 2 (falling back to `pkg-config --libs visp` if it is missing).
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
     if std::env::var_os("CARGO_FEATURE_VISION").is_none() {
         return;
     }
     // The vision bridge build lives here (cmake crate + cxx-build); see cpp/.
+    vision::build();
+}
+
+mod vision {
+    use std::collections::BTreeSet;
+    use std::env;
+    use std::fs;
+    use std::path::{Path, PathBuf};
+    use std::process::Command;
+
+    const BRIDGE: &str = "src/vision/ffi.rs";
+
+    pub fn build() {
+        let manifest = PathBuf::from(env::var_os("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
+        let out_dir = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
+        let cpp = manifest.join("cpp");
+
+        println!("cargo:rerun-if-changed={BRIDGE}");
+        // The directory itself too, so that adding a file to cpp/src reruns the build.
+        println!("cargo:rerun-if-changed={}", cpp.join("src").display());
+        for file in cpp_files(&cpp) {
+            println!("cargo:rerun-if-changed={}", file.display());
+        }
+        println!("cargo:rerun-if-env-changed=VS3D_CPP_JOBS");
+
+        // 1. Generate the bridge (headers are written by this call).
+        let mut glue = cxx_build::bridge(BRIDGE);
+        let cxx_include = out_dir.join("cxxbridge").join("include");
+
+        // 2. The C++ wrappers, through CMake.
+        let mut cfg = cmake::Config::new(&cpp);
+        cfg.define("CXXBRIDGE_INCLUDE_DIR", &cxx_include);
+        if let Ok(jobs) = env::var("VS3D_CPP_JOBS") {
+            cfg.env("CMAKE_BUILD_PARALLEL_LEVEL", jobs);
+        }
+        let dst = cfg.build();
+
+        // 3. The cxx glue.
+        glue.include(cpp.join("include")).std("c++17").compile("vs3d_bridge");
+
+        // 4. Link: our static library, then ViSP and its dependencies.
+        println!("cargo:rustc-link-search=native={}", dst.join("lib").display());
+        println!("cargo:rustc-link-lib=static=vs3d_cpp");
+        let list = dst.join("share").join("vs3d_link_libs.txt");
+        match fs::read_to_string(&list) {
+            Ok(text) => link_from_cmake(&text),
+            Err(err) => {
+                println!(
+                    "cargo:warning=cannot read {} ({err}); falling back to pkg-config --libs visp",
+                    list.display()
+                );
+                link_from_pkg_config();
+            }
+        }
+        println!("cargo:rustc-link-lib=dylib=stdc++");
+    }
+
+    fn cpp_files(dir: &Path) -> Vec<PathBuf> {
+        let mut files = Vec::new();
+        let mut stack = vec![dir.to_path_buf()];
+        while let Some(d) = stack.pop() {
+            let Ok(entries) = fs::read_dir(&d) else { continue };
+            for entry in entries.flatten() {
+                let path = entry.path();
+                if path.is_dir() {
+                    stack.push(path);
+                } else if matches!(path.extension().and_then(|e| e.to_str()), Some("cpp" | "h" | "hpp" | "txt")) {
+                    files.push(path);
+                }
+            }
+        }
+        files.sort();
+        files
+    }
+
+    /// One line per library: an absolute path (`/usr/lib/.../libvisp_core.so.3.5.0`) or `-lname`.
+    fn link_from_cmake(text: &str) {
+        let mut dirs = BTreeSet::new();
+        let mut libs = Vec::new();
+        for line in text.lines().map(str::trim).filter(|l| !l.is_empty()) {
+            if let Some(name) = line.strip_prefix("-l") {
+                libs.push(format!("dylib={name}"));
+                continue;
+            }
+            let path = Path::new(line);
+            let (Some(dir), Some(file)) = (path.parent(), path.file_name().and_then(|f| f.to_str())) else {
+                println!("cargo:warning=ignoring link entry '{line}'");
+                continue;
+            };
+            dirs.insert(dir.to_path_buf());
+            libs.push(link_spec(dir, file));
+        }
+        for d in dirs {
+            println!("cargo:rustc-link-search=native={}", d.display());
+        }
+        let mut seen = BTreeSet::new();
+        for l in libs {
+            if seen.insert(l.clone()) {
+                println!("cargo:rustc-link-lib={l}");
+            }
+        }
+    }
+
+    /// `libfoo.so.1.2` → `dylib=foo` when the development symlink `libfoo.so` exists beside it,
+    /// else the exact file (`dylib:+verbatim=libfoo.so.1.2`). Static system archives (Debian's
+    /// empty `libpthread.a` stub) are linked as the shared library of the same name.
+    fn link_spec(dir: &Path, file: &str) -> String {
+        let stem = file.strip_prefix("lib").unwrap_or(file);
+        if let Some(pos) = stem.find(".so") {
+            let name = &stem[..pos];
+            if dir.join(format!("lib{name}.so")).exists() {
+                return format!("dylib={name}");
+            }
+            return format!("dylib:+verbatim={file}");
+        }
+        if let Some(name) = stem.strip_suffix(".a") {
+            if matches!(name, "pthread" | "m" | "dl" | "rt") {
+                return format!("dylib={name}");
+            }
+            return format!("static:-bundle={name}");
+        }
+        format!("dylib:+verbatim={file}")
+    }
+
+    fn link_from_pkg_config() {
+        let output = Command::new("pkg-config").args(["--libs", "visp"]).output();
+        let text = match output {
+            Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout).into_owned(),
+            _ => panic!(
+                "cannot find ViSP: neither the CMake link list nor `pkg-config --libs visp` worked \
+                 (install libvisp-dev, or build without --features vision)"
+            ),
+        };
+        for tok in text.split_whitespace() {
+            if let Some(dir) = tok.strip_prefix("-L") {
+                println!("cargo:rustc-link-search=native={dir}");
+            } else if let Some(name) = tok.strip_prefix("-l") {
+                println!("cargo:rustc-link-lib=dylib={name}");
+            }
+        }
+    }
 }

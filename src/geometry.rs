@@ -99,11 +99,15 @@ pub fn se3_exp(v: &Vector3<f64>, w: &Vector3<f64>, dt: f64) -> Rigid {
     let theta = phi.norm();
     let s = skew(&phi);
     let s2 = s * s;
-    let (a, b, c) = if theta < 1e-6 {
+    // Below 1e-3 rad the series (to θ⁴, truncation < 1e-19) replaces the closed forms, whose
+    // `θ − sin θ` loses digits; above it, `1 − cos θ = 2 sin²(θ/2)` avoids the cancellation.
+    let (a, b, c) = if theta < 1e-3 {
         let t2 = theta * theta;
-        (1.0 - t2 / 6.0, 0.5 - t2 / 24.0, 1.0 / 6.0 - t2 / 120.0)
+        let t4 = t2 * t2;
+        (1.0 - t2 / 6.0 + t4 / 120.0, 0.5 - t2 / 24.0 + t4 / 720.0, 1.0 / 6.0 - t2 / 120.0 + t4 / 5040.0)
     } else {
-        (theta.sin() / theta, (1.0 - theta.cos()) / (theta * theta), (theta - theta.sin()) / (theta * theta * theta))
+        let h = (theta / 2.0).sin();
+        (theta.sin() / theta, 2.0 * h * h / (theta * theta), (theta - theta.sin()) / (theta * theta * theta))
     };
     let rot = Matrix3::identity() + s * a + s2 * b;
     let vmat = Matrix3::identity() + s * b + s2 * c;

@@ -5,9 +5,12 @@
 //   the vector and then push_backs); we use getMatches() with getQueryKeyPoints(matches = true)
 //   and getTrainKeyPoints() instead.
 // - setMaxFeatures() only affects ORB and SIFT and only when the detector is (re)created, so we
-//   call it before re-initialising the detector and additionally cap every detector's output with
-//   cv::KeyPointsFilter::retainBest, so that max_features means the same for FAST/AKAZE.
+//   call it before re-initialising the detector, and additionally keep the max_features strongest
+//   responses of every detector, so that max_features means the same for FAST/AKAZE (the
+//   extractor may still drop a few keypoints near the border afterwards).
 #include "common.h"
+
+#include <algorithm>
 
 #include <opencv2/features2d.hpp>
 #include <visp3/vision/vpKeyPoint.h>
@@ -38,8 +41,13 @@ struct KeypointMatcher::Impl {
   {
     kps.clear();
     kp.detect(I, kps);
-    if (max_features > 0 && kps.size() > max_features)
-      cv::KeyPointsFilter::retainBest(kps, static_cast<int>(max_features));
+    if (max_features > 0 && kps.size() > max_features) {
+      // Strongest responses first; a strict cap (cv::KeyPointsFilter::retainBest keeps ties,
+      // and SIFT returns one keypoint per orientation with equal responses).
+      std::stable_sort(kps.begin(), kps.end(),
+                       [](const cv::KeyPoint &a, const cv::KeyPoint &b) { return a.response > b.response; });
+      kps.resize(max_features);
+    }
     // The extractor may drop keypoints (e.g. too close to the border): kps is updated in place.
     kp.extract(I, kps, desc);
   }

@@ -11,7 +11,7 @@
 //!   no ViSP/OpenCV header).
 
 #[cxx::bridge(namespace = "vs3d")]
-pub(crate) mod ffi {
+pub(crate) mod bridge {
     // ---------------------------------------------------------------------------------------
     // Shared structs and enums: plain data, identical layout on both sides.
     // ---------------------------------------------------------------------------------------
@@ -136,8 +136,20 @@ pub(crate) mod ffi {
         // 1. vpKeyPoint
         type KeypointMatcher;
         fn new_keypoint_matcher(params: &KeypointMatcherParams) -> Result<UniquePtr<KeypointMatcher>>;
-        fn build_reference(self: Pin<&mut KeypointMatcher>, grey: &[u8], width: u32, height: u32, stride: u32) -> Result<u32>;
-        fn match_image(self: Pin<&mut KeypointMatcher>, grey: &[u8], width: u32, height: u32, stride: u32) -> Result<Vec<Match>>;
+        fn build_reference(
+            self: Pin<&mut KeypointMatcher>,
+            grey: &[u8],
+            width: u32,
+            height: u32,
+            stride: u32,
+        ) -> Result<u32>;
+        fn match_image(
+            self: Pin<&mut KeypointMatcher>,
+            grey: &[u8],
+            width: u32,
+            height: u32,
+            stride: u32,
+        ) -> Result<Vec<Match>>;
         fn reference_keypoints(self: &KeypointMatcher) -> Result<Vec<Keypoint>>;
 
         // 2. vpKltOpencv
@@ -145,12 +157,38 @@ pub(crate) mod ffi {
         fn new_klt_tracker(params: &KltParams) -> Result<UniquePtr<KltTracker>>;
         fn set_params(self: Pin<&mut KltTracker>, params: &KltParams) -> Result<()>;
         fn params(self: &KltTracker) -> Result<KltParams>;
-        fn init_detect(self: Pin<&mut KltTracker>, grey: &[u8], width: u32, height: u32, stride: u32) -> Result<Vec<Keypoint>>;
-        fn init_with_points(self: Pin<&mut KltTracker>, grey: &[u8], width: u32, height: u32, stride: u32, points: &[Keypoint]) -> Result<()>;
+        fn init_detect(
+            self: Pin<&mut KltTracker>,
+            grey: &[u8],
+            width: u32,
+            height: u32,
+            stride: u32,
+        ) -> Result<Vec<Keypoint>>;
+        fn init_with_points(
+            self: Pin<&mut KltTracker>,
+            grey: &[u8],
+            width: u32,
+            height: u32,
+            stride: u32,
+            points: &[Keypoint],
+        ) -> Result<()>;
         fn add_points(self: Pin<&mut KltTracker>, points: &[Keypoint]) -> Result<()>;
-        fn track(self: Pin<&mut KltTracker>, grey: &[u8], width: u32, height: u32, stride: u32) -> Result<Vec<Keypoint>>;
+        fn track(
+            self: Pin<&mut KltTracker>,
+            grey: &[u8],
+            width: u32,
+            height: u32,
+            stride: u32,
+        ) -> Result<Vec<Keypoint>>;
         fn track_backward(self: &KltTracker, points: &[Keypoint]) -> Result<Vec<BackTrack>>;
-        fn track_forward_backward(self: Pin<&mut KltTracker>, grey: &[u8], width: u32, height: u32, stride: u32, max_fb_error_px: f64) -> Result<Vec<Keypoint>>;
+        fn track_forward_backward(
+            self: Pin<&mut KltTracker>,
+            grey: &[u8],
+            width: u32,
+            height: u32,
+            stride: u32,
+            max_fb_error_px: f64,
+        ) -> Result<Vec<Keypoint>>;
         fn features(self: &KltTracker) -> Result<Vec<Keypoint>>;
 
         // 3. vpSimulatorCamera
@@ -170,7 +208,14 @@ pub(crate) mod ffi {
         type SceneRenderer;
         fn new_scene_renderer() -> Result<UniquePtr<SceneRenderer>>;
         fn add_quad_from_file(self: Pin<&mut SceneRenderer>, quad: &Quad, path: &str) -> Result<()>;
-        fn add_quad_from_pixels(self: Pin<&mut SceneRenderer>, quad: &Quad, grey: &[u8], width: u32, height: u32, stride: u32) -> Result<()>;
+        fn add_quad_from_pixels(
+            self: Pin<&mut SceneRenderer>,
+            quad: &Quad,
+            grey: &[u8],
+            width: u32,
+            height: u32,
+            stride: u32,
+        ) -> Result<()>;
         fn num_quads(self: &SceneRenderer) -> Result<u32>;
         fn set_bilinear(self: Pin<&mut SceneRenderer>, on: bool) -> Result<()>;
         fn set_background(self: Pin<&mut SceneRenderer>, grey: u8) -> Result<()>;
@@ -179,7 +224,8 @@ pub(crate) mod ffi {
         // 5. vpServo + vpFeaturePoint3D
         type ServoReference;
         fn new_servo_reference(kind: InteractionMatrixKind) -> Result<UniquePtr<ServoReference>>;
-        fn compute(self: Pin<&mut ServoReference>, current: &[f64], target: &[f64], lambda: f64) -> Result<CameraTwist>;
+        fn compute(self: Pin<&mut ServoReference>, current: &[f64], target: &[f64], lambda: f64)
+            -> Result<CameraTwist>;
         fn interaction_matrix(self: &ServoReference) -> Result<Vec<f64>>;
         fn error(self: &ServoReference) -> Result<Vec<f64>>;
 
@@ -187,3 +233,13 @@ pub(crate) mod ffi {
         fn vp_exponential_map(twist: &CameraTwist, dt: f64) -> Result<Pose>;
     }
 }
+
+// SAFETY: each of these objects exclusively owns its ViSP/OpenCV state (no thread-local or
+// shared global state is involved), so it may move to another thread. They are deliberately not
+// `Sync`: some `&self` methods mutate internal C++ state (`SceneRenderer::render` sets each quad's
+// camera pose), and none is guarded by a lock.
+unsafe impl Send for bridge::KeypointMatcher {}
+unsafe impl Send for bridge::KltTracker {}
+unsafe impl Send for bridge::SimCamera {}
+unsafe impl Send for bridge::SceneRenderer {}
+unsafe impl Send for bridge::ServoReference {}

@@ -1,0 +1,257 @@
+// KltTracker: a thin wrapper over vpKltOpencv (pyramidal Lucas-Kanade, OpenCV).
+//
+// ViSP 3.5 behaviour worth knowing:
+// - track() erases lost points *and their ids* from its arrays (indices shift): ids are the only
+//   stable link between frames, so everything here returns (id, u, v) from getFeatures() and
+//   getFeaturesId();
+// - track() throws when there is no feature; we return an empty list instead (and still take the
+//   image, so the next frame tracks against it);
+// - initTracking(I, mask) always calls goodFeaturesToTrack with useHarrisDetector = false:
+//   setUseHarris() has no effect, harris_k is unused by detection;
+// - the forward-backward check is not part of vpKltOpencv; we derive a class to reach the
+//   protected previous/current images and point lists.
+#include "common.h"
+
+#include <cmath>
+
+#include <opencv2/video/tracking.hpp>
+#include <visp3/klt/vpKltOpencv.h>
+
+namespace vs3d {
+
+namespace {
+
+void apply(vpKltOpencv &klt, const KltParams &p)
+{
+  if (p.max_features <= 0)
+    throw std::invalid_argument("max_features must be > 0");
+  if (p.window_size < 1)
+    throw std::invalid_argument("window_size must be >= 1");
+  if (!(p.quality > 0.0 && p.quality < 1.0))
+    throw std::invalid_argument("quality must be in ]0, 1[");
+  if (!(p.min_distance >= 0.0))
+    throw std::invalid_argument("min_distance must be >= 0");
+  if (p.block_size < 1)
+    throw std::invalid_argument("block_size must be >= 1");
+  if (p.pyramid_levels < 0)
+    throw std::invalid_argument("pyramid_levels must be >= 0");
+  if (!(p.min_eig_threshold >= 0.0))
+    throw std::invalid_argument("min_eig_threshold must be >= 0");
+  klt.setMaxFeatures(p.max_features);
+  klt.setWindowSize(p.window_size);
+  klt.setQuality(p.quality);
+  klt.setMinDistance(p.min_distance);
+  klt.setHarrisFreeParameter(p.harris_k);
+  klt.setBlockSize(p.block_size);
+  klt.setPyramidLevels(p.pyramid_levels);
+  klt.setMinEigThreshold(p.min_eig_threshold);
+}
+
+} // namespace
+
+// Derived to reach m_gray / m_prevGray / m_points / m_points_id (protected in vpKltOpencv).
+struct KltTracker::Impl : public vpKltOpencv {
+  KltParams params{};
+  bool has_image = false;
+
+  // Current points with their ids, as ViSP reports them (getFeatures() / getFeaturesId()).
+  rust::Vec<Keypoint> current() const
+  {
+    const std::vector<cv::Point2f> pts = getFeatures();
+    const std::vector<long> ids = getFeaturesId();
+    if (pts.size() != ids.size())
+      throw std::runtime_error("vpKltOpencv: features and ids differ in size");
+    rust::Vec<Keypoint> out;
+    out.reserve(pts.size());
+    for (std::size_t i = 0; i < pts.size(); ++i)
+      out.push_back(Keypoint{static_cast<std::int64_t>(ids[i]), pts[i].x, pts[i].y});
+    return out;
+  }
+
+  // Track without features: keep vpKltOpencv's image bookkeeping consistent.
+  void take_image(const cv::Mat &I)
+  {
+    cv::swap(m_prevGray, m_gray);
+    I.copyTo(m_gray);
+    m_points[0].clear();
+  }
+
+  void do_track(const cv::Mat &I)
+  {
+    if (m_points[1].empty())
+      take_image(I);
+    else
+      vpKltOpencv::track(I);
+    has_image = true;
+  }
+
+  // After init*(): there is no previous frame to track backward into.
+  void forget_previous() { m_prevGray.release(); }
+
+  // Drop the points whose backward track (current -> previous image) fails or ends farther than
+  // `max_fb` pixels from where they were in the previous image. After vpKltOpencv::track,
+  // m_points[0] (previous positions) and m_points[1] (current) hold the surviving points in the
+  // same order as m_points_id.
+  void drop_forward_backward_failures(double max_fb)
+  {
+    if (m_points[0].size() != m_points[1].size() || m_points_id.size() != m_points[1].size())
+      throw std::runtime_error("unexpected vpKltOpencv state: point lists differ in size");
+    std::vector<cv::Point2f> back;
+    std::vector<uchar> status;
+    backward(m_points[1], back, status);
+    for (int i = static_cast<int>(m_points[1].size()) - 1; i >= 0; --i) {
+      const std::size_t k = static_cast<std::size_t>(i);
+      const double du = back[k].x - m_points[0][k].x, dv = back[k].y - m_points[0][k].y;
+      if (!status[k] || !(std::sqrt(du * du + dv * dv) <= max_fb)) {
+        m_points[0].erase(m_points[0].begin() + i);
+        m_points[1].erase(m_points[1].begin() + i);
+        m_points_id.erase(m_points_id.begin() + i);
+      }
+    }
+  }
+
+  // LK from the current image back to the previous one, starting at `from`.
+  void backward(const std::vector<cv::Point2f> &from, std::vector<cv::Point2f> &to, std::vector<uchar> &status) const
+  {
+    to = from;
+    status.assign(from.size(), 0);
+    if (from.empty())
+      return;
+    if (m_prevGray.empty() || m_gray.empty())
+      throw std::runtime_error("backward tracking needs two frames (call track() first)");
+    std::vector<float> err;
+    cv::calcOpticalFlowPyrLK(m_gray, m_prevGray, from, to, status, err, cv::Size(m_winSize, m_winSize),
+                             m_pyrMaxLevel, m_termcrit, cv::OPTFLOW_USE_INITIAL_FLOW, m_minEigThreshold);
+  }
+};
+
+KltTracker::KltTracker(const KltParams &params) : impl_(new Impl())
+{
+  apply(*impl_, params);
+  impl_->params = params;
+}
+KltTracker::~KltTracker() = default;
+
+std::unique_ptr<KltTracker> new_klt_tracker(const KltParams &params)
+{
+  return detail::guarded("KltTracker::new", [&] { return std::unique_ptr<KltTracker>(new KltTracker(params)); });
+}
+
+void KltTracker::set_params(const KltParams &params)
+{
+  detail::guarded("KltTracker::set_params", [&] {
+    apply(*impl_, params);
+    impl_->params = params;
+  });
+}
+
+KltParams KltTracker::params() const
+{
+  return detail::guarded("KltTracker::params", [&] {
+    KltParams p = impl_->params;
+    // Read back what ViSP holds (the getters exist for all but min_eig_threshold).
+    p.max_features = impl_->getMaxFeatures();
+    p.window_size = impl_->getWindowSize();
+    p.quality = impl_->getQuality();
+    p.min_distance = impl_->getMinDistance();
+    p.harris_k = impl_->getHarrisFreeParameter();
+    p.block_size = impl_->getBlockSize();
+    p.pyramid_levels = impl_->getPyramidLevels();
+    return p;
+  });
+}
+
+rust::Vec<Keypoint> KltTracker::init_detect(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
+                                            std::uint32_t height, std::uint32_t stride)
+{
+  return detail::guarded("KltTracker::init_detect", [&] {
+    const cv::Mat I = detail::to_cv_header(grey, width, height, stride);
+    impl_->initTracking(I);
+    impl_->forget_previous();
+    impl_->has_image = true;
+    return impl_->current();
+  });
+}
+
+void KltTracker::init_with_points(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
+                                  std::uint32_t stride, rust::Slice<const Keypoint> points)
+{
+  detail::guarded("KltTracker::init_with_points", [&] {
+    const cv::Mat I = detail::to_cv_header(grey, width, height, stride);
+    std::vector<cv::Point2f> pts;
+    std::vector<long> ids;
+    pts.reserve(points.size());
+    ids.reserve(points.size());
+    for (const Keypoint &k : points) {
+      if (!std::isfinite(k.u) || !std::isfinite(k.v))
+        throw std::invalid_argument("non-finite point coordinates (id " + std::to_string(k.id) + ")");
+      pts.emplace_back(static_cast<float>(k.u), static_cast<float>(k.v));
+      ids.push_back(static_cast<long>(k.id));
+    }
+    // With ids.size() == pts.size() ViSP keeps our ids and sets the next free id to max + 1.
+    impl_->initTracking(I, pts, ids);
+    impl_->forget_previous();
+    impl_->has_image = true;
+  });
+}
+
+void KltTracker::add_points(rust::Slice<const Keypoint> points)
+{
+  detail::guarded("KltTracker::add_points", [&] {
+    if (!impl_->has_image)
+      throw std::runtime_error("add_points() needs an initialised tracker (init_* or track first)");
+    for (const Keypoint &k : points) {
+      if (!std::isfinite(k.u) || !std::isfinite(k.v))
+        throw std::invalid_argument("non-finite point coordinates (id " + std::to_string(k.id) + ")");
+      impl_->addFeature(static_cast<long>(k.id), static_cast<float>(k.u), static_cast<float>(k.v));
+    }
+  });
+}
+
+rust::Vec<Keypoint> KltTracker::track(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
+                                      std::uint32_t height, std::uint32_t stride)
+{
+  return detail::guarded("KltTracker::track", [&] {
+    const cv::Mat I = detail::to_cv_header(grey, width, height, stride);
+    impl_->do_track(I);
+    return impl_->current();
+  });
+}
+
+rust::Vec<BackTrack> KltTracker::track_backward(rust::Slice<const Keypoint> points) const
+{
+  return detail::guarded("KltTracker::track_backward", [&] {
+    std::vector<cv::Point2f> from, to;
+    from.reserve(points.size());
+    for (const Keypoint &k : points)
+      from.emplace_back(static_cast<float>(k.u), static_cast<float>(k.v));
+    std::vector<uchar> status;
+    impl_->backward(from, to, status);
+    rust::Vec<BackTrack> out;
+    out.reserve(points.size());
+    for (std::size_t i = 0; i < points.size(); ++i)
+      out.push_back(BackTrack{points[i].id, to[i].x, to[i].y, status[i] != 0});
+    return out;
+  });
+}
+
+rust::Vec<Keypoint> KltTracker::track_forward_backward(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
+                                                       std::uint32_t height, std::uint32_t stride,
+                                                       double max_fb_error_px)
+{
+  return detail::guarded("KltTracker::track_forward_backward", [&] {
+    if (!(max_fb_error_px >= 0.0))
+      throw std::invalid_argument("max_fb_error_px must be >= 0");
+    const cv::Mat I = detail::to_cv_header(grey, width, height, stride);
+    impl_->do_track(I);
+    impl_->drop_forward_backward_failures(max_fb_error_px);
+    return impl_->current();
+  });
+}
+
+rust::Vec<Keypoint> KltTracker::features() const
+{
+  return detail::guarded("KltTracker::features", [&] { return impl_->current(); });
+}
+
+} // namespace vs3d

@@ -1,0 +1,175 @@
+//! [`KltTracker`]: `vpKltOpencv` (pyramidal Lucas–Kanade) with stable ids.
+//!
+//! `vpKltOpencv` drops lost points together with their ids, so indices shift from one frame to
+//! the next: the id is the only stable link, and every call here returns `(id, u, v)`.
+
+use std::collections::HashSet;
+
+use super::ffi::bridge as ffi;
+use super::{non_null, BackTrack, GreyImage, Keypoint, KltParams, VisionError};
+
+impl Default for KltParams {
+    /// `vpKltOpencv`'s own defaults (ViSP 3.5).
+    fn default() -> Self {
+        KltParams {
+            max_features: 500,
+            window_size: 10,
+            quality: 0.01,
+            min_distance: 15.0,
+            harris_k: 0.04,
+            block_size: 3,
+            pyramid_levels: 3,
+            min_eig_threshold: 1e-4,
+        }
+    }
+}
+
+impl KltParams {
+    /// Ranges accepted by OpenCV's `goodFeaturesToTrack` / `calcOpticalFlowPyrLK`.
+    pub fn validate(&self) -> Result<(), VisionError> {
+        let bad = |m: String| Err(VisionError::InvalidArgument(m));
+        if self.max_features <= 0 {
+            return bad(format!("max_features must be > 0, got {}", self.max_features));
+        }
+        if self.window_size < 1 {
+            return bad(format!("window_size must be >= 1, got {}", self.window_size));
+        }
+        if !(self.quality > 0.0 && self.quality < 1.0) {
+            return bad(format!("quality must be in ]0, 1[, got {}", self.quality));
+        }
+        if !(self.min_distance >= 0.0 && self.min_distance.is_finite()) {
+            return bad(format!("min_distance must be finite and >= 0, got {}", self.min_distance));
+        }
+        if !self.harris_k.is_finite() {
+            return bad("harris_k must be finite".into());
+        }
+        if self.block_size < 1 {
+            return bad(format!("block_size must be >= 1, got {}", self.block_size));
+        }
+        if self.pyramid_levels < 0 {
+            return bad(format!("pyramid_levels must be >= 0, got {}", self.pyramid_levels));
+        }
+        if !(self.min_eig_threshold >= 0.0 && self.min_eig_threshold.is_finite()) {
+            return bad(format!("min_eig_threshold must be finite and >= 0, got {}", self.min_eig_threshold));
+        }
+        Ok(())
+    }
+}
+
+fn check_points(points: &[Keypoint]) -> Result<(), VisionError> {
+    let mut ids = HashSet::with_capacity(points.len());
+    for p in points {
+        if !(p.u.is_finite() && p.v.is_finite()) {
+            return Err(VisionError::InvalidArgument(format!("point id {} has non-finite coordinates", p.id)));
+        }
+        if !ids.insert(p.id) {
+            return Err(VisionError::InvalidArgument(format!("duplicate point id {}", p.id)));
+        }
+    }
+    Ok(())
+}
+
+/// A KLT tracker over a sequence of grey images of one size.
+pub struct KltTracker {
+    inner: cxx::UniquePtr<ffi::KltTracker>,
+    /// `(width, height)` of the first image; later images must match.
+    size: Option<(u32, u32)>,
+}
+
+impl KltTracker {
+    pub fn new(params: &KltParams) -> Result<Self, VisionError> {
+        params.validate()?;
+        Ok(KltTracker { inner: non_null(ffi::new_klt_tracker(params)?, "KltTracker")?, size: None })
+    }
+
+    pub fn set_params(&mut self, params: &KltParams) -> Result<(), VisionError> {
+        params.validate()?;
+        Ok(self.inner.pin_mut().set_params(params)?)
+    }
+
+    pub fn params(&self) -> Result<KltParams, VisionError> {
+        Ok(self.inner.params()?)
+    }
+
+    fn check_size(&self, image: &GreyImage<'_>) -> Result<(), VisionError> {
+        match self.size {
+            Some((w, h)) if (w, h) != (image.width(), image.height()) => Err(VisionError::InvalidImage(format!(
+                "image is {}x{} but the tracker was initialised on {w}x{h}",
+                image.width(),
+                image.height()
+            ))),
+            _ => Ok(()),
+        }
+    }
+
+    /// Detect good features to track (Shi–Tomasi) in `image` and start tracking them with fresh
+    /// ids `0, 1, …`. Replaces any previous points.
+    pub fn init_detect(&mut self, image: &GreyImage<'_>) -> Result<Vec<Keypoint>, VisionError> {
+        let pts = self.inner.pin_mut().init_detect(image.data(), image.width(), image.height(), image.stride())?;
+        self.size = Some((image.width(), image.height()));
+        Ok(pts)
+    }
+
+    /// Start tracking the given points (ids must be unique) in `image`. Replaces any previous
+    /// points; later automatically assigned ids continue from `max(id) + 1`.
+    pub fn init_with_points(&mut self, image: &GreyImage<'_>, points: &[Keypoint]) -> Result<(), VisionError> {
+        check_points(points)?;
+        self.inner.pin_mut().init_with_points(image.data(), image.width(), image.height(), image.stride(), points)?;
+        self.size = Some((image.width(), image.height()));
+        Ok(())
+    }
+
+    /// Add points to the current set (positions in the last image). Ids must be unique, also
+    /// against the points already tracked.
+    pub fn add_points(&mut self, points: &[Keypoint]) -> Result<(), VisionError> {
+        let mut all = self.features()?;
+        all.extend_from_slice(points);
+        check_points(&all)?;
+        Ok(self.inner.pin_mut().add_points(points)?)
+    }
+
+    /// Track into `image`; returns the surviving points. Lost points are gone for good.
+    pub fn track(&mut self, image: &GreyImage<'_>) -> Result<Vec<Keypoint>, VisionError> {
+        self.check_size(image)?;
+        let pts = self.inner.pin_mut().track(image.data(), image.width(), image.height(), image.stride())?;
+        self.size = Some((image.width(), image.height()));
+        Ok(pts)
+    }
+
+    /// Track `points` (positions in the last image) backward into the previous image, with the
+    /// tracker's window and pyramid. Needs at least one [`track`](Self::track) call.
+    pub fn track_backward(&self, points: &[Keypoint]) -> Result<Vec<BackTrack>, VisionError> {
+        check_points(points)?;
+        Ok(self.inner.track_backward(points)?)
+    }
+
+    /// Track into `image`, then track the survivors back into the previous image and drop those
+    /// that do not come back within `max_fb_error_px` pixels of where they started
+    /// (forward–backward error, Kalal et al. 2010). Dropped points leave the tracker.
+    pub fn track_forward_backward(
+        &mut self,
+        image: &GreyImage<'_>,
+        max_fb_error_px: f64,
+    ) -> Result<Vec<Keypoint>, VisionError> {
+        if !(max_fb_error_px >= 0.0 && max_fb_error_px.is_finite()) {
+            return Err(VisionError::InvalidArgument(format!(
+                "max_fb_error_px must be finite and >= 0, got {max_fb_error_px}"
+            )));
+        }
+        self.check_size(image)?;
+        let pts = self.inner.pin_mut().track_forward_backward(
+            image.data(),
+            image.width(),
+            image.height(),
+            image.stride(),
+            max_fb_error_px,
+        )?;
+        self.size = Some((image.width(), image.height()));
+        Ok(pts)
+    }
+
+    /// The points currently tracked.
+    pub fn features(&self) -> Result<Vec<Keypoint>, VisionError> {
+        Ok(self.inner.features()?)
+    }
+}

@@ -1,0 +1,113 @@
+//! [`KeypointMatcher`]: `vpKeyPoint` detection, description and kNN matching with Lowe's ratio
+//! test, current image (query) against a reference image (train).
+
+use super::ffi::bridge as ffi;
+use super::{non_null, GreyImage, Keypoint, Match, VisionError};
+
+/// ViSP's default ratio threshold (`vpKeyPoint`, `m_matchingRatioThreshold = 0.85`).
+pub const DEFAULT_RATIO: f64 = 0.85;
+/// Default cap on keypoints per image: ORB's own default (`cv::ORB::create()`, 500).
+pub const DEFAULT_MAX_FEATURES: u32 = 500;
+
+/// Which detector / extractor / matcher `vpKeyPoint` should create (OpenCV names), and the
+/// filtering. Binary descriptors (ORB, BRISK, AKAZE) go with `"BruteForce-Hamming"`, float ones
+/// (SIFT, KAZE) with `"BruteForce"` (L2) or `"FlannBased"`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MatcherConfig {
+    pub detector: String,
+    pub extractor: String,
+    pub matcher: String,
+    /// Lowe ratio threshold in ]0, 1]: keep a match when `d₁ / d₂ < ratio`.
+    pub ratio: f64,
+    /// Keep at most this many keypoints per image (strongest responses); 0 = no cap.
+    pub max_features: u32,
+}
+
+impl Default for MatcherConfig {
+    fn default() -> Self {
+        Self::orb()
+    }
+}
+
+impl MatcherConfig {
+    fn named(detector: &str, extractor: &str, matcher: &str) -> Self {
+        MatcherConfig {
+            detector: detector.into(),
+            extractor: extractor.into(),
+            matcher: matcher.into(),
+            ratio: DEFAULT_RATIO,
+            max_features: DEFAULT_MAX_FEATURES,
+        }
+    }
+    /// ORB + ORB + Hamming brute force (ViSP's default).
+    pub fn orb() -> Self {
+        Self::named("ORB", "ORB", "BruteForce-Hamming")
+    }
+    /// FAST corners described by ORB.
+    pub fn fast_orb() -> Self {
+        Self::named("FAST", "ORB", "BruteForce-Hamming")
+    }
+    /// SIFT + SIFT + L2 brute force (SIFT is in OpenCV's main features2d module since 4.4).
+    pub fn sift() -> Self {
+        Self::named("SIFT", "SIFT", "BruteForce")
+    }
+    /// AKAZE + AKAZE (binary MLDB descriptors) + Hamming brute force.
+    pub fn akaze() -> Self {
+        Self::named("AKAZE", "AKAZE", "BruteForce-Hamming")
+    }
+
+    fn validate(&self) -> Result<(), VisionError> {
+        for (what, name) in [("detector", &self.detector), ("extractor", &self.extractor), ("matcher", &self.matcher)] {
+            if name.trim().is_empty() || name.contains('\0') {
+                return Err(VisionError::InvalidArgument(format!("{what} name '{name}' is empty or invalid")));
+            }
+        }
+        if !(self.ratio > 0.0 && self.ratio <= 1.0) {
+            return Err(VisionError::InvalidArgument(format!("ratio must be in ]0, 1], got {}", self.ratio)));
+        }
+        Ok(())
+    }
+}
+
+/// `vpKeyPoint` with a reference image. Typical use: [`build_reference`](Self::build_reference)
+/// on the target view, then [`match_image`](Self::match_image) on each current view.
+pub struct KeypointMatcher {
+    inner: cxx::UniquePtr<ffi::KeypointMatcher>,
+    config: MatcherConfig,
+}
+
+impl KeypointMatcher {
+    pub fn new(config: &MatcherConfig) -> Result<Self, VisionError> {
+        config.validate()?;
+        let params = ffi::KeypointMatcherParams {
+            detector: config.detector.clone(),
+            extractor: config.extractor.clone(),
+            matcher: config.matcher.clone(),
+            ratio: config.ratio,
+            max_features: config.max_features,
+        };
+        let inner = non_null(ffi::new_keypoint_matcher(&params)?, "KeypointMatcher")?;
+        Ok(KeypointMatcher { inner, config: config.clone() })
+    }
+
+    pub fn config(&self) -> &MatcherConfig {
+        &self.config
+    }
+
+    /// Detect and describe the reference (train) keypoints; returns how many were kept.
+    pub fn build_reference(&mut self, image: &GreyImage<'_>) -> Result<u32, VisionError> {
+        Ok(self.inner.pin_mut().build_reference(image.data(), image.width(), image.height(), image.stride())?)
+    }
+
+    /// Match the current (query) image against the reference: one [`Match`] per query keypoint
+    /// that passed the ratio test (and ViSP's single-match filter: each reference keypoint is
+    /// used at most once). An image without keypoints gives an empty list.
+    pub fn match_image(&mut self, image: &GreyImage<'_>) -> Result<Vec<Match>, VisionError> {
+        Ok(self.inner.pin_mut().match_image(image.data(), image.width(), image.height(), image.stride())?)
+    }
+
+    /// The reference keypoints, `id` = index (= [`Match::train_index`]).
+    pub fn reference_keypoints(&self) -> Result<Vec<Keypoint>, VisionError> {
+        Ok(self.inner.reference_keypoints()?)
+    }
+}
