@@ -21,6 +21,7 @@
 #include <fstream>
 
 #include <visp3/core/vpColVector.h>
+#include <visp3/core/vpImageFilter.h>
 #include <visp3/core/vpMatrix.h>
 #include <visp3/io/vpImageIo.h>
 #include <visp3/robot/vpImageSimulator.h>
@@ -83,8 +84,21 @@ struct SceneRenderer::Impl {
       throw std::invalid_argument("texture must be at least 2x2 pixels");
     vpColVector X[4];
     to_corners(q, X);
+    // Band-limit the texture (Gaussian, sigma = 1 texel) before it is resampled every frame:
+    // bilinear sampling of an unfiltered texture changes the local appearance with the
+    // sub-texel phase of the projection, which biases KLT by a few hundredths of a pixel per
+    // frame, and that bias accumulates into pixels of drift over a run. A real camera's optics
+    // do the same low-pass filtering.
+    vpImage<double> blurred;
+    vpImageFilter::gaussianBlur(texture, blurred, 7, 1.0, true);
+    vpImage<unsigned char> tex(texture.getHeight(), texture.getWidth());
+    for (unsigned int i = 0; i < tex.getHeight(); ++i)
+      for (unsigned int j = 0; j < tex.getWidth(); ++j) {
+        const double g = blurred[i][j];
+        tex[i][j] = static_cast<unsigned char>(g < 0.0 ? 0.0 : (g > 255.0 ? 255.0 : g + 0.5));
+      }
     std::unique_ptr<vpImageSimulator> sim(new vpImageSimulator(vpImageSimulator::GRAY_SCALED));
-    sim->init(texture, X);
+    sim->init(tex, X);
     quads.push_back(std::move(sim));
   }
 };

@@ -4,6 +4,7 @@ mod args;
 mod basin;
 mod diagnose;
 mod simulate;
+mod simulate_vision;
 
 
 use clap::{Parser, Subcommand};

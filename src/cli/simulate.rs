@@ -18,68 +18,70 @@ use vs3d::sim::{self, displace, Noise, Pivot, SimConfig};
 pub struct Simulate {
     /// Geometric simulation on 3D points (no images).
     #[arg(long)]
-    geometry: bool,
+    pub(super) geometry: bool,
     /// Target features s* (JSON points file); default: the bundled 37-point table-top target.
     #[arg(long)]
-    target: Option<PathBuf>,
+    pub(super) target: Option<PathBuf>,
     /// Rotation axis r of the initial displacement, X,Y,Z (normalised).
     #[arg(long, default_value = "0,0,1", value_parser = parse_vec3, allow_hyphen_values = true)]
-    axis: [f64; 3],
+    pub(super) axis: [f64; 3],
     /// Rotation angle θ of the initial displacement (degrees).
     #[arg(long, default_value = "178", value_parser = parse_finite, allow_hyphen_values = true)]
-    angle: f64,
+    pub(super) angle: f64,
     /// Translation p of the initial displacement, X,Y,Z (m).
     #[arg(long, default_value = "0,0,-0.12", value_parser = parse_vec3, allow_hyphen_values = true)]
-    translation: [f64; 3],
+    pub(super) translation: [f64; 3],
     /// Which point the initial rotation is about: the camera centre (eq. 11 literally) or the
     /// target centroid.
     #[arg(long, value_enum, default_value_t = PivotArg::Camera)]
-    pivot: PivotArg,
+    pub(super) pivot: PivotArg,
     /// Gain λ > 0 of the law v = −λ L⁺ e (1/s).
     #[arg(long, default_value = "0.2", value_parser = parse_finite, allow_hyphen_values = true)]
-    lambda: f64,
+    pub(super) lambda: f64,
     /// Control period: the twist is held for dt seconds.
     #[arg(long, default_value = "0.0333333333333", value_parser = parse_finite, allow_hyphen_values = true)]
-    dt: f64,
+    pub(super) dt: f64,
     /// Simulated time (s).
     #[arg(long, default_value = "60", value_parser = parse_finite, allow_hyphen_values = true)]
-    duration: f64,
+    pub(super) duration: f64,
     /// Two-phase FoV recovery of Section III-B.
     #[arg(long, conflicts_with = "ignore_fov")]
-    fov_guard: bool,
+    pub(super) fov_guard: bool,
     /// Ignore image bounds: no feature is ever lost (Section II's idealised setting).
     #[arg(long)]
-    ignore_fov: bool,
+    pub(super) ignore_fov: bool,
     /// Pixel margin kept by the FoV condition and guard.
     #[arg(long, default_value = "0", value_parser = parse_non_negative)]
-    margin: f64,
+    pub(super) margin: f64,
     /// Camera preset.
     #[arg(long, default_value = "d435i")]
-    camera: String,
+    pub(super) camera: String,
     /// Linear velocity limit (m/s); the twist is scaled uniformly.
     #[arg(long, default_value = "1.0", value_parser = parse_positive)]
-    max_linear: f64,
+    pub(super) max_linear: f64,
     /// Angular velocity limit (deg/s); the twist is scaled uniformly.
     #[arg(long, default_value = "90", value_parser = parse_positive)]
-    max_angular: f64,
+    pub(super) max_angular: f64,
     /// Pixel noise standard deviation (px).
     #[arg(long, default_value = "0", value_parser = parse_non_negative)]
-    pixel_noise: f64,
+    pub(super) pixel_noise: f64,
     /// Depth noise standard deviation (m).
     #[arg(long, default_value = "0", value_parser = parse_non_negative)]
-    depth_noise: f64,
+    pub(super) depth_noise: f64,
     /// Seed of the noise generator.
     #[arg(long, default_value = "0")]
-    seed: u64,
+    pub(super) seed: u64,
     /// Output directory: trajectory.csv, summary.json and the plots.
     #[arg(long)]
-    out: Option<PathBuf>,
+    pub(super) out: Option<PathBuf>,
     /// Skip the PNG plots (CSV and JSON only).
     #[arg(long)]
-    no_plots: bool,
+    pub(super) no_plots: bool,
     /// Print the summary as JSON.
     #[arg(long)]
-    json: bool,
+    pub(super) json: bool,
+    #[command(flatten)]
+    pub(super) vision: super::simulate_vision::VisionArgs,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -100,7 +102,7 @@ impl From<PivotArg> for Pivot {
 impl Simulate {
     pub fn run(self) -> anyhow::Result<i32> {
         if !self.geometry {
-            bail!("vision mode (rendered RGB-D images through ViSP) is not part of this build yet; run the geometric simulation with --geometry");
+            return super::simulate_vision::run(&self);
         }
         vs3d::control::check_gain(self.lambda)?;
         let k = camera(&self.camera)?;
@@ -142,19 +144,7 @@ impl Simulate {
             report::write_trajectory_csv(&dir.join("trajectory.csv"), &res.samples)?;
             if !self.no_plots {
                 let title = format!("θ0 = {}°, r = [{}, {}, {}], λ = {}", self.angle, self.axis[0], self.axis[1], self.axis[2], self.lambda);
-                plots::error_and_twist(&dir.join("error_twist.png"), &res.samples, &title)?;
-                let h = self.translation.iter().fold(0.05f64, |a, x| a.max(x.abs() * 1.5));
-                // Fig. 1's cloud, clipped to the part of the plane the trajectory lives in so
-                // the trajectory stays readable.
-                let ei_max = res.samples.iter().map(|s| s.e_i_norm).fold(0.0, f64::max);
-                let en_max = res.samples.iter().map(|s| s.e_n_norm).chain(eqs.iter().map(|e| e.error_norm)).fold(0.0, f64::max);
-                let cloud: Vec<_> = rigid_cloud(&target, 20000, h, 1).into_iter().filter(|(en, ei)| *ei <= 2.5 * ei_max && *en <= 1.1 * en_max).collect();
-                let lines: Vec<(String, f64)> = eqs.iter().map(|e| (format!("ρ{}", e.name), e.error_norm)).collect();
-                plots::projection_plane(&dir.join("projection_plane.png"), &res.samples, &lines, &cloud, &title)?;
-                let c0 = vs3d::geometry::centroid(&initial);
-                let ct = vs3d::geometry::centroid(&target);
-                let swept: Vec<_> = fov::swept_region(&k, &c0, &ct, fov0.radius, 60).into_iter().flatten().collect();
-                plots::image_plane(&dir.join("image_plane.png"), &k, &res.tracks, &swept, fov0.initial_ellipse, fov0.target_ellipse, &title)?;
+                write_plots(dir, &k, &res.samples, &res.tracks, &target, &initial, &eqs, &fov0, &title, self.translation)?;
             }
             report::write_json(&dir.join("summary.json"), &summary)?;
         }
@@ -167,7 +157,7 @@ impl Simulate {
     }
 }
 
-fn print_summary(s: &sim::Summary, out: Option<&PathBuf>) {
+pub(super) fn print_summary(s: &sim::Summary, out: Option<&PathBuf>) {
     println!("converged:        {}", s.converged);
     println!("time to 1% ‖e0‖:  {}", s.time_to_1pct.map(|t| format!("{t:.2} s")).unwrap_or_else(|| "never".into()));
     println!("‖e‖:              {:.6} m → {:.3e} m", s.initial_error_norm, s.final_error_norm);
@@ -184,4 +174,34 @@ fn print_summary(s: &sim::Summary, out: Option<&PathBuf>) {
     if let Some(d) = out {
         println!("outputs in:       {}", d.display());
     }
+}
+
+/// The three plots of a run into `dir`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn write_plots(
+    dir: &std::path::Path,
+    k: &vs3d::camera::Intrinsics,
+    samples: &[vs3d::report::Sample],
+    tracks: &[vs3d::report::FeatureTrack],
+    target: &[nalgebra::Vector3<f64>],
+    initial: &[nalgebra::Vector3<f64>],
+    eqs: &[vs3d::analysis::Equilibrium; 3],
+    fov0: &fov::FovReport,
+    title: &str,
+    translation: [f64; 3],
+) -> anyhow::Result<()> {
+    plots::error_and_twist(&dir.join("error_twist.png"), samples, title)?;
+    let h = translation.iter().fold(0.05f64, |a, x| a.max(x.abs() * 1.5));
+    // Fig. 1's cloud, clipped to the part of the plane the trajectory lives in so the
+    // trajectory stays readable.
+    let ei_max = samples.iter().map(|s| s.e_i_norm).fold(0.0, f64::max);
+    let en_max = samples.iter().map(|s| s.e_n_norm).chain(eqs.iter().map(|e| e.error_norm)).fold(0.0, f64::max);
+    let cloud: Vec<_> = rigid_cloud(target, 20000, h, 1).into_iter().filter(|(en, ei)| *ei <= 2.5 * ei_max && *en <= 1.1 * en_max).collect();
+    let lines: Vec<(String, f64)> = eqs.iter().map(|e| (format!("ρ{}", e.name), e.error_norm)).collect();
+    plots::projection_plane(&dir.join("projection_plane.png"), samples, &lines, &cloud, title)?;
+    let c0 = vs3d::geometry::centroid(initial);
+    let ct = vs3d::geometry::centroid(target);
+    let swept: Vec<_> = fov::swept_region(k, &c0, &ct, fov0.radius, 60).into_iter().flatten().collect();
+    plots::image_plane(&dir.join("image_plane.png"), k, tracks, &swept, fov0.initial_ellipse, fov0.target_ellipse, title)?;
+    Ok(())
 }

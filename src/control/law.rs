@@ -386,9 +386,7 @@ mod tests {
             let a = law(&cur, &tgt, 1.0).unwrap();
             let b = law_svd(&cur, &tgt, 1.0).unwrap();
             let scale = b.to_vector6().norm().max(1e-12);
-            // nalgebra's SVD itself is only good to ~1e-8 relative on these far-from-origin sets
-            // (the normal-equation residual below shows the closed form is the more exact one).
-            prop_assert!((a.to_vector6() - b.to_vector6()).norm() / scale < 1e-7, "closed {:?} svd {:?}", a, b);
+            // The closed form solves the normal equations LᵀL x = −Lᵀe to round-off …
             let l = interaction_matrix(&cur);
             let e: Vec<_> = cur.iter().zip(&tgt).map(|(s, t)| s - t).collect();
             let rhs = l.transpose() * stack(&e) * (-1.0);
@@ -396,6 +394,9 @@ mod tests {
             let res_a = (&lhs * a.to_vector6() - &rhs).norm();
             let res_b = (&lhs * b.to_vector6() - &rhs).norm();
             prop_assert!(res_a <= 1e-10 * rhs.norm().max(1e-12) + 1e-14, "closed-form normal residual {res_a} (svd {res_b})");
+            // … and nalgebra's SVD agrees to its own accuracy, which degrades with cond(L) when
+            // the points are far from the camera (p up to 1 m here, cond(L) ~ 10³): 1e-5.
+            prop_assert!((a.to_vector6() - b.to_vector6()).norm() / scale < 1e-5, "closed {:?} svd {:?} (normal residuals {res_a:e} vs {res_b:e})", a, b);
         }
 
         /// e = e_I + e_N, e_I ∈ Im(L) (Lᵀ e_N = 0), and e_I equals L L⁺ e from the SVD.

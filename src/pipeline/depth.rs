@@ -79,6 +79,36 @@ impl DepthImage {
         Ok(z00 * (1.0 - a) * (1.0 - b) + z10 * a * (1.0 - b) + z01 * (1.0 - a) * b + z11 * a * b)
     }
 
+    /// Is the `(2r+1)²` window around `(u, v)` free of holes and depth edges? A KLT window that
+    /// straddles an occlusion edge sees two surfaces moving differently and slides along the
+    /// edge (the paper's Fig. 3 drift), so features are only accepted where the whole window
+    /// lies on one surface: every pixel valid, and the depth span within the edge rule
+    /// (`DEPTH_EDGE_ABS + DEPTH_EDGE_REL · z` over the window: a 15 px window at 0.6 m spans
+    /// ~1.5 cm, so planes slanted up to ~55° pass and occlusion edges of a few cm do not).
+    pub fn window_ok(&self, u: f64, v: f64, r: u32) -> bool {
+        if !(u.is_finite() && v.is_finite()) {
+            return false;
+        }
+        let (uc, vc) = (u.round() as i64, v.round() as i64);
+        let r = r as i64;
+        if uc - r < 0 || vc - r < 0 || uc + r >= self.width as i64 || vc + r >= self.height as i64 {
+            return false;
+        }
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for y in vc - r..=vc + r {
+            for x in uc - r..=uc + r {
+                match self.at(x as u32, y as u32) {
+                    Some(z) => {
+                        lo = lo.min(z);
+                        hi = hi.max(z);
+                    }
+                    None => return false,
+                }
+            }
+        }
+        hi - lo <= DEPTH_EDGE_ABS + DEPTH_EDGE_REL * lo
+    }
+
     /// Fraction of pixels with a valid depth.
     pub fn valid_fraction(&self) -> f64 {
         let n = self.data.iter().filter(|z| z.is_finite() && (MIN_DEPTH..=MAX_DEPTH).contains(&(**z as f64))).count();
@@ -136,6 +166,16 @@ mod tests {
         assert!(matches!(d.lookup(19.5, 1.0), Err(DepthError::Outside { .. })));
         assert!(matches!(d.lookup(f64::NAN, 1.0), Err(DepthError::Outside { .. })));
         assert!(DepthImage::new(3, 3, vec![0.0; 8]).is_err());
+    }
+
+    #[test]
+    fn window_rule_rejects_edges_accepts_slopes() {
+        let d = ramp();
+        assert!(d.window_ok(8.0, 5.0, 3));
+        let mut e = ramp();
+        e.data[5 * 20 + 10] = 0.9;
+        assert!(!e.window_ok(8.0, 5.0, 3));
+        assert!(!d.window_ok(1.0, 5.0, 3), "window must fit in the image");
     }
 
     #[test]

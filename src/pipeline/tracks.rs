@@ -48,6 +48,9 @@ pub struct Frame {
 #[derive(Debug, Clone)]
 pub struct FeatureBook {
     targets: BTreeMap<u64, Vector3<f64>>,
+    /// Per-feature matching offsets `δ_i` (target frame) removed before the consistency check,
+    /// so that it measures tracking *drift* and not the constant error of the initial match.
+    offsets: BTreeMap<u64, Vector3<f64>>,
     /// Rigid-consistency threshold (m); `None` disables the check.
     pub consistency: Option<f64>,
     /// Pixels kept from the border: a feature closer than this is treated as leaving the image.
@@ -57,7 +60,21 @@ pub struct FeatureBook {
 
 impl FeatureBook {
     pub fn new(ids: &[u64], targets: &[Vector3<f64>], consistency: Option<f64>, border_px: f64) -> Self {
-        FeatureBook { targets: ids.iter().copied().zip(targets.iter().copied()).collect(), consistency, border_px, drops: Drops::default() }
+        FeatureBook { targets: ids.iter().copied().zip(targets.iter().copied()).collect(), offsets: BTreeMap::new(), consistency, border_px, drops: Drops::default() }
+    }
+
+    /// Record the matching offsets from the initial rigid fit `(R₀, p₀)` of the initial features
+    /// `s_i(0)`: `δ_i = R₀ᵀ (s_i(0) − R₀ s*_i − p₀)`. A keypoint mislocalised by a pixel or two in
+    /// either image gives a pair that is off the rigid motion by a constant millimetre or two
+    /// for the whole run: that is matching error (it stays in `e`, as in the paper's Fig. 3),
+    /// not a drifting track, and must not get the track dropped.
+    pub fn set_offsets(&mut self, ids: &[u64], initial: &[Vector3<f64>], fit: &crate::geometry::Rigid) {
+        let rt = fit.rot.transpose();
+        for (id, s0) in ids.iter().zip(initial) {
+            if let Some(t) = self.targets.get(id) {
+                self.offsets.insert(*id, rt * (s0 - fit.apply(t)));
+            }
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -113,8 +130,8 @@ impl FeatureBook {
         }
         let mut rigid = None;
         if let Some(thr) = self.consistency {
-            let (keep, fit) = prune_inconsistent(&cur, &tgt, thr, MIN_FEATURES).map_err(|e| e.to_string())?;
-            rigid = Some(fit);
+            let corrected: Vec<Vector3<f64>> = ids.iter().zip(&tgt).map(|(id, t)| t + self.offsets.get(id).copied().unwrap_or_else(Vector3::zeros)).collect();
+            let (keep, _) = prune_inconsistent(&cur, &corrected, thr, MIN_FEATURES).map_err(|e| e.to_string())?;
             let mut i = 0;
             ids.retain(|id| {
                 let k = keep[i];

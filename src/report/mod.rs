@@ -1,6 +1,7 @@
 //! Output records, CSV/JSON writers and plots.
 
 pub mod plots;
+#[cfg(feature = "vision")] pub mod frames;
 
 use serde::Serialize;
 use std::io::Write;

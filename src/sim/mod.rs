@@ -5,6 +5,8 @@
 //! Section II).
 
 pub mod basin;
+#[cfg(feature = "vision")]
+pub mod vision;
 
 use crate::camera::Intrinsics;
 use crate::control::{law_unchecked, projection_norms, Saturation, Twist};

@@ -1,0 +1,388 @@
+//! The paper's vision pipeline in the loop: a rendered RGB-D camera (ViSP's `vpImageSimulator`
+//! with its z-buffer as depth) on a simulated robot (`vpSimulatorCamera`), keypoint matching of
+//! the target image to the initial image (`vpKeyPoint`) with RANSAC over rigid fits, KLT
+//! tracking frame to frame (`vpKltOpencv`) with a per-frame rigid-consistency check, depth
+//! lookup, and the law (9) with the optional FoV guard.
+//!
+//! The core never prints: every frame is pushed to a caller-supplied sink.
+
+use super::{inflection_times, Pivot, SimConfig, SimError, Summary, CONVERGED_FRACTION};
+use crate::control::{law_unchecked, projection_norms, Twist};
+use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Phase, Sphere};
+use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
+use crate::pipeline::depth::{add_stereo_noise, DepthImage};
+use crate::pipeline::ransac::ransac_rigid;
+use crate::pipeline::tracks::{Drops, FeatureBook, TrackedPixel};
+use crate::report::{FeatureTrack, Sample};
+use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, MatcherConfig, Pose, SceneRenderer, SimCamera, VisionError};
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Vision-loop settings on top of the geometric ones (`base`: camera, λ, dt, duration, FoV
+/// guard, margin, saturation).
+#[derive(Debug, Clone)]
+pub struct VisionConfig {
+    pub base: SimConfig,
+    pub matcher: MatcherConfig,
+    pub klt: KltParams,
+    /// KLT forward–backward gate (px); `None` disables it.
+    pub fb_gate_px: Option<f64>,
+    /// RANSAC inlier threshold on the matched 3D pairs (m).
+    pub ransac_threshold: f64,
+    /// Per-frame rigid-consistency threshold (m); `None` disables the check.
+    pub consistency: Option<f64>,
+    /// D435i-like depth noise (σ ∝ z², 1 mm quantisation) with this seed.
+    pub depth_noise_seed: Option<u64>,
+    /// Border (px) inside which a tracked feature counts as having left the image.
+    pub border_px: f64,
+    /// Initial displacement (r, θ, p) of eq. (11) and its pivot.
+    pub axis: Vector3<f64>,
+    pub angle: f64,
+    pub translation: Vector3<f64>,
+    pub pivot: Pivot,
+}
+
+/// What the matching stage found.
+#[derive(Debug, Clone, Serialize)]
+pub struct MatchReport {
+    pub reference_keypoints: u32,
+    pub matches: usize,
+    /// Matches with valid depth over the KLT window at both ends (no hole, no depth edge).
+    pub with_depth: usize,
+    pub inliers: usize,
+    /// RMS residual of the rigid fit over the inliers (m).
+    pub rms_residual: f64,
+    /// Rigid fit of the inliers: angle (deg) and axis — compare with the commanded displacement.
+    pub rotation_angle_deg: f64,
+    pub rotation_axis: [f64; 3],
+    pub translation: [f64; 3],
+}
+
+/// Summary of a vision run: the geometric summary plus the vision-specific parts.
+#[derive(Debug, Clone, Serialize)]
+pub struct VisionSummary {
+    #[serde(flatten)]
+    pub base: Summary,
+    pub matching: MatchReport,
+    pub drops: Drops,
+    /// Ground truth: the camera's final pose relative to the target pose.
+    pub final_pose_error_deg: f64,
+    pub final_pose_error_m: f64,
+    /// Ground truth at t = 0: the commanded displacement's rotation (deg).
+    pub initial_pose_error_deg: f64,
+    pub initial_pose_error_m: f64,
+    /// Ground truth: KLT positions of the features in the control vs the projection of their
+    /// true 3D points (px): mean over all frames and features, and the worst.
+    pub tracking_error_mean_px: f64,
+    pub tracking_error_max_px: f64,
+}
+
+/// One frame as seen by the loop, for key frames and video.
+pub struct FrameView<'a> {
+    pub step: usize,
+    pub t: f64,
+    pub grey: &'a [u8],
+    pub width: u32,
+    pub height: u32,
+    /// (id, u, v) of the features in the control.
+    pub tracked: Vec<(u64, f64, f64)>,
+    /// (id, u*, v*) of their target pixels.
+    pub target: Vec<(u64, f64, f64)>,
+    /// Pixels of features dropped this frame.
+    pub dropped: Vec<(f64, f64)>,
+    pub sample: Option<Sample>,
+    /// Set on the last frame of the run.
+    pub last: bool,
+    /// FoV ellipse (42) of the current features' sphere (36), and of the target's.
+    pub current_ellipse: Option<PixelEllipse>,
+    pub target_ellipse: Option<PixelEllipse>,
+    /// The swept region along the centroid segment (38) from the start.
+    pub swept: &'a [PixelEllipse],
+}
+
+pub struct VisionResult {
+    pub samples: Vec<Sample>,
+    pub tracks: Vec<FeatureTrack>,
+    pub summary: VisionSummary,
+    /// Target features (3D, target camera frame) and their pixels, by id.
+    pub target_points: Vec<Vector3<f64>>,
+    pub initial_points: Vec<Vector3<f64>>,
+}
+
+impl From<VisionError> for SimError {
+    fn from(e: VisionError) -> Self {
+        SimError::Invalid(e.to_string())
+    }
+}
+
+fn pose_of(r: &Rigid) -> Pose {
+    Pose::from_rigid(r)
+}
+
+fn render(renderer: &SceneRenderer, cfg: &VisionConfig, world_from_cam: &Rigid, seed_step: u64) -> Result<(Vec<u8>, DepthImage), SimError> {
+    let k = &cfg.base.camera;
+    let f = renderer.render(k, &pose_of(&world_from_cam.inverse()))?;
+    let mut depth = DepthImage::new(f.width, f.height, f.depth).map_err(|e| SimError::Invalid(e.to_string()))?;
+    if let Some(seed) = cfg.depth_noise_seed {
+        add_stereo_noise(&mut depth, k.fx, 0.001, seed ^ seed_step.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    }
+    Ok((f.grey, depth))
+}
+
+/// Run the vision closed loop. `target_from_world` is the target view (`world_from_cam` of the
+/// camera at the goal); `sink` receives every frame.
+pub fn run_vision(
+    cfg: &VisionConfig,
+    renderer: &SceneRenderer,
+    world_from_des: &Rigid,
+    sink: &mut dyn FnMut(&FrameView) -> Result<(), SimError>,
+) -> Result<VisionResult, SimError> {
+    let base = &cfg.base;
+    base.validate()?;
+    let k = base.camera;
+    if !(cfg.ransac_threshold.is_finite() && cfg.ransac_threshold > 0.0) {
+        return Err(SimError::Invalid(format!("RANSAC threshold must be > 0 m, got {}", cfg.ransac_threshold)));
+    }
+    // Target view.
+    let (grey_t, depth_t) = render(renderer, cfg, world_from_des, u64::MAX)?;
+    let (w, h) = (k.width, k.height);
+    let mut matcher = KeypointMatcher::new(&cfg.matcher)?;
+    let n_ref = matcher.build_reference(&GreyImage::packed(&grey_t, w, h)?)?;
+    if n_ref < 3 {
+        return Err(SimError::Invalid(format!("only {n_ref} keypoints detected in the target image: the target view shows too little texture")));
+    }
+    // Initial pose from the displacement: X_cur = R X_des + p' (eq. 11; p' per pivot).
+    let rot = rotation_from_axis_angle(&cfg.axis, cfg.angle)?;
+    let p_cur = match cfg.pivot {
+        Pivot::Camera => cfg.translation,
+        Pivot::Centroid => {
+            let refs = matcher.reference_keypoints()?;
+            let pts: Vec<Vector3<f64>> = refs.iter().filter_map(|kp| depth_t.lookup(kp.u, kp.v).ok().and_then(|z| k.back_project(kp.u, kp.v, z).ok())).collect();
+            if pts.is_empty() {
+                return Err(SimError::Invalid("no target keypoint has valid depth".into()));
+            }
+            let c = centroid(&pts);
+            c + cfg.translation - rot * c
+        }
+    };
+    let cur_from_des = Rigid { rot, trans: p_cur };
+    let world_from_init = world_from_des.compose(&cur_from_des.inverse());
+    let (grey0, depth0) = render(renderer, cfg, &world_from_init, 0)?;
+    // Matching target → initial, then RANSAC over rigid fits of the 3D pairs.
+    let matches = matcher.match_image(&GreyImage::packed(&grey0, w, h)?)?;
+    if matches.is_empty() {
+        return Err(SimError::Invalid("no keypoint matches between the target and the initial image: the views share too little of the scene; use a smaller displacement".into()));
+    }
+    let mut cur3 = Vec::new();
+    let mut tgt3 = Vec::new();
+    let mut pix = Vec::new();
+    let mut seen_train = std::collections::HashSet::new();
+    for m in &matches {
+        if !seen_train.insert(m.train_index) {
+            continue; // one query per reference keypoint
+        }
+        // Both ends must sit inside one surface over the KLT window (see DepthImage::window_ok).
+        let r = (cfg.klt.window_size.max(1) / 2) as u32;
+        if !(depth0.window_ok(m.query_u, m.query_v, r) && depth_t.window_ok(m.train_u, m.train_v, r)) {
+            continue;
+        }
+        let zc = depth0.lookup(m.query_u, m.query_v).ok();
+        let zt = depth_t.lookup(m.train_u, m.train_v).ok();
+        if let (Some(zc), Some(zt)) = (zc, zt) {
+            if let (Ok(c), Ok(t)) = (k.back_project(m.query_u, m.query_v, zc), k.back_project(m.train_u, m.train_v, zt)) {
+                cur3.push(c);
+                tgt3.push(t);
+                pix.push((m.query_u, m.query_v, m.train_u, m.train_v));
+            }
+        }
+    }
+    let with_depth = cur3.len();
+    let cons = ransac_rigid(&cur3, &tgt3, cfg.ransac_threshold, crate::pipeline::ransac::RANSAC_ITERATIONS, 1)
+        .map_err(|e| SimError::Invalid(format!("matching: {} matches, {with_depth} with depth: {e}", matches.len())))?;
+    let (ax, an) = (cons.fit.axis, cons.fit.angle);
+    let matching = MatchReport {
+        reference_keypoints: n_ref,
+        matches: matches.len(),
+        with_depth,
+        inliers: cons.n_inliers,
+        rms_residual: cons.fit.rms_residual,
+        rotation_angle_deg: an.to_degrees(),
+        rotation_axis: [ax.x, ax.y, ax.z],
+        translation: [cons.fit.cur_from_des.trans.x, cons.fit.cur_from_des.trans.y, cons.fit.cur_from_des.trans.z],
+    };
+    let mut ids = Vec::new();
+    let mut targets = Vec::new();
+    let mut init_pts = Vec::new();
+    let mut kps = Vec::new();
+    let mut target_px: BTreeMap<u64, (f64, f64)> = BTreeMap::new();
+    for (i, keep) in cons.inliers.iter().enumerate() {
+        if *keep {
+            let id = ids.len() as u64;
+            ids.push(id);
+            targets.push(tgt3[i]);
+            init_pts.push(cur3[i]);
+            kps.push(Keypoint { id: id as i64, u: pix[i].0, v: pix[i].1 });
+            target_px.insert(id, (pix[i].2, pix[i].3));
+        }
+    }
+    crate::features::validate_points("matched target", &targets, true).map_err(|e| SimError::Invalid(format!("after matching ({} inliers): {e}", targets.len())))?;
+    let mut klt = crate::vision::KltTracker::new(&cfg.klt)?;
+    klt.init_with_points(&GreyImage::packed(&grey0, w, h)?, &kps)?;
+    let mut book = FeatureBook::new(&ids, &targets, cfg.consistency, cfg.border_px);
+    book.set_offsets(&ids, &init_pts, &cons.fit.cur_from_des);
+    let mut guard = if base.fov_guard { Some(FovGuard::new(&k, &init_pts, &targets, base.margin_px)?) } else { None };
+    let recovery = guard.as_ref().and_then(|g| g.plan);
+    let radius = Sphere::wrapping(&init_pts).radius.max(Sphere::wrapping(&targets).radius);
+    let target_ellipse = project_sphere(&k, &Sphere { centre: centroid(&targets), radius });
+    let swept: Vec<PixelEllipse> = swept_region(&k, &centroid(&init_pts), &centroid(&targets), radius, 60).into_iter().flatten().collect();
+    let mut cam = SimCamera::new()?;
+    cam.set_sampling_time(base.dt)?;
+    // vpSimulatorCamera saturates by itself (1 m/s, 90°/s per component by default): give it
+    // the same limits as vs3d's norm saturation, which is never looser, so ViSP never rescales.
+    cam.set_max_translation_velocity(base.saturation.max_linear)?;
+    cam.set_max_rotation_velocity(base.saturation.max_angular)?;
+    cam.set_position(&pose_of(&world_from_init))?;
+
+    // Ground truth for the tracking-error diagnostic: each feature's world point.
+    let world_pts: BTreeMap<u64, Vector3<f64>> = ids.iter().zip(&init_pts).map(|(id, p)| (*id, world_from_init.apply(p))).collect();
+    let mut track_err_max: f64 = 0.0;
+    let mut track_err_sum = 0.0;
+    let mut track_err_n = 0usize;
+    let steps = (base.duration / base.dt).round().max(1.0) as usize;
+    let mut samples: Vec<Sample> = Vec::with_capacity(steps + 1);
+    let mut tracks: BTreeMap<u64, FeatureTrack> = ids.iter().map(|&id| (id, FeatureTrack { id, points: Vec::new(), target: target_px.get(&id).copied() })).collect();
+    let mut stop_reason = None;
+    let (mut min_visible, mut min_features) = (usize::MAX, usize::MAX);
+    let mut e0 = None;
+    let mut time_to_1pct = None;
+    let mut phase2_start = if guard.as_ref().is_some_and(|g| g.phase == Phase::Recovery) { None } else { Some(0.0) };
+    let mut saturated_steps = 0;
+    let mut frame = (grey0, depth0);
+    for step in 0..=steps {
+        let t = step as f64 * base.dt;
+        if step > 0 {
+            let world_from_cam = cam.position()?.to_rigid();
+            frame = render(renderer, cfg, &world_from_cam, step as u64)?;
+        }
+        let img = GreyImage::packed(&frame.0, w, h)?;
+        let tracked: Vec<Keypoint> = if step == 0 {
+            klt.features()?
+        } else if let Some(g) = cfg.fb_gate_px {
+            klt.track_forward_backward(&img, g)?
+        } else {
+            klt.track(&img)?
+        };
+        let tp: Vec<TrackedPixel> = tracked.iter().filter(|kp| kp.id >= 0).map(|kp| TrackedPixel { id: kp.id as u64, u: kp.u, v: kp.v }).collect();
+        let visible = tp.iter().filter(|p| book.target(p.id).is_some() && k.in_image(p.u, p.v, 0.0)).count();
+        min_visible = min_visible.min(visible);
+        let before: BTreeMap<u64, (f64, f64)> = tp.iter().map(|p| (p.id, (p.u, p.v))).collect();
+        let fr = match book.frame(&k, &frame.1, &tp) {
+            Ok(f) => f,
+            Err(reason) => {
+                stop_reason = Some(format!("t = {t:.3} s: {reason}; camera stopped (zero twist)"));
+                cam.set_velocity(&[0.0; 6])?;
+                let last = samples.last().copied();
+                if let Some(prev) = last {
+                    let s = Sample { t, twist: [0.0; 6], visible, n_features: 0, phase: prev.phase, ..prev };
+                    samples.push(s);
+                }
+                sink(&FrameView { step, t, grey: &frame.0, width: w, height: h, tracked: Vec::new(), target: Vec::new(), dropped: before.values().copied().collect(), sample: samples.last().copied(), last: true, current_ellipse: None, target_ellipse, swept: &swept })?;
+                break;
+            }
+        };
+        let n_active = fr.set.len();
+        {
+            let cam_from_world = cam.position()?.to_rigid().inverse();
+            for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
+                if let Some((tu, tv)) = world_pts.get(id).and_then(|w| k.project(&cam_from_world.apply(w))) {
+                    let e = ((u - tu).powi(2) + (v - tv).powi(2)).sqrt();
+                    track_err_max = track_err_max.max(e);
+                    track_err_sum += e;
+                    track_err_n += 1;
+                }
+            }
+        }
+        min_features = min_features.min(n_active);
+        let (en, ein, enn) = projection_norms(&fr.set.current, &fr.set.target)?;
+        let e0v = *e0.get_or_insert(en);
+        if time_to_1pct.is_none() && en <= CONVERGED_FRACTION * e0v {
+            time_to_1pct = Some(t);
+        }
+        let phase_twist = guard.as_mut().and_then(|g| g.step(&k, &fr.set.current, base.lambda));
+        let phase = if phase_twist.is_some() { 1u8 } else { 2u8 };
+        if phase == 2 && phase2_start.is_none() {
+            phase2_start = Some(t);
+        }
+        let raw = match phase_twist {
+            Some(tw) => tw,
+            None => law_unchecked(&fr.set.current, &fr.set.target, base.lambda)?,
+        };
+        let sat = base.saturation.apply(&raw);
+        if sat.scale < 1.0 {
+            saturated_steps += 1;
+        }
+        let tw: Twist = sat.twist;
+        let sample = Sample { t, error_norm: en, e_i_norm: ein, e_n_norm: enn, twist: tw.to_array(), visible, n_features: n_active, phase };
+        samples.push(sample);
+        for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
+            if let Some(tr) = tracks.get_mut(id) {
+                tr.points.push((*u, *v, phase));
+            }
+        }
+        let view = FrameView {
+            step,
+            t,
+            grey: &frame.0,
+            width: w,
+            height: h,
+            tracked: fr.set.ids.iter().zip(&fr.pixels).map(|(id, (u, v))| (*id, *u, *v)).collect(),
+            target: fr.set.ids.iter().filter_map(|id| target_px.get(id).map(|(u, v)| (*id, *u, *v))).collect(),
+            dropped: fr.dropped.iter().filter_map(|id| before.get(id).copied()).collect(),
+            sample: Some(sample),
+            last: step == steps,
+            current_ellipse: project_sphere(&k, &Sphere { centre: centroid(&fr.set.current), radius }),
+            target_ellipse,
+            swept: &swept,
+        };
+        sink(&view)?;
+        if step == steps {
+            break;
+        }
+        cam.set_velocity(&tw.to_array())?;
+    }
+    let world_from_cam = cam.position()?.to_rigid();
+    let pose_err = |w_c: &Rigid| {
+        let d = world_from_des.inverse().compose(w_c);
+        (axis_angle(&d.rot).1.to_degrees(), d.trans.norm())
+    };
+    let (fe_deg, fe_m) = pose_err(&world_from_cam);
+    let (ie_deg, ie_m) = pose_err(&world_from_init);
+    let initial_error_norm = e0.unwrap_or(0.0);
+    let final_error_norm = samples.last().map(|s| s.error_norm).unwrap_or(initial_error_norm);
+    let completed = stop_reason.is_none();
+    let base_summary = Summary {
+        converged: completed && final_error_norm <= CONVERGED_FRACTION * initial_error_norm,
+        time_to_1pct,
+        initial_error_norm,
+        final_error_norm,
+        initial_twist: samples.first().map(|s| s.twist).unwrap_or([0.0; 6]),
+        min_visible: if min_visible == usize::MAX { 0 } else { min_visible },
+        min_features: if min_features == usize::MAX { 0 } else { min_features },
+        inflection_times: inflection_times(&samples, true, base.dt),
+        steps: samples.len(),
+        duration: samples.last().map(|s| s.t).unwrap_or(0.0),
+        stop_reason,
+        completed,
+        recovery,
+        phase2_start,
+        saturated_steps,
+    };
+    Ok(VisionResult {
+        samples,
+        tracks: tracks.into_values().collect(),
+        summary: VisionSummary { base: base_summary, matching, drops: book.drops, final_pose_error_deg: fe_deg, final_pose_error_m: fe_m, initial_pose_error_deg: ie_deg, initial_pose_error_m: ie_m, tracking_error_mean_px: track_err_sum / track_err_n.max(1) as f64, tracking_error_max_px: track_err_max },
+        target_points: targets,
+        initial_points: init_pts,
+    })
+}
