@@ -17,6 +17,7 @@
 // - pixel (i, j) is sampled at its integer coordinates (u = j, v = i), no half-pixel offset.
 #include "common.h"
 
+#include <array>
 #include <cmath>
 #include <fstream>
 
@@ -74,6 +75,9 @@ void to_corners(const Quad &q, vpColVector X[4])
 
 struct SceneRenderer::Impl {
   std::vector<std::unique_ptr<vpImageSimulator>> quads;
+  // World corners of each quad, to skip quads entirely behind the camera: ViSP 3.5's
+  // vpImageSimulator::setCameraPosition dereferences an empty clipped polygon and crashes then.
+  std::vector<std::array<vpColVector, 4>> corners;
   bool bilinear = true;
   unsigned char background = 0;
 
@@ -100,6 +104,7 @@ struct SceneRenderer::Impl {
     std::unique_ptr<vpImageSimulator> sim(new vpImageSimulator(vpImageSimulator::GRAY_SCALED));
     sim->init(tex, X);
     quads.push_back(std::move(sim));
+    corners.push_back({X[0], X[1], X[2], X[3]});
   }
 };
 
@@ -153,7 +158,16 @@ RenderedFrame SceneRenderer::render(const CameraIntrinsics &intrinsics, const Po
     const unsigned int w = intrinsics.width, h = intrinsics.height;
     vpImage<unsigned char> I(h, w, impl_->background);
     vpMatrix zbuffer(h, w, -1.0);
-    for (const auto &sim : impl_->quads) {
+    for (std::size_t qi = 0; qi < impl_->quads.size(); ++qi) {
+      const auto &sim = impl_->quads[qi];
+      bool any_in_front = false;
+      for (const vpColVector &Xw : impl_->corners[qi]) {
+        const double zc = cMw[2][0] * Xw[0] + cMw[2][1] * Xw[1] + cMw[2][2] * Xw[2] + cMw[2][3];
+        if (zc > 1e-3)
+          any_in_front = true;
+      }
+      if (!any_in_front)
+        continue; // wholly behind the camera: nothing to draw
       sim->setInterpolationType(impl_->bilinear ? vpImageSimulator::BILINEAR_INTERPOLATION
                                                 : vpImageSimulator::SIMPLE);
       sim->setCameraPosition(cMw); // corners are world coordinates: cMt = cMw

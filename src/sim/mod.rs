@@ -299,40 +299,86 @@ pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -
 
 /// Times at which the second difference of ‖e(t)‖ changes sign.
 ///
-/// Second differences smaller than `1e-13 ‖e(0)‖` are round-off and ignored, as is the tail
-/// once ‖e‖ < 10⁻⁴ ‖e(0)‖. With measurement noise the series is first smoothed by a centred
-/// moving average over 0.2 s. The time reported is the sample where the new sign first appears.
+/// Exact data (`smooth = false`, the noise-free geometric loop): second differences smaller than
+/// `1e-13 ‖e(0)‖` are round-off and ignored, as is the tail once ‖e‖ < 10⁻⁴ ‖e(0)‖.
+///
+/// Measured data (`smooth = true`: noise, or the vision loop): ‖e‖ is smoothed by a centred
+/// moving average over ±0.5 s and differenced at that stride; samples within ±1 s of a change
+/// in the number of features are skipped (a lost feature makes ‖e‖ jump: that is not
+/// curvature), second differences below `10⁻⁶ ‖e(0)‖` are ignored, a new sign must hold for
+/// 0.5 s before it counts, and the analysis stops at the noise floor (‖e‖ < 1 % ‖e(0)‖). The time reported is where the new sign first appears.
 pub fn inflection_times(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
-    let mut e: Vec<f64> = samples.iter().map(|s| s.error_norm).collect();
-    if e.len() < 3 {
+    let n = samples.len();
+    if n < 3 {
         return Vec::new();
     }
-    if smooth {
-        let w = ((0.1 / dt).round() as usize).max(1);
-        let orig = e.clone();
-        for i in 0..e.len() {
+    let raw: Vec<f64> = samples.iter().map(|s| s.error_norm).collect();
+    let e0 = raw[0].abs().max(f64::MIN_POSITIVE);
+    let (w, eps, persist) = if smooth { (((0.5 / dt).round() as usize).max(1), 1e-6 * e0, ((0.5 / dt).round() as usize).max(1)) } else { (1, 1e-13 * e0, 1) };
+    let e: Vec<f64> = if smooth {
+        let mut prefix = vec![0.0; n + 1];
+        for i in 0..n {
+            prefix[i + 1] = prefix[i] + raw[i];
+        }
+        (0..n).map(|i| {
             let a = i.saturating_sub(w);
-            let b = (i + w).min(orig.len() - 1);
-            e[i] = orig[a..=b].iter().sum::<f64>() / (b - a + 1) as f64;
+            let b = (i + w).min(n - 1);
+            (prefix[b + 1] - prefix[a]) / (b - a + 1) as f64
+        }).collect()
+    } else {
+        raw
+    };
+    // Indices near a change in the feature count.
+    let mut near_change = vec![false; n];
+    if smooth {
+        for i in 1..n {
+            if samples[i].n_features != samples[i - 1].n_features {
+                for flag in near_change.iter_mut().take((i + 2 * w + 1).min(n)).skip(i.saturating_sub(2 * w)) {
+                    *flag = true;
+                }
+            }
         }
     }
-    let e0 = e[0].abs().max(f64::MIN_POSITIVE);
-    let eps = 1e-13 * e0;
     let mut out = Vec::new();
     let mut last_sign = 0i8;
-    for i in 1..e.len() - 1 {
-        if e[i] < 1e-4 * e0 {
+    let mut candidate: Option<(i8, usize, usize)> = None; // (sign, first index, run length)
+    // Smoothed: start where the averaging window is whole, stop at the noise floor (1 % ‖e(0)‖).
+    let (start, floor) = if smooth { (2 * w, 1e-2) } else { (w, 1e-4) };
+    for i in start..n.saturating_sub(2 * w - w) {
+        if i + w >= n {
             break;
         }
-        let d2 = e[i + 1] - 2.0 * e[i] + e[i - 1];
+        if e[i] < floor * e0 {
+            break;
+        }
+        if near_change[i] {
+            candidate = None;
+            continue;
+        }
+        let d2 = e[i + w] - 2.0 * e[i] + e[i - w];
         if d2.abs() <= eps {
             continue;
         }
         let s = if d2 > 0.0 { 1 } else { -1 };
-        if last_sign != 0 && s != last_sign {
-            out.push(samples[i].t);
+        if last_sign == 0 {
+            last_sign = s;
+            continue;
         }
-        last_sign = s;
+        if s == last_sign {
+            candidate = None;
+            continue;
+        }
+        let c = match candidate {
+            Some((cs, first, len)) if cs == s => (s, first, len + 1),
+            _ => (s, i, 1),
+        };
+        if c.2 >= persist {
+            out.push(samples[c.1].t);
+            last_sign = s;
+            candidate = None;
+        } else {
+            candidate = Some(c);
+        }
     }
     out
 }

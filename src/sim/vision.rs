@@ -250,6 +250,9 @@ pub fn run_vision(
     let mut track_err_sum = 0.0;
     let mut track_err_n = 0usize;
     let steps = (base.duration / base.dt).round().max(1.0) as usize;
+    // Per-feature squared error per step, to evaluate ‖e‖ over the features that survive the
+    // whole run (a curve without the jumps of feature loss, for the inflection analysis).
+    let mut per_id_err: BTreeMap<u64, Vec<(usize, f64)>> = BTreeMap::new();
     let mut samples: Vec<Sample> = Vec::with_capacity(steps + 1);
     let mut tracks: BTreeMap<u64, FeatureTrack> = ids.iter().map(|&id| (id, FeatureTrack { id, points: Vec::new(), target: target_px.get(&id).copied() })).collect();
     let mut stop_reason = None;
@@ -325,6 +328,9 @@ pub fn run_vision(
         let tw: Twist = sat.twist;
         let sample = Sample { t, error_norm: en, e_i_norm: ein, e_n_norm: enn, twist: tw.to_array(), visible, n_features: n_active, phase };
         samples.push(sample);
+        for ((id, c), t) in fr.set.ids.iter().zip(&fr.set.current).zip(&fr.set.target) {
+            per_id_err.entry(*id).or_default().push((samples.len() - 1, (c - t).norm_squared()));
+        }
         for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
             if let Some(tr) = tracks.get_mut(id) {
                 tr.points.push((*u, *v, phase));
@@ -369,7 +375,17 @@ pub fn run_vision(
         initial_twist: samples.first().map(|s| s.twist).unwrap_or([0.0; 6]),
         min_visible: if min_visible == usize::MAX { 0 } else { min_visible },
         min_features: if min_features == usize::MAX { 0 } else { min_features },
-        inflection_times: inflection_times(&samples, true, base.dt),
+        inflection_times: {
+            // ‖e‖ over the survivors (features present at every recorded step).
+            let m = samples.len();
+            let survivors: Vec<&Vec<(usize, f64)>> = per_id_err.values().filter(|v| v.len() == m).collect();
+            if survivors.len() >= crate::features::MIN_FEATURES {
+                let kept: Vec<Sample> = (0..m).map(|i| Sample { error_norm: survivors.iter().map(|v| v[i].1).sum::<f64>().sqrt(), n_features: survivors.len(), ..samples[i] }).collect();
+                inflection_times(&kept, true, base.dt)
+            } else {
+                inflection_times(&samples, true, base.dt)
+            }
+        },
         steps: samples.len(),
         duration: samples.last().map(|s| s.t).unwrap_or(0.0),
         stop_reason,
