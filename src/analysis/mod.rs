@@ -165,9 +165,9 @@ pub fn slow_start(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64
     };
     let message = if warning {
         format!(
-            "slow start: θ = {:.1}° is {:.1}° from 180° and the axis is {:.1}° from the axis of undesired equilibrium {} (‖ê‖ = {:.4} m); the camera will first mostly translate, rotating at only {:.3}°/s (λ|sin θ|) at first{}; {}",
+            "slow start: θ = {:.1}° is {:.1}° from 180° and the axis is {:.1}° from the axis of undesired equilibrium {} (‖ê‖ = {:.4} m); the camera will first mostly translate, rotating at only λ|sin θ| = {:.3}°/s about an exact eigen-axis (the law commands {:.3}°/s here){}; {}",
             th.to_degrees(), pi_minus, ang, best.name, best.error_norm,
-            (lambda * th.sin().abs()).to_degrees(),
+            (lambda * th.sin().abs()).to_degrees(), tw.w.norm().to_degrees(),
             t90.map(|t| format!(", and needs ≈{t:.1} s to rotate down to 90°")).unwrap_or_default(),
             kind_txt
         )

@@ -138,6 +138,11 @@ impl Simulate {
         summary["lambda"] = self.lambda.into();
         summary["dt"] = self.dt.into();
         summary["fov"] = serde_json::to_value(&fov0)?;
+        let slow = vs3d::analysis::slow_start(&initial, &target, self.lambda, &eqs).ok().map(|(_, s)| s);
+        summary["slow_start"] = serde_json::to_value(&slow)?;
+        if let Some(sl) = slow.as_ref().filter(|s| s.warning) {
+            eprintln!("warning: {}", sl.message);
+        }
         summary["equilibria"] = eqs.iter().map(|e| serde_json::json!({"name": e.name.to_string(), "axis": e.axis, "eigenvalue": e.eigenvalue, "error_norm": e.error_norm, "kind": e.kind})).collect::<Vec<_>>().into();
         if let Some(dir) = &self.out {
             ensure_dir(dir)?;

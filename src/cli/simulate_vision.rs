@@ -187,6 +187,11 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
     summary["n_features_initial"] = res.target_points.len().into();
     summary["keyframes"] = keyframes_written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().into();
     summary["fov"] = serde_json::to_value(&fov0)?;
+    let slow = vs3d::analysis::slow_start(&res.initial_points, &res.target_points, s.lambda, &eqs).ok().map(|(_, s)| s);
+    summary["slow_start"] = serde_json::to_value(&slow)?;
+    if let Some(sl) = slow.as_ref().filter(|s| s.warning) {
+        eprintln!("warning: {}", sl.message);
+    }
     summary["equilibria"] = eqs.iter().map(|e| serde_json::json!({"name": e.name.to_string(), "axis": e.axis, "eigenvalue": e.eigenvalue, "error_norm": e.error_norm, "kind": e.kind})).collect::<Vec<_>>().into();
     if let Some(dir) = &s.out {
         ensure_dir(dir)?;

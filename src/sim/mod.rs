@@ -7,6 +7,8 @@
 pub mod basin;
 #[cfg(feature = "vision")]
 pub mod vision;
+#[cfg(feature = "vision")]
+pub mod tracking;
 
 use crate::camera::Intrinsics;
 use crate::control::{law_unchecked, projection_norms, Saturation, Twist};

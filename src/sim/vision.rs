@@ -11,10 +11,10 @@ use crate::control::{law_unchecked, projection_norms, Twist};
 use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Phase, Sphere};
 use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
 use crate::pipeline::depth::{add_stereo_noise, DepthImage};
-use crate::pipeline::ransac::ransac_rigid;
-use crate::pipeline::tracks::{Drops, FeatureBook, TrackedPixel};
+use crate::pipeline::tracks::{Drops, TrackedPixel};
+pub use super::tracking::{start_tracking, MatchReport, Matched, TrackingConfig, VisualTracker};
 use crate::report::{FeatureTrack, Sample};
-use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, MatcherConfig, Pose, SceneRenderer, SimCamera, VisionError};
+use crate::vision::{GreyImage, KeypointMatcher, KltParams, MatcherConfig, Pose, SceneRenderer, SimCamera, VisionError};
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -41,22 +41,6 @@ pub struct VisionConfig {
     pub angle: f64,
     pub translation: Vector3<f64>,
     pub pivot: Pivot,
-}
-
-/// What the matching stage found.
-#[derive(Debug, Clone, Serialize)]
-pub struct MatchReport {
-    pub reference_keypoints: u32,
-    pub matches: usize,
-    /// Matches with valid depth over the KLT window at both ends (no hole, no depth edge).
-    pub with_depth: usize,
-    pub inliers: usize,
-    /// RMS residual of the rigid fit over the inliers (m).
-    pub rms_residual: f64,
-    /// Rigid fit of the inliers: angle (deg) and axis — compare with the commanded displacement.
-    pub rotation_angle_deg: f64,
-    pub rotation_axis: [f64; 3],
-    pub translation: [f64; 3],
 }
 
 /// Summary of a vision run: the geometric summary plus the vision-specific parts.
@@ -99,6 +83,14 @@ pub struct FrameView<'a> {
     pub target_ellipse: Option<PixelEllipse>,
     /// The swept region along the centroid segment (38) from the start.
     pub swept: &'a [PixelEllipse],
+    /// Depth image (m, 0 = none), row-major, same size as `grey`.
+    pub depth: &'a [f32],
+    /// Ground-truth camera pose of this frame.
+    pub world_from_cam: Rigid,
+    /// The target view (image, depth, pose), the same in every frame (for recorders).
+    pub target_grey: &'a [u8],
+    pub target_depth: &'a [f32],
+    pub world_from_target: Rigid,
 }
 
 pub struct VisionResult {
@@ -169,68 +161,9 @@ pub fn run_vision(
     let cur_from_des = Rigid { rot, trans: p_cur };
     let world_from_init = world_from_des.compose(&cur_from_des.inverse());
     let (grey0, depth0) = render(renderer, cfg, &world_from_init, 0)?;
-    // Matching target → initial, then RANSAC over rigid fits of the 3D pairs.
-    let matches = matcher.match_image(&GreyImage::packed(&grey0, w, h)?)?;
-    if matches.is_empty() {
-        return Err(SimError::Invalid("no keypoint matches between the target and the initial image: the views share too little of the scene; use a smaller displacement".into()));
-    }
-    let mut cur3 = Vec::new();
-    let mut tgt3 = Vec::new();
-    let mut pix = Vec::new();
-    let mut seen_train = std::collections::HashSet::new();
-    for m in &matches {
-        if !seen_train.insert(m.train_index) {
-            continue; // one query per reference keypoint
-        }
-        // Both ends must sit inside one surface over the KLT window (see DepthImage::window_ok).
-        let r = (cfg.klt.window_size.max(1) / 2) as u32;
-        if !(depth0.window_ok(m.query_u, m.query_v, r) && depth_t.window_ok(m.train_u, m.train_v, r)) {
-            continue;
-        }
-        let zc = depth0.lookup(m.query_u, m.query_v).ok();
-        let zt = depth_t.lookup(m.train_u, m.train_v).ok();
-        if let (Some(zc), Some(zt)) = (zc, zt) {
-            if let (Ok(c), Ok(t)) = (k.back_project(m.query_u, m.query_v, zc), k.back_project(m.train_u, m.train_v, zt)) {
-                cur3.push(c);
-                tgt3.push(t);
-                pix.push((m.query_u, m.query_v, m.train_u, m.train_v));
-            }
-        }
-    }
-    let with_depth = cur3.len();
-    let cons = ransac_rigid(&cur3, &tgt3, cfg.ransac_threshold, crate::pipeline::ransac::RANSAC_ITERATIONS, 1)
-        .map_err(|e| SimError::Invalid(format!("matching: {} matches, {with_depth} with depth: {e}", matches.len())))?;
-    let (ax, an) = (cons.fit.axis, cons.fit.angle);
-    let matching = MatchReport {
-        reference_keypoints: n_ref,
-        matches: matches.len(),
-        with_depth,
-        inliers: cons.n_inliers,
-        rms_residual: cons.fit.rms_residual,
-        rotation_angle_deg: an.to_degrees(),
-        rotation_axis: [ax.x, ax.y, ax.z],
-        translation: [cons.fit.cur_from_des.trans.x, cons.fit.cur_from_des.trans.y, cons.fit.cur_from_des.trans.z],
-    };
-    let mut ids = Vec::new();
-    let mut targets = Vec::new();
-    let mut init_pts = Vec::new();
-    let mut kps = Vec::new();
-    let mut target_px: BTreeMap<u64, (f64, f64)> = BTreeMap::new();
-    for (i, keep) in cons.inliers.iter().enumerate() {
-        if *keep {
-            let id = ids.len() as u64;
-            ids.push(id);
-            targets.push(tgt3[i]);
-            init_pts.push(cur3[i]);
-            kps.push(Keypoint { id: id as i64, u: pix[i].0, v: pix[i].1 });
-            target_px.insert(id, (pix[i].2, pix[i].3));
-        }
-    }
-    crate::features::validate_points("matched target", &targets, true).map_err(|e| SimError::Invalid(format!("after matching ({} inliers): {e}", targets.len())))?;
-    let mut klt = crate::vision::KltTracker::new(&cfg.klt)?;
-    klt.init_with_points(&GreyImage::packed(&grey0, w, h)?, &kps)?;
-    let mut book = FeatureBook::new(&ids, &targets, cfg.consistency, cfg.border_px);
-    book.set_offsets(&ids, &init_pts, &cons.fit.cur_from_des);
+    let tcfg = TrackingConfig { klt: cfg.klt, fb_gate_px: cfg.fb_gate_px, ransac_threshold: cfg.ransac_threshold, consistency: cfg.consistency, border_px: cfg.border_px };
+    let (mut tracker, matched) = start_tracking(&tcfg, &k, &mut matcher, n_ref, &depth_t, &grey0, &depth0)?;
+    let Matched { ids, targets, initial: init_pts, target_px, report: matching, .. } = matched;
     let mut guard = if base.fov_guard { Some(FovGuard::new(&k, &init_pts, &targets, base.margin_px)?) } else { None };
     let recovery = guard.as_ref().and_then(|g| g.plan);
     let radius = Sphere::wrapping(&init_pts).radius.max(Sphere::wrapping(&targets).radius);
@@ -264,19 +197,12 @@ pub fn run_vision(
     let mut frame = (grey0, depth0);
     for step in 0..=steps {
         let t = step as f64 * base.dt;
+        let world_from_cam = if step > 0 { cam.position()?.to_rigid() } else { world_from_init };
         if step > 0 {
-            let world_from_cam = cam.position()?.to_rigid();
             frame = render(renderer, cfg, &world_from_cam, step as u64)?;
         }
-        let img = GreyImage::packed(&frame.0, w, h)?;
-        let tracked: Vec<Keypoint> = if step == 0 {
-            klt.features()?
-        } else if let Some(g) = cfg.fb_gate_px {
-            klt.track_forward_backward(&img, g)?
-        } else {
-            klt.track(&img)?
-        };
-        let tp: Vec<TrackedPixel> = tracked.iter().filter(|kp| kp.id >= 0).map(|kp| TrackedPixel { id: kp.id as u64, u: kp.u, v: kp.v }).collect();
+        let tp: Vec<TrackedPixel> = if step == 0 { tracker.current()? } else { tracker.track(&frame.0)? };
+        let book = &mut tracker.book;
         let visible = tp.iter().filter(|p| book.target(p.id).is_some() && k.in_image(p.u, p.v, 0.0)).count();
         min_visible = min_visible.min(visible);
         let before: BTreeMap<u64, (f64, f64)> = tp.iter().map(|p| (p.id, (p.u, p.v))).collect();
@@ -290,7 +216,7 @@ pub fn run_vision(
                     let s = Sample { t, twist: [0.0; 6], visible, n_features: 0, phase: prev.phase, ..prev };
                     samples.push(s);
                 }
-                sink(&FrameView { step, t, grey: &frame.0, width: w, height: h, tracked: Vec::new(), target: Vec::new(), dropped: before.values().copied().collect(), sample: samples.last().copied(), last: true, current_ellipse: None, target_ellipse, swept: &swept })?;
+                sink(&FrameView { step, t, grey: &frame.0, width: w, height: h, tracked: Vec::new(), target: Vec::new(), dropped: before.values().copied().collect(), sample: samples.last().copied(), last: true, current_ellipse: None, target_ellipse, swept: &swept, depth: &frame.1.data, world_from_cam, target_grey: &grey_t, target_depth: &depth_t.data, world_from_target: *world_from_des })?;
                 break;
             }
         };
@@ -350,6 +276,11 @@ pub fn run_vision(
             current_ellipse: project_sphere(&k, &Sphere { centre: centroid(&fr.set.current), radius }),
             target_ellipse,
             swept: &swept,
+            depth: &frame.1.data,
+            world_from_cam,
+            target_grey: &grey_t,
+            target_depth: &depth_t.data,
+            world_from_target: *world_from_des,
         };
         sink(&view)?;
         if step == steps {
@@ -397,7 +328,7 @@ pub fn run_vision(
     Ok(VisionResult {
         samples,
         tracks: tracks.into_values().collect(),
-        summary: VisionSummary { base: base_summary, matching, drops: book.drops, final_pose_error_deg: fe_deg, final_pose_error_m: fe_m, initial_pose_error_deg: ie_deg, initial_pose_error_m: ie_m, tracking_error_mean_px: track_err_sum / track_err_n.max(1) as f64, tracking_error_max_px: track_err_max },
+        summary: VisionSummary { base: base_summary, matching, drops: tracker.book.drops, final_pose_error_deg: fe_deg, final_pose_error_m: fe_m, initial_pose_error_deg: ie_deg, initial_pose_error_m: ie_m, tracking_error_mean_px: track_err_sum / track_err_n.max(1) as f64, tracking_error_max_px: track_err_max },
         target_points: targets,
         initial_points: init_pts,
     })

@@ -1,0 +1,165 @@
+//! The vision front end shared by the closed loop and offline replay: match the target image to
+//! the first image (`vpKeyPoint`), keep the 3D pairs that agree on one rigid motion (RANSAC),
+//! then track them frame to frame (`vpKltOpencv`, forward–backward gate) with stable ids.
+
+use super::SimError;
+use crate::camera::Intrinsics;
+use crate::geometry::Rigid;
+use crate::pipeline::depth::DepthImage;
+use crate::pipeline::ransac::{ransac_rigid, RANSAC_ITERATIONS};
+use crate::pipeline::tracks::{FeatureBook, TrackedPixel};
+use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker};
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Front-end settings.
+#[derive(Debug, Clone)]
+pub struct TrackingConfig {
+    pub klt: KltParams,
+    /// KLT forward–backward gate (px); `None` disables it.
+    pub fb_gate_px: Option<f64>,
+    /// RANSAC inlier threshold on the matched 3D pairs (m).
+    pub ransac_threshold: f64,
+    /// Per-frame rigid-consistency (drift) threshold (m); `None` disables the check.
+    pub consistency: Option<f64>,
+    /// Border (px) inside which a tracked feature counts as having left the image.
+    pub border_px: f64,
+}
+
+/// What the matching stage found.
+#[derive(Debug, Clone, Serialize)]
+pub struct MatchReport {
+    pub reference_keypoints: u32,
+    pub matches: usize,
+    /// Matches with valid depth over the KLT window at both ends (no hole, no depth edge).
+    pub with_depth: usize,
+    pub inliers: usize,
+    /// RMS residual of the rigid fit over the inliers (m).
+    pub rms_residual: f64,
+    /// Rigid fit of the inliers `s ≈ R s* + p`: angle (deg), axis, translation (m).
+    pub rotation_angle_deg: f64,
+    pub rotation_axis: [f64; 3],
+    pub translation: [f64; 3],
+}
+
+/// The matched set: ids `0..n`, target and first-frame 3D points, target pixels.
+#[derive(Debug, Clone)]
+pub struct Matched {
+    pub ids: Vec<u64>,
+    pub targets: Vec<Vector3<f64>>,
+    pub initial: Vec<Vector3<f64>>,
+    pub target_px: BTreeMap<u64, (f64, f64)>,
+    pub report: MatchReport,
+    /// RANSAC's rigid fit `cur_from_des`.
+    pub fit: Rigid,
+}
+
+/// KLT tracker + feature book.
+pub struct VisualTracker {
+    klt: KltTracker,
+    pub book: FeatureBook,
+    fb_gate_px: Option<f64>,
+    width: u32,
+    height: u32,
+}
+
+impl VisualTracker {
+    fn to_pixels(kps: &[Keypoint]) -> Vec<TrackedPixel> {
+        kps.iter().filter(|kp| kp.id >= 0).map(|kp| TrackedPixel { id: kp.id as u64, u: kp.u, v: kp.v }).collect()
+    }
+    /// The points as initialised (first frame).
+    pub fn current(&self) -> Result<Vec<TrackedPixel>, SimError> {
+        Ok(Self::to_pixels(&self.klt.features()?))
+    }
+    /// Track into the next grey frame (packed, the size of the first one).
+    pub fn track(&mut self, grey: &[u8]) -> Result<Vec<TrackedPixel>, SimError> {
+        let img = GreyImage::packed(grey, self.width, self.height)?;
+        let kps = match self.fb_gate_px {
+            Some(g) => self.klt.track_forward_backward(&img, g)?,
+            None => self.klt.track(&img)?,
+        };
+        Ok(Self::to_pixels(&kps))
+    }
+}
+
+/// Match the first image to the target (the matcher's reference must already be built from the
+/// target image), RANSAC the 3D pairs, and start KLT on the inliers.
+#[allow(clippy::too_many_arguments)]
+pub fn start_tracking(
+    cfg: &TrackingConfig,
+    k: &Intrinsics,
+    matcher: &mut KeypointMatcher,
+    n_ref: u32,
+    depth_t: &DepthImage,
+    grey0: &[u8],
+    depth0: &DepthImage,
+) -> Result<(VisualTracker, Matched), SimError> {
+    if !(cfg.ransac_threshold.is_finite() && cfg.ransac_threshold > 0.0) {
+        return Err(SimError::Invalid(format!("RANSAC threshold must be > 0 m, got {}", cfg.ransac_threshold)));
+    }
+    let (w, h) = (k.width, k.height);
+    let matches = matcher.match_image(&GreyImage::packed(grey0, w, h)?)?;
+    if matches.is_empty() {
+        return Err(SimError::Invalid("no keypoint matches between the target and the initial image: the views share too little of the scene; use a smaller displacement".into()));
+    }
+    let mut cur3 = Vec::new();
+    let mut tgt3 = Vec::new();
+    let mut pix = Vec::new();
+    let mut seen_train = std::collections::HashSet::new();
+    let r = (cfg.klt.window_size.max(1) / 2) as u32;
+    for m in &matches {
+        if !seen_train.insert(m.train_index) {
+            continue; // one query per reference keypoint
+        }
+        // Both ends must sit inside one surface over the KLT window (see DepthImage::window_ok).
+        if !(depth0.window_ok(m.query_u, m.query_v, r) && depth_t.window_ok(m.train_u, m.train_v, r)) {
+            continue;
+        }
+        let zc = depth0.lookup(m.query_u, m.query_v).ok();
+        let zt = depth_t.lookup(m.train_u, m.train_v).ok();
+        if let (Some(zc), Some(zt)) = (zc, zt) {
+            if let (Ok(c), Ok(t)) = (k.back_project(m.query_u, m.query_v, zc), k.back_project(m.train_u, m.train_v, zt)) {
+                cur3.push(c);
+                tgt3.push(t);
+                pix.push((m.query_u, m.query_v, m.train_u, m.train_v));
+            }
+        }
+    }
+    let with_depth = cur3.len();
+    let cons = ransac_rigid(&cur3, &tgt3, cfg.ransac_threshold, RANSAC_ITERATIONS, 1)
+        .map_err(|e| SimError::Invalid(format!("matching: {} matches, {with_depth} with valid depth: {e}", matches.len())))?;
+    let (ax, an) = (cons.fit.axis, cons.fit.angle);
+    let report = MatchReport {
+        reference_keypoints: n_ref,
+        matches: matches.len(),
+        with_depth,
+        inliers: cons.n_inliers,
+        rms_residual: cons.fit.rms_residual,
+        rotation_angle_deg: an.to_degrees(),
+        rotation_axis: [ax.x, ax.y, ax.z],
+        translation: [cons.fit.cur_from_des.trans.x, cons.fit.cur_from_des.trans.y, cons.fit.cur_from_des.trans.z],
+    };
+    let mut ids = Vec::new();
+    let mut targets = Vec::new();
+    let mut initial = Vec::new();
+    let mut kps = Vec::new();
+    let mut target_px = BTreeMap::new();
+    for (i, keep) in cons.inliers.iter().enumerate() {
+        if *keep {
+            let id = ids.len() as u64;
+            ids.push(id);
+            targets.push(tgt3[i]);
+            initial.push(cur3[i]);
+            kps.push(Keypoint { id: id as i64, u: pix[i].0, v: pix[i].1 });
+            target_px.insert(id, (pix[i].2, pix[i].3));
+        }
+    }
+    crate::features::validate_points("matched target", &targets, true).map_err(|e| SimError::Invalid(format!("after matching ({} inliers): {e}", targets.len())))?;
+    let mut klt = KltTracker::new(&cfg.klt)?;
+    klt.init_with_points(&GreyImage::packed(grey0, w, h)?, &kps)?;
+    let mut book = FeatureBook::new(&ids, &targets, cfg.consistency, cfg.border_px);
+    book.set_offsets(&ids, &initial, &cons.fit.cur_from_des);
+    let fit = cons.fit.cur_from_des;
+    Ok((VisualTracker { klt, book, fb_gate_px: cfg.fb_gate_px, width: w, height: h }, Matched { ids, targets, initial, target_px, report, fit }))
+}
