@@ -95,3 +95,46 @@ fn renderer_survives_random_poses_including_looking_away() {
         assert!(f.depth.iter().all(|z| z.is_finite() && *z >= 0.0));
     }
 }
+
+/// Section III-B in the vision loop: a small central object seen near the image corner (the
+/// initial FoV ellipse crosses the border), with --fov-guard: phase 1 is a pure translation
+/// (ω = 0), phase 2 starts in finite time, and the run converges without losing features to
+/// the image border.
+#[test]
+fn fov_guard_two_phases_in_the_vision_loop() {
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/datasets/scenes/central_object.json");
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("fov");
+    let (v, _) = run(&["simulate", "--scene", scene, "--axis", "0,0,1", "--angle", "40", "--translation=0.3,0.18,-0.1", "--pivot", "centroid", "--lambda", "0.5", "--duration", "15", "--fov-guard", "--json", "--keyframes", "0", "--no-plots", "--out", out.to_str().unwrap()]);
+    assert_eq!(v["fov"]["initial_inside"], false);
+    assert_eq!(v["fov"]["target_inside"], true);
+    assert!(v["recovery"]["gamma"].as_f64().is_some());
+    let p2 = v["phase2_start"].as_f64().unwrap();
+    assert!(p2 > 0.0 && p2 < 10.0, "{p2}");
+    assert!(v["phases"]["phase1_steps"].as_u64().unwrap() > 0);
+    assert_eq!(v["drops"]["outside"], 0);
+    assert_eq!(v["converged"], true);
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f[12] == "1" {
+            assert!(f[7..10].iter().all(|w| w.parse::<f64>().unwrap() == 0.0), "phase 1 must not rotate: {line}");
+        }
+    }
+}
+
+#[test]
+fn scene_file_errors_are_clear() {
+    let d = tempfile::tempdir().unwrap();
+    let bad = d.path().join("bad.json");
+    std::fs::write(&bad, "{\"quads\": [}").unwrap();
+    let missing_tex = d.path().join("tex.json");
+    std::fs::write(&missing_tex, r#"{"quads": [{"top_left": [0,0,0], "right": [1,0,0], "down": [0,-1,0], "texture": "nope/none.png"}], "view": {"eye": [0,0,1], "target": [0,0,0], "up": [0,1,0]}}"#).unwrap();
+    for (p, needle) in [(bad.to_str().unwrap(), "scene file"), (missing_tex.to_str().unwrap(), "texture"), ("/nonexistent/scene.json", "cannot read scene file")] {
+        let out = Command::cargo_bin("vs3d").unwrap().args(["simulate", "--scene", p, "--duration", "1"]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(err.contains(needle), "{err}");
+    }
+}

@@ -54,6 +54,10 @@ pub struct VisionArgs {
     /// Also write OUT/camera.avi (MJPG) with every frame.
     #[arg(long, help_heading = "Vision mode")]
     pub video: bool,
+    /// Scene file (JSON: textured quads and the target view; see README). Default: the built-in
+    /// table-top scene.
+    #[arg(long, help_heading = "Vision mode")]
+    pub scene: Option<std::path::PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -117,8 +121,10 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
         translation: v3(s.translation),
         pivot: s.pivot.into(),
     };
-    let renderer = SceneRenderer::table_top().context("cannot build the table-top scene")?;
-    let world_from_des = SceneRenderer::table_top_view()?.to_rigid();
+    let (renderer, world_from_des) = match &v.scene {
+        Some(p) => vs3d::sim::scene_file::load_scene(p)?,
+        None => (SceneRenderer::table_top().context("cannot build the table-top scene")?, SceneRenderer::table_top_view()?.to_rigid()),
+    };
     let steps = (s.duration / s.dt).round().max(1.0) as usize;
     let frames_dir = s.out.as_ref().map(|d| d.join("frames"));
     if let Some(d) = &frames_dir {

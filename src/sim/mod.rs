@@ -9,6 +9,8 @@ pub mod basin;
 pub mod vision;
 #[cfg(feature = "vision")]
 pub mod tracking;
+#[cfg(feature = "vision")]
+pub mod scene_file;
 
 use crate::camera::Intrinsics;
 use crate::control::{law_unchecked, projection_norms, Saturation, Twist};
@@ -144,6 +146,24 @@ pub struct Summary {
     pub phase2_start: Option<f64>,
     /// Steps at which saturation scaled the twist down.
     pub saturated_steps: usize,
+    /// Time spent in each phase of the FoV-guarded controller.
+    pub phases: Phases,
+}
+
+/// Steps and time in phase 1 (FoV recovery translation) and phase 2 (the law).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Phases {
+    pub phase1_steps: usize,
+    pub phase2_steps: usize,
+    /// Time (s) of the last phase-1 step; null if phase 1 never ran.
+    pub phase1_until: Option<f64>,
+}
+
+impl Phases {
+    pub fn of(samples: &[Sample]) -> Self {
+        let p1: Vec<&Sample> = samples.iter().filter(|s| s.phase == 1).collect();
+        Phases { phase1_steps: p1.len(), phase2_steps: samples.len() - p1.len(), phase1_until: p1.last().map(|s| s.t) }
+    }
 }
 
 pub struct SimResult {
@@ -295,6 +315,7 @@ pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -
         recovery,
         phase2_start,
         saturated_steps,
+        phases: Phases::of(&samples),
     };
     Ok(SimResult { samples, tracks, summary, final_points: pts })
 }

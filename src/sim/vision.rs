@@ -324,6 +324,7 @@ pub fn run_vision(
         recovery,
         phase2_start,
         saturated_steps,
+        phases: super::Phases::of(&samples),
     };
     Ok(VisionResult {
         samples,
