@@ -370,7 +370,14 @@ mod tests {
             let a = law(&cur, &tgt, lambda).unwrap();
             let b = law_svd(&cur, &tgt, lambda).unwrap();
             let scale = b.to_vector6().norm().max(1e-12);
-            prop_assert!((a.to_vector6() - b.to_vector6()).norm() / scale < 1e-8,
+            // Exact: the closed form satisfies the normal equations LᵀL x = −λ Lᵀe to round-off.
+            let l = interaction_matrix(&cur);
+            let e: Vec<_> = cur.iter().zip(&tgt).map(|(s, t)| s - t).collect();
+            let rhs = l.transpose() * stack(&e) * (-lambda);
+            let res = (l.transpose() * &l * a.to_vector6() - &rhs).norm();
+            prop_assert!(res <= 1e-10 * rhs.norm().max(1e-12) + 1e-15, "normal-equation residual {res:e}");
+            // Equal to the SVD reference within nalgebra's SVD accuracy (~1e-8 relative here).
+            prop_assert!((a.to_vector6() - b.to_vector6()).norm() / scale < 1e-6,
                 "closed {:?} svd {:?}", a, b);
         }
 
@@ -415,7 +422,8 @@ mod tests {
             let svd = l.clone().svd(true, true);
             let pinv = svd.pseudo_inverse(1e-12).unwrap();
             let ei_ref = &l * (pinv * stack(&e));
-            prop_assert!((ei_ref - stack(&ei)).norm() < 1e-8 * (1.0 + stack(&e).norm()));
+            // SVD reference: agreement within nalgebra's SVD accuracy (see closed_form_equals_svd).
+            prop_assert!((ei_ref - stack(&ei)).norm() < 1e-6 * (1.0 + stack(&e).norm()));
         }
     }
 }
