@@ -14,4 +14,5 @@ pub mod pipeline;
 pub mod report;
 pub mod sim;
 #[cfg(feature = "vision")] pub mod vision;
+#[cfg(feature = "vision")] pub mod dataset;
 

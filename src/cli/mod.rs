@@ -3,6 +3,9 @@
 mod args;
 mod basin;
 mod diagnose;
+mod record;
+mod regress;
+mod replay;
 mod simulate;
 mod simulate_vision;
 
@@ -27,6 +30,9 @@ pub enum Command {
     Diagnose(diagnose::Diagnose),
     Simulate(simulate::Simulate),
     Basin(basin::Basin),
+    Record(record::Record),
+    Replay(replay::Replay),
+    Regress(regress::Regress),
 }
 
 impl Cli {
@@ -36,6 +42,9 @@ impl Cli {
             Command::Diagnose(c) => c.run(),
             Command::Simulate(c) => c.run(),
             Command::Basin(c) => c.run(),
+            Command::Record(c) => c.run(),
+            Command::Replay(c) => c.run(),
+            Command::Regress(c) => c.run(),
         }
     }
 }

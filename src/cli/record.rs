@@ -1,0 +1,159 @@
+//! `vs3d record`: run the closed-loop vision simulation and record every frame (grey image,
+//! depth, ground-truth pose, commanded twist) as a vs3d dataset.
+
+use super::args::*;
+use super::simulate::Simulate;
+use super::simulate_vision::Detector;
+use anyhow::{bail, Context};
+use clap::Args;
+use std::collections::BTreeSet;
+use vs3d::control::Saturation;
+use vs3d::dataset::SequenceWriter;
+use vs3d::sim::vision::{run_vision, FrameView, VisionConfig};
+use vs3d::sim::SimConfig;
+use vs3d::vision::{KltParams, MatcherConfig, SceneRenderer};
+
+/// Record the closed-loop vision simulation as a dataset (sequence.json, rgb/, depth/).
+///
+/// Records into a dataset directory (`--out DIR`, required):
+/// `sequence.json`, `rgb/NNNNNN.png` (8-bit grey), `depth/NNNNNN.png` (16-bit, 1 mm),
+/// `target/`, with the ground-truth `world_from_cam` and the commanded twist of every frame.
+/// Takes the flags of `vs3d simulate` (vision mode; `--no-plots`, `--json`, `--keyframes` and
+/// `--video` are ignored). Optional recorded faults: frames left out of the files and depth
+/// holes (the loop itself runs on clean data; only the recording is damaged).
+#[derive(Debug, Args)]
+pub struct Record {
+    #[command(flatten)]
+    sim: Simulate,
+    /// Fault injection: frame steps not written (dropped frames), e.g. `20,21,40`.
+    #[arg(long, value_delimiter = ',', help_heading = "Recorded faults")]
+    fault_drop: Vec<u64>,
+    /// Fault injection: frame steps whose depth gets a 120×90 px hole (zeros) at the image
+    /// centre, e.g. `10,11,12`.
+    #[arg(long, value_delimiter = ',', help_heading = "Recorded faults")]
+    fault_holes: Vec<u64>,
+}
+
+/// Half-size (px) of the injected depth hole.
+const HOLE_HALF: (u32, u32) = (60, 45);
+
+fn vision_config(s: &Simulate) -> anyhow::Result<VisionConfig> {
+    vs3d::control::check_gain(s.lambda)?;
+    if s.geometry {
+        bail!("record needs vision mode (images): --geometry has no frames to record");
+    }
+    if s.target.is_some() || s.ignore_fov || s.pixel_noise > 0.0 || s.depth_noise > 0.0 {
+        bail!("--target/--ignore-fov/--pixel-noise/--depth-noise apply to --geometry only");
+    }
+    let v = &s.vision;
+    let mut matcher = match v.detector {
+        Detector::Orb => MatcherConfig::orb(),
+        Detector::Fast => MatcherConfig::fast_orb(),
+        Detector::Sift => MatcherConfig::sift(),
+        Detector::Akaze => MatcherConfig::akaze(),
+    };
+    if v.ratio > 1.0 {
+        bail!("--ratio must be in ]0, 1], got {}", v.ratio);
+    }
+    matcher.ratio = v.ratio;
+    matcher.max_features = v.max_keypoints;
+    let klt = KltParams { window_size: v.klt_window, pyramid_levels: v.klt_levels, ..KltParams::default() };
+    klt.validate()?;
+    let base = SimConfig {
+        camera: camera(&s.camera)?,
+        lambda: s.lambda,
+        dt: s.dt,
+        duration: s.duration,
+        ignore_fov: false,
+        fov_guard: s.fov_guard,
+        margin_px: s.margin,
+        saturation: Saturation::new(s.max_linear, s.max_angular.to_radians())?,
+        noise: None,
+        stop_when_converged: false,
+        record_tracks: false,
+    };
+    Ok(VisionConfig {
+        base,
+        matcher,
+        klt,
+        fb_gate_px: (v.fb_gate > 0.0).then_some(v.fb_gate),
+        ransac_threshold: v.ransac_mm * 1e-3,
+        consistency: (v.consistency_mm > 0.0).then_some(v.consistency_mm * 1e-3),
+        depth_noise_seed: v.d435i_noise.then_some(s.seed),
+        border_px: v.border,
+        axis: v3(s.axis),
+        angle: s.angle.to_radians(),
+        translation: v3(s.translation),
+        pivot: s.pivot.into(),
+    })
+}
+
+impl Record {
+    pub fn run(self) -> anyhow::Result<i32> {
+        let s = &self.sim;
+        let Some(out) = s.out.clone() else { bail!("record needs --out DIR (the dataset directory)") };
+        let cfg = vision_config(s)?;
+        let k = cfg.base.camera;
+        let v = &s.vision;
+        let recording = serde_json::json!({
+            "by": format!("vs3d record {}", env!("CARGO_PKG_VERSION")),
+            "angle_deg": s.angle, "axis": s.axis, "translation": s.translation,
+            "pivot": format!("{:?}", s.pivot).to_lowercase(),
+            "lambda": s.lambda, "dt": s.dt, "duration": s.duration,
+            "fov_guard": s.fov_guard, "margin_px": s.margin,
+            "max_linear": s.max_linear, "max_angular_deg": s.max_angular,
+            "detector": format!("{:?}", v.detector).to_lowercase(), "ratio": v.ratio, "max_keypoints": v.max_keypoints,
+            "ransac_mm": v.ransac_mm, "consistency_mm": v.consistency_mm, "fb_gate": v.fb_gate,
+            "klt_window": v.klt_window, "klt_levels": v.klt_levels, "border": v.border,
+            "d435i_noise": v.d435i_noise, "seed": s.seed,
+            "faults": {"dropped_steps": self.fault_drop, "depth_hole_steps": self.fault_holes},
+        });
+        ensure_dir(&out)?;
+        let mut writer = SequenceWriter::create(&out, k, 1.0 / s.dt, Some(recording))?;
+        let dropped: BTreeSet<u64> = self.fault_drop.iter().copied().collect();
+        let holes: BTreeSet<u64> = self.fault_holes.iter().copied().collect();
+        let renderer = SceneRenderer::table_top().context("cannot build the table-top scene")?;
+        let world_from_des = SceneRenderer::table_top_view()?.to_rigid();
+        let steps = (s.duration / s.dt).round().max(1.0) as u64;
+        let pb = super::replay::progress(steps + 1, "frames");
+        let res = {
+            let mut sink = |f: &FrameView| -> Result<(), vs3d::sim::SimError> {
+                pb.set_position(f.step as u64);
+                let err = |e: vs3d::dataset::DatasetError| vs3d::sim::SimError::Invalid(e.to_string());
+                if f.step == 0 {
+                    writer.write_target(f.target_grey, f.target_depth, Some(&f.world_from_target)).map_err(err)?;
+                }
+                let step = f.step as u64;
+                if dropped.contains(&step) {
+                    return Ok(());
+                }
+                let twist = f.sample.map(|s| s.twist);
+                if holes.contains(&step) {
+                    let mut d = f.depth.to_vec();
+                    let (cx, cy) = (f.width / 2, f.height / 2);
+                    for y in cy.saturating_sub(HOLE_HALF.1)..(cy + HOLE_HALF.1).min(f.height) {
+                        for x in cx.saturating_sub(HOLE_HALF.0)..(cx + HOLE_HALF.0).min(f.width) {
+                            d[(y * f.width + x) as usize] = 0.0;
+                        }
+                    }
+                    writer.push(step, f.t, f.grey, &d, Some(&f.world_from_cam), twist).map_err(err)
+                } else {
+                    writer.push(step, f.t, f.grey, f.depth, Some(&f.world_from_cam), twist).map_err(err)
+                }
+            };
+            run_vision(&cfg, &renderer, &world_from_des, &mut sink)
+        };
+        pb.finish_and_clear();
+        let res = res?;
+        let sm = &res.summary;
+        let n = writer.frames_written();
+        let manifest = writer.finish()?;
+        println!("recorded:         {n} frames into {}", out.display());
+        println!("manifest:         {}", manifest.display());
+        println!("closed loop:      ‖e‖ {:.6} m → {:.3e} m, final pose error {:.3}° / {:.2} mm (ground truth)", sm.base.initial_error_norm, sm.base.final_error_norm, sm.final_pose_error_deg, sm.final_pose_error_m * 1e3);
+        if let Some(r) = &sm.base.stop_reason {
+            println!("STOPPED:          {r}");
+        }
+        Ok(if sm.base.completed { 0 } else { 3 })
+    }
+}

@@ -1,0 +1,232 @@
+//! `vs3d regress`: replay recorded sequences and compare with their stored expected outputs.
+
+use super::replay::{run_streaming, ReplayOpts};
+use anyhow::{bail, Context};
+use clap::Args;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
+
+/// Replay recorded sequences and compare with their expected outputs; exit 1 on a regression.
+///
+/// Replays each sequence (default: every directory under `datasets/sequences/` with a
+/// `sequence.json`, relative to the current directory) and compares its rows with
+/// `DIR/expected/replay.csv`, column by column, within the absolute tolerances of
+/// `DIR/expected/expected.json`; also the frame count and completeness. Prints a table and
+/// exits 1 on any regression. `--update` rewrites the expected outputs (keeping the stated
+/// tolerances and replay arguments) and is never implied.
+#[derive(Debug, Args)]
+pub struct Regress {
+    /// Sequence directories.
+    dirs: Vec<PathBuf>,
+    /// Rewrite the expected outputs from this replay.
+    #[arg(long)]
+    update: bool,
+    /// Print the results as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `expected/expected.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Expected {
+    /// Arguments of `vs3d replay` used (e.g. `["--target-frame", "0"]`).
+    #[serde(default)]
+    pub replay_args: Vec<String>,
+    pub frames: usize,
+    pub complete: bool,
+    /// Absolute tolerance per CSV column; a column not listed uses `default_tolerance`.
+    pub tolerances: BTreeMap<String, f64>,
+    pub default_tolerance: f64,
+    #[serde(default)]
+    pub note: String,
+}
+
+impl Expected {
+    /// Tolerances for a new expected file. Replay is deterministic on one build (the same
+    /// images through the same ViSP/OpenCV give bit-identical rows: measured 0 deviation over
+    /// repeated runs), so these only absorb printing precision and small floating-point
+    /// differences between builds: 1 µm on lengths, 1e-4° on angles, 1e-6 on twists; feature
+    /// counts are exact. The rotation axis is ill-conditioned at tiny angles, hence 1e-3.
+    fn defaults(args: Vec<String>) -> Self {
+        let mut t = BTreeMap::new();
+        for (c, v) in [
+            ("frame", 0.0),
+            ("n_features", 0.0),
+            ("t", 1e-6),
+            ("rigid_angle_deg", 1e-4),
+            ("rigid_axis_x", 1e-3),
+            ("rigid_axis_y", 1e-3),
+            ("rigid_axis_z", 1e-3),
+            ("gt_rot_err_deg", 1e-4),
+        ] {
+            t.insert(c.to_string(), v);
+        }
+        Expected { replay_args: args, frames: 0, complete: true, tolerances: t, default_tolerance: 1e-6, note: "absolute tolerances per replay.csv column; see `vs3d regress --help`".into() }
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct Outcome {
+    sequence: String,
+    frames: usize,
+    /// Largest |Δ|/tolerance over all cells (0 = identical).
+    worst: f64,
+    worst_at: String,
+    pass: bool,
+    reason: Option<String>,
+}
+
+/// Compare one row with its expected line; returns the worst |Δ|/tol and its column.
+fn compare(got: &str, want: &str, header: &[&str], exp: &Expected) -> Result<(f64, String), String> {
+    let g: Vec<&str> = got.split(',').collect();
+    let w: Vec<&str> = want.split(',').collect();
+    if g.len() != w.len() || g.len() != header.len() {
+        return Err(format!("row has {} fields, expected {} (header {})", g.len(), w.len(), header.len()));
+    }
+    let mut worst = (0.0f64, String::new());
+    for ((a, b), col) in g.iter().zip(&w).zip(header) {
+        let tol = exp.tolerances.get(*col).copied().unwrap_or(exp.default_tolerance);
+        let dev = match (a.is_empty(), b.is_empty()) {
+            (true, true) => 0.0,
+            (false, false) => {
+                let (x, y) = (a.parse::<f64>().map_err(|_| format!("{col}: '{a}' is not a number"))?, b.parse::<f64>().map_err(|_| format!("{col}: expected value '{b}' is not a number"))?);
+                let d = (x - y).abs();
+                if d == 0.0 {
+                    0.0
+                } else if tol > 0.0 {
+                    d / tol
+                } else {
+                    f64::INFINITY
+                }
+            }
+            _ => f64::INFINITY,
+        };
+        if dev > worst.0 || (dev.is_infinite() && worst.1.is_empty()) {
+            worst = (dev, format!("{col} ({a} vs {b})"));
+        }
+    }
+    Ok(worst)
+}
+
+fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
+    let exp_dir = dir.join("expected");
+    let exp_json = exp_dir.join("expected.json");
+    let exp_csv = exp_dir.join("replay.csv");
+    let name = dir.display().to_string();
+    let existing: Option<Expected> = if exp_json.is_file() {
+        let text = std::fs::read_to_string(&exp_json).with_context(|| format!("cannot read {}", exp_json.display()))?;
+        Some(serde_json::from_str(&text).with_context(|| format!("{}: invalid expected file", exp_json.display()))?)
+    } else {
+        None
+    };
+    if update {
+        let mut exp = existing.unwrap_or_else(|| Expected::defaults(Vec::new()));
+        let opts = ReplayOpts::from_args(&exp.replay_args)?;
+        std::fs::create_dir_all(&exp_dir).with_context(|| format!("cannot create {}", exp_dir.display()))?;
+        let partial = exp_dir.join("replay.csv.partial");
+        let mut w = BufWriter::new(std::fs::File::create(&partial).with_context(|| format!("cannot create {}", partial.display()))?);
+        writeln!(w, "{CSV_HEADER}")?;
+        let mut on_row = |r: &ReplayRow| writeln!(w, "{}", r.to_csv()).map_err(|e| e.to_string());
+        let s = run_streaming(dir, &opts, &mut on_row)?;
+        w.flush()?;
+        drop(w);
+        std::fs::rename(&partial, &exp_csv).with_context(|| format!("cannot write {}", exp_csv.display()))?;
+        exp.frames = s.frames;
+        exp.complete = s.complete;
+        vs3d::report::write_json(&exp_json, &exp)?;
+        return Ok(Outcome { sequence: name, frames: s.frames, worst: 0.0, worst_at: "updated".into(), pass: true, reason: None });
+    }
+    let Some(exp) = existing else {
+        return Ok(Outcome { sequence: name, frames: 0, worst: f64::INFINITY, worst_at: String::new(), pass: false, reason: Some(format!("no {} (create it with --update)", exp_json.display())) });
+    };
+    let opts = ReplayOpts::from_args(&exp.replay_args)?;
+    let f = std::fs::File::open(&exp_csv).with_context(|| format!("cannot open {}", exp_csv.display()))?;
+    let mut lines = BufReader::new(f).lines();
+    let header_line = lines.next().transpose()?.unwrap_or_default();
+    if header_line != CSV_HEADER {
+        bail!("{}: header differs from this vs3d's replay.csv header", exp_csv.display());
+    }
+    let header: Vec<&str> = CSV_HEADER.split(',').collect();
+    let mut worst = (0.0f64, String::new());
+    let mut reason: Option<String> = None;
+    let mut on_row = |r: &ReplayRow| -> Result<(), String> {
+        let got = r.to_csv();
+        match lines.next() {
+            Some(Ok(want)) => match compare(&got, &want, &header, &exp) {
+                Ok((d, col)) => {
+                    if d > worst.0 || (d.is_infinite() && worst.1.is_empty()) {
+                        worst = (d, format!("frame {}: {col}", r.frame));
+                    }
+                }
+                Err(e) => {
+                    reason.get_or_insert(format!("frame {}: {e}", r.frame));
+                }
+            },
+            Some(Err(e)) => return Err(format!("cannot read {}: {e}", exp_csv.display())),
+            None => {
+                reason.get_or_insert(format!("more rows than expected ({})", exp.frames));
+            }
+        }
+        Ok(())
+    };
+    let s = run_streaming(dir, &opts, &mut on_row)?;
+    let extra = lines.count();
+    if extra > 0 {
+        reason.get_or_insert(format!("{extra} expected rows were not produced"));
+    }
+    if s.frames != exp.frames {
+        reason.get_or_insert(format!("{} frames replayed, {} expected", s.frames, exp.frames));
+    }
+    if s.complete != exp.complete {
+        reason.get_or_insert(format!("complete = {}, expected {} ({})", s.complete, exp.complete, s.stop_reason.clone().unwrap_or_default()));
+    }
+    if worst.0 > 1.0 {
+        reason.get_or_insert(format!("deviation beyond tolerance at {}", worst.1));
+    }
+    Ok(Outcome { sequence: name, frames: s.frames, worst: worst.0, worst_at: worst.1, pass: reason.is_none(), reason })
+}
+
+impl Regress {
+    pub fn run(self) -> anyhow::Result<i32> {
+        let dirs = if self.dirs.is_empty() {
+            let root = Path::new("datasets/sequences");
+            let mut v: Vec<PathBuf> = std::fs::read_dir(root)
+                .with_context(|| format!("no sequences given and cannot list {}", root.display()))?
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| p.join(vs3d::dataset::MANIFEST).is_file())
+                .collect();
+            v.sort();
+            v
+        } else {
+            self.dirs.clone()
+        };
+        if dirs.is_empty() {
+            bail!("no sequences to regress");
+        }
+        let mut outcomes = Vec::new();
+        for d in &dirs {
+            let o = match run_one(d, self.update) {
+                Ok(o) => o,
+                Err(e) => Outcome { sequence: d.display().to_string(), frames: 0, worst: f64::INFINITY, worst_at: String::new(), pass: false, reason: Some(format!("{e:#}")) },
+            };
+            outcomes.push(o);
+        }
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&outcomes)?);
+        } else {
+            println!("{:<52} {:>6}  {:>12}  verdict", "sequence", "frames", "worst |Δ|/tol");
+            for o in &outcomes {
+                let verdict = if self.update { "UPDATED".to_string() } else if o.pass { "PASS".to_string() } else { format!("FAIL: {}", o.reason.as_deref().unwrap_or("")) };
+                println!("{:<52} {:>6}  {:>12.3}  {verdict}", o.sequence, o.frames, o.worst);
+                if !o.worst_at.is_empty() && !self.update && o.worst > 0.0 {
+                    println!("{:<52} {:>6}  {:>12}  (worst at {})", "", "", "", o.worst_at);
+                }
+            }
+        }
+        Ok(if outcomes.iter().all(|o| o.pass) { 0 } else { 1 })
+    }
+}

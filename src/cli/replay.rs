@@ -1,0 +1,266 @@
+//! `vs3d replay`: offline, open-loop replay of a recorded sequence.
+
+use super::args::*;
+use super::simulate_vision::Detector;
+use anyhow::{bail, Context};
+use clap::{Args, Parser};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use vs3d::control::Saturation;
+use vs3d::dataset::replay::{replay, Decimator, ReplayConfig, ReplayRow, ReplaySummary, CSV_HEADER};
+use vs3d::dataset::{Sequence, SequenceFormat};
+use vs3d::pipeline::ransac::RIGID_INLIER_M;
+use vs3d::sim::tracking::TrackingConfig;
+use vs3d::vision::{KltParams, MatcherConfig, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
+
+/// Replay a recorded sequence offline (open loop) into replay.csv, replay.json and a plot.
+///
+/// Matches the target (the manifest's, or frame K) to the first frame, tracks through every
+/// frame, and writes `OUT/replay.csv` (one row per frame, columns below: error norms, the rigid fit `s ≈ R s* + p` of the tracked features to the target's,
+/// the twist of the law (9), and the ground-truth errors of the fit when poses are known),
+/// `OUT/replay.json` and `OUT/error_twist.png`. The CSV is streamed to `replay.csv.partial`
+/// and renamed only when every frame was replayed; otherwise the summary says
+/// `"complete": false` and the exit code is 3 (1 for errors before the first frame).
+///
+/// Columns: frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,
+/// rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,
+/// gt_rot_err_deg,gt_trans_err_m (metres, degrees for angles, m/s and rad/s for the twist;
+/// empty where undefined, e.g. no ground truth).
+#[derive(Debug, Args)]
+pub struct Replay {
+    /// The sequence directory (vs3d `sequence.json`, or ViSP `mbt-depth/castel` / `Castle-simu`).
+    dir: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Skip the plot.
+    #[arg(long)]
+    no_plots: bool,
+    #[command(flatten)]
+    opts: ReplayOpts,
+}
+
+/// Replay settings shared with `regress`.
+#[derive(Debug, Clone, Args)]
+pub struct ReplayOpts {
+    /// Use frame K (its manifest index) as the target. Default: the manifest's target; for
+    /// sequences without one (ViSP's), the last frame.
+    #[arg(long)]
+    pub target_frame: Option<u64>,
+    /// Replay only the frames with index ≤ K (a sub-sequence; `complete` then refers to it).
+    #[arg(long)]
+    pub last_frame: Option<u64>,
+    /// Input format (default: detected).
+    #[arg(long, value_enum)]
+    pub format: Option<SequenceFormat>,
+    /// Gain λ of the law (default: the recording's, else 0.2).
+    #[arg(long, value_parser = parse_positive)]
+    pub lambda: Option<f64>,
+    /// Keypoint detector/extractor (default: the recording's, else sift).
+    #[arg(long, value_enum)]
+    pub detector: Option<Detector>,
+    /// Lowe ratio of the matcher, in ]0, 1] (default: the recording's, else 0.85).
+    #[arg(long, value_parser = parse_positive)]
+    pub ratio: Option<f64>,
+    /// Keypoints kept per image (default: the recording's, else 500).
+    #[arg(long)]
+    pub max_keypoints: Option<u32>,
+    /// RANSAC inlier threshold on the matched 3D pairs, mm (default: the recording's, else 5).
+    #[arg(long, value_parser = parse_positive)]
+    pub ransac_mm: Option<f64>,
+    /// Per-frame rigid-consistency threshold, mm; 0 disables it (default: the recording's,
+    /// else 5).
+    #[arg(long, value_parser = parse_non_negative)]
+    pub consistency_mm: Option<f64>,
+    /// KLT forward–backward gate, px; 0 disables it (default: the recording's, else 1).
+    #[arg(long, value_parser = parse_non_negative)]
+    pub fb_gate: Option<f64>,
+    /// KLT window size, px (default: the recording's, else 15).
+    #[arg(long)]
+    pub klt_window: Option<i32>,
+    /// KLT pyramid levels (default: the recording's, else 3).
+    #[arg(long)]
+    pub klt_levels: Option<i32>,
+    /// Border (px) inside which a feature counts as lost (default: the recording's, else 8).
+    #[arg(long, value_parser = parse_non_negative)]
+    pub border: Option<f64>,
+}
+
+#[derive(Parser)]
+struct OptsOnly {
+    #[command(flatten)]
+    opts: ReplayOpts,
+}
+
+impl ReplayOpts {
+    /// Parse replay options from an argument list (as stored in `expected.json`).
+    pub fn from_args(args: &[String]) -> anyhow::Result<Self> {
+        let argv = std::iter::once("replay".to_string()).chain(args.iter().cloned());
+        Ok(OptsOnly::try_parse_from(argv).map_err(|e| anyhow::anyhow!("replay arguments {args:?}: {e}"))?.opts)
+    }
+
+    /// Open the sequence and build the replay configuration.
+    pub fn prepare(&self, dir: &Path) -> anyhow::Result<(Sequence, ReplayConfig)> {
+        let mut seq = Sequence::open(dir, self.format)?;
+        if let Some(last) = self.last_frame {
+            seq.frames.retain(|f| f.index <= last);
+            if seq.frames.is_empty() {
+                bail!("--last-frame {last}: no frame has an index ≤ {last}");
+            }
+        }
+        let rec = seq.recording.as_ref();
+        let recf = |key: &str| rec.and_then(|r| r.get(key)).and_then(|v| v.as_f64());
+        let lambda = self.lambda.or_else(|| recf("lambda")).unwrap_or(0.2);
+        let saturation = Saturation::new(recf("max_linear").unwrap_or(1.0), recf("max_angular_deg").unwrap_or(90.0).to_radians())?;
+        // Settings not given on the command line default to the recording's (so a replay of a
+        // `vs3d record` sequence runs the front end the loop ran), else to `simulate`'s.
+        let reci = |key: &str| recf(key).map(|x| x as i64);
+        let detector = match self.detector {
+            Some(d) => d,
+            None => match rec.and_then(|r| r.get("detector")).and_then(|v| v.as_str()) {
+                Some(name) => <Detector as clap::ValueEnum>::from_str(name, true).map_err(|e| anyhow::anyhow!("recording.detector '{name}': {e}"))?,
+                None => Detector::Sift,
+            },
+        };
+        let mut matcher = match detector {
+            Detector::Orb => MatcherConfig::orb(),
+            Detector::Fast => MatcherConfig::fast_orb(),
+            Detector::Sift => MatcherConfig::sift(),
+            Detector::Akaze => MatcherConfig::akaze(),
+        };
+        matcher.ratio = self.ratio.or_else(|| recf("ratio")).unwrap_or(DEFAULT_RATIO);
+        if matcher.ratio > 1.0 {
+            bail!("--ratio must be in ]0, 1], got {}", matcher.ratio);
+        }
+        matcher.max_features = self.max_keypoints.or_else(|| reci("max_keypoints").map(|x| x as u32)).unwrap_or(DEFAULT_MAX_FEATURES);
+        let window_size = self.klt_window.or_else(|| reci("klt_window").map(|x| x as i32)).unwrap_or(15);
+        let pyramid_levels = self.klt_levels.or_else(|| reci("klt_levels").map(|x| x as i32)).unwrap_or(3);
+        let klt = KltParams { window_size, pyramid_levels, ..KltParams::default() };
+        klt.validate()?;
+        let fb_gate = self.fb_gate.or_else(|| recf("fb_gate")).unwrap_or(1.0);
+        let ransac_mm = self.ransac_mm.or_else(|| recf("ransac_mm")).unwrap_or(RIGID_INLIER_M * 1e3);
+        let consistency_mm = self.consistency_mm.or_else(|| recf("consistency_mm")).unwrap_or(5.0);
+        let tracking = TrackingConfig {
+            klt,
+            fb_gate_px: (fb_gate > 0.0).then_some(fb_gate),
+            ransac_threshold: ransac_mm * 1e-3,
+            consistency: (consistency_mm > 0.0).then_some(consistency_mm * 1e-3),
+            border_px: self.border.or_else(|| recf("border")).unwrap_or(8.0),
+        };
+        let target_frame = match (self.target_frame, &seq.target) {
+            (Some(k), _) => Some(k),
+            (None, Some(_)) => None,
+            (None, None) => seq.frames.last().map(|f| f.index),
+        };
+        Ok((seq, ReplayConfig { tracking, matcher, lambda, saturation, target_frame }))
+    }
+}
+
+/// A progress bar on a terminal (hidden otherwise).
+pub(super) fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    let pb = indicatif::ProgressBar::new(len);
+    if std::io::stderr().is_terminal() {
+        let tpl = format!("{{bar:40}} {{pos}}/{{len}} {unit}  {{elapsed}} (eta {{eta}})");
+        pb.set_style(indicatif::ProgressStyle::with_template(&tpl).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+    } else {
+        pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    pb
+}
+
+/// Replay `dir` with `opts`, streaming every row to `on_row`; returns the summary.
+pub(super) fn run_streaming(dir: &Path, opts: &ReplayOpts, on_row: &mut dyn FnMut(&ReplayRow) -> Result<(), String>) -> anyhow::Result<ReplaySummary> {
+    let (seq, cfg) = opts.prepare(dir)?;
+    run_prepared(&seq, &cfg, on_row)
+}
+
+/// As [`run_streaming`], on an opened sequence.
+pub(super) fn run_prepared(seq: &Sequence, cfg: &ReplayConfig, on_row: &mut dyn FnMut(&ReplayRow) -> Result<(), String>) -> anyhow::Result<ReplaySummary> {
+    let pb = progress(seq.frames.len() as u64, "frames");
+    let mut n = 0u64;
+    let mut sink = |r: &ReplayRow| {
+        n += 1;
+        pb.set_position(n);
+        on_row(r)
+    };
+    let res = replay(seq, cfg, &mut sink);
+    pb.finish_and_clear();
+    Ok(res?)
+}
+
+/// The front-end and law settings a replay used, for `replay.json`.
+pub(super) fn settings(cfg: &ReplayConfig) -> serde_json::Value {
+    let t = &cfg.tracking;
+    serde_json::json!({
+        "detector": cfg.matcher.detector, "extractor": cfg.matcher.extractor, "ratio": cfg.matcher.ratio,
+        "max_keypoints": cfg.matcher.max_features, "klt_window": t.klt.window_size, "klt_levels": t.klt.pyramid_levels,
+        "fb_gate_px": t.fb_gate_px, "ransac_threshold_m": t.ransac_threshold, "consistency_m": t.consistency,
+        "border_px": t.border_px, "lambda": cfg.lambda, "target_frame": cfg.target_frame,
+        "max_linear": cfg.saturation.max_linear, "max_angular": cfg.saturation.max_angular,
+    })
+}
+
+impl Replay {
+    pub fn run(self) -> anyhow::Result<i32> {
+        ensure_dir(&self.out)?;
+        let csv = self.out.join("replay.csv");
+        let partial = self.out.join("replay.csv.partial");
+        if csv.exists() {
+            std::fs::remove_file(&csv).with_context(|| format!("cannot remove the old {}", csv.display()))?;
+        }
+        let file = std::fs::File::create(&partial).with_context(|| format!("cannot create {}", partial.display()))?;
+        let mut w = BufWriter::new(file);
+        writeln!(w, "{CSV_HEADER}").with_context(|| format!("cannot write {}", partial.display()))?;
+        let mut plot = Decimator::new(4000);
+        let mut on_row = |r: &ReplayRow| -> Result<(), String> {
+            plot.push(r.sample());
+            writeln!(w, "{}", r.to_csv()).map_err(|e| format!("cannot write {}: {e}", partial.display()))
+        };
+        let (seq, cfg) = self.opts.prepare(&self.dir)?;
+        let summary = run_prepared(&seq, &cfg, &mut on_row)?;
+        w.flush().with_context(|| format!("cannot write {}", partial.display()))?;
+        drop(w);
+        let mut json = serde_json::to_value(&summary)?;
+        json["settings"] = settings(&cfg);
+        if summary.complete {
+            std::fs::rename(&partial, &csv).with_context(|| format!("cannot rename {} to {}", partial.display(), csv.display()))?;
+            json["csv"] = csv.display().to_string().into();
+        } else {
+            json["csv"] = partial.display().to_string().into();
+        }
+        if !self.no_plots && !plot.kept.is_empty() {
+            let title = format!("replay of {} (target: {})", self.dir.display(), summary.target);
+            vs3d::report::plots::error_and_twist(&self.out.join("error_twist.png"), &plot.kept, &title)?;
+        }
+        vs3d::report::write_json(&self.out.join("replay.json"), &json)?;
+        if self.json {
+            println!("{}", serde_json::to_string_pretty(&json)?);
+        } else {
+            print_summary(&summary);
+        }
+        if !summary.complete {
+            eprintln!("error: replay INCOMPLETE after {} of {} frames: {}; partial output {}", summary.frames, summary.frames_total, summary.stop_reason.as_deref().unwrap_or("?"), partial.display());
+            return Ok(3);
+        }
+        Ok(0)
+    }
+}
+
+fn print_summary(s: &ReplaySummary) {
+    let m = &s.matching;
+    println!("sequence:         {} ({:?}, target: {})", s.sequence, s.format, s.target);
+    println!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
+    println!("frames:           {} of {} replayed ({} dropped in the recording), complete: {}", s.frames, s.frames_total, s.dropped_frames, s.complete);
+    println!("features:         min {}; dropped: {} lost, {} left the image, {} invalid depth, {} inconsistent", s.min_features, s.drops.lost, s.drops.outside, s.drops.depth, s.drops.inconsistent);
+    println!("rigid residual:   mean {:.3} mm, worst {:.3} mm (frame {})", s.mean_rigid_rms_m * 1e3, s.worst_rigid_rms_m * 1e3, s.worst_rigid_rms_frame.map(|f| f.to_string()).unwrap_or_else(|| "-".into()));
+    if let Some(g) = &s.ground_truth {
+        println!("vs ground truth:  rotation max {:.3}° (mean {:.3}°), translation max {:.2} mm (mean {:.2} mm) over {} frames", g.max_rot_err_deg, g.mean_rot_err_deg, g.max_trans_err_m * 1e3, g.mean_trans_err_m * 1e3, g.frames);
+    }
+    if let Some(r) = &s.stop_reason {
+        println!("STOPPED:          {r}");
+    }
+}

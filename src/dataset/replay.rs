@@ -1,0 +1,289 @@
+//! Offline, open-loop replay of a sequence: match the target to the first frame, track through
+//! every frame, and per frame compute the error norms (7), the rigid fit `s ≈ R s* + p` (11) of
+//! the tracked features to the target's, and the twist the law (9) would command (saturated).
+//! Frames are read one at a time; rows go to a caller-supplied sink (the core never prints),
+//! so memory stays flat however long the sequence.
+
+use super::{DatasetError, LoadedFrame, Sequence};
+use crate::control::{law_unchecked, projection_norms, Saturation};
+use crate::geometry::{axis_angle, rigid_fit, Rigid, RigidFit};
+use crate::pipeline::tracks::{Drops, TrackedPixel};
+use crate::sim::tracking::{start_tracking, MatchReport, TrackingConfig};
+use crate::vision::{GreyImage, KeypointMatcher, MatcherConfig};
+use serde::Serialize;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    #[error("{0}")]
+    Setup(String),
+}
+
+#[derive(Debug, Clone)]
+pub struct ReplayConfig {
+    pub tracking: TrackingConfig,
+    pub matcher: MatcherConfig,
+    pub lambda: f64,
+    pub saturation: Saturation,
+    /// Use frame `K` (manifest index) as the target instead of the manifest's target.
+    pub target_frame: Option<u64>,
+}
+
+/// One row of `replay.csv`.
+#[derive(Debug, Clone, Copy)]
+pub struct ReplayRow {
+    pub frame: u64,
+    pub t: f64,
+    pub n_features: usize,
+    pub error_norm: f64,
+    pub e_i_norm: f64,
+    pub e_n_norm: f64,
+    pub rigid: Option<RigidFit>,
+    /// The law's twist, saturated `[vx, vy, vz, wx, wy, wz]` (m/s, rad/s).
+    pub twist: [f64; 6],
+    /// Ground truth, when the frame and the target have poses: angle (deg) of `R_fit R_trueᵀ`
+    /// and `‖p_fit − p_true‖` (m), with `cur_from_des_true = world_from_cur⁻¹ ∘ world_from_des`.
+    pub gt: Option<(f64, f64)>,
+}
+
+pub const CSV_HEADER: &str = "frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,gt_rot_err_deg,gt_trans_err_m";
+
+impl ReplayRow {
+    /// The CSV line (no newline); missing values are empty fields.
+    pub fn to_csv(&self) -> String {
+        let mut s = format!("{},{:.6},{},{:.9e},{:.9e},{:.9e}", self.frame, self.t, self.n_features, self.error_norm, self.e_i_norm, self.e_n_norm);
+        match &self.rigid {
+            Some(r) => {
+                let p = r.cur_from_des.trans;
+                s += &format!(",{:.6},{:.6},{:.6},{:.6},{:.9e},{:.9e},{:.9e},{:.9e}", r.angle.to_degrees(), r.axis.x, r.axis.y, r.axis.z, p.x, p.y, p.z, r.rms_residual);
+            }
+            None => s += ",,,,,,,,",
+        }
+        for v in self.twist {
+            s += &format!(",{v:.9e}");
+        }
+        match self.gt {
+            Some((a, d)) => s += &format!(",{a:.6},{d:.9e}"),
+            None => s += ",,",
+        }
+        s
+    }
+    /// As a [`crate::report::Sample`] for the plots (phase 2, visible = n).
+    pub fn sample(&self) -> crate::report::Sample {
+        crate::report::Sample { t: self.t, error_norm: self.error_norm, e_i_norm: self.e_i_norm, e_n_norm: self.e_n_norm, twist: self.twist, visible: self.n_features, n_features: self.n_features, phase: 2 }
+    }
+}
+
+/// Ground-truth agreement over the frames that have poses.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct GroundTruth {
+    pub frames: usize,
+    pub max_rot_err_deg: f64,
+    pub mean_rot_err_deg: f64,
+    pub max_trans_err_m: f64,
+    pub mean_trans_err_m: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ReplaySummary {
+    pub sequence: String,
+    pub format: super::SequenceFormat,
+    /// "manifest" or "frame K".
+    pub target: String,
+    pub frames_total: usize,
+    /// Rows written.
+    pub frames: usize,
+    /// Gaps in the frame indices (dropped frames in the recording).
+    pub dropped_frames: u64,
+    /// True only when every frame was replayed.
+    pub complete: bool,
+    pub stop_reason: Option<String>,
+    pub matching: MatchReport,
+    pub drops: Drops,
+    pub min_features: usize,
+    pub worst_rigid_rms_m: f64,
+    pub worst_rigid_rms_frame: Option<u64>,
+    pub mean_rigid_rms_m: f64,
+    pub final_error_norm: f64,
+    pub ground_truth: Option<GroundTruth>,
+    pub lambda: f64,
+}
+
+/// Replay `seq` into `sink`. Errors before the first row (target, matching) are `Err`; a
+/// failure afterwards (unreadable frame, tracking lost, sink error) ends the replay with
+/// `complete: false` and the reason in `stop_reason`.
+pub fn replay(seq: &Sequence, cfg: &ReplayConfig, sink: &mut dyn FnMut(&ReplayRow) -> Result<(), String>) -> Result<ReplaySummary, ReplayError> {
+    crate::control::check_gain(cfg.lambda).map_err(|e| ReplayError::Setup(e.to_string()))?;
+    let k = seq.colour;
+    let (target, target_label) = match cfg.target_frame {
+        Some(ix) => {
+            let m = seq.frame_by_index(ix).ok_or_else(|| ReplayError::Setup(format!("--target-frame {ix}: no frame with that index (frames {}..={})", seq.frames[0].index, seq.frames[seq.frames.len() - 1].index)))?;
+            (seq.load(m, &format!("target frame {ix}"))?, format!("frame {ix}"))
+        }
+        None => match &seq.target {
+            Some(m) => (seq.load(m, "target")?, "manifest".to_string()),
+            None => return Err(ReplayError::Setup(format!("{} has no target view: pass --target-frame K", seq.root.display()))),
+        },
+    };
+    let setup = |e: crate::sim::SimError| ReplayError::Setup(e.to_string());
+    let mut matcher = KeypointMatcher::new(&cfg.matcher).map_err(|e| ReplayError::Setup(e.to_string()))?;
+    let n_ref = matcher.build_reference(&GreyImage::packed(&target.grey, k.width, k.height).map_err(|e| ReplayError::Setup(e.to_string()))?).map_err(|e| ReplayError::Setup(e.to_string()))?;
+    if n_ref < 3 {
+        return Err(ReplayError::Setup(format!("only {n_ref} keypoints in the target image")));
+    }
+    let first = seq.load(&seq.frames[0], &format!("frame {}", seq.frames[0].index))?;
+    let (mut tracker, matched) = start_tracking(&cfg.tracking, &k, &mut matcher, n_ref, &target.depth, &first.grey, &first.depth).map_err(setup)?;
+    let world_from_des: Option<Rigid> = target.world_from_cam;
+
+    let mut summary = ReplaySummary {
+        sequence: seq.root.display().to_string(),
+        format: seq.format,
+        target: target_label,
+        frames_total: seq.frames.len(),
+        frames: 0,
+        dropped_frames: seq.frames.windows(2).map(|w| w[1].index - w[0].index - 1).sum(),
+        complete: false,
+        stop_reason: None,
+        matching: matched.report.clone(),
+        drops: Drops::default(),
+        min_features: usize::MAX,
+        worst_rigid_rms_m: 0.0,
+        worst_rigid_rms_frame: None,
+        mean_rigid_rms_m: 0.0,
+        final_error_norm: f64::NAN,
+        ground_truth: None,
+        lambda: cfg.lambda,
+    };
+    let (mut rms_sum, mut rms_n) = (0.0, 0usize);
+    let mut gt = GroundTruth::default();
+    let mut first = Some(first);
+    let mut stop: Option<String> = None;
+    for (i, meta) in seq.frames.iter().enumerate() {
+        let what = format!("frame {}", meta.index);
+        let frame: LoadedFrame = match first.take() {
+            Some(f) => f,
+            None => match seq.load(meta, &what) {
+                Ok(f) => f,
+                Err(e) => {
+                    stop = Some(e.to_string());
+                    break;
+                }
+            },
+        };
+        let tp: Result<Vec<TrackedPixel>, _> = if i == 0 { tracker.current() } else { tracker.track(&frame.grey) };
+        let tp = match tp {
+            Ok(t) => t,
+            Err(e) => {
+                stop = Some(format!("{what}: tracking: {e}"));
+                break;
+            }
+        };
+        let fr = match tracker.book.frame(&k, &frame.depth, &tp) {
+            Ok(f) => f,
+            Err(reason) => {
+                stop = Some(format!("{what}: {reason}"));
+                break;
+            }
+        };
+        let (cur, tgt) = (&fr.set.current, &fr.set.target);
+        let norms = projection_norms(cur, tgt).map_err(|e| e.to_string());
+        let twist = law_unchecked(cur, tgt, cfg.lambda).map_err(|e| e.to_string());
+        let (Ok((en, ein, enn)), Ok(tw)) = (norms, twist) else {
+            stop = Some(format!("{what}: the law failed on {} features", cur.len()));
+            break;
+        };
+        let rigid = rigid_fit(cur, tgt).ok();
+        let gt_err = match (&rigid, frame.world_from_cam, world_from_des) {
+            (Some(r), Some(w_c), Some(w_d)) => {
+                let truth = w_c.inverse().compose(&w_d);
+                let rot_err = axis_angle(&(r.cur_from_des.rot * truth.rot.transpose())).1.to_degrees();
+                Some((rot_err, (r.cur_from_des.trans - truth.trans).norm()))
+            }
+            _ => None,
+        };
+        let row = ReplayRow { frame: meta.index, t: meta.t, n_features: cur.len(), error_norm: en, e_i_norm: ein, e_n_norm: enn, rigid, twist: cfg.saturation.apply(&tw).twist.to_array(), gt: gt_err };
+        if let Err(e) = sink(&row) {
+            stop = Some(format!("{what}: {e}"));
+            break;
+        }
+        summary.frames += 1;
+        summary.min_features = summary.min_features.min(row.n_features);
+        summary.final_error_norm = en;
+        if let Some(r) = &rigid {
+            rms_sum += r.rms_residual;
+            rms_n += 1;
+            if r.rms_residual > summary.worst_rigid_rms_m {
+                summary.worst_rigid_rms_m = r.rms_residual;
+                summary.worst_rigid_rms_frame = Some(meta.index);
+            }
+        }
+        if let Some((a, d)) = gt_err {
+            gt.frames += 1;
+            gt.max_rot_err_deg = gt.max_rot_err_deg.max(a);
+            gt.max_trans_err_m = gt.max_trans_err_m.max(d);
+            gt.mean_rot_err_deg += a;
+            gt.mean_trans_err_m += d;
+        }
+    }
+    if gt.frames > 0 {
+        gt.mean_rot_err_deg /= gt.frames as f64;
+        gt.mean_trans_err_m /= gt.frames as f64;
+        summary.ground_truth = Some(gt);
+    }
+    summary.mean_rigid_rms_m = rms_sum / rms_n.max(1) as f64;
+    if summary.min_features == usize::MAX {
+        summary.min_features = 0;
+    }
+    summary.drops = tracker.book.drops;
+    summary.complete = stop.is_none() && summary.frames == seq.frames.len();
+    summary.stop_reason = stop;
+    Ok(summary)
+}
+
+/// Keeps at most `2·cap` evenly strided samples of an unbounded stream (for plots): when full,
+/// every other sample is dropped and the stride doubles. Memory is bounded, the time axis is
+/// covered end to end.
+pub struct Decimator<T> {
+    cap: usize,
+    stride: usize,
+    seen: usize,
+    pub kept: Vec<T>,
+}
+
+impl<T> Decimator<T> {
+    pub fn new(cap: usize) -> Self {
+        Decimator { cap: cap.max(1), stride: 1, seen: 0, kept: Vec::new() }
+    }
+    pub fn push(&mut self, x: T) {
+        if self.seen.is_multiple_of(self.stride) {
+            self.kept.push(x);
+            if self.kept.len() >= 2 * self.cap {
+                let mut i = 0;
+                self.kept.retain(|_| {
+                    i += 1;
+                    (i - 1) % 2 == 0
+                });
+                self.stride *= 2;
+            }
+        }
+        self.seen += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn decimator_is_bounded_and_even() {
+        let mut d = Decimator::new(10);
+        for i in 0..10_000 {
+            d.push(i);
+        }
+        assert!(d.kept.len() < 20);
+        assert_eq!(d.kept[0], 0);
+        let step = d.kept[1] - d.kept[0];
+        assert!(d.kept.windows(2).all(|w| w[1] - w[0] == step));
+    }
+}
