@@ -106,14 +106,17 @@ impl Record {
             "ransac_mm": v.ransac_mm, "consistency_mm": v.consistency_mm, "fb_gate": v.fb_gate,
             "klt_window": v.klt_window, "klt_levels": v.klt_levels, "border": v.border,
             "d435i_noise": v.d435i_noise, "seed": s.seed,
+            "scene": v.scene.as_ref().map(|p| p.display().to_string()),
             "faults": {"dropped_steps": self.fault_drop, "depth_hole_steps": self.fault_holes},
         });
         ensure_dir(&out)?;
         let mut writer = SequenceWriter::create(&out, k, 1.0 / s.dt, Some(recording))?;
         let dropped: BTreeSet<u64> = self.fault_drop.iter().copied().collect();
         let holes: BTreeSet<u64> = self.fault_holes.iter().copied().collect();
-        let renderer = SceneRenderer::table_top().context("cannot build the table-top scene")?;
-        let world_from_des = SceneRenderer::table_top_view()?.to_rigid();
+        let (renderer, world_from_des) = match &v.scene {
+            Some(p) => vs3d::sim::scene_file::load_scene(p)?,
+            None => (SceneRenderer::table_top().context("cannot build the table-top scene")?, SceneRenderer::table_top_view()?.to_rigid()),
+        };
         let steps = (s.duration / s.dt).round().max(1.0) as u64;
         let pb = super::replay::progress(steps + 1, "frames");
         let res = {
