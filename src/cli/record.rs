@@ -3,15 +3,11 @@
 
 use super::args::*;
 use super::simulate::Simulate;
-use super::simulate_vision::Detector;
-use anyhow::{bail, Context};
+use anyhow::bail;
 use clap::Args;
 use std::collections::BTreeSet;
-use vs3d::control::Saturation;
 use vs3d::dataset::SequenceWriter;
 use vs3d::sim::vision::{run_vision, FrameView, VisionConfig};
-use vs3d::sim::SimConfig;
-use vs3d::vision::{KltParams, MatcherConfig, SceneRenderer};
 
 /// Record the closed-loop vision simulation as a dataset (sequence.json, rgb/, depth/).
 ///
@@ -38,54 +34,15 @@ pub struct Record {
 const HOLE_HALF: (u32, u32) = (60, 45);
 
 fn vision_config(s: &Simulate) -> anyhow::Result<VisionConfig> {
-    vs3d::control::check_gain(s.lambda)?;
     if s.geometry {
         bail!("record needs vision mode (images): --geometry has no frames to record");
     }
     if s.target.is_some() || s.ignore_fov || s.pixel_noise > 0.0 || s.depth_noise > 0.0 {
         bail!("--target/--ignore-fov/--pixel-noise/--depth-noise apply to --geometry only");
     }
-    let v = &s.vision;
-    let mut matcher = match v.detector {
-        Detector::Orb => MatcherConfig::orb(),
-        Detector::Fast => MatcherConfig::fast_orb(),
-        Detector::Sift => MatcherConfig::sift(),
-        Detector::Akaze => MatcherConfig::akaze(),
-    };
-    if v.ratio > 1.0 {
-        bail!("--ratio must be in ]0, 1], got {}", v.ratio);
-    }
-    matcher.ratio = v.ratio;
-    matcher.max_features = v.max_keypoints;
-    let klt = KltParams { window_size: v.klt_window, pyramid_levels: v.klt_levels, ..KltParams::default() };
-    klt.validate()?;
-    let base = SimConfig {
-        camera: camera(&s.camera)?,
-        lambda: s.lambda,
-        dt: s.dt,
-        duration: s.duration,
-        ignore_fov: false,
-        fov_guard: s.fov_guard,
-        margin_px: s.margin,
-        saturation: Saturation::new(s.max_linear, s.max_angular.to_radians())?,
-        noise: None,
-        stop_when_converged: false,
-        record_tracks: false,
-    };
-    Ok(VisionConfig {
-        base,
-        matcher,
-        klt,
-        fb_gate_px: (v.fb_gate > 0.0).then_some(v.fb_gate),
-        ransac_threshold: v.ransac_mm * 1e-3,
-        consistency: (v.consistency_mm > 0.0).then_some(v.consistency_mm * 1e-3),
-        depth_noise_seed: v.d435i_noise.then_some(s.seed),
-        border_px: v.border,
-        axis: v3(s.axis),
-        angle: s.angle.to_radians(),
-        translation: v3(s.translation),
-        pivot: s.pivot.into(),
-    })
+    let mut cfg = super::simulate_vision::vision_config(s)?;
+    cfg.base.record_tracks = false;
+    Ok(cfg)
 }
 
 impl Record {
@@ -113,10 +70,7 @@ impl Record {
         let mut writer = SequenceWriter::create(&out, k, 1.0 / s.dt, Some(recording))?;
         let dropped: BTreeSet<u64> = self.fault_drop.iter().copied().collect();
         let holes: BTreeSet<u64> = self.fault_holes.iter().copied().collect();
-        let (renderer, world_from_des) = match &v.scene {
-            Some(p) => vs3d::sim::scene_file::load_scene(p)?,
-            None => (SceneRenderer::table_top().context("cannot build the table-top scene")?, SceneRenderer::table_top_view()?.to_rigid()),
-        };
+        let (renderer, world_from_des) = super::simulate_vision::scene(v)?;
         let steps = (s.duration / s.dt).round().max(1.0) as u64;
         let pb = super::replay::progress(steps + 1, "frames");
         let res = {

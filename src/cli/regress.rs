@@ -226,6 +226,10 @@ impl Regress {
                     println!("{:<52} {:>6}  {:>12}  (worst at {})", "", "", "", o.worst_at);
                 }
             }
+            if !self.update {
+                let passed = outcomes.iter().filter(|o| o.pass).count();
+                println!("regress: {} passed, {} failed", passed, outcomes.len() - passed);
+            }
         }
         Ok(if outcomes.iter().all(|o| o.pass) { 0 } else { 1 })
     }

@@ -68,18 +68,9 @@ pub enum Detector {
     Akaze,
 }
 
-pub fn run(s: &Simulate) -> anyhow::Result<i32> {
+/// The vision-loop configuration from the simulate flags (shared with `record`).
+pub(super) fn vision_config(s: &Simulate) -> anyhow::Result<VisionConfig> {
     vs3d::control::check_gain(s.lambda)?;
-    if s.target.is_some() {
-        bail!("--target is a points file for --geometry; vision mode renders its own table-top scene (its target view is the scene's default view)");
-    }
-    if s.ignore_fov {
-        bail!("--ignore-fov only applies to --geometry: a camera image always has borders");
-    }
-    if s.pixel_noise > 0.0 || s.depth_noise > 0.0 {
-        bail!("--pixel-noise/--depth-noise apply to --geometry; in vision mode use --d435i-noise");
-    }
-    let k = camera(&s.camera)?;
     let v = &s.vision;
     let mut matcher = match v.detector {
         Detector::Orb => MatcherConfig::orb(),
@@ -95,7 +86,7 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
     let klt = KltParams { window_size: v.klt_window, pyramid_levels: v.klt_levels, ..KltParams::default() };
     klt.validate()?;
     let base = SimConfig {
-        camera: k,
+        camera: camera(&s.camera)?,
         lambda: s.lambda,
         dt: s.dt,
         duration: s.duration,
@@ -107,7 +98,7 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
         stop_when_converged: false,
         record_tracks: true,
     };
-    let cfg = VisionConfig {
+    Ok(VisionConfig {
         base,
         matcher,
         klt,
@@ -120,11 +111,32 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
         angle: s.angle.to_radians(),
         translation: v3(s.translation),
         pivot: s.pivot.into(),
-    };
-    let (renderer, world_from_des) = match &v.scene {
+    })
+}
+
+/// The scene (`--scene FILE` or the built-in table top) and its target view.
+pub(super) fn scene(v: &VisionArgs) -> anyhow::Result<(SceneRenderer, vs3d::geometry::Rigid)> {
+    Ok(match &v.scene {
         Some(p) => vs3d::sim::scene_file::load_scene(p)?,
         None => (SceneRenderer::table_top().context("cannot build the table-top scene")?, SceneRenderer::table_top_view()?.to_rigid()),
-    };
+    })
+}
+
+pub fn run(s: &Simulate) -> anyhow::Result<i32> {
+    vs3d::control::check_gain(s.lambda)?;
+    if s.target.is_some() {
+        bail!("--target is a points file for --geometry; vision mode renders its own table-top scene (its target view is the scene's default view)");
+    }
+    if s.ignore_fov {
+        bail!("--ignore-fov only applies to --geometry: a camera image always has borders");
+    }
+    if s.pixel_noise > 0.0 || s.depth_noise > 0.0 {
+        bail!("--pixel-noise/--depth-noise apply to --geometry; in vision mode use --d435i-noise");
+    }
+    let cfg = vision_config(s)?;
+    let k = cfg.base.camera;
+    let v = &s.vision;
+    let (renderer, world_from_des) = scene(v)?;
     let steps = (s.duration / s.dt).round().max(1.0) as usize;
     let frames_dir = s.out.as_ref().map(|d| d.join("frames"));
     if let Some(d) = &frames_dir {

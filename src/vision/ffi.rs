@@ -123,6 +123,40 @@ pub(crate) mod bridge {
         Mean,
     }
 
+    /// Settings of [`BenchReference`] (benchmarks only): the KLT parameters, the camera, the
+    /// depth validity rule of `pipeline::depth::DepthImage::lookup` (passed from the Rust
+    /// constants so that both sides apply the same rule) and the gain.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    struct BenchParams {
+        klt: KltParams,
+        intrinsics: CameraIntrinsics,
+        min_depth: f64,
+        max_depth: f64,
+        edge_abs: f64,
+        edge_rel: f64,
+        lambda: f64,
+    }
+
+    /// What one [`BenchReference`] frame produced: the twist of `vpServo`, how many points KLT
+    /// still tracks and how many of them had valid depth (the features of the law), and the norms
+    /// `‖e‖, ‖e_I‖, ‖e_N‖` with `e_I = L L⁺ e` from `vpMatrix::pseudoInverse`, and where the time
+    /// went.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    struct BenchFrame {
+        twist: [f64; 6],
+        tracked: u32,
+        valid: u32,
+        e_norm: f64,
+        e_i_norm: f64,
+        e_n_norm: f64,
+        /// Wall-clock seconds (`std::chrono::steady_clock`) of the four stages of this call:
+        /// KLT, depth lookup + back-projection, vpServo, e_I/e_N.
+        t_track: f64,
+        t_depth: f64,
+        t_servo: f64,
+        t_projections: f64,
+    }
+
     // ---------------------------------------------------------------------------------------
     // extern "Rust": nothing — C++ never calls back into Rust.
     // ---------------------------------------------------------------------------------------
@@ -231,6 +265,27 @@ pub(crate) mod bridge {
 
         // vpExponentialMap::direct
         fn vp_exponential_map(twist: &CameraTwist, dt: f64) -> Result<Pose>;
+
+        // 6. Benchmark reference: a plain ViSP per-frame loop in one call (cpp/src/bench_reference.cpp)
+        type BenchReference;
+        fn new_bench_reference(params: &BenchParams) -> Result<UniquePtr<BenchReference>>;
+        fn init(
+            self: Pin<&mut BenchReference>,
+            grey: &[u8],
+            width: u32,
+            height: u32,
+            stride: u32,
+            points: &[Keypoint],
+            targets: &[f64],
+        ) -> Result<()>;
+        fn step(
+            self: Pin<&mut BenchReference>,
+            grey: &[u8],
+            width: u32,
+            height: u32,
+            stride: u32,
+            depth: &[f32],
+        ) -> Result<BenchFrame>;
     }
 }
 
@@ -243,3 +298,4 @@ unsafe impl Send for bridge::KltTracker {}
 unsafe impl Send for bridge::SimCamera {}
 unsafe impl Send for bridge::SceneRenderer {}
 unsafe impl Send for bridge::ServoReference {}
+unsafe impl Send for bridge::BenchReference {}

@@ -28,6 +28,7 @@ mod matcher;
 mod scene;
 mod servo;
 mod sim_camera;
+pub mod bench;
 
 use nalgebra::{Matrix3, Matrix4, Vector3};
 use thiserror::Error;

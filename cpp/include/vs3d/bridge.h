@@ -160,4 +160,35 @@ std::unique_ptr<ServoReference> new_servo_reference(InteractionMatrixKind kind);
 // vpExponentialMap::direct(v, dt): cam_old_from_cam_new as a homogeneous matrix.
 Pose vp_exponential_map(const CameraTwist &twist, double dt);
 
+// ---------------------------------------------------------------------------------------------
+// 6. Benchmark reference (benches/vision.rs only): what a plain ViSP program does per frame, in
+// one call: vpKltOpencv::track, bilinear depth lookup with the validity rule of vs3d's
+// DepthImage::lookup, n vpFeaturePoint3D, vpServo (CURRENT, PSEUDO_INVERSE) computeControlLaw,
+// and e_I = L L^+ e through vpMatrix::pseudoInverse.
+struct BenchParams;
+struct BenchFrame;
+
+class BenchReference {
+public:
+  explicit BenchReference(const BenchParams &params);
+  ~BenchReference();
+  BenchReference(const BenchReference &) = delete;
+  BenchReference &operator=(const BenchReference &) = delete;
+
+  // Start tracking `points` (ids 0..n-1, each once) in `grey`; `targets` holds s*_id as x, y, z
+  // triples indexed by id (length 3n).
+  void init(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height, std::uint32_t stride,
+            rust::Slice<const Keypoint> points, rust::Slice<const double> targets);
+  // One frame: `depth` is width x height metres, row-major (0 = no surface).
+  BenchFrame step(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
+                  std::uint32_t stride, rust::Slice<const float> depth);
+
+  struct Impl;
+
+private:
+  std::unique_ptr<Impl> impl_;
+};
+
+std::unique_ptr<BenchReference> new_bench_reference(const BenchParams &params);
+
 } // namespace vs3d
