@@ -29,7 +29,9 @@ mod vision {
     const BRIDGE: &str = "src/vision/ffi.rs";
 
     pub fn build() {
-        let manifest = PathBuf::from(env::var_os("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
+        let manifest = PathBuf::from(
+            env::var_os("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"),
+        );
         let out_dir = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
         let cpp = manifest.join("cpp");
 
@@ -54,10 +56,15 @@ mod vision {
         let dst = cfg.build();
 
         // 3. The cxx glue.
-        glue.include(cpp.join("include")).std("c++17").compile("vs3d_bridge");
+        glue.include(cpp.join("include"))
+            .std("c++17")
+            .compile("vs3d_bridge");
 
         // 4. Link: our static library, then ViSP and its dependencies.
-        println!("cargo:rustc-link-search=native={}", dst.join("lib").display());
+        println!(
+            "cargo:rustc-link-search=native={}",
+            dst.join("lib").display()
+        );
         println!("cargo:rustc-link-lib=static=vs3d_cpp");
         let list = dst.join("share").join("vs3d_link_libs.txt");
         match fs::read_to_string(&list) {
@@ -77,12 +84,17 @@ mod vision {
         let mut files = Vec::new();
         let mut stack = vec![dir.to_path_buf()];
         while let Some(d) = stack.pop() {
-            let Ok(entries) = fs::read_dir(&d) else { continue };
+            let Ok(entries) = fs::read_dir(&d) else {
+                continue;
+            };
             for entry in entries.flatten() {
                 let path = entry.path();
                 if path.is_dir() {
                     stack.push(path);
-                } else if matches!(path.extension().and_then(|e| e.to_str()), Some("cpp" | "h" | "hpp" | "txt")) {
+                } else if matches!(
+                    path.extension().and_then(|e| e.to_str()),
+                    Some("cpp" | "h" | "hpp" | "txt")
+                ) {
                     files.push(path);
                 }
             }
@@ -101,7 +113,9 @@ mod vision {
                 continue;
             }
             let path = Path::new(line);
-            let (Some(dir), Some(file)) = (path.parent(), path.file_name().and_then(|f| f.to_str())) else {
+            let (Some(dir), Some(file)) =
+                (path.parent(), path.file_name().and_then(|f| f.to_str()))
+            else {
                 println!("cargo:warning=ignoring link entry '{line}'");
                 continue;
             };

@@ -33,7 +33,9 @@ use vs3d::geometry::{rotation_from_axis_angle, Rigid};
 use vs3d::pipeline::depth::DepthImage;
 use vs3d::pipeline::tracks::{FeatureBook, TrackedPixel};
 use vs3d::vision::bench::{BenchFrame, BenchReference};
-use vs3d::vision::{GreyImage, Keypoint, KltParams, KltTracker, Pose, SceneRenderer, ServoReference};
+use vs3d::vision::{
+    GreyImage, Keypoint, KltParams, KltTracker, Pose, SceneRenderer, ServoReference,
+};
 
 const LAMBDA: f64 = 0.5;
 /// Features in the control, as in the paper's experiment (Fig. 2: 37 matched features).
@@ -49,7 +51,11 @@ fn bench_mode() -> bool {
 
 /// Relative difference `max |a − b| / max |a|` (∞-norms).
 fn rel_diff(a: &[f64; 6], b: &[f64; 6]) -> f64 {
-    let d = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    let d = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
     d / a.iter().map(|x| x.abs()).fold(f64::MIN_POSITIVE, f64::max)
 }
 
@@ -62,13 +68,19 @@ fn rel_diff(a: &[f64; 6], b: &[f64; 6]) -> f64 {
 fn points(n: usize) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
     let mut s = 12345u64;
     let mut r = || {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     };
-    let tgt: Vec<_> = (0..n).map(|_| Vector3::new(0.25 * r(), 0.2 * r(), 0.55 + 0.1 * r())).collect();
+    let tgt: Vec<_> = (0..n)
+        .map(|_| Vector3::new(0.25 * r(), 0.2 * r(), 0.55 + 0.1 * r()))
+        .collect();
     let rot = rotation_from_axis_angle(&Vector3::new(0.2, -0.05, -0.98), 2.0).expect("valid axis");
-    let cur: Vec<_> =
-        tgt.iter().map(|p| rot * p + Vector3::new(0.01, 0.0, -0.12) + Vector3::new(r(), r(), r()) * 0.002).collect();
+    let cur: Vec<_> = tgt
+        .iter()
+        .map(|p| rot * p + Vector3::new(0.01, 0.0, -0.12) + Vector3::new(r(), r(), r()) * 0.002)
+        .collect();
     (cur, tgt)
 }
 
@@ -80,20 +92,36 @@ fn bench_law_vs_vpservo(c: &mut Criterion) {
 
     // Agreement, once, outside the timing.
     let ours = law(&cur, &tgt, LAMBDA).expect("vs3d law").to_array();
-    let visp = servo.compute_flat(&cur_flat, &tgt_flat, LAMBDA).expect("vpServo compute");
-    let max_abs = ours.iter().zip(&visp).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    let visp = servo
+        .compute_flat(&cur_flat, &tgt_flat, LAMBDA)
+        .expect("vpServo compute");
+    let max_abs = ours
+        .iter()
+        .zip(&visp)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
     let rel = rel_diff(&ours, &visp);
     println!(
         "law_vs_vpservo/n{N_FEATURES}: max |vs3d − vpServo| = {max_abs:.3e} ({rel:.3e} relative to ‖v‖∞ = {:.4})",
         ours.iter().map(|x| x.abs()).fold(0.0, f64::max)
     );
-    assert!(rel < 1e-9, "vs3d law and vpServo disagree: {rel:e} relative\n vs3d    {ours:?}\n vpServo {visp:?}");
+    assert!(
+        rel < 1e-9,
+        "vs3d law and vpServo disagree: {rel:e} relative\n vs3d    {ours:?}\n vpServo {visp:?}"
+    );
 
     let mut g = c.benchmark_group(format!("law_vs_vpservo/n{N_FEATURES}"));
-    g.measurement_time(Duration::from_secs(2)).warm_up_time(Duration::from_millis(500));
-    g.bench_function("vs3d_law", |b| b.iter(|| law(black_box(&cur), black_box(&tgt), LAMBDA).expect("law")));
+    g.measurement_time(Duration::from_secs(2))
+        .warm_up_time(Duration::from_millis(500));
+    g.bench_function("vs3d_law", |b| {
+        b.iter(|| law(black_box(&cur), black_box(&tgt), LAMBDA).expect("law"))
+    });
     g.bench_function("vpServo", |b| {
-        b.iter(|| servo.compute_flat(black_box(&cur_flat), black_box(&tgt_flat), LAMBDA).expect("vpServo"))
+        b.iter(|| {
+            servo
+                .compute_flat(black_box(&cur_flat), black_box(&tgt_flat), LAMBDA)
+                .expect("vpServo")
+        })
     });
     g.finish();
 }
@@ -137,9 +165,14 @@ fn d435i() -> Intrinsics {
 /// does). Targets are their ground-truth 3D points in the final (target) view.
 fn sequence(n: usize) -> Result<Sequence, String> {
     let k = d435i();
-    let klt = KltParams { window_size: 15, ..KltParams::default() }; // the sim's default window
+    let klt = KltParams {
+        window_size: 15,
+        ..KltParams::default()
+    }; // the sim's default window
     let renderer = SceneRenderer::table_top().map_err(|e| e.to_string())?;
-    let world_from_target = SceneRenderer::table_top_view().map_err(|e| e.to_string())?.to_rigid();
+    let world_from_target = SceneRenderer::table_top_view()
+        .map_err(|e| e.to_string())?
+        .to_rigid();
     let axis = Vector3::new(0.3, -0.5, 0.8).normalize();
     let trans0 = Vector3::new(0.03, -0.02, 0.035);
     let world_from_cam = |i: usize| -> Rigid {
@@ -152,9 +185,14 @@ fn sequence(n: usize) -> Result<Sequence, String> {
     };
     let mut frames = Vec::with_capacity(n);
     for i in 0..n {
-        let f = renderer.render(&k, &Pose::from_rigid(&world_from_cam(i).inverse())).map_err(|e| e.to_string())?;
+        let f = renderer
+            .render(&k, &Pose::from_rigid(&world_from_cam(i).inverse()))
+            .map_err(|e| e.to_string())?;
         let depth = DepthImage::new(f.width, f.height, f.depth).map_err(|e| e.to_string())?;
-        frames.push(Frame { grey: f.grey, depth });
+        frames.push(Frame {
+            grey: f.grey,
+            depth,
+        });
     }
     let mut detector = KltTracker::new(&klt).map_err(|e| e.to_string())?;
     let img0 = GreyImage::packed(&frames[0].grey, k.width, k.height).map_err(|e| e.to_string())?;
@@ -171,15 +209,37 @@ fn sequence(n: usize) -> Result<Sequence, String> {
         if !d0.window_ok(kp.u, kp.v, r) {
             continue;
         }
-        let Some(p0) = d0.lookup(kp.u, kp.v).ok().and_then(|z| k.back_project(kp.u, kp.v, z).ok()) else { continue };
-        points.push(Keypoint { id: points.len() as i64, u: kp.u, v: kp.v });
+        let Some(p0) = d0
+            .lookup(kp.u, kp.v)
+            .ok()
+            .and_then(|z| k.back_project(kp.u, kp.v, z).ok())
+        else {
+            continue;
+        };
+        points.push(Keypoint {
+            id: points.len() as i64,
+            u: kp.u,
+            v: kp.v,
+        });
         initial.push(p0);
         targets.push(target_from_world.apply(&cam0.apply(&p0)));
     }
     if points.len() < N_FEATURES {
-        return Err(format!("only {} of {} detected features have valid depth", points.len(), detected.len()));
+        return Err(format!(
+            "only {} of {} detected features have valid depth",
+            points.len(),
+            detected.len()
+        ));
     }
-    Ok(Sequence { k, klt, frames, points, targets, initial, cam0_from_target: cam0.inverse().compose(&world_from_target) })
+    Ok(Sequence {
+        k,
+        klt,
+        frames,
+        points,
+        targets,
+        initial,
+        cam0_from_target: cam0.inverse().compose(&world_from_target),
+    })
 }
 
 /// The vs3d per-frame work: track, depth, law, projections. Returns the twist, the number of
@@ -200,8 +260,17 @@ fn vs3d_frame(
     cur.clear();
     tgt.clear();
     for kp in &tracked {
-        let Some(t) = usize::try_from(kp.id).ok().and_then(|id| seq.targets.get(id)) else { continue };
-        let Some(p) = depth.lookup(kp.u, kp.v).ok().and_then(|z| seq.k.back_project(kp.u, kp.v, z).ok()) else {
+        let Some(t) = usize::try_from(kp.id)
+            .ok()
+            .and_then(|id| seq.targets.get(id))
+        else {
+            continue;
+        };
+        let Some(p) = depth
+            .lookup(kp.u, kp.v)
+            .ok()
+            .and_then(|z| seq.k.back_project(kp.u, kp.v, z).ok())
+        else {
             continue;
         };
         cur.push(p);
@@ -218,13 +287,15 @@ fn vs3d_frame(
 
 fn new_vs3d_tracker(seq: &Sequence) -> KltTracker {
     let mut klt = KltTracker::new(&seq.klt).expect("KltTracker");
-    klt.init_with_points(&seq.image(0), &seq.points).expect("KLT init");
+    klt.init_with_points(&seq.image(0), &seq.points)
+        .expect("KLT init");
     klt
 }
 
 fn new_cpp_reference(seq: &Sequence) -> BenchReference {
     let mut r = BenchReference::new(&seq.klt, &seq.k, LAMBDA).expect("BenchReference");
-    r.init(&seq.image(0), &seq.points, &seq.targets).expect("BenchReference init");
+    r.init(&seq.image(0), &seq.points, &seq.targets)
+        .expect("BenchReference init");
     r
 }
 
@@ -244,8 +315,14 @@ fn check_agreement(seq: &Sequence) {
     let mut valid = Vec::new();
     for i in 1..seq.frames.len() {
         let (tw, n, (e, ei, en)) = vs3d_frame(&mut klt, seq, i, &mut cur, &mut tgt, &mut [0.0; 4]);
-        let f: BenchFrame = cpp.step(&seq.image(i), &seq.frames[i].depth).expect("BenchReference step");
-        assert_eq!(n, f.valid as usize, "frame {i}: vs3d has {n} features with depth, the C++ loop {}", f.valid);
+        let f: BenchFrame = cpp
+            .step(&seq.image(i), &seq.frames[i].depth)
+            .expect("BenchReference step");
+        assert_eq!(
+            n, f.valid as usize,
+            "frame {i}: vs3d has {n} features with depth, the C++ loop {}",
+            f.valid
+        );
         worst_twist = worst_twist.max(rel_diff(&tw, &f.twist));
         for (a, b) in [(e, f.e_norm), (ei, f.e_i_norm), (en, f.e_n_norm)] {
             worst_norm = worst_norm.max((a - b).abs() / e.max(f64::MIN_POSITIVE));
@@ -259,8 +336,14 @@ fn check_agreement(seq: &Sequence) {
         valid.iter().min().copied().unwrap_or(0),
         valid.iter().max().copied().unwrap_or(0),
     );
-    assert!(worst_twist < 1e-9, "vs3d and the C++ ViSP loop disagree on the twist: {worst_twist:e} relative");
-    assert!(worst_norm < 1e-9, "vs3d and the C++ ViSP loop disagree on the projections: {worst_norm:e}");
+    assert!(
+        worst_twist < 1e-9,
+        "vs3d and the C++ ViSP loop disagree on the twist: {worst_twist:e} relative"
+    );
+    assert!(
+        worst_norm < 1e-9,
+        "vs3d and the C++ ViSP loop disagree on the projections: {worst_norm:e}"
+    );
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -281,25 +364,32 @@ fn interleaved_breakdown(seq: &Sequence, rounds: usize) {
     let mut rs: [Vec<f64>; 5] = Default::default();
     let mut cs: [Vec<f64>; 5] = Default::default();
     let (mut cur, mut tgt) = (Vec::new(), Vec::new());
-    let run_vs3d = |rs: &mut [Vec<f64>; 5], cur: &mut Vec<Vector3<f64>>, tgt: &mut Vec<Vector3<f64>>| {
-        let mut klt = new_vs3d_tracker(seq);
-        let mut times = [0.0; 4];
-        for i in 1..seq.frames.len() {
-            let t = Instant::now();
-            black_box(vs3d_frame(&mut klt, seq, i, cur, tgt, &mut times));
-            rs[4].push(t.elapsed().as_secs_f64());
-            for (v, x) in rs.iter_mut().zip(times) {
-                v.push(x);
+    let run_vs3d =
+        |rs: &mut [Vec<f64>; 5], cur: &mut Vec<Vector3<f64>>, tgt: &mut Vec<Vector3<f64>>| {
+            let mut klt = new_vs3d_tracker(seq);
+            let mut times = [0.0; 4];
+            for i in 1..seq.frames.len() {
+                let t = Instant::now();
+                black_box(vs3d_frame(&mut klt, seq, i, cur, tgt, &mut times));
+                rs[4].push(t.elapsed().as_secs_f64());
+                for (v, x) in rs.iter_mut().zip(times) {
+                    v.push(x);
+                }
             }
-        }
-    };
+        };
     let run_cpp = |cs: &mut [Vec<f64>; 5]| {
         let mut cpp = new_cpp_reference(seq);
         for i in 1..seq.frames.len() {
             let t = Instant::now();
-            let f = black_box(cpp.step(&seq.image(i), &seq.frames[i].depth).expect("BenchReference step"));
+            let f = black_box(
+                cpp.step(&seq.image(i), &seq.frames[i].depth)
+                    .expect("BenchReference step"),
+            );
             cs[4].push(t.elapsed().as_secs_f64());
-            for (v, x) in cs.iter_mut().zip([f.t_track, f.t_depth, f.t_servo, f.t_projections]) {
+            for (v, x) in cs
+                .iter_mut()
+                .zip([f.t_track, f.t_depth, f.t_servo, f.t_projections])
+            {
                 v.push(x);
             }
         }
@@ -314,14 +404,23 @@ fn interleaved_breakdown(seq: &Sequence, rounds: usize) {
         }
     }
     let us = |v: &mut Vec<f64>| median(v) * 1e6;
-    let (r, c): (Vec<f64>, Vec<f64>) = (rs.iter_mut().map(us).collect(), cs.iter_mut().map(us).collect());
+    let (r, c): (Vec<f64>, Vec<f64>) = (
+        rs.iter_mut().map(us).collect(),
+        cs.iter_mut().map(us).collect(),
+    );
     println!(
         "frame_pipeline interleaved A/B ({} frames each, medians in µs): stage            vs3d      C++ ViSP",
         rs[4].len()
     );
-    for (j, name) in ["KLT track", "depth + back-projection", "law / vpServo", "e_I, e_N projections", "whole frame"]
-        .iter()
-        .enumerate()
+    for (j, name) in [
+        "KLT track",
+        "depth + back-projection",
+        "law / vpServo",
+        "e_I, e_N projections",
+        "whole frame",
+    ]
+    .iter()
+    .enumerate()
     {
         println!("    {name:<26} {:>9.2} {:>9.2}", r[j], c[j]);
     }
@@ -337,7 +436,11 @@ fn interleaved_breakdown(seq: &Sequence, rounds: usize) {
         let pass = |cur: &mut Vec<Vector3<f64>>| {
             cur.clear();
             for kp in &tracked {
-                if let Some(p) = depth.lookup(kp.u, kp.v).ok().and_then(|z| seq.k.back_project(kp.u, kp.v, z).ok()) {
+                if let Some(p) = depth
+                    .lookup(kp.u, kp.v)
+                    .ok()
+                    .and_then(|z| seq.k.back_project(kp.u, kp.v, z).ok())
+                {
                     cur.push(p);
                 }
             }
@@ -347,7 +450,10 @@ fn interleaved_breakdown(seq: &Sequence, rounds: usize) {
         pass(black_box(&mut cur));
         hot.push(t.elapsed().as_secs_f64());
     }
-    println!("    depth + back-projection, depth image already in cache: {:.2} µs", median(&mut hot) * 1e6);
+    println!(
+        "    depth + back-projection, depth image already in cache: {:.2} µs",
+        median(&mut hot) * 1e6
+    );
 }
 
 /// Time frames 1.. of the sequence, one frame per iteration; `reset` (untimed) restarts from
@@ -375,7 +481,11 @@ fn time_frames<S>(
 }
 
 fn bench_frame_pipeline(c: &mut Criterion) {
-    let n = if bench_mode() { N_FRAMES } else { N_FRAMES_TEST };
+    let n = if bench_mode() {
+        N_FRAMES
+    } else {
+        N_FRAMES_TEST
+    };
     let t0 = Instant::now();
     let seq = match sequence(n) {
         Ok(s) => s,
@@ -385,14 +495,19 @@ fn bench_frame_pipeline(c: &mut Criterion) {
             return;
         }
     };
-    println!("frame_pipeline: rendered {n} frames of 640x480 in {:.2} s (untimed)", t0.elapsed().as_secs_f64());
+    println!(
+        "frame_pipeline: rendered {n} frames of 640x480 in {:.2} s (untimed)",
+        t0.elapsed().as_secs_f64()
+    );
     check_agreement(&seq);
     if bench_mode() {
         interleaved_breakdown(&seq, 40);
     }
 
     let mut g = c.benchmark_group("frame_pipeline/640x480");
-    g.measurement_time(Duration::from_secs(4)).warm_up_time(Duration::from_secs(1)).sample_size(40);
+    g.measurement_time(Duration::from_secs(4))
+        .warm_up_time(Duration::from_secs(1))
+        .sample_size(40);
 
     g.bench_function("vs3d", |b| {
         b.iter_custom(|iters| {
@@ -404,7 +519,9 @@ fn bench_frame_pipeline(c: &mut Criterion) {
                 &mut st,
                 |st| st.0 = new_vs3d_tracker(&seq),
                 |st, i| {
-                    black_box(vs3d_frame(&mut st.0, &seq, i, &mut st.1, &mut st.2, &mut st.3));
+                    black_box(vs3d_frame(
+                        &mut st.0, &seq, i, &mut st.1, &mut st.2, &mut st.3,
+                    ));
                 },
                 &mut next,
             )
@@ -420,7 +537,10 @@ fn bench_frame_pipeline(c: &mut Criterion) {
                 &mut st,
                 |st| *st = new_cpp_reference(&seq),
                 |st, i| {
-                    black_box(st.step(&seq.image(i), &seq.frames[i].depth).expect("BenchReference step"));
+                    black_box(
+                        st.step(&seq.image(i), &seq.frames[i].depth)
+                            .expect("BenchReference step"),
+                    );
                 },
                 &mut next,
             )
@@ -452,15 +572,24 @@ fn bench_frame_pipeline(c: &mut Criterion) {
                 &mut st,
                 |st| *st = (new_vs3d_tracker(&seq), new_book(&seq)),
                 |st, i| {
-                    let tracked = st.0.track_forward_backward(&seq.image(i), 1.0).expect("KLT track");
+                    let tracked =
+                        st.0.track_forward_backward(&seq.image(i), 1.0)
+                            .expect("KLT track");
                     let tp: Vec<TrackedPixel> = tracked
                         .iter()
                         .filter(|kp| kp.id >= 0)
-                        .map(|kp| TrackedPixel { id: kp.id as u64, u: kp.u, v: kp.v })
+                        .map(|kp| TrackedPixel {
+                            id: kp.id as u64,
+                            u: kp.u,
+                            v: kp.v,
+                        })
                         .collect();
-                    let fr = st.1.frame(&seq.k, &seq.frames[i].depth, &tp).expect("feature book");
+                    let fr =
+                        st.1.frame(&seq.k, &seq.frames[i].depth, &tp)
+                            .expect("feature book");
                     let tw = law_unchecked(&fr.set.current, &fr.set.target, LAMBDA).expect("law");
-                    let norms = projection_norms(&fr.set.current, &fr.set.target).expect("projections");
+                    let norms =
+                        projection_norms(&fr.set.current, &fr.set.target).expect("projections");
                     black_box((tw, norms, fr.dropped.len()));
                 },
                 &mut next,

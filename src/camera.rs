@@ -29,17 +29,41 @@ pub struct Intrinsics {
 
 impl Intrinsics {
     /// From focal lengths in pixels `F_x, F_y`, principal point and image size.
-    pub fn new(fx: f64, fy: f64, cx: f64, cy: f64, width: u32, height: u32) -> Result<Self, CameraError> {
-        let k = Intrinsics { fx, fy, cx, cy, width, height };
+    pub fn new(
+        fx: f64,
+        fy: f64,
+        cx: f64,
+        cy: f64,
+        width: u32,
+        height: u32,
+    ) -> Result<Self, CameraError> {
+        let k = Intrinsics {
+            fx,
+            fy,
+            cx,
+            cy,
+            width,
+            height,
+        };
         k.validate()?;
         Ok(k)
     }
 
     /// From the physical parameters of Table I: focal distance `f` and pixel size `l_x, l_y`
     /// (same length unit), so that `F_x = f / l_x`, `F_y = f / l_y` (after eq. 1).
-    pub fn from_physical(f: f64, lx: f64, ly: f64, cx: f64, cy: f64, u_max: u32, v_max: u32) -> Result<Self, CameraError> {
+    pub fn from_physical(
+        f: f64,
+        lx: f64,
+        ly: f64,
+        cx: f64,
+        cy: f64,
+        u_max: u32,
+        v_max: u32,
+    ) -> Result<Self, CameraError> {
         if !(f > 0.0 && lx > 0.0 && ly > 0.0) {
-            return Err(CameraError::Invalid(format!("f, l_x, l_y must be positive (got {f}, {lx}, {ly})")));
+            return Err(CameraError::Invalid(format!(
+                "f, l_x, l_y must be positive (got {f}, {lx}, {ly})"
+            )));
         }
         Self::new(f / lx, f / ly, cx, cy, u_max, v_max)
     }
@@ -47,7 +71,14 @@ impl Intrinsics {
     /// The D435i colour camera of Table I: f = 1.88 mm, l_x = 3.0732 µm, l_y = 3.0731 µm,
     /// c = (314.7, 246.49), 640 × 480, i.e. F_x ≈ 611.74 px, F_y ≈ 611.76 px.
     pub fn d435i() -> Self {
-        Intrinsics { fx: 1.88e-3 / 3.0732e-6, fy: 1.88e-3 / 3.0731e-6, cx: 314.7, cy: 246.49, width: 640, height: 480 }
+        Intrinsics {
+            fx: 1.88e-3 / 3.0732e-6,
+            fy: 1.88e-3 / 3.0731e-6,
+            cx: 314.7,
+            cy: 246.49,
+            width: 640,
+            height: 480,
+        }
     }
 
     /// A named preset (`d435i`).
@@ -64,7 +95,10 @@ impl Intrinsics {
             return Err(CameraError::Invalid("non-finite parameter".into()));
         }
         if self.fx <= 0.0 || self.fy <= 0.0 {
-            return Err(CameraError::Invalid(format!("focal lengths must be positive (fx={}, fy={})", self.fx, self.fy)));
+            return Err(CameraError::Invalid(format!(
+                "focal lengths must be positive (fx={}, fy={})",
+                self.fx, self.fy
+            )));
         }
         if self.width == 0 || self.height == 0 {
             return Err(CameraError::Invalid("image size must be non-zero".into()));
@@ -82,7 +116,11 @@ impl Intrinsics {
         if !(z.is_finite() && z > 0.0) {
             return Err(CameraError::BadDepth(z));
         }
-        Ok(Vector3::new((u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z))
+        Ok(Vector3::new(
+            (u - self.cx) * z / self.fx,
+            (v - self.cy) * z / self.fy,
+            z,
+        ))
     }
 
     /// Perspective projection `(u, v) = (F_x x/z + C_x, F_y y/z + C_y)`; `None` for points on or
@@ -97,12 +135,16 @@ impl Intrinsics {
     /// Is the pixel inside the FoV rectangle `V = [0, u_max) × [0, v_max)` of eq. (35), shrunk by
     /// `margin` pixels on every side?
     pub fn in_image(&self, u: f64, v: f64, margin: f64) -> bool {
-        u >= margin && u < self.width as f64 - margin && v >= margin && v < self.height as f64 - margin
+        u >= margin
+            && u < self.width as f64 - margin
+            && v >= margin
+            && v < self.height as f64 - margin
     }
 
     /// Does the 3D point project inside the image (with margin)?
     pub fn sees(&self, p: &Vector3<f64>, margin: f64) -> bool {
-        self.project(p).is_some_and(|(u, v)| self.in_image(u, v, margin))
+        self.project(p)
+            .is_some_and(|(u, v)| self.in_image(u, v, margin))
     }
 }
 
@@ -116,7 +158,8 @@ mod tests {
         let k = Intrinsics::d435i();
         assert!((k.fx - 611.7402).abs() < 1e-3, "{}", k.fx);
         assert!((k.fy - 611.7601).abs() < 1e-3, "{}", k.fy);
-        let p = Intrinsics::from_physical(1.88, 3.0732e-3, 3.0731e-3, 314.7, 246.49, 640, 480).unwrap();
+        let p =
+            Intrinsics::from_physical(1.88, 3.0732e-3, 3.0731e-3, 314.7, 246.49, 640, 480).unwrap();
         assert!((p.fx - k.fx).abs() < 1e-9 && (p.fy - k.fy).abs() < 1e-9);
     }
 

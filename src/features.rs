@@ -32,12 +32,24 @@ pub enum FeatureError {
     #[error("current and target sets differ in size: {current} vs {target} points (points are matched by order)")]
     SizeMismatch { current: usize, target: usize },
     #[error("{which} point {index} is not finite: {value:?}")]
-    NonFinite { which: &'static str, index: usize, value: [f64; 3] },
-    #[error("{which} point {index} has depth z = {z} ≤ 0: features must lie in front of the camera")]
-    NonPositiveDepth { which: &'static str, index: usize, z: f64 },
+    NonFinite {
+        which: &'static str,
+        index: usize,
+        value: [f64; 3],
+    },
+    #[error(
+        "{which} point {index} has depth z = {z} ≤ 0: features must lie in front of the camera"
+    )]
+    NonPositiveDepth {
+        which: &'static str,
+        index: usize,
+        z: f64,
+    },
     #[error("{which} points are (near-)collinear: relative thickness {thickness:.3e} < {COLLINEAR_THICKNESS:e}; the rotation about their line is unobservable — use features spread in 2D")]
     Collinear { which: &'static str, thickness: f64 },
-    #[error("{which} points all coincide (RMS spread {spread:.3e} m): the rotation is unobservable")]
+    #[error(
+        "{which} points all coincide (RMS spread {spread:.3e} m): the rotation is unobservable"
+    )]
     Coincident { which: &'static str, spread: f64 },
     #[error("duplicate feature id {0}")]
     DuplicateId(u64),
@@ -76,16 +88,28 @@ pub fn thickness(points: &[Vector3<f64>]) -> (f64, f64) {
 }
 
 /// Check one point set: enough points, finite, optionally in front of the camera, not collinear.
-pub fn validate_points(which: &'static str, points: &[Vector3<f64>], require_positive_depth: bool) -> Result<(), FeatureError> {
+pub fn validate_points(
+    which: &'static str,
+    points: &[Vector3<f64>],
+    require_positive_depth: bool,
+) -> Result<(), FeatureError> {
     if points.len() < MIN_FEATURES {
         return Err(FeatureError::TooFew(points.len()));
     }
     for (i, p) in points.iter().enumerate() {
         if !p.iter().all(|x| x.is_finite()) {
-            return Err(FeatureError::NonFinite { which, index: i, value: [p.x, p.y, p.z] });
+            return Err(FeatureError::NonFinite {
+                which,
+                index: i,
+                value: [p.x, p.y, p.z],
+            });
         }
         if require_positive_depth && p.z <= 0.0 {
-            return Err(FeatureError::NonPositiveDepth { which, index: i, z: p.z });
+            return Err(FeatureError::NonPositiveDepth {
+                which,
+                index: i,
+                z: p.z,
+            });
         }
     }
     let (t, spread) = thickness(points);
@@ -93,7 +117,10 @@ pub fn validate_points(which: &'static str, points: &[Vector3<f64>], require_pos
         return Err(FeatureError::Coincident { which, spread });
     }
     if t < COLLINEAR_THICKNESS {
-        return Err(FeatureError::Collinear { which, thickness: t });
+        return Err(FeatureError::Collinear {
+            which,
+            thickness: t,
+        });
     }
     Ok(())
 }
@@ -108,15 +135,25 @@ pub struct FeatureSet {
 
 impl FeatureSet {
     /// Pairs matched by order, ids `0..n`.
-    pub fn from_matched(current: Vec<Vector3<f64>>, target: Vec<Vector3<f64>>) -> Result<Self, FeatureError> {
+    pub fn from_matched(
+        current: Vec<Vector3<f64>>,
+        target: Vec<Vector3<f64>>,
+    ) -> Result<Self, FeatureError> {
         let ids = (0..current.len() as u64).collect();
         Self::with_ids(ids, current, target)
     }
 
     /// Pairs with explicit stable ids; validates both sets (positive depth required).
-    pub fn with_ids(ids: Vec<u64>, current: Vec<Vector3<f64>>, target: Vec<Vector3<f64>>) -> Result<Self, FeatureError> {
+    pub fn with_ids(
+        ids: Vec<u64>,
+        current: Vec<Vector3<f64>>,
+        target: Vec<Vector3<f64>>,
+    ) -> Result<Self, FeatureError> {
         if current.len() != target.len() || ids.len() != current.len() {
-            return Err(FeatureError::SizeMismatch { current: current.len(), target: target.len() });
+            return Err(FeatureError::SizeMismatch {
+                current: current.len(),
+                target: target.len(),
+            });
         }
         let mut sorted = ids.clone();
         sorted.sort_unstable();
@@ -125,7 +162,11 @@ impl FeatureSet {
         }
         validate_points("target", &target, true)?;
         validate_points("current", &current, true)?;
-        Ok(FeatureSet { ids, current, target })
+        Ok(FeatureSet {
+            ids,
+            current,
+            target,
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -137,7 +178,11 @@ impl FeatureSet {
 
     /// Eq. (7): `e = s − s*`, one 3-vector per feature.
     pub fn error(&self) -> Vec<Vector3<f64>> {
-        self.current.iter().zip(&self.target).map(|(s, t)| s - t).collect()
+        self.current
+            .iter()
+            .zip(&self.target)
+            .map(|(s, t)| s - t)
+            .collect()
     }
 
     /// `‖e‖`, the Euclidean norm of the stacked error.
@@ -165,7 +210,12 @@ impl FeatureSet {
 
 /// `‖s − s*‖` over stacked vectors.
 pub fn error_norm(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> f64 {
-    current.iter().zip(target).map(|(s, t)| (s - t).norm_squared()).sum::<f64>().sqrt()
+    current
+        .iter()
+        .zip(target)
+        .map(|(s, t)| (s - t).norm_squared())
+        .sum::<f64>()
+        .sqrt()
 }
 
 #[cfg(test)]
@@ -192,15 +242,25 @@ mod tests {
     #[test]
     fn rejects_too_few() {
         let t = square()[..2].to_vec();
-        assert_eq!(FeatureSet::from_matched(t.clone(), t), Err(FeatureError::TooFew(2)));
+        assert_eq!(
+            FeatureSet::from_matched(t.clone(), t),
+            Err(FeatureError::TooFew(2))
+        );
     }
 
     #[test]
     fn rejects_collinear_and_accepts_thin_but_planar() {
-        let line: Vec<_> = (0..5).map(|i| Vector3::new(0.05 * i as f64, 0.0, 0.5)).collect();
-        assert!(matches!(FeatureSet::from_matched(line.clone(), line), Err(FeatureError::Collinear { .. })));
+        let line: Vec<_> = (0..5)
+            .map(|i| Vector3::new(0.05 * i as f64, 0.0, 0.5))
+            .collect();
+        assert!(matches!(
+            FeatureSet::from_matched(line.clone(), line),
+            Err(FeatureError::Collinear { .. })
+        ));
         // 1 mm off a 20 cm line: thickness ~ 5e-3 > 1e-3, accepted.
-        let mut thin: Vec<_> = (0..5).map(|i| Vector3::new(0.05 * i as f64, 0.0, 0.5)).collect();
+        let mut thin: Vec<_> = (0..5)
+            .map(|i| Vector3::new(0.05 * i as f64, 0.0, 0.5))
+            .collect();
         thin[2].y = 0.002;
         assert!(FeatureSet::from_matched(thin.clone(), thin).is_ok());
     }
@@ -209,10 +269,16 @@ mod tests {
     fn rejects_bad_depth_and_nan() {
         let mut c = square();
         c[1].z = 0.0;
-        assert!(matches!(FeatureSet::from_matched(c, square()), Err(FeatureError::NonPositiveDepth { index: 1, .. })));
+        assert!(matches!(
+            FeatureSet::from_matched(c, square()),
+            Err(FeatureError::NonPositiveDepth { index: 1, .. })
+        ));
         let mut c = square();
         c[3].x = f64::NAN;
-        assert!(matches!(FeatureSet::from_matched(c, square()), Err(FeatureError::NonFinite { index: 3, .. })));
+        assert!(matches!(
+            FeatureSet::from_matched(c, square()),
+            Err(FeatureError::NonFinite { index: 3, .. })
+        ));
     }
 
     #[test]

@@ -28,7 +28,10 @@ pub fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
 
 /// Rotation `R(r, θ) = I + sin θ S(r) + (1 − cos θ) S²(r)` (Euler–Rodrigues, paper ref. [17]).
 /// The axis is normalised; a zero axis is an error.
-pub fn rotation_from_axis_angle(axis: &Vector3<f64>, angle: f64) -> Result<Matrix3<f64>, GeometryError> {
+pub fn rotation_from_axis_angle(
+    axis: &Vector3<f64>,
+    angle: f64,
+) -> Result<Matrix3<f64>, GeometryError> {
     if !axis.iter().all(|x| x.is_finite()) || !angle.is_finite() {
         return Err(GeometryError::NonFinite("rotation axis/angle"));
     }
@@ -71,18 +74,27 @@ pub struct Rigid {
 
 impl Rigid {
     pub fn identity() -> Self {
-        Rigid { rot: Matrix3::identity(), trans: Vector3::zeros() }
+        Rigid {
+            rot: Matrix3::identity(),
+            trans: Vector3::zeros(),
+        }
     }
     pub fn apply(&self, x: &Vector3<f64>) -> Vector3<f64> {
         self.rot * x + self.trans
     }
     pub fn inverse(&self) -> Self {
         let rt = self.rot.transpose();
-        Rigid { rot: rt, trans: -(rt * self.trans) }
+        Rigid {
+            rot: rt,
+            trans: -(rt * self.trans),
+        }
     }
     /// `self ∘ other`: first `other`, then `self`.
     pub fn compose(&self, other: &Rigid) -> Self {
-        Rigid { rot: self.rot * other.rot, trans: self.rot * other.trans + self.trans }
+        Rigid {
+            rot: self.rot * other.rot,
+            trans: self.rot * other.trans + self.trans,
+        }
     }
 }
 
@@ -104,14 +116,25 @@ pub fn se3_exp(v: &Vector3<f64>, w: &Vector3<f64>, dt: f64) -> Rigid {
     let (a, b, c) = if theta < 1e-3 {
         let t2 = theta * theta;
         let t4 = t2 * t2;
-        (1.0 - t2 / 6.0 + t4 / 120.0, 0.5 - t2 / 24.0 + t4 / 720.0, 1.0 / 6.0 - t2 / 120.0 + t4 / 5040.0)
+        (
+            1.0 - t2 / 6.0 + t4 / 120.0,
+            0.5 - t2 / 24.0 + t4 / 720.0,
+            1.0 / 6.0 - t2 / 120.0 + t4 / 5040.0,
+        )
     } else {
         let h = (theta / 2.0).sin();
-        (theta.sin() / theta, 2.0 * h * h / (theta * theta), (theta - theta.sin()) / (theta * theta * theta))
+        (
+            theta.sin() / theta,
+            2.0 * h * h / (theta * theta),
+            (theta - theta.sin()) / (theta * theta * theta),
+        )
     };
     let rot = Matrix3::identity() + s * a + s2 * b;
     let vmat = Matrix3::identity() + s * b + s2 * c;
-    Rigid { rot, trans: vmat * rho }
+    Rigid {
+        rot,
+        trans: vmat * rho,
+    }
 }
 
 /// Result of the rigid fit of `s ≈ R s* + p` (eq. 11).
@@ -132,9 +155,15 @@ pub struct RigidFit {
 /// Centres both sets on their centroids, takes the SVD of the 3×3 cross-covariance
 /// `H = Σ (s*_i − s*_Σ)(s_i − s_Σ)ᵀ = U Σ Vᵀ` and returns `R = V diag(1, 1, det(V Uᵀ)) Uᵀ`,
 /// `p = s_Σ − R s*_Σ`. The determinant correction keeps `R` a proper rotation.
-pub fn rigid_fit(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result<RigidFit, GeometryError> {
+pub fn rigid_fit(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+) -> Result<RigidFit, GeometryError> {
     if current.len() != target.len() {
-        return Err(GeometryError::SizeMismatch { current: current.len(), target: target.len() });
+        return Err(GeometryError::SizeMismatch {
+            current: current.len(),
+            target: target.len(),
+        });
     }
     let n = current.len();
     if n < 3 {
@@ -160,9 +189,18 @@ pub fn rigid_fit(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result<Ri
     let rot = v * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * u.transpose();
     let trans = cc - rot * ct;
     let xf = Rigid { rot, trans };
-    let ss: f64 = current.iter().zip(target).map(|(s, st)| (s - xf.apply(st)).norm_squared()).sum();
+    let ss: f64 = current
+        .iter()
+        .zip(target)
+        .map(|(s, st)| (s - xf.apply(st)).norm_squared())
+        .sum();
     let (axis, angle) = axis_angle(&rot);
-    Ok(RigidFit { cur_from_des: xf, angle, axis, rms_residual: (ss / n as f64).sqrt() })
+    Ok(RigidFit {
+        cur_from_des: xf,
+        angle,
+        axis,
+        rms_residual: (ss / n as f64).sqrt(),
+    })
 }
 
 /// Centroid `s_Σ = (1/n) Σ s_i` (eq. 16). Zero for an empty slice.
@@ -198,7 +236,10 @@ mod tests {
 
     #[test]
     fn zero_axis_is_an_error() {
-        assert_eq!(rotation_from_axis_angle(&Vector3::zeros(), 1.0), Err(GeometryError::ZeroAxis));
+        assert_eq!(
+            rotation_from_axis_angle(&Vector3::zeros(), 1.0),
+            Err(GeometryError::ZeroAxis)
+        );
     }
 
     #[test]
@@ -218,9 +259,17 @@ mod tests {
         assert!((x.trans - Vector3::new(0.2, 0.0, 0.0)).norm() < 1e-15);
         // A quarter turn about z while moving along x traces a quarter circle of radius 2/π·…:
         // exp of (v=[1,0,0], ω=[0,0,π/2]) for dt=1 ends at (2/π, 2/π, 0).
-        let x = se3_exp(&Vector3::x(), &Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2), 1.0);
+        let x = se3_exp(
+            &Vector3::x(),
+            &Vector3::new(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+            1.0,
+        );
         let k = 2.0 / std::f64::consts::PI;
-        assert!((x.trans - Vector3::new(k, k, 0.0)).norm() < 1e-12, "{:?}", x.trans);
+        assert!(
+            (x.trans - Vector3::new(k, k, 0.0)).norm() < 1e-12,
+            "{:?}",
+            x.trans
+        );
     }
 
     proptest! {

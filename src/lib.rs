@@ -7,12 +7,13 @@
 pub mod analysis;
 pub mod camera;
 pub mod control;
+#[cfg(feature = "vision")]
+pub mod dataset;
 pub mod features;
 pub mod fov;
 pub mod geometry;
 pub mod pipeline;
 pub mod report;
 pub mod sim;
-#[cfg(feature = "vision")] pub mod vision;
-#[cfg(feature = "vision")] pub mod dataset;
-
+#[cfg(feature = "vision")]
+pub mod vision;

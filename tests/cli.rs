@@ -20,18 +20,42 @@ fn points_json(pts: &[[f64; 3]]) -> String {
 
 fn target() -> Vec<[f64; 3]> {
     let v: Value = serde_json::from_str(include_str!("../datasets/paper_target_37.json")).unwrap();
-    v["points"].as_array().unwrap().iter().map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), p[2].as_f64().unwrap()]).collect()
+    v["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            [
+                p[0].as_f64().unwrap(),
+                p[1].as_f64().unwrap(),
+                p[2].as_f64().unwrap(),
+            ]
+        })
+        .collect()
 }
 
 /// s_i = R(z, θ) s*_i + p.
 fn rotate_z(t: &[[f64; 3]], deg: f64, p: [f64; 3]) -> Vec<[f64; 3]> {
     let (s, c) = deg.to_radians().sin_cos();
-    t.iter().map(|q| [c * q[0] - s * q[1] + p[0], s * q[0] + c * q[1] + p[1], q[2] + p[2]]).collect()
+    t.iter()
+        .map(|q| {
+            [
+                c * q[0] - s * q[1] + p[0],
+                s * q[0] + c * q[1] + p[1],
+                q[2] + p[2],
+            ]
+        })
+        .collect()
 }
 
 fn run_json(cmd: &mut Command) -> Value {
     let out = cmd.output().unwrap();
-    assert!(out.status.success(), "exit {:?}\nstderr: {}", out.status, String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "exit {:?}\nstderr: {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("stdout is one JSON object")
 }
 
@@ -40,7 +64,10 @@ fn assert_clean_failure(cmd: &mut Command, needle: &str) {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "should fail: {needle}");
     assert!(!err.contains("panicked"), "panic: {err}");
-    assert!(err.to_lowercase().contains(&needle.to_lowercase()), "stderr lacks '{needle}': {err}");
+    assert!(
+        err.to_lowercase().contains(&needle.to_lowercase()),
+        "stderr lacks '{needle}': {err}"
+    );
     assert!(out.stdout.is_empty() || !String::from_utf8_lossy(&out.stdout).contains("NaN"));
 }
 
@@ -49,13 +76,33 @@ fn diagnose_json_contract_178deg() {
     let d = tempfile::tempdir().unwrap();
     let t = target();
     let tp = write(d.path(), "t.json", &points_json(&t));
-    let cp = write(d.path(), "c.json", &points_json(&rotate_z(&t, 178.0, [0.0, 0.0, -0.12])));
-    let v = run_json(vs3d().args(["diagnose", "--target"]).arg(&tp).arg("--current").arg(&cp).args(["--lambda", "0.5", "--camera", "d435i", "--json"]));
+    let cp = write(
+        d.path(),
+        "c.json",
+        &points_json(&rotate_z(&t, 178.0, [0.0, 0.0, -0.12])),
+    );
+    let v = run_json(
+        vs3d()
+            .args(["diagnose", "--target"])
+            .arg(&tp)
+            .arg("--current")
+            .arg(&cp)
+            .args(["--lambda", "0.5", "--camera", "d435i", "--json"]),
+    );
     assert_eq!(v["n"], 37);
-    let tw: Vec<f64> = v["twist"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let tw: Vec<f64> = v["twist"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
     assert_eq!(tw.len(), 6);
     // ‖e‖² = ‖e_I‖² + ‖e_N‖² (orthogonal projections).
-    let (e, ei, en) = (v["error_norm"].as_f64().unwrap(), v["e_I_norm"].as_f64().unwrap(), v["e_N_norm"].as_f64().unwrap());
+    let (e, ei, en) = (
+        v["error_norm"].as_f64().unwrap(),
+        v["e_I_norm"].as_f64().unwrap(),
+        v["e_N_norm"].as_f64().unwrap(),
+    );
     assert!((e * e - ei * ei - en * en).abs() < 1e-9);
     let rig = &v["rigid"];
     assert!((rig["rotation_angle_deg"].as_f64().unwrap() - 178.0).abs() < 1e-6);
@@ -64,7 +111,10 @@ fn diagnose_json_contract_178deg() {
     assert!(rig["rms_residual"].as_f64().unwrap() < 1e-9);
     let eq = v["equilibria"].as_array().unwrap();
     assert_eq!(eq.len(), 3);
-    let ev: Vec<f64> = eq.iter().map(|e| e["eigenvalue"].as_f64().unwrap()).collect();
+    let ev: Vec<f64> = eq
+        .iter()
+        .map(|e| e["eigenvalue"].as_f64().unwrap())
+        .collect();
     assert!(ev[0] >= ev[1] && ev[1] >= ev[2]);
     for e in eq {
         assert_eq!(e["axis"].as_array().unwrap().len(), 3);
@@ -72,8 +122,16 @@ fn diagnose_json_contract_178deg() {
     }
     assert_eq!(v["slow_start"]["warning"], true);
     // ω = λ sin θ r̂ about the eigen-axis nearest z (r = z is close to an eigenvector here).
-    assert!((tw[5] - 0.5 * 178f64.to_radians().sin()).abs() < 5e-3, "{tw:?}");
-    for key in ["features_in_image", "initial_inside", "target_inside", "guaranteed"] {
+    assert!(
+        (tw[5] - 0.5 * 178f64.to_radians().sin()).abs() < 5e-3,
+        "{tw:?}"
+    );
+    for key in [
+        "features_in_image",
+        "initial_inside",
+        "target_inside",
+        "guaranteed",
+    ] {
         assert!(v["fov"][key].is_boolean(), "fov.{key}");
     }
     assert_eq!(v["fov"]["features_in_image"], true);
@@ -84,11 +142,24 @@ fn diagnose_readable_report() {
     let d = tempfile::tempdir().unwrap();
     let t = target();
     let tp = write(d.path(), "t.json", &points_json(&t));
-    let cp = write(d.path(), "c.json", &points_json(&rotate_z(&t, 30.0, [0.01, 0.0, 0.0])));
-    let out = vs3d().args(["diagnose", "--target"]).arg(&tp).arg("--current").arg(&cp).output().unwrap();
+    let cp = write(
+        d.path(),
+        "c.json",
+        &points_json(&rotate_z(&t, 30.0, [0.01, 0.0, 0.0])),
+    );
+    let out = vs3d()
+        .args(["diagnose", "--target"])
+        .arg(&tp)
+        .arg("--current")
+        .arg(&cp)
+        .output()
+        .unwrap();
     assert!(out.status.success());
     let s = String::from_utf8_lossy(&out.stdout);
-    assert!(s.contains("undesired equilibria") && s.contains("FoV"), "{s}");
+    assert!(
+        s.contains("undesired equilibria") && s.contains("FoV"),
+        "{s}"
+    );
 }
 
 #[test]
@@ -98,10 +169,18 @@ fn diagnose_bad_inputs() {
     let tp = write(d.path(), "t.json", &points_json(&t));
     let diag = |c: &Path, extra: &[&str]| {
         let mut cmd = vs3d();
-        cmd.args(["diagnose", "--target"]).arg(&tp).arg("--current").arg(c).args(extra).arg("--json");
+        cmd.args(["diagnose", "--target"])
+            .arg(&tp)
+            .arg("--current")
+            .arg(c)
+            .args(extra)
+            .arg("--json");
         cmd
     };
-    assert_clean_failure(&mut diag(&d.path().join("missing.json"), &[]), "cannot read");
+    assert_clean_failure(
+        &mut diag(&d.path().join("missing.json"), &[]),
+        "cannot read",
+    );
     let bad = write(d.path(), "bad.json", "{\"points\": [[0, 0, 1], ");
     assert_clean_failure(&mut diag(&bad, &[]), "not valid JSON");
     let nan = write(d.path(), "nan.json", "{\"points\": [[NaN, 0, 1]]}");
@@ -118,11 +197,19 @@ fn diagnose_bad_inputs() {
     let line: Vec<[f64; 3]> = (0..6).map(|i| [0.02 * i as f64, 0.0, 0.5]).collect();
     let lp = write(d.path(), "line.json", &points_json(&line));
     let mut cmd = vs3d();
-    cmd.args(["diagnose", "--target"]).arg(&lp).arg("--current").arg(&lp).arg("--json");
+    cmd.args(["diagnose", "--target"])
+        .arg(&lp)
+        .arg("--current")
+        .arg(&lp)
+        .arg("--json");
     assert_clean_failure(&mut cmd, "collinear");
     let two = write(d.path(), "two.json", &points_json(&t[..2]));
     let mut cmd = vs3d();
-    cmd.args(["diagnose", "--target"]).arg(&two).arg("--current").arg(&two).arg("--json");
+    cmd.args(["diagnose", "--target"])
+        .arg(&two)
+        .arg("--current")
+        .arg(&two)
+        .arg("--json");
     assert_clean_failure(&mut cmd, "at least 3");
     let shape = write(d.path(), "shape.json", "{\"pts\": []}");
     assert_clean_failure(&mut diag(&shape, &[]), "points");
@@ -138,44 +225,111 @@ fn simulate_geometry_json_contract_and_outputs() {
         vs3d()
             .args(["simulate", "--geometry", "--target"])
             .arg(&tp)
-            .args(["--axis", "0,0,1", "--angle", "178", "--translation=0,0,-0.12", "--lambda", "0.5", "--dt", "0.0333333", "--duration", "40", "--json", "--out"])
+            .args([
+                "--axis",
+                "0,0,1",
+                "--angle",
+                "178",
+                "--translation=0,0,-0.12",
+                "--lambda",
+                "0.5",
+                "--dt",
+                "0.0333333",
+                "--duration",
+                "40",
+                "--json",
+                "--out",
+            ])
             .arg(&out),
     );
     assert_eq!(v["converged"], true);
     let t1 = v["time_to_1pct"].as_f64().unwrap();
     assert!(t1 > 5.0 && t1 < 40.0, "{t1}");
-    assert!(v["final_error_norm"].as_f64().unwrap() < 0.01 * v["initial_error_norm"].as_f64().unwrap());
+    assert!(
+        v["final_error_norm"].as_f64().unwrap() < 0.01 * v["initial_error_norm"].as_f64().unwrap()
+    );
     assert_eq!(v["initial_twist"].as_array().unwrap().len(), 6);
     assert_eq!(v["min_visible"], 37);
     assert!(!v["inflection_times"].as_array().unwrap().is_empty());
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     let header = csv.lines().next().unwrap();
-    assert!(header.starts_with("t,error_norm,e_I_norm,e_N_norm,vx,vy,vz,wx,wy,wz,visible"), "{header}");
+    assert!(
+        header.starts_with("t,error_norm,e_I_norm,e_N_norm,vx,vy,vz,wx,wy,wz,visible"),
+        "{header}"
+    );
     assert!(header.contains("phase"));
     assert!(csv.lines().count() > 1000);
-    let summary: Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["converged"], true);
     for png in ["error_twist.png", "projection_plane.png", "image_plane.png"] {
         let m = std::fs::metadata(out.join(png)).unwrap();
         assert!(m.len() > 10_000, "{png} too small");
     }
     // No partial files left behind.
-    assert!(std::fs::read_dir(&out).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().contains("partial")));
+    assert!(std::fs::read_dir(&out).unwrap().all(|e| !e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .contains("partial")));
 }
 
 #[test]
 fn simulate_122deg_centroid_pivot_fast_and_ignore_fov() {
-    let v = run_json(vs3d().args(["simulate", "--geometry", "--axis=0.2,-0.05,-0.98", "--angle", "122", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", "0.5", "--duration", "30", "--json"]));
+    let v = run_json(vs3d().args([
+        "simulate",
+        "--geometry",
+        "--axis=0.2,-0.05,-0.98",
+        "--angle",
+        "122",
+        "--translation=0,0,-0.12",
+        "--pivot",
+        "centroid",
+        "--lambda",
+        "0.5",
+        "--duration",
+        "30",
+        "--json",
+    ]));
     assert_eq!(v["converged"], true);
     assert!(v["inflection_times"].as_array().unwrap().len() <= 1);
     // Eq. (11) literally about the camera centre: the object leaves the view; --ignore-fov still converges.
-    let v = run_json(vs3d().args(["simulate", "--geometry", "--axis=0.2,-0.05,-0.98", "--angle", "122", "--translation=0,0,-0.12", "--ignore-fov", "--lambda", "0.5", "--duration", "30", "--json"]));
+    let v = run_json(vs3d().args([
+        "simulate",
+        "--geometry",
+        "--axis=0.2,-0.05,-0.98",
+        "--angle",
+        "122",
+        "--translation=0,0,-0.12",
+        "--ignore-fov",
+        "--lambda",
+        "0.5",
+        "--duration",
+        "30",
+        "--json",
+    ]));
     assert_eq!(v["converged"], true);
 }
 
 #[test]
 fn simulate_fov_guard_keeps_features() {
-    let v = run_json(vs3d().args(["simulate", "--geometry", "--axis", "0,0,1", "--angle", "60", "--translation=0.05,0.03,-0.02", "--pivot", "centroid", "--lambda", "0.5", "--duration", "20", "--fov-guard", "--json"]));
+    let v = run_json(vs3d().args([
+        "simulate",
+        "--geometry",
+        "--axis",
+        "0,0,1",
+        "--angle",
+        "60",
+        "--translation=0.05,0.03,-0.02",
+        "--pivot",
+        "centroid",
+        "--lambda",
+        "0.5",
+        "--duration",
+        "20",
+        "--fov-guard",
+        "--json",
+    ]));
     assert_eq!(v["min_visible"], 37);
     assert_eq!(v["converged"], true);
     assert!(v["recovery"]["gamma"].as_f64().is_some());
@@ -184,11 +338,26 @@ fn simulate_fov_guard_keeps_features() {
 #[test]
 fn simulate_bad_inputs() {
     assert_clean_failure(vs3d().args(["simulate", "--geometry", "--dt", "0"]), "dt");
-    assert_clean_failure(vs3d().args(["simulate", "--geometry", "--lambda=-2"]), "gain");
-    assert_clean_failure(vs3d().args(["simulate", "--geometry", "--axis", "0,0,0"]), "axis");
-    assert_clean_failure(vs3d().args(["simulate", "--geometry", "--axis", "0,0"]), "three");
-    assert_clean_failure(vs3d().args(["simulate", "--geometry", "--target", "/nonexistent.json"]), "cannot read");
-    assert_clean_failure(vs3d().args(["simulate", "--geometry", "--fov-guard", "--ignore-fov"]), "cannot be used");
+    assert_clean_failure(
+        vs3d().args(["simulate", "--geometry", "--lambda=-2"]),
+        "gain",
+    );
+    assert_clean_failure(
+        vs3d().args(["simulate", "--geometry", "--axis", "0,0,0"]),
+        "axis",
+    );
+    assert_clean_failure(
+        vs3d().args(["simulate", "--geometry", "--axis", "0,0"]),
+        "three",
+    );
+    assert_clean_failure(
+        vs3d().args(["simulate", "--geometry", "--target", "/nonexistent.json"]),
+        "cannot read",
+    );
+    assert_clean_failure(
+        vs3d().args(["simulate", "--geometry", "--fov-guard", "--ignore-fov"]),
+        "cannot be used",
+    );
 }
 
 #[test]

@@ -36,7 +36,21 @@ fn read_csv(path: &Path) -> Vec<std::collections::HashMap<String, f64>> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut lines = text.lines();
     let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
-    lines.map(|l| header.iter().cloned().zip(l.split(',').map(|x| if x.is_empty() { f64::NAN } else { x.parse().unwrap() })).collect()).collect()
+    lines
+        .map(|l| {
+            header
+                .iter()
+                .cloned()
+                .zip(l.split(',').map(|x| {
+                    if x.is_empty() {
+                        f64::NAN
+                    } else {
+                        x.parse().unwrap()
+                    }
+                }))
+                .collect()
+        })
+        .collect()
 }
 
 fn json(path: &Path) -> serde_json::Value {
@@ -56,26 +70,67 @@ fn stderr_of(a: &assert_cmd::assert::Assert) -> String {
 fn record_then_replay_round_trip() {
     let tmp = tempfile::tempdir().unwrap();
     let ds = tmp.path().join("seq");
-    vs3d().args(["record", "--angle", "178", "--lambda", "0.5", "--dt", "0.0666666666667", "--duration", "0.4", "--out"]).arg(&ds).assert().success();
+    vs3d()
+        .args([
+            "record",
+            "--angle",
+            "178",
+            "--lambda",
+            "0.5",
+            "--dt",
+            "0.0666666666667",
+            "--duration",
+            "0.4",
+            "--out",
+        ])
+        .arg(&ds)
+        .assert()
+        .success();
     let m = json(&ds.join("sequence.json"));
     assert_eq!(m["format"], "vs3d-sequence");
     let frames = m["frames"].as_array().unwrap();
     assert_eq!(frames.len(), 7);
-    assert!(ds.join("rgb/000006.png").is_file() && ds.join("depth/000006.png").is_file() && ds.join("target/depth.png").is_file());
+    assert!(
+        ds.join("rgb/000006.png").is_file()
+            && ds.join("depth/000006.png").is_file()
+            && ds.join("target/depth.png").is_file()
+    );
     let out = tmp.path().join("out");
-    vs3d().args(["replay"]).arg(&ds).arg("--out").arg(&out).assert().success();
+    vs3d()
+        .args(["replay"])
+        .arg(&ds)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
     assert!(!out.join("replay.csv.partial").exists());
     assert!(out.join("error_twist.png").is_file());
     let rows = read_csv(&out.join("replay.csv"));
     assert_eq!(rows.len(), 7);
     for r in &rows {
         assert!(r["n_features"] >= 100.0, "{r:?}");
-        assert!(r["gt_rot_err_deg"] < 0.1 && r["gt_trans_err_m"] < 2e-3, "{r:?}");
+        assert!(
+            r["gt_rot_err_deg"] < 0.1 && r["gt_trans_err_m"] < 2e-3,
+            "{r:?}"
+        );
         assert!((r["rigid_angle_deg"] - 178.0).abs() < 2.0);
     }
-    let rec: Vec<f64> = frames[0]["twist"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
-    let rep: Vec<f64> = ["vx", "vy", "vz", "wx", "wy", "wz"].iter().map(|c| rows[0][*c]).collect();
-    let d: f64 = rec.iter().zip(&rep).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+    let rec: Vec<f64> = frames[0]["twist"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let rep: Vec<f64> = ["vx", "vy", "vz", "wx", "wy", "wz"]
+        .iter()
+        .map(|c| rows[0][*c])
+        .collect();
+    let d: f64 = rec
+        .iter()
+        .zip(&rep)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt();
     let n: f64 = rec.iter().map(|a| a * a).sum::<f64>().sqrt();
     assert!(d <= 0.05 * n, "replayed twist {rep:?} vs recorded {rec:?}");
     let s = json(&out.join("replay.json"));
@@ -94,14 +149,32 @@ fn record_then_replay_round_trip() {
 fn visp_castle_simu_rigid_fit_matches_ground_truth() {
     let dir = visp("Castle-simu");
     let tmp = tempfile::tempdir().unwrap();
-    vs3d().arg("replay").arg(&dir).args(["--target-frame", "1", "--last-frame", "21", "--klt-window", "9", "--out"]).arg(tmp.path()).assert().success();
+    vs3d()
+        .arg("replay")
+        .arg(&dir)
+        .args([
+            "--target-frame",
+            "1",
+            "--last-frame",
+            "21",
+            "--klt-window",
+            "9",
+            "--out",
+        ])
+        .arg(tmp.path())
+        .assert()
+        .success();
     let rows = read_csv(&tmp.path().join("replay.csv"));
     assert_eq!(rows.len(), 21);
     for r in &rows {
         let (a, d) = (r["gt_rot_err_deg"], r["gt_trans_err_m"]);
         assert!(a < 0.6 && d < 5e-3, "frame {}: {a}° {d} m", r["frame"]);
         if r["frame"] <= 10.0 {
-            assert!(r["n_features"] >= 50.0 && a < 0.1 && d < 1e-3, "frame {}: {a}° {d} m", r["frame"]);
+            assert!(
+                r["n_features"] >= 50.0 && a < 0.1 && d < 1e-3,
+                "frame {}: {a}° {d} m",
+                r["frame"]
+            );
         }
     }
     let s = json(&tmp.path().join("replay.json"));
@@ -116,18 +189,30 @@ fn visp_castle_simu_rigid_fit_matches_ground_truth() {
 fn visp_castel_small_rigid_residual() {
     let dir = visp("castel");
     let tmp = tempfile::tempdir().unwrap();
-    vs3d().arg("replay").arg(&dir).arg("--out").arg(tmp.path()).assert().success();
+    vs3d()
+        .arg("replay")
+        .arg(&dir)
+        .arg("--out")
+        .arg(tmp.path())
+        .assert()
+        .success();
     let rows = read_csv(&tmp.path().join("replay.csv"));
     assert_eq!(rows.len(), 30);
     for r in &rows {
         assert!(r["n_features"] >= 20.0 && r["rigid_rms"] < 3e-3, "{r:?}");
     }
-    assert_eq!(json(&tmp.path().join("replay.json"))["format"], "visp-castel");
+    assert_eq!(
+        json(&tmp.path().join("replay.json"))["format"],
+        "visp-castel"
+    );
     // Closure: matched at frame 0 (17° from the target) and tracked to frame 29, the target
     // itself, the fit returns to identity within 1° / 3 mm (measured 0.45° / 1.2 mm of drift).
     let last = &rows[29];
     let p = (last["rigid_px"].powi(2) + last["rigid_py"].powi(2) + last["rigid_pz"].powi(2)).sqrt();
-    assert!(rows[0]["rigid_angle_deg"] > 10.0 && last["rigid_angle_deg"] < 1.0 && p < 3e-3, "{last:?}");
+    assert!(
+        rows[0]["rigid_angle_deg"] > 10.0 && last["rigid_angle_deg"] < 1.0 && p < 3e-3,
+        "{last:?}"
+    );
 }
 
 #[test]
@@ -160,7 +245,11 @@ fn regress_fails_when_expected_output_is_perturbed() {
     std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
     vs3d().arg("regress").arg(&ds).assert().code(1);
     // --update restores a passing expected output.
-    vs3d().args(["regress", "--update"]).arg(&ds).assert().success();
+    vs3d()
+        .args(["regress", "--update"])
+        .arg(&ds)
+        .assert()
+        .success();
     vs3d().arg("regress").arg(&ds).assert().success();
 }
 
@@ -182,9 +271,18 @@ fn edit_manifest(ds: &Path, f: impl FnOnce(&mut serde_json::Value)) {
 fn bad_input_missing_frame_file() {
     let (tmp, ds) = broken_copy();
     std::fs::remove_file(ds.join("rgb/000003.png")).unwrap();
-    let a = vs3d().arg("replay").arg(&ds).arg("--out").arg(tmp.path().join("o")).assert().code(1);
+    let a = vs3d()
+        .arg("replay")
+        .arg(&ds)
+        .arg("--out")
+        .arg(tmp.path().join("o"))
+        .assert()
+        .code(1);
     let e = stderr_of(&a);
-    assert!(e.contains("frame 3") && e.contains("000003.png") && e.contains("missing"), "{e}");
+    assert!(
+        e.contains("frame 3") && e.contains("000003.png") && e.contains("missing"),
+        "{e}"
+    );
 }
 
 /// A corrupt PNG mid-sequence: the error names the frame and file, the CSV stays
@@ -192,11 +290,24 @@ fn bad_input_missing_frame_file() {
 #[test]
 fn bad_input_corrupt_png_leaves_partial_output() {
     let (tmp, ds) = broken_copy();
-    std::fs::write(ds.join("depth/000004.png"), b"\x89PNG\r\n\x1a\nnot really a png").unwrap();
+    std::fs::write(
+        ds.join("depth/000004.png"),
+        b"\x89PNG\r\n\x1a\nnot really a png",
+    )
+    .unwrap();
     let out = tmp.path().join("o");
-    let a = vs3d().arg("replay").arg(&ds).arg("--out").arg(&out).assert().code(3);
+    let a = vs3d()
+        .arg("replay")
+        .arg(&ds)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .code(3);
     let e = stderr_of(&a);
-    assert!(e.contains("frame 4") && e.contains("depth/000004.png") && e.contains("INCOMPLETE"), "{e}");
+    assert!(
+        e.contains("frame 4") && e.contains("depth/000004.png") && e.contains("INCOMPLETE"),
+        "{e}"
+    );
     assert!(!out.join("replay.csv").exists());
     assert_eq!(read_csv(&out.join("replay.csv.partial")).len(), 4);
     let s = json(&out.join("replay.json"));
@@ -207,10 +318,28 @@ fn bad_input_corrupt_png_leaves_partial_output() {
 #[test]
 fn bad_input_depth_of_the_wrong_size() {
     let (tmp, ds) = broken_copy();
-    vs3d::report::frames::write_u16_png(&ds.join("depth/000002.png"), &vec![500u16; 320 * 240], 320, 240).unwrap();
-    let a = vs3d().arg("replay").arg(&ds).arg("--out").arg(tmp.path().join("o")).assert().code(3);
+    vs3d::report::frames::write_u16_png(
+        &ds.join("depth/000002.png"),
+        &vec![500u16; 320 * 240],
+        320,
+        240,
+    )
+    .unwrap();
+    let a = vs3d()
+        .arg("replay")
+        .arg(&ds)
+        .arg("--out")
+        .arg(tmp.path().join("o"))
+        .assert()
+        .code(3);
     let e = stderr_of(&a);
-    assert!(e.contains("frame 2") && e.contains("000002.png") && e.contains("320×240") && e.contains("640×480"), "{e}");
+    assert!(
+        e.contains("frame 2")
+            && e.contains("000002.png")
+            && e.contains("320×240")
+            && e.contains("640×480"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -219,14 +348,28 @@ fn bad_input_manifest_missing_field() {
     edit_manifest(&ds, |m| {
         m.as_object_mut().unwrap().remove("fps");
     });
-    let a = vs3d().arg("replay").arg(&ds).arg("--out").arg(tmp.path().join("o")).assert().code(1);
+    let a = vs3d()
+        .arg("replay")
+        .arg(&ds)
+        .arg("--out")
+        .arg(tmp.path().join("o"))
+        .assert()
+        .code(1);
     let e = stderr_of(&a);
     assert!(e.contains("sequence.json") && e.contains("fps"), "{e}");
     let (tmp, ds) = broken_copy();
     edit_manifest(&ds, |m| {
         m["frames"][5].as_object_mut().unwrap().remove("depth");
     });
-    let e = stderr_of(&vs3d().arg("replay").arg(&ds).arg("--out").arg(tmp.path().join("o")).assert().code(1));
+    let e = stderr_of(
+        &vs3d()
+            .arg("replay")
+            .arg(&ds)
+            .arg("--out")
+            .arg(tmp.path().join("o"))
+            .assert()
+            .code(1),
+    );
     assert!(e.contains("frame 5") && e.contains("depth"), "{e}");
 }
 
@@ -236,7 +379,13 @@ fn bad_input_non_monotonic_timestamps() {
     edit_manifest(&ds, |m| {
         m["frames"][3]["t"] = serde_json::json!(0.1);
     });
-    let a = vs3d().arg("replay").arg(&ds).arg("--out").arg(tmp.path().join("o")).assert().code(1);
+    let a = vs3d()
+        .arg("replay")
+        .arg(&ds)
+        .arg("--out")
+        .arg(tmp.path().join("o"))
+        .assert()
+        .code(1);
     let e = stderr_of(&a);
     assert!(e.contains("frame 3") && e.contains("timestamp"), "{e}");
 }
@@ -244,8 +393,19 @@ fn bad_input_non_monotonic_timestamps() {
 #[test]
 fn bad_input_not_a_sequence_and_corrupt_visp_depth() {
     let tmp = tempfile::tempdir().unwrap();
-    let e = stderr_of(&vs3d().arg("replay").arg(tmp.path()).arg("--out").arg(tmp.path().join("o")).assert().code(1));
-    assert!(e.contains("not a ViSP mbt-depth sequence") || e.contains("sequence.json"), "{e}");
+    let e = stderr_of(
+        &vs3d()
+            .arg("replay")
+            .arg(tmp.path())
+            .arg("--out")
+            .arg(tmp.path().join("o"))
+            .assert()
+            .code(1),
+    );
+    assert!(
+        e.contains("not a ViSP mbt-depth sequence") || e.contains("sequence.json"),
+        "{e}"
+    );
     // A truncated ViSP depth file in a copy of castel.
     let src = visp("castel");
     let ds = tmp.path().join("castel");
@@ -253,6 +413,17 @@ fn bad_input_not_a_sequence_and_corrupt_visp_depth() {
     let f = ds.join("castel/depth_image_0007.bin");
     let bytes = std::fs::read(&f).unwrap();
     std::fs::write(&f, &bytes[..1000]).unwrap();
-    let e = stderr_of(&vs3d().arg("replay").arg(&ds).arg("--out").arg(tmp.path().join("o2")).assert().code(3));
-    assert!(e.contains("frame 7") && e.contains("depth_image_0007.bin") && e.contains("corrupt"), "{e}");
+    let e = stderr_of(
+        &vs3d()
+            .arg("replay")
+            .arg(&ds)
+            .arg("--out")
+            .arg(tmp.path().join("o2"))
+            .assert()
+            .code(3),
+    );
+    assert!(
+        e.contains("frame 7") && e.contains("depth_image_0007.bin") && e.contains("corrupt"),
+        "{e}"
+    );
 }

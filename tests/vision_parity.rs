@@ -26,8 +26,9 @@ use vs3d::camera::Intrinsics;
 use vs3d::control::{interaction_matrix, law, stack};
 use vs3d::geometry::{se3_exp, Rigid};
 use vs3d::vision::{
-    look_at, vp_exponential_map, GreyImage, InteractionMatrixKind, Keypoint, KeypointMatcher, KltParams, KltTracker,
-    MatcherConfig, Pose, RenderedFrame, SceneRenderer, ServoReference, SimCamera, Texture, TexturedQuad, VisionError,
+    look_at, vp_exponential_map, GreyImage, InteractionMatrixKind, Keypoint, KeypointMatcher,
+    KltParams, KltTracker, MatcherConfig, Pose, RenderedFrame, SceneRenderer, ServoReference,
+    SimCamera, Texture, TexturedQuad, VisionError,
 };
 
 // ------------------------------------------------------------------------------------------
@@ -41,7 +42,11 @@ fn d435i() -> Intrinsics {
 
 fn random_unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
     loop {
-        let v = Vector3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+        let v = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
         let n = v.norm();
         if n > 0.1 && n <= 1.0 {
             return v / n;
@@ -50,16 +55,30 @@ fn random_unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
 }
 
 fn random_rotation(rng: &mut ChaCha8Rng, max_angle: f64) -> Rotation3<f64> {
-    Rotation3::from_axis_angle(&Unit::new_normalize(random_unit(rng)), rng.gen_range(-max_angle..max_angle))
+    Rotation3::from_axis_angle(
+        &Unit::new_normalize(random_unit(rng)),
+        rng.gen_range(-max_angle..max_angle),
+    )
 }
 
 /// Points in front of the camera, `z ∈ [0.3, 1.5]` m.
 fn random_points(rng: &mut ChaCha8Rng, n: usize) -> Vec<Vector3<f64>> {
-    (0..n).map(|_| Vector3::new(rng.gen_range(-0.4..0.4), rng.gen_range(-0.3..0.3), rng.gen_range(0.3..1.5))).collect()
+    (0..n)
+        .map(|_| {
+            Vector3::new(
+                rng.gen_range(-0.4..0.4),
+                rng.gen_range(-0.3..0.3),
+                rng.gen_range(0.3..1.5),
+            )
+        })
+        .collect()
 }
 
 fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 fn inf_norm(a: &[f64]) -> f64 {
@@ -75,7 +94,12 @@ fn cam_from_world(world_from_cam: &Pose) -> Pose {
 }
 
 /// Offset a `world_from_cam` pose by a motion expressed in the camera frame.
-fn moved(world_from_cam: &Pose, rot_axis_cam: Vector3<f64>, angle: f64, trans_cam: Vector3<f64>) -> Pose {
+fn moved(
+    world_from_cam: &Pose,
+    rot_axis_cam: Vector3<f64>,
+    angle: f64,
+    trans_cam: Vector3<f64>,
+) -> Pose {
     let delta = Rigid {
         rot: *Rotation3::from_axis_angle(&Unit::new_normalize(rot_axis_cam), angle).matrix(),
         trans: trans_cam,
@@ -94,12 +118,26 @@ fn table_top_reference() -> Views {
     let scene = SceneRenderer::table_top().expect("table-top scene (needs visp-images-data)");
     let k = d435i();
     let ref_pose = SceneRenderer::table_top_view().expect("view");
-    let reference = scene.render(&k, &cam_from_world(&ref_pose)).expect("render reference");
-    Views { scene, k, ref_pose, reference }
+    let reference = scene
+        .render(&k, &cam_from_world(&ref_pose))
+        .expect("render reference");
+    Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    }
 }
 
 /// Where a pixel of view A (with its depth) appears in view B: `None` if no depth or behind.
-fn transfer(k: &Intrinsics, depth_a: &RenderedFrame, a: &Pose, b: &Pose, u: f64, v: f64) -> Option<(f64, f64)> {
+fn transfer(
+    k: &Intrinsics,
+    depth_a: &RenderedFrame,
+    a: &Pose,
+    b: &Pose,
+    u: f64,
+    v: f64,
+) -> Option<(f64, f64)> {
     let z = depth_a.depth_at(u.round() as u32, v.round() as u32)? as f64;
     let p_a = k.back_project(u, v, z).ok()?;
     let b_from_a = b.to_rigid().inverse().compose(&a.to_rigid());
@@ -114,9 +152,17 @@ fn bridge_objects_can_move_to_other_threads() {
     is_send::<SimCamera>();
     is_send::<SceneRenderer>();
     is_send::<ServoReference>();
-    let scene = std::thread::spawn(|| SceneRenderer::table_top().expect("scene")).join().expect("thread");
+    let scene = std::thread::spawn(|| SceneRenderer::table_top().expect("scene"))
+        .join()
+        .expect("thread");
     let view = SceneRenderer::table_top_view().expect("view");
-    assert!(scene.render(&d435i(), &cam_from_world(&view)).expect("render").valid_depth_fraction() > 0.9);
+    assert!(
+        scene
+            .render(&d435i(), &cam_from_world(&view))
+            .expect("render")
+            .valid_depth_fraction()
+            > 0.9
+    );
 }
 
 // ------------------------------------------------------------------------------------------
@@ -133,7 +179,11 @@ fn servo_reference_matches_control_law_on_random_sets() {
         let target = random_points(&mut rng, n);
         // Current = rigid motion of the target plus non-rigid noise (matching/tracking errors).
         let r = random_rotation(&mut rng, 0.8);
-        let p = Vector3::new(rng.gen_range(-0.1..0.1), rng.gen_range(-0.1..0.1), rng.gen_range(-0.1..0.1));
+        let p = Vector3::new(
+            rng.gen_range(-0.1..0.1),
+            rng.gen_range(-0.1..0.1),
+            rng.gen_range(-0.1..0.1),
+        );
         let noise = if trial % 3 == 0 { 0.0 } else { 0.02 };
         let current: Vec<Vector3<f64>> = target
             .iter()
@@ -148,7 +198,9 @@ fn servo_reference_matches_control_law_on_random_sets() {
             Ok(t) => t.to_array(),
             Err(e) => panic!("trial {trial}: vs3d law failed: {e}"),
         };
-        let visp = servo.compute(&current, &target, lambda).expect("vpServo compute");
+        let visp = servo
+            .compute(&current, &target, lambda)
+            .expect("vpServo compute");
         let rel = max_abs_diff(&ours, &visp) / inf_norm(&visp).max(1e-300);
         worst = worst.max(rel);
         assert!(rel < 1e-9, "trial {trial} (n = {n}): relative difference {rel:e}\n vs3d  {ours:?}\n vpServo {visp:?}");
@@ -157,7 +209,10 @@ fn servo_reference_matches_control_law_on_random_sets() {
         let l_visp = servo.interaction_matrix().expect("L");
         let l_ours = interaction_matrix(&current);
         assert_eq!(l_visp.shape(), l_ours.shape());
-        assert!((l_visp - l_ours).abs().max() == 0.0, "trial {trial}: interaction matrices differ");
+        assert!(
+            (l_visp - l_ours).abs().max() == 0.0,
+            "trial {trial}: interaction matrices differ"
+        );
         let e_ours: Vec<f64> = current
             .iter()
             .zip(&target)
@@ -166,7 +221,10 @@ fn servo_reference_matches_control_law_on_random_sets() {
                 [e.x, e.y, e.z]
             })
             .collect();
-        assert!(max_abs_diff(&servo.error().expect("e"), &e_ours) == 0.0, "trial {trial}: error vectors differ");
+        assert!(
+            max_abs_diff(&servo.error().expect("e"), &e_ours) == 0.0,
+            "trial {trial}: error vectors differ"
+        );
     }
     eprintln!("control law vs vpServo: worst relative difference {worst:e}");
 }
@@ -179,8 +237,10 @@ fn servo_reference_desired_kind_uses_target_interaction_matrix() {
     let mut servo = ServoReference::new(InteractionMatrixKind::Desired).expect("vpServo");
     for _ in 0..20 {
         let target = random_points(&mut rng, 8);
-        let current: Vec<Vector3<f64>> =
-            target.iter().map(|s| s + Vector3::new(0.01, -0.02, 0.03) + random_unit(&mut rng) * 0.01).collect();
+        let current: Vec<Vector3<f64>> = target
+            .iter()
+            .map(|s| s + Vector3::new(0.01, -0.02, 0.03) + random_unit(&mut rng) * 0.01)
+            .collect();
         let lambda = 0.7;
         let visp = servo.compute(&current, &target, lambda).expect("compute");
         let l: DMatrix<f64> = interaction_matrix(&target);
@@ -194,13 +254,24 @@ fn servo_reference_desired_kind_uses_target_interaction_matrix() {
 #[test]
 fn servo_reference_errors_are_results_not_aborts() {
     let mut servo = ServoReference::current().expect("vpServo");
-    let target = vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.1, 0.0, 1.0), Vector3::new(0.0, 0.1, 1.2)];
-    let behind = vec![Vector3::new(0.0, 0.0, -1.0), Vector3::new(0.1, 0.0, 1.0), Vector3::new(0.0, 0.1, 1.2)];
+    let target = vec![
+        Vector3::new(0.0, 0.0, 1.0),
+        Vector3::new(0.1, 0.0, 1.0),
+        Vector3::new(0.0, 0.1, 1.2),
+    ];
+    let behind = vec![
+        Vector3::new(0.0, 0.0, -1.0),
+        Vector3::new(0.1, 0.0, 1.0),
+        Vector3::new(0.0, 0.1, 1.2),
+    ];
     match servo.compute(&behind, &target, 0.5) {
         Err(VisionError::Cpp(msg)) => assert!(msg.contains("ServoReference::compute"), "{msg}"),
         other => panic!("a point behind the camera must be a ViSP error, got {other:?}"),
     }
-    assert!(matches!(servo.compute(&target[..2], &target, 0.5), Err(VisionError::InvalidArgument(_))));
+    assert!(matches!(
+        servo.compute(&target[..2], &target, 0.5),
+        Err(VisionError::InvalidArgument(_))
+    ));
     // Still usable afterwards.
     assert!(servo.compute(&target, &target, 0.5).is_ok());
 }
@@ -216,7 +287,11 @@ fn random_twist(rng: &mut ChaCha8Rng, max_v: f64, max_w: f64) -> [f64; 6] {
 }
 
 fn rust_exp(t: &[f64; 6], dt: f64) -> Pose {
-    Pose::from_rigid(&se3_exp(&Vector3::new(t[0], t[1], t[2]), &Vector3::new(t[3], t[4], t[5]), dt))
+    Pose::from_rigid(&se3_exp(
+        &Vector3::new(t[0], t[1], t[2]),
+        &Vector3::new(t[3], t[4], t[5]),
+        dt,
+    ))
 }
 
 #[test]
@@ -236,7 +311,10 @@ fn se3_exp_matches_vp_exponential_map() {
         }
         let d = pose_diff(&rust_exp(&t, dt), &vp_exponential_map(&t, dt).expect("vp"));
         worst = worst.max(d);
-        assert!(d < 1e-12, "twist {i}: {t:?}, dt {dt}: max entry difference {d:e}");
+        assert!(
+            d < 1e-12,
+            "twist {i}: {t:?}, dt {dt}: max entry difference {d:e}"
+        );
     }
     eprintln!("se3_exp vs vpExponentialMap::direct: worst entry difference {worst:e}");
 }
@@ -250,18 +328,32 @@ fn se3_exp_small_angles_vs_visp() {
     let mut worst = (0.0f64, 0.0f64);
     let mut theta = 1e-9;
     while theta <= 1e-3 {
-        for axis in [Vector3::new(1.0, 0.0, 0.0), Vector3::new(0.3, -0.5, 0.8).normalize()] {
+        for axis in [
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::new(0.3, -0.5, 0.8).normalize(),
+        ] {
             let w = axis * theta; // dt = 1
             let t = [0.06, -0.05, 0.0624, w.x, w.y, w.z];
-            let d = pose_diff(&rust_exp(&t, 1.0), &vp_exponential_map(&t, 1.0).expect("vp"));
+            let d = pose_diff(
+                &rust_exp(&t, 1.0),
+                &vp_exponential_map(&t, 1.0).expect("vp"),
+            );
             if d > worst.0 {
                 worst = (d, theta);
             }
         }
         theta *= 1.25;
     }
-    eprintln!("small angles: worst entry difference {:e} at θ = {:e}", worst.0, worst.1);
-    assert!(worst.0 < 1e-9, "small-angle exponential maps differ by {:e} at θ = {:e}", worst.0, worst.1);
+    eprintln!(
+        "small angles: worst entry difference {:e} at θ = {:e}",
+        worst.0, worst.1
+    );
+    assert!(
+        worst.0 < 1e-9,
+        "small-angle exponential maps differ by {:e} at θ = {:e}",
+        worst.0,
+        worst.1
+    );
 }
 
 #[test]
@@ -275,14 +367,23 @@ fn sim_camera_stepping_matches_composed_se3_exp() {
 
     let dt = 0.02;
     cam.set_sampling_time(dt).expect("dt");
-    let start = look_at(&Vector3::new(0.1, -0.2, 0.8), &Vector3::zeros(), &Vector3::new(0.0, 1.0, 0.0)).expect("pose");
+    let start = look_at(
+        &Vector3::new(0.1, -0.2, 0.8),
+        &Vector3::zeros(),
+        &Vector3::new(0.0, 1.0, 0.0),
+    )
+    .expect("pose");
     cam.set_position(&start).expect("set");
     let mut ours = start.to_rigid();
     for step in 0..100 {
         // Below both limits (0.9 m/s, 1.5 rad/s per component): no saturation.
         let t = random_twist(&mut rng, 0.9, 1.5);
         cam.set_velocity(&t).expect("set_velocity");
-        ours = ours.compose(&se3_exp(&Vector3::new(t[0], t[1], t[2]), &Vector3::new(t[3], t[4], t[5]), dt));
+        ours = ours.compose(&se3_exp(
+            &Vector3::new(t[0], t[1], t[2]),
+            &Vector3::new(t[3], t[4], t[5]),
+            dt,
+        ));
         let d = pose_diff(&cam.position().expect("get"), &Pose::from_rigid(&ours));
         assert!(d < 1e-10, "step {step}: world_from_cam differs by {d:e}");
     }
@@ -298,16 +399,23 @@ fn sim_camera_saturation_scales_the_whole_twist() {
     let t = [2.0, 0.2, 0.0, 0.0, 0.1, 0.5];
     cam.set_velocity(&t).expect("set_velocity");
     let s = 0.25;
-    let expected = rust_exp(&[t[0] * s, t[1] * s, t[2] * s, t[3] * s, t[4] * s, t[5] * s], 0.1);
+    let expected = rust_exp(
+        &[t[0] * s, t[1] * s, t[2] * s, t[3] * s, t[4] * s, t[5] * s],
+        0.1,
+    );
     assert!(pose_diff(&cam.position().expect("get"), &expected) < 1e-12);
     // And no saturation at all when the limits are infinite.
     let mut free = SimCamera::new().expect("vpSimulatorCamera");
     free.set_sampling_time(0.1).expect("dt");
-    free.set_max_translation_velocity(f64::INFINITY).expect("vmax");
+    free.set_max_translation_velocity(f64::INFINITY)
+        .expect("vmax");
     free.set_max_rotation_velocity(f64::INFINITY).expect("wmax");
     free.set_velocity(&t).expect("set_velocity");
     assert!(pose_diff(&free.position().expect("get"), &rust_exp(&t, 0.1)) < 1e-12);
-    assert!(matches!(free.set_max_rotation_velocity(0.0), Err(VisionError::InvalidArgument(_))));
+    assert!(matches!(
+        free.set_max_rotation_velocity(0.0),
+        Err(VisionError::InvalidArgument(_))
+    ));
 }
 
 // ------------------------------------------------------------------------------------------
@@ -316,11 +424,20 @@ fn sim_camera_saturation_scales_the_whole_twist() {
 
 #[test]
 fn rendered_depth_covers_the_view_and_matches_the_planes() {
-    let Views { scene, k, ref_pose, reference } = table_top_reference();
+    let Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    } = table_top_reference();
     let c_w = cam_from_world(&ref_pose);
     assert_eq!((reference.width, reference.height), (640, 480));
     let valid = reference.valid_depth_fraction();
-    assert!(valid > 0.97, "only {:.1}% of the pixels have depth", 100.0 * valid);
+    assert!(
+        valid > 0.97,
+        "only {:.1}% of the pixels have depth",
+        100.0 * valid
+    );
 
     let (mut checked, mut mismatched) = (0usize, 0usize);
     let (mut zmin, mut zmax) = (f64::INFINITY, 0.0f64);
@@ -339,12 +456,23 @@ fn rendered_depth_covers_the_view_and_matches_the_planes() {
         }
     }
     let frac = mismatched as f64 / checked as f64;
-    assert!(frac < 0.01, "{mismatched}/{checked} pixels disagree with ray casting");
+    assert!(
+        frac < 0.01,
+        "{mismatched}/{checked} pixels disagree with ray casting"
+    );
     // Not one plane: the depths span the boxes and the floor.
-    assert!(zmax - zmin > 0.15, "depth range {zmin}..{zmax} m is too flat");
+    assert!(
+        zmax - zmin > 0.15,
+        "depth range {zmin}..{zmax} m is too flat"
+    );
     // Textured, not blank.
     let mean = reference.grey.iter().map(|&g| g as f64).sum::<f64>() / reference.grey.len() as f64;
-    let var = reference.grey.iter().map(|&g| (g as f64 - mean).powi(2)).sum::<f64>() / reference.grey.len() as f64;
+    let var = reference
+        .grey
+        .iter()
+        .map(|&g| (g as f64 - mean).powi(2))
+        .sum::<f64>()
+        / reference.grey.len() as f64;
     assert!(var.sqrt() > 20.0, "grey std dev {} too low", var.sqrt());
 }
 
@@ -353,10 +481,19 @@ fn renderer_clips_quads_that_extend_behind_the_camera() {
     // A grazing view: the floor starts behind the camera (vpImageSimulator's near clipping).
     let scene = SceneRenderer::table_top().expect("scene");
     let k = d435i();
-    let pose = look_at(&Vector3::new(0.0, -0.3, 0.08), &Vector3::new(0.0, 0.4, 0.02), &Vector3::z()).expect("pose");
+    let pose = look_at(
+        &Vector3::new(0.0, -0.3, 0.08),
+        &Vector3::new(0.0, 0.4, 0.02),
+        &Vector3::z(),
+    )
+    .expect("pose");
     let c_w = cam_from_world(&pose);
     let f = scene.render(&k, &c_w).expect("render");
-    assert!(f.valid_depth_fraction() > 0.3, "grazing view sees too little: {}", f.valid_depth_fraction());
+    assert!(
+        f.valid_depth_fraction() > 0.3,
+        "grazing view sees too little: {}",
+        f.valid_depth_fraction()
+    );
     let (mut checked, mut bad) = (0, 0);
     for v in (0..480).step_by(4) {
         for u in (0..640).step_by(4) {
@@ -370,13 +507,20 @@ fn renderer_clips_quads_that_extend_behind_the_camera() {
             }
         }
     }
-    assert!((bad as f64) < 0.01 * checked as f64, "{bad}/{checked} pixels disagree with ray casting");
+    assert!(
+        (bad as f64) < 0.01 * checked as f64,
+        "{bad}/{checked} pixels disagree with ray casting"
+    );
 }
 
 #[test]
 fn renderer_draws_quads_from_the_front_only_and_reports_missing_textures() {
     let mut scene = SceneRenderer::new().expect("renderer");
-    let tex = Texture::Pixels { data: vs3d::vision::procedural_texture(64, 64, 9), width: 64, height: 64 };
+    let tex = Texture::Pixels {
+        data: vs3d::vision::procedural_texture(64, 64, 9),
+        width: 64,
+        height: 64,
+    };
     // Floor at z = 0 seen from above: right = +x, down = −y.
     scene
         .add_quad(TexturedQuad::rectangle(
@@ -387,13 +531,27 @@ fn renderer_draws_quads_from_the_front_only_and_reports_missing_textures() {
         ))
         .expect("add");
     let k = d435i();
-    let above = look_at(&Vector3::new(0.0, 0.0, 0.5), &Vector3::zeros(), &Vector3::new(0.0, 1.0, 0.0)).expect("pose");
+    let above = look_at(
+        &Vector3::new(0.0, 0.0, 0.5),
+        &Vector3::zeros(),
+        &Vector3::new(0.0, 1.0, 0.0),
+    )
+    .expect("pose");
     let f = scene.render(&k, &cam_from_world(&above)).expect("render");
     let z = f.depth_at(315, 246).expect("centre has depth") as f64;
     assert!((z - 0.5).abs() < 1e-6, "depth at the principal point {z}");
-    let below = look_at(&Vector3::new(0.0, 0.0, -0.5), &Vector3::zeros(), &Vector3::new(0.0, 1.0, 0.0)).expect("pose");
+    let below = look_at(
+        &Vector3::new(0.0, 0.0, -0.5),
+        &Vector3::zeros(),
+        &Vector3::new(0.0, 1.0, 0.0),
+    )
+    .expect("pose");
     let f = scene.render(&k, &cam_from_world(&below)).expect("render");
-    assert_eq!(f.valid_depth_fraction(), 0.0, "the back side must not be drawn");
+    assert_eq!(
+        f.valid_depth_fraction(),
+        0.0,
+        "the back side must not be drawn"
+    );
 
     let missing = TexturedQuad::rectangle(
         Vector3::zeros(),
@@ -401,31 +559,67 @@ fn renderer_draws_quads_from_the_front_only_and_reports_missing_textures() {
         -Vector3::y(),
         Texture::File("/nonexistent/tex.pgm".into()),
     );
-    assert!(matches!(scene.add_quad(missing), Err(VisionError::MissingTexture(_))));
+    assert!(matches!(
+        scene.add_quad(missing),
+        Err(VisionError::MissingTexture(_))
+    ));
     let skewed = TexturedQuad {
-        corners: [Vector3::zeros(), Vector3::x(), Vector3::new(1.5, 1.0, 0.0), Vector3::y()],
+        corners: [
+            Vector3::zeros(),
+            Vector3::x(),
+            Vector3::new(1.5, 1.0, 0.0),
+            Vector3::y(),
+        ],
         texture: tex,
     };
-    assert!(matches!(scene.add_quad(skewed), Err(VisionError::InvalidArgument(_))));
+    assert!(matches!(
+        scene.add_quad(skewed),
+        Err(VisionError::InvalidArgument(_))
+    ));
 }
 
 /// Match `config` between the reference and a moved view; count matches consistent with the
 /// known geometry (transfer through the reference depth, within 3 px).
 fn geometric_inliers(config: &MatcherConfig) -> (usize, usize) {
-    let Views { scene, k, ref_pose, reference } = table_top_reference();
-    let cur_pose = moved(&ref_pose, Vector3::new(0.2, -0.3, 1.0), 6f64.to_radians(), Vector3::new(0.03, -0.02, 0.04));
-    let current = scene.render(&k, &cam_from_world(&cur_pose)).expect("render current");
+    let Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    } = table_top_reference();
+    let cur_pose = moved(
+        &ref_pose,
+        Vector3::new(0.2, -0.3, 1.0),
+        6f64.to_radians(),
+        Vector3::new(0.03, -0.02, 0.04),
+    );
+    let current = scene
+        .render(&k, &cam_from_world(&cur_pose))
+        .expect("render current");
     let mut m = KeypointMatcher::new(config).expect("vpKeyPoint");
-    let n_ref = m.build_reference(&reference.grey_image().expect("img")).expect("reference");
-    assert!(n_ref > 50, "{}: only {n_ref} reference keypoints", config.detector);
-    assert!(n_ref as usize <= config.max_features as usize, "{}: {n_ref} > max_features", config.detector);
+    let n_ref = m
+        .build_reference(&reference.grey_image().expect("img"))
+        .expect("reference");
+    assert!(
+        n_ref > 50,
+        "{}: only {n_ref} reference keypoints",
+        config.detector
+    );
+    assert!(
+        n_ref as usize <= config.max_features as usize,
+        "{}: {n_ref} > max_features",
+        config.detector
+    );
     assert_eq!(m.reference_keypoints().expect("kps").len(), n_ref as usize);
-    let matches = m.match_image(&current.grey_image().expect("img")).expect("match");
+    let matches = m
+        .match_image(&current.grey_image().expect("img"))
+        .expect("match");
     let inliers = matches
         .iter()
         .filter(|mt| {
-            transfer(&k, &reference, &ref_pose, &cur_pose, mt.train_u, mt.train_v)
-                .is_some_and(|(u, v)| ((u - mt.query_u).powi(2) + (v - mt.query_v).powi(2)).sqrt() < 3.0)
+            transfer(&k, &reference, &ref_pose, &cur_pose, mt.train_u, mt.train_v).is_some_and(
+                |(u, v)| ((u - mt.query_u).powi(2) + (v - mt.query_v).powi(2)).sqrt() < 3.0,
+            )
         })
         .count();
     (matches.len(), inliers)
@@ -440,10 +634,21 @@ fn orb_matches_a_moved_view() {
 
 #[test]
 fn fast_sift_akaze_match_a_moved_view() {
-    for cfg in [MatcherConfig::fast_orb(), MatcherConfig::sift(), MatcherConfig::akaze()] {
+    for cfg in [
+        MatcherConfig::fast_orb(),
+        MatcherConfig::sift(),
+        MatcherConfig::akaze(),
+    ] {
         let (n, inl) = geometric_inliers(&cfg);
-        eprintln!("{}/{}: {n} matches, {inl} geometric inliers", cfg.detector, cfg.extractor);
-        assert!(inl >= 20, "{}: {inl} inliers among {n} matches", cfg.detector);
+        eprintln!(
+            "{}/{}: {n} matches, {inl} geometric inliers",
+            cfg.detector, cfg.extractor
+        );
+        assert!(
+            inl >= 20,
+            "{}: {inl} inliers among {n} matches",
+            cfg.detector
+        );
     }
 }
 
@@ -452,31 +657,58 @@ fn fast_sift_akaze_match_a_moved_view() {
 #[test]
 fn matcher_max_features_is_a_strict_cap_for_sift_ties() {
     let Views { reference, .. } = table_top_reference();
-    for cfg in [MatcherConfig::orb(), MatcherConfig::fast_orb(), MatcherConfig::sift(), MatcherConfig::akaze()] {
+    for cfg in [
+        MatcherConfig::orb(),
+        MatcherConfig::fast_orb(),
+        MatcherConfig::sift(),
+        MatcherConfig::akaze(),
+    ] {
         for cap in [100u32, 1000] {
-            let mut m = KeypointMatcher::new(&MatcherConfig { max_features: cap, ..cfg.clone() }).expect("matcher");
-            let n = m.build_reference(&reference.grey_image().expect("img")).expect("reference");
-            assert!(n <= cap && n as f64 >= 0.8 * cap as f64, "{} with cap {cap}: {n} keypoints", cfg.detector);
+            let mut m = KeypointMatcher::new(&MatcherConfig {
+                max_features: cap,
+                ..cfg.clone()
+            })
+            .expect("matcher");
+            let n = m
+                .build_reference(&reference.grey_image().expect("img"))
+                .expect("reference");
+            assert!(
+                n <= cap && n as f64 >= 0.8 * cap as f64,
+                "{} with cap {cap}: {n} keypoints",
+                cfg.detector
+            );
         }
     }
 }
 
 #[test]
 fn matcher_rejects_bad_configs_and_images() {
-    let bad = MatcherConfig { detector: "NOPE".into(), ..MatcherConfig::orb() };
+    let bad = MatcherConfig {
+        detector: "NOPE".into(),
+        ..MatcherConfig::orb()
+    };
     match KeypointMatcher::new(&bad) {
         Err(VisionError::Cpp(msg)) => eprintln!("unknown detector: {msg}"),
         Err(e) => panic!("expected a C++ error, got {e}"),
         Ok(_) => panic!("unknown detector accepted"),
     }
     assert!(matches!(
-        KeypointMatcher::new(&MatcherConfig { ratio: 1.5, ..MatcherConfig::orb() }),
+        KeypointMatcher::new(&MatcherConfig {
+            ratio: 1.5,
+            ..MatcherConfig::orb()
+        }),
         Err(VisionError::InvalidArgument(_))
     ));
     let mut m = KeypointMatcher::new(&MatcherConfig::orb()).expect("orb");
     let img = vec![0u8; 100];
-    assert!(matches!(GreyImage::new(&img, 10, 10, 9), Err(VisionError::InvalidImage(_))));
-    assert!(matches!(GreyImage::new(&img, 10, 11, 10), Err(VisionError::InvalidImage(_))));
+    assert!(matches!(
+        GreyImage::new(&img, 10, 10, 9),
+        Err(VisionError::InvalidImage(_))
+    ));
+    assert!(matches!(
+        GreyImage::new(&img, 10, 11, 10),
+        Err(VisionError::InvalidImage(_))
+    ));
     // Matching before a reference exists is an error, not a crash.
     let g = GreyImage::packed(&img, 10, 10).expect("img");
     assert!(matches!(m.match_image(&g), Err(VisionError::Cpp(_))));
@@ -484,18 +716,34 @@ fn matcher_rejects_bad_configs_and_images() {
 
 #[test]
 fn klt_tracks_a_small_motion_with_stable_ids() {
-    let Views { scene, k, ref_pose, reference } = table_top_reference();
-    let params = KltParams { max_features: 300, min_distance: 8.0, ..KltParams::default() };
+    let Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    } = table_top_reference();
+    let params = KltParams {
+        max_features: 300,
+        min_distance: 8.0,
+        ..KltParams::default()
+    };
     let mut klt = KltTracker::new(&params).expect("vpKltOpencv");
     assert_eq!(klt.params().expect("params").max_features, 300);
-    let start = klt.init_detect(&reference.grey_image().expect("img")).expect("init");
+    let start = klt
+        .init_detect(&reference.grey_image().expect("img"))
+        .expect("init");
     assert!(start.len() > 100, "only {} KLT features", start.len());
 
     // Three small steps (≈ 4 mm and 0.4° each).
     let mut pose = ref_pose;
     let mut frames = vec![(ref_pose, reference)];
     for _ in 0..3 {
-        pose = moved(&pose, Vector3::new(0.1, 0.3, 1.0), 0.4f64.to_radians(), Vector3::new(0.004, -0.002, 0.003));
+        pose = moved(
+            &pose,
+            Vector3::new(0.1, 0.3, 1.0),
+            0.4f64.to_radians(),
+            Vector3::new(0.004, -0.002, 0.003),
+        );
         let f = scene.render(&k, &cam_from_world(&pose)).expect("render");
         frames.push((pose, f));
     }
@@ -513,7 +761,9 @@ fn klt_tracks_a_small_motion_with_stable_ids() {
         // Ids are a subset of the previous ones, and positions follow the geometry.
         let (mut good, mut total) = (0, 0);
         for t in &tracked {
-            let Some(prev) = previous.iter().find(|p| p.id == t.id) else { panic!("new id {} appeared", t.id) };
+            let Some(prev) = previous.iter().find(|p| p.id == t.id) else {
+                panic!("new id {} appeared", t.id)
+            };
             if let Some((u, v)) = transfer(&k, f0, p0, p1, prev.u, prev.v) {
                 total += 1;
                 if ((u - t.u).powi(2) + (v - t.v).powi(2)).sqrt() < 1.0 {
@@ -521,7 +771,10 @@ fn klt_tracks_a_small_motion_with_stable_ids() {
                 }
             }
         }
-        assert!(good as f64 > 0.85 * total as f64, "frame {w}: only {good}/{total} tracks within 1 px");
+        assert!(
+            good as f64 > 0.85 * total as f64,
+            "frame {w}: only {good}/{total} tracks within 1 px"
+        );
         previous = tracked;
     }
 
@@ -534,22 +787,59 @@ fn klt_tracks_a_small_motion_with_stable_ids() {
 
 #[test]
 fn klt_forward_backward_gate_and_seeded_points() {
-    let Views { scene, k, ref_pose, reference } = table_top_reference();
+    let Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    } = table_top_reference();
     let mut klt = KltTracker::new(&KltParams::default()).expect("vpKltOpencv");
     // Seed with our own ids (e.g. those of matched keypoints).
     let mut m = KeypointMatcher::new(&MatcherConfig::orb()).expect("orb");
-    m.build_reference(&reference.grey_image().expect("img")).expect("ref");
-    let seeds: Vec<Keypoint> =
-        m.reference_keypoints().expect("kps").into_iter().map(|p| Keypoint { id: 1000 + p.id, ..p }).collect();
-    klt.init_with_points(&reference.grey_image().expect("img"), &seeds).expect("init");
-    assert!(matches!(klt.add_points(&seeds[..1]), Err(VisionError::InvalidArgument(_))), "duplicate id accepted");
-    let pose = moved(&ref_pose, Vector3::z(), 0.5f64.to_radians(), Vector3::new(0.003, 0.0, 0.0));
+    m.build_reference(&reference.grey_image().expect("img"))
+        .expect("ref");
+    let seeds: Vec<Keypoint> = m
+        .reference_keypoints()
+        .expect("kps")
+        .into_iter()
+        .map(|p| Keypoint {
+            id: 1000 + p.id,
+            ..p
+        })
+        .collect();
+    klt.init_with_points(&reference.grey_image().expect("img"), &seeds)
+        .expect("init");
+    assert!(
+        matches!(
+            klt.add_points(&seeds[..1]),
+            Err(VisionError::InvalidArgument(_))
+        ),
+        "duplicate id accepted"
+    );
+    let pose = moved(
+        &ref_pose,
+        Vector3::z(),
+        0.5f64.to_radians(),
+        Vector3::new(0.003, 0.0, 0.0),
+    );
     let f = scene.render(&k, &cam_from_world(&pose)).expect("render");
-    let kept = klt.track_forward_backward(&f.grey_image().expect("img"), 0.5).expect("fb");
-    assert!(kept.len() as f64 > 0.5 * seeds.len() as f64, "fb gate kept {}/{}", kept.len(), seeds.len());
-    assert!(kept.iter().all(|p| p.id >= 1000 && seeds.iter().any(|s| s.id == p.id)));
+    let kept = klt
+        .track_forward_backward(&f.grey_image().expect("img"), 0.5)
+        .expect("fb");
+    assert!(
+        kept.len() as f64 > 0.5 * seeds.len() as f64,
+        "fb gate kept {}/{}",
+        kept.len(),
+        seeds.len()
+    );
+    assert!(kept
+        .iter()
+        .all(|p| p.id >= 1000 && seeds.iter().any(|s| s.id == p.id)));
     assert_eq!(klt.features().expect("features"), kept);
     // Wrong image size is refused on the Rust side.
     let small = vec![0u8; 320 * 240];
-    assert!(matches!(klt.track(&GreyImage::packed(&small, 320, 240).expect("img")), Err(VisionError::InvalidImage(_))));
+    assert!(matches!(
+        klt.track(&GreyImage::packed(&small, 320, 240).expect("img")),
+        Err(VisionError::InvalidImage(_))
+    ));
 }

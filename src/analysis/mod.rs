@@ -94,7 +94,11 @@ pub fn equilibria(target: &[Vector3<f64>]) -> Result<[Equilibrium; 3], AnalysisE
     let mut idx = [0usize, 1, 2];
     idx.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
     let c = centroid(target);
-    let kinds = [EquilibriumKind::AxisStable, EquilibriumKind::Saddle, EquilibriumKind::AxisUnstable];
+    let kinds = [
+        EquilibriumKind::AxisStable,
+        EquilibriumKind::Saddle,
+        EquilibriumKind::AxisUnstable,
+    ];
     let mk = |k: usize| {
         let i = idx[k];
         let mut r: Vector3<f64> = eig.eigenvectors.column(i).into_owned();
@@ -145,7 +149,12 @@ pub struct SlowStart {
 }
 
 /// Diagnose a start: rigid fit, nearest equilibrium, predicted slow rotation.
-pub fn slow_start(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64, eqs: &[Equilibrium; 3]) -> Result<(RigidFit, SlowStart), AnalysisError> {
+pub fn slow_start(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+    lambda: f64,
+    eqs: &[Equilibrium; 3],
+) -> Result<(RigidFit, SlowStart), AnalysisError> {
     let fit = rigid_fit(current, target)?;
     let tw = law(current, target, lambda)?;
     let r = fit.axis;
@@ -153,11 +162,22 @@ pub fn slow_start(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64
         let a = Vector3::from(e.axis);
         r.dot(&a).abs().clamp(0.0, 1.0).acos().to_degrees()
     };
-    let (best, ang) = eqs.iter().map(|e| (e, angle_to(e))).min_by(|a, b| a.1.total_cmp(&b.1)).map(|(e, a)| (e.clone(), a)).ok_or(AnalysisError::Features(FeatureError::TooFew(0)))?;
+    let (best, ang) = eqs
+        .iter()
+        .map(|e| (e, angle_to(e)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(e, a)| (e.clone(), a))
+        .ok_or(AnalysisError::Features(FeatureError::TooFew(0)))?;
     let pi_minus = (std::f64::consts::PI - fit.angle).to_degrees();
     let warning = pi_minus < NEAR_PI_DEG && ang < NEAR_AXIS_DEG;
     let th = fit.angle;
-    let t90 = if th > std::f64::consts::FRAC_PI_2 && th < std::f64::consts::PI { Some((th / 2.0).tan().ln() / lambda) } else if th >= std::f64::consts::PI - 1e-12 { None } else { None };
+    let t90 = if th > std::f64::consts::FRAC_PI_2 && th < std::f64::consts::PI {
+        Some((th / 2.0).tan().ln() / lambda)
+    } else if th >= std::f64::consts::PI - 1e-12 {
+        None
+    } else {
+        None
+    };
     let kind_txt = match best.kind {
         EquilibriumKind::AxisStable => "axis errors decay near it, so the slow phase persists",
         EquilibriumKind::Saddle => "it is a saddle in the axis",
@@ -201,7 +221,11 @@ mod tests {
         let mut v = Vec::new();
         for i in -3..=3 {
             for j in -2..=2 {
-                v.push(Vector3::new(0.03 * i as f64 + 0.01, 0.02 * j as f64, 0.5 + 0.004 * (i * i) as f64 - 0.003 * j as f64));
+                v.push(Vector3::new(
+                    0.03 * i as f64 + 0.01,
+                    0.02 * j as f64,
+                    0.5 + 0.004 * (i * i) as f64 - 0.003 * j as f64,
+                ));
             }
         }
         v
@@ -239,7 +263,12 @@ mod tests {
                 let p = Vector3::new(0.01, -0.02, -0.12);
                 let cur: Vec<_> = t.iter().map(|s| rot * s + p).collect();
                 let tw = law(&cur, &t, 0.3).unwrap();
-                assert!((tw.w - r * (0.3 * th.sin())).norm() < 1e-10, "{} {th_deg}: {:?}", e.name, tw.w);
+                assert!(
+                    (tw.w - r * (0.3 * th.sin())).norm() < 1e-10,
+                    "{} {th_deg}: {:?}",
+                    e.name,
+                    tw.w
+                );
             }
         }
     }
@@ -250,7 +279,10 @@ mod tests {
         let eqs = equilibria(&t).unwrap();
         let r = Vector3::from(eqs[2].axis);
         let rot = rotation_from_axis_angle(&r, 178f64.to_radians()).unwrap();
-        let cur: Vec<_> = t.iter().map(|s| rot * s + Vector3::new(0.0, 0.0, -0.12)).collect();
+        let cur: Vec<_> = t
+            .iter()
+            .map(|s| rot * s + Vector3::new(0.0, 0.0, -0.12))
+            .collect();
         let (_, d) = slow_start(&cur, &t, 0.5, &eqs).unwrap();
         assert!(d.warning);
         assert_eq!(d.nearest, 'c');
@@ -270,14 +302,24 @@ pub fn rigid_cloud(target: &[Vector3<f64>], count: usize, h: f64, seed: u64) -> 
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::with_capacity(count);
     while out.len() < count {
-        let v = Vector3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+        let v = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
         let nv: f64 = v.norm();
         if !(1e-3..=1.0).contains(&nv) {
             continue;
         }
         let th = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
-        let p = Vector3::new(rng.gen_range(-h..h), rng.gen_range(-h..h), rng.gen_range(-h..h));
-        let Ok(rot) = crate::geometry::rotation_from_axis_angle(&v, th) else { continue };
+        let p = Vector3::new(
+            rng.gen_range(-h..h),
+            rng.gen_range(-h..h),
+            rng.gen_range(-h..h),
+        );
+        let Ok(rot) = crate::geometry::rotation_from_axis_angle(&v, th) else {
+            continue;
+        };
         let cur: Vec<_> = target.iter().map(|s| rot * s + p).collect();
         if let Ok((_, ei, en)) = crate::control::projection_norms(&cur, target) {
             out.push((en, ei));

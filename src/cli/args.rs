@@ -12,11 +12,15 @@ pub const PAPER_TARGET: &str = include_str!("../../datasets/paper_target_37.json
 pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != 3 {
-        return Err(format!("expected three comma-separated numbers X,Y,Z, got '{s}'"));
+        return Err(format!(
+            "expected three comma-separated numbers X,Y,Z, got '{s}'"
+        ));
     }
     let mut out = [0.0; 3];
     for (o, p) in out.iter_mut().zip(&parts) {
-        *o = p.parse::<f64>().map_err(|_| format!("'{p}' is not a number (in '{s}')"))?;
+        *o = p
+            .parse::<f64>()
+            .map_err(|_| format!("'{p}' is not a number (in '{s}')"))?;
         if !o.is_finite() {
             return Err(format!("'{p}' is not finite"));
         }
@@ -26,7 +30,10 @@ pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
 
 /// Parse a finite number.
 pub fn parse_finite(s: &str) -> Result<f64, String> {
-    let v: f64 = s.trim().parse().map_err(|_| format!("'{s}' is not a number"))?;
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{s}' is not a number"))?;
     if !v.is_finite() {
         return Err(format!("'{s}' is not finite"));
     }
@@ -53,17 +60,25 @@ pub fn parse_non_negative(s: &str) -> Result<f64, String> {
 
 /// Parse points JSON text.
 pub fn parse_points(text: &str, origin: &str) -> anyhow::Result<Vec<Vector3<f64>>> {
-    let v: serde_json::Value = serde_json::from_str(text).with_context(|| format!("{origin}: not valid JSON"))?;
+    let v: serde_json::Value =
+        serde_json::from_str(text).with_context(|| format!("{origin}: not valid JSON"))?;
     let arr = v
         .get("points")
         .and_then(|p| p.as_array())
-        .with_context(|| format!("{origin}: expected an object {{\"points\": [[x, y, z], ...]}}"))?;
+        .with_context(|| {
+            format!("{origin}: expected an object {{\"points\": [[x, y, z], ...]}}")
+        })?;
     let mut out = Vec::with_capacity(arr.len());
     for (i, p) in arr.iter().enumerate() {
-        let xs = p.as_array().filter(|a| a.len() == 3).with_context(|| format!("{origin}: point {i} is not an array of 3 numbers: {p}"))?;
+        let xs = p
+            .as_array()
+            .filter(|a| a.len() == 3)
+            .with_context(|| format!("{origin}: point {i} is not an array of 3 numbers: {p}"))?;
         let mut q = [0.0; 3];
         for (k, x) in xs.iter().enumerate() {
-            q[k] = x.as_f64().with_context(|| format!("{origin}: point {i} component {k} is not a number: {x}"))?;
+            q[k] = x.as_f64().with_context(|| {
+                format!("{origin}: point {i} component {k} is not a number: {x}")
+            })?;
             if !q[k].is_finite() {
                 bail!("{origin}: point {i} component {k} is not finite");
             }
@@ -78,7 +93,8 @@ pub fn parse_points(text: &str, origin: &str) -> anyhow::Result<Vec<Vector3<f64>
 
 /// Load a points file.
 pub fn load_points(path: &Path) -> anyhow::Result<Vec<Vector3<f64>>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read points file {}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read points file {}", path.display()))?;
     parse_points(&text, &path.display().to_string())
 }
 
@@ -97,7 +113,8 @@ pub fn camera(name: &str) -> anyhow::Result<Intrinsics> {
 
 /// Create the output directory.
 pub fn ensure_dir(dir: &Path) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create output directory {}", dir.display()))
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create output directory {}", dir.display()))
 }
 
 pub fn v3(a: [f64; 3]) -> Vector3<f64> {

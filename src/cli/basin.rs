@@ -92,7 +92,10 @@ impl Basin {
         };
         let pb = ProgressBar::new(self.trials as u64);
         if std::io::stderr().is_terminal() {
-            pb.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} trials  {elapsed} (eta {eta})").unwrap_or_else(|_| ProgressStyle::default_bar()));
+            pb.set_style(
+                ProgressStyle::with_template("{bar:40} {pos}/{len} trials  {elapsed} (eta {eta})")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
         } else {
             pb.set_draw_target(ProgressDrawTarget::hidden());
         }
@@ -109,8 +112,19 @@ impl Basin {
             println!("{}", serde_json::to_string_pretty(&v)?);
         } else {
             let f = |x: Option<f64>| x.map(|t| format!("{t:.2} s")).unwrap_or_else(|| "-".into());
-            println!("{} / {} starts converged to 1% of ‖e(0)‖ ({:.2}%) in {:.1} s wall time", res.converged, res.trials, 100.0 * res.converged_fraction, t0.elapsed().as_secs_f64());
-            println!("time to 1%: median {}, p95 {}, max {}", f(res.time_to_1pct.median), f(res.time_to_1pct.p95), f(res.time_to_1pct.max));
+            println!(
+                "{} / {} starts converged to 1% of ‖e(0)‖ ({:.2}%) in {:.1} s wall time",
+                res.converged,
+                res.trials,
+                100.0 * res.converged_fraction,
+                t0.elapsed().as_secs_f64()
+            );
+            println!(
+                "time to 1%: median {}, p95 {}, max {}",
+                f(res.time_to_1pct.median),
+                f(res.time_to_1pct.p95),
+                f(res.time_to_1pct.max)
+            );
             println!("slowest starts:");
             for t in &res.worst {
                 println!("  #{:<6} θ = {:7.2}°  r = [{:+.3}, {:+.3}, {:+.3}]  p = [{:+.3}, {:+.3}, {:+.3}]  t1% = {}", t.index, t.angle_deg, t.axis[0], t.axis[1], t.axis[2], t.translation[0], t.translation[1], t.translation[2], f(t.time_to_1pct));

@@ -9,7 +9,6 @@ mod replay;
 mod simulate;
 mod simulate_vision;
 
-
 use clap::{Parser, Subcommand};
 
 /// vs3d — visual servoing with 3D point features from an RGB-D camera

@@ -48,7 +48,9 @@ fn vision_config(s: &Simulate) -> anyhow::Result<VisionConfig> {
 impl Record {
     pub fn run(self) -> anyhow::Result<i32> {
         let s = &self.sim;
-        let Some(out) = s.out.clone() else { bail!("record needs --out DIR (the dataset directory)") };
+        let Some(out) = s.out.clone() else {
+            bail!("record needs --out DIR (the dataset directory)")
+        };
         let cfg = vision_config(s)?;
         let k = cfg.base.camera;
         let v = &s.vision;
@@ -76,9 +78,12 @@ impl Record {
         let res = {
             let mut sink = |f: &FrameView| -> Result<(), vs3d::sim::SimError> {
                 pb.set_position(f.step as u64);
-                let err = |e: vs3d::dataset::DatasetError| vs3d::sim::SimError::Invalid(e.to_string());
+                let err =
+                    |e: vs3d::dataset::DatasetError| vs3d::sim::SimError::Invalid(e.to_string());
                 if f.step == 0 {
-                    writer.write_target(f.target_grey, f.target_depth, Some(&f.world_from_target)).map_err(err)?;
+                    writer
+                        .write_target(f.target_grey, f.target_depth, Some(&f.world_from_target))
+                        .map_err(err)?;
                 }
                 let step = f.step as u64;
                 if dropped.contains(&step) {
@@ -93,9 +98,13 @@ impl Record {
                             d[(y * f.width + x) as usize] = 0.0;
                         }
                     }
-                    writer.push(step, f.t, f.grey, &d, Some(&f.world_from_cam), twist).map_err(err)
+                    writer
+                        .push(step, f.t, f.grey, &d, Some(&f.world_from_cam), twist)
+                        .map_err(err)
                 } else {
-                    writer.push(step, f.t, f.grey, f.depth, Some(&f.world_from_cam), twist).map_err(err)
+                    writer
+                        .push(step, f.t, f.grey, f.depth, Some(&f.world_from_cam), twist)
+                        .map_err(err)
                 }
             };
             run_vision(&cfg, &renderer, &world_from_des, &mut sink)

@@ -64,7 +64,14 @@ impl Expected {
         ] {
             t.insert(c.to_string(), v);
         }
-        Expected { replay_args: args, frames: 0, complete: true, tolerances: t, default_tolerance: 1e-6, note: "absolute tolerances per replay.csv column; see `vs3d regress --help`".into() }
+        Expected {
+            replay_args: args,
+            frames: 0,
+            complete: true,
+            tolerances: t,
+            default_tolerance: 1e-6,
+            note: "absolute tolerances per replay.csv column; see `vs3d regress --help`".into(),
+        }
     }
 }
 
@@ -80,19 +87,38 @@ struct Outcome {
 }
 
 /// Compare one row with its expected line; returns the worst |Δ|/tol and its column.
-fn compare(got: &str, want: &str, header: &[&str], exp: &Expected) -> Result<(f64, String), String> {
+fn compare(
+    got: &str,
+    want: &str,
+    header: &[&str],
+    exp: &Expected,
+) -> Result<(f64, String), String> {
     let g: Vec<&str> = got.split(',').collect();
     let w: Vec<&str> = want.split(',').collect();
     if g.len() != w.len() || g.len() != header.len() {
-        return Err(format!("row has {} fields, expected {} (header {})", g.len(), w.len(), header.len()));
+        return Err(format!(
+            "row has {} fields, expected {} (header {})",
+            g.len(),
+            w.len(),
+            header.len()
+        ));
     }
     let mut worst = (0.0f64, String::new());
     for ((a, b), col) in g.iter().zip(&w).zip(header) {
-        let tol = exp.tolerances.get(*col).copied().unwrap_or(exp.default_tolerance);
+        let tol = exp
+            .tolerances
+            .get(*col)
+            .copied()
+            .unwrap_or(exp.default_tolerance);
         let dev = match (a.is_empty(), b.is_empty()) {
             (true, true) => 0.0,
             (false, false) => {
-                let (x, y) = (a.parse::<f64>().map_err(|_| format!("{col}: '{a}' is not a number"))?, b.parse::<f64>().map_err(|_| format!("{col}: expected value '{b}' is not a number"))?);
+                let (x, y) = (
+                    a.parse::<f64>()
+                        .map_err(|_| format!("{col}: '{a}' is not a number"))?,
+                    b.parse::<f64>()
+                        .map_err(|_| format!("{col}: expected value '{b}' is not a number"))?,
+                );
                 let d = (x - y).abs();
                 if d == 0.0 {
                     0.0
@@ -117,37 +143,67 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
     let exp_csv = exp_dir.join("replay.csv");
     let name = dir.display().to_string();
     let existing: Option<Expected> = if exp_json.is_file() {
-        let text = std::fs::read_to_string(&exp_json).with_context(|| format!("cannot read {}", exp_json.display()))?;
-        Some(serde_json::from_str(&text).with_context(|| format!("{}: invalid expected file", exp_json.display()))?)
+        let text = std::fs::read_to_string(&exp_json)
+            .with_context(|| format!("cannot read {}", exp_json.display()))?;
+        Some(
+            serde_json::from_str(&text)
+                .with_context(|| format!("{}: invalid expected file", exp_json.display()))?,
+        )
     } else {
         None
     };
     if update {
         let mut exp = existing.unwrap_or_else(|| Expected::defaults(Vec::new()));
         let opts = ReplayOpts::from_args(&exp.replay_args)?;
-        std::fs::create_dir_all(&exp_dir).with_context(|| format!("cannot create {}", exp_dir.display()))?;
+        std::fs::create_dir_all(&exp_dir)
+            .with_context(|| format!("cannot create {}", exp_dir.display()))?;
         let partial = exp_dir.join("replay.csv.partial");
-        let mut w = BufWriter::new(std::fs::File::create(&partial).with_context(|| format!("cannot create {}", partial.display()))?);
+        let mut w = BufWriter::new(
+            std::fs::File::create(&partial)
+                .with_context(|| format!("cannot create {}", partial.display()))?,
+        );
         writeln!(w, "{CSV_HEADER}")?;
         let mut on_row = |r: &ReplayRow| writeln!(w, "{}", r.to_csv()).map_err(|e| e.to_string());
         let s = run_streaming(dir, &opts, &mut on_row)?;
         w.flush()?;
         drop(w);
-        std::fs::rename(&partial, &exp_csv).with_context(|| format!("cannot write {}", exp_csv.display()))?;
+        std::fs::rename(&partial, &exp_csv)
+            .with_context(|| format!("cannot write {}", exp_csv.display()))?;
         exp.frames = s.frames;
         exp.complete = s.complete;
         vs3d::report::write_json(&exp_json, &exp)?;
-        return Ok(Outcome { sequence: name, frames: s.frames, worst: 0.0, worst_at: "updated".into(), pass: true, reason: None });
+        return Ok(Outcome {
+            sequence: name,
+            frames: s.frames,
+            worst: 0.0,
+            worst_at: "updated".into(),
+            pass: true,
+            reason: None,
+        });
     }
     let Some(exp) = existing else {
-        return Ok(Outcome { sequence: name, frames: 0, worst: f64::INFINITY, worst_at: String::new(), pass: false, reason: Some(format!("no {} (create it with --update)", exp_json.display())) });
+        return Ok(Outcome {
+            sequence: name,
+            frames: 0,
+            worst: f64::INFINITY,
+            worst_at: String::new(),
+            pass: false,
+            reason: Some(format!(
+                "no {} (create it with --update)",
+                exp_json.display()
+            )),
+        });
     };
     let opts = ReplayOpts::from_args(&exp.replay_args)?;
-    let f = std::fs::File::open(&exp_csv).with_context(|| format!("cannot open {}", exp_csv.display()))?;
+    let f = std::fs::File::open(&exp_csv)
+        .with_context(|| format!("cannot open {}", exp_csv.display()))?;
     let mut lines = BufReader::new(f).lines();
     let header_line = lines.next().transpose()?.unwrap_or_default();
     if header_line != CSV_HEADER {
-        bail!("{}: header differs from this vs3d's replay.csv header", exp_csv.display());
+        bail!(
+            "{}: header differs from this vs3d's replay.csv header",
+            exp_csv.display()
+        );
     }
     let header: Vec<&str> = CSV_HEADER.split(',').collect();
     let mut worst = (0.0f64, String::new());
@@ -178,15 +234,30 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         reason.get_or_insert(format!("{extra} expected rows were not produced"));
     }
     if s.frames != exp.frames {
-        reason.get_or_insert(format!("{} frames replayed, {} expected", s.frames, exp.frames));
+        reason.get_or_insert(format!(
+            "{} frames replayed, {} expected",
+            s.frames, exp.frames
+        ));
     }
     if s.complete != exp.complete {
-        reason.get_or_insert(format!("complete = {}, expected {} ({})", s.complete, exp.complete, s.stop_reason.clone().unwrap_or_default()));
+        reason.get_or_insert(format!(
+            "complete = {}, expected {} ({})",
+            s.complete,
+            exp.complete,
+            s.stop_reason.clone().unwrap_or_default()
+        ));
     }
     if worst.0 > 1.0 {
         reason.get_or_insert(format!("deviation beyond tolerance at {}", worst.1));
     }
-    Ok(Outcome { sequence: name, frames: s.frames, worst: worst.0, worst_at: worst.1, pass: reason.is_none(), reason })
+    Ok(Outcome {
+        sequence: name,
+        frames: s.frames,
+        worst: worst.0,
+        worst_at: worst.1,
+        pass: reason.is_none(),
+        reason,
+    })
 }
 
 impl Regress {
@@ -211,26 +282,56 @@ impl Regress {
         for d in &dirs {
             let o = match run_one(d, self.update) {
                 Ok(o) => o,
-                Err(e) => Outcome { sequence: d.display().to_string(), frames: 0, worst: f64::INFINITY, worst_at: String::new(), pass: false, reason: Some(format!("{e:#}")) },
+                Err(e) => Outcome {
+                    sequence: d.display().to_string(),
+                    frames: 0,
+                    worst: f64::INFINITY,
+                    worst_at: String::new(),
+                    pass: false,
+                    reason: Some(format!("{e:#}")),
+                },
             };
             outcomes.push(o);
         }
         if self.json {
             println!("{}", serde_json::to_string_pretty(&outcomes)?);
         } else {
-            println!("{:<52} {:>6}  {:>12}  verdict", "sequence", "frames", "worst |Δ|/tol");
+            println!(
+                "{:<52} {:>6}  {:>12}  verdict",
+                "sequence", "frames", "worst |Δ|/tol"
+            );
             for o in &outcomes {
-                let verdict = if self.update { "UPDATED".to_string() } else if o.pass { "PASS".to_string() } else { format!("FAIL: {}", o.reason.as_deref().unwrap_or("")) };
-                println!("{:<52} {:>6}  {:>12.3}  {verdict}", o.sequence, o.frames, o.worst);
+                let verdict = if self.update {
+                    "UPDATED".to_string()
+                } else if o.pass {
+                    "PASS".to_string()
+                } else {
+                    format!("FAIL: {}", o.reason.as_deref().unwrap_or(""))
+                };
+                println!(
+                    "{:<52} {:>6}  {:>12.3}  {verdict}",
+                    o.sequence, o.frames, o.worst
+                );
                 if !o.worst_at.is_empty() && !self.update && o.worst > 0.0 {
-                    println!("{:<52} {:>6}  {:>12}  (worst at {})", "", "", "", o.worst_at);
+                    println!(
+                        "{:<52} {:>6}  {:>12}  (worst at {})",
+                        "", "", "", o.worst_at
+                    );
                 }
             }
             if !self.update {
                 let passed = outcomes.iter().filter(|o| o.pass).count();
-                println!("regress: {} passed, {} failed", passed, outcomes.len() - passed);
+                println!(
+                    "regress: {} passed, {} failed",
+                    passed,
+                    outcomes.len() - passed
+                );
             }
         }
-        Ok(if outcomes.iter().all(|o| o.pass) { 0 } else { 1 })
+        Ok(if outcomes.iter().all(|o| o.pass) {
+            0
+        } else {
+            1
+        })
     }
 }

@@ -7,7 +7,9 @@ use clap::{Args, Parser};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use vs3d::control::Saturation;
-use vs3d::dataset::replay::{replay, Decimator, ReplayConfig, ReplayRow, ReplaySummary, CSV_HEADER};
+use vs3d::dataset::replay::{
+    replay, Decimator, ReplayConfig, ReplayRow, ReplaySummary, CSV_HEADER,
+};
 use vs3d::dataset::{Sequence, SequenceFormat};
 use vs3d::pipeline::ransac::RIGID_INLIER_M;
 use vs3d::sim::tracking::TrackingConfig;
@@ -99,7 +101,9 @@ impl ReplayOpts {
     /// Parse replay options from an argument list (as stored in `expected.json`).
     pub fn from_args(args: &[String]) -> anyhow::Result<Self> {
         let argv = std::iter::once("replay".to_string()).chain(args.iter().cloned());
-        Ok(OptsOnly::try_parse_from(argv).map_err(|e| anyhow::anyhow!("replay arguments {args:?}: {e}"))?.opts)
+        Ok(OptsOnly::try_parse_from(argv)
+            .map_err(|e| anyhow::anyhow!("replay arguments {args:?}: {e}"))?
+            .opts)
     }
 
     /// Open the sequence and build the replay configuration.
@@ -114,14 +118,18 @@ impl ReplayOpts {
         let rec = seq.recording.as_ref();
         let recf = |key: &str| rec.and_then(|r| r.get(key)).and_then(|v| v.as_f64());
         let lambda = self.lambda.or_else(|| recf("lambda")).unwrap_or(0.2);
-        let saturation = Saturation::new(recf("max_linear").unwrap_or(1.0), recf("max_angular_deg").unwrap_or(90.0).to_radians())?;
+        let saturation = Saturation::new(
+            recf("max_linear").unwrap_or(1.0),
+            recf("max_angular_deg").unwrap_or(90.0).to_radians(),
+        )?;
         // Settings not given on the command line default to the recording's (so a replay of a
         // `vs3d record` sequence runs the front end the loop ran), else to `simulate`'s.
         let reci = |key: &str| recf(key).map(|x| x as i64);
         let detector = match self.detector {
             Some(d) => d,
             None => match rec.and_then(|r| r.get("detector")).and_then(|v| v.as_str()) {
-                Some(name) => <Detector as clap::ValueEnum>::from_str(name, true).map_err(|e| anyhow::anyhow!("recording.detector '{name}': {e}"))?,
+                Some(name) => <Detector as clap::ValueEnum>::from_str(name, true)
+                    .map_err(|e| anyhow::anyhow!("recording.detector '{name}': {e}"))?,
                 None => Detector::Sift,
             },
         };
@@ -131,18 +139,40 @@ impl ReplayOpts {
             Detector::Sift => MatcherConfig::sift(),
             Detector::Akaze => MatcherConfig::akaze(),
         };
-        matcher.ratio = self.ratio.or_else(|| recf("ratio")).unwrap_or(DEFAULT_RATIO);
+        matcher.ratio = self
+            .ratio
+            .or_else(|| recf("ratio"))
+            .unwrap_or(DEFAULT_RATIO);
         if matcher.ratio > 1.0 {
             bail!("--ratio must be in ]0, 1], got {}", matcher.ratio);
         }
-        matcher.max_features = self.max_keypoints.or_else(|| reci("max_keypoints").map(|x| x as u32)).unwrap_or(DEFAULT_MAX_FEATURES);
-        let window_size = self.klt_window.or_else(|| reci("klt_window").map(|x| x as i32)).unwrap_or(15);
-        let pyramid_levels = self.klt_levels.or_else(|| reci("klt_levels").map(|x| x as i32)).unwrap_or(3);
-        let klt = KltParams { window_size, pyramid_levels, ..KltParams::default() };
+        matcher.max_features = self
+            .max_keypoints
+            .or_else(|| reci("max_keypoints").map(|x| x as u32))
+            .unwrap_or(DEFAULT_MAX_FEATURES);
+        let window_size = self
+            .klt_window
+            .or_else(|| reci("klt_window").map(|x| x as i32))
+            .unwrap_or(15);
+        let pyramid_levels = self
+            .klt_levels
+            .or_else(|| reci("klt_levels").map(|x| x as i32))
+            .unwrap_or(3);
+        let klt = KltParams {
+            window_size,
+            pyramid_levels,
+            ..KltParams::default()
+        };
         klt.validate()?;
         let fb_gate = self.fb_gate.or_else(|| recf("fb_gate")).unwrap_or(1.0);
-        let ransac_mm = self.ransac_mm.or_else(|| recf("ransac_mm")).unwrap_or(RIGID_INLIER_M * 1e3);
-        let consistency_mm = self.consistency_mm.or_else(|| recf("consistency_mm")).unwrap_or(5.0);
+        let ransac_mm = self
+            .ransac_mm
+            .or_else(|| recf("ransac_mm"))
+            .unwrap_or(RIGID_INLIER_M * 1e3);
+        let consistency_mm = self
+            .consistency_mm
+            .or_else(|| recf("consistency_mm"))
+            .unwrap_or(5.0);
         let tracking = TrackingConfig {
             klt,
             fb_gate_px: (fb_gate > 0.0).then_some(fb_gate),
@@ -155,7 +185,16 @@ impl ReplayOpts {
             (None, Some(_)) => None,
             (None, None) => seq.frames.last().map(|f| f.index),
         };
-        Ok((seq, ReplayConfig { tracking, matcher, lambda, saturation, target_frame }))
+        Ok((
+            seq,
+            ReplayConfig {
+                tracking,
+                matcher,
+                lambda,
+                saturation,
+                target_frame,
+            },
+        ))
     }
 }
 
@@ -165,7 +204,10 @@ pub(super) fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
     let pb = indicatif::ProgressBar::new(len);
     if std::io::stderr().is_terminal() {
         let tpl = format!("{{bar:40}} {{pos}}/{{len}} {unit}  {{elapsed}} (eta {{eta}})");
-        pb.set_style(indicatif::ProgressStyle::with_template(&tpl).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+        pb.set_style(
+            indicatif::ProgressStyle::with_template(&tpl)
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
     } else {
         pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
@@ -173,13 +215,21 @@ pub(super) fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
 }
 
 /// Replay `dir` with `opts`, streaming every row to `on_row`; returns the summary.
-pub(super) fn run_streaming(dir: &Path, opts: &ReplayOpts, on_row: &mut dyn FnMut(&ReplayRow) -> Result<(), String>) -> anyhow::Result<ReplaySummary> {
+pub(super) fn run_streaming(
+    dir: &Path,
+    opts: &ReplayOpts,
+    on_row: &mut dyn FnMut(&ReplayRow) -> Result<(), String>,
+) -> anyhow::Result<ReplaySummary> {
     let (seq, cfg) = opts.prepare(dir)?;
     run_prepared(&seq, &cfg, on_row)
 }
 
 /// As [`run_streaming`], on an opened sequence.
-pub(super) fn run_prepared(seq: &Sequence, cfg: &ReplayConfig, on_row: &mut dyn FnMut(&ReplayRow) -> Result<(), String>) -> anyhow::Result<ReplaySummary> {
+pub(super) fn run_prepared(
+    seq: &Sequence,
+    cfg: &ReplayConfig,
+    on_row: &mut dyn FnMut(&ReplayRow) -> Result<(), String>,
+) -> anyhow::Result<ReplaySummary> {
     let pb = progress(seq.frames.len() as u64, "frames");
     let mut n = 0u64;
     let mut sink = |r: &ReplayRow| {
@@ -210,31 +260,46 @@ impl Replay {
         let csv = self.out.join("replay.csv");
         let partial = self.out.join("replay.csv.partial");
         if csv.exists() {
-            std::fs::remove_file(&csv).with_context(|| format!("cannot remove the old {}", csv.display()))?;
+            std::fs::remove_file(&csv)
+                .with_context(|| format!("cannot remove the old {}", csv.display()))?;
         }
-        let file = std::fs::File::create(&partial).with_context(|| format!("cannot create {}", partial.display()))?;
+        let file = std::fs::File::create(&partial)
+            .with_context(|| format!("cannot create {}", partial.display()))?;
         let mut w = BufWriter::new(file);
-        writeln!(w, "{CSV_HEADER}").with_context(|| format!("cannot write {}", partial.display()))?;
+        writeln!(w, "{CSV_HEADER}")
+            .with_context(|| format!("cannot write {}", partial.display()))?;
         let mut plot = Decimator::new(4000);
         let mut on_row = |r: &ReplayRow| -> Result<(), String> {
             plot.push(r.sample());
-            writeln!(w, "{}", r.to_csv()).map_err(|e| format!("cannot write {}: {e}", partial.display()))
+            writeln!(w, "{}", r.to_csv())
+                .map_err(|e| format!("cannot write {}: {e}", partial.display()))
         };
         let (seq, cfg) = self.opts.prepare(&self.dir)?;
         let summary = run_prepared(&seq, &cfg, &mut on_row)?;
-        w.flush().with_context(|| format!("cannot write {}", partial.display()))?;
+        w.flush()
+            .with_context(|| format!("cannot write {}", partial.display()))?;
         drop(w);
         let mut json = serde_json::to_value(&summary)?;
         json["settings"] = settings(&cfg);
         if summary.complete {
-            std::fs::rename(&partial, &csv).with_context(|| format!("cannot rename {} to {}", partial.display(), csv.display()))?;
+            std::fs::rename(&partial, &csv).with_context(|| {
+                format!("cannot rename {} to {}", partial.display(), csv.display())
+            })?;
             json["csv"] = csv.display().to_string().into();
         } else {
             json["csv"] = partial.display().to_string().into();
         }
         if !self.no_plots && !plot.kept.is_empty() {
-            let title = format!("replay of {} (target: {})", self.dir.display(), summary.target);
-            vs3d::report::plots::error_and_twist(&self.out.join("error_twist.png"), &plot.kept, &title)?;
+            let title = format!(
+                "replay of {} (target: {})",
+                self.dir.display(),
+                summary.target
+            );
+            vs3d::report::plots::error_and_twist(
+                &self.out.join("error_twist.png"),
+                &plot.kept,
+                &title,
+            )?;
         }
         vs3d::report::write_json(&self.out.join("replay.json"), &json)?;
         if self.json {
@@ -243,7 +308,13 @@ impl Replay {
             print_summary(&summary);
         }
         if !summary.complete {
-            eprintln!("error: replay INCOMPLETE after {} of {} frames: {}; partial output {}", summary.frames, summary.frames_total, summary.stop_reason.as_deref().unwrap_or("?"), partial.display());
+            eprintln!(
+                "error: replay INCOMPLETE after {} of {} frames: {}; partial output {}",
+                summary.frames,
+                summary.frames_total,
+                summary.stop_reason.as_deref().unwrap_or("?"),
+                partial.display()
+            );
             return Ok(3);
         }
         Ok(0)
@@ -252,11 +323,24 @@ impl Replay {
 
 fn print_summary(s: &ReplaySummary) {
     let m = &s.matching;
-    println!("sequence:         {} ({:?}, target: {})", s.sequence, s.format, s.target);
+    println!(
+        "sequence:         {} ({:?}, target: {})",
+        s.sequence, s.format, s.target
+    );
     println!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
-    println!("frames:           {} of {} replayed ({} dropped in the recording), complete: {}", s.frames, s.frames_total, s.dropped_frames, s.complete);
+    println!(
+        "frames:           {} of {} replayed ({} dropped in the recording), complete: {}",
+        s.frames, s.frames_total, s.dropped_frames, s.complete
+    );
     println!("features:         min {}; dropped: {} lost, {} left the image, {} invalid depth, {} inconsistent", s.min_features, s.drops.lost, s.drops.outside, s.drops.depth, s.drops.inconsistent);
-    println!("rigid residual:   mean {:.3} mm, worst {:.3} mm (frame {})", s.mean_rigid_rms_m * 1e3, s.worst_rigid_rms_m * 1e3, s.worst_rigid_rms_frame.map(|f| f.to_string()).unwrap_or_else(|| "-".into()));
+    println!(
+        "rigid residual:   mean {:.3} mm, worst {:.3} mm (frame {})",
+        s.mean_rigid_rms_m * 1e3,
+        s.worst_rigid_rms_m * 1e3,
+        s.worst_rigid_rms_frame
+            .map(|f| f.to_string())
+            .unwrap_or_else(|| "-".into())
+    );
     if let Some(g) = &s.ground_truth {
         println!("vs ground truth:  rotation max {:.3}° (mean {:.3}°), translation max {:.2} mm (mean {:.2} mm) over {} frames", g.max_rot_err_deg, g.mean_rot_err_deg, g.max_trans_err_m * 1e3, g.mean_trans_err_m * 1e3, g.frames);
     }

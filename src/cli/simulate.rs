@@ -108,8 +108,18 @@ impl Simulate {
         let k = camera(&self.camera)?;
         let target = load_target(&self.target)?;
         vs3d::features::validate_points("target", &target, true).context("invalid target")?;
-        let initial = displace(&target, &v3(self.axis), self.angle.to_radians(), &v3(self.translation), self.pivot.into())?;
-        let noise = (self.pixel_noise > 0.0 || self.depth_noise > 0.0).then_some(Noise { pixel_sigma: self.pixel_noise, depth_sigma: self.depth_noise, seed: self.seed });
+        let initial = displace(
+            &target,
+            &v3(self.axis),
+            self.angle.to_radians(),
+            &v3(self.translation),
+            self.pivot.into(),
+        )?;
+        let noise = (self.pixel_noise > 0.0 || self.depth_noise > 0.0).then_some(Noise {
+            pixel_sigma: self.pixel_noise,
+            depth_sigma: self.depth_noise,
+            seed: self.seed,
+        });
         let cfg = SimConfig {
             camera: k,
             lambda: self.lambda,
@@ -138,7 +148,9 @@ impl Simulate {
         summary["lambda"] = self.lambda.into();
         summary["dt"] = self.dt.into();
         summary["fov"] = serde_json::to_value(&fov0)?;
-        let slow = vs3d::analysis::slow_start(&initial, &target, self.lambda, &eqs).ok().map(|(_, s)| s);
+        let slow = vs3d::analysis::slow_start(&initial, &target, self.lambda, &eqs)
+            .ok()
+            .map(|(_, s)| s);
         summary["slow_start"] = serde_json::to_value(&slow)?;
         if let Some(sl) = slow.as_ref().filter(|s| s.warning) {
             eprintln!("warning: {}", sl.message);
@@ -148,8 +160,22 @@ impl Simulate {
             ensure_dir(dir)?;
             report::write_trajectory_csv(&dir.join("trajectory.csv"), &res.samples)?;
             if !self.no_plots {
-                let title = format!("θ0 = {}°, r = [{}, {}, {}], λ = {}", self.angle, self.axis[0], self.axis[1], self.axis[2], self.lambda);
-                write_plots(dir, &k, &res.samples, &res.tracks, &target, &initial, &eqs, &fov0, &title, self.translation)?;
+                let title = format!(
+                    "θ0 = {}°, r = [{}, {}, {}], λ = {}",
+                    self.angle, self.axis[0], self.axis[1], self.axis[2], self.lambda
+                );
+                write_plots(
+                    dir,
+                    &k,
+                    &res.samples,
+                    &res.tracks,
+                    &target,
+                    &initial,
+                    &eqs,
+                    &fov0,
+                    &title,
+                    self.translation,
+                )?;
             }
             report::write_json(&dir.join("summary.json"), &summary)?;
         }
@@ -164,14 +190,42 @@ impl Simulate {
 
 pub(super) fn print_summary(s: &sim::Summary, out: Option<&PathBuf>) {
     println!("converged:        {}", s.converged);
-    println!("time to 1% ‖e0‖:  {}", s.time_to_1pct.map(|t| format!("{t:.2} s")).unwrap_or_else(|| "never".into()));
-    println!("‖e‖:              {:.6} m → {:.3e} m", s.initial_error_norm, s.final_error_norm);
+    println!(
+        "time to 1% ‖e0‖:  {}",
+        s.time_to_1pct
+            .map(|t| format!("{t:.2} s"))
+            .unwrap_or_else(|| "never".into())
+    );
+    println!(
+        "‖e‖:              {:.6} m → {:.3e} m",
+        s.initial_error_norm, s.final_error_norm
+    );
     let t = s.initial_twist;
-    println!("initial twist:    v = [{:+.4}, {:+.4}, {:+.4}] m/s, ω = [{:+.4}, {:+.4}, {:+.4}] °/s", t[0], t[1], t[2], t[3].to_degrees(), t[4].to_degrees(), t[5].to_degrees());
+    println!(
+        "initial twist:    v = [{:+.4}, {:+.4}, {:+.4}] m/s, ω = [{:+.4}, {:+.4}, {:+.4}] °/s",
+        t[0],
+        t[1],
+        t[2],
+        t[3].to_degrees(),
+        t[4].to_degrees(),
+        t[5].to_degrees()
+    );
     println!("min visible:      {}", s.min_visible);
-    println!("inflections at:   {:?} s", s.inflection_times.iter().map(|t| (t * 100.0).round() / 100.0).collect::<Vec<_>>());
+    println!(
+        "inflections at:   {:?} s",
+        s.inflection_times
+            .iter()
+            .map(|t| (t * 100.0).round() / 100.0)
+            .collect::<Vec<_>>()
+    );
     if let Some(p) = &s.recovery {
-        println!("FoV recovery:     γ' = {:.3}, phase 2 from t = {}", p.gamma, s.phase2_start.map(|t| format!("{t:.2} s")).unwrap_or_else(|| "never".into()));
+        println!(
+            "FoV recovery:     γ' = {:.3}, phase 2 from t = {}",
+            p.gamma,
+            s.phase2_start
+                .map(|t| format!("{t:.2} s"))
+                .unwrap_or_else(|| "never".into())
+        );
     }
     if let Some(r) = &s.stop_reason {
         println!("STOPPED:          {r}");
@@ -196,17 +250,46 @@ pub(super) fn write_plots(
     translation: [f64; 3],
 ) -> anyhow::Result<()> {
     plots::error_and_twist(&dir.join("error_twist.png"), samples, title)?;
-    let h = translation.iter().fold(0.05f64, |a, x| a.max(x.abs() * 1.5));
+    let h = translation
+        .iter()
+        .fold(0.05f64, |a, x| a.max(x.abs() * 1.5));
     // Fig. 1's cloud, clipped to the part of the plane the trajectory lives in so the
     // trajectory stays readable.
     let ei_max = samples.iter().map(|s| s.e_i_norm).fold(0.0, f64::max);
-    let en_max = samples.iter().map(|s| s.e_n_norm).chain(eqs.iter().map(|e| e.error_norm)).fold(0.0, f64::max);
-    let cloud: Vec<_> = rigid_cloud(target, 20000, h, 1).into_iter().filter(|(en, ei)| *ei <= 2.5 * ei_max && *en <= 1.1 * en_max).collect();
-    let lines: Vec<(String, f64)> = eqs.iter().map(|e| (format!("ρ{}", e.name), e.error_norm)).collect();
-    plots::projection_plane(&dir.join("projection_plane.png"), samples, &lines, &cloud, title)?;
+    let en_max = samples
+        .iter()
+        .map(|s| s.e_n_norm)
+        .chain(eqs.iter().map(|e| e.error_norm))
+        .fold(0.0, f64::max);
+    let cloud: Vec<_> = rigid_cloud(target, 20000, h, 1)
+        .into_iter()
+        .filter(|(en, ei)| *ei <= 2.5 * ei_max && *en <= 1.1 * en_max)
+        .collect();
+    let lines: Vec<(String, f64)> = eqs
+        .iter()
+        .map(|e| (format!("ρ{}", e.name), e.error_norm))
+        .collect();
+    plots::projection_plane(
+        &dir.join("projection_plane.png"),
+        samples,
+        &lines,
+        &cloud,
+        title,
+    )?;
     let c0 = vs3d::geometry::centroid(initial);
     let ct = vs3d::geometry::centroid(target);
-    let swept: Vec<_> = fov::swept_region(k, &c0, &ct, fov0.radius, 60).into_iter().flatten().collect();
-    plots::image_plane(&dir.join("image_plane.png"), k, tracks, &swept, fov0.initial_ellipse, fov0.target_ellipse, title)?;
+    let swept: Vec<_> = fov::swept_region(k, &c0, &ct, fov0.radius, 60)
+        .into_iter()
+        .flatten()
+        .collect();
+    plots::image_plane(
+        &dir.join("image_plane.png"),
+        k,
+        tracks,
+        &swept,
+        fov0.initial_ellipse,
+        fov0.target_ellipse,
+        title,
+    )?;
     Ok(())
 }

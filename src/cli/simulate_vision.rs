@@ -83,7 +83,11 @@ pub(super) fn vision_config(s: &Simulate) -> anyhow::Result<VisionConfig> {
     }
     matcher.ratio = v.ratio;
     matcher.max_features = v.max_keypoints;
-    let klt = KltParams { window_size: v.klt_window, pyramid_levels: v.klt_levels, ..KltParams::default() };
+    let klt = KltParams {
+        window_size: v.klt_window,
+        pyramid_levels: v.klt_levels,
+        ..KltParams::default()
+    };
     klt.validate()?;
     let base = SimConfig {
         camera: camera(&s.camera)?,
@@ -118,7 +122,10 @@ pub(super) fn vision_config(s: &Simulate) -> anyhow::Result<VisionConfig> {
 pub(super) fn scene(v: &VisionArgs) -> anyhow::Result<(SceneRenderer, vs3d::geometry::Rigid)> {
     Ok(match &v.scene {
         Some(p) => vs3d::sim::scene_file::load_scene(p)?,
-        None => (SceneRenderer::table_top().context("cannot build the table-top scene")?, SceneRenderer::table_top_view()?.to_rigid()),
+        None => (
+            SceneRenderer::table_top().context("cannot build the table-top scene")?,
+            SceneRenderer::table_top_view()?.to_rigid(),
+        ),
     })
 }
 
@@ -142,24 +149,45 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
     if let Some(d) = &frames_dir {
         ensure_dir(d)?;
     }
-    let key_steps: Vec<usize> = if v.keyframes == 0 { Vec::new() } else { (0..v.keyframes).map(|i| if v.keyframes == 1 { 0 } else { i * steps / (v.keyframes - 1) }).collect() };
+    let key_steps: Vec<usize> = if v.keyframes == 0 {
+        Vec::new()
+    } else {
+        (0..v.keyframes)
+            .map(|i| {
+                if v.keyframes == 1 {
+                    0
+                } else {
+                    i * steps / (v.keyframes - 1)
+                }
+            })
+            .collect()
+    };
     let pb = progress(steps as u64);
     let mut video = match (&s.out, v.video) {
         (Some(d), true) => {
             ensure_dir(d)?;
-            Some(report::frames::VideoSink::create(&d.join("camera.avi"), 1.0 / s.dt, k.width, k.height)?)
+            Some(report::frames::VideoSink::create(
+                &d.join("camera.avi"),
+                1.0 / s.dt,
+                k.width,
+                k.height,
+            )?)
         }
         _ => None,
     };
     let mut keyframes_written = Vec::new();
     let mut sink = |f: &FrameView| -> Result<(), vs3d::sim::SimError> {
         pb.set_position(f.step as u64);
-        let want_key = frames_dir.is_some() && (key_steps.contains(&f.step) || (f.last && !key_steps.is_empty()));
+        let want_key = frames_dir.is_some()
+            && (key_steps.contains(&f.step) || (f.last && !key_steps.is_empty()));
         if !want_key && video.is_none() {
             return Ok(());
         }
         let caption = match &f.sample {
-            Some(sm) => format!("t = {:.2} s   |e| = {:.4} m   n = {}   phase {}", f.t, sm.error_norm, sm.n_features, sm.phase),
+            Some(sm) => format!(
+                "t = {:.2} s   |e| = {:.4} m   n = {}   phase {}",
+                f.t, sm.error_norm, sm.n_features, sm.phase
+            ),
             None => format!("t = {:.2} s", f.t),
         };
         let o = report::frames::Overlay {
@@ -203,9 +231,15 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
     summary["lambda"] = s.lambda.into();
     summary["dt"] = s.dt.into();
     summary["n_features_initial"] = res.target_points.len().into();
-    summary["keyframes"] = keyframes_written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().into();
+    summary["keyframes"] = keyframes_written
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .into();
     summary["fov"] = serde_json::to_value(&fov0)?;
-    let slow = vs3d::analysis::slow_start(&res.initial_points, &res.target_points, s.lambda, &eqs).ok().map(|(_, s)| s);
+    let slow = vs3d::analysis::slow_start(&res.initial_points, &res.target_points, s.lambda, &eqs)
+        .ok()
+        .map(|(_, s)| s);
     summary["slow_start"] = serde_json::to_value(&slow)?;
     if let Some(sl) = slow.as_ref().filter(|s| s.warning) {
         eprintln!("warning: {}", sl.message);
@@ -215,8 +249,22 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
         ensure_dir(dir)?;
         report::write_trajectory_csv(&dir.join("trajectory.csv"), &res.samples)?;
         if !s.no_plots {
-            let title = format!("vision: θ0 = {}°, r = [{}, {}, {}], λ = {}", s.angle, s.axis[0], s.axis[1], s.axis[2], s.lambda);
-            write_plots(dir, &k, &res.samples, &res.tracks, &res.target_points, &res.initial_points, &eqs, &fov0, &title, s.translation)?;
+            let title = format!(
+                "vision: θ0 = {}°, r = [{}, {}, {}], λ = {}",
+                s.angle, s.axis[0], s.axis[1], s.axis[2], s.lambda
+            );
+            write_plots(
+                dir,
+                &k,
+                &res.samples,
+                &res.tracks,
+                &res.target_points,
+                &res.initial_points,
+                &eqs,
+                &fov0,
+                &title,
+                s.translation,
+            )?;
         }
         report::write_json(&dir.join("summary.json"), &summary)?;
     }
@@ -226,7 +274,11 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
         let m = &sm.matching;
         println!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
         print_summary(&sm.base, s.out.as_ref());
-        println!("final pose error: {:.3}° / {:.2} mm (ground truth)", sm.final_pose_error_deg, sm.final_pose_error_m * 1e3);
+        println!(
+            "final pose error: {:.3}° / {:.2} mm (ground truth)",
+            sm.final_pose_error_deg,
+            sm.final_pose_error_m * 1e3
+        );
         let d = &sm.drops;
         println!("features dropped: {} lost by KLT, {} left the image, {} invalid depth, {} inconsistent", d.lost, d.outside, d.depth, d.inconsistent);
     }
@@ -237,7 +289,12 @@ fn progress(len: u64) -> indicatif::ProgressBar {
     use std::io::IsTerminal;
     let pb = indicatif::ProgressBar::new(len);
     if std::io::stderr().is_terminal() {
-        pb.set_style(indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames  {elapsed} (eta {eta})").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()));
+        pb.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} frames  {elapsed} (eta {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
     } else {
         pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }

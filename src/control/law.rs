@@ -56,13 +56,19 @@ pub struct Twist {
 
 impl Twist {
     pub fn zero() -> Self {
-        Twist { v: Vector3::zeros(), w: Vector3::zeros() }
+        Twist {
+            v: Vector3::zeros(),
+            w: Vector3::zeros(),
+        }
     }
     pub fn to_array(&self) -> [f64; 6] {
         [self.v.x, self.v.y, self.v.z, self.w.x, self.w.y, self.w.z]
     }
     pub fn from_array(a: [f64; 6]) -> Self {
-        Twist { v: Vector3::new(a[0], a[1], a[2]), w: Vector3::new(a[3], a[4], a[5]) }
+        Twist {
+            v: Vector3::new(a[0], a[1], a[2]),
+            w: Vector3::new(a[3], a[4], a[5]),
+        }
     }
     pub fn to_vector6(&self) -> Vector6<f64> {
         Vector6::from_row_slice(&self.to_array())
@@ -71,7 +77,10 @@ impl Twist {
         self.v.iter().chain(self.w.iter()).all(|x| x.is_finite())
     }
     pub fn scale(&self, k: f64) -> Self {
-        Twist { v: self.v * k, w: self.w * k }
+        Twist {
+            v: self.v * k,
+            w: self.w * k,
+        }
     }
 }
 
@@ -103,7 +112,11 @@ pub fn stack(e: &[Vector3<f64>]) -> DVector<f64> {
     DVector::from_iterator(3 * e.len(), e.iter().flat_map(|x| [x.x, x.y, x.z]))
 }
 
-fn check_sets(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64) -> Result<(), LawError> {
+fn check_sets(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+    lambda: f64,
+) -> Result<(), LawError> {
     check_gain(lambda)?;
     if current.len() != target.len() {
         return Err(LawError::SizeMismatch(current.len(), target.len()));
@@ -115,20 +128,33 @@ fn check_sets(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64) ->
 
 /// Reference implementation of eq. (9): `v = −λ L⁺ e` through an SVD pseudo-inverse of the
 /// current interaction matrix. O(n) memory for `L`, used by tests and benchmarks.
-pub fn law_svd(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64) -> Result<Twist, LawError> {
+pub fn law_svd(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+    lambda: f64,
+) -> Result<Twist, LawError> {
     check_sets(current, target, lambda)?;
     let l = interaction_matrix(current);
     let e: Vec<Vector3<f64>> = current.iter().zip(target).map(|(s, t)| s - t).collect();
     let e = stack(&e);
     let svd = l.svd(true, true);
     let smax = svd.singular_values.max();
-    let rank = svd.singular_values.iter().filter(|s| **s > RANK_TOL * smax).count();
+    let rank = svd
+        .singular_values
+        .iter()
+        .filter(|s| **s > RANK_TOL * smax)
+        .count();
     if rank < 6 {
         return Err(LawError::RankDeficient(rank));
     }
-    let pinv = svd.pseudo_inverse(RANK_TOL * smax).map_err(|_| LawError::NonFinite)?;
+    let pinv = svd
+        .pseudo_inverse(RANK_TOL * smax)
+        .map_err(|_| LawError::NonFinite)?;
     let x = pinv * e * (-lambda);
-    let t = Twist { v: Vector3::new(x[0], x[1], x[2]), w: Vector3::new(x[3], x[4], x[5]) };
+    let t = Twist {
+        v: Vector3::new(x[0], x[1], x[2]),
+        w: Vector3::new(x[3], x[4], x[5]),
+    };
     if !t.is_finite() {
         return Err(LawError::NonFinite);
     }
@@ -172,12 +198,25 @@ fn moments(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Moments {
     }
     let n = current.len() as f64;
     let md = sd / n;
-    let raw = Matrix3::new(sdd[0], sdd[3], sdd[4], sdd[3], sdd[1], sdd[5], sdd[4], sdd[5], sdd[2]);
+    let raw = Matrix3::new(
+        sdd[0], sdd[3], sdd[4], sdd[3], sdd[1], sdd[5], sdd[4], sdd[5], sdd[2],
+    );
     let scatter = raw - md * sd.transpose();
     // Σ q × e = Σ (d − d̄) × e = Σ d × e − d̄ × Σ e
     let torque = sde - md.cross(&se);
-    let finite = scatter.iter().chain(se.iter()).chain(torque.iter()).all(|x| x.is_finite());
-    Moments { n, c: o + md, mean_e: se / n, scatter, torque, finite }
+    let finite = scatter
+        .iter()
+        .chain(se.iter())
+        .chain(torque.iter())
+        .all(|x| x.is_finite());
+    Moments {
+        n,
+        c: o + md,
+        mean_e: se / n,
+        scatter,
+        torque,
+        finite,
+    }
 }
 
 /// `x = L⁺ e` in closed form (see the module doc). The law is `−λ x`.
@@ -210,11 +249,19 @@ fn check_moments(m: &Moments, len: usize) -> Result<(), LawError> {
     let tr = m.scatter.trace();
     let spread = (tr.max(0.0) / m.n).sqrt();
     if spread < MIN_SPREAD {
-        return Err(FeatureError::Coincident { which: "current", spread }.into());
+        return Err(FeatureError::Coincident {
+            which: "current",
+            spread,
+        }
+        .into());
     }
     let thick = ((tr - sym3_max_eigenvalue(&m.scatter).min(tr)).max(0.0) / tr).sqrt();
     if thick < COLLINEAR_THICKNESS {
-        return Err(FeatureError::Collinear { which: "current", thickness: thick }.into());
+        return Err(FeatureError::Collinear {
+            which: "current",
+            thickness: thick,
+        }
+        .into());
     }
     Ok(())
 }
@@ -226,16 +273,38 @@ fn pinv_times_error(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result
 /// Eq. (9) in the exact O(n) closed form: `ω = λ G⁻¹ Σ q_i × e_i`, `v = λ ē + s_Σ × ω`.
 /// One pass over the points; rejects invalid gains, mismatched sizes, non-finite values and
 /// sets that cannot drive 6 DoF (see `features`).
-pub fn law(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64) -> Result<Twist, LawError> {
+pub fn law(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+    lambda: f64,
+) -> Result<Twist, LawError> {
     check_gain(lambda)?;
     if current.len() != target.len() {
         return Err(LawError::SizeMismatch(current.len(), target.len()));
     }
-    if let Some((i, p)) = current.iter().enumerate().find(|(_, p)| !p.iter().all(|x| x.is_finite())) {
-        return Err(FeatureError::NonFinite { which: "current", index: i, value: [p.x, p.y, p.z] }.into());
+    if let Some((i, p)) = current
+        .iter()
+        .enumerate()
+        .find(|(_, p)| !p.iter().all(|x| x.is_finite()))
+    {
+        return Err(FeatureError::NonFinite {
+            which: "current",
+            index: i,
+            value: [p.x, p.y, p.z],
+        }
+        .into());
     }
-    if let Some((i, p)) = target.iter().enumerate().find(|(_, p)| !p.iter().all(|x| x.is_finite())) {
-        return Err(FeatureError::NonFinite { which: "target", index: i, value: [p.x, p.y, p.z] }.into());
+    if let Some((i, p)) = target
+        .iter()
+        .enumerate()
+        .find(|(_, p)| !p.iter().all(|x| x.is_finite()))
+    {
+        return Err(FeatureError::NonFinite {
+            which: "target",
+            index: i,
+            value: [p.x, p.y, p.z],
+        }
+        .into());
     }
     let m = moments(current, target);
     check_moments(&m, current.len())?;
@@ -245,13 +314,20 @@ pub fn law(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64) -> Re
 /// Same as [`law`] without the input validation, for inner loops whose sets are already known
 /// to be well formed (the simulator validates whenever the set changes). Still returns an error
 /// rather than a non-finite twist.
-pub fn law_unchecked(current: &[Vector3<f64>], target: &[Vector3<f64>], lambda: f64) -> Result<Twist, LawError> {
+pub fn law_unchecked(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+    lambda: f64,
+) -> Result<Twist, LawError> {
     Ok(pinv_times_error(current, target)?.scale(-lambda))
 }
 
 /// The projections of Section II-B at the current `s`: `e_I = L L⁺ e` on `Im(L)` and
 /// `e_N = e − e_I` on `ker(Lᵀ)`. Returned per feature, O(n).
-pub fn projections(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>), LawError> {
+pub fn projections(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>), LawError> {
     if current.len() != target.len() {
         return Err(LawError::SizeMismatch(current.len(), target.len()));
     }
@@ -260,7 +336,10 @@ pub fn projections(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result<
 }
 
 /// [`projections`] without input validation (see [`law_unchecked`]).
-pub fn projections_unchecked(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>), LawError> {
+pub fn projections_unchecked(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>), LawError> {
     let x = pinv_times_error(current, target)?;
     let mut ei = Vec::with_capacity(current.len());
     let mut en = Vec::with_capacity(current.len());
@@ -274,10 +353,17 @@ pub fn projections_unchecked(current: &[Vector3<f64>], target: &[Vector3<f64>]) 
 }
 
 /// Norms `(‖e‖, ‖e_I‖, ‖e_N‖)`.
-pub fn projection_norms(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result<(f64, f64, f64), LawError> {
+pub fn projection_norms(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+) -> Result<(f64, f64, f64), LawError> {
     let (ei, en) = projections_unchecked(current, target)?;
     let n2 = |v: &[Vector3<f64>]| v.iter().map(|x| x.norm_squared()).sum::<f64>().sqrt();
-    Ok((crate::features::error_norm(current, target), n2(&ei), n2(&en)))
+    Ok((
+        crate::features::error_norm(current, target),
+        n2(&ei),
+        n2(&en),
+    ))
 }
 
 #[cfg(test)]
@@ -320,7 +406,11 @@ mod tests {
         let r = rotation_from_axis_angle(&Vector3::z(), th).unwrap();
         let c: Vec<_> = t.iter().map(|p| r * p).collect();
         let tw = law(&c, &t, 1.0).unwrap();
-        assert!((tw.w - Vector3::new(0.0, 0.0, th.sin())).norm() < 1e-12, "{:?}", tw.w);
+        assert!(
+            (tw.w - Vector3::new(0.0, 0.0, th.sin())).norm() < 1e-12,
+            "{:?}",
+            tw.w
+        );
     }
 
     #[test]
@@ -335,11 +425,25 @@ mod tests {
         let t = square();
         assert_eq!(law(&t, &t, 0.0), Err(LawError::InvalidGain(0.0)));
         assert_eq!(law(&t, &t, -1.0), Err(LawError::InvalidGain(-1.0)));
-        assert!(matches!(law(&t, &t, f64::NAN), Err(LawError::InvalidGain(_))));
-        let line: Vec<_> = (0..4).map(|i| Vector3::new(0.1 * i as f64, 0.0, 0.5)).collect();
-        assert!(matches!(law(&line, &line, 1.0), Err(LawError::Features(FeatureError::Collinear { .. }))));
-        assert!(matches!(law_svd(&line, &line, 1.0), Err(LawError::Features(FeatureError::Collinear { .. }))));
-        assert!(matches!(law(&t[..2], &t[..2], 1.0), Err(LawError::Features(FeatureError::TooFew(2)))));
+        assert!(matches!(
+            law(&t, &t, f64::NAN),
+            Err(LawError::InvalidGain(_))
+        ));
+        let line: Vec<_> = (0..4)
+            .map(|i| Vector3::new(0.1 * i as f64, 0.0, 0.5))
+            .collect();
+        assert!(matches!(
+            law(&line, &line, 1.0),
+            Err(LawError::Features(FeatureError::Collinear { .. }))
+        ));
+        assert!(matches!(
+            law_svd(&line, &line, 1.0),
+            Err(LawError::Features(FeatureError::Collinear { .. }))
+        ));
+        assert!(matches!(
+            law(&t[..2], &t[..2], 1.0),
+            Err(LawError::Features(FeatureError::TooFew(2)))
+        ));
     }
 
     #[test]

@@ -19,7 +19,10 @@ pub struct Saturation {
 impl Default for Saturation {
     /// 1 m/s and 90°/s: `vpSimulatorCamera`'s own defaults, far above the paper's 2 cm/s.
     fn default() -> Self {
-        Saturation { max_linear: 1.0, max_angular: std::f64::consts::FRAC_PI_2 }
+        Saturation {
+            max_linear: 1.0,
+            max_angular: std::f64::consts::FRAC_PI_2,
+        }
     }
 }
 
@@ -37,9 +40,15 @@ impl Saturation {
     pub fn new(max_linear: f64, max_angular: f64) -> Result<Self, SaturationError> {
         let ok = |x: f64| x.is_finite() && x > 0.0;
         if !ok(max_linear) || !ok(max_angular) {
-            return Err(SaturationError::InvalidLimits { linear: max_linear, angular: max_angular });
+            return Err(SaturationError::InvalidLimits {
+                linear: max_linear,
+                angular: max_angular,
+            });
         }
-        Ok(Saturation { max_linear, max_angular })
+        Ok(Saturation {
+            max_linear,
+            max_angular,
+        })
     }
 
     /// Uniform scaling `k = min(1, v_max/‖v‖, ω_max/‖ω‖)` applied to the whole twist, so the
@@ -47,7 +56,11 @@ impl Saturation {
     /// A non-finite input becomes the zero twist: a command sent anywhere is always finite.
     pub fn apply(&self, t: &Twist) -> Saturated {
         if !t.is_finite() {
-            return Saturated { twist: Twist::zero(), scale: 0.0, was_non_finite: true };
+            return Saturated {
+                twist: Twist::zero(),
+                scale: 0.0,
+                was_non_finite: true,
+            };
         }
         let nv = t.v.norm();
         let nw = t.w.norm();
@@ -58,7 +71,14 @@ impl Saturation {
         if nw > self.max_angular {
             k = k.min(self.max_angular / nw);
         }
-        Saturated { twist: Twist { v: t.v * k, w: t.w * k }, scale: k, was_non_finite: false }
+        Saturated {
+            twist: Twist {
+                v: t.v * k,
+                w: t.w * k,
+            },
+            scale: k,
+            was_non_finite: false,
+        }
     }
 }
 
@@ -71,7 +91,10 @@ mod tests {
     #[test]
     fn scales_uniformly() {
         let s = Saturation::new(0.1, 1.0).unwrap();
-        let t = Twist { v: Vector3::new(0.3, 0.4, 0.0), w: Vector3::new(0.0, 0.0, 0.5) };
+        let t = Twist {
+            v: Vector3::new(0.3, 0.4, 0.0),
+            w: Vector3::new(0.0, 0.0, 0.5),
+        };
         let out = s.apply(&t);
         assert!((out.scale - 0.2).abs() < 1e-15);
         assert!((out.twist.v.norm() - 0.1).abs() < 1e-15);
@@ -81,7 +104,10 @@ mod tests {
     #[test]
     fn nan_becomes_zero() {
         let s = Saturation::default();
-        let t = Twist { v: Vector3::new(f64::NAN, 0.0, 0.0), w: Vector3::zeros() };
+        let t = Twist {
+            v: Vector3::new(f64::NAN, 0.0, 0.0),
+            w: Vector3::zeros(),
+        };
         let out = s.apply(&t);
         assert!(out.was_non_finite);
         assert_eq!(out.twist, Twist::zero());

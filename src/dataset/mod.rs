@@ -58,16 +58,27 @@ pub enum DatasetError {
     Manifest { path: String, msg: String },
     /// A problem with one frame's file (`what` is "frame 12" or "target").
     #[error("{what}: {path}: {msg}")]
-    Frame { what: String, path: String, msg: String },
+    Frame {
+        what: String,
+        path: String,
+        msg: String,
+    },
     #[error("cannot write {path}: {msg}")]
     Write { path: String, msg: String },
 }
 
 fn manifest_err(path: &Path, msg: impl Into<String>) -> DatasetError {
-    DatasetError::Manifest { path: path.display().to_string(), msg: msg.into() }
+    DatasetError::Manifest {
+        path: path.display().to_string(),
+        msg: msg.into(),
+    }
 }
 fn frame_err(what: &str, path: &Path, msg: impl Into<String>) -> DatasetError {
-    DatasetError::Frame { what: what.to_string(), path: path.display().to_string(), msg: msg.into() }
+    DatasetError::Frame {
+        what: what.to_string(),
+        path: path.display().to_string(),
+        msg: msg.into(),
+    }
 }
 
 /// A separate depth sensor.
@@ -137,19 +148,35 @@ pub fn rigid_from_mat4(m: &Mat4) -> Result<Rigid, String> {
         return Err("pose has non-finite entries".into());
     }
     if m[3] != [0.0, 0.0, 0.0, 1.0] {
-        return Err(format!("pose last row is {:?}, expected [0, 0, 0, 1]", m[3]));
+        return Err(format!(
+            "pose last row is {:?}, expected [0, 0, 0, 1]",
+            m[3]
+        ));
     }
-    let rot = Matrix3::new(m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2]);
+    let rot = Matrix3::new(
+        m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
+    );
     let dev = (rot.transpose() * rot - Matrix3::identity()).abs().max();
     if dev > ROTATION_TOL || rot.determinant() < 0.0 {
-        return Err(format!("pose rotation block is not a rotation (‖RᵀR − I‖ = {dev:.2e}, det = {:.4})", rot.determinant()));
+        return Err(format!(
+            "pose rotation block is not a rotation (‖RᵀR − I‖ = {dev:.2e}, det = {:.4})",
+            rot.determinant()
+        ));
     }
-    Ok(Rigid { rot, trans: Vector3::new(m[0][3], m[1][3], m[2][3]) })
+    Ok(Rigid {
+        rot,
+        trans: Vector3::new(m[0][3], m[1][3], m[2][3]),
+    })
 }
 
 pub fn mat4_from_rigid(r: &Rigid) -> Mat4 {
     let (a, t) = (&r.rot, &r.trans);
-    [[a[(0, 0)], a[(0, 1)], a[(0, 2)], t.x], [a[(1, 0)], a[(1, 1)], a[(1, 2)], t.y], [a[(2, 0)], a[(2, 1)], a[(2, 2)], t.z], [0.0, 0.0, 0.0, 1.0]]
+    [
+        [a[(0, 0)], a[(0, 1)], a[(0, 2)], t.x],
+        [a[(1, 0)], a[(1, 1)], a[(1, 2)], t.y],
+        [a[(2, 0)], a[(2, 1)], a[(2, 2)], t.z],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
 }
 
 /// How a depth file is encoded.
@@ -233,27 +260,59 @@ impl Sequence {
     /// Read one frame (`what` names it in errors).
     pub fn load(&self, meta: &FrameMeta, what: &str) -> Result<LoadedFrame, DatasetError> {
         let k = &self.colour;
-        let (grey, w, h) = read_grey(&meta.rgb).map_err(|e| frame_err(what, &meta.rgb, format!("cannot read image: {e}")))?;
+        let (grey, w, h) = read_grey(&meta.rgb)
+            .map_err(|e| frame_err(what, &meta.rgb, format!("cannot read image: {e}")))?;
         if (w, h) != (k.width, k.height) {
-            return Err(frame_err(what, &meta.rgb, format!("image is {w}×{h}, the colour camera is {}×{}", k.width, k.height)));
+            return Err(frame_err(
+                what,
+                &meta.rgb,
+                format!(
+                    "image is {w}×{h}, the colour camera is {}×{}",
+                    k.width, k.height
+                ),
+            ));
         }
         let (raw, dw, dh) = match self.depth_encoding {
-            DepthEncoding::Png => read_u16(&meta.depth).map_err(|e| frame_err(what, &meta.depth, format!("cannot read depth: {e}")))?,
-            DepthEncoding::VispBin => visp::read_depth_bin(&meta.depth).map_err(|e| frame_err(what, &meta.depth, e))?,
+            DepthEncoding::Png => read_u16(&meta.depth)
+                .map_err(|e| frame_err(what, &meta.depth, format!("cannot read depth: {e}")))?,
+            DepthEncoding::VispBin => {
+                visp::read_depth_bin(&meta.depth).map_err(|e| frame_err(what, &meta.depth, e))?
+            }
         };
         let (ew, eh) = match &self.depth_sensor {
             Some((kd, _)) => (kd.width, kd.height),
             None => (k.width, k.height),
         };
         if (dw, dh) != (ew, eh) {
-            return Err(frame_err(what, &meta.depth, format!("depth image is {dw}×{dh}, expected {ew}×{eh} ({})", if self.depth_sensor.is_some() { "the depth sensor's size" } else { "the colour image's size" })));
+            return Err(frame_err(
+                what,
+                &meta.depth,
+                format!(
+                    "depth image is {dw}×{dh}, expected {ew}×{eh} ({})",
+                    if self.depth_sensor.is_some() {
+                        "the depth sensor's size"
+                    } else {
+                        "the colour image's size"
+                    }
+                ),
+            ));
         }
-        let depth = DepthImage::from_u16(dw, dh, &raw, self.depth_scale).map_err(|e| frame_err(what, &meta.depth, e.to_string()))?;
+        let depth = DepthImage::from_u16(dw, dh, &raw, self.depth_scale)
+            .map_err(|e| frame_err(what, &meta.depth, e.to_string()))?;
         let depth = match &self.depth_sensor {
-            Some((kd, depth_from_colour)) => register::register_depth(&depth, kd, k, depth_from_colour),
+            Some((kd, depth_from_colour)) => {
+                register::register_depth(&depth, kd, k, depth_from_colour)
+            }
             None => depth,
         };
-        Ok(LoadedFrame { index: meta.index, t: meta.t, grey, depth, world_from_cam: meta.world_from_cam, twist: meta.twist })
+        Ok(LoadedFrame {
+            index: meta.index,
+            t: meta.t,
+            grey,
+            depth,
+            world_from_cam: meta.world_from_cam,
+            twist: meta.twist,
+        })
     }
 
     /// The frame with manifest index `index`.
@@ -268,7 +327,10 @@ pub fn detect(dir: &Path) -> Option<SequenceFormat> {
         Some(SequenceFormat::Vs3d)
     } else if dir.join("castel").is_dir() && dir.join("depth_M_color.txt").is_file() {
         Some(SequenceFormat::VispCastel)
-    } else if dir.join("Images").is_dir() && dir.join("Depth").is_dir() && dir.join("CameraPose").is_dir() {
+    } else if dir.join("Images").is_dir()
+        && dir.join("Depth").is_dir()
+        && dir.join("CameraPose").is_dir()
+    {
         Some(SequenceFormat::VispCastleSimu)
     } else {
         None
@@ -283,12 +345,18 @@ pub(crate) fn validate_frames(root: &Path, frames: &[FrameMeta]) -> Result<(), D
     for (i, f) in frames.iter().enumerate() {
         let what = format!("frame {}", f.index);
         if !f.t.is_finite() {
-            return Err(manifest_err(root, format!("{what}: timestamp {} is not finite", f.t)));
+            return Err(manifest_err(
+                root,
+                format!("{what}: timestamp {} is not finite", f.t),
+            ));
         }
         if i > 0 {
             let p = &frames[i - 1];
             if f.index <= p.index {
-                return Err(manifest_err(root, format!("{what}: index not increasing (follows frame {})", p.index)));
+                return Err(manifest_err(
+                    root,
+                    format!("{what}: index not increasing (follows frame {})", p.index),
+                ));
             }
             if f.t <= p.t {
                 return Err(manifest_err(root, format!("{what}: timestamp {} s is not after frame {}'s {} s (timestamps must increase)", f.t, p.index, p.t)));
@@ -305,30 +373,60 @@ pub(crate) fn validate_frames(root: &Path, frames: &[FrameMeta]) -> Result<(), D
 
 fn open_native(dir: &Path) -> Result<Sequence, DatasetError> {
     let mpath = dir.join(MANIFEST);
-    let text = std::fs::read_to_string(&mpath).map_err(|e| manifest_err(&mpath, format!("cannot read: {e}")))?;
-    let raw: RawManifest = serde_json::from_str(&text).map_err(|e| manifest_err(&mpath, e.to_string()))?;
+    let text = std::fs::read_to_string(&mpath)
+        .map_err(|e| manifest_err(&mpath, format!("cannot read: {e}")))?;
+    let raw: RawManifest =
+        serde_json::from_str(&text).map_err(|e| manifest_err(&mpath, e.to_string()))?;
     if raw.format != FORMAT_NAME {
-        return Err(manifest_err(&mpath, format!("format is '{}', expected '{FORMAT_NAME}'", raw.format)));
+        return Err(manifest_err(
+            &mpath,
+            format!("format is '{}', expected '{FORMAT_NAME}'", raw.format),
+        ));
     }
     if raw.version != FORMAT_VERSION {
-        return Err(manifest_err(&mpath, format!("version {} is not supported (this vs3d reads version {FORMAT_VERSION})", raw.version)));
+        return Err(manifest_err(
+            &mpath,
+            format!(
+                "version {} is not supported (this vs3d reads version {FORMAT_VERSION})",
+                raw.version
+            ),
+        ));
     }
-    raw.colour.validate().map_err(|e| manifest_err(&mpath, format!("colour: {e}")))?;
+    raw.colour
+        .validate()
+        .map_err(|e| manifest_err(&mpath, format!("colour: {e}")))?;
     if !(raw.depth_scale.is_finite() && raw.depth_scale > 0.0) {
-        return Err(manifest_err(&mpath, format!("depth_scale must be > 0 m per unit, got {}", raw.depth_scale)));
+        return Err(manifest_err(
+            &mpath,
+            format!(
+                "depth_scale must be > 0 m per unit, got {}",
+                raw.depth_scale
+            ),
+        ));
     }
     if !(raw.fps.is_finite() && raw.fps > 0.0) {
-        return Err(manifest_err(&mpath, format!("fps must be > 0, got {}", raw.fps)));
+        return Err(manifest_err(
+            &mpath,
+            format!("fps must be > 0, got {}", raw.fps),
+        ));
     }
     let depth_sensor = match &raw.depth {
         Some(d) => {
-            d.intrinsics.validate().map_err(|e| manifest_err(&mpath, format!("depth.intrinsics: {e}")))?;
-            Some((d.intrinsics, rigid_from_mat4(&d.depth_from_colour).map_err(|e| manifest_err(&mpath, format!("depth.depth_from_colour: {e}")))?))
+            d.intrinsics
+                .validate()
+                .map_err(|e| manifest_err(&mpath, format!("depth.intrinsics: {e}")))?;
+            Some((
+                d.intrinsics,
+                rigid_from_mat4(&d.depth_from_colour)
+                    .map_err(|e| manifest_err(&mpath, format!("depth.depth_from_colour: {e}")))?,
+            ))
         }
         None => None,
     };
     let pose = |p: &Option<Mat4>, what: &str| -> Result<Option<Rigid>, DatasetError> {
-        p.as_ref().map(|m| rigid_from_mat4(m).map_err(|e| manifest_err(&mpath, format!("{what}: {e}")))).transpose()
+        p.as_ref()
+            .map(|m| rigid_from_mat4(m).map_err(|e| manifest_err(&mpath, format!("{what}: {e}"))))
+            .transpose()
     };
     let mut frames = Vec::with_capacity(raw.frames.len());
     for (i, v) in raw.frames.into_iter().enumerate() {
@@ -336,18 +434,45 @@ fn open_native(dir: &Path) -> Result<Sequence, DatasetError> {
             Some(ix) => format!("frame {ix} (entry {i})"),
             None => format!("frame entry {i}"),
         };
-        let f: FrameEntry = serde_json::from_value(v).map_err(|e| manifest_err(&mpath, format!("{label}: {e}")))?;
-        frames.push(FrameMeta { index: f.index, t: f.t, rgb: dir.join(&f.rgb), depth: dir.join(&f.depth), world_from_cam: pose(&f.pose, &label)?, twist: f.twist });
+        let f: FrameEntry =
+            serde_json::from_value(v).map_err(|e| manifest_err(&mpath, format!("{label}: {e}")))?;
+        frames.push(FrameMeta {
+            index: f.index,
+            t: f.t,
+            rgb: dir.join(&f.rgb),
+            depth: dir.join(&f.depth),
+            world_from_cam: pose(&f.pose, &label)?,
+            twist: f.twist,
+        });
     }
-    let t: TargetEntry = serde_json::from_value(raw.target).map_err(|e| manifest_err(&mpath, format!("target: {e}")))?;
-    let target = FrameMeta { index: u64::MAX, t: 0.0, rgb: dir.join(&t.rgb), depth: dir.join(&t.depth), world_from_cam: pose(&t.pose, "target")?, twist: None };
+    let t: TargetEntry = serde_json::from_value(raw.target)
+        .map_err(|e| manifest_err(&mpath, format!("target: {e}")))?;
+    let target = FrameMeta {
+        index: u64::MAX,
+        t: 0.0,
+        rgb: dir.join(&t.rgb),
+        depth: dir.join(&t.depth),
+        world_from_cam: pose(&t.pose, "target")?,
+        twist: None,
+    };
     for p in [&target.rgb, &target.depth] {
         if !p.is_file() {
             return Err(frame_err("target", p, "missing file"));
         }
     }
     validate_frames(&mpath, &frames)?;
-    Ok(Sequence { root: dir.to_path_buf(), format: SequenceFormat::Vs3d, colour: raw.colour, depth_sensor, depth_scale: raw.depth_scale, depth_encoding: DepthEncoding::Png, fps: raw.fps, target: Some(target), frames, recording: raw.recording })
+    Ok(Sequence {
+        root: dir.to_path_buf(),
+        format: SequenceFormat::Vs3d,
+        colour: raw.colour,
+        depth_sensor,
+        depth_scale: raw.depth_scale,
+        depth_encoding: DepthEncoding::Png,
+        fps: raw.fps,
+        target: Some(target),
+        frames,
+        recording: raw.recording,
+    })
 }
 
 /// Depth in metres → 16-bit units of `scale` metres; no measurement (0, non-finite) and
@@ -374,8 +499,16 @@ pub struct SequenceWriter {
 }
 
 impl SequenceWriter {
-    pub fn create(dir: &Path, colour: Intrinsics, fps: f64, recording: Option<serde_json::Value>) -> Result<Self, DatasetError> {
-        let werr = |p: &Path, e: std::io::Error| DatasetError::Write { path: p.display().to_string(), msg: e.to_string() };
+    pub fn create(
+        dir: &Path,
+        colour: Intrinsics,
+        fps: f64,
+        recording: Option<serde_json::Value>,
+    ) -> Result<Self, DatasetError> {
+        let werr = |p: &Path, e: std::io::Error| DatasetError::Write {
+            path: p.display().to_string(),
+            msg: e.to_string(),
+        };
         for sub in ["rgb", "depth", "target"] {
             let p = dir.join(sub);
             std::fs::create_dir_all(&p).map_err(|e| werr(&p, e))?;
@@ -391,42 +524,90 @@ impl SequenceWriter {
             depth: None,
             depth_scale: DEPTH_SCALE_MM,
             fps,
-            target: TargetEntry { rgb: "target/rgb.png".into(), depth: "target/depth.png".into(), pose: None },
+            target: TargetEntry {
+                rgb: "target/rgb.png".into(),
+                depth: "target/depth.png".into(),
+                pose: None,
+            },
             frames: Vec::new(),
             recording,
         };
-        Ok(SequenceWriter { root: dir.to_path_buf(), manifest })
+        Ok(SequenceWriter {
+            root: dir.to_path_buf(),
+            manifest,
+        })
     }
 
-    fn write_pair(&self, rgb: &str, depth: &str, grey: &[u8], depth_m: &[f32]) -> Result<(), DatasetError> {
+    fn write_pair(
+        &self,
+        rgb: &str,
+        depth: &str,
+        grey: &[u8],
+        depth_m: &[f32],
+    ) -> Result<(), DatasetError> {
         let k = &self.manifest.colour;
-        let werr = |p: &Path, e: crate::report::ReportError| DatasetError::Write { path: p.display().to_string(), msg: e.to_string() };
+        let werr = |p: &Path, e: crate::report::ReportError| DatasetError::Write {
+            path: p.display().to_string(),
+            msg: e.to_string(),
+        };
         let p = self.root.join(rgb);
         write_grey_png(&p, grey, k.width, k.height).map_err(|e| werr(&p, e))?;
         let p = self.root.join(depth);
-        write_u16_png(&p, &depth_to_u16(depth_m, self.manifest.depth_scale), k.width, k.height).map_err(|e| werr(&p, e))
+        write_u16_png(
+            &p,
+            &depth_to_u16(depth_m, self.manifest.depth_scale),
+            k.width,
+            k.height,
+        )
+        .map_err(|e| werr(&p, e))
     }
 
-    pub fn write_target(&mut self, grey: &[u8], depth_m: &[f32], world_from_cam: Option<&Rigid>) -> Result<(), DatasetError> {
-        let (r, d) = (self.manifest.target.rgb.clone(), self.manifest.target.depth.clone());
+    pub fn write_target(
+        &mut self,
+        grey: &[u8],
+        depth_m: &[f32],
+        world_from_cam: Option<&Rigid>,
+    ) -> Result<(), DatasetError> {
+        let (r, d) = (
+            self.manifest.target.rgb.clone(),
+            self.manifest.target.depth.clone(),
+        );
         self.write_pair(&r, &d, grey, depth_m)?;
         self.manifest.target.pose = world_from_cam.map(mat4_from_rigid);
         Ok(())
     }
 
     /// Write frame `index` (indices and times must increase).
-    pub fn push(&mut self, index: u64, t: f64, grey: &[u8], depth_m: &[f32], world_from_cam: Option<&Rigid>, twist: Option<[f64; 6]>) -> Result<(), DatasetError> {
+    pub fn push(
+        &mut self,
+        index: u64,
+        t: f64,
+        grey: &[u8],
+        depth_m: &[f32],
+        world_from_cam: Option<&Rigid>,
+        twist: Option<[f64; 6]>,
+    ) -> Result<(), DatasetError> {
         let rgb = format!("rgb/{index:06}.png");
         let depth = format!("depth/{index:06}.png");
         self.write_pair(&rgb, &depth, grey, depth_m)?;
-        self.manifest.frames.push(FrameEntry { index, t, rgb, depth, pose: world_from_cam.map(mat4_from_rigid), twist });
+        self.manifest.frames.push(FrameEntry {
+            index,
+            t,
+            rgb,
+            depth,
+            pose: world_from_cam.map(mat4_from_rigid),
+            twist,
+        });
         Ok(())
     }
 
     /// Write the manifest (atomically); returns its path.
     pub fn finish(self) -> Result<PathBuf, DatasetError> {
         let p = self.root.join(MANIFEST);
-        crate::report::write_json(&p, &self.manifest).map_err(|e| DatasetError::Write { path: p.display().to_string(), msg: e.to_string() })?;
+        crate::report::write_json(&p, &self.manifest).map_err(|e| DatasetError::Write {
+            path: p.display().to_string(),
+            msg: e.to_string(),
+        })?;
         Ok(p)
     }
 
@@ -441,7 +622,11 @@ mod tests {
 
     #[test]
     fn mat4_round_trip_and_checks() {
-        let r = Rigid { rot: crate::geometry::rotation_from_axis_angle(&Vector3::new(0.3, -1.0, 0.2), 1.1).unwrap(), trans: Vector3::new(0.1, -0.2, 0.3) };
+        let r = Rigid {
+            rot: crate::geometry::rotation_from_axis_angle(&Vector3::new(0.3, -1.0, 0.2), 1.1)
+                .unwrap(),
+            trans: Vector3::new(0.1, -0.2, 0.3),
+        };
         let back = rigid_from_mat4(&mat4_from_rigid(&r)).unwrap();
         assert!((back.rot - r.rot).abs().max() < 1e-15 && (back.trans - r.trans).norm() < 1e-15);
         let mut m = mat4_from_rigid(&r);

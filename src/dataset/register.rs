@@ -16,12 +16,21 @@ use crate::pipeline::depth::DepthImage;
 use nalgebra::Vector3;
 
 /// Register `depth` (metres, depth sensor `k_depth`) into the colour camera `k_colour`.
-pub fn register_depth(depth: &DepthImage, k_depth: &Intrinsics, k_colour: &Intrinsics, depth_from_colour: &Rigid) -> DepthImage {
+pub fn register_depth(
+    depth: &DepthImage,
+    k_depth: &Intrinsics,
+    k_colour: &Intrinsics,
+    depth_from_colour: &Rigid,
+) -> DepthImage {
     let colour_from_depth = depth_from_colour.inverse();
     let (wc, hc) = (k_colour.width as i64, k_colour.height as i64);
     let mut out = vec![f32::INFINITY; (wc * hc) as usize];
     let project = |u: f64, v: f64, z: f64| -> Option<(f64, f64, f64)> {
-        let xd = Vector3::new((u - k_depth.cx) * z / k_depth.fx, (v - k_depth.cy) * z / k_depth.fy, z);
+        let xd = Vector3::new(
+            (u - k_depth.cx) * z / k_depth.fx,
+            (v - k_depth.cy) * z / k_depth.fy,
+            z,
+        );
         let xc = colour_from_depth.apply(&xd);
         k_colour.project(&xc).map(|(uc, vc)| (uc, vc, xc.z))
     };
@@ -32,10 +41,19 @@ pub fn register_depth(depth: &DepthImage, k_depth: &Intrinsics, k_colour: &Intri
                 continue;
             }
             let (u, v) = (ud as f64, vd as f64);
-            let (Some(a), Some(b)) = (project(u - 0.5, v - 0.5, z), project(u + 0.5, v + 0.5, z)) else { continue };
+            let (Some(a), Some(b)) = (project(u - 0.5, v - 0.5, z), project(u + 0.5, v + 0.5, z))
+            else {
+                continue;
+            };
             let zc = 0.5 * (a.2 + b.2);
-            let (u0, u1) = ((a.0.min(b.0) + 0.5).floor() as i64, (a.0.max(b.0) - 0.5).ceil() as i64);
-            let (v0, v1) = ((a.1.min(b.1) + 0.5).floor() as i64, (a.1.max(b.1) - 0.5).ceil() as i64);
+            let (u0, u1) = (
+                (a.0.min(b.0) + 0.5).floor() as i64,
+                (a.0.max(b.0) - 0.5).ceil() as i64,
+            );
+            let (v0, v1) = (
+                (a.1.min(b.1) + 0.5).floor() as i64,
+                (a.1.max(b.1) - 0.5).ceil() as i64,
+            );
             for y in v0.max(0)..=v1.min(hc - 1) {
                 for x in u0.max(0)..=u1.min(wc - 1) {
                     let o = &mut out[(y * wc + x) as usize];
@@ -51,7 +69,11 @@ pub fn register_depth(depth: &DepthImage, k_depth: &Intrinsics, k_colour: &Intri
             *z = 0.0;
         }
     }
-    DepthImage { width: k_colour.width, height: k_colour.height, data: out }
+    DepthImage {
+        width: k_colour.width,
+        height: k_colour.height,
+        data: out,
+    }
 }
 
 #[cfg(test)]
@@ -67,23 +89,37 @@ mod tests {
     fn plane_and_box_register_into_colour_frame() {
         let kd = Intrinsics::new(476.0, 476.0, 160.0, 120.0, 320, 240).unwrap();
         let kc = Intrinsics::new(615.0, 615.0, 160.0, 120.0, 320, 240).unwrap();
-        let depth_from_colour = Rigid { rot: nalgebra::Matrix3::identity(), trans: Vector3::new(-0.05, 0.0, 0.0) };
+        let depth_from_colour = Rigid {
+            rot: nalgebra::Matrix3::identity(),
+            trans: Vector3::new(-0.05, 0.0, 0.0),
+        };
         let scene = |with_box: bool| {
             let mut data = vec![0f32; 320 * 240];
             for v in 0..240 {
                 for u in 0..320 {
-                    let ray = Vector3::new((u as f64 - kd.cx) / kd.fx, (v as f64 - kd.cy) / kd.fy, 1.0);
+                    let ray =
+                        Vector3::new((u as f64 - kd.cx) / kd.fx, (v as f64 - kd.cy) / kd.fy, 1.0);
                     // Box: colour-frame |x| < 0.02, |y| < 0.02 at z = 0.5 (x_c = x_d + 0.05).
-                    let on_box = with_box && (ray.x * 0.5 + 0.05).abs() < 0.02 && (ray.y * 0.5).abs() < 0.02;
+                    let on_box =
+                        with_box && (ray.x * 0.5 + 0.05).abs() < 0.02 && (ray.y * 0.5).abs() < 0.02;
                     data[v * 320 + u] = if on_box { 0.5 } else { 0.6 };
                 }
             }
-            register_depth(&DepthImage::new(320, 240, data).unwrap(), &kd, &kc, &depth_from_colour)
+            register_depth(
+                &DepthImage::new(320, 240, data).unwrap(),
+                &kd,
+                &kc,
+                &depth_from_colour,
+            )
         };
         let plane = scene(false);
         for v in 20..220 {
             for u in 20..300 {
-                assert!((plane.data[v * 320 + u] - 0.6).abs() < 1e-6, "({u}, {v}): {}", plane.data[v * 320 + u]);
+                assert!(
+                    (plane.data[v * 320 + u] - 0.6).abs() < 1e-6,
+                    "({u}, {v}): {}",
+                    plane.data[v * 320 + u]
+                );
             }
         }
         let r = scene(true);

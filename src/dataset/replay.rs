@@ -53,11 +53,24 @@ pub const CSV_HEADER: &str = "frame,t,n_features,error_norm,e_I_norm,e_N_norm,ri
 impl ReplayRow {
     /// The CSV line (no newline); missing values are empty fields.
     pub fn to_csv(&self) -> String {
-        let mut s = format!("{},{:.6},{},{:.9e},{:.9e},{:.9e}", self.frame, self.t, self.n_features, self.error_norm, self.e_i_norm, self.e_n_norm);
+        let mut s = format!(
+            "{},{:.6},{},{:.9e},{:.9e},{:.9e}",
+            self.frame, self.t, self.n_features, self.error_norm, self.e_i_norm, self.e_n_norm
+        );
         match &self.rigid {
             Some(r) => {
                 let p = r.cur_from_des.trans;
-                s += &format!(",{:.6},{:.6},{:.6},{:.6},{:.9e},{:.9e},{:.9e},{:.9e}", r.angle.to_degrees(), r.axis.x, r.axis.y, r.axis.z, p.x, p.y, p.z, r.rms_residual);
+                s += &format!(
+                    ",{:.6},{:.6},{:.6},{:.6},{:.9e},{:.9e},{:.9e},{:.9e}",
+                    r.angle.to_degrees(),
+                    r.axis.x,
+                    r.axis.y,
+                    r.axis.z,
+                    p.x,
+                    p.y,
+                    p.z,
+                    r.rms_residual
+                );
             }
             None => s += ",,,,,,,,",
         }
@@ -72,7 +85,16 @@ impl ReplayRow {
     }
     /// As a [`crate::report::Sample`] for the plots (phase 2, visible = n).
     pub fn sample(&self) -> crate::report::Sample {
-        crate::report::Sample { t: self.t, error_norm: self.error_norm, e_i_norm: self.e_i_norm, e_n_norm: self.e_n_norm, twist: self.twist, visible: self.n_features, n_features: self.n_features, phase: 2 }
+        crate::report::Sample {
+            t: self.t,
+            error_norm: self.error_norm,
+            e_i_norm: self.e_i_norm,
+            e_n_norm: self.e_n_norm,
+            twist: self.twist,
+            visible: self.n_features,
+            n_features: self.n_features,
+            phase: 2,
+        }
     }
 }
 
@@ -114,27 +136,62 @@ pub struct ReplaySummary {
 /// Replay `seq` into `sink`. Errors before the first row (target, matching) are `Err`; a
 /// failure afterwards (unreadable frame, tracking lost, sink error) ends the replay with
 /// `complete: false` and the reason in `stop_reason`.
-pub fn replay(seq: &Sequence, cfg: &ReplayConfig, sink: &mut dyn FnMut(&ReplayRow) -> Result<(), String>) -> Result<ReplaySummary, ReplayError> {
+pub fn replay(
+    seq: &Sequence,
+    cfg: &ReplayConfig,
+    sink: &mut dyn FnMut(&ReplayRow) -> Result<(), String>,
+) -> Result<ReplaySummary, ReplayError> {
     crate::control::check_gain(cfg.lambda).map_err(|e| ReplayError::Setup(e.to_string()))?;
     let k = seq.colour;
     let (target, target_label) = match cfg.target_frame {
         Some(ix) => {
-            let m = seq.frame_by_index(ix).ok_or_else(|| ReplayError::Setup(format!("--target-frame {ix}: no frame with that index (frames {}..={})", seq.frames[0].index, seq.frames[seq.frames.len() - 1].index)))?;
-            (seq.load(m, &format!("target frame {ix}"))?, format!("frame {ix}"))
+            let m = seq.frame_by_index(ix).ok_or_else(|| {
+                ReplayError::Setup(format!(
+                    "--target-frame {ix}: no frame with that index (frames {}..={})",
+                    seq.frames[0].index,
+                    seq.frames[seq.frames.len() - 1].index
+                ))
+            })?;
+            (
+                seq.load(m, &format!("target frame {ix}"))?,
+                format!("frame {ix}"),
+            )
         }
         None => match &seq.target {
             Some(m) => (seq.load(m, "target")?, "manifest".to_string()),
-            None => return Err(ReplayError::Setup(format!("{} has no target view: pass --target-frame K", seq.root.display()))),
+            None => {
+                return Err(ReplayError::Setup(format!(
+                    "{} has no target view: pass --target-frame K",
+                    seq.root.display()
+                )))
+            }
         },
     };
     let setup = |e: crate::sim::SimError| ReplayError::Setup(e.to_string());
-    let mut matcher = KeypointMatcher::new(&cfg.matcher).map_err(|e| ReplayError::Setup(e.to_string()))?;
-    let n_ref = matcher.build_reference(&GreyImage::packed(&target.grey, k.width, k.height).map_err(|e| ReplayError::Setup(e.to_string()))?).map_err(|e| ReplayError::Setup(e.to_string()))?;
+    let mut matcher =
+        KeypointMatcher::new(&cfg.matcher).map_err(|e| ReplayError::Setup(e.to_string()))?;
+    let n_ref = matcher
+        .build_reference(
+            &GreyImage::packed(&target.grey, k.width, k.height)
+                .map_err(|e| ReplayError::Setup(e.to_string()))?,
+        )
+        .map_err(|e| ReplayError::Setup(e.to_string()))?;
     if n_ref < 3 {
-        return Err(ReplayError::Setup(format!("only {n_ref} keypoints in the target image")));
+        return Err(ReplayError::Setup(format!(
+            "only {n_ref} keypoints in the target image"
+        )));
     }
     let first = seq.load(&seq.frames[0], &format!("frame {}", seq.frames[0].index))?;
-    let (mut tracker, matched) = start_tracking(&cfg.tracking, &k, &mut matcher, n_ref, &target.depth, &first.grey, &first.depth).map_err(setup)?;
+    let (mut tracker, matched) = start_tracking(
+        &cfg.tracking,
+        &k,
+        &mut matcher,
+        n_ref,
+        &target.depth,
+        &first.grey,
+        &first.depth,
+    )
+    .map_err(setup)?;
     let world_from_des: Option<Rigid> = target.world_from_cam;
 
     let mut summary = ReplaySummary {
@@ -143,7 +200,11 @@ pub fn replay(seq: &Sequence, cfg: &ReplayConfig, sink: &mut dyn FnMut(&ReplayRo
         target: target_label,
         frames_total: seq.frames.len(),
         frames: 0,
-        dropped_frames: seq.frames.windows(2).map(|w| w[1].index - w[0].index - 1).sum(),
+        dropped_frames: seq
+            .frames
+            .windows(2)
+            .map(|w| w[1].index - w[0].index - 1)
+            .sum(),
         complete: false,
         stop_reason: None,
         matching: matched.report.clone(),
@@ -172,7 +233,11 @@ pub fn replay(seq: &Sequence, cfg: &ReplayConfig, sink: &mut dyn FnMut(&ReplayRo
                 }
             },
         };
-        let tp: Result<Vec<TrackedPixel>, _> = if i == 0 { tracker.current() } else { tracker.track(&frame.grey) };
+        let tp: Result<Vec<TrackedPixel>, _> = if i == 0 {
+            tracker.current()
+        } else {
+            tracker.track(&frame.grey)
+        };
         let tp = match tp {
             Ok(t) => t,
             Err(e) => {
@@ -198,12 +263,24 @@ pub fn replay(seq: &Sequence, cfg: &ReplayConfig, sink: &mut dyn FnMut(&ReplayRo
         let gt_err = match (&rigid, frame.world_from_cam, world_from_des) {
             (Some(r), Some(w_c), Some(w_d)) => {
                 let truth = w_c.inverse().compose(&w_d);
-                let rot_err = axis_angle(&(r.cur_from_des.rot * truth.rot.transpose())).1.to_degrees();
+                let rot_err = axis_angle(&(r.cur_from_des.rot * truth.rot.transpose()))
+                    .1
+                    .to_degrees();
                 Some((rot_err, (r.cur_from_des.trans - truth.trans).norm()))
             }
             _ => None,
         };
-        let row = ReplayRow { frame: meta.index, t: meta.t, n_features: cur.len(), error_norm: en, e_i_norm: ein, e_n_norm: enn, rigid, twist: cfg.saturation.apply(&tw).twist.to_array(), gt: gt_err };
+        let row = ReplayRow {
+            frame: meta.index,
+            t: meta.t,
+            n_features: cur.len(),
+            error_norm: en,
+            e_i_norm: ein,
+            e_n_norm: enn,
+            rigid,
+            twist: cfg.saturation.apply(&tw).twist.to_array(),
+            gt: gt_err,
+        };
         if let Err(e) = sink(&row) {
             stop = Some(format!("{what}: {e}"));
             break;
@@ -254,7 +331,12 @@ pub struct Decimator<T> {
 
 impl<T> Decimator<T> {
     pub fn new(cap: usize) -> Self {
-        Decimator { cap: cap.max(1), stride: 1, seen: 0, kept: Vec::new() }
+        Decimator {
+            cap: cap.max(1),
+            stride: 1,
+            seen: 0,
+            kept: Vec::new(),
+        }
     }
     pub fn push(&mut self, x: T) {
         if self.seen.is_multiple_of(self.stride) {

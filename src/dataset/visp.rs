@@ -12,7 +12,9 @@
 //!   both as in ViSP's `testGenericTrackerDepth.cpp` (they are not in the data files). World =
 //!   the object frame, so `world_from_cam = cMo⁻¹`. Frames taken at 30 fps (assumption).
 
-use super::{manifest_err, validate_frames, DepthEncoding, FrameMeta, Mat4, Sequence, SequenceFormat};
+use super::{
+    manifest_err, validate_frames, DepthEncoding, FrameMeta, Mat4, Sequence, SequenceFormat,
+};
 use super::{rigid_from_mat4, DatasetError};
 use crate::camera::Intrinsics;
 use crate::geometry::Rigid;
@@ -29,37 +31,76 @@ pub const VISP_FPS: f64 = 30.0;
 pub fn read_depth_bin(path: &Path) -> Result<(Vec<u16>, u32, u32), String> {
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read depth: {e}"))?;
     if bytes.len() < 8 {
-        return Err(format!("truncated ViSP depth file: {} bytes, no header", bytes.len()));
+        return Err(format!(
+            "truncated ViSP depth file: {} bytes, no header",
+            bytes.len()
+        ));
     }
     let h = u32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]);
     let w = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]);
     let n = w as usize * h as usize;
     if w == 0 || h == 0 || w > 1 << 14 || h > 1 << 14 || bytes.len() != 8 + 2 * n {
-        return Err(format!("corrupt ViSP depth file: header says {w}×{h}, file has {} bytes (expected {})", bytes.len(), 8 + 2 * n));
+        return Err(format!(
+            "corrupt ViSP depth file: header says {w}×{h}, file has {} bytes (expected {})",
+            bytes.len(),
+            8 + 2 * n
+        ));
     }
-    let data = bytes[8..].chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect();
+    let data = bytes[8..]
+        .chunks_exact(2)
+        .map(|c| u16::from_le_bytes([c[0], c[1]]))
+        .collect();
     Ok((data, w, h))
 }
 
 /// Parse the `<camera>` block of a ViSP tracker XML (`px, py, u0, v0`).
 fn xml_camera(path: &Path, width: u32, height: u32) -> Result<Intrinsics, DatasetError> {
-    let text = std::fs::read_to_string(path).map_err(|e| manifest_err(path, format!("cannot read: {e}")))?;
-    let cam = text.split("<camera>").nth(1).and_then(|s| s.split("</camera>").next()).ok_or_else(|| manifest_err(path, "no <camera> block"))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| manifest_err(path, format!("cannot read: {e}")))?;
+    let cam = text
+        .split("<camera>")
+        .nth(1)
+        .and_then(|s| s.split("</camera>").next())
+        .ok_or_else(|| manifest_err(path, "no <camera> block"))?;
     let field = |name: &str| -> Result<f64, DatasetError> {
         let open = format!("<{name}>");
         let close = format!("</{name}>");
-        let v = cam.split(&open).nth(1).and_then(|s| s.split(&close).next()).ok_or_else(|| manifest_err(path, format!("<camera> has no <{name}>")))?;
-        v.trim().parse::<f64>().map_err(|_| manifest_err(path, format!("<{name}> is not a number: '{}'", v.trim())))
+        let v = cam
+            .split(&open)
+            .nth(1)
+            .and_then(|s| s.split(&close).next())
+            .ok_or_else(|| manifest_err(path, format!("<camera> has no <{name}>")))?;
+        v.trim()
+            .parse::<f64>()
+            .map_err(|_| manifest_err(path, format!("<{name}> is not a number: '{}'", v.trim())))
     };
-    Intrinsics::new(field("px")?, field("py")?, field("u0")?, field("v0")?, width, height).map_err(|e| manifest_err(path, e.to_string()))
+    Intrinsics::new(
+        field("px")?,
+        field("py")?,
+        field("u0")?,
+        field("v0")?,
+        width,
+        height,
+    )
+    .map_err(|e| manifest_err(path, e.to_string()))
 }
 
 /// A whitespace-separated 4×4 matrix file.
 fn read_mat4(path: &Path) -> Result<Mat4, DatasetError> {
-    let text = std::fs::read_to_string(path).map_err(|e| manifest_err(path, format!("cannot read: {e}")))?;
-    let vals: Vec<f64> = text.split_whitespace().map(|s| s.parse::<f64>().map_err(|_| manifest_err(path, format!("'{s}' is not a number")))).collect::<Result<_, _>>()?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| manifest_err(path, format!("cannot read: {e}")))?;
+    let vals: Vec<f64> = text
+        .split_whitespace()
+        .map(|s| {
+            s.parse::<f64>()
+                .map_err(|_| manifest_err(path, format!("'{s}' is not a number")))
+        })
+        .collect::<Result<_, _>>()?;
     if vals.len() != 16 {
-        return Err(manifest_err(path, format!("expected 16 numbers (a 4×4 matrix), found {}", vals.len())));
+        return Err(manifest_err(
+            path,
+            format!("expected 16 numbers (a 4×4 matrix), found {}", vals.len()),
+        ));
     }
     let mut m = [[0.0; 4]; 4];
     for (i, v) in vals.iter().enumerate() {
@@ -74,7 +115,10 @@ fn numbered(dir: &Path, prefix: &str, suffix: &str) -> Result<Vec<(u64, String)>
     let mut out = Vec::new();
     for e in rd.flatten() {
         let name = e.file_name().to_string_lossy().to_string();
-        if let Some(num) = name.strip_prefix(prefix).and_then(|s| s.strip_suffix(suffix)) {
+        if let Some(num) = name
+            .strip_prefix(prefix)
+            .and_then(|s| s.strip_suffix(suffix))
+        {
             if !num.is_empty() && num.bytes().all(|b| b.is_ascii_digit()) {
                 if let Ok(n) = num.parse::<u64>() {
                     out.push((n, num.to_string()));
@@ -90,11 +134,23 @@ fn numbered(dir: &Path, prefix: &str, suffix: &str) -> Result<Vec<(u64, String)>
 }
 
 fn image_size(path: &Path) -> Result<(u32, u32), DatasetError> {
-    read_grey(path).map(|(_, w, h)| (w, h)).map_err(|e| DatasetError::Frame { what: "first frame".into(), path: path.display().to_string(), msg: format!("cannot read image: {e}") })
+    read_grey(path)
+        .map(|(_, w, h)| (w, h))
+        .map_err(|e| DatasetError::Frame {
+            what: "first frame".into(),
+            path: path.display().to_string(),
+            msg: format!("cannot read image: {e}"),
+        })
 }
 
 fn depth_size(path: &Path) -> Result<(u32, u32), DatasetError> {
-    read_depth_bin(path).map(|(_, w, h)| (w, h)).map_err(|e| DatasetError::Frame { what: "first frame".into(), path: path.display().to_string(), msg: e })
+    read_depth_bin(path)
+        .map(|(_, w, h)| (w, h))
+        .map_err(|e| DatasetError::Frame {
+            what: "first frame".into(),
+            path: path.display().to_string(),
+            msg: e,
+        })
 }
 
 /// Open `mbt-depth/castel`.
@@ -141,9 +197,14 @@ pub fn open_castle_simu(dir: &Path) -> Result<Sequence, DatasetError> {
     for (i, (n, digits)) in imgs.iter().enumerate() {
         let pose_path: PathBuf = dir.join("CameraPose").join(format!("Camera_{n:03}.txt"));
         if !pose_path.is_file() {
-            return Err(DatasetError::Frame { what: format!("frame {n}"), path: pose_path.display().to_string(), msg: "missing file (ground-truth pose)".into() });
+            return Err(DatasetError::Frame {
+                what: format!("frame {n}"),
+                path: pose_path.display().to_string(),
+                msg: "missing file (ground-truth pose)".into(),
+            });
         }
-        let c_m_o = rigid_from_mat4(&read_mat4(&pose_path)?).map_err(|e| manifest_err(&pose_path, e))?;
+        let c_m_o =
+            rigid_from_mat4(&read_mat4(&pose_path)?).map_err(|e| manifest_err(&pose_path, e))?;
         frames.push(FrameMeta {
             index: *n,
             t: i as f64 / VISP_FPS,
@@ -158,7 +219,10 @@ pub fn open_castle_simu(dir: &Path) -> Result<Sequence, DatasetError> {
     let (dw, dh) = depth_size(&frames[0].depth)?;
     let colour = xml_camera(&dir.join("Config").join("chateau.xml"), w, h)?;
     let kd = xml_camera(&dir.join("Config").join("chateau_depth.xml"), dw, dh)?;
-    let depth_from_colour = Rigid { rot: Matrix3::identity(), trans: Vector3::new(-0.05, 0.0, 0.0) };
+    let depth_from_colour = Rigid {
+        rot: Matrix3::identity(),
+        trans: Vector3::new(-0.05, 0.0, 0.0),
+    };
     Ok(Sequence {
         root: dir.to_path_buf(),
         format: SequenceFormat::VispCastleSimu,

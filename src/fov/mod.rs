@@ -41,11 +41,19 @@ impl PixelEllipse {
     /// Signed margins in pixels to the four sides of `V = [0, u_max) × [0, v_max)`:
     /// `[left, right, top, bottom]`; all ≥ 0 means inside.
     pub fn margins(&self, k: &Intrinsics) -> [f64; 4] {
-        [self.u - self.ru, k.width as f64 - (self.u + self.ru), self.v - self.rv, k.height as f64 - (self.v + self.rv)]
+        [
+            self.u - self.ru,
+            k.width as f64 - (self.u + self.ru),
+            self.v - self.rv,
+            k.height as f64 - (self.v + self.rv),
+        ]
     }
     /// Smallest of the four margins (pixels).
     pub fn min_margin(&self, k: &Intrinsics) -> f64 {
-        self.margins(k).iter().copied().fold(f64::INFINITY, f64::min)
+        self.margins(k)
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min)
     }
     /// Inside `V` with at least `margin` pixels on every side.
     pub fn inside(&self, k: &Intrinsics, margin: f64) -> bool {
@@ -64,7 +72,10 @@ impl PixelEllipse {
 /// `None` when `z_s ≤ ρ`: the sphere reaches the camera plane, its image is unbounded, and no
 /// ellipse can lie in the image.
 pub fn project_sphere(k: &Intrinsics, sphere: &Sphere) -> Option<PixelEllipse> {
-    let Sphere { centre: c, radius: rho } = *sphere;
+    let Sphere {
+        centre: c,
+        radius: rho,
+    } = *sphere;
     let d = c.z * c.z - rho * rho;
     if !(c.z > rho && d > 0.0) || !c.iter().all(|x| x.is_finite()) {
         return None;
@@ -73,20 +84,46 @@ pub fn project_sphere(k: &Intrinsics, sphere: &Sphere) -> Option<PixelEllipse> {
     let xe = c.z / d * c.x;
     let ye = c.z / d * c.y;
     let ae = rho * ((1.0 / d) * (1.0 + (c.x * c.x + c.y * c.y) / d)).sqrt();
-    Some(PixelEllipse { u: k.fx * xe + k.cx, v: k.fy * ye + k.cy, ru: k.fx * ae, rv: k.fy * ae })
+    Some(PixelEllipse {
+        u: k.fx * xe + k.cx,
+        v: k.fy * ye + k.cy,
+        ru: k.fx * ae,
+        rv: k.fy * ae,
+    })
 }
 
 /// Sphere centred at `s_Σ(γ) = γ s*_Σ + (1 − γ) s_Σ0` (eq. 38) with the given radius.
-pub fn sphere_on_segment(start: &Vector3<f64>, target: &Vector3<f64>, radius: f64, gamma: f64) -> Sphere {
-    Sphere { centre: target * gamma + start * (1.0 - gamma), radius }
+pub fn sphere_on_segment(
+    start: &Vector3<f64>,
+    target: &Vector3<f64>,
+    radius: f64,
+    gamma: f64,
+) -> Sphere {
+    Sphere {
+        centre: target * gamma + start * (1.0 - gamma),
+        radius,
+    }
 }
 
 /// Samples of the swept FoV region: the ellipse (42) at `samples` values of γ ∈ [0, 1] along
 /// the centroid segment (38), for plots (Fig. 6's orange area). Entries with no finite
 /// projection are `None`.
-pub fn swept_region(k: &Intrinsics, start: &Vector3<f64>, target: &Vector3<f64>, radius: f64, samples: usize) -> Vec<Option<PixelEllipse>> {
+pub fn swept_region(
+    k: &Intrinsics,
+    start: &Vector3<f64>,
+    target: &Vector3<f64>,
+    radius: f64,
+    samples: usize,
+) -> Vec<Option<PixelEllipse>> {
     let m = samples.max(2);
-    (0..m).map(|i| project_sphere(k, &sphere_on_segment(start, target, radius, i as f64 / (m - 1) as f64))).collect()
+    (0..m)
+        .map(|i| {
+            project_sphere(
+                k,
+                &sphere_on_segment(start, target, radius, i as f64 / (m - 1) as f64),
+            )
+        })
+        .collect()
 }
 
 /// Result of the FoV analysis of Section III-A for a current/target pair.
@@ -118,11 +155,18 @@ pub struct FovReport {
 
 /// Signed margin of a pixel to the border of V (≥ 0 inside).
 fn pixel_margin(k: &Intrinsics, u: f64, v: f64) -> f64 {
-    [u, k.width as f64 - u, v, k.height as f64 - v].into_iter().fold(f64::INFINITY, f64::min)
+    [u, k.width as f64 - u, v, k.height as f64 - v]
+        .into_iter()
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// Section III-A for the current features `s` and the target `s*`, with `margin` pixels.
-pub fn analyse(k: &Intrinsics, current: &[Vector3<f64>], target: &[Vector3<f64>], margin: f64) -> FovReport {
+pub fn analyse(
+    k: &Intrinsics,
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+    margin: f64,
+) -> FovReport {
     let mut feat_margin: Option<f64> = Some(f64::INFINITY);
     for p in current {
         feat_margin = match (feat_margin, k.project(p)) {
@@ -136,11 +180,25 @@ pub fn analyse(k: &Intrinsics, current: &[Vector3<f64>], target: &[Vector3<f64>]
     // ρ_s is the same for both under the rigid constraint; with noisy/non-rigid features use
     // the larger so the wrapping property holds for both ends.
     let radius = s0.radius.max(st.radius);
-    let e0 = project_sphere(k, &Sphere { centre: s0.centre, radius });
-    let et = project_sphere(k, &Sphere { centre: st.centre, radius });
+    let e0 = project_sphere(
+        k,
+        &Sphere {
+            centre: s0.centre,
+            radius,
+        },
+    );
+    let et = project_sphere(
+        k,
+        &Sphere {
+            centre: st.centre,
+            radius,
+        },
+    );
     let initial_inside = e0.is_some_and(|e| e.inside(k, margin));
     let target_inside = et.is_some_and(|e| e.inside(k, margin));
-    let swept_inside = swept_region(k, &s0.centre, &st.centre, radius, 101).iter().all(|e| e.is_some_and(|e| e.inside(k, margin)));
+    let swept_inside = swept_region(k, &s0.centre, &st.centre, radius, 101)
+        .iter()
+        .all(|e| e.is_some_and(|e| e.inside(k, margin)));
     FovReport {
         features_in_image,
         initial_inside,
@@ -167,10 +225,24 @@ mod tests {
         // Sphere on the optical axis: centre projects to the principal point and the image is a
         // circle of radius F ρ / sqrt(z² − ρ²) (tangent cone half-angle asin(ρ/z)).
         let k = Intrinsics::new(600.0, 600.0, 320.0, 240.0, 640, 480).unwrap();
-        let e = project_sphere(&k, &Sphere { centre: Vector3::new(0.0, 0.0, 1.0), radius: 0.6 }).unwrap();
+        let e = project_sphere(
+            &k,
+            &Sphere {
+                centre: Vector3::new(0.0, 0.0, 1.0),
+                radius: 0.6,
+            },
+        )
+        .unwrap();
         assert!((e.u - 320.0).abs() < 1e-12 && (e.v - 240.0).abs() < 1e-12);
         assert!((e.ru - 600.0 * 0.6 / 0.8).abs() < 1e-9);
-        assert!(project_sphere(&k, &Sphere { centre: Vector3::new(0.0, 0.0, 0.5), radius: 0.6 }).is_none());
+        assert!(project_sphere(
+            &k,
+            &Sphere {
+                centre: Vector3::new(0.0, 0.0, 0.5),
+                radius: 0.6
+            }
+        )
+        .is_none());
     }
 
     proptest! {

@@ -46,14 +46,24 @@ pub struct RecoveryPlan {
 
 /// Find the smallest γ' ∈ [0, 1] whose waypoint `[x_s(γ'), y_s(γ'), z_s(0)]` gives an ellipse
 /// inside V with `margin` pixels.
-pub fn plan_recovery(k: &Intrinsics, start: &Vector3<f64>, target: &Vector3<f64>, radius: f64, margin: f64) -> Option<RecoveryPlan> {
+pub fn plan_recovery(
+    k: &Intrinsics,
+    start: &Vector3<f64>,
+    target: &Vector3<f64>,
+    radius: f64,
+    margin: f64,
+) -> Option<RecoveryPlan> {
     (0..=GAMMA_STEPS).find_map(|i| {
         let g = i as f64 / GAMMA_STEPS as f64;
         let c = target * g + start * (1.0 - g);
         let w = Vector3::new(c.x, c.y, start.z);
         project_sphere(k, &Sphere { centre: w, radius })
             .filter(|e| e.inside(k, margin))
-            .map(|ellipse| RecoveryPlan { gamma: g, waypoint: [w.x, w.y, w.z], ellipse })
+            .map(|ellipse| RecoveryPlan {
+                gamma: g,
+                waypoint: [w.x, w.y, w.z],
+                ellipse,
+            })
     })
 }
 
@@ -76,21 +86,57 @@ pub struct FovGuard {
 impl FovGuard {
     /// Decide at t = 0: if the sufficient condition holds, go straight to phase 2; otherwise plan
     /// the phase-1 waypoint.
-    pub fn new(k: &Intrinsics, current: &[Vector3<f64>], target: &[Vector3<f64>], margin: f64) -> Result<FovGuard, FovError> {
+    pub fn new(
+        k: &Intrinsics,
+        current: &[Vector3<f64>],
+        target: &[Vector3<f64>],
+        margin: f64,
+    ) -> Result<FovGuard, FovError> {
         let s0 = Sphere::wrapping(current);
         let st = Sphere::wrapping(target);
         let radius = s0.radius.max(st.radius);
-        let et = project_sphere(k, &Sphere { centre: st.centre, radius });
+        let et = project_sphere(
+            k,
+            &Sphere {
+                centre: st.centre,
+                radius,
+            },
+        );
         if !et.is_some_and(|e| e.inside(k, margin)) {
             return Err(FovError::TargetOutside(et.map(|e| e.min_margin(k))));
         }
-        let e0 = project_sphere(k, &Sphere { centre: s0.centre, radius });
+        let e0 = project_sphere(
+            k,
+            &Sphere {
+                centre: s0.centre,
+                radius,
+            },
+        );
         if e0.is_some_and(|e| e.inside(k, margin)) {
-            return Ok(FovGuard { plan: None, phase: Phase::Servo, margin, radius });
+            return Ok(FovGuard {
+                plan: None,
+                phase: Phase::Servo,
+                margin,
+                radius,
+            });
         }
-        let plan = plan_recovery(k, &s0.centre, &st.centre, radius, margin + RECOVERY_SLACK_PX)
-            .ok_or(FovError::NoWaypoint { z: s0.centre.z, radius })?;
-        Ok(FovGuard { plan: Some(plan), phase: Phase::Recovery, margin, radius })
+        let plan = plan_recovery(
+            k,
+            &s0.centre,
+            &st.centre,
+            radius,
+            margin + RECOVERY_SLACK_PX,
+        )
+        .ok_or(FovError::NoWaypoint {
+            z: s0.centre.z,
+            radius,
+        })?;
+        Ok(FovGuard {
+            plan: Some(plan),
+            phase: Phase::Recovery,
+            margin,
+            radius,
+        })
     }
 
     /// In phase 1, the recovery twist `v = λ (s_Σ − s'_Σ)`, `ω = 0`; `None` once in phase 2
@@ -101,13 +147,22 @@ impl FovGuard {
         }
         let plan = self.plan?;
         let c = centroid(current);
-        let e = project_sphere(k, &Sphere { centre: c, radius: self.radius });
+        let e = project_sphere(
+            k,
+            &Sphere {
+                centre: c,
+                radius: self.radius,
+            },
+        );
         if e.is_some_and(|e| e.inside(k, self.margin)) {
             self.phase = Phase::Servo;
             return None;
         }
         let w = Vector3::from(plan.waypoint);
-        Some(Twist { v: (c - w) * lambda, w: Vector3::zeros() })
+        Some(Twist {
+            v: (c - w) * lambda,
+            w: Vector3::zeros(),
+        })
     }
 }
 
@@ -119,7 +174,11 @@ mod tests {
         let mut v = Vec::new();
         for i in -2..=2 {
             for j in -2..=2 {
-                v.push(Vector3::new(cx + 0.02 * i as f64, cy + 0.02 * j as f64, z + 0.005 * (i * j) as f64));
+                v.push(Vector3::new(
+                    cx + 0.02 * i as f64,
+                    cy + 0.02 * j as f64,
+                    z + 0.005 * (i * j) as f64,
+                ));
             }
         }
         v
@@ -142,7 +201,10 @@ mod tests {
         assert_eq!(g.phase, Phase::Recovery);
         let plan = g.plan.unwrap();
         assert!(plan.gamma > 0.0 && plan.gamma <= 1.0);
-        assert!((plan.waypoint[2] - crate::geometry::centroid(&c).z).abs() < 1e-12, "z stays at z_s(0)");
+        assert!(
+            (plan.waypoint[2] - crate::geometry::centroid(&c).z).abs() < 1e-12,
+            "z stays at z_s(0)"
+        );
         // Integrate phase 1 exactly (pure translation) and check the switch comes in finite time
         // with ω = 0 throughout.
         let mut cur = c.clone();
@@ -165,6 +227,9 @@ mod tests {
     fn target_outside_is_an_error() {
         let k = Intrinsics::d435i();
         let t = grid(0.3, 0.0, 0.4);
-        assert!(matches!(FovGuard::new(&k, &t, &t, 0.0), Err(FovError::TargetOutside(_))));
+        assert!(matches!(
+            FovGuard::new(&k, &t, &t, 0.0),
+            Err(FovError::TargetOutside(_))
+        ));
     }
 }

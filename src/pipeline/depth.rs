@@ -23,7 +23,12 @@ pub enum DepthError {
     #[error("depth image is {got} values, expected {width}×{height} = {}", width * height)]
     Size { width: u32, height: u32, got: usize },
     #[error("pixel ({u:.1}, {v:.1}) is outside the {width}×{height} depth image")]
-    Outside { u: f64, v: f64, width: u32, height: u32 },
+    Outside {
+        u: f64,
+        v: f64,
+        width: u32,
+        height: u32,
+    },
     #[error("no depth at pixel ({u:.1}, {v:.1}) (zero, missing or out of range)")]
     Missing { u: f64, v: f64 },
     #[error("depth edge at pixel ({u:.1}, {v:.1}): neighbours span {span:.4} m")]
@@ -41,9 +46,17 @@ pub struct DepthImage {
 impl DepthImage {
     pub fn new(width: u32, height: u32, data: Vec<f32>) -> Result<Self, DepthError> {
         if data.len() != width as usize * height as usize {
-            return Err(DepthError::Size { width, height, got: data.len() });
+            return Err(DepthError::Size {
+                width,
+                height,
+                got: data.len(),
+            });
         }
-        Ok(DepthImage { width, height, data })
+        Ok(DepthImage {
+            width,
+            height,
+            data,
+        })
     }
 
     /// From 16-bit depth with a scale (metres per unit), as stored in PNG files.
@@ -53,7 +66,9 @@ impl DepthImage {
     }
 
     fn at(&self, u: u32, v: u32) -> Option<f64> {
-        let z = *self.data.get(v as usize * self.width as usize + u as usize)? as f64;
+        let z = *self
+            .data
+            .get(v as usize * self.width as usize + u as usize)? as f64;
         (z.is_finite() && (MIN_DEPTH..=MAX_DEPTH).contains(&z)).then_some(z)
     }
 
@@ -61,20 +76,40 @@ impl DepthImage {
     /// any of the four neighbours has no depth or they straddle a depth edge.
     pub fn lookup(&self, u: f64, v: f64) -> Result<f64, DepthError> {
         let (w, h) = (self.width, self.height);
-        if !(u.is_finite() && v.is_finite() && u >= 0.0 && v >= 0.0 && u <= (w - 1) as f64 && v <= (h - 1) as f64) {
-            return Err(DepthError::Outside { u, v, width: w, height: h });
+        if !(u.is_finite()
+            && v.is_finite()
+            && u >= 0.0
+            && v >= 0.0
+            && u <= (w - 1) as f64
+            && v <= (h - 1) as f64)
+        {
+            return Err(DepthError::Outside {
+                u,
+                v,
+                width: w,
+                height: h,
+            });
         }
         let (u0, v0) = (u.floor() as u32, v.floor() as u32);
         let (u1, v1) = ((u0 + 1).min(w - 1), (v0 + 1).min(h - 1));
         let (a, b) = (u - u0 as f64, v - v0 as f64);
-        let q = [self.at(u0, v0), self.at(u1, v0), self.at(u0, v1), self.at(u1, v1)];
+        let q = [
+            self.at(u0, v0),
+            self.at(u1, v0),
+            self.at(u0, v1),
+            self.at(u1, v1),
+        ];
         let [Some(z00), Some(z10), Some(z01), Some(z11)] = q else {
             return Err(DepthError::Missing { u, v });
         };
         let lo = z00.min(z10).min(z01).min(z11);
         let hi = z00.max(z10).max(z01).max(z11);
         if hi - lo > DEPTH_EDGE_ABS + DEPTH_EDGE_REL * lo {
-            return Err(DepthError::Edge { u, v, span: hi - lo });
+            return Err(DepthError::Edge {
+                u,
+                v,
+                span: hi - lo,
+            });
         }
         Ok(z00 * (1.0 - a) * (1.0 - b) + z10 * a * (1.0 - b) + z01 * (1.0 - a) * b + z11 * a * b)
     }
@@ -111,7 +146,11 @@ impl DepthImage {
 
     /// Fraction of pixels with a valid depth.
     pub fn valid_fraction(&self) -> f64 {
-        let n = self.data.iter().filter(|z| z.is_finite() && (MIN_DEPTH..=MAX_DEPTH).contains(&(**z as f64))).count();
+        let n = self
+            .data
+            .iter()
+            .filter(|z| z.is_finite() && (MIN_DEPTH..=MAX_DEPTH).contains(&(**z as f64)))
+            .count();
         n as f64 / self.data.len().max(1) as f64
     }
 }
@@ -144,7 +183,9 @@ mod tests {
     fn ramp() -> DepthImage {
         // A slanted plane z = 0.5 + 0.001 u.
         let (w, h) = (20u32, 10u32);
-        let data = (0..h).flat_map(|_| (0..w).map(|u| 0.5 + 0.001 * u as f32)).collect();
+        let data = (0..h)
+            .flat_map(|_| (0..w).map(|u| 0.5 + 0.001 * u as f32))
+            .collect();
         DepthImage::new(w, h, data).unwrap()
     }
 
@@ -159,12 +200,24 @@ mod tests {
     fn holes_edges_and_bounds_are_invalid() {
         let mut d = ramp();
         d.data[5 * 20 + 5] = 0.0;
-        assert!(matches!(d.lookup(4.5, 4.5), Err(DepthError::Missing { .. })));
+        assert!(matches!(
+            d.lookup(4.5, 4.5),
+            Err(DepthError::Missing { .. })
+        ));
         d.data[2 * 20 + 10] = 1.5;
         assert!(matches!(d.lookup(9.5, 1.5), Err(DepthError::Edge { .. })));
-        assert!(matches!(d.lookup(-0.1, 1.0), Err(DepthError::Outside { .. })));
-        assert!(matches!(d.lookup(19.5, 1.0), Err(DepthError::Outside { .. })));
-        assert!(matches!(d.lookup(f64::NAN, 1.0), Err(DepthError::Outside { .. })));
+        assert!(matches!(
+            d.lookup(-0.1, 1.0),
+            Err(DepthError::Outside { .. })
+        ));
+        assert!(matches!(
+            d.lookup(19.5, 1.0),
+            Err(DepthError::Outside { .. })
+        ));
+        assert!(matches!(
+            d.lookup(f64::NAN, 1.0),
+            Err(DepthError::Outside { .. })
+        ));
         assert!(DepthImage::new(3, 3, vec![0.0; 8]).is_err());
     }
 
@@ -183,9 +236,17 @@ mod tests {
         let mut d = DepthImage::new(100, 100, vec![0.5; 10000]).unwrap();
         add_stereo_noise(&mut d, 611.7, 0.001, 1);
         let mean: f64 = d.data.iter().map(|z| *z as f64).sum::<f64>() / 1e4;
-        let var: f64 = d.data.iter().map(|z| (*z as f64 - mean).powi(2)).sum::<f64>() / 1e4;
+        let var: f64 = d
+            .data
+            .iter()
+            .map(|z| (*z as f64 - mean).powi(2))
+            .sum::<f64>()
+            / 1e4;
         assert!((mean - 0.5).abs() < 1e-4);
         assert!(var.sqrt() > 0.0003 && var.sqrt() < 0.0015, "{}", var.sqrt());
-        assert!(d.data.iter().all(|z| ((*z as f64) * 1000.0 - ((*z as f64) * 1000.0).round()).abs() < 1e-3));
+        assert!(d
+            .data
+            .iter()
+            .all(|z| ((*z as f64) * 1000.0 - ((*z as f64) * 1000.0).round()).abs() < 1e-3));
     }
 }

@@ -43,16 +43,30 @@ pub struct Consensus {
 
 /// Residuals `‖s_i − (R s*_i + p)‖`.
 pub fn residuals(fit: &RigidFit, current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Vec<f64> {
-    current.iter().zip(target).map(|(s, t)| (s - fit.cur_from_des.apply(t)).norm()).collect()
+    current
+        .iter()
+        .zip(target)
+        .map(|(s, t)| (s - fit.cur_from_des.apply(t)).norm())
+        .collect()
 }
 
 fn subset(v: &[Vector3<f64>], mask: &[bool]) -> Vec<Vector3<f64>> {
-    v.iter().zip(mask).filter(|(_, m)| **m).map(|(p, _)| *p).collect()
+    v.iter()
+        .zip(mask)
+        .filter(|(_, m)| **m)
+        .map(|(p, _)| *p)
+        .collect()
 }
 
 /// RANSAC over 3-point Kabsch fits, then refit on the consensus (twice, so the final inlier set
 /// is the one of the refined motion). Deterministic for a given `seed`.
-pub fn ransac_rigid(current: &[Vector3<f64>], target: &[Vector3<f64>], threshold: f64, iterations: usize, seed: u64) -> Result<Consensus, RansacError> {
+pub fn ransac_rigid(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+    threshold: f64,
+    iterations: usize,
+    seed: u64,
+) -> Result<Consensus, RansacError> {
     let n = current.len();
     if n != target.len() {
         return Err(RansacError::SizeMismatch(n, target.len()));
@@ -61,7 +75,9 @@ pub fn ransac_rigid(current: &[Vector3<f64>], target: &[Vector3<f64>], threshold
         return Err(RansacError::TooFew(n));
     }
     if !(threshold.is_finite() && threshold > 0.0) || iterations == 0 {
-        return Err(RansacError::Invalid(format!("threshold {threshold} m, iterations {iterations}")));
+        return Err(RansacError::Invalid(format!(
+            "threshold {threshold} m, iterations {iterations}"
+        )));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut best: Option<(usize, Vec<bool>)> = None;
@@ -76,8 +92,13 @@ pub fn ransac_rigid(current: &[Vector3<f64>], target: &[Vector3<f64>], threshold
         if thickness(&tg).0 < 0.05 {
             continue; // near-collinear sample: the fit is ill-posed
         }
-        let Ok(fit) = rigid_fit(&[current[i], current[j], current[k]], &tg) else { continue };
-        let mask: Vec<bool> = residuals(&fit, current, target).iter().map(|r| *r <= threshold).collect();
+        let Ok(fit) = rigid_fit(&[current[i], current[j], current[k]], &tg) else {
+            continue;
+        };
+        let mask: Vec<bool> = residuals(&fit, current, target)
+            .iter()
+            .map(|r| *r <= threshold)
+            .collect();
         let c = mask.iter().filter(|m| **m).count();
         if best.as_ref().is_none_or(|(b, _)| c > *b) {
             best = Some((c, mask));
@@ -90,25 +111,40 @@ pub fn ransac_rigid(current: &[Vector3<f64>], target: &[Vector3<f64>], threshold
     if count < 3 {
         return Err(RansacError::NoConsensus(count));
     }
-    let mut fit = rigid_fit(&subset(current, &mask), &subset(target, &mask)).map_err(|_| RansacError::NoConsensus(count))?;
+    let mut fit = rigid_fit(&subset(current, &mask), &subset(target, &mask))
+        .map_err(|_| RansacError::NoConsensus(count))?;
     for _ in 0..2 {
-        let m: Vec<bool> = residuals(&fit, current, target).iter().map(|r| *r <= threshold).collect();
+        let m: Vec<bool> = residuals(&fit, current, target)
+            .iter()
+            .map(|r| *r <= threshold)
+            .collect();
         let c = m.iter().filter(|x| **x).count();
         if c < 3 {
             break;
         }
-        let Ok(f) = rigid_fit(&subset(current, &m), &subset(target, &m)) else { break };
+        let Ok(f) = rigid_fit(&subset(current, &m), &subset(target, &m)) else {
+            break;
+        };
         mask = m;
         count = c;
         fit = f;
     }
-    Ok(Consensus { inliers: mask, n_inliers: count, fit })
+    Ok(Consensus {
+        inliers: mask,
+        n_inliers: count,
+        fit,
+    })
 }
 
 /// Per-frame consistency for tracked features: fit all, drop the worst pair while its residual
 /// exceeds `threshold`, refit. Removing one at a time keeps a single bad track from dragging
 /// the fit and getting good tracks dropped with it. Returns the keep-mask and the final fit.
-pub fn prune_inconsistent(current: &[Vector3<f64>], target: &[Vector3<f64>], threshold: f64, min_keep: usize) -> Result<(Vec<bool>, RigidFit), RansacError> {
+pub fn prune_inconsistent(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+    threshold: f64,
+    min_keep: usize,
+) -> Result<(Vec<bool>, RigidFit), RansacError> {
     let n = current.len();
     if n != target.len() {
         return Err(RansacError::SizeMismatch(n, target.len()));
@@ -118,9 +154,12 @@ pub fn prune_inconsistent(current: &[Vector3<f64>], target: &[Vector3<f64>], thr
     }
     let mut keep = vec![true; n];
     loop {
-        let fit = rigid_fit(&subset(current, &keep), &subset(target, &keep)).map_err(|_| RansacError::TooFew(keep.iter().filter(|k| **k).count()))?;
+        let fit = rigid_fit(&subset(current, &keep), &subset(target, &keep))
+            .map_err(|_| RansacError::TooFew(keep.iter().filter(|k| **k).count()))?;
         let res = residuals(&fit, current, target);
-        let worst = (0..n).filter(|&i| keep[i]).max_by(|&a, &b| res[a].total_cmp(&res[b]));
+        let worst = (0..n)
+            .filter(|&i| keep[i])
+            .max_by(|&a, &b| res[a].total_cmp(&res[b]));
         let kept = keep.iter().filter(|k| **k).count();
         match worst {
             Some(w) if res[w] > threshold && kept > min_keep.max(3) => keep[w] = false,
@@ -135,18 +174,23 @@ mod tests {
     use crate::geometry::rotation_from_axis_angle;
 
     fn scene(n: usize) -> Vec<Vector3<f64>> {
-        (0..n).map(|i| {
-            let a = i as f64 * 2.399; // golden angle spiral
-            let r = 0.02 + 0.1 * (i as f64 / n as f64).sqrt();
-            Vector3::new(r * a.cos(), r * a.sin(), 0.5 + 0.03 * (3.0 * a).sin())
-        }).collect()
+        (0..n)
+            .map(|i| {
+                let a = i as f64 * 2.399; // golden angle spiral
+                let r = 0.02 + 0.1 * (i as f64 / n as f64).sqrt();
+                Vector3::new(r * a.cos(), r * a.sin(), 0.5 + 0.03 * (3.0 * a).sin())
+            })
+            .collect()
     }
 
     #[test]
     fn rejects_wrong_matches() {
         let t = scene(40);
         let rot = rotation_from_axis_angle(&Vector3::new(0.1, 0.3, 1.0), 1.2).unwrap();
-        let mut c: Vec<_> = t.iter().map(|p| rot * p + Vector3::new(0.02, -0.01, -0.1)).collect();
+        let mut c: Vec<_> = t
+            .iter()
+            .map(|p| rot * p + Vector3::new(0.02, -0.01, -0.1))
+            .collect();
         let bad = [3usize, 7, 11, 19, 23, 31, 36];
         for &b in &bad {
             c[b] += Vector3::new(0.03, -0.02, 0.05); // a wrong match: centimetres off
@@ -173,7 +217,10 @@ mod tests {
     #[test]
     fn errors() {
         let t = scene(2);
-        assert_eq!(ransac_rigid(&t, &t, 0.005, 10, 0).unwrap_err(), RansacError::TooFew(2));
+        assert_eq!(
+            ransac_rigid(&t, &t, 0.005, 10, 0).unwrap_err(),
+            RansacError::TooFew(2)
+        );
         let t = scene(10);
         assert!(ransac_rigid(&t, &t[..9], 0.005, 10, 0).is_err());
         assert!(ransac_rigid(&t, &t, -1.0, 10, 0).is_err());

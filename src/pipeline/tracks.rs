@@ -59,8 +59,19 @@ pub struct FeatureBook {
 }
 
 impl FeatureBook {
-    pub fn new(ids: &[u64], targets: &[Vector3<f64>], consistency: Option<f64>, border_px: f64) -> Self {
-        FeatureBook { targets: ids.iter().copied().zip(targets.iter().copied()).collect(), offsets: BTreeMap::new(), consistency, border_px, drops: Drops::default() }
+    pub fn new(
+        ids: &[u64],
+        targets: &[Vector3<f64>],
+        consistency: Option<f64>,
+        border_px: f64,
+    ) -> Self {
+        FeatureBook {
+            targets: ids.iter().copied().zip(targets.iter().copied()).collect(),
+            offsets: BTreeMap::new(),
+            consistency,
+            border_px,
+            drops: Drops::default(),
+        }
     }
 
     /// Record the matching offsets from the initial rigid fit `(R₀, p₀)` of the initial features
@@ -68,7 +79,12 @@ impl FeatureBook {
     /// either image gives a pair that is off the rigid motion by a constant millimetre or two
     /// for the whole run: that is matching error (it stays in `e`, as in the paper's Fig. 3),
     /// not a drifting track, and must not get the track dropped.
-    pub fn set_offsets(&mut self, ids: &[u64], initial: &[Vector3<f64>], fit: &crate::geometry::Rigid) {
+    pub fn set_offsets(
+        &mut self,
+        ids: &[u64],
+        initial: &[Vector3<f64>],
+        fit: &crate::geometry::Rigid,
+    ) {
         let rt = fit.rot.transpose();
         for (id, s0) in ids.iter().zip(initial) {
             if let Some(t) = self.targets.get(id) {
@@ -90,7 +106,12 @@ impl FeatureBook {
     /// Build this frame's set from the tracker output and the depth image. Returns `Err` with a
     /// reason when fewer than [`MIN_FEATURES`] usable (non-collinear) pairs remain: the caller
     /// must then stop the camera.
-    pub fn frame(&mut self, k: &Intrinsics, depth: &DepthImage, tracked: &[TrackedPixel]) -> Result<Frame, String> {
+    pub fn frame(
+        &mut self,
+        k: &Intrinsics,
+        depth: &DepthImage,
+        tracked: &[TrackedPixel],
+    ) -> Result<Frame, String> {
         let mut dropped = Vec::new();
         let seen: std::collections::BTreeSet<u64> = tracked.iter().map(|t| t.id).collect();
         for id in self.targets.keys().copied().collect::<Vec<_>>() {
@@ -104,14 +125,20 @@ impl FeatureBook {
         let mut tgt = Vec::new();
         let mut px = Vec::new();
         for t in tracked {
-            let Some(st) = self.targets.get(&t.id).copied() else { continue };
+            let Some(st) = self.targets.get(&t.id).copied() else {
+                continue;
+            };
             if !k.in_image(t.u, t.v, self.border_px) {
                 self.targets.remove(&t.id);
                 self.drops.outside += 1;
                 dropped.push(t.id);
                 continue;
             }
-            match depth.lookup(t.u, t.v).ok().and_then(|z| k.back_project(t.u, t.v, z).ok()) {
+            match depth
+                .lookup(t.u, t.v)
+                .ok()
+                .and_then(|z| k.back_project(t.u, t.v, z).ok())
+            {
                 Some(s) => {
                     ids.push(t.id);
                     cur.push(s);
@@ -130,8 +157,13 @@ impl FeatureBook {
         }
         let mut rigid = None;
         if let Some(thr) = self.consistency {
-            let corrected: Vec<Vector3<f64>> = ids.iter().zip(&tgt).map(|(id, t)| t + self.offsets.get(id).copied().unwrap_or_else(Vector3::zeros)).collect();
-            let (keep, _) = prune_inconsistent(&cur, &corrected, thr, MIN_FEATURES).map_err(|e| e.to_string())?;
+            let corrected: Vec<Vector3<f64>> = ids
+                .iter()
+                .zip(&tgt)
+                .map(|(id, t)| t + self.offsets.get(id).copied().unwrap_or_else(Vector3::zeros))
+                .collect();
+            let (keep, _) = prune_inconsistent(&cur, &corrected, thr, MIN_FEATURES)
+                .map_err(|e| e.to_string())?;
             let mut i = 0;
             ids.retain(|id| {
                 let k = keep[i];
@@ -162,11 +194,17 @@ impl FeatureBook {
                 }
             }
         }
-        let set = FeatureSet::with_ids(ids, cur, tgt).map_err(|e| format!("the remaining features cannot drive 6 DoF: {e}"))?;
+        let set = FeatureSet::with_ids(ids, cur, tgt)
+            .map_err(|e| format!("the remaining features cannot drive 6 DoF: {e}"))?;
         if rigid.is_none() {
             rigid = crate::geometry::rigid_fit(&set.current, &set.target).ok();
         }
-        Ok(Frame { set, pixels: px, rigid, dropped })
+        Ok(Frame {
+            set,
+            pixels: px,
+            rigid,
+            dropped,
+        })
     }
 }
 
@@ -177,9 +215,31 @@ mod tests {
     #[test]
     fn drops_by_reason_and_keeps_ids_paired() {
         let k = Intrinsics::new(500.0, 500.0, 50.0, 50.0, 100, 100).unwrap();
-        let depth = DepthImage::new(100, 100, (0..10000).map(|i| if i % 100 < 10 && i / 100 < 10 { 0.0 } else { 0.5 }).collect()).unwrap();
-        let pix: Vec<TrackedPixel> = (0..12).map(|i| TrackedPixel { id: i, u: 15.0 + 6.0 * (i % 4) as f64, v: 15.0 + 20.0 * (i / 4) as f64 }).collect();
-        let targets: Vec<_> = pix.iter().map(|p| k.back_project(p.u, p.v, 0.5).unwrap()).collect();
+        let depth = DepthImage::new(
+            100,
+            100,
+            (0..10000)
+                .map(|i| {
+                    if i % 100 < 10 && i / 100 < 10 {
+                        0.0
+                    } else {
+                        0.5
+                    }
+                })
+                .collect(),
+        )
+        .unwrap();
+        let pix: Vec<TrackedPixel> = (0..12)
+            .map(|i| TrackedPixel {
+                id: i,
+                u: 15.0 + 6.0 * (i % 4) as f64,
+                v: 15.0 + 20.0 * (i / 4) as f64,
+            })
+            .collect();
+        let targets: Vec<_> = pix
+            .iter()
+            .map(|p| k.back_project(p.u, p.v, 0.5).unwrap())
+            .collect();
         let ids: Vec<u64> = (0..12).collect();
         let mut book = FeatureBook::new(&ids, &targets, Some(0.005), 2.0);
         let mut tracked = pix.clone();

@@ -128,16 +128,27 @@ impl VideoSink {
     pub fn create(path: &Path, fps: f64, width: u32, height: u32) -> Result<Self, ReportError> {
         let label = path.display().to_string();
         if !(fps.is_finite() && fps > 0.0 && fps <= 1000.0) {
-            return Err(plot_err(&label, format!("invalid frame rate {fps} (want 0 < fps <= 1000)")));
+            return Err(plot_err(
+                &label,
+                format!("invalid frame rate {fps} (want 0 < fps <= 1000)"),
+            ));
         }
         check_draw_size(width, height, &label)?;
         let tmp = partial_path(path, "avi");
         if let Some(dir) = tmp.parent().filter(|d| !d.as_os_str().is_empty()) {
             if !dir.is_dir() {
-                return Err(plot_err(&label, format!("cannot open a video writer: folder {} does not exist", dir.display())));
+                return Err(plot_err(
+                    &label,
+                    format!(
+                        "cannot open a video writer: folder {} does not exist",
+                        dir.display()
+                    ),
+                ));
             }
         }
-        let tmp_s = tmp.to_str().ok_or_else(|| plot_err(&label, "video path is not valid UTF-8"))?;
+        let tmp_s = tmp
+            .to_str()
+            .ok_or_else(|| plot_err(&label, "video path is not valid UTF-8"))?;
         let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').map_err(cv(&label))?;
         let size = Size::new(width as i32, height as i32);
         // OpenCV's own AVI/MJPEG writer first (no external codec needed), then any backend.
@@ -146,7 +157,14 @@ impl VideoSink {
             match videoio::VideoWriter::new_with_backend(tmp_s, backend, fourcc, fps, size, true) {
                 Ok(w) => {
                     if w.is_opened().unwrap_or(false) {
-                        return Ok(VideoSink { writer: w, path: path.to_path_buf(), tmp, width, height, frames: 0 });
+                        return Ok(VideoSink {
+                            writer: w,
+                            path: path.to_path_buf(),
+                            tmp,
+                            width,
+                            height,
+                            frames: 0,
+                        });
                     }
                 }
                 Err(e) => last_err = e.to_string(),
@@ -165,7 +183,10 @@ impl VideoSink {
         if o.width != self.width || o.height != self.height {
             return Err(plot_err(
                 &label,
-                format!("frame is {}x{}, the video is {}x{}", o.width, o.height, self.width, self.height),
+                format!(
+                    "frame is {}x{}, the video is {}x{}",
+                    o.width, o.height, self.width, self.height
+                ),
             ));
         }
         let mat = render_mat(o, &label)?;
@@ -193,10 +214,16 @@ impl VideoSink {
             let _ = std::fs::remove_file(&self.tmp);
             return Err(plot_err(&label, "video has no frames"));
         }
-        let io = |source| ReportError::Io { path: label.clone(), source };
+        let io = |source| ReportError::Io {
+            path: label.clone(),
+            source,
+        };
         let len = std::fs::metadata(&self.tmp).map_err(io)?.len();
         if len == 0 {
-            return Err(plot_err(&label, format!("video writer produced an empty file {}", self.tmp.display())));
+            return Err(plot_err(
+                &label,
+                format!("video writer produced an empty file {}", self.tmp.display()),
+            ));
         }
         std::fs::rename(&self.tmp, &self.path).map_err(io)
     }
@@ -209,17 +236,32 @@ pub fn read_grey(path: &Path) -> Result<(Vec<u8>, u32, u32), ReportError> {
     let label = path.display().to_string();
     let m = decode_file(path, &label)?;
     if m.depth() != core::CV_8U {
-        return Err(plot_err(&label, format!("is {}, not 8-bit (a depth image? use read_u16)", describe(&m))));
+        return Err(plot_err(
+            &label,
+            format!(
+                "is {}, not 8-bit (a depth image? use read_u16)",
+                describe(&m)
+            ),
+        ));
     }
     let grey = match m.channels() {
         1 => m,
         3 | 4 => {
-            let code = if m.channels() == 3 { imgproc::COLOR_BGR2GRAY } else { imgproc::COLOR_BGRA2GRAY };
+            let code = if m.channels() == 3 {
+                imgproc::COLOR_BGR2GRAY
+            } else {
+                imgproc::COLOR_BGRA2GRAY
+            };
             let mut g = Mat::default();
             imgproc::cvt_color(&m, &mut g, code, 0).map_err(cv(&label))?;
             g
         }
-        _ => return Err(plot_err(&label, format!("is {}, expected grey or colour", describe(&m)))),
+        _ => {
+            return Err(plot_err(
+                &label,
+                format!("is {}, expected grey or colour", describe(&m)),
+            ))
+        }
     };
     let (w, h) = (grey.cols() as u32, grey.rows() as u32);
     Ok((packed_bytes(&grey, &label)?, w, h))
@@ -231,9 +273,16 @@ pub fn read_u16(path: &Path) -> Result<(Vec<u16>, u32, u32), ReportError> {
     let label = path.display().to_string();
     let m = decode_file(path, &label)?;
     if m.typ() != core::CV_16UC1 {
-        return Err(plot_err(&label, format!("is {}, expected 16-bit single channel", describe(&m))));
+        return Err(plot_err(
+            &label,
+            format!("is {}, expected 16-bit single channel", describe(&m)),
+        ));
     }
-    let m = if m.is_continuous() { m } else { m.try_clone().map_err(cv(&label))? };
+    let m = if m.is_continuous() {
+        m
+    } else {
+        m.try_clone().map_err(cv(&label))?
+    };
     let data = m.data_typed::<u16>().map_err(cv(&label))?.to_vec();
     Ok((data, m.cols() as u32, m.rows() as u32))
 }
@@ -260,7 +309,10 @@ pub fn write_u16_png(path: &Path, data: &[u16], w: u32, h: u32) -> Result<(), Re
 // Errors and files
 
 fn plot_err(label: &str, msg: impl Into<String>) -> ReportError {
-    ReportError::Plot { path: label.to_string(), msg: msg.into() }
+    ReportError::Plot {
+        path: label.to_string(),
+        msg: msg.into(),
+    }
 }
 
 /// `map_err` adapter for OpenCV errors.
@@ -270,12 +322,18 @@ fn cv(label: &str) -> impl Fn(opencv::Error) -> ReportError + '_ {
 
 /// `NAME.partial.EXT` beside `path`.
 fn partial_path(path: &Path, ext: &str) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "frame".into());
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "frame".into());
     path.with_file_name(format!("{name}.partial.{ext}"))
 }
 
 fn write_file_atomic(path: &Path, tmp: &Path, bytes: &[u8]) -> Result<(), ReportError> {
-    let io = |source| ReportError::Io { path: path.display().to_string(), source };
+    let io = |source| ReportError::Io {
+        path: path.display().to_string(),
+        source,
+    };
     let result = (|| -> std::io::Result<()> {
         use std::io::Write;
         let mut f = std::fs::File::create(tmp)?;
@@ -301,14 +359,20 @@ fn encode_png(m: &impl core::ToInputArray, label: &str) -> Result<Vec<u8>, Repor
 }
 
 fn decode_file(path: &Path, label: &str) -> Result<Mat, ReportError> {
-    let bytes = std::fs::read(path).map_err(|source| ReportError::Io { path: label.to_string(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| ReportError::Io {
+        path: label.to_string(),
+        source,
+    })?;
     if bytes.is_empty() {
         return Err(plot_err(label, "empty file"));
     }
     let buf = Vector::<u8>::from_slice(&bytes);
     let m = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_UNCHANGED).map_err(cv(label))?;
     if m.empty() || m.rows() <= 0 || m.cols() <= 0 || m.dims() != 2 {
-        return Err(plot_err(label, "not a readable image (corrupt or unsupported format)"));
+        return Err(plot_err(
+            label,
+            "not a readable image (corrupt or unsupported format)",
+        ));
     }
     Ok(m)
 }
@@ -331,7 +395,11 @@ fn packed_bytes(m: &Mat, label: &str) -> Result<Vec<u8>, ReportError> {
     if m.is_continuous() {
         Ok(m.data_bytes().map_err(cv(label))?.to_vec())
     } else {
-        Ok(m.try_clone().map_err(cv(label))?.data_bytes().map_err(cv(label))?.to_vec())
+        Ok(m.try_clone()
+            .map_err(cv(label))?
+            .data_bytes()
+            .map_err(cv(label))?
+            .to_vec())
     }
 }
 
@@ -341,16 +409,24 @@ fn check_packed(len: usize, w: u32, h: u32, label: &str) -> Result<(i32, i32), R
         (Ok(r), Ok(c)) if r > 0 && c > 0 => (r, c),
         _ => return Err(plot_err(label, format!("invalid image size {w}x{h}"))),
     };
-    let n = (w as usize).checked_mul(h as usize).ok_or_else(|| plot_err(label, "image size overflows"))?;
+    let n = (w as usize)
+        .checked_mul(h as usize)
+        .ok_or_else(|| plot_err(label, "image size overflows"))?;
     if len != n {
-        return Err(plot_err(label, format!("{w}x{h} image needs {n} pixels, got {len}")));
+        return Err(plot_err(
+            label,
+            format!("{w}x{h} image needs {n} pixels, got {len}"),
+        ));
     }
     Ok((rows, cols))
 }
 
 fn check_draw_size(w: u32, h: u32, label: &str) -> Result<(), ReportError> {
     if w == 0 || h == 0 || w > MAX_DRAW_SIDE || h > MAX_DRAW_SIDE {
-        return Err(plot_err(label, format!("invalid image size {w}x{h} (each side 1..={MAX_DRAW_SIDE})")));
+        return Err(plot_err(
+            label,
+            format!("invalid image size {w}x{h} (each side 1..={MAX_DRAW_SIDE})"),
+        ));
     }
     Ok(())
 }
@@ -371,17 +447,26 @@ fn render_mat(o: &Overlay, label: &str) -> Result<Mat, ReportError> {
     if o.grey.len() < need {
         return Err(plot_err(
             label,
-            format!("grey buffer has {} bytes, {w}x{h} with stride {} needs {need}", o.grey.len(), o.stride),
+            format!(
+                "grey buffer has {} bytes, {w}x{h} with stride {} needs {need}",
+                o.grey.len(),
+                o.stride
+            ),
         ));
     }
 
     // Grey → BGR.
-    let mut img = Mat::new_rows_cols_with_default(h as i32, w as i32, core::CV_8UC3, Scalar::all(0.0)).map_err(cv(label))?;
+    let mut img =
+        Mat::new_rows_cols_with_default(h as i32, w as i32, core::CV_8UC3, Scalar::all(0.0))
+            .map_err(cv(label))?;
     {
         let dst = img.data_bytes_mut().map_err(cv(label))?;
         for (row, out) in dst.chunks_exact_mut(w as usize * 3).enumerate() {
             let start = row * o.stride as usize;
-            for (px, &g) in out.chunks_exact_mut(3).zip(&o.grey[start..start + w as usize]) {
+            for (px, &g) in out
+                .chunks_exact_mut(3)
+                .zip(&o.grey[start..start + w as usize])
+            {
                 px.fill(g);
             }
         }
@@ -391,15 +476,29 @@ fn render_mat(o: &Overlay, label: &str) -> Result<Mat, ReportError> {
 
     // Swept region: every ellipse filled opaque into a copy, blended back once, so that
     // overlapping ellipses do not stack up.
-    let swept: Vec<Vec<Pt>> = o.swept.iter().filter_map(|e| d.ellipse_polygon(e)).collect();
+    let swept: Vec<Vec<Pt>> = o
+        .swept
+        .iter()
+        .filter_map(|e| d.ellipse_polygon(e))
+        .collect();
     if !swept.is_empty() {
         let mut layer = d.img.try_clone().map_err(cv(label))?;
         for poly in &swept {
             let pts = to_cv(poly);
-            imgproc::fill_convex_poly(&mut layer, &pts, SWEPT_FILL, imgproc::LINE_AA, SHIFT).map_err(cv(label))?;
+            imgproc::fill_convex_poly(&mut layer, &pts, SWEPT_FILL, imgproc::LINE_AA, SHIFT)
+                .map_err(cv(label))?;
         }
         let mut out = Mat::default();
-        core::add_weighted(&*d.img, 1.0 - SWEPT_ALPHA, &layer, SWEPT_ALPHA, 0.0, &mut out, -1).map_err(cv(label))?;
+        core::add_weighted(
+            &*d.img,
+            1.0 - SWEPT_ALPHA,
+            &layer,
+            SWEPT_ALPHA,
+            0.0,
+            &mut out,
+            -1,
+        )
+        .map_err(cv(label))?;
         *d.img = out;
     }
 
@@ -411,7 +510,8 @@ fn render_mat(o: &Overlay, label: &str) -> Result<Mat, ReportError> {
         d.ellipse_outline(e, ORANGE, stroke)?;
     }
 
-    let targets: HashMap<u64, (f64, f64)> = o.target.iter().map(|&(id, u, v)| (id, (u, v))).collect();
+    let targets: HashMap<u64, (f64, f64)> =
+        o.target.iter().map(|&(id, u, v)| (id, (u, v))).collect();
     for &(id, u, v) in o.tracked {
         if let Some(&(tu, tv)) = targets.get(&id) {
             d.segment(Pt::new(u, v), Pt::new(tu, tv), YELLOW, 1)?;
@@ -496,7 +596,12 @@ impl Clip {
         }
         let (dx, dy) = (b.x - a.x, b.y - a.y);
         let (mut t0, mut t1) = (0.0f64, 1.0f64);
-        for (p, q) in [(-dx, a.x - self.x0), (dx, self.x1 - a.x), (-dy, a.y - self.y0), (dy, self.y1 - a.y)] {
+        for (p, q) in [
+            (-dx, a.x - self.x0),
+            (dx, self.x1 - a.x),
+            (-dy, a.y - self.y0),
+            (dy, self.y1 - a.y),
+        ] {
             if p == 0.0 {
                 if q < 0.0 {
                     return None;
@@ -513,7 +618,10 @@ impl Clip {
                 }
             }
         }
-        Some((Pt::new(a.x + t0 * dx, a.y + t0 * dy), Pt::new(a.x + t1 * dx, a.y + t1 * dy)))
+        Some((
+            Pt::new(a.x + t0 * dx, a.y + t0 * dy),
+            Pt::new(a.x + t1 * dx, a.y + t1 * dy),
+        ))
     }
 
     /// Sutherland–Hodgman: `poly` (closed) clipped to the box; empty if nothing is left.
@@ -558,12 +666,20 @@ impl Clip {
 }
 
 fn lerp_x(a: Pt, b: Pt, x: f64) -> Pt {
-    let t = if b.x != a.x { (x - a.x) / (b.x - a.x) } else { 0.0 };
+    let t = if b.x != a.x {
+        (x - a.x) / (b.x - a.x)
+    } else {
+        0.0
+    };
     Pt::new(x, a.y + t * (b.y - a.y))
 }
 
 fn lerp_y(a: Pt, b: Pt, y: f64) -> Pt {
-    let t = if b.y != a.y { (y - a.y) / (b.y - a.y) } else { 0.0 };
+    let t = if b.y != a.y {
+        (y - a.y) / (b.y - a.y)
+    } else {
+        0.0
+    };
     Pt::new(a.x + t * (b.x - a.x), y)
 }
 
@@ -590,9 +706,21 @@ struct Drawer<'m> {
 
 impl<'m> Drawer<'m> {
     fn new(img: &'m mut Mat, label: &'m str, w: u32, h: u32) -> Self {
-        let clip = Clip { x0: -CLIP_MARGIN, y0: -CLIP_MARGIN, x1: w as f64 + CLIP_MARGIN, y1: h as f64 + CLIP_MARGIN };
+        let clip = Clip {
+            x0: -CLIP_MARGIN,
+            y0: -CLIP_MARGIN,
+            x1: w as f64 + CLIP_MARGIN,
+            y1: h as f64 + CLIP_MARGIN,
+        };
         let scale = (w.min(h) as f64 / 480.0).clamp(0.5, 4.0);
-        Drawer { img, label, w, h, clip, scale }
+        Drawer {
+            img,
+            label,
+            w,
+            h,
+            clip,
+            scale,
+        }
     }
 
     /// `v` pixels at a 480-px short side, scaled to this image.
@@ -612,7 +740,9 @@ impl<'m> Drawer<'m> {
             return None;
         }
         let r = e.ru.max(e.rv);
-        let n = (std::f64::consts::PI * (2.0 * r).sqrt()).ceil().clamp(24.0, 8192.0) as usize;
+        let n = (std::f64::consts::PI * (2.0 * r).sqrt())
+            .ceil()
+            .clamp(24.0, 8192.0) as usize;
         let poly: Vec<Pt> = (0..n)
             .map(|k| {
                 let a = std::f64::consts::TAU * k as f64 / n as f64;
@@ -623,18 +753,41 @@ impl<'m> Drawer<'m> {
         (!clipped.is_empty()).then_some(clipped)
     }
 
-    fn ellipse_outline(&mut self, e: &PixelEllipse, color: Scalar, thickness: i32) -> Result<(), ReportError> {
+    fn ellipse_outline(
+        &mut self,
+        e: &PixelEllipse,
+        color: Scalar,
+        thickness: i32,
+    ) -> Result<(), ReportError> {
         if let Some(poly) = self.ellipse_polygon(e) {
             let mut pts = Vector::<Vector<Point>>::new();
             pts.push(to_cv(&poly));
-            imgproc::polylines(self.img, &pts, true, color, thickness, imgproc::LINE_AA, SHIFT).map_err(cv(self.label))?;
+            imgproc::polylines(
+                self.img,
+                &pts,
+                true,
+                color,
+                thickness,
+                imgproc::LINE_AA,
+                SHIFT,
+            )
+            .map_err(cv(self.label))?;
         }
         Ok(())
     }
 
     fn segment(&mut self, a: Pt, b: Pt, color: Scalar, thickness: i32) -> Result<(), ReportError> {
         if let Some((a, b)) = self.clip.segment(a, b) {
-            imgproc::line(self.img, a.cv(), b.cv(), color, thickness, imgproc::LINE_AA, SHIFT).map_err(cv(self.label))?;
+            imgproc::line(
+                self.img,
+                a.cv(),
+                b.cv(),
+                color,
+                thickness,
+                imgproc::LINE_AA,
+                SHIFT,
+            )
+            .map_err(cv(self.label))?;
         }
         Ok(())
     }
@@ -650,40 +803,116 @@ impl<'m> Drawer<'m> {
         }
         let rf = (r * ONE).round() as i32;
         let ro = ((r + 1.0) * ONE).round() as i32;
-        imgproc::circle(self.img, p.cv(), ro, DARK, imgproc::FILLED, imgproc::LINE_AA, SHIFT).map_err(cv(self.label))?;
-        imgproc::circle(self.img, p.cv(), rf, color, imgproc::FILLED, imgproc::LINE_AA, SHIFT).map_err(cv(self.label))
+        imgproc::circle(
+            self.img,
+            p.cv(),
+            ro,
+            DARK,
+            imgproc::FILLED,
+            imgproc::LINE_AA,
+            SHIFT,
+        )
+        .map_err(cv(self.label))?;
+        imgproc::circle(
+            self.img,
+            p.cv(),
+            rf,
+            color,
+            imgproc::FILLED,
+            imgproc::LINE_AA,
+            SHIFT,
+        )
+        .map_err(cv(self.label))
     }
 
-    fn square(&mut self, p: Pt, half: f64, color: Scalar, thickness: i32) -> Result<(), ReportError> {
+    fn square(
+        &mut self,
+        p: Pt,
+        half: f64,
+        color: Scalar,
+        thickness: i32,
+    ) -> Result<(), ReportError> {
         if !self.visible(p) {
             return Ok(());
         }
         let corners = [(-half, -half), (half, -half), (half, half), (-half, half)];
         let mut pts = Vector::<Vector<Point>>::new();
-        pts.push(corners.iter().map(|&(dx, dy)| Pt::new(p.x + dx, p.y + dy).cv()).collect());
-        imgproc::polylines(self.img, &pts, true, color, thickness, imgproc::LINE_AA, SHIFT).map_err(cv(self.label))
+        pts.push(
+            corners
+                .iter()
+                .map(|&(dx, dy)| Pt::new(p.x + dx, p.y + dy).cv())
+                .collect(),
+        );
+        imgproc::polylines(
+            self.img,
+            &pts,
+            true,
+            color,
+            thickness,
+            imgproc::LINE_AA,
+            SHIFT,
+        )
+        .map_err(cv(self.label))
     }
 
-    fn cross(&mut self, p: Pt, half: f64, color: Scalar, thickness: i32) -> Result<(), ReportError> {
+    fn cross(
+        &mut self,
+        p: Pt,
+        half: f64,
+        color: Scalar,
+        thickness: i32,
+    ) -> Result<(), ReportError> {
         if !self.visible(p) {
             return Ok(());
         }
         for (dx, dy) in [(half, half), (half, -half)] {
             let (a, b) = (Pt::new(p.x - dx, p.y - dy), Pt::new(p.x + dx, p.y + dy));
-            imgproc::line(self.img, a.cv(), b.cv(), color, thickness, imgproc::LINE_AA, SHIFT).map_err(cv(self.label))?;
+            imgproc::line(
+                self.img,
+                a.cv(),
+                b.cv(),
+                color,
+                thickness,
+                imgproc::LINE_AA,
+                SHIFT,
+            )
+            .map_err(cv(self.label))?;
         }
         Ok(())
     }
 
-    fn text_size(&self, text: &str, scale: f64, thickness: i32) -> Result<(i32, i32, i32), ReportError> {
+    fn text_size(
+        &self,
+        text: &str,
+        scale: f64,
+        thickness: i32,
+    ) -> Result<(i32, i32, i32), ReportError> {
         let mut baseline = 0;
-        let s = imgproc::get_text_size(text, FONT, scale, thickness, &mut baseline).map_err(cv(self.label))?;
+        let s = imgproc::get_text_size(text, FONT, scale, thickness, &mut baseline)
+            .map_err(cv(self.label))?;
         Ok((s.width, s.height, baseline))
     }
 
-    fn text(&mut self, text: &str, x: i32, baseline_y: i32, scale: f64, thickness: i32) -> Result<(), ReportError> {
-        imgproc::put_text(self.img, text, Point::new(x, baseline_y), FONT, scale, WHITE, thickness, imgproc::LINE_AA, false)
-            .map_err(cv(self.label))
+    fn text(
+        &mut self,
+        text: &str,
+        x: i32,
+        baseline_y: i32,
+        scale: f64,
+        thickness: i32,
+    ) -> Result<(), ReportError> {
+        imgproc::put_text(
+            self.img,
+            text,
+            Point::new(x, baseline_y),
+            FONT,
+            scale,
+            WHITE,
+            thickness,
+            imgproc::LINE_AA,
+            false,
+        )
+        .map_err(cv(self.label))
     }
 
     /// Darken `[x, x+w) × [y, y+h)` (clamped to the image) to `BOX_KEEP` of its brightness.
@@ -705,7 +934,11 @@ impl<'m> Drawer<'m> {
 
     /// The caption lines in a dark box at the top-left, shrunk to fit the width.
     fn caption(&mut self, caption: &str) -> Result<(), ReportError> {
-        let lines: Vec<String> = caption.split('\n').map(ascii_text).map(|l| l.trim_end().to_string()).collect();
+        let lines: Vec<String> = caption
+            .split('\n')
+            .map(ascii_text)
+            .map(|l| l.trim_end().to_string())
+            .collect();
         let last = lines.iter().rposition(|l| !l.trim().is_empty());
         let Some(last) = last else { return Ok(()) };
         let lines = &lines[..=last];
@@ -715,7 +948,10 @@ impl<'m> Drawer<'m> {
         let thickness = self.px(1.2).round().max(1.0) as i32;
         let mut scale = self.px(0.6);
         let avail = self.w as i32 - 2 * (margin + pad);
-        let widest = lines.iter().map(|l| self.text_size(l, scale, thickness).map(|s| s.0)).try_fold(0, |m, w| w.map(|w| m.max(w)))?;
+        let widest = lines
+            .iter()
+            .map(|l| self.text_size(l, scale, thickness).map(|s| s.0))
+            .try_fold(0, |m, w| w.map(|w| m.max(w)))?;
         if widest > avail && widest > 0 {
             scale *= (avail.max(1) as f64 / widest as f64).max(0.2);
         }
@@ -724,7 +960,10 @@ impl<'m> Drawer<'m> {
         // At most the lines that fit in the top 60 % of the image (the legend is at the bottom).
         let room = (0.6 * self.h as f64 - (margin + 2 * pad) as f64) / line_h.max(1) as f64;
         let lines = &lines[..lines.len().min(room.floor().max(1.0) as usize)];
-        let widest = lines.iter().map(|l| self.text_size(l, scale, thickness).map(|s| s.0)).try_fold(0, |m, w| w.map(|w| m.max(w)))?;
+        let widest = lines
+            .iter()
+            .map(|l| self.text_size(l, scale, thickness).map(|s| s.0))
+            .try_fold(0, |m, w| w.map(|w| m.max(w)))?;
         let box_h = pad * 2 + line_h * lines.len() as i32 - self.px(5.0).round() as i32;
         self.shade(margin, margin, widest + 2 * pad, box_h)?;
         for (i, l) in lines.iter().enumerate() {
@@ -782,17 +1021,26 @@ impl<'m> Drawer<'m> {
                 Icon::Dot(c) => self.dot(Pt::new(cx, cy), self.px(4.0), c)?,
                 Icon::Square(c) => self.square(Pt::new(cx, cy), self.px(5.0), c, 2)?,
                 Icon::Cross(c) => self.cross(Pt::new(cx, cy), self.px(5.0), c, 2)?,
-                Icon::Stroke(c) => self.segment(Pt::new(left, cy), Pt::new(left + 2.0 * half, cy), c, 2)?,
+                Icon::Stroke(c) => {
+                    self.segment(Pt::new(left, cy), Pt::new(left + 2.0 * half, cy), c, 2)?
+                }
                 Icon::Fill(c) => {
                     let r = self.px(5.0);
                     let pts: Vector<Point> = [(-half, -r), (half, -r), (half, r), (-half, r)]
                         .iter()
                         .map(|&(dx, dy)| Pt::new(cx + dx, cy + dy).cv())
                         .collect();
-                    imgproc::fill_convex_poly(self.img, &pts, c, imgproc::LINE_AA, SHIFT).map_err(cv(self.label))?;
+                    imgproc::fill_convex_poly(self.img, &pts, c, imgproc::LINE_AA, SHIFT)
+                        .map_err(cv(self.label))?;
                 }
             }
-            self.text(text, margin + pad + x + icon + gap, (top as i32) + th, scale, thickness)?;
+            self.text(
+                text,
+                margin + pad + x + icon + gap,
+                (top as i32) + th,
+                scale,
+                thickness,
+            )?;
         }
         Ok(())
     }
@@ -858,7 +1106,9 @@ mod tests {
     const H: u32 = 480;
 
     fn gradient(w: u32, h: u32) -> Vec<u8> {
-        (0..h).flat_map(|y| (0..w).map(move |x| (40 + (x * 150 / w) + (y * 50 / h)) as u8)).collect()
+        (0..h)
+            .flat_map(|y| (0..w).map(move |x| (40 + (x * 150 / w) + (y * 50 / h)) as u8))
+            .collect()
     }
 
     struct Scene {
@@ -879,13 +1129,29 @@ mod tests {
             for j in 0..5 {
                 let id = (i * 5 + j) as u64;
                 let (tu, tv) = (250.0 + 28.0 * i as f64, 170.0 + 28.0 * j as f64);
-                let (u0, v0) = (90.0 + 60.0 * i as f64 + 8.0 * j as f64, 110.0 + 55.0 * j as f64 - 6.0 * i as f64);
+                let (u0, v0) = (
+                    90.0 + 60.0 * i as f64 + 8.0 * j as f64,
+                    110.0 + 55.0 * j as f64 - 6.0 * i as f64,
+                );
                 tracked.push((id, u0 + s * (tu - u0), v0 + s * (tv - v0)));
                 target.push((id, tu, tv));
             }
         }
-        let swept = (0..8).map(|i| PixelEllipse { u: 260.0 + 12.0 * i as f64, v: 235.0 - 5.0 * i as f64, ru: 230.0 - 12.0 * i as f64, rv: 170.0 - 8.0 * i as f64 }).collect();
-        Scene { grey: gradient(W, H), tracked, target, dropped: vec![(520.0, 90.0), (600.0, 400.0)], swept }
+        let swept = (0..8)
+            .map(|i| PixelEllipse {
+                u: 260.0 + 12.0 * i as f64,
+                v: 235.0 - 5.0 * i as f64,
+                ru: 230.0 - 12.0 * i as f64,
+                rv: 170.0 - 8.0 * i as f64,
+            })
+            .collect();
+        Scene {
+            grey: gradient(W, H),
+            tracked,
+            target,
+            dropped: vec![(520.0, 90.0), (600.0, 400.0)],
+            swept,
+        }
     }
 
     fn overlay<'a>(s: &'a Scene, caption: &'a str) -> Overlay<'a> {
@@ -897,8 +1163,18 @@ mod tests {
             tracked: &s.tracked,
             target: &s.target,
             dropped: &s.dropped,
-            current_ellipse: Some(PixelEllipse { u: 250.0, v: 225.0, ru: 215.0, rv: 165.0 }),
-            target_ellipse: Some(PixelEllipse { u: 320.0, v: 226.0, ru: 110.0, rv: 85.0 }),
+            current_ellipse: Some(PixelEllipse {
+                u: 250.0,
+                v: 225.0,
+                ru: 215.0,
+                rv: 165.0,
+            }),
+            target_ellipse: Some(PixelEllipse {
+                u: 320.0,
+                v: 226.0,
+                ru: 110.0,
+                rv: 85.0,
+            }),
             swept: &s.swept,
             caption,
         }
@@ -916,7 +1192,10 @@ mod tests {
         let o = overlay(&s, "t = 3.20 s  ‖e‖ = 0.1234 m  n = 37  phase 2");
         let path = dir.path().join("key.png");
         write_keyframe(&path, &o).unwrap();
-        assert!(!partial_path(&path, "png").exists(), "temporary file left behind");
+        assert!(
+            !partial_path(&path, "png").exists(),
+            "temporary file left behind"
+        );
         let (g, w, h) = read_grey(&path).unwrap();
         assert_eq!((w, h, g.len()), (W, H, (W * H) as usize));
         if let Some(out) = std::env::var_os("VS3D_FRAMES_DEMO_DIR") {
@@ -932,12 +1211,18 @@ mod tests {
         // Inside the swept region, away from any marker: orange tint over the grey.
         let grey = s.grey[(380 * W + 300) as usize];
         let [b, g, r] = bgr(&img, 300, 380);
-        assert!(r > b + 40 && r >= grey && b < grey, "swept tint {:?} over {grey}", [b, g, r]);
+        assert!(
+            r > b + 40 && r >= grey && b < grey,
+            "swept tint {:?} over {grey}",
+            [b, g, r]
+        );
         // Outside every ellipse and box: the grey image.
         let grey = s.grey[(20 * W + 630) as usize];
         assert_eq!(bgr(&img, 630, 20), [grey; 3]);
         // The caption box is dark, with light text.
-        let boxed = (10..30).flat_map(|v| (10..200).map(move |u| (u, v))).map(|(u, v)| bgr(&img, u, v)[1]);
+        let boxed = (10..30)
+            .flat_map(|v| (10..200).map(move |u| (u, v)))
+            .map(|(u, v)| bgr(&img, u, v)[1]);
         let (lo, hi) = boxed.fold((255, 0), |(lo, hi), x| (lo.min(x), hi.max(x)));
         assert!(lo < 40 && hi > 180, "caption box range {lo}..{hi}");
     }
@@ -961,7 +1246,12 @@ mod tests {
     #[test]
     fn swept_overlaps_do_not_darken() {
         let grey = vec![128u8; (W * H) as usize];
-        let one = [PixelEllipse { u: 320.0, v: 240.0, ru: 100.0, rv: 80.0 }];
+        let one = [PixelEllipse {
+            u: 320.0,
+            v: 240.0,
+            ru: 100.0,
+            rv: 80.0,
+        }];
         let many = [one[0]; 5];
         let a = render_overlay(&bare(&grey, &one)).unwrap();
         let b = render_overlay(&bare(&grey, &many)).unwrap();
@@ -1019,13 +1309,29 @@ mod tests {
         let mut sink = VideoSink::create(&path, 10.0, W, H).unwrap();
         for k in 0..10 {
             let s = scene(k, 9);
-            let cap = format!("t = {:.2} s  ‖e‖ = {:.4} m  n = 30  phase 2", k as f64 * 0.1, 0.2 * (1.0 - k as f64 / 9.0));
+            let cap = format!(
+                "t = {:.2} s  ‖e‖ = {:.4} m  n = 30  phase 2",
+                k as f64 * 0.1,
+                0.2 * (1.0 - k as f64 / 9.0)
+            );
             sink.push(&overlay(&s, &cap)).unwrap();
         }
         assert_eq!(sink.frames(), 10);
         // A frame of the wrong size is refused.
         let small = vec![0u8; 100];
-        let bad = Overlay { grey: &small, width: 10, height: 10, stride: 10, tracked: &[], target: &[], dropped: &[], current_ellipse: None, target_ellipse: None, swept: &[], caption: "" };
+        let bad = Overlay {
+            grey: &small,
+            width: 10,
+            height: 10,
+            stride: 10,
+            tracked: &[],
+            target: &[],
+            dropped: &[],
+            current_ellipse: None,
+            target_ellipse: None,
+            swept: &[],
+            caption: "",
+        };
         assert!(sink.push(&bad).is_err());
         assert!(partial_path(&path, "avi").exists());
         assert!(!path.exists());
@@ -1037,15 +1343,23 @@ mod tests {
         assert_eq!(&head[0..4], b"RIFF");
         assert_eq!(&head[8..12], b"AVI ");
         // Decode it back: 10 frames of the right size.
-        let mut cap = videoio::VideoCapture::from_file(path.to_str().unwrap(), videoio::CAP_ANY).unwrap();
+        let mut cap =
+            videoio::VideoCapture::from_file(path.to_str().unwrap(), videoio::CAP_ANY).unwrap();
         assert!(cap.is_opened().unwrap());
         let mut frame = Mat::default();
         let mut n = 0;
         while cap.read(&mut frame).unwrap() {
-            assert_eq!((frame.cols(), frame.rows(), frame.channels()), (W as i32, H as i32, 3));
+            assert_eq!(
+                (frame.cols(), frame.rows(), frame.channels()),
+                (W as i32, H as i32, 3)
+            );
             if n == 5 {
                 if let Some(out) = std::env::var_os("VS3D_FRAMES_DEMO_DIR") {
-                    std::fs::write(Path::new(&out).join("video_frame5.png"), encode_png(&frame, "t").unwrap()).unwrap();
+                    std::fs::write(
+                        Path::new(&out).join("video_frame5.png"),
+                        encode_png(&frame, "t").unwrap(),
+                    )
+                    .unwrap();
                 }
             }
             n += 1;
@@ -1088,7 +1402,11 @@ mod tests {
         assert!(matches!(read_grey(&missing), Err(ReportError::Io { .. })));
         assert!(matches!(read_u16(&missing), Err(ReportError::Io { .. })));
         let corrupt = dir.path().join("corrupt.png");
-        std::fs::write(&corrupt, b"\x89PNG\r\n\x1a\nthis is not really a png at all").unwrap();
+        std::fs::write(
+            &corrupt,
+            b"\x89PNG\r\n\x1a\nthis is not really a png at all",
+        )
+        .unwrap();
         assert!(matches!(read_grey(&corrupt), Err(ReportError::Plot { .. })));
         assert!(matches!(read_u16(&corrupt), Err(ReportError::Plot { .. })));
         let empty = dir.path().join("empty.png");
@@ -1103,7 +1421,10 @@ mod tests {
         assert!(read_grey(&cut).is_err());
         // Writing into a missing folder.
         let s = scene(0, 1);
-        assert!(matches!(write_keyframe(&dir.path().join("no/key.png"), &overlay(&s, "")), Err(ReportError::Io { .. })));
+        assert!(matches!(
+            write_keyframe(&dir.path().join("no/key.png"), &overlay(&s, "")),
+            Err(ReportError::Io { .. })
+        ));
     }
 
     #[test]
@@ -1111,35 +1432,95 @@ mod tests {
         let s = scene(0, 1);
         let o = overlay(&s, "");
         assert!(render_overlay(&Overlay { stride: W - 1, ..o }).is_err());
-        assert!(render_overlay(&Overlay { grey: &s.grey[..s.grey.len() - 1], ..o }).is_err());
+        assert!(render_overlay(&Overlay {
+            grey: &s.grey[..s.grey.len() - 1],
+            ..o
+        })
+        .is_err());
         assert!(render_overlay(&Overlay { width: 0, ..o }).is_err());
-        assert!(render_overlay(&Overlay { width: MAX_DRAW_SIDE + 1, stride: MAX_DRAW_SIDE + 1, ..o }).is_err());
+        assert!(render_overlay(&Overlay {
+            width: MAX_DRAW_SIDE + 1,
+            stride: MAX_DRAW_SIDE + 1,
+            ..o
+        })
+        .is_err());
         // Padded rows: stride > width, last row short.
         let (w, h, stride) = (100u32, 50u32, 128u32);
         let padded = vec![90u8; (stride * (h - 1) + w) as usize];
-        let p = Overlay { grey: &padded, width: w, height: h, stride, ..o };
+        let p = Overlay {
+            grey: &padded,
+            width: w,
+            height: h,
+            stride,
+            ..o
+        };
         assert_eq!(render_overlay(&p).unwrap().len(), (w * h * 3) as usize);
 
         let cap = "\u{1F600} ω·λ ‖e‖ ≤ 1e-3\ttab\u{7}\n\nsecond line — very long ".repeat(8);
         let nan = f64::NAN;
         let inf = f64::INFINITY;
-        let tracked = [(1, nan, 10.0), (2, inf, -inf), (3, 1e300, -1e300), (4, 100.0, 100.0)];
-        let target = [(1, 10.0, 10.0), (2, 1e12, 5.0), (3, 20.0, 20.0), (4, -1e9, 3e9)];
+        let tracked = [
+            (1, nan, 10.0),
+            (2, inf, -inf),
+            (3, 1e300, -1e300),
+            (4, 100.0, 100.0),
+        ];
+        let target = [
+            (1, 10.0, 10.0),
+            (2, 1e12, 5.0),
+            (3, 20.0, 20.0),
+            (4, -1e9, 3e9),
+        ];
         let dropped = [(nan, nan), (1e40, 0.0), (-5.0, -5.0)];
         let swept = [
-            PixelEllipse { u: nan, v: 0.0, ru: 10.0, rv: 10.0 },
-            PixelEllipse { u: 320.0, v: 240.0, ru: 1e9, rv: 1e9 },
-            PixelEllipse { u: 1e7, v: 240.0, ru: 1e7 - 100.0, rv: 3e6 },
-            PixelEllipse { u: 320.0, v: 240.0, ru: -5.0, rv: 10.0 },
-            PixelEllipse { u: 320.0, v: 240.0, ru: 0.0, rv: 0.0 },
+            PixelEllipse {
+                u: nan,
+                v: 0.0,
+                ru: 10.0,
+                rv: 10.0,
+            },
+            PixelEllipse {
+                u: 320.0,
+                v: 240.0,
+                ru: 1e9,
+                rv: 1e9,
+            },
+            PixelEllipse {
+                u: 1e7,
+                v: 240.0,
+                ru: 1e7 - 100.0,
+                rv: 3e6,
+            },
+            PixelEllipse {
+                u: 320.0,
+                v: 240.0,
+                ru: -5.0,
+                rv: 10.0,
+            },
+            PixelEllipse {
+                u: 320.0,
+                v: 240.0,
+                ru: 0.0,
+                rv: 0.0,
+            },
         ];
         let weird = Overlay {
             tracked: &tracked,
             target: &target,
             dropped: &dropped,
             swept: &swept,
-            current_ellipse: Some(PixelEllipse { u: -1e15, v: 1e15, ru: 1e16, rv: 1e16 }),
-            target_ellipse: Some(PixelEllipse { u: inf, v: 0.0, ru: 1.0, rv: 1.0 }),
+            current_ellipse: Some(PixelEllipse {
+                u: -1e15,
+                v: 1e15,
+                ru: 1e16,
+                rv: 1e16,
+            }),
+            target_ellipse: Some(PixelEllipse {
+                u: inf,
+                v: 0.0,
+                ru: 1.0,
+                rv: 1.0,
+            }),
             caption: &cap,
             ..o
         };
@@ -1149,27 +1530,56 @@ mod tests {
         }
         // Tiny image: no legend room, still fine.
         let tiny = vec![0u8; 4];
-        let t = Overlay { grey: &tiny, width: 2, height: 2, stride: 2, ..weird };
+        let t = Overlay {
+            grey: &tiny,
+            width: 2,
+            height: 2,
+            stride: 2,
+            ..weird
+        };
         assert_eq!(render_overlay(&t).unwrap().len(), 12);
     }
 
     #[test]
     fn clipping() {
-        let c = Clip { x0: 0.0, y0: 0.0, x1: 10.0, y1: 10.0 };
-        assert_eq!(c.segment(Pt::new(-5.0, 5.0), Pt::new(15.0, 5.0)), Some((Pt::new(0.0, 5.0), Pt::new(10.0, 5.0))));
+        let c = Clip {
+            x0: 0.0,
+            y0: 0.0,
+            x1: 10.0,
+            y1: 10.0,
+        };
+        assert_eq!(
+            c.segment(Pt::new(-5.0, 5.0), Pt::new(15.0, 5.0)),
+            Some((Pt::new(0.0, 5.0), Pt::new(10.0, 5.0)))
+        );
         assert_eq!(c.segment(Pt::new(-5.0, -5.0), Pt::new(-1.0, 20.0)), None);
-        assert_eq!(c.segment(Pt::new(2.0, 2.0), Pt::new(3.0, 4.0)), Some((Pt::new(2.0, 2.0), Pt::new(3.0, 4.0))));
-        let big = [Pt::new(-100.0, -100.0), Pt::new(100.0, -100.0), Pt::new(100.0, 100.0), Pt::new(-100.0, 100.0)];
+        assert_eq!(
+            c.segment(Pt::new(2.0, 2.0), Pt::new(3.0, 4.0)),
+            Some((Pt::new(2.0, 2.0), Pt::new(3.0, 4.0)))
+        );
+        let big = [
+            Pt::new(-100.0, -100.0),
+            Pt::new(100.0, -100.0),
+            Pt::new(100.0, 100.0),
+            Pt::new(-100.0, 100.0),
+        ];
         let clipped = c.polygon(&big);
         assert_eq!(clipped.len(), 4);
         assert!(clipped.iter().all(|p| c.contains(*p)));
-        let away = [Pt::new(20.0, 20.0), Pt::new(30.0, 20.0), Pt::new(30.0, 30.0)];
+        let away = [
+            Pt::new(20.0, 20.0),
+            Pt::new(30.0, 20.0),
+            Pt::new(30.0, 30.0),
+        ];
         assert!(c.polygon(&away).is_empty());
     }
 
     #[test]
     fn captions_become_ascii() {
-        assert_eq!(ascii_text("t = 3.20 s  ‖e‖ = 0.1234 m  n = 37  phase 2"), "t = 3.20 s  |e| = 0.1234 m  n = 37  phase 2");
+        assert_eq!(
+            ascii_text("t = 3.20 s  ‖e‖ = 0.1234 m  n = 37  phase 2"),
+            "t = 3.20 s  |e| = 0.1234 m  n = 37  phase 2"
+        );
         assert_eq!(ascii_text("−1 ≤ ω\t✓"), "-1 <= w ?");
         assert!(ascii_text("\u{1F600}é").is_ascii());
     }

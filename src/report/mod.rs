@@ -1,7 +1,8 @@
 //! Output records, CSV/JSON writers and plots.
 
+#[cfg(feature = "vision")]
+pub mod frames;
 pub mod plots;
-#[cfg(feature = "vision")] pub mod frames;
 
 use serde::Serialize;
 use std::io::Write;
@@ -11,7 +12,10 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum ReportError {
     #[error("cannot write {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("plot {path}: {msg}")]
     Plot { path: String, msg: String },
 }
@@ -47,7 +51,8 @@ pub struct FeatureTrack {
     pub target: Option<(f64, f64)>,
 }
 
-pub const TRAJECTORY_HEADER: &str = "t,error_norm,e_I_norm,e_N_norm,vx,vy,vz,wx,wy,wz,visible,n_features,phase";
+pub const TRAJECTORY_HEADER: &str =
+    "t,error_norm,e_I_norm,e_N_norm,vx,vy,vz,wx,wy,wz,visible,n_features,phase";
 
 /// Write `trajectory.csv` atomically (to a temporary name, then renamed), so that an
 /// interrupted run never leaves a partial file under the final name.
@@ -59,7 +64,19 @@ pub fn write_trajectory_csv(path: &Path, samples: &[Sample]) -> Result<(), Repor
         let t = r.twist;
         s.push_str(&format!(
             "{:.6},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{},{},{}\n",
-            r.t, r.error_norm, r.e_i_norm, r.e_n_norm, t[0], t[1], t[2], t[3], t[4], t[5], r.visible, r.n_features, r.phase
+            r.t,
+            r.error_norm,
+            r.e_i_norm,
+            r.e_n_norm,
+            t[0],
+            t[1],
+            t[2],
+            t[3],
+            t[4],
+            t[5],
+            r.visible,
+            r.n_features,
+            r.phase
         ));
     }
     write_atomic(path, s.as_bytes())
@@ -67,8 +84,14 @@ pub fn write_trajectory_csv(path: &Path, samples: &[Sample]) -> Result<(), Repor
 
 /// Write a file atomically: `path.partial`, then rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
-    let io = |source| ReportError::Io { path: path.display().to_string(), source };
-    let tmp = path.with_extension(format!("{}.partial", path.extension().and_then(|e| e.to_str()).unwrap_or("out")));
+    let io = |source| ReportError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let tmp = path.with_extension(format!(
+        "{}.partial",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("out")
+    ));
     let mut f = std::fs::File::create(&tmp).map_err(io)?;
     f.write_all(bytes).map_err(io)?;
     f.sync_all().ok();
@@ -78,6 +101,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
 
 /// Serialise to pretty JSON and write atomically.
 pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), ReportError> {
-    let s = serde_json::to_string_pretty(value).map_err(|e| ReportError::Io { path: path.display().to_string(), source: e.into() })?;
+    let s = serde_json::to_string_pretty(value).map_err(|e| ReportError::Io {
+        path: path.display().to_string(),
+        source: e.into(),
+    })?;
     write_atomic(path, s.as_bytes())
 }

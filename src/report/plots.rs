@@ -77,7 +77,9 @@ pub fn error_and_twist(path: &Path, samples: &[Sample], title: &str) -> Result<(
     if samples.is_empty() {
         return Err(plot_err(path, "no samples with a finite time to plot"));
     }
-    render(path, (1200, 900), |root| draw_error_and_twist(root, &samples, title))
+    render(path, (1200, 900), |root| {
+        draw_error_and_twist(root, &samples, title)
+    })
 }
 
 /// The error trajectory on the plane `(‖e_N‖, ‖e_I‖)` (paper Fig. 1, Fig. 3 left), 1000×800 px.
@@ -92,12 +94,19 @@ pub fn projection_plane(
     cloud: &[(f64, f64)],
     title: &str,
 ) -> Result<(), ReportError> {
-    let traj: Vec<Option<(f64, f64)>> =
-        samples.iter().map(|s| (ok(s.e_n_norm) && ok(s.e_i_norm)).then_some((s.e_n_norm, s.e_i_norm))).collect();
+    let traj: Vec<Option<(f64, f64)>> = samples
+        .iter()
+        .map(|s| (ok(s.e_n_norm) && ok(s.e_i_norm)).then_some((s.e_n_norm, s.e_i_norm)))
+        .collect();
     if !traj.iter().any(Option::is_some) {
-        return Err(plot_err(path, "no samples with finite ‖e_N‖, ‖e_I‖ to plot"));
+        return Err(plot_err(
+            path,
+            "no samples with finite ‖e_N‖, ‖e_I‖ to plot",
+        ));
     }
-    render(path, (1000, 800), |root| draw_projection_plane(root, &traj, equilibria, cloud, title))
+    render(path, (1000, 800), |root| {
+        draw_projection_plane(root, &traj, equilibria, cloud, title)
+    })
 }
 
 /// Feature trajectories in the image plane (paper Figs. 6–7), pixel coordinates with `u` to
@@ -119,12 +128,24 @@ pub fn image_plane(
     title: &str,
 ) -> Result<(), ReportError> {
     if k.width == 0 || k.height == 0 {
-        return Err(plot_err(path, format!("image size {}×{} is empty", k.width, k.height)));
+        return Err(plot_err(
+            path,
+            format!("image size {}×{} is empty", k.width, k.height),
+        ));
     }
-    let any_point = tracks.iter().any(|t| t.points.iter().any(|p| ok(p.0) && ok(p.1)));
-    let any_ellipse = swept.iter().chain(initial.iter()).chain(target.iter()).any(ellipse_ok);
+    let any_point = tracks
+        .iter()
+        .any(|t| t.points.iter().any(|p| ok(p.0) && ok(p.1)));
+    let any_ellipse = swept
+        .iter()
+        .chain(initial.iter())
+        .chain(target.iter())
+        .any(ellipse_ok);
     if !any_point && !any_ellipse {
-        return Err(plot_err(path, "no feature track point and no ellipse to plot"));
+        return Err(plot_err(
+            path,
+            "no feature track point and no ellipse to plot",
+        ));
     }
     ensure_font().map_err(|m| plot_err(path, m))?;
     let entries = image_entries(k, tracks, swept, initial, target);
@@ -133,11 +154,18 @@ pub fn image_plane(
         0
     } else {
         // As `DrawingArea::titled` lays it out: the text plus min(h/2, 5) px above and below.
-        let (_, th) = (FONT, TITLE_SIZE).into_font().box_size(title).map_err(|e| plot_err(path, e))?;
+        let (_, th) = (FONT, TITLE_SIZE)
+            .into_font()
+            .box_size(title)
+            .map_err(|e| plot_err(path, e))?;
         th + 2 * (th / 2).min(5)
     };
     let layout = ImageLayout::new(k, tracks, swept, initial, target, title_h + legend_h);
-    render(path, layout.png_size, |root| draw_image_plane(root, &layout, &entries, k, tracks, swept, initial, target, title))
+    render(path, layout.png_size, |root| {
+        draw_image_plane(
+            root, &layout, &entries, k, tracks, swept, initial, target, title,
+        )
+    })
 }
 
 // ------------------------------------------------------------------------------------------
@@ -167,7 +195,10 @@ fn ensure_font() -> Result<(), String> {
 }
 
 fn plot_err(path: &Path, msg: impl Display) -> ReportError {
-    ReportError::Plot { path: path.display().to_string(), msg: msg.to_string() }
+    ReportError::Plot {
+        path: path.display().to_string(),
+        msg: msg.to_string(),
+    }
 }
 
 /// Error-to-string, for `map_err` on plotters results.
@@ -177,7 +208,10 @@ fn s<E: Display>(e: E) -> String {
 
 /// `NAME.partial.png` beside `path`.
 fn partial_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "plot".into());
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "plot".into());
     path.with_file_name(format!("{name}.partial.png"))
 }
 
@@ -197,7 +231,10 @@ where
     match result {
         Ok(()) => std::fs::rename(&tmp, path).map_err(|source| {
             let _ = std::fs::remove_file(&tmp);
-            ReportError::Io { path: path.display().to_string(), source }
+            ReportError::Io {
+                path: path.display().to_string(),
+                source,
+            }
         }),
         Err(msg) => {
             let _ = std::fs::remove_file(&tmp);
@@ -226,10 +263,13 @@ fn ellipse_ok(e: &PixelEllipse) -> bool {
 
 /// Min and max of the plottable values, if any.
 fn extent(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
-    values.into_iter().filter(|v| ok(*v)).fold(None, |acc, v| match acc {
-        None => Some((v, v)),
-        Some((lo, hi)) => Some((lo.min(v), hi.max(v))),
-    })
+    values
+        .into_iter()
+        .filter(|v| ok(*v))
+        .fold(None, |acc, v| match acc {
+            None => Some((v, v)),
+            Some((lo, hi)) => Some((lo.min(v), hi.max(v))),
+        })
 }
 
 /// Widen `[lo, hi]` by `frac` of its width on both sides; a (near) zero-width range becomes
@@ -317,7 +357,12 @@ impl Rect {
         let (dx, dy) = (b.0 - a.0, b.1 - a.1);
         let mut t0: f64 = 0.0;
         let mut t1: f64 = 1.0;
-        for (p, q) in [(-dx, a.0 - self.x0), (dx, self.x1 - a.0), (-dy, a.1 - self.y0), (dy, self.y1 - a.1)] {
+        for (p, q) in [
+            (-dx, a.0 - self.x0),
+            (dx, self.x1 - a.0),
+            (-dy, a.1 - self.y0),
+            (dy, self.y1 - a.1),
+        ] {
             if p == 0.0 {
                 if q < 0.0 {
                     return None;
@@ -334,7 +379,10 @@ impl Rect {
                 }
             }
         }
-        Some(((a.0 + t0 * dx, a.1 + t0 * dy), (a.0 + t1 * dx, a.1 + t1 * dy)))
+        Some((
+            (a.0 + t0 * dx, a.1 + t0 * dy),
+            (a.0 + t1 * dx, a.1 + t1 * dy),
+        ))
     }
 
     /// The parts of a polyline inside the rectangle, as separate polylines. Lines are clipped
@@ -352,9 +400,10 @@ impl Rect {
         for w in line.windows(2) {
             match self.clip_segment(w[0], w[1]) {
                 Some((a, b)) => {
-                    let continues = cur
-                        .last()
-                        .is_some_and(|l| (l.0 - a.0).abs() <= 1e-9 * (1.0 + l.0.abs()) && (l.1 - a.1).abs() <= 1e-9 * (1.0 + l.1.abs()));
+                    let continues = cur.last().is_some_and(|l| {
+                        (l.0 - a.0).abs() <= 1e-9 * (1.0 + l.0.abs())
+                            && (l.1 - a.1).abs() <= 1e-9 * (1.0 + l.1.abs())
+                    });
                     if !continues {
                         if !cur.is_empty() {
                             out.push(std::mem::take(&mut cur));
@@ -399,7 +448,10 @@ struct Entry {
 }
 
 fn entry(glyph: Glyph, label: impl Into<String>) -> Entry {
-    Entry { glyph, label: label.into() }
+    Entry {
+        glyph,
+        label: label.into(),
+    }
 }
 
 const GLYPH_W: i32 = 30;
@@ -435,22 +487,34 @@ fn legend_rows(entries: &[Entry], width: u32) -> Result<Vec<Vec<(usize, i32)>>, 
 /// Height in pixels of the legend strip for `entries` at `width`.
 fn legend_height(entries: &[Entry], width: u32) -> Result<u32, String> {
     let rows = legend_rows(entries, width)?;
-    Ok(if rows.is_empty() { 0 } else { (rows.len() as i32 * LEGEND_ROW_H + 2 * LEGEND_PAD) as u32 })
+    Ok(if rows.is_empty() {
+        0
+    } else {
+        (rows.len() as i32 * LEGEND_ROW_H + 2 * LEGEND_PAD) as u32
+    })
 }
 
 /// Draw `entries` centred in rows on `area`.
 fn draw_legend(area: &Area, entries: &[Entry]) -> DrawResult {
     let (w, _) = area.dim_in_pixel();
     let rows = legend_rows(entries, w)?;
-    let text_style = TextStyle::from((FONT, LEGEND_SIZE).into_font()).color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center));
+    let text_style = TextStyle::from((FONT, LEGEND_SIZE).into_font())
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Left, VPos::Center));
     for (r, row) in rows.iter().enumerate() {
-        let row_w: i32 = row.iter().map(|(_, iw)| iw).sum::<i32>() + ITEM_GAP * (row.len() as i32 - 1);
+        let row_w: i32 =
+            row.iter().map(|(_, iw)| iw).sum::<i32>() + ITEM_GAP * (row.len() as i32 - 1);
         let mut x = ((w as i32 - row_w) / 2).max(LEGEND_PAD);
         let cy = LEGEND_PAD + r as i32 * LEGEND_ROW_H + LEGEND_ROW_H / 2;
         for &(i, iw) in row {
             let e = &entries[i];
             draw_glyph(area, e.glyph, x, cy)?;
-            area.draw(&Text::new(e.label.as_str(), (x + GLYPH_W + GLYPH_GAP, cy), text_style.clone())).map_err(s)?;
+            area.draw(&Text::new(
+                e.label.as_str(),
+                (x + GLYPH_W + GLYPH_GAP, cy),
+                text_style.clone(),
+            ))
+            .map_err(s)?;
             x += iw + ITEM_GAP;
         }
     }
@@ -460,22 +524,39 @@ fn draw_legend(area: &Area, entries: &[Entry]) -> DrawResult {
 fn draw_glyph(area: &Area, glyph: Glyph, x: i32, cy: i32) -> DrawResult {
     let mid = (x + GLYPH_W / 2, cy);
     match glyph {
-        Glyph::Line(c, w) => area.draw(&PathElement::new(vec![(x, cy), (x + GLYPH_W, cy)], c.stroke_width(w))),
+        Glyph::Line(c, w) => area.draw(&PathElement::new(
+            vec![(x, cy), (x + GLYPH_W, cy)],
+            c.stroke_width(w),
+        )),
         Glyph::Dashed(c, w) => {
             for k in 0..3 {
                 let x0 = x + k * 12;
-                area.draw(&PathElement::new(vec![(x0, cy), (x0 + 7, cy)], c.stroke_width(w))).map_err(s)?;
+                area.draw(&PathElement::new(
+                    vec![(x0, cy), (x0 + 7, cy)],
+                    c.stroke_width(w),
+                ))
+                .map_err(s)?;
             }
             Ok(())
         }
         Glyph::Fill(fill, edge) => {
-            area.draw(&Rectangle::new([(x, cy - 7), (x + GLYPH_W, cy + 7)], fill.filled())).map_err(s)?;
-            area.draw(&Rectangle::new([(x, cy - 7), (x + GLYPH_W, cy + 7)], edge.stroke_width(1)))
+            area.draw(&Rectangle::new(
+                [(x, cy - 7), (x + GLYPH_W, cy + 7)],
+                fill.filled(),
+            ))
+            .map_err(s)?;
+            area.draw(&Rectangle::new(
+                [(x, cy - 7), (x + GLYPH_W, cy + 7)],
+                edge.stroke_width(1),
+            ))
         }
         Glyph::Dot(c) => area.draw(&Circle::new(mid, 2, c.filled())),
         Glyph::Circle(c) => area.draw(&Circle::new(mid, 6, c.stroke_width(2))),
         Glyph::Triangle(c) => area.draw(&TriangleMarker::new(mid, 7, c.filled())),
-        Glyph::Square(c) => area.draw(&Rectangle::new([(mid.0 - 5, cy - 5), (mid.0 + 5, cy + 5)], c.stroke_width(2))),
+        Glyph::Square(c) => area.draw(&Rectangle::new(
+            [(mid.0 - 5, cy - 5), (mid.0 + 5, cy + 5)],
+            c.stroke_width(2),
+        )),
         Glyph::Cross(c) => area.draw(&Cross::new(mid, 5, c.stroke_width(2))),
     }
     .map_err(s)
@@ -509,19 +590,35 @@ fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawRe
     const N_X: usize = 12;
     const N_Y: usize = 8;
     let (t_lo, t_hi) = extent(samples.iter().map(|s| s.t)).unwrap_or((0.0, 1.0));
-    let (t0, t1) = if t_hi - t_lo > 1e-12 { (t_lo, t_hi) } else { pad_range(t_lo, t_hi, 0.0, 0.5) };
+    let (t0, t1) = if t_hi - t_lo > 1e-12 {
+        (t_lo, t_hi)
+    } else {
+        pad_range(t_lo, t_hi, 0.0, 0.5)
+    };
     let t_fmt = tick_formatter(t1 - t0, N_X);
 
-    let lin: Vec<Vec<Vec<(f64, f64)>>> = (0..3).map(|k| runs(samples.iter().map(|s| Some((s.t, s.twist[k] * 100.0))))).collect();
-    let ang: Vec<Vec<Vec<(f64, f64)>>> = (3..6).map(|k| runs(samples.iter().map(|s| Some((s.t, s.twist[k].to_degrees()))))).collect();
+    let lin: Vec<Vec<Vec<(f64, f64)>>> = (0..3)
+        .map(|k| runs(samples.iter().map(|s| Some((s.t, s.twist[k] * 100.0)))))
+        .collect();
+    let ang: Vec<Vec<Vec<(f64, f64)>>> = (3..6)
+        .map(|k| runs(samples.iter().map(|s| Some((s.t, s.twist[k].to_degrees())))))
+        .collect();
     let e_max = extent(samples.iter().map(|s| s.error_norm)).map(|(_, hi)| hi);
     let (e_scale, e_unit) = match e_max {
         Some(m) if m >= 0.1 => (1.0, "m"),
         _ => (1000.0, "mm"),
     };
     let err = runs(samples.iter().map(|s| Some((s.t, s.error_norm * e_scale))));
-    let spans: Vec<(f64, f64)> =
-        phase1_spans(samples).into_iter().map(|(a, b)| if b - a < 2e-3 * (t1 - t0) { (a, a + 2e-3 * (t1 - t0)) } else { (a, b) }).collect();
+    let spans: Vec<(f64, f64)> = phase1_spans(samples)
+        .into_iter()
+        .map(|(a, b)| {
+            if b - a < 2e-3 * (t1 - t0) {
+                (a, a + 2e-3 * (t1 - t0))
+            } else {
+                (a, b)
+            }
+        })
+        .collect();
 
     let body = titled(root, title)?;
     let panels = body.split_evenly((2, 1));
@@ -543,21 +640,36 @@ fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawRe
         let angular = panel_idx == 1;
         let series = if angular { &ang } else { &lin };
         let names = if angular { names_ang } else { names_lin };
-        let mut entries: Vec<Entry> = names.iter().zip(colours).map(|(n, c)| entry(Glyph::Line(c, 2), *n)).collect();
+        let mut entries: Vec<Entry> = names
+            .iter()
+            .zip(colours)
+            .map(|(n, c)| entry(Glyph::Line(c, 2), *n))
+            .collect();
         if !angular {
-            entries.push(entry(Glyph::Line(BLACK, 2), format!("‖e‖ ({e_unit}, right axis)")));
+            entries.push(entry(
+                Glyph::Line(BLACK, 2),
+                format!("‖e‖ ({e_unit}, right axis)"),
+            ));
         }
         if !spans.is_empty() {
-            entries.push(entry(Glyph::Fill(PHASE1_SHADE, RGBColor(240, 170, 90)), "FoV recovery (phase 1)"));
+            entries.push(entry(
+                Glyph::Fill(PHASE1_SHADE, RGBColor(240, 170, 90)),
+                "FoV recovery (phase 1)",
+            ));
         }
         let lh = legend_height(&entries, w)?;
         let (leg, plot) = panel.split_vertically(lh);
         draw_legend(&leg, &entries)?;
 
-        let (y_lo, y_hi) = extent(series.iter().flatten().flatten().map(|p| p.1)).unwrap_or((0.0, 0.0));
+        let (y_lo, y_hi) =
+            extent(series.iter().flatten().flatten().map(|p| p.1)).unwrap_or((0.0, 0.0));
         let (y0, y1) = pad_range(y_lo.min(0.0), y_hi.max(0.0), 0.06, 1.0);
         let y_fmt = tick_formatter(y1 - y0, N_Y);
-        let y_desc = if angular { "angular velocity (deg/s)" } else { "linear velocity (cm/s)" };
+        let y_desc = if angular {
+            "angular velocity (deg/s)"
+        } else {
+            "linear velocity (cm/s)"
+        };
 
         let mut builder = ChartBuilder::on(&plot);
         builder
@@ -568,10 +680,19 @@ fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawRe
             .x_label_area_size(if angular { 50 } else { 32 })
             .y_label_area_size(Y_AREA)
             .right_y_label_area_size(RIGHT_AREA);
-        let (e0, e1) =
-            zero_based(err.iter().flatten().map(|p| p.1).fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))), 0.06, 1.0);
+        let (e0, e1) = zero_based(
+            err.iter()
+                .flatten()
+                .map(|p| p.1)
+                .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))),
+            0.06,
+            1.0,
+        );
         let e_fmt = tick_formatter(e1 - e0, N_Y);
-        let mut chart = builder.build_cartesian_2d(t0..t1, y0..y1).map_err(s)?.set_secondary_coord(t0..t1, e0..e1);
+        let mut chart = builder
+            .build_cartesian_2d(t0..t1, y0..y1)
+            .map_err(s)?
+            .set_secondary_coord(t0..t1, e0..e1);
 
         let mut mesh = chart.configure_mesh();
         mesh.x_labels(N_X)
@@ -600,9 +721,20 @@ fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawRe
                 .map_err(s)?;
         }
 
-        chart.draw_series(spans.iter().map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], PHASE1_SHADE.filled()))).map_err(s)?;
+        chart
+            .draw_series(
+                spans
+                    .iter()
+                    .map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], PHASE1_SHADE.filled())),
+            )
+            .map_err(s)?;
         if y0 < 0.0 && y1 > 0.0 {
-            chart.draw_series(LineSeries::new([(t0, 0.0), (t1, 0.0)], C_ZERO.stroke_width(1))).map_err(s)?;
+            chart
+                .draw_series(LineSeries::new(
+                    [(t0, 0.0), (t1, 0.0)],
+                    C_ZERO.stroke_width(1),
+                ))
+                .map_err(s)?;
         }
         for (runs_k, colour) in series.iter().zip(colours) {
             draw_runs(&mut chart, runs_k, colour, 2)?;
@@ -610,9 +742,20 @@ fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawRe
         if !angular {
             for r in &err {
                 if r.len() == 1 {
-                    chart.draw_secondary_series(std::iter::once(Circle::new(r[0], 3, BLACK.filled()))).map_err(s)?;
+                    chart
+                        .draw_secondary_series(std::iter::once(Circle::new(
+                            r[0],
+                            3,
+                            BLACK.filled(),
+                        )))
+                        .map_err(s)?;
                 } else {
-                    chart.draw_secondary_series(LineSeries::new(r.iter().copied(), BLACK.stroke_width(2))).map_err(s)?;
+                    chart
+                        .draw_secondary_series(LineSeries::new(
+                            r.iter().copied(),
+                            BLACK.stroke_width(2),
+                        ))
+                        .map_err(s)?;
                 }
             }
         }
@@ -632,9 +775,16 @@ where
 {
     for r in runs {
         if r.len() == 1 {
-            chart.draw_series(std::iter::once(Circle::new(r[0], 3, colour.filled()))).map_err(s)?;
+            chart
+                .draw_series(std::iter::once(Circle::new(r[0], 3, colour.filled())))
+                .map_err(s)?;
         } else {
-            chart.draw_series(LineSeries::new(r.iter().copied(), colour.stroke_width(width))).map_err(s)?;
+            chart
+                .draw_series(LineSeries::new(
+                    r.iter().copied(),
+                    colour.stroke_width(width),
+                ))
+                .map_err(s)?;
         }
     }
     Ok(())
@@ -653,8 +803,16 @@ fn draw_projection_plane(
 ) -> DrawResult {
     const N_X: usize = 10;
     const N_Y: usize = 8;
-    let cloud: Vec<(f64, f64)> = cloud.iter().copied().filter(|p| ok(p.0) && ok(p.1)).collect();
-    let eqs: Vec<(&str, f64)> = equilibria.iter().filter(|e| ok(e.1)).map(|e| (e.0.as_str(), e.1)).collect();
+    let cloud: Vec<(f64, f64)> = cloud
+        .iter()
+        .copied()
+        .filter(|p| ok(p.0) && ok(p.1))
+        .collect();
+    let eqs: Vec<(&str, f64)> = equilibria
+        .iter()
+        .filter(|e| ok(e.1))
+        .map(|e| (e.0.as_str(), e.1))
+        .collect();
     let lines = runs(traj.iter().copied());
     let pts = || lines.iter().flatten().chain(cloud.iter());
     let x_max = extent(pts().map(|p| p.0).chain(eqs.iter().map(|e| e.1))).map(|e| e.1);
@@ -674,7 +832,10 @@ fn draw_projection_plane(
     entries.push(entry(Glyph::Circle(C_BLUE), "start"));
     entries.push(entry(Glyph::Triangle(C_BLUE), "end"));
     if !eqs.is_empty() {
-        entries.push(entry(Glyph::Dashed(C_EQUILIBRIUM, 2), "undesired equilibria ‖ê_x‖"));
+        entries.push(entry(
+            Glyph::Dashed(C_EQUILIBRIUM, 2),
+            "undesired equilibria ‖ê_x‖",
+        ));
     }
     let lh = legend_height(&entries, w)?;
     let (leg, plot) = body.split_vertically(lh);
@@ -705,7 +866,13 @@ fn draw_projection_plane(
         .draw()
         .map_err(s)?;
 
-    chart.draw_series(cloud.iter().map(|&p| EmptyElement::at(p) + Rectangle::new([(-1, -1), (1, 1)], C_CLOUD.filled()))).map_err(s)?;
+    chart
+        .draw_series(
+            cloud.iter().map(|&p| {
+                EmptyElement::at(p) + Rectangle::new([(-1, -1), (1, 1)], C_CLOUD.filled())
+            }),
+        )
+        .map_err(s)?;
 
     // Equilibria: dashed verticals, labels staggered so that close lines stay readable.
     let label_font = (FONT, LEGEND_SIZE).into_font();
@@ -714,13 +881,27 @@ fn draw_projection_plane(
     sorted.sort_by(|a, b| a.1.total_cmp(&b.1));
     let mut row_right: Vec<i32> = Vec::new();
     for (name, x) in sorted {
-        chart.draw_series(DashedLineSeries::new([(x, y0), (x, y1)], 8, 6, C_EQUILIBRIUM.stroke_width(2))).map_err(s)?;
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(x, y0), (x, y1)],
+                8,
+                6,
+                C_EQUILIBRIUM.stroke_width(2),
+            ))
+            .map_err(s)?;
         let (tw, _) = label_font.box_size(name).map_err(s)?;
         let tw = tw as i32;
         let px = chart.plotting_area().map_coordinate(&(x, y1)).0;
         let right_side = px + 5 + tw <= px_range.end;
-        let (left, right) = if right_side { (px + 5, px + 5 + tw) } else { (px - 5 - tw, px - 5) };
-        let row = row_right.iter().position(|&r| r + 6 < left).unwrap_or(row_right.len());
+        let (left, right) = if right_side {
+            (px + 5, px + 5 + tw)
+        } else {
+            (px - 5 - tw, px - 5)
+        };
+        let row = row_right
+            .iter()
+            .position(|&r| r + 6 < left)
+            .unwrap_or(row_right.len());
         if row == row_right.len() {
             row_right.push(right);
         } else {
@@ -728,20 +909,39 @@ fn draw_projection_plane(
         }
         let dx = if right_side { 5 } else { -5 };
         let anchor = if right_side { HPos::Left } else { HPos::Right };
-        let style = TextStyle::from(label_font.clone()).color(&C_EQUILIBRIUM).pos(Pos::new(anchor, VPos::Top));
+        let style = TextStyle::from(label_font.clone())
+            .color(&C_EQUILIBRIUM)
+            .pos(Pos::new(anchor, VPos::Top));
         chart
             .draw_series(std::iter::once(
-                EmptyElement::at((x, y1)) + Text::new(name.to_string(), (dx, 6 + row as i32 * (LEGEND_ROW_H - 2)), style),
+                EmptyElement::at((x, y1))
+                    + Text::new(
+                        name.to_string(),
+                        (dx, 6 + row as i32 * (LEGEND_ROW_H - 2)),
+                        style,
+                    ),
             ))
             .map_err(s)?;
     }
 
     draw_runs(&mut chart, &lines, C_BLUE, 2)?;
     if let Some(&start) = lines.first().and_then(|r| r.first()) {
-        chart.draw_series(std::iter::once(Circle::new(start, 7, C_BLUE.stroke_width(2)))).map_err(s)?;
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                start,
+                7,
+                C_BLUE.stroke_width(2),
+            )))
+            .map_err(s)?;
     }
     if let Some(&end) = lines.last().and_then(|r| r.last()) {
-        chart.draw_series(std::iter::once(TriangleMarker::new(end, 8, C_BLUE.filled()))).map_err(s)?;
+        chart
+            .draw_series(std::iter::once(TriangleMarker::new(
+                end,
+                8,
+                C_BLUE.filled(),
+            )))
+            .map_err(s)?;
     }
     Ok(())
 }
@@ -773,7 +973,12 @@ impl ImageLayout {
         extra_h: u32,
     ) -> Self {
         let (w, h) = (f64::from(k.width), f64::from(k.height));
-        let mut r = Rect { x0: 0.0, x1: w, y0: 0.0, y1: h };
+        let mut r = Rect {
+            x0: 0.0,
+            x1: w,
+            y0: 0.0,
+            y1: h,
+        };
         let mut grow = |u: f64, v: f64| {
             if ok(u) && ok(v) {
                 r.x0 = r.x0.min(u);
@@ -790,15 +995,29 @@ impl ImageLayout {
                 grow(p.0, p.1);
             }
         }
-        for e in swept.iter().chain(initial.iter()).chain(target.iter()).filter(|e| ellipse_ok(e)) {
+        for e in swept
+            .iter()
+            .chain(initial.iter())
+            .chain(target.iter())
+            .filter(|e| ellipse_ok(e))
+        {
             grow(e.u - e.ru, e.v - e.rv);
             grow(e.u + e.ru, e.v + e.rv);
         }
         // Never more than one image size beyond each side: far-away points are clipped.
-        let limit = Rect { x0: -w, x1: 2.0 * w, y0: -h, y1: 2.0 * h };
+        let limit = Rect {
+            x0: -w,
+            x1: 2.0 * w,
+            y0: -h,
+            y1: 2.0 * h,
+        };
         let pad = 0.04 * w.max(h);
-        let view =
-            Rect { x0: r.x0.max(limit.x0) - pad, x1: r.x1.min(limit.x1) + pad, y0: r.y0.max(limit.y0) - pad, y1: r.y1.min(limit.y1) + pad };
+        let view = Rect {
+            x0: r.x0.max(limit.x0) - pad,
+            x1: r.x1.min(limit.x1) + pad,
+            y0: r.y0.max(limit.y0) - pad,
+            y1: r.y1.min(limit.y1) + pad,
+        };
         let (vw, vh) = (view.x1 - view.x0, view.y1 - view.y0);
         // Plotting area: full width unless the view is very tall.
         let max_plot_w = f64::from(IMG_PNG_W - IMG_Y_AREA - 2 * IMG_MARGIN - 20);
@@ -807,7 +1026,12 @@ impl ImageLayout {
         let plot_w = (vw * scale).round().max(1.0) as u32;
         let plot_h = (vh * scale).round().max(1.0) as u32;
         let png_h = TOP_MARGIN + extra_h + plot_h + IMG_X_AREA + 2 * IMG_MARGIN + 4;
-        ImageLayout { view, png_size: (IMG_PNG_W, png_h), plot_w, plot_h }
+        ImageLayout {
+            view,
+            png_size: (IMG_PNG_W, png_h),
+            plot_w,
+            plot_h,
+        }
     }
 }
 
@@ -861,14 +1085,23 @@ fn image_entries(
     initial: Option<PixelEllipse>,
     target: Option<PixelEllipse>,
 ) -> Vec<Entry> {
-    let pieces: Vec<Piece> = tracks.iter().flat_map(|t| track_pieces(&t.points)).collect();
+    let pieces: Vec<Piece> = tracks
+        .iter()
+        .flat_map(|t| track_pieces(&t.points))
+        .collect();
     let has_phase = |ph: u8| pieces.iter().any(|(p, line)| *p == ph && line.len() >= 2);
     let swept: Vec<&PixelEllipse> = swept.iter().filter(|e| ellipse_ok(e)).collect();
     let initial = initial.filter(ellipse_ok);
     let target = target.filter(ellipse_ok);
-    let mut entries = vec![entry(Glyph::Line(BLACK, 2), format!("image {}×{} px", k.width, k.height))];
+    let mut entries = vec![entry(
+        Glyph::Line(BLACK, 2),
+        format!("image {}×{} px", k.width, k.height),
+    )];
     if !swept.is_empty() {
-        entries.push(entry(Glyph::Fill(SWEPT_FILL, RGBColor(240, 170, 90)), "swept sphere projection"));
+        entries.push(entry(
+            Glyph::Fill(SWEPT_FILL, RGBColor(240, 170, 90)),
+            "swept sphere projection",
+        ));
     }
     if initial.is_some() {
         entries.push(entry(Glyph::Dashed(C_ORANGE_EDGE, 2), "initial ellipse"));
@@ -882,13 +1115,22 @@ fn image_entries(
     if has_phase(2) {
         entries.push(entry(Glyph::Line(C_BLUE, 2), "phase 2: control law (9)"));
     }
-    if pieces.iter().any(|(p, line)| !(1..=2).contains(p) && line.len() >= 2) {
+    if pieces
+        .iter()
+        .any(|(p, line)| !(1..=2).contains(p) && line.len() >= 2)
+    {
         entries.push(entry(Glyph::Line(C_OTHER_PHASE, 2), "other phase"));
     }
-    if tracks.iter().any(|t| t.points.iter().any(|p| ok(p.0) && ok(p.1))) {
+    if tracks
+        .iter()
+        .any(|t| t.points.iter().any(|p| ok(p.0) && ok(p.1)))
+    {
         entries.push(entry(Glyph::Cross(BLACK), "initial feature"));
     }
-    if tracks.iter().any(|t| t.target.is_some_and(|p| ok(p.0) && ok(p.1))) {
+    if tracks
+        .iter()
+        .any(|t| t.target.is_some_and(|p| ok(p.0) && ok(p.1)))
+    {
         entries.push(entry(Glyph::Square(C_TARGET), "target feature"));
     }
 
@@ -953,32 +1195,59 @@ fn draw_image_plane(
 
     fill_ellipse_union(&chart, view, &swept, SWEPT_FILL)?;
 
-    let polyline =
-        |chart: &mut ChartContext<'_, BitMapBackend<'_>, _>, pts: &[(f64, f64)], style: ShapeStyle, dashed: bool| -> DrawResult {
-            for piece in view.clip_polyline(pts) {
-                if piece.len() < 2 {
-                    continue;
-                }
-                if dashed {
-                    chart.draw_series(DashedLineSeries::new(piece, 9, 6, style)).map_err(s)?;
-                } else {
-                    chart.draw_series(LineSeries::new(piece, style)).map_err(s)?;
-                }
+    let polyline = |chart: &mut ChartContext<'_, BitMapBackend<'_>, _>,
+                    pts: &[(f64, f64)],
+                    style: ShapeStyle,
+                    dashed: bool|
+     -> DrawResult {
+        for piece in view.clip_polyline(pts) {
+            if piece.len() < 2 {
+                continue;
             }
-            Ok(())
-        };
+            if dashed {
+                chart
+                    .draw_series(DashedLineSeries::new(piece, 9, 6, style))
+                    .map_err(s)?;
+            } else {
+                chart
+                    .draw_series(LineSeries::new(piece, style))
+                    .map_err(s)?;
+            }
+        }
+        Ok(())
+    };
 
-    polyline(&mut chart, &[(0.0, 0.0), (w, 0.0), (w, h), (0.0, h), (0.0, 0.0)], BLACK.stroke_width(2), false)?;
+    polyline(
+        &mut chart,
+        &[(0.0, 0.0), (w, 0.0), (w, h), (0.0, h), (0.0, 0.0)],
+        BLACK.stroke_width(2),
+        false,
+    )?;
     if let Some(e) = initial {
-        polyline(&mut chart, &ellipse_outline(&e), C_ORANGE_EDGE.stroke_width(2), true)?;
+        polyline(
+            &mut chart,
+            &ellipse_outline(&e),
+            C_ORANGE_EDGE.stroke_width(2),
+            true,
+        )?;
     }
     if let Some(e) = target {
-        polyline(&mut chart, &ellipse_outline(&e), C_TARGET.stroke_width(2), true)?;
+        polyline(
+            &mut chart,
+            &ellipse_outline(&e),
+            C_TARGET.stroke_width(2),
+            true,
+        )?;
     }
     for track in &pieces {
         for (phase, line) in track {
             if line.len() >= 2 {
-                polyline(&mut chart, line, phase_colour(*phase).stroke_width(2), false)?;
+                polyline(
+                    &mut chart,
+                    line,
+                    phase_colour(*phase).stroke_width(2),
+                    false,
+                )?;
             }
         }
     }
@@ -988,7 +1257,12 @@ fn draw_image_plane(
         .draw_series(
             tracks
                 .iter()
-                .filter_map(|t| t.points.iter().find(|p| ok(p.0) && ok(p.1)).map(|p| (p.0, p.1)))
+                .filter_map(|t| {
+                    t.points
+                        .iter()
+                        .find(|p| ok(p.0) && ok(p.1))
+                        .map(|p| (p.0, p.1))
+                })
                 .filter(|p| markers_in_view(*p))
                 .map(|p| Cross::new(p, 5, BLACK.stroke_width(2))),
         )
@@ -999,7 +1273,10 @@ fn draw_image_plane(
                 .iter()
                 .filter_map(|t| t.target)
                 .filter(|p| ok(p.0) && ok(p.1) && markers_in_view(*p))
-                .map(|p| EmptyElement::at(p) + Rectangle::new([(-5, -5), (5, 5)], C_TARGET.stroke_width(2))),
+                .map(|p| {
+                    EmptyElement::at(p)
+                        + Rectangle::new([(-5, -5), (5, 5)], C_TARGET.stroke_width(2))
+                }),
         )
         .map_err(s)?;
 
@@ -1056,14 +1333,24 @@ fn fill_ellipse_union<'a>(
             merged = match merged {
                 Some((m0, m1)) if x0 <= m1 => Some((m0, m1.max(x1))),
                 Some(m) => {
-                    pixels.draw(&Rectangle::new([(m.0 - ox, py - oy), (m.1 - ox, py + 1 - oy)], style)).map_err(s)?;
+                    pixels
+                        .draw(&Rectangle::new(
+                            [(m.0 - ox, py - oy), (m.1 - ox, py + 1 - oy)],
+                            style,
+                        ))
+                        .map_err(s)?;
                     Some((x0, x1))
                 }
                 None => Some((x0, x1)),
             };
         }
         if let Some(m) = merged {
-            pixels.draw(&Rectangle::new([(m.0 - ox, py - oy), (m.1 - ox, py + 1 - oy)], style)).map_err(s)?;
+            pixels
+                .draw(&Rectangle::new(
+                    [(m.0 - ox, py - oy), (m.1 - ox, py + 1 - oy)],
+                    style,
+                ))
+                .map_err(s)?;
         }
     }
     Ok(())
@@ -1097,10 +1384,17 @@ mod tests {
 
     fn assert_png(path: &Path, min_bytes: u64) {
         let meta = std::fs::metadata(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        assert!(meta.len() > min_bytes, "{} is only {} bytes", path.display(), meta.len());
+        assert!(
+            meta.len() > min_bytes,
+            "{} is only {} bytes",
+            path.display(),
+            meta.len()
+        );
         let mut sig = [0u8; 8];
         use std::io::Read;
-        std::fs::File::open(path).and_then(|mut f| f.read_exact(&mut sig)).expect("read PNG");
+        std::fs::File::open(path)
+            .and_then(|mut f| f.read_exact(&mut sig))
+            .expect("read PNG");
         assert_eq!(&sig, b"\x89PNG\r\n\x1a\n");
         assert!(!partial_path(path).exists(), "temporary file left behind");
     }
@@ -1116,7 +1410,14 @@ mod tests {
                 let decay = (-(t - 2.0).max(0.0) / 2.5).exp();
                 let e = 0.35 * decay + 0.02 * (1.0 - t / 12.0).max(0.0);
                 let twist = if phase == 1 {
-                    [0.01 * (1.0 - t / 2.0), -0.006 * (1.0 - t / 2.0), 0.004, 0.0, 0.0, 0.0]
+                    [
+                        0.01 * (1.0 - t / 2.0),
+                        -0.006 * (1.0 - t / 2.0),
+                        0.004,
+                        0.0,
+                        0.0,
+                        0.0,
+                    ]
                 } else {
                     [
                         0.02 * decay,
@@ -1160,7 +1461,14 @@ mod tests {
     }
 
     fn k() -> Intrinsics {
-        Intrinsics { fx: 600.0, fy: 600.0, cx: 320.0, cy: 240.0, width: 640, height: 480 }
+        Intrinsics {
+            fx: 600.0,
+            fy: 600.0,
+            cx: 320.0,
+            cy: 240.0,
+            width: 640,
+            height: 480,
+        }
     }
 
     fn synthetic_tracks() -> Vec<FeatureTrack> {
@@ -1169,28 +1477,53 @@ mod tests {
                 let a = i as f64 / 12.0 * std::f64::consts::TAU;
                 let start = (620.0 + 90.0 * a.cos(), 120.0 + 70.0 * a.sin());
                 let mid = (470.0 + 90.0 * a.cos(), 200.0 + 70.0 * a.sin());
-                let goal = (320.0 + 60.0 * (a + 0.8).cos(), 250.0 + 60.0 * (a + 0.8).sin());
+                let goal = (
+                    320.0 + 60.0 * (a + 0.8).cos(),
+                    250.0 + 60.0 * (a + 0.8).sin(),
+                );
                 let mut points = Vec::new();
                 for j in 0..=40 {
                     let g = j as f64 / 40.0;
-                    points.push((start.0 + g * (mid.0 - start.0), start.1 + g * (mid.1 - start.1), 1));
+                    points.push((
+                        start.0 + g * (mid.0 - start.0),
+                        start.1 + g * (mid.1 - start.1),
+                        1,
+                    ));
                 }
                 for j in 1..=80 {
                     let g = j as f64 / 80.0;
                     let bend = 30.0 * (g * std::f64::consts::PI).sin();
-                    points.push((mid.0 + g * (goal.0 - mid.0) + bend, mid.1 + g * (goal.1 - mid.1) - bend, 2));
+                    points.push((
+                        mid.0 + g * (goal.0 - mid.0) + bend,
+                        mid.1 + g * (goal.1 - mid.1) - bend,
+                        2,
+                    ));
                 }
                 if i == 3 {
                     points.insert(60, (f64::NAN, 1.0, 2));
                 }
-                FeatureTrack { id: i, points, target: Some(goal) }
+                FeatureTrack {
+                    id: i,
+                    points,
+                    target: Some(goal),
+                }
             })
             .collect()
     }
 
     fn swept() -> (Vec<PixelEllipse>, PixelEllipse, PixelEllipse) {
-        let a = PixelEllipse { u: 620.0, v: 120.0, ru: 130.0, rv: 130.0 };
-        let b = PixelEllipse { u: 320.0, v: 250.0, ru: 100.0, rv: 100.0 };
+        let a = PixelEllipse {
+            u: 620.0,
+            v: 120.0,
+            ru: 130.0,
+            rv: 130.0,
+        };
+        let b = PixelEllipse {
+            u: 320.0,
+            v: 250.0,
+            ru: 100.0,
+            rv: 100.0,
+        };
         let sw = (0..=40)
             .map(|i| {
                 let g = i as f64 / 40.0;
@@ -1220,8 +1553,19 @@ mod tests {
     fn projection_plane_writes_png() {
         let (_keep, dir) = out_dir();
         let p = dir.join("projection_plane.png");
-        let eq = vec![("ρa".to_string(), 0.42), ("ρb".to_string(), 0.55), ("ρc".to_string(), 0.565)];
-        projection_plane(&p, &synthetic_samples(), &eq, &synthetic_cloud(), "Error on the plane (‖e_N‖, ‖e_I‖) (synthetic)").expect("plot");
+        let eq = vec![
+            ("ρa".to_string(), 0.42),
+            ("ρb".to_string(), 0.55),
+            ("ρc".to_string(), 0.565),
+        ];
+        projection_plane(
+            &p,
+            &synthetic_samples(),
+            &eq,
+            &synthetic_cloud(),
+            "Error on the plane (‖e_N‖, ‖e_I‖) (synthetic)",
+        )
+        .expect("plot");
         assert_png(&p, 20_000);
     }
 
@@ -1230,7 +1574,16 @@ mod tests {
         let (_keep, dir) = out_dir();
         let p = dir.join("image_plane.png");
         let (sw, a, b) = swept();
-        image_plane(&p, &k(), &synthetic_tracks(), &sw, Some(a), Some(b), "Image plane (synthetic)").expect("plot");
+        image_plane(
+            &p,
+            &k(),
+            &synthetic_tracks(),
+            &sw,
+            Some(a),
+            Some(b),
+            "Image plane (synthetic)",
+        )
+        .expect("plot");
         assert_png(&p, 20_000);
     }
 
@@ -1239,7 +1592,14 @@ mod tests {
     #[test]
     fn variants_write_png() {
         let (_keep, dir) = out_dir();
-        let k = Intrinsics { fx: 500.0, fy: 500.0, cx: 240.0, cy: 320.0, width: 480, height: 640 };
+        let k = Intrinsics {
+            fx: 500.0,
+            fy: 500.0,
+            cx: 240.0,
+            cy: 320.0,
+            width: 480,
+            height: 640,
+        };
         let tracks: Vec<FeatureTrack> = (0..8)
             .map(|i| {
                 let a = i as f64 / 8.0 * std::f64::consts::TAU;
@@ -1247,16 +1607,43 @@ mod tests {
                     .map(|j| {
                         let g = j as f64 / 60.0;
                         let bulge = 260.0 * (g * std::f64::consts::PI).sin();
-                        (60.0 + 50.0 * a.cos() + g * 180.0 - bulge, 80.0 + 50.0 * a.sin() + g * 240.0, 2)
+                        (
+                            60.0 + 50.0 * a.cos() + g * 180.0 - bulge,
+                            80.0 + 50.0 * a.sin() + g * 240.0,
+                            2,
+                        )
                     })
                     .collect();
-                FeatureTrack { id: i, points, target: Some((240.0 + 50.0 * a.cos(), 320.0 + 50.0 * a.sin())) }
+                FeatureTrack {
+                    id: i,
+                    points,
+                    target: Some((240.0 + 50.0 * a.cos(), 320.0 + 50.0 * a.sin())),
+                }
             })
             .collect();
-        let init = PixelEllipse { u: 60.0, v: 80.0, ru: 90.0, rv: 90.0 };
-        let goal = PixelEllipse { u: 240.0, v: 320.0, ru: 80.0, rv: 80.0 };
+        let init = PixelEllipse {
+            u: 60.0,
+            v: 80.0,
+            ru: 90.0,
+            rv: 90.0,
+        };
+        let goal = PixelEllipse {
+            u: 240.0,
+            v: 320.0,
+            ru: 80.0,
+            rv: 80.0,
+        };
         let p = dir.join("image_plane_portrait.png");
-        image_plane(&p, &k, &tracks, &[init, goal], Some(init), Some(goal), "Portrait image, features leaving the FoV").expect("plot");
+        image_plane(
+            &p,
+            &k,
+            &tracks,
+            &[init, goal],
+            Some(init),
+            Some(goal),
+            "Portrait image, features leaving the FoV",
+        )
+        .expect("plot");
         assert_png(&p, 20_000);
 
         let samples: Vec<Sample> = synthetic_samples()
@@ -1277,7 +1664,14 @@ mod tests {
         error_and_twist(&p, &samples, "Small error, velocity spikes, no recovery").expect("plot");
         assert_png(&p, 20_000);
         let p = dir.join("projection_plane_small.png");
-        projection_plane(&p, &samples, &[("ρc".into(), 0.0031)], &[], "Small errors, no cloud").expect("plot");
+        projection_plane(
+            &p,
+            &samples,
+            &[("ρc".into(), 0.0031)],
+            &[],
+            "Small errors, no cloud",
+        )
+        .expect("plot");
         assert_png(&p, 10_000);
     }
 
@@ -1286,27 +1680,73 @@ mod tests {
         let (_keep, dir) = out_dir();
         // Empty input is an error, not a panic, and leaves no file.
         let p = dir.join("empty.png");
-        assert!(matches!(error_and_twist(&p, &[], "x"), Err(ReportError::Plot { .. })));
-        assert!(matches!(projection_plane(&p, &[], &[], &[], "x"), Err(ReportError::Plot { .. })));
-        assert!(matches!(image_plane(&p, &k(), &[], &[], None, None, "x"), Err(ReportError::Plot { .. })));
+        assert!(matches!(
+            error_and_twist(&p, &[], "x"),
+            Err(ReportError::Plot { .. })
+        ));
+        assert!(matches!(
+            projection_plane(&p, &[], &[], &[], "x"),
+            Err(ReportError::Plot { .. })
+        ));
+        assert!(matches!(
+            image_plane(&p, &k(), &[], &[], None, None, "x"),
+            Err(ReportError::Plot { .. })
+        ));
         assert!(!p.exists());
 
         // A single all-zero sample.
-        let zero = Sample { t: 0.0, error_norm: 0.0, e_i_norm: 0.0, e_n_norm: 0.0, twist: [0.0; 6], visible: 0, n_features: 0, phase: 2 };
+        let zero = Sample {
+            t: 0.0,
+            error_norm: 0.0,
+            e_i_norm: 0.0,
+            e_n_norm: 0.0,
+            twist: [0.0; 6],
+            visible: 0,
+            n_features: 0,
+            phase: 2,
+        };
         let p1 = dir.join("single_twist.png");
         error_and_twist(&p1, &[zero], "").expect("plot");
         assert_png(&p1, 5_000);
         let p2 = dir.join("single_plane.png");
-        projection_plane(&p2, &[zero], &[("ρa".into(), f64::NAN)], &[], "single all-zero sample").expect("plot");
+        projection_plane(
+            &p2,
+            &[zero],
+            &[("ρa".into(), f64::NAN)],
+            &[],
+            "single all-zero sample",
+        )
+        .expect("plot");
         assert_png(&p2, 5_000);
 
         // A feature far outside the image and a degenerate ellipse: clipped, no panic.
-        let far =
-            FeatureTrack { id: 0, points: vec![(100.0, 100.0, 1), (1e9, -1e9, 2), (f64::NAN, 0.0, 2)], target: Some((f64::INFINITY, 0.0)) };
+        let far = FeatureTrack {
+            id: 0,
+            points: vec![(100.0, 100.0, 1), (1e9, -1e9, 2), (f64::NAN, 0.0, 2)],
+            target: Some((f64::INFINITY, 0.0)),
+        };
         let p3 = dir.join("far.png");
-        let bad = PixelEllipse { u: 0.0, v: 0.0, ru: 0.0, rv: f64::NAN };
-        image_plane(&p3, &k(), &[far], &[bad], None, Some(PixelEllipse { u: 320.0, v: 240.0, ru: 50.0, rv: 50.0 }), "far away")
-            .expect("plot");
+        let bad = PixelEllipse {
+            u: 0.0,
+            v: 0.0,
+            ru: 0.0,
+            rv: f64::NAN,
+        };
+        image_plane(
+            &p3,
+            &k(),
+            &[far],
+            &[bad],
+            None,
+            Some(PixelEllipse {
+                u: 320.0,
+                v: 240.0,
+                ru: 50.0,
+                rv: 50.0,
+            }),
+            "far away",
+        )
+        .expect("plot");
         assert_png(&p3, 5_000);
 
         // A missing directory maps to an error.
@@ -1316,7 +1756,12 @@ mod tests {
 
     #[test]
     fn clip_polyline_splits_at_the_border() {
-        let r = Rect { x0: 0.0, x1: 10.0, y0: 0.0, y1: 10.0 };
+        let r = Rect {
+            x0: 0.0,
+            x1: 10.0,
+            y0: 0.0,
+            y1: 10.0,
+        };
         let pieces = r.clip_polyline(&[(5.0, 5.0), (15.0, 5.0), (15.0, 7.0), (5.0, 7.0)]);
         assert_eq!(pieces.len(), 2);
         assert_eq!(pieces[0], vec![(5.0, 5.0), (10.0, 5.0)]);

@@ -61,15 +61,24 @@ pub struct BasinResult {
 
 /// The `index`-th random start, independent of thread scheduling.
 pub fn sample_start(cfg: &BasinConfig, index: usize) -> (Vector3<f64>, f64, Vector3<f64>) {
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(cfg.seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
     let axis = loop {
-        let v = Vector3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+        let v = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
         let n: f64 = v.norm();
         if n > 1e-3 && n <= 1.0 {
             break v / n; // rejection sampling: uniform on the sphere
         }
     };
-    let angle = if cfg.angle_max > cfg.angle_min { rng.gen_range(cfg.angle_min..cfg.angle_max) } else { cfg.angle_min };
+    let angle = if cfg.angle_max > cfg.angle_min {
+        rng.gen_range(cfg.angle_min..cfg.angle_max)
+    } else {
+        cfg.angle_min
+    };
     let h = cfg.translation_box;
     let mut u = |h: f64| if h > 0.0 { rng.gen_range(-h..h) } else { 0.0 };
     let p = Vector3::new(u(h[0]), u(h[1]), u(h[2]));
@@ -86,15 +95,32 @@ fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
 }
 
 /// Run the Monte-Carlo in parallel on all cores; `tick` is called once per finished trial.
-pub fn run_basin(cfg: &BasinConfig, target: &[Vector3<f64>], tick: &(dyn Fn() + Sync)) -> Result<BasinResult, SimError> {
+pub fn run_basin(
+    cfg: &BasinConfig,
+    target: &[Vector3<f64>],
+    tick: &(dyn Fn() + Sync),
+) -> Result<BasinResult, SimError> {
     if cfg.trials == 0 {
         return Err(SimError::Invalid("--trials must be at least 1".into()));
     }
-    if !(cfg.angle_min.is_finite() && cfg.angle_max.is_finite() && cfg.angle_min >= 0.0 && cfg.angle_max <= std::f64::consts::PI + 1e-12 && cfg.angle_min <= cfg.angle_max) {
-        return Err(SimError::Invalid("angle range must satisfy 0 ≤ min ≤ max ≤ 180°".into()));
+    if !(cfg.angle_min.is_finite()
+        && cfg.angle_max.is_finite()
+        && cfg.angle_min >= 0.0
+        && cfg.angle_max <= std::f64::consts::PI + 1e-12
+        && cfg.angle_min <= cfg.angle_max)
+    {
+        return Err(SimError::Invalid(
+            "angle range must satisfy 0 ≤ min ≤ max ≤ 180°".into(),
+        ));
     }
-    if !cfg.translation_box.iter().all(|h| h.is_finite() && *h >= 0.0) {
-        return Err(SimError::Invalid("translation box half-widths must be finite and ≥ 0".into()));
+    if !cfg
+        .translation_box
+        .iter()
+        .all(|h| h.is_finite() && *h >= 0.0)
+    {
+        return Err(SimError::Invalid(
+            "translation box half-widths must be finite and ≥ 0".into(),
+        ));
     }
     cfg.sim.validate()?;
     let mut sim = cfg.sim.clone();
@@ -125,7 +151,11 @@ pub fn run_basin(cfg: &BasinConfig, target: &[Vector3<f64>], tick: &(dyn Fn() + 
     let converged = trials.iter().filter(|t| t.converged).count();
     let mut times: Vec<f64> = trials.iter().filter_map(|t| t.time_to_1pct).collect();
     times.sort_by(f64::total_cmp);
-    let mean = if times.is_empty() { None } else { Some(times.iter().sum::<f64>() / times.len() as f64) };
+    let mean = if times.is_empty() {
+        None
+    } else {
+        Some(times.iter().sum::<f64>() / times.len() as f64)
+    };
     let mut histogram = Vec::new();
     if let (Some(&lo), Some(&hi)) = (times.first(), times.last()) {
         let bins = 20usize;
@@ -134,7 +164,11 @@ pub fn run_basin(cfg: &BasinConfig, target: &[Vector3<f64>], tick: &(dyn Fn() + 
         for t in &times {
             counts[(((t - lo) / w) as usize).min(bins - 1)] += 1;
         }
-        histogram = counts.into_iter().enumerate().map(|(i, c)| (lo + w * i as f64, c)).collect();
+        histogram = counts
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| (lo + w * i as f64, c))
+            .collect();
     }
     let mut worst = trials.clone();
     worst.sort_by(|a, b| match (a.time_to_1pct, b.time_to_1pct) {
@@ -148,7 +182,13 @@ pub fn run_basin(cfg: &BasinConfig, target: &[Vector3<f64>], tick: &(dyn Fn() + 
         trials: trials.len(),
         converged,
         converged_fraction: converged as f64 / trials.len() as f64,
-        time_to_1pct: TimeStats { median: quantile(&times, 0.5), p95: quantile(&times, 0.95), max: times.last().copied(), min: times.first().copied(), mean },
+        time_to_1pct: TimeStats {
+            median: quantile(&times, 0.5),
+            p95: quantile(&times, 0.95),
+            max: times.last().copied(),
+            min: times.first().copied(),
+            mean,
+        },
         histogram,
         worst,
         seed: cfg.seed,

@@ -6,11 +6,11 @@
 
 pub mod basin;
 #[cfg(feature = "vision")]
-pub mod vision;
+pub mod scene_file;
 #[cfg(feature = "vision")]
 pub mod tracking;
 #[cfg(feature = "vision")]
-pub mod scene_file;
+pub mod vision;
 
 use crate::camera::Intrinsics;
 use crate::control::{law_unchecked, projection_norms, Saturation, Twist};
@@ -53,7 +53,13 @@ pub enum Pivot {
 }
 
 /// Build the initial features from the target and a displacement `(r, θ, p)`.
-pub fn displace(target: &[Vector3<f64>], axis: &Vector3<f64>, angle: f64, p: &Vector3<f64>, pivot: Pivot) -> Result<Vec<Vector3<f64>>, GeometryError> {
+pub fn displace(
+    target: &[Vector3<f64>],
+    axis: &Vector3<f64>,
+    angle: f64,
+    p: &Vector3<f64>,
+    pivot: Pivot,
+) -> Result<Vec<Vector3<f64>>, GeometryError> {
     let r = rotation_from_axis_angle(axis, angle)?;
     Ok(match pivot {
         Pivot::Camera => target.iter().map(|s| r * s + p).collect(),
@@ -98,20 +104,38 @@ impl SimConfig {
     pub fn validate(&self) -> Result<(), SimError> {
         crate::control::check_gain(self.lambda)?;
         if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(SimError::Invalid(format!("dt must be a positive number of seconds, got {}", self.dt)));
+            return Err(SimError::Invalid(format!(
+                "dt must be a positive number of seconds, got {}",
+                self.dt
+            )));
         }
         if !(self.duration.is_finite() && self.duration > 0.0) {
-            return Err(SimError::Invalid(format!("duration must be positive, got {}", self.duration)));
+            return Err(SimError::Invalid(format!(
+                "duration must be positive, got {}",
+                self.duration
+            )));
         }
         if self.duration / self.dt > 1e7 {
-            return Err(SimError::Invalid(format!("duration/dt = {:.0} steps is more than 10⁷; increase dt", self.duration / self.dt)));
+            return Err(SimError::Invalid(format!(
+                "duration/dt = {:.0} steps is more than 10⁷; increase dt",
+                self.duration / self.dt
+            )));
         }
         if !(self.margin_px.is_finite() && self.margin_px >= 0.0) {
-            return Err(SimError::Invalid(format!("margin must be ≥ 0 px, got {}", self.margin_px)));
+            return Err(SimError::Invalid(format!(
+                "margin must be ≥ 0 px, got {}",
+                self.margin_px
+            )));
         }
         if let Some(n) = self.noise {
-            if !(n.pixel_sigma >= 0.0 && n.pixel_sigma.is_finite() && n.depth_sigma >= 0.0 && n.depth_sigma.is_finite()) {
-                return Err(SimError::Invalid("noise standard deviations must be finite and ≥ 0".into()));
+            if !(n.pixel_sigma >= 0.0
+                && n.pixel_sigma.is_finite()
+                && n.depth_sigma >= 0.0
+                && n.depth_sigma.is_finite())
+            {
+                return Err(SimError::Invalid(
+                    "noise standard deviations must be finite and ≥ 0".into(),
+                ));
             }
         }
         Ok(())
@@ -162,7 +186,11 @@ pub struct Phases {
 impl Phases {
     pub fn of(samples: &[Sample]) -> Self {
         let p1: Vec<&Sample> = samples.iter().filter(|s| s.phase == 1).collect();
-        Phases { phase1_steps: p1.len(), phase2_steps: samples.len() - p1.len(), phase1_until: p1.last().map(|s| s.t) }
+        Phases {
+            phase1_steps: p1.len(),
+            phase2_steps: samples.len() - p1.len(),
+            phase1_until: p1.last().map(|s| s.t),
+        }
     }
 }
 
@@ -175,10 +203,18 @@ pub struct SimResult {
 }
 
 /// Run the geometric closed loop from `initial` (true features, camera frame) to `target`.
-pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -> Result<SimResult, SimError> {
+pub fn run(
+    cfg: &SimConfig,
+    target: &[Vector3<f64>],
+    initial: &[Vector3<f64>],
+) -> Result<SimResult, SimError> {
     cfg.validate()?;
     if target.len() != initial.len() {
-        return Err(FeatureError::SizeMismatch { current: initial.len(), target: target.len() }.into());
+        return Err(FeatureError::SizeMismatch {
+            current: initial.len(),
+            target: target.len(),
+        }
+        .into());
     }
     validate_points("target", target, true)?;
     validate_points("initial", initial, false)?;
@@ -187,7 +223,11 @@ pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -
     let steps = (cfg.duration / cfg.dt).round().max(1.0) as usize;
     let mut pts: Vec<Vector3<f64>> = initial.to_vec();
     let mut active = vec![true; n];
-    let mut guard = if cfg.fov_guard { Some(FovGuard::new(k, initial, target, cfg.margin_px)?) } else { None };
+    let mut guard = if cfg.fov_guard {
+        Some(FovGuard::new(k, initial, target, cfg.margin_px)?)
+    } else {
+        None
+    };
     let recovery = guard.as_ref().and_then(|g| g.plan);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.noise.map(|n| n.seed).unwrap_or(0));
     let px_noise = cfg.noise.and_then(|n| Normal::new(0.0, n.pixel_sigma).ok());
@@ -195,7 +235,13 @@ pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -
 
     let mut samples = Vec::with_capacity(steps + 1);
     let mut tracks: Vec<FeatureTrack> = if cfg.record_tracks {
-        (0..n).map(|i| FeatureTrack { id: i as u64, points: Vec::new(), target: k.project(&target[i]) }).collect()
+        (0..n)
+            .map(|i| FeatureTrack {
+                id: i as u64,
+                points: Vec::new(),
+                target: k.project(&target[i]),
+            })
+            .collect()
     } else {
         Vec::new()
     };
@@ -206,7 +252,11 @@ pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -
     let mut min_features = usize::MAX;
     let mut e0 = None;
     let mut time_to_1pct = None;
-    let mut phase2_start = if guard.as_ref().is_some_and(|g| g.phase == Phase::Recovery) { None } else { Some(0.0) };
+    let mut phase2_start = if guard.as_ref().is_some_and(|g| g.phase == Phase::Recovery) {
+        None
+    } else {
+        Some(0.0)
+    };
     let mut saturated_steps = 0;
     let mut n_active_prev = usize::MAX;
     for step in 0..=steps {
@@ -240,11 +290,24 @@ pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -
         let n_active = cur.len();
         min_features = min_features.min(n_active);
         // The set changes only when features are lost (or every step with noise): validate then.
-        let valid = if n_active != n_active_prev || cfg.noise.is_some() { validate_points("current", &cur, false) } else { Ok(()) };
+        let valid = if n_active != n_active_prev || cfg.noise.is_some() {
+            validate_points("current", &cur, false)
+        } else {
+            Ok(())
+        };
         n_active_prev = n_active;
         if let Err(e) = valid {
             stop_reason = Some(format!("t = {t:.3} s: {e}; camera stopped (zero twist)"));
-            samples.push(Sample { t, error_norm: f64::NAN, e_i_norm: f64::NAN, e_n_norm: f64::NAN, twist: [0.0; 6], visible, n_features: n_active, phase: 2 });
+            samples.push(Sample {
+                t,
+                error_norm: f64::NAN,
+                e_i_norm: f64::NAN,
+                e_n_norm: f64::NAN,
+                twist: [0.0; 6],
+                visible,
+                n_features: n_active,
+                phase: 2,
+            });
             // Do not leave NaN in the record: use the last finite norms.
             if let Some(prev) = samples.iter().rev().nth(1).copied() {
                 let last = samples.last_mut().expect("just pushed");
@@ -276,7 +339,16 @@ pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -
             saturated_steps += 1;
         }
         let tw: Twist = sat.twist;
-        samples.push(Sample { t, error_norm: en, e_i_norm: ein, e_n_norm: enn, twist: tw.to_array(), visible, n_features: n_active, phase });
+        samples.push(Sample {
+            t,
+            error_norm: en,
+            e_i_norm: ein,
+            e_n_norm: enn,
+            twist: tw.to_array(),
+            visible,
+            n_features: n_active,
+            phase,
+        });
         if cfg.record_tracks {
             for (i, p) in pts.iter().enumerate() {
                 if let Some((u, v)) = k.project(p) {
@@ -297,7 +369,10 @@ pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -
         }
     }
     let initial_error_norm = e0.unwrap_or(0.0);
-    let final_error_norm = samples.last().map(|s| s.error_norm).unwrap_or(initial_error_norm);
+    let final_error_norm = samples
+        .last()
+        .map(|s| s.error_norm)
+        .unwrap_or(initial_error_norm);
     let completed = stop_reason.is_none();
     let summary = Summary {
         converged: completed && final_error_norm <= CONVERGED_FRACTION * initial_error_norm,
@@ -305,8 +380,16 @@ pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -
         initial_error_norm,
         final_error_norm,
         initial_twist: samples.first().map(|s| s.twist).unwrap_or([0.0; 6]),
-        min_visible: if min_visible == usize::MAX { 0 } else { min_visible },
-        min_features: if min_features == usize::MAX { 0 } else { min_features },
+        min_visible: if min_visible == usize::MAX {
+            0
+        } else {
+            min_visible
+        },
+        min_features: if min_features == usize::MAX {
+            0
+        } else {
+            min_features
+        },
         inflection_times: inflection_times(&samples, cfg.noise.is_some(), cfg.dt),
         steps: samples.len(),
         duration: samples.last().map(|s| s.t).unwrap_or(0.0),
@@ -317,7 +400,12 @@ pub fn run(cfg: &SimConfig, target: &[Vector3<f64>], initial: &[Vector3<f64>]) -
         saturated_steps,
         phases: Phases::of(&samples),
     };
-    Ok(SimResult { samples, tracks, summary, final_points: pts })
+    Ok(SimResult {
+        samples,
+        tracks,
+        summary,
+        final_points: pts,
+    })
 }
 
 /// Times at which the second difference of ‖e(t)‖ changes sign.
@@ -337,17 +425,27 @@ pub fn inflection_times(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
     }
     let raw: Vec<f64> = samples.iter().map(|s| s.error_norm).collect();
     let e0 = raw[0].abs().max(f64::MIN_POSITIVE);
-    let (w, eps, persist) = if smooth { (((0.5 / dt).round() as usize).max(1), 1e-6 * e0, ((0.5 / dt).round() as usize).max(1)) } else { (1, 1e-13 * e0, 1) };
+    let (w, eps, persist) = if smooth {
+        (
+            ((0.5 / dt).round() as usize).max(1),
+            1e-6 * e0,
+            ((0.5 / dt).round() as usize).max(1),
+        )
+    } else {
+        (1, 1e-13 * e0, 1)
+    };
     let e: Vec<f64> = if smooth {
         let mut prefix = vec![0.0; n + 1];
         for i in 0..n {
             prefix[i + 1] = prefix[i] + raw[i];
         }
-        (0..n).map(|i| {
-            let a = i.saturating_sub(w);
-            let b = (i + w).min(n - 1);
-            (prefix[b + 1] - prefix[a]) / (b - a + 1) as f64
-        }).collect()
+        (0..n)
+            .map(|i| {
+                let a = i.saturating_sub(w);
+                let b = (i + w).min(n - 1);
+                (prefix[b + 1] - prefix[a]) / (b - a + 1) as f64
+            })
+            .collect()
     } else {
         raw
     };
@@ -356,7 +454,11 @@ pub fn inflection_times(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
     if smooth {
         for i in 1..n {
             if samples[i].n_features != samples[i - 1].n_features {
-                for flag in near_change.iter_mut().take((i + 2 * w + 1).min(n)).skip(i.saturating_sub(2 * w)) {
+                for flag in near_change
+                    .iter_mut()
+                    .take((i + 2 * w + 1).min(n))
+                    .skip(i.saturating_sub(2 * w))
+                {
                     *flag = true;
                 }
             }
@@ -365,7 +467,7 @@ pub fn inflection_times(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
     let mut out = Vec::new();
     let mut last_sign = 0i8;
     let mut candidate: Option<(i8, usize, usize)> = None; // (sign, first index, run length)
-    // Smoothed: start where the averaging window is whole, stop at the noise floor (1 % ‖e(0)‖).
+                                                          // Smoothed: start where the averaging window is whole, stop at the noise floor (1 % ‖e(0)‖).
     let (start, floor) = if smooth { (2 * w, 1e-2) } else { (w, 1e-4) };
     for i in start..n.saturating_sub(2 * w - w) {
         if i + w >= n {

@@ -17,7 +17,9 @@
 
 use super::SimError;
 use crate::geometry::Rigid;
-use crate::vision::{look_at, procedural_texture, visp_images_dir, SceneRenderer, Texture, TexturedQuad};
+use crate::vision::{
+    look_at, procedural_texture, visp_images_dir, SceneRenderer, Texture, TexturedQuad,
+};
 use nalgebra::Vector3;
 use serde::Deserialize;
 use std::path::Path;
@@ -56,30 +58,68 @@ struct ViewSpec {
 
 /// Load a scene file: the renderer and the target view `world_from_cam`.
 pub fn load_scene(path: &Path) -> Result<(SceneRenderer, Rigid), SimError> {
-    let text = std::fs::read_to_string(path).map_err(|e| SimError::Invalid(format!("cannot read scene file {}: {e}", path.display())))?;
-    let spec: SceneFile = serde_json::from_str(&text).map_err(|e| SimError::Invalid(format!("scene file {}: {e}", path.display())))?;
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        SimError::Invalid(format!("cannot read scene file {}: {e}", path.display()))
+    })?;
+    let spec: SceneFile = serde_json::from_str(&text)
+        .map_err(|e| SimError::Invalid(format!("scene file {}: {e}", path.display())))?;
     if spec.quads.is_empty() {
-        return Err(SimError::Invalid(format!("scene file {}: no quads", path.display())));
+        return Err(SimError::Invalid(format!(
+            "scene file {}: no quads",
+            path.display()
+        )));
     }
     let base = path.parent().unwrap_or_else(|| Path::new("."));
     let mut r = SceneRenderer::new()?;
     for (i, q) in spec.quads.iter().enumerate() {
-        let finite = q.top_left.iter().chain(&q.right).chain(&q.down).all(|x| x.is_finite());
+        let finite = q
+            .top_left
+            .iter()
+            .chain(&q.right)
+            .chain(&q.down)
+            .all(|x| x.is_finite());
         if !finite {
-            return Err(SimError::Invalid(format!("scene file {}: quad {i} has non-finite coordinates", path.display())));
+            return Err(SimError::Invalid(format!(
+                "scene file {}: quad {i} has non-finite coordinates",
+                path.display()
+            )));
         }
         let texture = match &q.texture {
             TextureSpec::Path(p) => {
                 let local = base.join(p);
-                Texture::File(if local.is_file() { local } else { visp_images_dir().join(p) })
+                Texture::File(if local.is_file() {
+                    local
+                } else {
+                    visp_images_dir().join(p)
+                })
             }
-            TextureSpec::Procedural { procedural } => Texture::Pixels { data: procedural_texture(512, 512, *procedural), width: 512, height: 512 },
-            TextureSpec::Uniform { uniform } => Texture::Pixels { data: vec![*uniform; 64 * 64], width: 64, height: 64 },
+            TextureSpec::Procedural { procedural } => Texture::Pixels {
+                data: procedural_texture(512, 512, *procedural),
+                width: 512,
+                height: 512,
+            },
+            TextureSpec::Uniform { uniform } => Texture::Pixels {
+                data: vec![*uniform; 64 * 64],
+                width: 64,
+                height: 64,
+            },
         };
-        let quad = TexturedQuad::rectangle(Vector3::from(q.top_left), Vector3::from(q.right), Vector3::from(q.down), texture);
-        r.add_quad(quad).map_err(|e| SimError::Invalid(format!("scene file {}: quad {i}: {e}", path.display())))?;
+        let quad = TexturedQuad::rectangle(
+            Vector3::from(q.top_left),
+            Vector3::from(q.right),
+            Vector3::from(q.down),
+            texture,
+        );
+        r.add_quad(quad).map_err(|e| {
+            SimError::Invalid(format!("scene file {}: quad {i}: {e}", path.display()))
+        })?;
     }
     let v = &spec.view;
-    let view = look_at(&Vector3::from(v.eye), &Vector3::from(v.target), &Vector3::from(v.up)).map_err(|e| SimError::Invalid(format!("scene file {}: view: {e}", path.display())))?;
+    let view = look_at(
+        &Vector3::from(v.eye),
+        &Vector3::from(v.target),
+        &Vector3::from(v.up),
+    )
+    .map_err(|e| SimError::Invalid(format!("scene file {}: view: {e}", path.display())))?;
     Ok((r, view.to_rigid()))
 }

@@ -5,7 +5,18 @@ use crate::control::law;
 pub(crate) fn paper_target() -> Vec<Vector3<f64>> {
     let s = include_str!("../../datasets/paper_target_37.json");
     let v: serde_json::Value = serde_json::from_str(s).expect("bundled dataset parses");
-    v["points"].as_array().expect("points").iter().map(|p| Vector3::new(p[0].as_f64().unwrap(), p[1].as_f64().unwrap(), p[2].as_f64().unwrap())).collect()
+    v["points"]
+        .as_array()
+        .expect("points")
+        .iter()
+        .map(|p| {
+            Vector3::new(
+                p[0].as_f64().unwrap(),
+                p[1].as_f64().unwrap(),
+                p[2].as_f64().unwrap(),
+            )
+        })
+        .collect()
 }
 
 fn cfg(lambda: f64, duration: f64) -> SimConfig {
@@ -27,7 +38,14 @@ fn cfg(lambda: f64, duration: f64) -> SimConfig {
 #[test]
 fn converges_from_122_degrees_centroid_pivot() {
     let t = paper_target();
-    let init = displace(&t, &Vector3::new(0.2, -0.05, -0.98), 122f64.to_radians(), &Vector3::new(0.0, 0.0, -0.12), Pivot::Centroid).unwrap();
+    let init = displace(
+        &t,
+        &Vector3::new(0.2, -0.05, -0.98),
+        122f64.to_radians(),
+        &Vector3::new(0.0, 0.0, -0.12),
+        Pivot::Centroid,
+    )
+    .unwrap();
     let r = run(&cfg(0.5, 30.0), &t, &init).unwrap();
     assert!(r.summary.converged, "{:?}", r.summary);
     assert!(r.summary.final_error_norm < 1e-4);
@@ -42,13 +60,26 @@ fn rotation_angle_follows_closed_form() {
     let lambda = 0.5;
     for e in &eqs {
         let axis = Vector3::from(e.axis);
-        let init = displace(&t, &axis, 178f64.to_radians(), &Vector3::new(0.0, 0.0, -0.12), Pivot::Camera).unwrap();
+        let init = displace(
+            &t,
+            &axis,
+            178f64.to_radians(),
+            &Vector3::new(0.0, 0.0, -0.12),
+            Pivot::Camera,
+        )
+        .unwrap();
         let mut c = cfg(lambda, 8.0);
         c.dt = 0.002;
         let r = run(&c, &t, &init).unwrap();
         let fit = crate::geometry::rigid_fit(&r.final_points, &t).unwrap();
         let expect = 2.0 * ((89f64.to_radians()).tan() * (-lambda * 8.0f64).exp()).atan();
-        assert!((fit.angle - expect).abs() < 0.02, "{}: θ(8 s) = {} vs {}", e.name, fit.angle.to_degrees(), expect.to_degrees());
+        assert!(
+            (fit.angle - expect).abs() < 0.02,
+            "{}: θ(8 s) = {} vs {}",
+            e.name,
+            fit.angle.to_degrees(),
+            expect.to_degrees()
+        );
     }
 }
 
@@ -61,14 +92,38 @@ fn slow_start_near_pi_and_inflection() {
     let eqs = equilibria(&t).unwrap();
     let lambda = 0.5;
     let axis = Vector3::from(eqs[2].axis);
-    let init = displace(&t, &axis, 178f64.to_radians(), &Vector3::new(0.0, 0.0, -0.12), Pivot::Camera).unwrap();
+    let init = displace(
+        &t,
+        &axis,
+        178f64.to_radians(),
+        &Vector3::new(0.0, 0.0, -0.12),
+        Pivot::Camera,
+    )
+    .unwrap();
     let slow = run(&cfg(lambda, 40.0), &t, &init).unwrap();
-    let w0 = Vector3::new(slow.summary.initial_twist[3], slow.summary.initial_twist[4], slow.summary.initial_twist[5]);
-    assert!((w0 - axis * lambda * 178f64.to_radians().sin()).norm() < 1e-9, "{w0:?}");
+    let w0 = Vector3::new(
+        slow.summary.initial_twist[3],
+        slow.summary.initial_twist[4],
+        slow.summary.initial_twist[5],
+    );
+    assert!(
+        (w0 - axis * lambda * 178f64.to_radians().sin()).norm() < 1e-9,
+        "{w0:?}"
+    );
     assert!(!slow.summary.inflection_times.is_empty());
-    let init = displace(&t, &axis, 122f64.to_radians(), &Vector3::new(0.0, 0.0, -0.12), Pivot::Camera).unwrap();
+    let init = displace(
+        &t,
+        &axis,
+        122f64.to_radians(),
+        &Vector3::new(0.0, 0.0, -0.12),
+        Pivot::Camera,
+    )
+    .unwrap();
     let fast = run(&cfg(lambda, 40.0), &t, &init).unwrap();
-    let (ts, tf) = (slow.summary.time_to_1pct.unwrap(), fast.summary.time_to_1pct.unwrap());
+    let (ts, tf) = (
+        slow.summary.time_to_1pct.unwrap(),
+        fast.summary.time_to_1pct.unwrap(),
+    );
     assert!(ts > 1.5 * tf, "178°: {ts} s vs 122°: {tf} s");
 }
 
@@ -84,16 +139,29 @@ fn equilibria_axis_stability_matches_claims() {
         let a = Vector3::from(eqs[k].axis);
         let b = Vector3::from(eqs[other].axis);
         let tilt = (a * 10f64.to_radians().cos() + b * 10f64.to_radians().sin()).normalize();
-        let init = displace(&t, &tilt, 179f64.to_radians(), &Vector3::zeros(), Pivot::Centroid).unwrap();
+        let init = displace(
+            &t,
+            &tilt,
+            179f64.to_radians(),
+            &Vector3::zeros(),
+            Pivot::Centroid,
+        )
+        .unwrap();
         let mut c = cfg(lambda, 3.0);
         c.dt = 0.005;
         let r = run(&c, &t, &init).unwrap();
         let fit = crate::geometry::rigid_fit(&r.final_points, &t).unwrap();
-        (fit.axis.dot(&a).abs().min(1.0).acos().to_degrees(), fit.angle.to_degrees())
+        (
+            fit.axis.dot(&a).abs().min(1.0).acos().to_degrees(),
+            fit.angle.to_degrees(),
+        )
     };
     let (err_a, th_a) = axis_err_after(0, 2);
     let (err_c, th_c) = axis_err_after(2, 0);
-    assert!(th_a > 150.0 && th_c > 150.0, "θ should still be near π: {th_a} {th_c}");
+    assert!(
+        th_a > 150.0 && th_c > 150.0,
+        "θ should still be near π: {th_a} {th_c}"
+    );
     assert!(err_a < 10.0, "axis error near a should shrink: {err_a}°");
     assert!(err_c > 10.0, "axis error near c should grow: {err_c}°");
 }
@@ -102,23 +170,41 @@ fn equilibria_axis_stability_matches_claims() {
 fn features_lost_without_guard_and_kept_with_it() {
     // Start near the image border: the target is centred, the start shifted sideways and close.
     let t = paper_target();
-    let init = displace(&t, &Vector3::z(), 60f64.to_radians(), &Vector3::new(0.05, 0.03, -0.02), Pivot::Centroid).unwrap();
+    let init = displace(
+        &t,
+        &Vector3::z(),
+        60f64.to_radians(),
+        &Vector3::new(0.05, 0.03, -0.02),
+        Pivot::Centroid,
+    )
+    .unwrap();
     let mut c = cfg(0.5, 20.0);
     c.ignore_fov = false;
     let k = c.camera;
-    assert!(init.iter().all(|p| k.sees(p, 0.0)), "start must be fully visible");
+    assert!(
+        init.iter().all(|p| k.sees(p, 0.0)),
+        "start must be fully visible"
+    );
     let fov = crate::fov::analyse(&k, &init, &t, 0.0);
     assert!(!fov.guaranteed);
     let free = run(&c, &t, &init).unwrap();
     c.fov_guard = true;
     c.record_tracks = true;
     let guarded = run(&c, &t, &init).unwrap();
-    assert_eq!(guarded.summary.min_visible, t.len(), "guard must keep every feature");
+    assert_eq!(
+        guarded.summary.min_visible,
+        t.len(),
+        "guard must keep every feature"
+    );
     assert!(guarded.summary.converged);
     assert!(guarded.summary.recovery.is_some());
     assert!(guarded.samples.iter().any(|s| s.phase == 1));
     // Phase 1 is a pure translation.
-    assert!(guarded.samples.iter().filter(|s| s.phase == 1).all(|s| s.twist[3..].iter().all(|w| *w == 0.0)));
+    assert!(guarded
+        .samples
+        .iter()
+        .filter(|s| s.phase == 1)
+        .all(|s| s.twist[3..].iter().all(|w| *w == 0.0)));
     assert!(free.summary.min_visible <= guarded.summary.min_visible);
 }
 
@@ -126,7 +212,14 @@ fn features_lost_without_guard_and_kept_with_it() {
 fn loop_stops_cleanly_when_too_few_features_remain() {
     let t = paper_target();
     // Start looking away: most features leave the image quickly.
-    let init = displace(&t, &Vector3::y(), 25f64.to_radians(), &Vector3::new(0.0, 0.0, 0.0), Pivot::Camera).unwrap();
+    let init = displace(
+        &t,
+        &Vector3::y(),
+        25f64.to_radians(),
+        &Vector3::new(0.0, 0.0, 0.0),
+        Pivot::Camera,
+    )
+    .unwrap();
     let mut c = cfg(0.5, 10.0);
     c.ignore_fov = false;
     let r = run(&c, &t, &init).unwrap();
@@ -135,19 +228,37 @@ fn loop_stops_cleanly_when_too_few_features_remain() {
         assert!(reason.contains("camera stopped"));
         assert_eq!(r.samples.last().unwrap().twist, [0.0; 6]);
     }
-    assert!(r.samples.iter().all(|s| s.error_norm.is_finite() && s.twist.iter().all(|x| x.is_finite())));
+    assert!(r
+        .samples
+        .iter()
+        .all(|s| s.error_norm.is_finite() && s.twist.iter().all(|x| x.is_finite())));
 }
 
 #[test]
 fn noise_is_reproducible_with_seed() {
     let t = paper_target();
-    let init = displace(&t, &Vector3::z(), 90f64.to_radians(), &Vector3::new(0.0, 0.0, -0.05), Pivot::Camera).unwrap();
+    let init = displace(
+        &t,
+        &Vector3::z(),
+        90f64.to_radians(),
+        &Vector3::new(0.0, 0.0, -0.05),
+        Pivot::Camera,
+    )
+    .unwrap();
     let mut c = cfg(0.5, 2.0);
-    c.noise = Some(Noise { pixel_sigma: 0.5, depth_sigma: 0.001, seed: 7 });
+    c.noise = Some(Noise {
+        pixel_sigma: 0.5,
+        depth_sigma: 0.001,
+        seed: 7,
+    });
     let a = run(&c, &t, &init).unwrap();
     let b = run(&c, &t, &init).unwrap();
     assert_eq!(a.samples, b.samples);
-    c.noise = Some(Noise { pixel_sigma: 0.5, depth_sigma: 0.001, seed: 8 });
+    c.noise = Some(Noise {
+        pixel_sigma: 0.5,
+        depth_sigma: 0.001,
+        seed: 8,
+    });
     let d = run(&c, &t, &init).unwrap();
     assert_ne!(a.samples, d.samples);
 }

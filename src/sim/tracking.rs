@@ -66,7 +66,14 @@ pub struct VisualTracker {
 
 impl VisualTracker {
     fn to_pixels(kps: &[Keypoint]) -> Vec<TrackedPixel> {
-        kps.iter().filter(|kp| kp.id >= 0).map(|kp| TrackedPixel { id: kp.id as u64, u: kp.u, v: kp.v }).collect()
+        kps.iter()
+            .filter(|kp| kp.id >= 0)
+            .map(|kp| TrackedPixel {
+                id: kp.id as u64,
+                u: kp.u,
+                v: kp.v,
+            })
+            .collect()
     }
     /// The points as initialised (first frame).
     pub fn current(&self) -> Result<Vec<TrackedPixel>, SimError> {
@@ -96,7 +103,10 @@ pub fn start_tracking(
     depth0: &DepthImage,
 ) -> Result<(VisualTracker, Matched), SimError> {
     if !(cfg.ransac_threshold.is_finite() && cfg.ransac_threshold > 0.0) {
-        return Err(SimError::Invalid(format!("RANSAC threshold must be > 0 m, got {}", cfg.ransac_threshold)));
+        return Err(SimError::Invalid(format!(
+            "RANSAC threshold must be > 0 m, got {}",
+            cfg.ransac_threshold
+        )));
     }
     let (w, h) = (k.width, k.height);
     let matches = matcher.match_image(&GreyImage::packed(grey0, w, h)?)?;
@@ -113,13 +123,18 @@ pub fn start_tracking(
             continue; // one query per reference keypoint
         }
         // Both ends must sit inside one surface over the KLT window (see DepthImage::window_ok).
-        if !(depth0.window_ok(m.query_u, m.query_v, r) && depth_t.window_ok(m.train_u, m.train_v, r)) {
+        if !(depth0.window_ok(m.query_u, m.query_v, r)
+            && depth_t.window_ok(m.train_u, m.train_v, r))
+        {
             continue;
         }
         let zc = depth0.lookup(m.query_u, m.query_v).ok();
         let zt = depth_t.lookup(m.train_u, m.train_v).ok();
         if let (Some(zc), Some(zt)) = (zc, zt) {
-            if let (Ok(c), Ok(t)) = (k.back_project(m.query_u, m.query_v, zc), k.back_project(m.train_u, m.train_v, zt)) {
+            if let (Ok(c), Ok(t)) = (
+                k.back_project(m.query_u, m.query_v, zc),
+                k.back_project(m.train_u, m.train_v, zt),
+            ) {
                 cur3.push(c);
                 tgt3.push(t);
                 pix.push((m.query_u, m.query_v, m.train_u, m.train_v));
@@ -127,8 +142,13 @@ pub fn start_tracking(
         }
     }
     let with_depth = cur3.len();
-    let cons = ransac_rigid(&cur3, &tgt3, cfg.ransac_threshold, RANSAC_ITERATIONS, 1)
-        .map_err(|e| SimError::Invalid(format!("matching: {} matches, {with_depth} with valid depth: {e}", matches.len())))?;
+    let cons =
+        ransac_rigid(&cur3, &tgt3, cfg.ransac_threshold, RANSAC_ITERATIONS, 1).map_err(|e| {
+            SimError::Invalid(format!(
+                "matching: {} matches, {with_depth} with valid depth: {e}",
+                matches.len()
+            ))
+        })?;
     let (ax, an) = (cons.fit.axis, cons.fit.angle);
     let report = MatchReport {
         reference_keypoints: n_ref,
@@ -138,7 +158,11 @@ pub fn start_tracking(
         rms_residual: cons.fit.rms_residual,
         rotation_angle_deg: an.to_degrees(),
         rotation_axis: [ax.x, ax.y, ax.z],
-        translation: [cons.fit.cur_from_des.trans.x, cons.fit.cur_from_des.trans.y, cons.fit.cur_from_des.trans.z],
+        translation: [
+            cons.fit.cur_from_des.trans.x,
+            cons.fit.cur_from_des.trans.y,
+            cons.fit.cur_from_des.trans.z,
+        ],
     };
     let mut ids = Vec::new();
     let mut targets = Vec::new();
@@ -151,15 +175,37 @@ pub fn start_tracking(
             ids.push(id);
             targets.push(tgt3[i]);
             initial.push(cur3[i]);
-            kps.push(Keypoint { id: id as i64, u: pix[i].0, v: pix[i].1 });
+            kps.push(Keypoint {
+                id: id as i64,
+                u: pix[i].0,
+                v: pix[i].1,
+            });
             target_px.insert(id, (pix[i].2, pix[i].3));
         }
     }
-    crate::features::validate_points("matched target", &targets, true).map_err(|e| SimError::Invalid(format!("after matching ({} inliers): {e}", targets.len())))?;
+    crate::features::validate_points("matched target", &targets, true).map_err(|e| {
+        SimError::Invalid(format!("after matching ({} inliers): {e}", targets.len()))
+    })?;
     let mut klt = KltTracker::new(&cfg.klt)?;
     klt.init_with_points(&GreyImage::packed(grey0, w, h)?, &kps)?;
     let mut book = FeatureBook::new(&ids, &targets, cfg.consistency, cfg.border_px);
     book.set_offsets(&ids, &initial, &cons.fit.cur_from_des);
     let fit = cons.fit.cur_from_des;
-    Ok((VisualTracker { klt, book, fb_gate_px: cfg.fb_gate_px, width: w, height: h }, Matched { ids, targets, initial, target_px, report, fit }))
+    Ok((
+        VisualTracker {
+            klt,
+            book,
+            fb_gate_px: cfg.fb_gate_px,
+            width: w,
+            height: h,
+        },
+        Matched {
+            ids,
+            targets,
+            initial,
+            target_px,
+            report,
+            fit,
+        },
+    ))
 }

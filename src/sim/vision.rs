@@ -6,15 +6,18 @@
 //!
 //! The core never prints: every frame is pushed to a caller-supplied sink.
 
+pub use super::tracking::{start_tracking, MatchReport, Matched, TrackingConfig, VisualTracker};
 use super::{inflection_times, Pivot, SimConfig, SimError, Summary, CONVERGED_FRACTION};
 use crate::control::{law_unchecked, projection_norms, Twist};
-use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Phase, Sphere};
+use crate::fov::{project_sphere, swept_region, FovGuard, Phase, PixelEllipse, Sphere};
 use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
 use crate::pipeline::depth::{add_stereo_noise, DepthImage};
 use crate::pipeline::tracks::{Drops, TrackedPixel};
-pub use super::tracking::{start_tracking, MatchReport, Matched, TrackingConfig, VisualTracker};
 use crate::report::{FeatureTrack, Sample};
-use crate::vision::{GreyImage, KeypointMatcher, KltParams, MatcherConfig, Pose, SceneRenderer, SimCamera, VisionError};
+use crate::vision::{
+    GreyImage, KeypointMatcher, KltParams, MatcherConfig, Pose, SceneRenderer, SimCamera,
+    VisionError,
+};
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -112,12 +115,23 @@ fn pose_of(r: &Rigid) -> Pose {
     Pose::from_rigid(r)
 }
 
-fn render(renderer: &SceneRenderer, cfg: &VisionConfig, world_from_cam: &Rigid, seed_step: u64) -> Result<(Vec<u8>, DepthImage), SimError> {
+fn render(
+    renderer: &SceneRenderer,
+    cfg: &VisionConfig,
+    world_from_cam: &Rigid,
+    seed_step: u64,
+) -> Result<(Vec<u8>, DepthImage), SimError> {
     let k = &cfg.base.camera;
     let f = renderer.render(k, &pose_of(&world_from_cam.inverse()))?;
-    let mut depth = DepthImage::new(f.width, f.height, f.depth).map_err(|e| SimError::Invalid(e.to_string()))?;
+    let mut depth = DepthImage::new(f.width, f.height, f.depth)
+        .map_err(|e| SimError::Invalid(e.to_string()))?;
     if let Some(seed) = cfg.depth_noise_seed {
-        add_stereo_noise(&mut depth, k.fx, 0.001, seed ^ seed_step.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        add_stereo_noise(
+            &mut depth,
+            k.fx,
+            0.001,
+            seed ^ seed_step.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
     }
     Ok((f.grey, depth))
 }
@@ -134,7 +148,10 @@ pub fn run_vision(
     base.validate()?;
     let k = base.camera;
     if !(cfg.ransac_threshold.is_finite() && cfg.ransac_threshold > 0.0) {
-        return Err(SimError::Invalid(format!("RANSAC threshold must be > 0 m, got {}", cfg.ransac_threshold)));
+        return Err(SimError::Invalid(format!(
+            "RANSAC threshold must be > 0 m, got {}",
+            cfg.ransac_threshold
+        )));
     }
     // Target view.
     let (grey_t, depth_t) = render(renderer, cfg, world_from_des, u64::MAX)?;
@@ -150,9 +167,19 @@ pub fn run_vision(
         Pivot::Camera => cfg.translation,
         Pivot::Centroid => {
             let refs = matcher.reference_keypoints()?;
-            let pts: Vec<Vector3<f64>> = refs.iter().filter_map(|kp| depth_t.lookup(kp.u, kp.v).ok().and_then(|z| k.back_project(kp.u, kp.v, z).ok())).collect();
+            let pts: Vec<Vector3<f64>> = refs
+                .iter()
+                .filter_map(|kp| {
+                    depth_t
+                        .lookup(kp.u, kp.v)
+                        .ok()
+                        .and_then(|z| k.back_project(kp.u, kp.v, z).ok())
+                })
+                .collect();
             if pts.is_empty() {
-                return Err(SimError::Invalid("no target keypoint has valid depth".into()));
+                return Err(SimError::Invalid(
+                    "no target keypoint has valid depth".into(),
+                ));
             }
             let c = centroid(&pts);
             c + cfg.translation - rot * c
@@ -161,14 +188,44 @@ pub fn run_vision(
     let cur_from_des = Rigid { rot, trans: p_cur };
     let world_from_init = world_from_des.compose(&cur_from_des.inverse());
     let (grey0, depth0) = render(renderer, cfg, &world_from_init, 0)?;
-    let tcfg = TrackingConfig { klt: cfg.klt, fb_gate_px: cfg.fb_gate_px, ransac_threshold: cfg.ransac_threshold, consistency: cfg.consistency, border_px: cfg.border_px };
-    let (mut tracker, matched) = start_tracking(&tcfg, &k, &mut matcher, n_ref, &depth_t, &grey0, &depth0)?;
-    let Matched { ids, targets, initial: init_pts, target_px, report: matching, .. } = matched;
-    let mut guard = if base.fov_guard { Some(FovGuard::new(&k, &init_pts, &targets, base.margin_px)?) } else { None };
+    let tcfg = TrackingConfig {
+        klt: cfg.klt,
+        fb_gate_px: cfg.fb_gate_px,
+        ransac_threshold: cfg.ransac_threshold,
+        consistency: cfg.consistency,
+        border_px: cfg.border_px,
+    };
+    let (mut tracker, matched) =
+        start_tracking(&tcfg, &k, &mut matcher, n_ref, &depth_t, &grey0, &depth0)?;
+    let Matched {
+        ids,
+        targets,
+        initial: init_pts,
+        target_px,
+        report: matching,
+        ..
+    } = matched;
+    let mut guard = if base.fov_guard {
+        Some(FovGuard::new(&k, &init_pts, &targets, base.margin_px)?)
+    } else {
+        None
+    };
     let recovery = guard.as_ref().and_then(|g| g.plan);
-    let radius = Sphere::wrapping(&init_pts).radius.max(Sphere::wrapping(&targets).radius);
-    let target_ellipse = project_sphere(&k, &Sphere { centre: centroid(&targets), radius });
-    let swept: Vec<PixelEllipse> = swept_region(&k, &centroid(&init_pts), &centroid(&targets), radius, 60).into_iter().flatten().collect();
+    let radius = Sphere::wrapping(&init_pts)
+        .radius
+        .max(Sphere::wrapping(&targets).radius);
+    let target_ellipse = project_sphere(
+        &k,
+        &Sphere {
+            centre: centroid(&targets),
+            radius,
+        },
+    );
+    let swept: Vec<PixelEllipse> =
+        swept_region(&k, &centroid(&init_pts), &centroid(&targets), radius, 60)
+            .into_iter()
+            .flatten()
+            .collect();
     let mut cam = SimCamera::new()?;
     cam.set_sampling_time(base.dt)?;
     // vpSimulatorCamera saturates by itself (1 m/s, 90°/s per component by default): give it
@@ -178,7 +235,11 @@ pub fn run_vision(
     cam.set_position(&pose_of(&world_from_init))?;
 
     // Ground truth for the tracking-error diagnostic: each feature's world point.
-    let world_pts: BTreeMap<u64, Vector3<f64>> = ids.iter().zip(&init_pts).map(|(id, p)| (*id, world_from_init.apply(p))).collect();
+    let world_pts: BTreeMap<u64, Vector3<f64>> = ids
+        .iter()
+        .zip(&init_pts)
+        .map(|(id, p)| (*id, world_from_init.apply(p)))
+        .collect();
     let mut track_err_max: f64 = 0.0;
     let mut track_err_sum = 0.0;
     let mut track_err_n = 0usize;
@@ -187,36 +248,91 @@ pub fn run_vision(
     // whole run (a curve without the jumps of feature loss, for the inflection analysis).
     let mut per_id_err: BTreeMap<u64, Vec<(usize, f64)>> = BTreeMap::new();
     let mut samples: Vec<Sample> = Vec::with_capacity(steps + 1);
-    let mut tracks: BTreeMap<u64, FeatureTrack> = ids.iter().map(|&id| (id, FeatureTrack { id, points: Vec::new(), target: target_px.get(&id).copied() })).collect();
+    let mut tracks: BTreeMap<u64, FeatureTrack> = ids
+        .iter()
+        .map(|&id| {
+            (
+                id,
+                FeatureTrack {
+                    id,
+                    points: Vec::new(),
+                    target: target_px.get(&id).copied(),
+                },
+            )
+        })
+        .collect();
     let mut stop_reason = None;
     let (mut min_visible, mut min_features) = (usize::MAX, usize::MAX);
     let mut e0 = None;
     let mut time_to_1pct = None;
-    let mut phase2_start = if guard.as_ref().is_some_and(|g| g.phase == Phase::Recovery) { None } else { Some(0.0) };
+    let mut phase2_start = if guard.as_ref().is_some_and(|g| g.phase == Phase::Recovery) {
+        None
+    } else {
+        Some(0.0)
+    };
     let mut saturated_steps = 0;
     let mut frame = (grey0, depth0);
     for step in 0..=steps {
         let t = step as f64 * base.dt;
-        let world_from_cam = if step > 0 { cam.position()?.to_rigid() } else { world_from_init };
+        let world_from_cam = if step > 0 {
+            cam.position()?.to_rigid()
+        } else {
+            world_from_init
+        };
         if step > 0 {
             frame = render(renderer, cfg, &world_from_cam, step as u64)?;
         }
-        let tp: Vec<TrackedPixel> = if step == 0 { tracker.current()? } else { tracker.track(&frame.0)? };
+        let tp: Vec<TrackedPixel> = if step == 0 {
+            tracker.current()?
+        } else {
+            tracker.track(&frame.0)?
+        };
         let book = &mut tracker.book;
-        let visible = tp.iter().filter(|p| book.target(p.id).is_some() && k.in_image(p.u, p.v, 0.0)).count();
+        let visible = tp
+            .iter()
+            .filter(|p| book.target(p.id).is_some() && k.in_image(p.u, p.v, 0.0))
+            .count();
         min_visible = min_visible.min(visible);
         let before: BTreeMap<u64, (f64, f64)> = tp.iter().map(|p| (p.id, (p.u, p.v))).collect();
         let fr = match book.frame(&k, &frame.1, &tp) {
             Ok(f) => f,
             Err(reason) => {
-                stop_reason = Some(format!("t = {t:.3} s: {reason}; camera stopped (zero twist)"));
+                stop_reason = Some(format!(
+                    "t = {t:.3} s: {reason}; camera stopped (zero twist)"
+                ));
                 cam.set_velocity(&[0.0; 6])?;
                 let last = samples.last().copied();
                 if let Some(prev) = last {
-                    let s = Sample { t, twist: [0.0; 6], visible, n_features: 0, phase: prev.phase, ..prev };
+                    let s = Sample {
+                        t,
+                        twist: [0.0; 6],
+                        visible,
+                        n_features: 0,
+                        phase: prev.phase,
+                        ..prev
+                    };
                     samples.push(s);
                 }
-                sink(&FrameView { step, t, grey: &frame.0, width: w, height: h, tracked: Vec::new(), target: Vec::new(), dropped: before.values().copied().collect(), sample: samples.last().copied(), last: true, current_ellipse: None, target_ellipse, swept: &swept, depth: &frame.1.data, world_from_cam, target_grey: &grey_t, target_depth: &depth_t.data, world_from_target: *world_from_des })?;
+                sink(&FrameView {
+                    step,
+                    t,
+                    grey: &frame.0,
+                    width: w,
+                    height: h,
+                    tracked: Vec::new(),
+                    target: Vec::new(),
+                    dropped: before.values().copied().collect(),
+                    sample: samples.last().copied(),
+                    last: true,
+                    current_ellipse: None,
+                    target_ellipse,
+                    swept: &swept,
+                    depth: &frame.1.data,
+                    world_from_cam,
+                    target_grey: &grey_t,
+                    target_depth: &depth_t.data,
+                    world_from_target: *world_from_des,
+                })?;
                 break;
             }
         };
@@ -224,7 +340,10 @@ pub fn run_vision(
         {
             let cam_from_world = cam.position()?.to_rigid().inverse();
             for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
-                if let Some((tu, tv)) = world_pts.get(id).and_then(|w| k.project(&cam_from_world.apply(w))) {
+                if let Some((tu, tv)) = world_pts
+                    .get(id)
+                    .and_then(|w| k.project(&cam_from_world.apply(w)))
+                {
                     let e = ((u - tu).powi(2) + (v - tv).powi(2)).sqrt();
                     track_err_max = track_err_max.max(e);
                     track_err_sum += e;
@@ -238,7 +357,9 @@ pub fn run_vision(
         if time_to_1pct.is_none() && en <= CONVERGED_FRACTION * e0v {
             time_to_1pct = Some(t);
         }
-        let phase_twist = guard.as_mut().and_then(|g| g.step(&k, &fr.set.current, base.lambda));
+        let phase_twist = guard
+            .as_mut()
+            .and_then(|g| g.step(&k, &fr.set.current, base.lambda));
         let phase = if phase_twist.is_some() { 1u8 } else { 2u8 };
         if phase == 2 && phase2_start.is_none() {
             phase2_start = Some(t);
@@ -252,10 +373,22 @@ pub fn run_vision(
             saturated_steps += 1;
         }
         let tw: Twist = sat.twist;
-        let sample = Sample { t, error_norm: en, e_i_norm: ein, e_n_norm: enn, twist: tw.to_array(), visible, n_features: n_active, phase };
+        let sample = Sample {
+            t,
+            error_norm: en,
+            e_i_norm: ein,
+            e_n_norm: enn,
+            twist: tw.to_array(),
+            visible,
+            n_features: n_active,
+            phase,
+        };
         samples.push(sample);
         for ((id, c), t) in fr.set.ids.iter().zip(&fr.set.current).zip(&fr.set.target) {
-            per_id_err.entry(*id).or_default().push((samples.len() - 1, (c - t).norm_squared()));
+            per_id_err
+                .entry(*id)
+                .or_default()
+                .push((samples.len() - 1, (c - t).norm_squared()));
         }
         for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
             if let Some(tr) = tracks.get_mut(id) {
@@ -268,12 +401,33 @@ pub fn run_vision(
             grey: &frame.0,
             width: w,
             height: h,
-            tracked: fr.set.ids.iter().zip(&fr.pixels).map(|(id, (u, v))| (*id, *u, *v)).collect(),
-            target: fr.set.ids.iter().filter_map(|id| target_px.get(id).map(|(u, v)| (*id, *u, *v))).collect(),
-            dropped: fr.dropped.iter().filter_map(|id| before.get(id).copied()).collect(),
+            tracked: fr
+                .set
+                .ids
+                .iter()
+                .zip(&fr.pixels)
+                .map(|(id, (u, v))| (*id, *u, *v))
+                .collect(),
+            target: fr
+                .set
+                .ids
+                .iter()
+                .filter_map(|id| target_px.get(id).map(|(u, v)| (*id, *u, *v)))
+                .collect(),
+            dropped: fr
+                .dropped
+                .iter()
+                .filter_map(|id| before.get(id).copied())
+                .collect(),
             sample: Some(sample),
             last: step == steps,
-            current_ellipse: project_sphere(&k, &Sphere { centre: centroid(&fr.set.current), radius }),
+            current_ellipse: project_sphere(
+                &k,
+                &Sphere {
+                    centre: centroid(&fr.set.current),
+                    radius,
+                },
+            ),
             target_ellipse,
             swept: &swept,
             depth: &frame.1.data,
@@ -296,7 +450,10 @@ pub fn run_vision(
     let (fe_deg, fe_m) = pose_err(&world_from_cam);
     let (ie_deg, ie_m) = pose_err(&world_from_init);
     let initial_error_norm = e0.unwrap_or(0.0);
-    let final_error_norm = samples.last().map(|s| s.error_norm).unwrap_or(initial_error_norm);
+    let final_error_norm = samples
+        .last()
+        .map(|s| s.error_norm)
+        .unwrap_or(initial_error_norm);
     let completed = stop_reason.is_none();
     let base_summary = Summary {
         converged: completed && final_error_norm <= CONVERGED_FRACTION * initial_error_norm,
@@ -304,14 +461,29 @@ pub fn run_vision(
         initial_error_norm,
         final_error_norm,
         initial_twist: samples.first().map(|s| s.twist).unwrap_or([0.0; 6]),
-        min_visible: if min_visible == usize::MAX { 0 } else { min_visible },
-        min_features: if min_features == usize::MAX { 0 } else { min_features },
+        min_visible: if min_visible == usize::MAX {
+            0
+        } else {
+            min_visible
+        },
+        min_features: if min_features == usize::MAX {
+            0
+        } else {
+            min_features
+        },
         inflection_times: {
             // ‖e‖ over the survivors (features present at every recorded step).
             let m = samples.len();
-            let survivors: Vec<&Vec<(usize, f64)>> = per_id_err.values().filter(|v| v.len() == m).collect();
+            let survivors: Vec<&Vec<(usize, f64)>> =
+                per_id_err.values().filter(|v| v.len() == m).collect();
             if survivors.len() >= crate::features::MIN_FEATURES {
-                let kept: Vec<Sample> = (0..m).map(|i| Sample { error_norm: survivors.iter().map(|v| v[i].1).sum::<f64>().sqrt(), n_features: survivors.len(), ..samples[i] }).collect();
+                let kept: Vec<Sample> = (0..m)
+                    .map(|i| Sample {
+                        error_norm: survivors.iter().map(|v| v[i].1).sum::<f64>().sqrt(),
+                        n_features: survivors.len(),
+                        ..samples[i]
+                    })
+                    .collect();
                 inflection_times(&kept, true, base.dt)
             } else {
                 inflection_times(&samples, true, base.dt)
@@ -329,7 +501,17 @@ pub fn run_vision(
     Ok(VisionResult {
         samples,
         tracks: tracks.into_values().collect(),
-        summary: VisionSummary { base: base_summary, matching, drops: tracker.book.drops, final_pose_error_deg: fe_deg, final_pose_error_m: fe_m, initial_pose_error_deg: ie_deg, initial_pose_error_m: ie_m, tracking_error_mean_px: track_err_sum / track_err_n.max(1) as f64, tracking_error_max_px: track_err_max },
+        summary: VisionSummary {
+            base: base_summary,
+            matching,
+            drops: tracker.book.drops,
+            final_pose_error_deg: fe_deg,
+            final_pose_error_m: fe_m,
+            initial_pose_error_deg: ie_deg,
+            initial_pose_error_m: ie_m,
+            tracking_error_mean_px: track_err_sum / track_err_n.max(1) as f64,
+            tracking_error_max_px: track_err_max,
+        },
         target_points: targets,
         initial_points: init_pts,
     })

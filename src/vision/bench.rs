@@ -31,7 +31,9 @@ impl BenchReference {
     pub fn new(klt: &KltParams, intrinsics: &Intrinsics, lambda: f64) -> Result<Self, VisionError> {
         klt.validate()?;
         if !(lambda > 0.0 && lambda.is_finite()) {
-            return Err(VisionError::InvalidArgument(format!("λ must be finite and > 0, got {lambda}")));
+            return Err(VisionError::InvalidArgument(format!(
+                "λ must be finite and > 0, got {lambda}"
+            )));
         }
         let params = ffi::BenchParams {
             klt: *klt,
@@ -42,7 +44,10 @@ impl BenchReference {
             edge_rel: DEPTH_EDGE_REL,
             lambda,
         };
-        Ok(BenchReference { inner: non_null(ffi::new_bench_reference(&params)?, "BenchReference")?, intrinsics: *intrinsics })
+        Ok(BenchReference {
+            inner: non_null(ffi::new_bench_reference(&params)?, "BenchReference")?,
+            intrinsics: *intrinsics,
+        })
     }
 
     fn check_image(&self, image: &GreyImage<'_>) -> Result<(), VisionError> {
@@ -59,19 +64,41 @@ impl BenchReference {
 
     /// Start tracking `points` in `image`. Ids must be `0..n` (each once); `targets[id]` is the
     /// target feature `s*` of point `id`. Replaces any previous points.
-    pub fn init(&mut self, image: &GreyImage<'_>, points: &[Keypoint], targets: &[Vector3<f64>]) -> Result<(), VisionError> {
+    pub fn init(
+        &mut self,
+        image: &GreyImage<'_>,
+        points: &[Keypoint],
+        targets: &[Vector3<f64>],
+    ) -> Result<(), VisionError> {
         self.check_image(image)?;
         if points.len() != targets.len() {
-            return Err(VisionError::InvalidArgument(format!("{} points but {} targets", points.len(), targets.len())));
+            return Err(VisionError::InvalidArgument(format!(
+                "{} points but {} targets",
+                points.len(),
+                targets.len()
+            )));
         }
         let flat: Vec<f64> = targets.iter().flat_map(|t| [t.x, t.y, t.z]).collect();
-        Ok(self.inner.pin_mut().init(image.data(), image.width(), image.height(), image.stride(), points, &flat)?)
+        Ok(self.inner.pin_mut().init(
+            image.data(),
+            image.width(),
+            image.height(),
+            image.stride(),
+            points,
+            &flat,
+        )?)
     }
 
     /// Process one frame (grey image and its depth); see the module doc.
-    pub fn step(&mut self, image: &GreyImage<'_>, depth: &DepthImage) -> Result<BenchFrame, VisionError> {
+    pub fn step(
+        &mut self,
+        image: &GreyImage<'_>,
+        depth: &DepthImage,
+    ) -> Result<BenchFrame, VisionError> {
         self.check_image(image)?;
-        if (depth.width, depth.height) != (image.width(), image.height()) || depth.data.len() != depth.width as usize * depth.height as usize {
+        if (depth.width, depth.height) != (image.width(), image.height())
+            || depth.data.len() != depth.width as usize * depth.height as usize
+        {
             return Err(VisionError::InvalidArgument(format!(
                 "depth is {}x{} ({} values), image {}x{}",
                 depth.width,
@@ -81,6 +108,12 @@ impl BenchReference {
                 image.height()
             )));
         }
-        Ok(self.inner.pin_mut().step(image.data(), image.width(), image.height(), image.stride(), &depth.data)?)
+        Ok(self.inner.pin_mut().step(
+            image.data(),
+            image.width(),
+            image.height(),
+            image.stride(),
+            &depth.data,
+        )?)
     }
 }

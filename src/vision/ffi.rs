@@ -169,7 +169,9 @@ pub(crate) mod bridge {
 
         // 1. vpKeyPoint
         type KeypointMatcher;
-        fn new_keypoint_matcher(params: &KeypointMatcherParams) -> Result<UniquePtr<KeypointMatcher>>;
+        fn new_keypoint_matcher(
+            params: &KeypointMatcherParams,
+        ) -> Result<UniquePtr<KeypointMatcher>>;
         fn build_reference(
             self: Pin<&mut KeypointMatcher>,
             grey: &[u8],
@@ -241,7 +243,8 @@ pub(crate) mod bridge {
         // 4. vpImageSimulator
         type SceneRenderer;
         fn new_scene_renderer() -> Result<UniquePtr<SceneRenderer>>;
-        fn add_quad_from_file(self: Pin<&mut SceneRenderer>, quad: &Quad, path: &str) -> Result<()>;
+        fn add_quad_from_file(self: Pin<&mut SceneRenderer>, quad: &Quad, path: &str)
+            -> Result<()>;
         fn add_quad_from_pixels(
             self: Pin<&mut SceneRenderer>,
             quad: &Quad,
@@ -253,13 +256,21 @@ pub(crate) mod bridge {
         fn num_quads(self: &SceneRenderer) -> Result<u32>;
         fn set_bilinear(self: Pin<&mut SceneRenderer>, on: bool) -> Result<()>;
         fn set_background(self: Pin<&mut SceneRenderer>, grey: u8) -> Result<()>;
-        fn render(self: &SceneRenderer, intrinsics: &CameraIntrinsics, cam_from_world: &Pose) -> Result<RenderedFrame>;
+        fn render(
+            self: &SceneRenderer,
+            intrinsics: &CameraIntrinsics,
+            cam_from_world: &Pose,
+        ) -> Result<RenderedFrame>;
 
         // 5. vpServo + vpFeaturePoint3D
         type ServoReference;
         fn new_servo_reference(kind: InteractionMatrixKind) -> Result<UniquePtr<ServoReference>>;
-        fn compute(self: Pin<&mut ServoReference>, current: &[f64], target: &[f64], lambda: f64)
-            -> Result<CameraTwist>;
+        fn compute(
+            self: Pin<&mut ServoReference>,
+            current: &[f64],
+            target: &[f64],
+            lambda: f64,
+        ) -> Result<CameraTwist>;
         fn interaction_matrix(self: &ServoReference) -> Result<Vec<f64>>;
         fn error(self: &ServoReference) -> Result<Vec<f64>>;
 

@@ -29,16 +29,25 @@ impl KltParams {
     pub fn validate(&self) -> Result<(), VisionError> {
         let bad = |m: String| Err(VisionError::InvalidArgument(m));
         if self.max_features <= 0 {
-            return bad(format!("max_features must be > 0, got {}", self.max_features));
+            return bad(format!(
+                "max_features must be > 0, got {}",
+                self.max_features
+            ));
         }
         if self.window_size < 1 {
-            return bad(format!("window_size must be >= 1, got {}", self.window_size));
+            return bad(format!(
+                "window_size must be >= 1, got {}",
+                self.window_size
+            ));
         }
         if !(self.quality > 0.0 && self.quality < 1.0) {
             return bad(format!("quality must be in ]0, 1[, got {}", self.quality));
         }
         if !(self.min_distance >= 0.0 && self.min_distance.is_finite()) {
-            return bad(format!("min_distance must be finite and >= 0, got {}", self.min_distance));
+            return bad(format!(
+                "min_distance must be finite and >= 0, got {}",
+                self.min_distance
+            ));
         }
         if !self.harris_k.is_finite() {
             return bad("harris_k must be finite".into());
@@ -47,10 +56,16 @@ impl KltParams {
             return bad(format!("block_size must be >= 1, got {}", self.block_size));
         }
         if self.pyramid_levels < 0 {
-            return bad(format!("pyramid_levels must be >= 0, got {}", self.pyramid_levels));
+            return bad(format!(
+                "pyramid_levels must be >= 0, got {}",
+                self.pyramid_levels
+            ));
         }
         if !(self.min_eig_threshold >= 0.0 && self.min_eig_threshold.is_finite()) {
-            return bad(format!("min_eig_threshold must be finite and >= 0, got {}", self.min_eig_threshold));
+            return bad(format!(
+                "min_eig_threshold must be finite and >= 0, got {}",
+                self.min_eig_threshold
+            ));
         }
         Ok(())
     }
@@ -60,10 +75,16 @@ fn check_points(points: &[Keypoint]) -> Result<(), VisionError> {
     let mut ids = HashSet::with_capacity(points.len());
     for p in points {
         if !(p.u.is_finite() && p.v.is_finite()) {
-            return Err(VisionError::InvalidArgument(format!("point id {} has non-finite coordinates", p.id)));
+            return Err(VisionError::InvalidArgument(format!(
+                "point id {} has non-finite coordinates",
+                p.id
+            )));
         }
         if !ids.insert(p.id) {
-            return Err(VisionError::InvalidArgument(format!("duplicate point id {}", p.id)));
+            return Err(VisionError::InvalidArgument(format!(
+                "duplicate point id {}",
+                p.id
+            )));
         }
     }
     Ok(())
@@ -79,7 +100,10 @@ pub struct KltTracker {
 impl KltTracker {
     pub fn new(params: &KltParams) -> Result<Self, VisionError> {
         params.validate()?;
-        Ok(KltTracker { inner: non_null(ffi::new_klt_tracker(params)?, "KltTracker")?, size: None })
+        Ok(KltTracker {
+            inner: non_null(ffi::new_klt_tracker(params)?, "KltTracker")?,
+            size: None,
+        })
     }
 
     pub fn set_params(&mut self, params: &KltParams) -> Result<(), VisionError> {
@@ -93,11 +117,13 @@ impl KltTracker {
 
     fn check_size(&self, image: &GreyImage<'_>) -> Result<(), VisionError> {
         match self.size {
-            Some((w, h)) if (w, h) != (image.width(), image.height()) => Err(VisionError::InvalidImage(format!(
-                "image is {}x{} but the tracker was initialised on {w}x{h}",
-                image.width(),
-                image.height()
-            ))),
+            Some((w, h)) if (w, h) != (image.width(), image.height()) => {
+                Err(VisionError::InvalidImage(format!(
+                    "image is {}x{} but the tracker was initialised on {w}x{h}",
+                    image.width(),
+                    image.height()
+                )))
+            }
             _ => Ok(()),
         }
     }
@@ -105,16 +131,31 @@ impl KltTracker {
     /// Detect good features to track (Shi–Tomasi) in `image` and start tracking them with fresh
     /// ids `0, 1, …`. Replaces any previous points.
     pub fn init_detect(&mut self, image: &GreyImage<'_>) -> Result<Vec<Keypoint>, VisionError> {
-        let pts = self.inner.pin_mut().init_detect(image.data(), image.width(), image.height(), image.stride())?;
+        let pts = self.inner.pin_mut().init_detect(
+            image.data(),
+            image.width(),
+            image.height(),
+            image.stride(),
+        )?;
         self.size = Some((image.width(), image.height()));
         Ok(pts)
     }
 
     /// Start tracking the given points (ids must be unique) in `image`. Replaces any previous
     /// points; later automatically assigned ids continue from `max(id) + 1`.
-    pub fn init_with_points(&mut self, image: &GreyImage<'_>, points: &[Keypoint]) -> Result<(), VisionError> {
+    pub fn init_with_points(
+        &mut self,
+        image: &GreyImage<'_>,
+        points: &[Keypoint],
+    ) -> Result<(), VisionError> {
         check_points(points)?;
-        self.inner.pin_mut().init_with_points(image.data(), image.width(), image.height(), image.stride(), points)?;
+        self.inner.pin_mut().init_with_points(
+            image.data(),
+            image.width(),
+            image.height(),
+            image.stride(),
+            points,
+        )?;
         self.size = Some((image.width(), image.height()));
         Ok(())
     }
@@ -131,7 +172,12 @@ impl KltTracker {
     /// Track into `image`; returns the surviving points. Lost points are gone for good.
     pub fn track(&mut self, image: &GreyImage<'_>) -> Result<Vec<Keypoint>, VisionError> {
         self.check_size(image)?;
-        let pts = self.inner.pin_mut().track(image.data(), image.width(), image.height(), image.stride())?;
+        let pts = self.inner.pin_mut().track(
+            image.data(),
+            image.width(),
+            image.height(),
+            image.stride(),
+        )?;
         self.size = Some((image.width(), image.height()));
         Ok(pts)
     }

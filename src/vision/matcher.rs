@@ -57,13 +57,22 @@ impl MatcherConfig {
     }
 
     fn validate(&self) -> Result<(), VisionError> {
-        for (what, name) in [("detector", &self.detector), ("extractor", &self.extractor), ("matcher", &self.matcher)] {
+        for (what, name) in [
+            ("detector", &self.detector),
+            ("extractor", &self.extractor),
+            ("matcher", &self.matcher),
+        ] {
             if name.trim().is_empty() || name.contains('\0') {
-                return Err(VisionError::InvalidArgument(format!("{what} name '{name}' is empty or invalid")));
+                return Err(VisionError::InvalidArgument(format!(
+                    "{what} name '{name}' is empty or invalid"
+                )));
             }
         }
         if !(self.ratio > 0.0 && self.ratio <= 1.0) {
-            return Err(VisionError::InvalidArgument(format!("ratio must be in ]0, 1], got {}", self.ratio)));
+            return Err(VisionError::InvalidArgument(format!(
+                "ratio must be in ]0, 1], got {}",
+                self.ratio
+            )));
         }
         Ok(())
     }
@@ -87,7 +96,10 @@ impl KeypointMatcher {
             max_features: config.max_features,
         };
         let inner = non_null(ffi::new_keypoint_matcher(&params)?, "KeypointMatcher")?;
-        Ok(KeypointMatcher { inner, config: config.clone() })
+        Ok(KeypointMatcher {
+            inner,
+            config: config.clone(),
+        })
     }
 
     pub fn config(&self) -> &MatcherConfig {
@@ -96,14 +108,24 @@ impl KeypointMatcher {
 
     /// Detect and describe the reference (train) keypoints; returns how many were kept.
     pub fn build_reference(&mut self, image: &GreyImage<'_>) -> Result<u32, VisionError> {
-        Ok(self.inner.pin_mut().build_reference(image.data(), image.width(), image.height(), image.stride())?)
+        Ok(self.inner.pin_mut().build_reference(
+            image.data(),
+            image.width(),
+            image.height(),
+            image.stride(),
+        )?)
     }
 
     /// Match the current (query) image against the reference: one [`Match`] per query keypoint
     /// that passed the ratio test (and ViSP's single-match filter: each reference keypoint is
     /// used at most once). An image without keypoints gives an empty list.
     pub fn match_image(&mut self, image: &GreyImage<'_>) -> Result<Vec<Match>, VisionError> {
-        Ok(self.inner.pin_mut().match_image(image.data(), image.width(), image.height(), image.stride())?)
+        Ok(self.inner.pin_mut().match_image(
+            image.data(),
+            image.width(),
+            image.height(),
+            image.stride(),
+        )?)
     }
 
     /// The reference keypoints, `id` = index (= [`Match::train_index`]).

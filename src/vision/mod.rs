@@ -22,13 +22,13 @@
 // `!(x > 0.0)` is used on purpose throughout: unlike `x <= 0.0` it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod bench;
 mod ffi;
 mod klt;
 mod matcher;
 mod scene;
 mod servo;
 mod sim_camera;
-pub mod bench;
 
 use nalgebra::{Matrix3, Matrix4, Vector3};
 use thiserror::Error;
@@ -36,16 +36,19 @@ use thiserror::Error;
 use crate::camera::Intrinsics;
 use crate::geometry::Rigid;
 
-pub use ffi::bridge::{BackTrack, CameraTwist, InteractionMatrixKind, Keypoint, KltParams, Match, Pose, RenderedFrame};
+pub use ffi::bridge::{
+    BackTrack, CameraTwist, InteractionMatrixKind, Keypoint, KltParams, Match, Pose, RenderedFrame,
+};
 pub use klt::KltTracker;
 pub use matcher::{KeypointMatcher, MatcherConfig, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 pub use scene::{
-    look_at, procedural_texture, visp_images_dir, SceneRenderer, Texture, TexturedQuad, VISP_IMAGES_DEFAULT,
-    VISP_IMAGES_ENV,
+    look_at, procedural_texture, visp_images_dir, SceneRenderer, Texture, TexturedQuad,
+    VISP_IMAGES_DEFAULT, VISP_IMAGES_ENV,
 };
 pub use servo::{vp_exponential_map, ServoReference};
 pub use sim_camera::{
-    SimCamera, DEFAULT_MAX_ROTATION_VELOCITY, DEFAULT_MAX_TRANSLATION_VELOCITY, DEFAULT_SAMPLING_TIME,
+    SimCamera, DEFAULT_MAX_ROTATION_VELOCITY, DEFAULT_MAX_TRANSLATION_VELOCITY,
+    DEFAULT_SAMPLING_TIME,
 };
 
 /// Errors of the vision bridge.
@@ -58,7 +61,9 @@ pub enum VisionError {
     InvalidImage(String),
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
-    #[error("texture file not found: {0} (ViSP textures come with the Debian package visp-images-data)")]
+    #[error(
+        "texture file not found: {0} (ViSP textures come with the Debian package visp-images-data)"
+    )]
     MissingTexture(std::path::PathBuf),
     #[error("the C++ side returned a null {0}")]
     Null(&'static str),
@@ -84,22 +89,33 @@ impl<'a> GreyImage<'a> {
     /// Checks `width, height > 0`, `stride ≥ width` and `data.len() ≥ stride·(height−1) + width`.
     pub fn new(data: &'a [u8], width: u32, height: u32, stride: u32) -> Result<Self, VisionError> {
         if width == 0 || height == 0 {
-            return Err(VisionError::InvalidImage(format!("empty image {width}x{height}")));
+            return Err(VisionError::InvalidImage(format!(
+                "empty image {width}x{height}"
+            )));
         }
         if stride < width {
-            return Err(VisionError::InvalidImage(format!("stride {stride} < width {width}")));
+            return Err(VisionError::InvalidImage(format!(
+                "stride {stride} < width {width}"
+            )));
         }
         let need = (stride as usize)
             .checked_mul(height as usize - 1)
             .and_then(|x| x.checked_add(width as usize))
-            .ok_or_else(|| VisionError::InvalidImage(format!("{width}x{height} stride {stride} overflows")))?;
+            .ok_or_else(|| {
+                VisionError::InvalidImage(format!("{width}x{height} stride {stride} overflows"))
+            })?;
         if data.len() < need {
             return Err(VisionError::InvalidImage(format!(
                 "buffer holds {} bytes, {need} needed for {width}x{height} with stride {stride}",
                 data.len()
             )));
         }
-        Ok(GreyImage { data, width, height, stride })
+        Ok(GreyImage {
+            data,
+            width,
+            height,
+            stride,
+        })
     }
 
     /// A tightly packed image (`stride = width`).
@@ -121,7 +137,8 @@ impl<'a> GreyImage<'a> {
     }
     /// Pixel `(u, v)` = (column, row), or `None` outside the image.
     pub fn get(&self, u: u32, v: u32) -> Option<u8> {
-        (u < self.width && v < self.height).then(|| self.data[v as usize * self.stride as usize + u as usize])
+        (u < self.width && v < self.height)
+            .then(|| self.data[v as usize * self.stride as usize + u as usize])
     }
 }
 
@@ -150,7 +167,10 @@ impl Pose {
     }
     pub fn to_rigid(&self) -> Rigid {
         let m = self.to_matrix4();
-        Rigid { rot: Matrix3::from(m.fixed_view::<3, 3>(0, 0)), trans: Vector3::from(m.fixed_view::<3, 1>(0, 3)) }
+        Rigid {
+            rot: Matrix3::from(m.fixed_view::<3, 3>(0, 0)),
+            trans: Vector3::from(m.fixed_view::<3, 1>(0, 3)),
+        }
     }
     pub fn inverse(&self) -> Self {
         Self::from_rigid(&self.to_rigid().inverse())
@@ -194,8 +214,16 @@ impl RenderedFrame {
 
 /// The intrinsics as the bridge carries them (validated first).
 fn to_ffi_intrinsics(k: &Intrinsics) -> Result<ffi::bridge::CameraIntrinsics, VisionError> {
-    k.validate().map_err(|e| VisionError::InvalidArgument(e.to_string()))?;
-    Ok(ffi::bridge::CameraIntrinsics { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, width: k.width, height: k.height })
+    k.validate()
+        .map_err(|e| VisionError::InvalidArgument(e.to_string()))?;
+    Ok(ffi::bridge::CameraIntrinsics {
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+        width: k.width,
+        height: k.height,
+    })
 }
 
 /// Tolerance on `RᵀR = I` and `det R = 1` for poses handed to C++ (ViSP checks 1e-6 too).
@@ -203,16 +231,22 @@ pub const POSE_ORTHONORMAL_TOL: f64 = 1e-6;
 
 fn check_pose(p: &Pose, what: &str) -> Result<(), VisionError> {
     if !p.is_finite() {
-        return Err(VisionError::InvalidArgument(format!("{what}: non-finite pose")));
+        return Err(VisionError::InvalidArgument(format!(
+            "{what}: non-finite pose"
+        )));
     }
     let m = p.to_matrix4();
     if m[(3, 0)] != 0.0 || m[(3, 1)] != 0.0 || m[(3, 2)] != 0.0 || m[(3, 3)] != 1.0 {
-        return Err(VisionError::InvalidArgument(format!("{what}: last row must be [0 0 0 1]")));
+        return Err(VisionError::InvalidArgument(format!(
+            "{what}: last row must be [0 0 0 1]"
+        )));
     }
     let r = p.to_rigid().rot;
     let err = (r.transpose() * r - Matrix3::identity()).abs().max();
     if err > POSE_ORTHONORMAL_TOL || (r.determinant() - 1.0).abs() > POSE_ORTHONORMAL_TOL {
-        return Err(VisionError::InvalidArgument(format!("{what}: rotation block is not a rotation")));
+        return Err(VisionError::InvalidArgument(format!(
+            "{what}: rotation block is not a rotation"
+        )));
     }
     Ok(())
 }

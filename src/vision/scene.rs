@@ -31,7 +31,9 @@ pub const RECTANGLE_TOL: f64 = 1e-6;
 
 /// ViSP's image directory: `$VS3D_VISP_IMAGES`, else [`VISP_IMAGES_DEFAULT`].
 pub fn visp_images_dir() -> PathBuf {
-    std::env::var_os(VISP_IMAGES_ENV).map(PathBuf::from).unwrap_or_else(|| PathBuf::from(VISP_IMAGES_DEFAULT))
+    std::env::var_os(VISP_IMAGES_ENV)
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(VISP_IMAGES_DEFAULT))
 }
 
 /// A texture: an image file (any format `vpImageIo::read` knows: pgm, ppm, png, jpeg), or grey
@@ -39,7 +41,11 @@ pub fn visp_images_dir() -> PathBuf {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Texture {
     File(PathBuf),
-    Pixels { data: Vec<u8>, width: u32, height: u32 },
+    Pixels {
+        data: Vec<u8>,
+        width: u32,
+        height: u32,
+    },
 }
 
 /// A textured rectangle in the world frame; corners `[TL, TR, BR, BL]`.
@@ -51,8 +57,21 @@ pub struct TexturedQuad {
 
 impl TexturedQuad {
     /// The rectangle `TL, TL + right, TL + right + down, TL + down`.
-    pub fn rectangle(top_left: Vector3<f64>, right: Vector3<f64>, down: Vector3<f64>, texture: Texture) -> Self {
-        TexturedQuad { corners: [top_left, top_left + right, top_left + right + down, top_left + down], texture }
+    pub fn rectangle(
+        top_left: Vector3<f64>,
+        right: Vector3<f64>,
+        down: Vector3<f64>,
+        texture: Texture,
+    ) -> Self {
+        TexturedQuad {
+            corners: [
+                top_left,
+                top_left + right,
+                top_left + right + down,
+                top_left + down,
+            ],
+            texture,
+        }
     }
 
     fn right(&self) -> Vector3<f64> {
@@ -69,25 +88,41 @@ impl TexturedQuad {
 
     /// Check the corners are finite and form a non-degenerate rectangle.
     pub fn validate(&self) -> Result<(), VisionError> {
-        if self.corners.iter().any(|c| c.iter().any(|x| !x.is_finite())) {
-            return Err(VisionError::InvalidArgument("quad corner is not finite".into()));
+        if self
+            .corners
+            .iter()
+            .any(|c| c.iter().any(|x| !x.is_finite()))
+        {
+            return Err(VisionError::InvalidArgument(
+                "quad corner is not finite".into(),
+            ));
         }
         let (u, v) = (self.right(), self.down());
         let (lu, lv) = (u.norm(), v.norm());
         if lu == 0.0 || lv == 0.0 {
-            return Err(VisionError::InvalidArgument("quad has a zero-length edge".into()));
+            return Err(VisionError::InvalidArgument(
+                "quad has a zero-length edge".into(),
+            ));
         }
-        let closure = (self.corners[0] + self.corners[2] - self.corners[1] - self.corners[3]).norm();
+        let closure =
+            (self.corners[0] + self.corners[2] - self.corners[1] - self.corners[3]).norm();
         if (u.dot(&v) / (lu * lv)).abs() > RECTANGLE_TOL || closure > RECTANGLE_TOL * lu.max(lv) {
             return Err(VisionError::InvalidArgument(
                 "quad corners [TL, TR, BR, BL] must form a rectangle (vpImageSimulator maps textures orthogonally)"
                     .into(),
             ));
         }
-        if let Texture::Pixels { data, width, height } = &self.texture {
+        if let Texture::Pixels {
+            data,
+            width,
+            height,
+        } = &self.texture
+        {
             GreyImage::packed(data, *width, *height)?;
             if *width < 2 || *height < 2 {
-                return Err(VisionError::InvalidArgument("texture must be at least 2x2".into()));
+                return Err(VisionError::InvalidArgument(
+                    "texture must be at least 2x2".into(),
+                ));
             }
         }
         Ok(())
@@ -152,7 +187,11 @@ pub fn procedural_texture(width: u32, height: u32, seed: u64) -> Vec<u8> {
         for y in y0..y1 {
             for x in x0..x1 {
                 let (dx, dy) = ((x as f64 - cx) / size, (y as f64 - cy) / (size * aspect));
-                let inside = if disc { dx * dx + dy * dy <= 1.0 } else { dy.abs() <= 1.0 };
+                let inside = if disc {
+                    dx * dx + dy * dy <= 1.0
+                } else {
+                    dy.abs() <= 1.0
+                };
                 if inside {
                     img[y * w + x] = grey;
                 }
@@ -164,19 +203,30 @@ pub fn procedural_texture(width: u32, height: u32, seed: u64) -> Vec<u8> {
 
 /// The pose of a camera at `eye` looking at `target` (ViSP axes: x right, y down, z forward),
 /// `up` giving the image's upward direction: `world_from_cam`.
-pub fn look_at(eye: &Vector3<f64>, target: &Vector3<f64>, up: &Vector3<f64>) -> Result<Pose, VisionError> {
+pub fn look_at(
+    eye: &Vector3<f64>,
+    target: &Vector3<f64>,
+    up: &Vector3<f64>,
+) -> Result<Pose, VisionError> {
     let z = target - eye;
     if !(z.norm() > 0.0) {
-        return Err(VisionError::InvalidArgument("look_at: eye and target coincide".into()));
+        return Err(VisionError::InvalidArgument(
+            "look_at: eye and target coincide".into(),
+        ));
     }
     let z = z.normalize();
     let x = z.cross(up);
     if !(x.norm() > 1e-9) {
-        return Err(VisionError::InvalidArgument("look_at: up is parallel to the viewing direction".into()));
+        return Err(VisionError::InvalidArgument(
+            "look_at: up is parallel to the viewing direction".into(),
+        ));
     }
     let x = x.normalize();
     let y = z.cross(&x);
-    Ok(Pose::from_rigid(&Rigid { rot: Matrix3::from_columns(&[x, y, z]), trans: *eye }))
+    Ok(Pose::from_rigid(&Rigid {
+        rot: Matrix3::from_columns(&[x, y, z]),
+        trans: *eye,
+    }))
 }
 
 /// `vpImageSimulator` scene of textured quads.
@@ -188,7 +238,10 @@ pub struct SceneRenderer {
 impl SceneRenderer {
     /// An empty scene (bilinear texture interpolation, black background).
     pub fn new() -> Result<Self, VisionError> {
-        Ok(SceneRenderer { inner: non_null(ffi::new_scene_renderer()?, "SceneRenderer")?, quads: Vec::new() })
+        Ok(SceneRenderer {
+            inner: non_null(ffi::new_scene_renderer()?, "SceneRenderer")?,
+            quads: Vec::new(),
+        })
     }
 
     pub fn add_quad(&mut self, quad: TexturedQuad) -> Result<(), VisionError> {
@@ -200,12 +253,21 @@ impl SceneRenderer {
                     return Err(VisionError::MissingTexture(path.clone()));
                 }
                 let s = path.to_str().ok_or_else(|| {
-                    VisionError::InvalidArgument(format!("texture path {} is not UTF-8", path.display()))
+                    VisionError::InvalidArgument(format!(
+                        "texture path {} is not UTF-8",
+                        path.display()
+                    ))
                 })?;
                 self.inner.pin_mut().add_quad_from_file(&q, s)?;
             }
-            Texture::Pixels { data, width, height } => {
-                self.inner.pin_mut().add_quad_from_pixels(&q, data, *width, *height, *width)?;
+            Texture::Pixels {
+                data,
+                width,
+                height,
+            } => {
+                self.inner
+                    .pin_mut()
+                    .add_quad_from_pixels(&q, data, *width, *height, *width)?;
             }
         }
         self.quads.push(quad);
@@ -227,12 +289,19 @@ impl SceneRenderer {
     }
 
     /// Render the view of a camera with `intrinsics` at `cam_from_world` (ViSP's `cMw`).
-    pub fn render(&self, intrinsics: &Intrinsics, cam_from_world: &Pose) -> Result<RenderedFrame, VisionError> {
+    pub fn render(
+        &self,
+        intrinsics: &Intrinsics,
+        cam_from_world: &Pose,
+    ) -> Result<RenderedFrame, VisionError> {
         let k = to_ffi_intrinsics(intrinsics)?;
         check_pose(cam_from_world, "cam_from_world")?;
         let on_cpp_side = self.inner.num_quads()? as usize;
         if on_cpp_side != self.quads.len() {
-            return Err(VisionError::Cpp(format!("{on_cpp_side} quads on the C++ side, {} here", self.quads.len())));
+            return Err(VisionError::Cpp(format!(
+                "{on_cpp_side} quads on the C++ side, {} here",
+                self.quads.len()
+            )));
         }
         let frame = self.inner.render(&k, cam_from_world)?;
         let n = intrinsics.width as usize * intrinsics.height as usize;
@@ -248,20 +317,37 @@ impl SceneRenderer {
 
     /// Depth (camera z, metres) of pixel `(u, v)` by ray casting the quads in Rust: the nearest
     /// visible hit, or `None`. Pixel `(u, v)` is sampled at its integer coordinates, as ViSP does.
-    pub fn ray_cast_depth(&self, intrinsics: &Intrinsics, cam_from_world: &Pose, u: f64, v: f64) -> Option<f64> {
+    pub fn ray_cast_depth(
+        &self,
+        intrinsics: &Intrinsics,
+        cam_from_world: &Pose,
+        u: f64,
+        v: f64,
+    ) -> Option<f64> {
         let world_from_cam = cam_from_world.to_rigid().inverse();
-        let d_cam = Vector3::new((u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, 1.0);
+        let d_cam = Vector3::new(
+            (u - intrinsics.cx) / intrinsics.fx,
+            (v - intrinsics.cy) / intrinsics.fy,
+            1.0,
+        );
         let dir = world_from_cam.rot * d_cam;
         let origin = world_from_cam.trans;
         // With d_cam.z = 1 the ray parameter is the camera-frame depth.
-        self.quads.iter().filter_map(|q| q.intersect(&origin, &dir)).min_by(|a, b| a.total_cmp(b))
+        self.quads
+            .iter()
+            .filter_map(|q| q.intersect(&origin, &dir))
+            .min_by(|a, b| a.total_cmp(b))
     }
 
     /// The quads of [`table_top`](Self::table_top), with textures from `images_dir` (ViSP's
     /// image directory). World frame: floor `z = 0`, `z` up; metres.
     pub fn table_top_quads(images_dir: &Path) -> Vec<TexturedQuad> {
         let file = |rel: &str| Texture::File(images_dir.join(rel));
-        let pattern = |seed: u64| Texture::Pixels { data: procedural_texture(512, 512, seed), width: 512, height: 512 };
+        let pattern = |seed: u64| Texture::Pixels {
+            data: procedural_texture(512, 512, seed),
+            width: 512,
+            height: 512,
+        };
         let (c, s) = (25f64.to_radians().cos(), 25f64.to_radians().sin());
         vec![
             // Floor 1.2 m × 0.9 m, seen from above (right = +x, down = −y).
@@ -314,6 +400,10 @@ impl SceneRenderer {
     /// A view of the table-top scene from 70 cm above the floor, slightly in front (−y) so that
     /// the box side and the ramp are seen obliquely: `world_from_cam`.
     pub fn table_top_view() -> Result<Pose, VisionError> {
-        look_at(&Vector3::new(0.0, -0.18, 0.70), &Vector3::new(0.0, 0.03, 0.0), &Vector3::new(0.0, 1.0, 0.0))
+        look_at(
+            &Vector3::new(0.0, -0.18, 0.70),
+            &Vector3::new(0.0, 0.03, 0.0),
+            &Vector3::new(0.0, 1.0, 0.0),
+        )
     }
 }

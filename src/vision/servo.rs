@@ -19,7 +19,9 @@ pub struct ServoReference {
 
 impl ServoReference {
     pub fn new(kind: InteractionMatrixKind) -> Result<Self, VisionError> {
-        Ok(ServoReference { inner: non_null(ffi::new_servo_reference(kind)?, "ServoReference")? })
+        Ok(ServoReference {
+            inner: non_null(ffi::new_servo_reference(kind)?, "ServoReference")?,
+        })
     }
 
     /// The paper's choice: the current interaction matrix `L(s)`.
@@ -28,7 +30,12 @@ impl ServoReference {
     }
 
     /// `v = −λ L⁺ (s − s*)` for points given as `x, y, z` triples (camera frame, metres).
-    pub fn compute_flat(&mut self, current: &[f64], target: &[f64], lambda: f64) -> Result<[f64; 6], VisionError> {
+    pub fn compute_flat(
+        &mut self,
+        current: &[f64],
+        target: &[f64],
+        lambda: f64,
+    ) -> Result<[f64; 6], VisionError> {
         if current.len() != target.len() {
             return Err(VisionError::InvalidArgument(format!(
                 "current and target differ in length: {} vs {}",
@@ -43,7 +50,9 @@ impl ServoReference {
             )));
         }
         if !(lambda > 0.0 && lambda.is_finite()) {
-            return Err(VisionError::InvalidArgument(format!("λ must be finite and > 0, got {lambda}")));
+            return Err(VisionError::InvalidArgument(format!(
+                "λ must be finite and > 0, got {lambda}"
+            )));
         }
         if current.iter().chain(target).any(|x| !x.is_finite()) {
             return Err(VisionError::InvalidArgument("non-finite coordinate".into()));
@@ -58,7 +67,8 @@ impl ServoReference {
         target: &[Vector3<f64>],
         lambda: f64,
     ) -> Result<[f64; 6], VisionError> {
-        let flat = |p: &[Vector3<f64>]| p.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();
+        let flat =
+            |p: &[Vector3<f64>]| p.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();
         self.compute_flat(&flat(current), &flat(target), lambda)
     }
 
@@ -66,7 +76,10 @@ impl ServoReference {
     pub fn interaction_matrix(&self) -> Result<DMatrix<f64>, VisionError> {
         let l = self.inner.interaction_matrix()?;
         if l.len() % 6 != 0 {
-            return Err(VisionError::Cpp(format!("interaction matrix with {} entries is not 6 columns wide", l.len())));
+            return Err(VisionError::Cpp(format!(
+                "interaction matrix with {} entries is not 6 columns wide",
+                l.len()
+            )));
         }
         Ok(DMatrix::from_row_slice(l.len() / 6, 6, &l))
     }
@@ -81,7 +94,9 @@ impl ServoReference {
 /// body twist `ξ = [v; ω]` held for `dt` seconds.
 pub fn vp_exponential_map(twist: &[f64; 6], dt: f64) -> Result<Pose, VisionError> {
     if twist.iter().any(|x| !x.is_finite()) || !dt.is_finite() {
-        return Err(VisionError::InvalidArgument("non-finite twist or dt".into()));
+        return Err(VisionError::InvalidArgument(
+            "non-finite twist or dt".into(),
+        ));
     }
     Ok(ffi::vp_exponential_map(&CameraTwist::new(*twist), dt)?)
 }

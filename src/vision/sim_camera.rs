@@ -24,12 +24,16 @@ pub struct SimCamera {
 impl SimCamera {
     /// At the world origin, `dt` = 0.04 s, limits 1 m/s and 90°/s.
     pub fn new() -> Result<Self, VisionError> {
-        Ok(SimCamera { inner: non_null(ffi::new_sim_camera()?, "SimCamera")? })
+        Ok(SimCamera {
+            inner: non_null(ffi::new_sim_camera()?, "SimCamera")?,
+        })
     }
 
     pub fn set_sampling_time(&mut self, dt: f64) -> Result<(), VisionError> {
         if !(dt > 0.0 && dt.is_finite()) {
-            return Err(VisionError::InvalidArgument(format!("sampling time must be finite and > 0, got {dt}")));
+            return Err(VisionError::InvalidArgument(format!(
+                "sampling time must be finite and > 0, got {dt}"
+            )));
         }
         Ok(self.inner.pin_mut().set_sampling_time(dt)?)
     }
@@ -41,7 +45,9 @@ impl SimCamera {
     /// Per-component limit on the translational velocity (m/s), `> 0` (`INFINITY` = none).
     pub fn set_max_translation_velocity(&mut self, v_max: f64) -> Result<(), VisionError> {
         if !(v_max > 0.0) {
-            return Err(VisionError::InvalidArgument(format!("max translation velocity must be > 0, got {v_max}")));
+            return Err(VisionError::InvalidArgument(format!(
+                "max translation velocity must be > 0, got {v_max}"
+            )));
         }
         Ok(self.inner.pin_mut().set_max_translation_velocity(v_max)?)
     }
@@ -49,7 +55,9 @@ impl SimCamera {
     /// Per-component limit on the angular velocity (rad/s), `> 0` (`INFINITY` = none).
     pub fn set_max_rotation_velocity(&mut self, w_max: f64) -> Result<(), VisionError> {
         if !(w_max > 0.0) {
-            return Err(VisionError::InvalidArgument(format!("max rotation velocity must be > 0, got {w_max}")));
+            return Err(VisionError::InvalidArgument(format!(
+                "max rotation velocity must be > 0, got {w_max}"
+            )));
         }
         Ok(self.inner.pin_mut().set_max_rotation_velocity(w_max)?)
     }
@@ -77,8 +85,13 @@ impl SimCamera {
     /// (`vpRobot::CAMERA_FRAME`), after ViSP's saturation.
     pub fn set_velocity(&mut self, twist: &[f64; 6]) -> Result<(), VisionError> {
         if twist.iter().any(|x| !x.is_finite()) {
-            return Err(VisionError::InvalidArgument(format!("non-finite twist {twist:?}")));
+            return Err(VisionError::InvalidArgument(format!(
+                "non-finite twist {twist:?}"
+            )));
         }
-        Ok(self.inner.pin_mut().set_velocity(&CameraTwist::new(*twist))?)
+        Ok(self
+            .inner
+            .pin_mut()
+            .set_velocity(&CameraTwist::new(*twist))?)
     }
 }
