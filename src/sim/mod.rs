@@ -15,7 +15,7 @@ pub mod vision;
 use crate::camera::Intrinsics;
 use crate::control::{law_unchecked, projection_norms, Saturation, Twist};
 use crate::features::{validate_points, FeatureError};
-use crate::fov::{FovError, FovGuard, Phase, RecoveryPlan};
+use crate::fov::{FovError, FovGuard, RecoveryPlan};
 use crate::geometry::{centroid, rotation_from_axis_angle, se3_exp, GeometryError};
 use crate::report::{FeatureTrack, Sample};
 use nalgebra::Vector3;
@@ -174,6 +174,45 @@ pub struct Summary {
     pub phases: Phases,
 }
 
+impl Summary {
+    /// Everything the samples already hold is derived from them (time to 1 %, min counts,
+    /// phase-2 start, ...); the loop only reports what it alone knows.
+    pub fn from_samples(
+        samples: &[Sample],
+        stop_reason: Option<String>,
+        recovery: Option<RecoveryPlan>,
+        saturated_steps: usize,
+        inflection_times: Vec<f64>,
+    ) -> Summary {
+        let initial_error_norm = samples.first().map(|s| s.error_norm).unwrap_or(0.0);
+        let final_error_norm = samples.last().map(|s| s.error_norm).unwrap_or(0.0);
+        let completed = stop_reason.is_none();
+        Summary {
+            converged: completed
+                && !samples.is_empty()
+                && final_error_norm <= CONVERGED_FRACTION * initial_error_norm,
+            time_to_1pct: samples
+                .iter()
+                .find(|s| s.error_norm <= CONVERGED_FRACTION * initial_error_norm)
+                .map(|s| s.t),
+            initial_error_norm,
+            final_error_norm,
+            initial_twist: samples.first().map(|s| s.twist).unwrap_or([0.0; 6]),
+            min_visible: samples.iter().map(|s| s.visible).min().unwrap_or(0),
+            min_features: samples.iter().map(|s| s.n_features).min().unwrap_or(0),
+            inflection_times,
+            steps: samples.len(),
+            duration: samples.last().map(|s| s.t).unwrap_or(0.0),
+            stop_reason,
+            completed,
+            recovery,
+            phase2_start: samples.iter().find(|s| s.phase == 2).map(|s| s.t),
+            saturated_steps,
+            phases: Phases::of(samples),
+        }
+    }
+}
+
 /// Steps and time in phase 1 (FoV recovery translation) and phase 2 (the law).
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct Phases {
@@ -248,15 +287,7 @@ pub fn run(
     let mut cur = Vec::with_capacity(n);
     let mut tgt = Vec::with_capacity(n);
     let mut stop_reason = None;
-    let mut min_visible = usize::MAX;
-    let mut min_features = usize::MAX;
     let mut e0 = None;
-    let mut time_to_1pct = None;
-    let mut phase2_start = if guard.as_ref().is_some_and(|g| g.phase == Phase::Recovery) {
-        None
-    } else {
-        Some(0.0)
-    };
     let mut saturated_steps = 0;
     let mut n_active_prev = usize::MAX;
     for step in 0..=steps {
@@ -270,7 +301,6 @@ pub fn run(
                 active[i] = false;
             }
         }
-        min_visible = min_visible.min(visible);
         // Measured features.
         cur.clear();
         tgt.clear();
@@ -288,7 +318,6 @@ pub fn run(
             tgt.push(target[i]);
         }
         let n_active = cur.len();
-        min_features = min_features.min(n_active);
         // The set changes only when features are lost (or every step with noise): validate then.
         let valid = if n_active != n_active_prev || cfg.noise.is_some() {
             validate_points("current", &cur, false)
@@ -320,16 +349,10 @@ pub fn run(
             break;
         }
         let (en, ein, enn) = projection_norms(&cur, &tgt)?;
-        let e0v = *e0.get_or_insert(en);
-        if time_to_1pct.is_none() && en <= CONVERGED_FRACTION * e0v {
-            time_to_1pct = Some(t);
-        }
+        let converged_now = en <= CONVERGED_FRACTION * *e0.get_or_insert(en);
         // Control.
         let phase_twist = guard.as_mut().and_then(|g| g.step(k, &cur, cfg.lambda));
         let phase = if phase_twist.is_some() { 1u8 } else { 2u8 };
-        if phase == 2 && phase2_start.is_none() {
-            phase2_start = Some(t);
-        }
         let raw = match phase_twist {
             Some(tw) => tw,
             None => law_unchecked(&cur, &tgt, cfg.lambda)?,
@@ -356,7 +379,7 @@ pub fn run(
                 }
             }
         }
-        if cfg.stop_when_converged && time_to_1pct.is_some() {
+        if cfg.stop_when_converged && converged_now {
             break;
         }
         if step == steps {
@@ -368,38 +391,14 @@ pub fn run(
             *p = new_from_old.apply(p);
         }
     }
-    let initial_error_norm = e0.unwrap_or(0.0);
-    let final_error_norm = samples
-        .last()
-        .map(|s| s.error_norm)
-        .unwrap_or(initial_error_norm);
-    let completed = stop_reason.is_none();
-    let summary = Summary {
-        converged: completed && final_error_norm <= CONVERGED_FRACTION * initial_error_norm,
-        time_to_1pct,
-        initial_error_norm,
-        final_error_norm,
-        initial_twist: samples.first().map(|s| s.twist).unwrap_or([0.0; 6]),
-        min_visible: if min_visible == usize::MAX {
-            0
-        } else {
-            min_visible
-        },
-        min_features: if min_features == usize::MAX {
-            0
-        } else {
-            min_features
-        },
-        inflection_times: inflection_times(&samples, cfg.noise.is_some(), cfg.dt),
-        steps: samples.len(),
-        duration: samples.last().map(|s| s.t).unwrap_or(0.0),
+    let inflections = inflection_times(&samples, cfg.noise.is_some(), cfg.dt);
+    let summary = Summary::from_samples(
+        &samples,
         stop_reason,
-        completed,
         recovery,
-        phase2_start,
         saturated_steps,
-        phases: Phases::of(&samples),
-    };
+        inflections,
+    );
     Ok(SimResult {
         samples,
         tracks,

@@ -210,24 +210,28 @@ fn features_lost_without_guard_and_kept_with_it() {
 
 #[test]
 fn loop_stops_cleanly_when_too_few_features_remain() {
-    let t = paper_target();
-    // Start looking away: most features leave the image quickly.
-    let init = displace(
-        &t,
-        &Vector3::y(),
-        25f64.to_radians(),
-        &Vector3::new(0.0, 0.0, 0.0),
-        Pivot::Camera,
-    )
-    .unwrap();
-    let mut c = cfg(0.5, 10.0);
+    // The target view has every feature 0.45 m to the right, i.e. outside the image, while the
+    // start sees them all: converging drives each feature out of the image in turn, and the
+    // loop must stop the camera once fewer than 3 remain.
+    let start = paper_target();
+    let t: Vec<_> = start
+        .iter()
+        .map(|p| p + Vector3::new(0.45, 0.0, 0.0))
+        .collect();
+    let init = start;
+    let mut c = cfg(0.5, 20.0);
     c.ignore_fov = false;
     let r = run(&c, &t, &init).unwrap();
-    if let Some(reason) = &r.summary.stop_reason {
-        assert!(!r.summary.completed && !r.summary.converged);
-        assert!(reason.contains("camera stopped"));
-        assert_eq!(r.samples.last().unwrap().twist, [0.0; 6]);
-    }
+    let reason = r
+        .summary
+        .stop_reason
+        .as_ref()
+        .expect("the loop must stop for lack of features");
+    assert!(!r.summary.completed && !r.summary.converged);
+    assert!(reason.contains("camera stopped"));
+    assert!(reason.contains("at least 3"), "{reason}");
+    assert_eq!(r.samples.last().unwrap().twist, [0.0; 6]);
+    assert!(r.summary.min_visible < 3);
     assert!(r
         .samples
         .iter()
@@ -277,6 +281,13 @@ fn invalid_parameters_are_errors() {
 fn law_at_target_is_zero_and_sim_stays() {
     let t = paper_target();
     assert!(law(&t, &t, 1.0).unwrap().to_vector6().norm() < 1e-15);
+    // Started at the target, the loop commands nothing and the features stay put.
+    let r = run(&cfg(0.5, 2.0), &t, &t).unwrap();
+    assert!(r
+        .samples
+        .iter()
+        .all(|s| s.twist == [0.0; 6] && s.error_norm == 0.0));
+    assert!(r.final_points.iter().zip(&t).all(|(a, b)| a == b));
 }
 
 #[test]

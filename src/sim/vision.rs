@@ -7,9 +7,9 @@
 //! The core never prints: every frame is pushed to a caller-supplied sink.
 
 pub use super::tracking::{start_tracking, MatchReport, Matched, TrackingConfig, VisualTracker};
-use super::{inflection_times, Pivot, SimConfig, SimError, Summary, CONVERGED_FRACTION};
+use super::{inflection_times, Pivot, SimConfig, SimError, Summary};
 use crate::control::{law_unchecked, projection_norms, Twist};
-use crate::fov::{project_sphere, swept_region, FovGuard, Phase, PixelEllipse, Sphere};
+use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Sphere};
 use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
 use crate::pipeline::depth::{add_stereo_noise, DepthImage};
 use crate::pipeline::tracks::{Drops, TrackedPixel};
@@ -262,14 +262,6 @@ pub fn run_vision(
         })
         .collect();
     let mut stop_reason = None;
-    let (mut min_visible, mut min_features) = (usize::MAX, usize::MAX);
-    let mut e0 = None;
-    let mut time_to_1pct = None;
-    let mut phase2_start = if guard.as_ref().is_some_and(|g| g.phase == Phase::Recovery) {
-        None
-    } else {
-        Some(0.0)
-    };
     let mut saturated_steps = 0;
     let mut frame = (grey0, depth0);
     for step in 0..=steps {
@@ -292,7 +284,6 @@ pub fn run_vision(
             .iter()
             .filter(|p| book.target(p.id).is_some() && k.in_image(p.u, p.v, 0.0))
             .count();
-        min_visible = min_visible.min(visible);
         let before: BTreeMap<u64, (f64, f64)> = tp.iter().map(|p| (p.id, (p.u, p.v))).collect();
         let fr = match book.frame(&k, &frame.1, &tp) {
             Ok(f) => f,
@@ -351,19 +342,11 @@ pub fn run_vision(
                 }
             }
         }
-        min_features = min_features.min(n_active);
         let (en, ein, enn) = projection_norms(&fr.set.current, &fr.set.target)?;
-        let e0v = *e0.get_or_insert(en);
-        if time_to_1pct.is_none() && en <= CONVERGED_FRACTION * e0v {
-            time_to_1pct = Some(t);
-        }
         let phase_twist = guard
             .as_mut()
             .and_then(|g| g.step(&k, &fr.set.current, base.lambda));
         let phase = if phase_twist.is_some() { 1u8 } else { 2u8 };
-        if phase == 2 && phase2_start.is_none() {
-            phase2_start = Some(t);
-        }
         let raw = match phase_twist {
             Some(tw) => tw,
             None => law_unchecked(&fr.set.current, &fr.set.target, base.lambda)?,
@@ -449,55 +432,24 @@ pub fn run_vision(
     };
     let (fe_deg, fe_m) = pose_err(&world_from_cam);
     let (ie_deg, ie_m) = pose_err(&world_from_init);
-    let initial_error_norm = e0.unwrap_or(0.0);
-    let final_error_norm = samples
-        .last()
-        .map(|s| s.error_norm)
-        .unwrap_or(initial_error_norm);
-    let completed = stop_reason.is_none();
-    let base_summary = Summary {
-        converged: completed && final_error_norm <= CONVERGED_FRACTION * initial_error_norm,
-        time_to_1pct,
-        initial_error_norm,
-        final_error_norm,
-        initial_twist: samples.first().map(|s| s.twist).unwrap_or([0.0; 6]),
-        min_visible: if min_visible == usize::MAX {
-            0
+    let base_summary = Summary::from_samples(&samples, stop_reason, recovery, saturated_steps, {
+        // ‖e‖ over the survivors (features present at every recorded step).
+        let m = samples.len();
+        let survivors: Vec<&Vec<(usize, f64)>> =
+            per_id_err.values().filter(|v| v.len() == m).collect();
+        if survivors.len() >= crate::features::MIN_FEATURES {
+            let kept: Vec<Sample> = (0..m)
+                .map(|i| Sample {
+                    error_norm: survivors.iter().map(|v| v[i].1).sum::<f64>().sqrt(),
+                    n_features: survivors.len(),
+                    ..samples[i]
+                })
+                .collect();
+            inflection_times(&kept, true, base.dt)
         } else {
-            min_visible
-        },
-        min_features: if min_features == usize::MAX {
-            0
-        } else {
-            min_features
-        },
-        inflection_times: {
-            // ‖e‖ over the survivors (features present at every recorded step).
-            let m = samples.len();
-            let survivors: Vec<&Vec<(usize, f64)>> =
-                per_id_err.values().filter(|v| v.len() == m).collect();
-            if survivors.len() >= crate::features::MIN_FEATURES {
-                let kept: Vec<Sample> = (0..m)
-                    .map(|i| Sample {
-                        error_norm: survivors.iter().map(|v| v[i].1).sum::<f64>().sqrt(),
-                        n_features: survivors.len(),
-                        ..samples[i]
-                    })
-                    .collect();
-                inflection_times(&kept, true, base.dt)
-            } else {
-                inflection_times(&samples, true, base.dt)
-            }
-        },
-        steps: samples.len(),
-        duration: samples.last().map(|s| s.t).unwrap_or(0.0),
-        stop_reason,
-        completed,
-        recovery,
-        phase2_start,
-        saturated_steps,
-        phases: super::Phases::of(&samples),
-    };
+            inflection_times(&samples, true, base.dt)
+        }
+    });
     Ok(VisionResult {
         samples,
         tracks: tracks.into_values().collect(),
