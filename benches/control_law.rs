@@ -2,31 +2,13 @@
 //! the e_I/e_N projections, and one geometric simulation step.
 //! Run: `cargo bench --bench control_law`.
 
+mod common;
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
-use nalgebra::Vector3;
 use std::time::Duration;
 use vs3d::control::{law, law_svd, projection_norms};
-use vs3d::geometry::{rotation_from_axis_angle, se3_exp};
+use vs3d::geometry::se3_exp;
 
-fn points(n: usize) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
-    // Deterministic pseudo-random table-top points (LCG), rigidly displaced plus a little noise.
-    let mut s = 12345u64;
-    let mut r = || {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    };
-    let tgt: Vec<_> = (0..n)
-        .map(|_| Vector3::new(0.25 * r(), 0.2 * r(), 0.55 + 0.1 * r()))
-        .collect();
-    let rot = rotation_from_axis_angle(&Vector3::new(0.2, -0.05, -0.98), 2.0).unwrap();
-    let cur: Vec<_> = tgt
-        .iter()
-        .map(|p| rot * p + Vector3::new(0.01, 0.0, -0.12) + Vector3::new(r(), r(), r()) * 0.002)
-        .collect();
-    (cur, tgt)
-}
+use common::points;
 
 fn bench_law(c: &mut Criterion) {
     let mut g = c.benchmark_group("law");

@@ -22,6 +22,7 @@
 //! the sequence is exhausted. Run: `cargo bench --bench vision`. Under `cargo test` (no
 //! `--bench` argument) criterion runs every routine once and only 4 frames are rendered.
 
+mod common;
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
@@ -63,26 +64,7 @@ fn rel_diff(a: &[f64; 6], b: &[f64; 6]) -> f64 {
 // a. law vs vpServo
 // ---------------------------------------------------------------------------------------------
 
-/// The point sets of `benches/control_law.rs`: deterministic pseudo-random table-top points
-/// (LCG), rigidly displaced (2 rad about ≈ −z) plus 2 mm of noise.
-fn points(n: usize) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
-    let mut s = 12345u64;
-    let mut r = || {
-        s = s
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    };
-    let tgt: Vec<_> = (0..n)
-        .map(|_| Vector3::new(0.25 * r(), 0.2 * r(), 0.55 + 0.1 * r()))
-        .collect();
-    let rot = rotation_from_axis_angle(&Vector3::new(0.2, -0.05, -0.98), 2.0).expect("valid axis");
-    let cur: Vec<_> = tgt
-        .iter()
-        .map(|p| rot * p + Vector3::new(0.01, 0.0, -0.12) + Vector3::new(r(), r(), r()) * 0.002)
-        .collect();
-    (cur, tgt)
-}
+use common::points;
 
 fn bench_law_vs_vpservo(c: &mut Criterion) {
     let (cur, tgt) = points(N_FEATURES);

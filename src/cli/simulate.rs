@@ -138,50 +138,19 @@ impl Simulate {
                 bail!("initial feature {i} does not project inside the {}×{} image; choose a smaller displacement, --pivot centroid, or --ignore-fov", k.width, k.height);
             }
         }
-        let fov0 = fov::analyse(&k, &initial, &target, self.margin);
         let res = sim::run(&cfg, &target, &initial)?;
         let s = &res.summary;
-        let mut summary = serde_json::to_value(s)?;
-        let eqs = equilibria(&target)?;
-        summary["mode"] = "geometry".into();
-        summary["pivot"] = format!("{:?}", self.pivot).to_lowercase().into();
-        summary["lambda"] = self.lambda.into();
-        summary["dt"] = self.dt.into();
-        summary["fov"] = serde_json::to_value(&fov0)?;
-        let slow = vs3d::analysis::slow_start(&initial, &target, self.lambda, &eqs)
-            .ok()
-            .map(|(_, s)| s);
-        summary["slow_start"] = serde_json::to_value(&slow)?;
-        if let Some(sl) = slow.as_ref().filter(|s| s.warning) {
-            eprintln!("warning: {}", sl.message);
-        }
-        summary["equilibria"] = eqs.iter().map(|e| serde_json::json!({"name": e.name.to_string(), "axis": e.axis, "eigenvalue": e.eigenvalue, "error_norm": e.error_norm, "kind": e.kind})).collect::<Vec<_>>().into();
-        if let Some(dir) = &self.out {
-            ensure_dir(dir)?;
-            report::write_trajectory_csv(&dir.join("trajectory.csv"), &res.samples)?;
-            if !self.no_plots {
-                let title = format!(
-                    "θ0 = {}°, r = [{}, {}, {}], λ = {}",
-                    self.angle, self.axis[0], self.axis[1], self.axis[2], self.lambda
-                );
-                write_plots(
-                    dir,
-                    &k,
-                    &res.samples,
-                    &res.tracks,
-                    &target,
-                    &initial,
-                    &eqs,
-                    &fov0,
-                    &title,
-                    self.translation,
-                )?;
-            }
-            report::write_json(&dir.join("summary.json"), &summary)?;
-        }
-        if self.json {
-            println!("{}", serde_json::to_string_pretty(&summary)?);
-        } else {
+        finish_run(
+            &self,
+            "geometry",
+            serde_json::to_value(s)?,
+            &k,
+            &res.samples,
+            &res.tracks,
+            &target,
+            &initial,
+        )?;
+        if !self.json {
             print_summary(s, self.out.as_ref());
         }
         Ok(if s.completed { 0 } else { 3 })
@@ -292,4 +261,67 @@ pub(super) fn write_plots(
         title,
     )?;
     Ok(())
+}
+
+/// What both modes do after the loop: add the Section II/III analysis of the start to the
+/// summary (warning on stderr for a slow start), write `trajectory.csv`, the plots and
+/// `summary.json` into `--out`, and print the summary with `--json`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn finish_run(
+    s: &Simulate,
+    mode: &str,
+    mut summary: serde_json::Value,
+    k: &vs3d::camera::Intrinsics,
+    samples: &[vs3d::report::Sample],
+    tracks: &[vs3d::report::FeatureTrack],
+    target: &[nalgebra::Vector3<f64>],
+    initial: &[nalgebra::Vector3<f64>],
+) -> anyhow::Result<serde_json::Value> {
+    let eqs = equilibria(target)?;
+    let fov0 = fov::analyse(k, initial, target, s.margin);
+    summary["mode"] = mode.into();
+    summary["pivot"] = format!("{:?}", s.pivot).to_lowercase().into();
+    summary["lambda"] = s.lambda.into();
+    summary["dt"] = s.dt.into();
+    summary["fov"] = serde_json::to_value(&fov0)?;
+    let slow = vs3d::analysis::slow_start(initial, target, s.lambda, &eqs)
+        .ok()
+        .map(|(_, s)| s);
+    summary["slow_start"] = serde_json::to_value(&slow)?;
+    if let Some(sl) = slow.as_ref().filter(|s| s.warning) {
+        eprintln!("warning: {}", sl.message);
+    }
+    summary["equilibria"] = eqs
+        .iter()
+        .map(|e| serde_json::json!({"name": e.name.to_string(), "axis": e.axis, "eigenvalue": e.eigenvalue, "error_norm": e.error_norm, "kind": e.kind}))
+        .collect::<Vec<_>>()
+        .into();
+    if let Some(dir) = &s.out {
+        ensure_dir(dir)?;
+        report::write_trajectory_csv(&dir.join("trajectory.csv"), samples)?;
+        if !s.no_plots {
+            let prefix = if mode == "vision" { "vision: " } else { "" };
+            let title = format!(
+                "{prefix}θ0 = {}°, r = [{}, {}, {}], λ = {}",
+                s.angle, s.axis[0], s.axis[1], s.axis[2], s.lambda
+            );
+            write_plots(
+                dir,
+                k,
+                samples,
+                tracks,
+                target,
+                initial,
+                &eqs,
+                &fov0,
+                &title,
+                s.translation,
+            )?;
+        }
+        report::write_json(&dir.join("summary.json"), &summary)?;
+    }
+    if s.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(summary)
 }

@@ -1,12 +1,10 @@
 //! `vs3d simulate` in vision mode: rendered RGB-D images, ViSP matching and KLT tracking.
 
 use super::args::*;
-use super::simulate::{print_summary, write_plots, Simulate};
+use super::simulate::{finish_run, print_summary, Simulate};
 use anyhow::{bail, Context};
 use clap::Args;
-use vs3d::analysis::equilibria;
 use vs3d::control::Saturation;
-use vs3d::fov;
 use vs3d::pipeline::ransac::RIGID_INLIER_M;
 use vs3d::report;
 use vs3d::sim::vision::{run_vision, FrameView, VisionConfig};
@@ -223,54 +221,25 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
         vs.finish()?;
     }
     let sm = &res.summary;
-    let eqs = equilibria(&res.target_points)?;
-    let fov0 = fov::analyse(&k, &res.initial_points, &res.target_points, s.margin);
     let mut summary = serde_json::to_value(sm)?;
-    summary["mode"] = "vision".into();
-    summary["pivot"] = format!("{:?}", s.pivot).to_lowercase().into();
-    summary["lambda"] = s.lambda.into();
-    summary["dt"] = s.dt.into();
     summary["n_features_initial"] = res.target_points.len().into();
     summary["keyframes"] = keyframes_written
         .iter()
         .map(|p| p.display().to_string())
         .collect::<Vec<_>>()
         .into();
-    summary["fov"] = serde_json::to_value(&fov0)?;
-    let slow = vs3d::analysis::slow_start(&res.initial_points, &res.target_points, s.lambda, &eqs)
-        .ok()
-        .map(|(_, s)| s);
-    summary["slow_start"] = serde_json::to_value(&slow)?;
-    if let Some(sl) = slow.as_ref().filter(|s| s.warning) {
-        eprintln!("warning: {}", sl.message);
-    }
-    summary["equilibria"] = eqs.iter().map(|e| serde_json::json!({"name": e.name.to_string(), "axis": e.axis, "eigenvalue": e.eigenvalue, "error_norm": e.error_norm, "kind": e.kind})).collect::<Vec<_>>().into();
-    if let Some(dir) = &s.out {
-        ensure_dir(dir)?;
-        report::write_trajectory_csv(&dir.join("trajectory.csv"), &res.samples)?;
-        if !s.no_plots {
-            let title = format!(
-                "vision: θ0 = {}°, r = [{}, {}, {}], λ = {}",
-                s.angle, s.axis[0], s.axis[1], s.axis[2], s.lambda
-            );
-            write_plots(
-                dir,
-                &k,
-                &res.samples,
-                &res.tracks,
-                &res.target_points,
-                &res.initial_points,
-                &eqs,
-                &fov0,
-                &title,
-                s.translation,
-            )?;
-        }
-        report::write_json(&dir.join("summary.json"), &summary)?;
-    }
-    if s.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
+    // `summary.json` is written last, so add everything before handing it over.
+    finish_run(
+        s,
+        "vision",
+        summary,
+        &k,
+        &res.samples,
+        &res.tracks,
+        &res.target_points,
+        &res.initial_points,
+    )?;
+    if !s.json {
         let m = &sm.matching;
         println!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
         print_summary(&sm.base, s.out.as_ref());

@@ -585,43 +585,27 @@ struct Clip {
 }
 
 impl Clip {
-    fn contains(&self, p: Pt) -> bool {
-        p.x >= self.x0 && p.x <= self.x1 && p.y >= self.y0 && p.y <= self.y1
+    fn rect(&self) -> super::plots::Rect {
+        super::plots::Rect {
+            x0: self.x0,
+            x1: self.x1,
+            y0: self.y0,
+            y1: self.y1,
+        }
     }
 
-    /// Liang–Barsky: the part of segment `a b` inside the box.
+    fn contains(&self, p: Pt) -> bool {
+        self.rect().contains((p.x, p.y))
+    }
+
+    /// The part of segment `a b` inside the box (Liang–Barsky, shared with the plots).
     fn segment(&self, a: Pt, b: Pt) -> Option<(Pt, Pt)> {
         if !a.finite() || !b.finite() {
             return None;
         }
-        let (dx, dy) = (b.x - a.x, b.y - a.y);
-        let (mut t0, mut t1) = (0.0f64, 1.0f64);
-        for (p, q) in [
-            (-dx, a.x - self.x0),
-            (dx, self.x1 - a.x),
-            (-dy, a.y - self.y0),
-            (dy, self.y1 - a.y),
-        ] {
-            if p == 0.0 {
-                if q < 0.0 {
-                    return None;
-                }
-            } else {
-                let r = q / p;
-                if p < 0.0 {
-                    t0 = t0.max(r);
-                } else {
-                    t1 = t1.min(r);
-                }
-                if t0 > t1 {
-                    return None;
-                }
-            }
-        }
-        Some((
-            Pt::new(a.x + t0 * dx, a.y + t0 * dy),
-            Pt::new(a.x + t1 * dx, a.y + t1 * dy),
-        ))
+        self.rect()
+            .clip_segment((a.x, a.y), (b.x, b.y))
+            .map(|(p, q)| (Pt::new(p.0, p.1), Pt::new(q.0, q.1)))
     }
 
     /// Sutherland–Hodgman: `poly` (closed) clipped to the box; empty if nothing is left.

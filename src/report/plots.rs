@@ -338,22 +338,27 @@ fn runs(points: impl IntoIterator<Item = Option<(f64, f64)>>) -> Vec<Vec<(f64, f
     out
 }
 
-/// Axis-aligned data rectangle `[x0, x1] × [y0, y1]` (x0 ≤ x1, y0 ≤ y1).
+/// Axis-aligned data rectangle `[x0, x1] × [y0, y1]` (x0 ≤ x1, y0 ≤ y1); also the clip box
+/// of the key-frame overlays (`report::frames`).
 #[derive(Debug, Clone, Copy)]
-struct Rect {
-    x0: f64,
-    x1: f64,
-    y0: f64,
-    y1: f64,
+pub(crate) struct Rect {
+    pub(crate) x0: f64,
+    pub(crate) x1: f64,
+    pub(crate) y0: f64,
+    pub(crate) y1: f64,
 }
 
 impl Rect {
-    fn contains(&self, p: (f64, f64)) -> bool {
+    pub(crate) fn contains(&self, p: (f64, f64)) -> bool {
         p.0 >= self.x0 && p.0 <= self.x1 && p.1 >= self.y0 && p.1 <= self.y1
     }
 
     /// Liang–Barsky: the part of segment `a–b` inside the rectangle.
-    fn clip_segment(&self, a: (f64, f64), b: (f64, f64)) -> Option<((f64, f64), (f64, f64))> {
+    pub(crate) fn clip_segment(
+        &self,
+        a: (f64, f64),
+        b: (f64, f64),
+    ) -> Option<((f64, f64), (f64, f64))> {
         let (dx, dy) = (b.0 - a.0, b.1 - a.1);
         let mut t0: f64 = 0.0;
         let mut t1: f64 = 1.0;
