@@ -30,9 +30,9 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
 use vs3d::camera::Intrinsics;
 use vs3d::control::{law, law_unchecked, projection_norms};
+use vs3d::frontend::depth::DepthImage;
+use vs3d::frontend::tracks::{FeatureBook, TrackedPixel};
 use vs3d::geometry::{rotation_from_axis_angle, Rigid};
-use vs3d::pipeline::depth::DepthImage;
-use vs3d::pipeline::tracks::{FeatureBook, TrackedPixel};
 use vs3d::vision::bench::{BenchFrame, BenchReference};
 use vs3d::vision::{
     GreyImage, Keypoint, KltParams, KltTracker, Pose, SceneRenderer, ServoReference,

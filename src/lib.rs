@@ -5,15 +5,19 @@
 //! The core (camera, geometry, features, control, analysis, fov, sim) depends on nalgebra only.
 
 pub mod analysis;
+pub mod atomic;
 pub mod camera;
 pub mod control;
 #[cfg(feature = "vision")]
 pub mod dataset;
 pub mod features;
 pub mod fov;
+pub mod frontend;
 pub mod geometry;
-pub mod pipeline;
+#[cfg(feature = "vision")]
+pub mod imageio;
 pub mod report;
 pub mod sim;
+pub mod trace;
 #[cfg(feature = "vision")]
 pub mod vision;

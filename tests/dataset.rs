@@ -318,7 +318,7 @@ fn bad_input_corrupt_png_leaves_partial_output() {
 #[test]
 fn bad_input_depth_of_the_wrong_size() {
     let (tmp, ds) = broken_copy();
-    vs3d::report::frames::write_u16_png(
+    vs3d::imageio::write_u16_png(
         &ds.join("depth/000002.png"),
         &vec![500u16; 320 * 240],
         320,

@@ -34,8 +34,8 @@ pub struct Basin {
     #[arg(long, default_value = "0.1,0.1,0.1", value_parser = parse_vec3)]
     translation_box: [f64; 3],
     /// Rotation about the camera centre (eq. 11) or the target centroid.
-    #[arg(long, value_enum, default_value_t = super::simulate::PivotArg::Camera)]
-    pivot: super::simulate::PivotArg,
+    #[arg(long, value_enum, default_value_t = super::common::PivotArg::Camera)]
+    pivot: super::common::PivotArg,
     /// Gain λ (1/s).
     #[arg(long, default_value = "1.0", value_parser = parse_finite, allow_hyphen_values = true)]
     lambda: f64,

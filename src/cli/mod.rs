@@ -2,12 +2,31 @@
 
 mod args;
 mod basin;
+mod common;
 mod diagnose;
+mod finish;
+#[cfg(feature = "vision")]
 mod record;
+#[cfg(feature = "vision")]
 mod regress;
+#[cfg(feature = "vision")]
 mod replay;
 mod simulate;
+#[cfg(feature = "vision")]
 mod simulate_vision;
+#[cfg(not(feature = "vision"))]
+mod without_vision;
+#[cfg(not(feature = "vision"))]
+use without_vision as record;
+#[cfg(not(feature = "vision"))]
+use without_vision as replay;
+#[cfg(not(feature = "vision"))]
+use without_vision as regress;
+
+/// The message of a command that needs the vision bridge in a build without it (`CMD` is
+/// replaced by the command).
+#[cfg_attr(feature = "vision", allow(dead_code))]
+const NO_VISION: &str = "`vs3d CMD` needs the vision bridge (ViSP and OpenCV), and this vs3d was built without it (cargo --no-default-features). Install ViSP and OpenCV (scripts/setup) and rebuild with the default features: cargo build --release";
 
 use clap::{Parser, Subcommand};
 

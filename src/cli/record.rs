@@ -2,7 +2,7 @@
 //! depth, ground-truth pose, commanded twist) as a vs3d dataset.
 
 use super::args::*;
-use super::simulate::Simulate;
+use super::common::{progress, SimArgs};
 use anyhow::bail;
 use clap::Args;
 use std::collections::BTreeSet;
@@ -20,7 +20,7 @@ use vs3d::sim::vision::{run_vision, FrameView, VisionConfig};
 #[derive(Debug, Args)]
 pub struct Record {
     #[command(flatten)]
-    sim: Simulate,
+    sim: SimArgs,
     /// Fault injection: frame steps not written (dropped frames), e.g. `20,21,40`.
     #[arg(long, value_delimiter = ',', help_heading = "Recorded faults")]
     fault_drop: Vec<u64>,
@@ -33,7 +33,7 @@ pub struct Record {
 /// Half-size (px) of the injected depth hole.
 const HOLE_HALF: (u32, u32) = (60, 45);
 
-fn vision_config(s: &Simulate) -> anyhow::Result<VisionConfig> {
+fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
     if s.geometry {
         bail!("record needs vision mode (images): --geometry has no frames to record");
     }
@@ -74,7 +74,7 @@ impl Record {
         let holes: BTreeSet<u64> = self.fault_holes.iter().copied().collect();
         let (renderer, world_from_des) = super::simulate_vision::scene(v)?;
         let steps = (s.duration / s.dt).round().max(1.0) as u64;
-        let pb = super::replay::progress(steps + 1, "frames");
+        let pb = progress(steps + 1, "frames");
         let res = {
             let mut sink = |f: &FrameView| -> Result<(), vs3d::sim::SimError> {
                 pb.set_position(f.step as u64);

@@ -1,7 +1,7 @@
 //! `vs3d replay`: offline, open-loop replay of a recorded sequence.
 
 use super::args::*;
-use super::simulate_vision::Detector;
+use super::common::{progress, Detector};
 use anyhow::{bail, Context};
 use clap::{Args, Parser};
 use std::io::{BufWriter, Write};
@@ -11,9 +11,9 @@ use vs3d::dataset::replay::{
     replay, Decimator, ReplayConfig, ReplayRow, ReplaySummary, CSV_HEADER,
 };
 use vs3d::dataset::{Sequence, SequenceFormat};
-use vs3d::pipeline::ransac::RIGID_INLIER_M;
-use vs3d::sim::tracking::TrackingConfig;
-use vs3d::vision::{KltParams, MatcherConfig, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
+use vs3d::frontend::ransac::RIGID_INLIER_M;
+use vs3d::frontend::tracker::TrackingConfig;
+use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 
 /// Replay a recorded sequence offline (open loop) into replay.csv, replay.json and a plot.
 ///
@@ -133,12 +133,7 @@ impl ReplayOpts {
                 None => Detector::Sift,
             },
         };
-        let mut matcher = match detector {
-            Detector::Orb => MatcherConfig::orb(),
-            Detector::Fast => MatcherConfig::fast_orb(),
-            Detector::Sift => MatcherConfig::sift(),
-            Detector::Akaze => MatcherConfig::akaze(),
-        };
+        let mut matcher = detector.matcher();
         matcher.ratio = self
             .ratio
             .or_else(|| recf("ratio"))
@@ -196,22 +191,6 @@ impl ReplayOpts {
             },
         ))
     }
-}
-
-/// A progress bar on a terminal (hidden otherwise).
-pub(super) fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
-    use std::io::IsTerminal;
-    let pb = indicatif::ProgressBar::new(len);
-    if std::io::stderr().is_terminal() {
-        let tpl = format!("{{bar:40}} {{pos}}/{{len}} {unit}  {{elapsed}} (eta {{eta}})");
-        pb.set_style(
-            indicatif::ProgressStyle::with_template(&tpl)
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-    } else {
-        pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
-    pb
 }
 
 /// Replay `dir` with `opts`, streaming every row to `on_row`; returns the summary.

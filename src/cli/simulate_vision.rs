@@ -1,81 +1,20 @@
 //! `vs3d simulate` in vision mode: rendered RGB-D images, ViSP matching and KLT tracking.
 
 use super::args::*;
-use super::simulate::{finish_run, print_summary, Simulate};
+use super::common::{progress, SimArgs, VisionArgs};
+use super::finish::{finish_run, print_summary};
 use anyhow::{bail, Context};
-use clap::Args;
 use vs3d::control::Saturation;
-use vs3d::pipeline::ransac::RIGID_INLIER_M;
 use vs3d::report;
 use vs3d::sim::vision::{run_vision, FrameView, VisionConfig};
 use vs3d::sim::SimConfig;
-use vs3d::vision::{KltParams, MatcherConfig, SceneRenderer};
-
-/// Vision-mode options (ignored with --geometry).
-#[derive(Debug, Args)]
-pub struct VisionArgs {
-    /// Keypoint detector/extractor for matching the target to the initial image. SIFT is the
-    /// default here: its sub-pixel keypoints match with ~0.4 mm 3D residual on the rendered
-    /// scene against ~1.5 mm for ORB, and its tracks survive the 178° run (see README).
-    #[arg(long, value_enum, default_value_t = Detector::Sift, help_heading = "Vision mode")]
-    pub detector: Detector,
-    /// Lowe ratio-test threshold of the matcher, in ]0, 1].
-    #[arg(long, default_value = "0.85", value_parser = parse_positive, help_heading = "Vision mode")]
-    pub ratio: f64,
-    /// Keypoints kept per image (strongest).
-    #[arg(long, default_value = "500", help_heading = "Vision mode")]
-    pub max_keypoints: u32,
-    /// RANSAC inlier threshold on the matched 3D pairs (mm).
-    #[arg(long, default_value_t = RIGID_INLIER_M * 1e3, value_parser = parse_positive, help_heading = "Vision mode")]
-    pub ransac_mm: f64,
-    /// Per-frame rigid-consistency threshold for tracks (mm); 0 disables the check.
-    #[arg(long, default_value = "5", value_parser = parse_non_negative, help_heading = "Vision mode")]
-    pub consistency_mm: f64,
-    /// KLT forward–backward gate (px); 0 disables it.
-    #[arg(long, default_value = "1.0", value_parser = parse_non_negative, help_heading = "Vision mode")]
-    pub fb_gate: f64,
-    /// KLT window size (px).
-    #[arg(long, default_value = "15", help_heading = "Vision mode")]
-    pub klt_window: i32,
-    /// KLT pyramid levels.
-    #[arg(long, default_value = "3", help_heading = "Vision mode")]
-    pub klt_levels: i32,
-    /// Border (px): a tracked feature closer to the image edge counts as lost.
-    #[arg(long, default_value = "8", value_parser = parse_non_negative, help_heading = "Vision mode")]
-    pub border: f64,
-    /// D435i-like depth noise (σ ∝ z², 1 mm quantisation), seeded by --seed.
-    #[arg(long, help_heading = "Vision mode")]
-    pub d435i_noise: bool,
-    /// Number of key frames written to OUT/frames/ (camera view with the features drawn).
-    #[arg(long, default_value = "6", help_heading = "Vision mode")]
-    pub keyframes: usize,
-    /// Also write OUT/camera.avi (MJPG) with every frame.
-    #[arg(long, help_heading = "Vision mode")]
-    pub video: bool,
-    /// Scene file (JSON: textured quads and the target view; see README). Default: the built-in
-    /// table-top scene.
-    #[arg(long, help_heading = "Vision mode")]
-    pub scene: Option<std::path::PathBuf>,
-}
-
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-pub enum Detector {
-    Orb,
-    Fast,
-    Sift,
-    Akaze,
-}
+use vs3d::vision::{KltParams, SceneRenderer};
 
 /// The vision-loop configuration from the simulate flags (shared with `record`).
-pub(super) fn vision_config(s: &Simulate) -> anyhow::Result<VisionConfig> {
+pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
     vs3d::control::check_gain(s.lambda)?;
     let v = &s.vision;
-    let mut matcher = match v.detector {
-        Detector::Orb => MatcherConfig::orb(),
-        Detector::Fast => MatcherConfig::fast_orb(),
-        Detector::Sift => MatcherConfig::sift(),
-        Detector::Akaze => MatcherConfig::akaze(),
-    };
+    let mut matcher = v.detector.matcher();
     if v.ratio > 1.0 {
         bail!("--ratio must be in ]0, 1], got {}", v.ratio);
     }
@@ -117,7 +56,7 @@ pub(super) fn vision_config(s: &Simulate) -> anyhow::Result<VisionConfig> {
 }
 
 /// The scene (`--scene FILE` or the built-in table top) and its target view.
-pub(super) fn scene(v: &VisionArgs) -> anyhow::Result<(SceneRenderer, vs3d::geometry::Rigid)> {
+pub fn scene(v: &VisionArgs) -> anyhow::Result<(SceneRenderer, vs3d::geometry::Rigid)> {
     Ok(match &v.scene {
         Some(p) => vs3d::sim::scene_file::load_scene(p)?,
         None => (
@@ -127,7 +66,7 @@ pub(super) fn scene(v: &VisionArgs) -> anyhow::Result<(SceneRenderer, vs3d::geom
     })
 }
 
-pub fn run(s: &Simulate) -> anyhow::Result<i32> {
+pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
     vs3d::control::check_gain(s.lambda)?;
     if s.target.is_some() {
         bail!("--target is a points file for --geometry; vision mode renders its own table-top scene (its target view is the scene's default view)");
@@ -160,7 +99,7 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
             })
             .collect()
     };
-    let pb = progress(steps as u64);
+    let pb = progress(steps as u64, "frames");
     let mut video = match (&s.out, v.video) {
         (Some(d), true) => {
             ensure_dir(d)?;
@@ -252,20 +191,4 @@ pub fn run(s: &Simulate) -> anyhow::Result<i32> {
         println!("features dropped: {} lost by KLT, {} left the image, {} invalid depth, {} inconsistent", d.lost, d.outside, d.depth, d.inconsistent);
     }
     Ok(if sm.base.completed { 0 } else { 3 })
-}
-
-fn progress(len: u64) -> indicatif::ProgressBar {
-    use std::io::IsTerminal;
-    let pb = indicatif::ProgressBar::new(len);
-    if std::io::stderr().is_terminal() {
-        pb.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:40} {pos}/{len} frames  {elapsed} (eta {eta})",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-    } else {
-        pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
-    pb
 }

@@ -31,9 +31,9 @@ pub mod replay;
 pub mod visp;
 
 use crate::camera::Intrinsics;
+use crate::frontend::depth::DepthImage;
 use crate::geometry::Rigid;
-use crate::pipeline::depth::DepthImage;
-use crate::report::frames::{read_grey, read_u16, write_grey_png, write_u16_png};
+use crate::imageio::{read_grey, read_u16, write_grey_png, write_u16_png, ImageError};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -546,7 +546,7 @@ impl SequenceWriter {
         depth_m: &[f32],
     ) -> Result<(), DatasetError> {
         let k = &self.manifest.colour;
-        let werr = |p: &Path, e: crate::report::ReportError| DatasetError::Write {
+        let werr = |p: &Path, e: ImageError| DatasetError::Write {
             path: p.display().to_string(),
             msg: e.to_string(),
         };
@@ -604,10 +604,12 @@ impl SequenceWriter {
     /// Write the manifest (atomically); returns its path.
     pub fn finish(self) -> Result<PathBuf, DatasetError> {
         let p = self.root.join(MANIFEST);
-        crate::report::write_json(&p, &self.manifest).map_err(|e| DatasetError::Write {
+        let werr = |msg: String| DatasetError::Write {
             path: p.display().to_string(),
-            msg: e.to_string(),
-        })?;
+            msg,
+        };
+        let text = serde_json::to_string_pretty(&self.manifest).map_err(|e| werr(e.to_string()))?;
+        crate::atomic::write(&p, text.as_bytes()).map_err(|e| werr(e.to_string()))?;
         Ok(p)
     }
 

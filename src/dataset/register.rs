@@ -11,8 +11,8 @@
 //! several depth pixels land, the nearest wins (z-buffer). Lens distortion is not modelled.
 
 use crate::camera::Intrinsics;
+use crate::frontend::depth::DepthImage;
 use crate::geometry::Rigid;
-use crate::pipeline::depth::DepthImage;
 use nalgebra::Vector3;
 
 /// Register `depth` (metres, depth sensor `k_depth`) into the colour camera `k_colour`.

@@ -6,9 +6,9 @@
 
 use super::{DatasetError, LoadedFrame, Sequence};
 use crate::control::{law_unchecked, projection_norms, Saturation};
+use crate::frontend::tracker::{start_tracking, MatchReport, TrackingConfig};
+use crate::frontend::tracks::{Drops, TrackedPixel};
 use crate::geometry::{axis_angle, rigid_fit, Rigid, RigidFit};
-use crate::pipeline::tracks::{Drops, TrackedPixel};
-use crate::sim::tracking::{start_tracking, MatchReport, TrackingConfig};
 use crate::vision::{GreyImage, KeypointMatcher, MatcherConfig};
 use serde::Serialize;
 use thiserror::Error;
@@ -83,9 +83,9 @@ impl ReplayRow {
         }
         s
     }
-    /// As a [`crate::report::Sample`] for the plots (phase 2, visible = n).
-    pub fn sample(&self) -> crate::report::Sample {
-        crate::report::Sample {
+    /// As a [`crate::trace::Sample`] for the plots (phase 2, visible = n).
+    pub fn sample(&self) -> crate::trace::Sample {
+        crate::trace::Sample {
             t: self.t,
             error_norm: self.error_norm,
             e_i_norm: self.e_i_norm,
@@ -167,7 +167,7 @@ pub fn replay(
             }
         },
     };
-    let setup = |e: crate::sim::SimError| ReplayError::Setup(e.to_string());
+    let setup = |e: crate::frontend::FrontendError| ReplayError::Setup(e.to_string());
     let mut matcher =
         KeypointMatcher::new(&cfg.matcher).map_err(|e| ReplayError::Setup(e.to_string()))?;
     let n_ref = matcher

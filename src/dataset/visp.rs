@@ -18,7 +18,7 @@ use super::{
 use super::{rigid_from_mat4, DatasetError};
 use crate::camera::Intrinsics;
 use crate::geometry::Rigid;
-use crate::report::frames::read_grey;
+use crate::imageio::read_grey;
 use nalgebra::{Matrix3, Vector3};
 use std::path::{Path, PathBuf};
 

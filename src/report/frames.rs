@@ -9,23 +9,24 @@
 //!   at the top-left and a small legend at the bottom-left.
 //! * [`write_keyframe`] writes that image as a PNG; [`VideoSink`] appends it to an MJPG `.avi`
 //!   (OpenCV's built-in AVI/MJPEG writer, which needs no external codec).
-//! * [`read_grey`], [`read_u16`], [`write_grey_png`], [`write_u16_png`] read and write the 8-bit
-//!   grey and 16-bit depth images of RGB-D datasets.
 //!
-//! Every file is written under a temporary name beside the target (`NAME.partial.png`,
-//! `NAME.partial.avi`) and renamed when complete, so an interrupted run never leaves a
-//! truncated file under the final name. OpenCV failures become [`ReportError::Plot`], file
-//! system failures [`ReportError::Io`]. Inputs are validated: nothing here panics on bad data,
+//! Every file goes through the one atomic writer ([`crate::atomic`]): an interrupted run never
+//! leaves a truncated file under the final name. OpenCV failures become [`ReportError::Plot`],
+//! file system failures [`ReportError::Io`] (or [`ReportError::Image`] for PNG files). Inputs are validated: nothing here panics on bad data,
 //! and non-finite or far out-of-image coordinates are skipped or clipped.
 //!
 //! The Hershey fonts of OpenCV only have ASCII glyphs: captions are transliterated
 //! (`‖e‖` → `|e|`, `−` → `-`, `ω` → `w`, ...; any other non-ASCII character becomes `?`).
 
 use super::ReportError;
+use crate::atomic::AtomicFile;
 use crate::fov::PixelEllipse;
+use crate::imageio::encode_png;
+#[cfg(test)]
+use crate::imageio::ImageError;
 use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
 use opencv::prelude::*;
-use opencv::{imgcodecs, imgproc, videoio};
+use opencv::{imgproc, videoio};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -89,21 +90,22 @@ pub fn render_overlay(o: &Overlay) -> Result<Vec<u8>, ReportError> {
     Ok(mat.data_bytes().map_err(cv(label))?.to_vec())
 }
 
-/// Render `o` and write it as a PNG at `path` (via `NAME.partial.png`, then renamed).
+/// Render `o` and write it as a PNG at `path` (atomically).
 pub fn write_keyframe(path: &Path, o: &Overlay) -> Result<(), ReportError> {
     let label = path.display().to_string();
     let mat = render_mat(o, &label)?;
     let png = encode_png(&mat, &label)?;
-    write_file_atomic(path, &partial_path(path, "png"), &png)
+    Ok(crate::imageio::write_file(path, &png)?)
 }
 
-/// An MJPG `.avi` video of rendered overlays, written to `NAME.partial.avi` and renamed to its
-/// final name by [`VideoSink::finish`]. A sink dropped without `finish` leaves the video under
-/// the `.partial.avi` name, so an incomplete video is never presented as complete.
+/// An MJPG `.avi` video of rendered overlays, written to a temporary beside the target
+/// ([`crate::atomic`]) and given its final name by [`VideoSink::finish`]. A sink dropped
+/// without `finish` removes its temporary, so an incomplete video is never presented as
+/// complete.
 pub struct VideoSink {
     writer: videoio::VideoWriter,
     path: PathBuf,
-    tmp: PathBuf,
+    tmp: AtomicFile,
     width: u32,
     height: u32,
     frames: u64,
@@ -113,7 +115,7 @@ impl std::fmt::Debug for VideoSink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("VideoSink")
             .field("path", &self.path)
-            .field("tmp", &self.tmp)
+            .field("tmp", &self.tmp.tmp_path())
             .field("width", &self.width)
             .field("height", &self.height)
             .field("frames", &self.frames)
@@ -134,8 +136,7 @@ impl VideoSink {
             ));
         }
         check_draw_size(width, height, &label)?;
-        let tmp = partial_path(path, "avi");
-        if let Some(dir) = tmp.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             if !dir.is_dir() {
                 return Err(plot_err(
                     &label,
@@ -146,7 +147,10 @@ impl VideoSink {
                 ));
             }
         }
+        let tmp = AtomicFile::create(path)
+            .map_err(|e| plot_err(&label, format!("cannot open a video writer: {e}")))?;
         let tmp_s = tmp
+            .tmp_path()
             .to_str()
             .ok_or_else(|| plot_err(&label, "video path is not valid UTF-8"))?;
         let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').map_err(cv(&label))?;
@@ -170,10 +174,11 @@ impl VideoSink {
                 Err(e) => last_err = e.to_string(),
             }
         }
-        let _ = std::fs::remove_file(&tmp);
+        let shown = tmp.tmp_path().display().to_string();
+        drop(tmp);
         Err(plot_err(
             &label,
-            format!("cannot open an MJPG/AVI video writer for {} ({last_err}); does the folder exist and is it writable?", tmp.display()),
+            format!("cannot open an MJPG/AVI video writer for {} ({last_err}); does the folder exist and is it writable?", shown),
         ))
     }
 
@@ -211,98 +216,24 @@ impl VideoSink {
         let label = self.path.display().to_string();
         self.writer.release().map_err(cv(&label))?;
         if self.frames == 0 {
-            let _ = std::fs::remove_file(&self.tmp);
             return Err(plot_err(&label, "video has no frames"));
         }
         let io = |source| ReportError::Io {
             path: label.clone(),
             source,
         };
-        let len = std::fs::metadata(&self.tmp).map_err(io)?.len();
+        let len = std::fs::metadata(self.tmp.tmp_path()).map_err(io)?.len();
         if len == 0 {
             return Err(plot_err(
                 &label,
-                format!("video writer produced an empty file {}", self.tmp.display()),
+                format!(
+                    "video writer produced an empty file {}",
+                    self.tmp.tmp_path().display()
+                ),
             ));
         }
-        std::fs::rename(&self.tmp, &self.path).map_err(io)
+        self.tmp.commit().map_err(io)
     }
-}
-
-/// Read an image file as 8-bit grey: 8-bit grey is returned as is, 8-bit colour (BGR or BGRA)
-/// is converted. Returns `(pixels, width, height)`, rows packed. A 16-bit image is an error
-/// (use [`read_u16`]).
-pub fn read_grey(path: &Path) -> Result<(Vec<u8>, u32, u32), ReportError> {
-    let label = path.display().to_string();
-    let m = decode_file(path, &label)?;
-    if m.depth() != core::CV_8U {
-        return Err(plot_err(
-            &label,
-            format!(
-                "is {}, not 8-bit (a depth image? use read_u16)",
-                describe(&m)
-            ),
-        ));
-    }
-    let grey = match m.channels() {
-        1 => m,
-        3 | 4 => {
-            let code = if m.channels() == 3 {
-                imgproc::COLOR_BGR2GRAY
-            } else {
-                imgproc::COLOR_BGRA2GRAY
-            };
-            let mut g = Mat::default();
-            imgproc::cvt_color(&m, &mut g, code, 0).map_err(cv(&label))?;
-            g
-        }
-        _ => {
-            return Err(plot_err(
-                &label,
-                format!("is {}, expected grey or colour", describe(&m)),
-            ))
-        }
-    };
-    let (w, h) = (grey.cols() as u32, grey.rows() as u32);
-    Ok((packed_bytes(&grey, &label)?, w, h))
-}
-
-/// Read a 16-bit single-channel image (e.g. a depth PNG). Returns `(pixels, width, height)`.
-/// Any other format is an error.
-pub fn read_u16(path: &Path) -> Result<(Vec<u16>, u32, u32), ReportError> {
-    let label = path.display().to_string();
-    let m = decode_file(path, &label)?;
-    if m.typ() != core::CV_16UC1 {
-        return Err(plot_err(
-            &label,
-            format!("is {}, expected 16-bit single channel", describe(&m)),
-        ));
-    }
-    let m = if m.is_continuous() {
-        m
-    } else {
-        m.try_clone().map_err(cv(&label))?
-    };
-    let data = m.data_typed::<u16>().map_err(cv(&label))?.to_vec();
-    Ok((data, m.cols() as u32, m.rows() as u32))
-}
-
-/// Write `w × h` 8-bit grey pixels (rows packed) as a PNG (via `NAME.partial.png`).
-pub fn write_grey_png(path: &Path, data: &[u8], w: u32, h: u32) -> Result<(), ReportError> {
-    let label = path.display().to_string();
-    let (rows, cols) = check_packed(data.len(), w, h, &label)?;
-    let m = Mat::new_rows_cols_with_data::<u8>(rows, cols, data).map_err(cv(&label))?;
-    let png = encode_png(&m, &label)?;
-    write_file_atomic(path, &partial_path(path, "png"), &png)
-}
-
-/// Write `w × h` 16-bit pixels (rows packed) as a 16-bit grey PNG (via `NAME.partial.png`).
-pub fn write_u16_png(path: &Path, data: &[u16], w: u32, h: u32) -> Result<(), ReportError> {
-    let label = path.display().to_string();
-    let (rows, cols) = check_packed(data.len(), w, h, &label)?;
-    let m = Mat::new_rows_cols_with_data::<u16>(rows, cols, data).map_err(cv(&label))?;
-    let png = encode_png(&m, &label)?;
-    write_file_atomic(path, &partial_path(path, "png"), &png)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -318,107 +249,6 @@ fn plot_err(label: &str, msg: impl Into<String>) -> ReportError {
 /// `map_err` adapter for OpenCV errors.
 fn cv(label: &str) -> impl Fn(opencv::Error) -> ReportError + '_ {
     move |e| plot_err(label, format!("OpenCV: {e}"))
-}
-
-/// `NAME.partial.EXT` beside `path`.
-fn partial_path(path: &Path, ext: &str) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "frame".into());
-    path.with_file_name(format!("{name}.partial.{ext}"))
-}
-
-fn write_file_atomic(path: &Path, tmp: &Path, bytes: &[u8]) -> Result<(), ReportError> {
-    let io = |source| ReportError::Io {
-        path: path.display().to_string(),
-        source,
-    };
-    let result = (|| -> std::io::Result<()> {
-        use std::io::Write;
-        let mut f = std::fs::File::create(tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all().ok();
-        drop(f);
-        std::fs::rename(tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(tmp);
-    }
-    result.map_err(io)
-}
-
-fn encode_png(m: &impl core::ToInputArray, label: &str) -> Result<Vec<u8>, ReportError> {
-    let mut buf = Vector::<u8>::new();
-    let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_PNG_COMPRESSION, 3]);
-    let ok = imgcodecs::imencode(".png", m, &mut buf, &params).map_err(cv(label))?;
-    if !ok || buf.is_empty() {
-        return Err(plot_err(label, "PNG encoding failed"));
-    }
-    Ok(buf.to_vec())
-}
-
-fn decode_file(path: &Path, label: &str) -> Result<Mat, ReportError> {
-    let bytes = std::fs::read(path).map_err(|source| ReportError::Io {
-        path: label.to_string(),
-        source,
-    })?;
-    if bytes.is_empty() {
-        return Err(plot_err(label, "empty file"));
-    }
-    let buf = Vector::<u8>::from_slice(&bytes);
-    let m = imgcodecs::imdecode(&buf, imgcodecs::IMREAD_UNCHANGED).map_err(cv(label))?;
-    if m.empty() || m.rows() <= 0 || m.cols() <= 0 || m.dims() != 2 {
-        return Err(plot_err(
-            label,
-            "not a readable image (corrupt or unsupported format)",
-        ));
-    }
-    Ok(m)
-}
-
-fn describe(m: &Mat) -> String {
-    let depth = match m.depth() {
-        core::CV_8U => "8-bit",
-        core::CV_8S => "8-bit signed",
-        core::CV_16U => "16-bit",
-        core::CV_16S => "16-bit signed",
-        core::CV_32S => "32-bit integer",
-        core::CV_32F => "32-bit float",
-        core::CV_64F => "64-bit float",
-        _ => "unknown depth",
-    };
-    format!("{depth} with {} channel(s)", m.channels())
-}
-
-fn packed_bytes(m: &Mat, label: &str) -> Result<Vec<u8>, ReportError> {
-    if m.is_continuous() {
-        Ok(m.data_bytes().map_err(cv(label))?.to_vec())
-    } else {
-        Ok(m.try_clone()
-            .map_err(cv(label))?
-            .data_bytes()
-            .map_err(cv(label))?
-            .to_vec())
-    }
-}
-
-/// Checks `len == w * h` for positive sizes that fit OpenCV's `int`; returns `(rows, cols)`.
-fn check_packed(len: usize, w: u32, h: u32, label: &str) -> Result<(i32, i32), ReportError> {
-    let (rows, cols) = match (i32::try_from(h), i32::try_from(w)) {
-        (Ok(r), Ok(c)) if r > 0 && c > 0 => (r, c),
-        _ => return Err(plot_err(label, format!("invalid image size {w}x{h}"))),
-    };
-    let n = (w as usize)
-        .checked_mul(h as usize)
-        .ok_or_else(|| plot_err(label, "image size overflows"))?;
-    if len != n {
-        return Err(plot_err(
-            label,
-            format!("{w}x{h} image needs {n} pixels, got {len}"),
-        ));
-    }
-    Ok((rows, cols))
 }
 
 fn check_draw_size(w: u32, h: u32, label: &str) -> Result<(), ReportError> {
@@ -1164,6 +994,15 @@ mod tests {
         }
     }
 
+    fn dir_names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
     fn bgr(img: &[u8], u: usize, v: usize) -> [u8; 3] {
         let i = (v * W as usize + u) * 3;
         [img[i], img[i + 1], img[i + 2]]
@@ -1176,11 +1015,12 @@ mod tests {
         let o = overlay(&s, "t = 3.20 s  ‖e‖ = 0.1234 m  n = 37  phase 2");
         let path = dir.path().join("key.png");
         write_keyframe(&path, &o).unwrap();
-        assert!(
-            !partial_path(&path, "png").exists(),
+        assert_eq!(
+            dir_names(dir.path()),
+            vec!["key.png"],
             "temporary file left behind"
         );
-        let (g, w, h) = read_grey(&path).unwrap();
+        let (g, w, h) = crate::imageio::read_grey(&path).unwrap();
         assert_eq!((w, h, g.len()), (W, H, (W * H) as usize));
         if let Some(out) = std::env::var_os("VS3D_FRAMES_DEMO_DIR") {
             std::fs::copy(&path, Path::new(&out).join("keyframe.png")).unwrap();
@@ -1245,34 +1085,6 @@ mod tests {
     }
 
     #[test]
-    fn u16_png_round_trip_is_exact() {
-        let dir = tempfile::tempdir().unwrap();
-        let (w, h) = (37u32, 23u32);
-        let mut data: Vec<u16> = (0..w * h).map(|i| (i * 977 % 65536) as u16).collect();
-        data[0] = 0;
-        data[1] = 1;
-        data[2] = 255;
-        data[3] = 256;
-        data[4] = 65534;
-        data[5] = 65535;
-        let path = dir.path().join("depth.png");
-        write_u16_png(&path, &data, w, h).unwrap();
-        let (back, bw, bh) = read_u16(&path).unwrap();
-        assert_eq!((bw, bh), (w, h));
-        assert_eq!(back, data);
-        // A depth image is not silently read as grey, nor a grey one as depth.
-        assert!(matches!(read_grey(&path), Err(ReportError::Plot { .. })));
-        let gpath = dir.path().join("grey.png");
-        let grey = gradient(w, h);
-        write_grey_png(&gpath, &grey, w, h).unwrap();
-        assert_eq!(read_grey(&gpath).unwrap(), (grey, w, h));
-        assert!(matches!(read_u16(&gpath), Err(ReportError::Plot { .. })));
-        // Wrong buffer sizes are errors.
-        assert!(write_u16_png(&path, &data[1..], w, h).is_err());
-        assert!(write_grey_png(&gpath, &[], 0, 0).is_err());
-    }
-
-    #[test]
     fn colour_png_reads_as_grey() {
         let dir = tempfile::tempdir().unwrap();
         let s = scene(0, 1);
@@ -1280,7 +1092,7 @@ mod tests {
         let m = Mat::new_rows_cols_with_bytes::<core::Vec3b>(H as i32, W as i32, &bgr_img).unwrap();
         let path = dir.path().join("colour.png");
         std::fs::write(&path, encode_png(&m, "t").unwrap()).unwrap();
-        let (g, w, h) = read_grey(&path).unwrap();
+        let (g, w, h) = crate::imageio::read_grey(&path).unwrap();
         assert_eq!((w, h, g.len()), (W, H, (W * H) as usize));
         // Plain background keeps its grey level through BGR -> grey.
         assert_eq!(g[(20 * W + 630) as usize], s.grey[(20 * W + 630) as usize]);
@@ -1317,12 +1129,16 @@ mod tests {
             caption: "",
         };
         assert!(sink.push(&bad).is_err());
-        assert!(partial_path(&path, "avi").exists());
+        assert_eq!(
+            dir_names(dir.path()).len(),
+            1,
+            "one temporary while writing"
+        );
         assert!(!path.exists());
         sink.finish().unwrap();
         let len = std::fs::metadata(&path).unwrap().len();
         assert!(len > 10_000, "video is {len} bytes");
-        assert!(!partial_path(&path, "avi").exists());
+        assert_eq!(dir_names(dir.path()), vec!["run.avi"]);
         let head = std::fs::read(&path).unwrap();
         assert_eq!(&head[0..4], b"RIFF");
         assert_eq!(&head[8..12], b"AVI ");
@@ -1352,7 +1168,7 @@ mod tests {
     }
 
     #[test]
-    fn unfinished_video_keeps_partial_name() {
+    fn unfinished_video_leaves_no_file() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("cut.avi");
         {
@@ -1360,13 +1176,16 @@ mod tests {
             let s = scene(0, 1);
             sink.push(&overlay(&s, "x")).unwrap();
         }
-        assert!(!path.exists());
-        assert!(partial_path(&path, "avi").exists());
+        assert!(
+            dir_names(dir.path()).is_empty(),
+            "{:?}",
+            dir_names(dir.path())
+        );
         // No frames at all: an error, and no file.
         let empty = dir.path().join("empty.avi");
         let sink = VideoSink::create(&empty, 25.0, 64, 48).unwrap();
         assert!(sink.finish().is_err());
-        assert!(!empty.exists() && !partial_path(&empty, "avi").exists());
+        assert!(dir_names(dir.path()).is_empty());
     }
 
     #[test]
@@ -1380,34 +1199,13 @@ mod tests {
     }
 
     #[test]
-    fn missing_or_corrupt_files_are_errors() {
+    fn keyframe_into_missing_folder_is_an_io_error() {
         let dir = tempfile::tempdir().unwrap();
-        let missing = dir.path().join("missing.png");
-        assert!(matches!(read_grey(&missing), Err(ReportError::Io { .. })));
-        assert!(matches!(read_u16(&missing), Err(ReportError::Io { .. })));
-        let corrupt = dir.path().join("corrupt.png");
-        std::fs::write(
-            &corrupt,
-            b"\x89PNG\r\n\x1a\nthis is not really a png at all",
-        )
-        .unwrap();
-        assert!(matches!(read_grey(&corrupt), Err(ReportError::Plot { .. })));
-        assert!(matches!(read_u16(&corrupt), Err(ReportError::Plot { .. })));
-        let empty = dir.path().join("empty.png");
-        std::fs::write(&empty, b"").unwrap();
-        assert!(read_grey(&empty).is_err());
-        // A truncated PNG.
-        let good = dir.path().join("good.png");
-        write_grey_png(&good, &gradient(64, 64), 64, 64).unwrap();
-        let bytes = std::fs::read(&good).unwrap();
-        let cut = dir.path().join("cut.png");
-        std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-        assert!(read_grey(&cut).is_err());
         // Writing into a missing folder.
         let s = scene(0, 1);
         assert!(matches!(
             write_keyframe(&dir.path().join("no/key.png"), &overlay(&s, "")),
-            Err(ReportError::Io { .. })
+            Err(ReportError::Image(ImageError::Io { .. }))
         ));
     }
 

@@ -4,8 +4,8 @@
 pub mod frames;
 pub mod plots;
 
+use crate::trace::Sample;
 use serde::Serialize;
-use std::io::Write;
 use std::path::Path;
 use thiserror::Error;
 
@@ -18,44 +18,16 @@ pub enum ReportError {
     },
     #[error("plot {path}: {msg}")]
     Plot { path: String, msg: String },
-}
-
-/// One control step of a closed-loop run (a row of `trajectory.csv`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Sample {
-    /// Time (s).
-    pub t: f64,
-    /// ‖e‖ (m), eq. (7), over the features in the control at this step.
-    pub error_norm: f64,
-    /// ‖e_I‖ = ‖L L⁺ e‖ (m).
-    pub e_i_norm: f64,
-    /// ‖e_N‖ = ‖e − e_I‖ (m).
-    pub e_n_norm: f64,
-    /// Commanded (saturated) twist `[vx, vy, vz, wx, wy, wz]` (m/s, rad/s).
-    pub twist: [f64; 6],
-    /// Features that project inside the image at this step.
-    pub visible: usize,
-    /// Features in the control law at this step.
-    pub n_features: usize,
-    /// 1 = FoV recovery translation, 2 = the law (9).
-    pub phase: u8,
-}
-
-/// The image-plane trajectory of one feature, for the image-plane plot.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FeatureTrack {
-    pub id: u64,
-    /// `(u, v, phase)` per step while the feature projects in front of the camera.
-    pub points: Vec<(f64, f64, u8)>,
-    /// The feature's target pixel.
-    pub target: Option<(f64, f64)>,
+    #[cfg(feature = "vision")]
+    #[error(transparent)]
+    Image(#[from] crate::imageio::ImageError),
 }
 
 pub const TRAJECTORY_HEADER: &str =
     "t,error_norm,e_I_norm,e_N_norm,vx,vy,vz,wx,wy,wz,visible,n_features,phase";
 
-/// Write `trajectory.csv` atomically (to a temporary name, then renamed), so that an
-/// interrupted run never leaves a partial file under the final name.
+/// Write `trajectory.csv` atomically, so that an interrupted run never leaves a partial file
+/// under the final name.
 pub fn write_trajectory_csv(path: &Path, samples: &[Sample]) -> Result<(), ReportError> {
     let mut s = String::with_capacity(samples.len() * 120);
     s.push_str(TRAJECTORY_HEADER);
@@ -82,21 +54,12 @@ pub fn write_trajectory_csv(path: &Path, samples: &[Sample]) -> Result<(), Repor
     write_atomic(path, s.as_bytes())
 }
 
-/// Write a file atomically: `path.partial`, then rename.
+/// Write a file atomically (see [`crate::atomic`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ReportError> {
-    let io = |source| ReportError::Io {
+    crate::atomic::write(path, bytes).map_err(|source| ReportError::Io {
         path: path.display().to_string(),
         source,
-    };
-    let tmp = path.with_extension(format!(
-        "{}.partial",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("out")
-    ));
-    let mut f = std::fs::File::create(&tmp).map_err(io)?;
-    f.write_all(bytes).map_err(io)?;
-    f.sync_all().ok();
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(io)
+    })
 }
 
 /// Serialise to pretty JSON and write atomically.

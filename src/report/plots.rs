@@ -8,19 +8,20 @@
 //!
 //! Text needs a TrueType font, read at run time from the system (DejaVu Sans, Liberation Sans
 //! or Noto Sans, the first found); without one every plot returns [`ReportError::Plot`].
-//! Each PNG is rendered to `NAME.partial.png` beside the target and then renamed, so an
-//! interrupted run never leaves a truncated image under the final name.
+//! Each PNG goes through the one atomic writer ([`crate::atomic`]), so an interrupted run never
+//! leaves a truncated image under the final name.
 
-use super::{FeatureTrack, ReportError, Sample};
+use super::ReportError;
 use crate::camera::Intrinsics;
 use crate::fov::PixelEllipse;
+use crate::trace::{FeatureTrack, Sample};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::FontStyle;
 use std::fmt::Display;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::OnceLock;
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
@@ -206,41 +207,26 @@ fn s<E: Display>(e: E) -> String {
     e.to_string()
 }
 
-/// `NAME.partial.png` beside `path`.
-fn partial_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "plot".into());
-    path.with_file_name(format!("{name}.partial.png"))
-}
-
-/// Render a PNG of `size` through `draw` into a temporary file, then rename it to `path`.
+/// Render a PNG of `size` through `draw` into a temporary file, then rename it to `path`
+/// ([`crate::atomic`]).
 fn render<F>(path: &Path, size: (u32, u32), draw: F) -> Result<(), ReportError>
 where
     F: FnOnce(&Area) -> DrawResult,
 {
     ensure_font().map_err(|m| plot_err(path, m))?;
-    let tmp = partial_path(path);
-    let result = (|| -> DrawResult {
-        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+    crate::atomic::write_with(path, |tmp| -> DrawResult {
+        let root = BitMapBackend::new(tmp, size).into_drawing_area();
         root.fill(&WHITE).map_err(s)?;
         draw(&root.margin(TOP_MARGIN, 0, 0, 0))?;
         root.present().map_err(s)
-    })();
-    match result {
-        Ok(()) => std::fs::rename(&tmp, path).map_err(|source| {
-            let _ = std::fs::remove_file(&tmp);
-            ReportError::Io {
-                path: path.display().to_string(),
-                source,
-            }
-        }),
-        Err(msg) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(plot_err(path, msg))
-        }
-    }
+    })
+    .map_err(|e| match e {
+        crate::atomic::WithError::Io(source) => ReportError::Io {
+            path: path.display().to_string(),
+            source,
+        },
+        crate::atomic::WithError::Fill(msg) => plot_err(path, msg),
+    })
 }
 
 /// The area under `title` (the whole area for an empty title).
@@ -1401,7 +1387,16 @@ mod tests {
             .and_then(|mut f| f.read_exact(&mut sig))
             .expect("read PNG");
         assert_eq!(&sig, b"\x89PNG\r\n\x1a\n");
-        assert!(!partial_path(path).exists(), "temporary file left behind");
+        let dir = path.parent().expect("plot has a folder");
+        let leftovers: Vec<_> = std::fs::read_dir(dir)
+            .expect("list plot folder")
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+            .collect();
+        assert!(
+            leftovers.is_empty(),
+            "temporary file left behind: {leftovers:?}"
+        );
     }
 
     /// A synthetic run: phase 1 (pure translation) up to t = 2 s, then an exponential

@@ -8,8 +8,6 @@ pub mod basin;
 #[cfg(feature = "vision")]
 pub mod scene_file;
 #[cfg(feature = "vision")]
-pub mod tracking;
-#[cfg(feature = "vision")]
 pub mod vision;
 
 use crate::camera::Intrinsics;
@@ -17,7 +15,7 @@ use crate::control::{law_unchecked, projection_norms, Saturation, Twist};
 use crate::features::{validate_points, FeatureError};
 use crate::fov::{FovError, FovGuard, RecoveryPlan};
 use crate::geometry::{centroid, rotation_from_axis_angle, se3_exp, GeometryError};
-use crate::report::{FeatureTrack, Sample};
+use crate::trace::{FeatureTrack, Sample};
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -40,6 +38,8 @@ pub enum SimError {
     Fov(#[from] FovError),
     #[error(transparent)]
     Law(#[from] crate::control::LawError),
+    #[error(transparent)]
+    Frontend(#[from] crate::frontend::FrontendError),
 }
 
 /// Which point eq. (11) rotates about when building the initial features.

@@ -6,14 +6,16 @@
 //!
 //! The core never prints: every frame is pushed to a caller-supplied sink.
 
-pub use super::tracking::{start_tracking, MatchReport, Matched, TrackingConfig, VisualTracker};
 use super::{inflection_times, Pivot, SimConfig, SimError, Summary};
 use crate::control::{law_unchecked, projection_norms, Twist};
 use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Sphere};
+use crate::frontend::depth::{add_stereo_noise, DepthImage};
+pub use crate::frontend::tracker::{
+    start_tracking, MatchReport, Matched, TrackingConfig, VisualTracker,
+};
+use crate::frontend::tracks::{Drops, TrackedPixel};
 use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
-use crate::pipeline::depth::{add_stereo_noise, DepthImage};
-use crate::pipeline::tracks::{Drops, TrackedPixel};
-use crate::report::{FeatureTrack, Sample};
+use crate::trace::{FeatureTrack, Sample};
 use crate::vision::{
     GreyImage, KeypointMatcher, KltParams, MatcherConfig, Pose, SceneRenderer, SimCamera,
     VisionError,

@@ -16,7 +16,7 @@ use nalgebra::Vector3;
 use super::ffi::bridge as ffi;
 use super::{non_null, to_ffi_intrinsics, GreyImage, Keypoint, KltParams, VisionError};
 use crate::camera::Intrinsics;
-use crate::pipeline::depth::{DepthImage, DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_DEPTH, MIN_DEPTH};
+use crate::frontend::depth::{DepthImage, DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_DEPTH, MIN_DEPTH};
 
 pub use ffi::BenchFrame;
 

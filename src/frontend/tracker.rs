@@ -1,13 +1,13 @@
-//! The vision front end shared by the closed loop and offline replay: match the target image to
-//! the first image (`vpKeyPoint`), keep the 3D pairs that agree on one rigid motion (RANSAC),
-//! then track them frame to frame (`vpKltOpencv`, forward–backward gate) with stable ids.
+//! The ViSP side of the front end: match the target image to the first image (`vpKeyPoint`),
+//! keep the 3D pairs that agree on one rigid motion (RANSAC), then track them frame to frame
+//! (`vpKltOpencv`, forward–backward gate) with stable ids in a [`FeatureBook`].
 
-use super::SimError;
+use super::depth::DepthImage;
+use super::ransac::{ransac_rigid, RANSAC_ITERATIONS};
+use super::tracks::{FeatureBook, TrackedPixel};
+use super::FrontendError;
 use crate::camera::Intrinsics;
 use crate::geometry::Rigid;
-use crate::pipeline::depth::DepthImage;
-use crate::pipeline::ransac::{ransac_rigid, RANSAC_ITERATIONS};
-use crate::pipeline::tracks::{FeatureBook, TrackedPixel};
 use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker};
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -76,11 +76,11 @@ impl VisualTracker {
             .collect()
     }
     /// The points as initialised (first frame).
-    pub fn current(&self) -> Result<Vec<TrackedPixel>, SimError> {
+    pub fn current(&self) -> Result<Vec<TrackedPixel>, FrontendError> {
         Ok(Self::to_pixels(&self.klt.features()?))
     }
     /// Track into the next grey frame (packed, the size of the first one).
-    pub fn track(&mut self, grey: &[u8]) -> Result<Vec<TrackedPixel>, SimError> {
+    pub fn track(&mut self, grey: &[u8]) -> Result<Vec<TrackedPixel>, FrontendError> {
         let img = GreyImage::packed(grey, self.width, self.height)?;
         let kps = match self.fb_gate_px {
             Some(g) => self.klt.track_forward_backward(&img, g)?,
@@ -101,9 +101,9 @@ pub fn start_tracking(
     depth_t: &DepthImage,
     grey0: &[u8],
     depth0: &DepthImage,
-) -> Result<(VisualTracker, Matched), SimError> {
+) -> Result<(VisualTracker, Matched), FrontendError> {
     if !(cfg.ransac_threshold.is_finite() && cfg.ransac_threshold > 0.0) {
-        return Err(SimError::Invalid(format!(
+        return Err(FrontendError::Invalid(format!(
             "RANSAC threshold must be > 0 m, got {}",
             cfg.ransac_threshold
         )));
@@ -111,7 +111,7 @@ pub fn start_tracking(
     let (w, h) = (k.width, k.height);
     let matches = matcher.match_image(&GreyImage::packed(grey0, w, h)?)?;
     if matches.is_empty() {
-        return Err(SimError::Invalid("no keypoint matches between the target and the initial image: the views share too little of the scene; use a smaller displacement".into()));
+        return Err(FrontendError::Matching("no keypoint matches between the target and the initial image: the views share too little of the scene; use a smaller displacement".into()));
     }
     let mut cur3 = Vec::new();
     let mut tgt3 = Vec::new();
@@ -144,7 +144,7 @@ pub fn start_tracking(
     let with_depth = cur3.len();
     let cons =
         ransac_rigid(&cur3, &tgt3, cfg.ransac_threshold, RANSAC_ITERATIONS, 1).map_err(|e| {
-            SimError::Invalid(format!(
+            FrontendError::Matching(format!(
                 "matching: {} matches, {with_depth} with valid depth: {e}",
                 matches.len()
             ))
@@ -184,7 +184,7 @@ pub fn start_tracking(
         }
     }
     crate::features::validate_points("matched target", &targets, true).map_err(|e| {
-        SimError::Invalid(format!("after matching ({} inliers): {e}", targets.len()))
+        FrontendError::Matching(format!("after matching ({} inliers): {e}", targets.len()))
     })?;
     let mut klt = KltTracker::new(&cfg.klt)?;
     klt.init_with_points(&GreyImage::packed(grey0, w, h)?, &kps)?;

@@ -1,0 +1,155 @@
+//! The one atomic writer for every output file.
+//!
+//! A file is written under a temporary name beside its target (same directory, so the rename
+//! cannot cross file systems) and renamed over the target only when it is complete
+//! (`tempfile`'s `persist`). An interrupted or failed write therefore never leaves a partial
+//! file under the final name, and a temporary dropped unfinished is removed. The temporary
+//! keeps the target's extension (`.NAME.XXXXXX.EXT`) because some writers pick the format from
+//! it (plotters' PNG backend, OpenCV's `VideoWriter`).
+
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+use tempfile::NamedTempFile;
+
+/// A file being written; it appears under its final name on [`AtomicFile::commit`].
+#[derive(Debug)]
+pub struct AtomicFile {
+    tmp: NamedTempFile,
+    path: PathBuf,
+}
+
+impl AtomicFile {
+    /// Create the temporary beside `path`. Fails if the folder does not exist or is not
+    /// writable.
+    pub fn create(path: &Path) -> io::Result<Self> {
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidInput, "path has no file name"))?;
+        let suffix = path
+            .extension()
+            .map(|e| format!(".{}", e.to_string_lossy()))
+            .unwrap_or_default();
+        let tmp = tempfile::Builder::new()
+            .prefix(&format!(".{name}."))
+            .suffix(&suffix)
+            .tempfile_in(dir)?;
+        Ok(AtomicFile {
+            tmp,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The temporary's path, for writers that open files by name.
+    pub fn tmp_path(&self) -> &Path {
+        self.tmp.path()
+    }
+
+    /// The final path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Flush, sync and rename the temporary to the final path.
+    pub fn commit(mut self) -> io::Result<()> {
+        self.tmp.as_file_mut().flush()?;
+        // A failed fsync (e.g. on a file system without it) does not make the data wrong.
+        self.tmp.as_file().sync_all().ok();
+        self.tmp.persist(&self.path).map_err(|e| e.error)?;
+        Ok(())
+    }
+}
+
+impl Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.tmp.as_file_mut().write(buf)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.tmp.as_file_mut().flush()
+    }
+}
+
+/// Write `bytes` to `path` atomically.
+pub fn write(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let mut f = AtomicFile::create(path)?;
+    f.write_all(bytes)?;
+    f.commit()
+}
+
+/// Write through `fill`, which gets the temporary's path (for writers that open files by
+/// name); the file appears under `path` only if `fill` succeeds and wrote something.
+pub fn write_with<E>(
+    path: &Path,
+    fill: impl FnOnce(&Path) -> Result<(), E>,
+) -> Result<(), WithError<E>> {
+    let f = AtomicFile::create(path).map_err(WithError::Io)?;
+    fill(f.tmp_path()).map_err(WithError::Fill)?;
+    f.commit().map_err(WithError::Io)
+}
+
+/// Failure of [`write_with`]: the file system, or the caller's writer.
+#[derive(Debug)]
+pub enum WithError<E> {
+    Io(io::Error),
+    Fill(E),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn commit_replaces_and_leaves_no_temporary() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("a.csv");
+        std::fs::write(&p, "old").unwrap();
+        write(&p, b"new").unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "new");
+        assert_eq!(names(d.path()), vec!["a.csv"]);
+    }
+
+    #[test]
+    fn dropped_file_leaves_target_untouched_and_no_temporary() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("b.png");
+        std::fs::write(&p, "old").unwrap();
+        {
+            let mut f = AtomicFile::create(&p).unwrap();
+            assert!(f.tmp_path().to_string_lossy().ends_with(".png"));
+            f.write_all(b"half").unwrap();
+        }
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "old");
+        assert_eq!(names(d.path()), vec!["b.png"]);
+    }
+
+    #[test]
+    fn failing_fill_writes_nothing() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("c.png");
+        let r = write_with(&p, |tmp| {
+            std::fs::write(tmp, b"partial").unwrap();
+            Err::<(), _>("drawing failed")
+        });
+        assert!(matches!(r, Err(WithError::Fill("drawing failed"))));
+        assert!(names(d.path()).is_empty());
+    }
+
+    #[test]
+    fn missing_folder_is_an_error() {
+        let d = tempfile::tempdir().unwrap();
+        assert!(write(&d.path().join("no/such/x.json"), b"{}").is_err());
+    }
+}

@@ -1,0 +1,177 @@
+//! CLI pieces shared by several subcommands: the simulation flags (`simulate`, `record`), the
+//! vision flags, the detector choice and its matcher configuration, the progress bar.
+
+use super::args::*;
+use clap::Args;
+use std::path::PathBuf;
+use vs3d::frontend::ransac::RIGID_INLIER_M;
+use vs3d::sim::Pivot;
+#[cfg(feature = "vision")]
+use vs3d::vision::MatcherConfig;
+
+/// A progress bar on stderr; indicatif hides it when stderr is not a terminal.
+pub fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
+    let tpl = format!("{{bar:40}} {{pos}}/{{len}} {unit}  {{elapsed}} (eta {{eta}})");
+    indicatif::ProgressBar::new(len).with_style(
+        indicatif::ProgressStyle::with_template(&tpl)
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    )
+}
+
+/// Flags of the closed-loop simulation of the paper's experiment (default θ0 = 178° about r = [0,0,1],
+/// p = [0,0,−0.12] m). `--geometry` runs the geometric loop on 3D points: the initial features
+/// are s_i(0) = R(r, θ) s*_i + p (eq. 11 literally, `--pivot camera`) or a rotation about the
+/// target centroid (`--pivot centroid`).
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    /// Geometric simulation on 3D points (no images).
+    #[arg(long)]
+    pub geometry: bool,
+    /// Target features s* (JSON points file); default: the bundled 37-point table-top target.
+    #[arg(long)]
+    pub target: Option<PathBuf>,
+    /// Rotation axis r of the initial displacement, X,Y,Z (normalised).
+    #[arg(long, default_value = "0,0,1", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub axis: [f64; 3],
+    /// Rotation angle θ of the initial displacement (degrees).
+    #[arg(long, default_value = "178", value_parser = parse_finite, allow_hyphen_values = true)]
+    pub angle: f64,
+    /// Translation p of the initial displacement, X,Y,Z (m).
+    #[arg(long, default_value = "0,0,-0.12", value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub translation: [f64; 3],
+    /// Which point the initial rotation is about: the camera centre (eq. 11 literally) or the
+    /// target centroid.
+    #[arg(long, value_enum, default_value_t = PivotArg::Camera)]
+    pub pivot: PivotArg,
+    /// Gain λ > 0 of the law v = −λ L⁺ e (1/s).
+    #[arg(long, default_value = "0.2", value_parser = parse_finite, allow_hyphen_values = true)]
+    pub lambda: f64,
+    /// Control period: the twist is held for dt seconds.
+    #[arg(long, default_value = "0.0333333333333", value_parser = parse_finite, allow_hyphen_values = true)]
+    pub dt: f64,
+    /// Simulated time (s).
+    #[arg(long, default_value = "60", value_parser = parse_finite, allow_hyphen_values = true)]
+    pub duration: f64,
+    /// Two-phase FoV recovery of Section III-B.
+    #[arg(long, conflicts_with = "ignore_fov")]
+    pub fov_guard: bool,
+    /// Ignore image bounds: no feature is ever lost (Section II's idealised setting).
+    #[arg(long)]
+    pub ignore_fov: bool,
+    /// Pixel margin kept by the FoV condition and guard.
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    pub margin: f64,
+    /// Camera preset.
+    #[arg(long, default_value = "d435i")]
+    pub camera: String,
+    /// Linear velocity limit (m/s); the twist is scaled uniformly.
+    #[arg(long, default_value = "1.0", value_parser = parse_positive)]
+    pub max_linear: f64,
+    /// Angular velocity limit (deg/s); the twist is scaled uniformly.
+    #[arg(long, default_value = "90", value_parser = parse_positive)]
+    pub max_angular: f64,
+    /// Pixel noise standard deviation (px).
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    pub pixel_noise: f64,
+    /// Depth noise standard deviation (m).
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    pub depth_noise: f64,
+    /// Seed of the noise generator.
+    #[arg(long, default_value = "0")]
+    pub seed: u64,
+    /// Output directory: trajectory.csv, summary.json and the plots.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Skip the PNG plots (CSV and JSON only).
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub vision: VisionArgs,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum PivotArg {
+    Camera,
+    Centroid,
+}
+
+impl From<PivotArg> for Pivot {
+    fn from(p: PivotArg) -> Pivot {
+        match p {
+            PivotArg::Camera => Pivot::Camera,
+            PivotArg::Centroid => Pivot::Centroid,
+        }
+    }
+}
+
+/// Vision-mode options (ignored with --geometry).
+#[derive(Debug, Args)]
+pub struct VisionArgs {
+    /// Keypoint detector/extractor for matching the target to the initial image. SIFT is the
+    /// default here: its sub-pixel keypoints match with ~0.4 mm 3D residual on the rendered
+    /// scene against ~1.5 mm for ORB, and its tracks survive the 178° run (see README).
+    #[arg(long, value_enum, default_value_t = Detector::Sift, help_heading = "Vision mode")]
+    pub detector: Detector,
+    /// Lowe ratio-test threshold of the matcher, in ]0, 1].
+    #[arg(long, default_value = "0.85", value_parser = parse_positive, help_heading = "Vision mode")]
+    pub ratio: f64,
+    /// Keypoints kept per image (strongest).
+    #[arg(long, default_value = "500", help_heading = "Vision mode")]
+    pub max_keypoints: u32,
+    /// RANSAC inlier threshold on the matched 3D pairs (mm).
+    #[arg(long, default_value_t = RIGID_INLIER_M * 1e3, value_parser = parse_positive, help_heading = "Vision mode")]
+    pub ransac_mm: f64,
+    /// Per-frame rigid-consistency threshold for tracks (mm); 0 disables the check.
+    #[arg(long, default_value = "5", value_parser = parse_non_negative, help_heading = "Vision mode")]
+    pub consistency_mm: f64,
+    /// KLT forward–backward gate (px); 0 disables it.
+    #[arg(long, default_value = "1.0", value_parser = parse_non_negative, help_heading = "Vision mode")]
+    pub fb_gate: f64,
+    /// KLT window size (px).
+    #[arg(long, default_value = "15", help_heading = "Vision mode")]
+    pub klt_window: i32,
+    /// KLT pyramid levels.
+    #[arg(long, default_value = "3", help_heading = "Vision mode")]
+    pub klt_levels: i32,
+    /// Border (px): a tracked feature closer to the image edge counts as lost.
+    #[arg(long, default_value = "8", value_parser = parse_non_negative, help_heading = "Vision mode")]
+    pub border: f64,
+    /// D435i-like depth noise (σ ∝ z², 1 mm quantisation), seeded by --seed.
+    #[arg(long, help_heading = "Vision mode")]
+    pub d435i_noise: bool,
+    /// Number of key frames written to OUT/frames/ (camera view with the features drawn).
+    #[arg(long, default_value = "6", help_heading = "Vision mode")]
+    pub keyframes: usize,
+    /// Also write OUT/camera.avi (MJPG) with every frame.
+    #[arg(long, help_heading = "Vision mode")]
+    pub video: bool,
+    /// Scene file (JSON: textured quads and the target view; see README). Default: the built-in
+    /// table-top scene.
+    #[arg(long, help_heading = "Vision mode")]
+    pub scene: Option<std::path::PathBuf>,
+}
+
+/// Keypoint detector/extractor of the matcher.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum Detector {
+    Orb,
+    Fast,
+    Sift,
+    Akaze,
+}
+
+#[cfg(feature = "vision")]
+impl Detector {
+    /// The matcher configuration of this detector (before the ratio/keypoint-count flags).
+    pub fn matcher(self) -> MatcherConfig {
+        match self {
+            Detector::Orb => MatcherConfig::orb(),
+            Detector::Fast => MatcherConfig::fast_orb(),
+            Detector::Sift => MatcherConfig::sift(),
+            Detector::Akaze => MatcherConfig::akaze(),
+        }
+    }
+}

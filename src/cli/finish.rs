@@ -1,0 +1,179 @@
+//! What `simulate` does after either loop (geometric or vision): the Section II/III analysis of
+//! the start, `trajectory.csv`, the three plots, `summary.json`, the printed summary.
+
+use super::args::*;
+use super::common::SimArgs;
+use std::path::PathBuf;
+use vs3d::analysis::{equilibria, rigid_cloud};
+use vs3d::fov;
+use vs3d::report::{self, plots};
+use vs3d::sim;
+
+pub fn print_summary(s: &sim::Summary, out: Option<&PathBuf>) {
+    println!("converged:        {}", s.converged);
+    println!(
+        "time to 1% ‖e0‖:  {}",
+        s.time_to_1pct
+            .map(|t| format!("{t:.2} s"))
+            .unwrap_or_else(|| "never".into())
+    );
+    println!(
+        "‖e‖:              {:.6} m → {:.3e} m",
+        s.initial_error_norm, s.final_error_norm
+    );
+    let t = s.initial_twist;
+    println!(
+        "initial twist:    v = [{:+.4}, {:+.4}, {:+.4}] m/s, ω = [{:+.4}, {:+.4}, {:+.4}] °/s",
+        t[0],
+        t[1],
+        t[2],
+        t[3].to_degrees(),
+        t[4].to_degrees(),
+        t[5].to_degrees()
+    );
+    println!("min visible:      {}", s.min_visible);
+    println!(
+        "inflections at:   {:?} s",
+        s.inflection_times
+            .iter()
+            .map(|t| (t * 100.0).round() / 100.0)
+            .collect::<Vec<_>>()
+    );
+    if let Some(p) = &s.recovery {
+        println!(
+            "FoV recovery:     γ' = {:.3}, phase 2 from t = {}",
+            p.gamma,
+            s.phase2_start
+                .map(|t| format!("{t:.2} s"))
+                .unwrap_or_else(|| "never".into())
+        );
+    }
+    if let Some(r) = &s.stop_reason {
+        println!("STOPPED:          {r}");
+    }
+    if let Some(d) = out {
+        println!("outputs in:       {}", d.display());
+    }
+}
+
+/// The three plots of a run into `dir`.
+#[allow(clippy::too_many_arguments)]
+pub fn write_plots(
+    dir: &std::path::Path,
+    k: &vs3d::camera::Intrinsics,
+    samples: &[vs3d::trace::Sample],
+    tracks: &[vs3d::trace::FeatureTrack],
+    target: &[nalgebra::Vector3<f64>],
+    initial: &[nalgebra::Vector3<f64>],
+    eqs: &[vs3d::analysis::Equilibrium; 3],
+    fov0: &fov::FovReport,
+    title: &str,
+    translation: [f64; 3],
+) -> anyhow::Result<()> {
+    plots::error_and_twist(&dir.join("error_twist.png"), samples, title)?;
+    let h = translation
+        .iter()
+        .fold(0.05f64, |a, x| a.max(x.abs() * 1.5));
+    // Fig. 1's cloud, clipped to the part of the plane the trajectory lives in so the
+    // trajectory stays readable.
+    let ei_max = samples.iter().map(|s| s.e_i_norm).fold(0.0, f64::max);
+    let en_max = samples
+        .iter()
+        .map(|s| s.e_n_norm)
+        .chain(eqs.iter().map(|e| e.error_norm))
+        .fold(0.0, f64::max);
+    let cloud: Vec<_> = rigid_cloud(target, 20000, h, 1)
+        .into_iter()
+        .filter(|(en, ei)| *ei <= 2.5 * ei_max && *en <= 1.1 * en_max)
+        .collect();
+    let lines: Vec<(String, f64)> = eqs
+        .iter()
+        .map(|e| (format!("ρ{}", e.name), e.error_norm))
+        .collect();
+    plots::projection_plane(
+        &dir.join("projection_plane.png"),
+        samples,
+        &lines,
+        &cloud,
+        title,
+    )?;
+    let c0 = vs3d::geometry::centroid(initial);
+    let ct = vs3d::geometry::centroid(target);
+    let swept: Vec<_> = fov::swept_region(k, &c0, &ct, fov0.radius, 60)
+        .into_iter()
+        .flatten()
+        .collect();
+    plots::image_plane(
+        &dir.join("image_plane.png"),
+        k,
+        tracks,
+        &swept,
+        fov0.initial_ellipse,
+        fov0.target_ellipse,
+        title,
+    )?;
+    Ok(())
+}
+
+/// What both modes do after the loop: add the Section II/III analysis of the start to the
+/// summary (warning on stderr for a slow start), write `trajectory.csv`, the plots and
+/// `summary.json` into `--out`, and print the summary with `--json`.
+#[allow(clippy::too_many_arguments)]
+pub fn finish_run(
+    s: &SimArgs,
+    mode: &str,
+    mut summary: serde_json::Value,
+    k: &vs3d::camera::Intrinsics,
+    samples: &[vs3d::trace::Sample],
+    tracks: &[vs3d::trace::FeatureTrack],
+    target: &[nalgebra::Vector3<f64>],
+    initial: &[nalgebra::Vector3<f64>],
+) -> anyhow::Result<serde_json::Value> {
+    let eqs = equilibria(target)?;
+    let fov0 = fov::analyse(k, initial, target, s.margin);
+    summary["mode"] = mode.into();
+    summary["pivot"] = format!("{:?}", s.pivot).to_lowercase().into();
+    summary["lambda"] = s.lambda.into();
+    summary["dt"] = s.dt.into();
+    summary["fov"] = serde_json::to_value(&fov0)?;
+    let slow = vs3d::analysis::slow_start(initial, target, s.lambda, &eqs)
+        .ok()
+        .map(|(_, s)| s);
+    summary["slow_start"] = serde_json::to_value(&slow)?;
+    if let Some(sl) = slow.as_ref().filter(|s| s.warning) {
+        eprintln!("warning: {}", sl.message);
+    }
+    summary["equilibria"] = eqs
+        .iter()
+        .map(|e| serde_json::json!({"name": e.name.to_string(), "axis": e.axis, "eigenvalue": e.eigenvalue, "error_norm": e.error_norm, "kind": e.kind}))
+        .collect::<Vec<_>>()
+        .into();
+    if let Some(dir) = &s.out {
+        ensure_dir(dir)?;
+        report::write_trajectory_csv(&dir.join("trajectory.csv"), samples)?;
+        if !s.no_plots {
+            let prefix = if mode == "vision" { "vision: " } else { "" };
+            let title = format!(
+                "{prefix}θ0 = {}°, r = [{}, {}, {}], λ = {}",
+                s.angle, s.axis[0], s.axis[1], s.axis[2], s.lambda
+            );
+            write_plots(
+                dir,
+                k,
+                samples,
+                tracks,
+                target,
+                initial,
+                &eqs,
+                &fov0,
+                &title,
+                s.translation,
+            )?;
+        }
+        report::write_json(&dir.join("summary.json"), &summary)?;
+    }
+    if s.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(summary)
+}

@@ -1,0 +1,30 @@
+//! The vision front end between the camera and the law: match the target image to the current
+//! one (`vpKeyPoint`), keep the 3D pairs that agree on one rigid motion (RANSAC), track them frame
+//! to frame (`vpKltOpencv`) with stable ids, and look up their depth. Used by the simulator, by
+//! replay and by live mode alike.
+//!
+//! - [`depth`], [`ransac`], [`tracks`] are pure Rust over nalgebra (no ViSP): depth lookup with
+//!   validity rules, RANSAC rigid consistency of matched 3D pairs, the per-frame feature book.
+//! - [`tracker`] (feature `vision`) drives ViSP's matcher and KLT tracker through the bridge.
+
+pub mod depth;
+pub mod ransac;
+#[cfg(feature = "vision")]
+pub mod tracker;
+pub mod tracks;
+
+use thiserror::Error;
+
+/// Errors of the front end.
+#[derive(Debug, Error)]
+pub enum FrontendError {
+    /// Bad settings or a frame the front end cannot use.
+    #[error("{0}")]
+    Invalid(String),
+    /// Matching found no usable set of pairs.
+    #[error("{0}")]
+    Matching(String),
+    #[cfg(feature = "vision")]
+    #[error(transparent)]
+    Vision(#[from] crate::vision::VisionError),
+}
