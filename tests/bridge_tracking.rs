@@ -1,0 +1,278 @@
+#![cfg(feature = "vision")]
+//! Keypoint matching (`vpKeyPoint`) and KLT tracking (`vpKltOpencv`) through the bridge, checked
+//! against the known geometry of rendered views.
+
+mod common;
+
+use common::*;
+use nalgebra::Vector3;
+
+use vs3d::vision::{
+    GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker, MatcherConfig, VisionError,
+};
+
+/// Match `config` between the reference and a moved view; count matches consistent with the
+/// known geometry (transfer through the reference depth, within 3 px).
+fn geometric_inliers(config: &MatcherConfig) -> (usize, usize) {
+    let Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    } = table_top_reference();
+    let cur_pose = moved(
+        &ref_pose,
+        Vector3::new(0.2, -0.3, 1.0),
+        6f64.to_radians(),
+        Vector3::new(0.03, -0.02, 0.04),
+    );
+    let current = scene
+        .render(&k, &cam_from_world(&cur_pose))
+        .expect("render current");
+    let mut m = KeypointMatcher::new(config).expect("vpKeyPoint");
+    let n_ref = m
+        .build_reference(&reference.grey_image().expect("img"))
+        .expect("reference");
+    assert!(
+        n_ref > 50,
+        "{}: only {n_ref} reference keypoints",
+        config.detector
+    );
+    assert!(
+        n_ref as usize <= config.max_features as usize,
+        "{}: {n_ref} > max_features",
+        config.detector
+    );
+    assert_eq!(m.reference_keypoints().expect("kps").len(), n_ref as usize);
+    let matches = m
+        .match_image(&current.grey_image().expect("img"))
+        .expect("match");
+    let inliers = matches
+        .iter()
+        .filter(|mt| {
+            transfer(&k, &reference, &ref_pose, &cur_pose, mt.train_u, mt.train_v).is_some_and(
+                |(u, v)| ((u - mt.query_u).powi(2) + (v - mt.query_v).powi(2)).sqrt() < 3.0,
+            )
+        })
+        .count();
+    (matches.len(), inliers)
+}
+
+#[test]
+fn orb_matches_a_moved_view() {
+    let (n, inl) = geometric_inliers(&MatcherConfig::orb());
+    eprintln!("ORB: {n} matches, {inl} geometric inliers");
+    assert!(inl >= 20, "ORB: {inl} inliers among {n} matches");
+}
+
+#[test]
+fn fast_sift_akaze_match_a_moved_view() {
+    for cfg in [
+        MatcherConfig::fast_orb(),
+        MatcherConfig::sift(),
+        MatcherConfig::akaze(),
+    ] {
+        let (n, inl) = geometric_inliers(&cfg);
+        eprintln!(
+            "{}/{}: {n} matches, {inl} geometric inliers",
+            cfg.detector, cfg.extractor
+        );
+        assert!(
+            inl >= 20,
+            "{}: {inl} inliers among {n} matches",
+            cfg.detector
+        );
+    }
+}
+
+/// `cv::KeyPointsFilter::retainBest` keeps ties and SIFT returns one keypoint per orientation:
+/// `max_features` must still be a strict cap, for every detector.
+#[test]
+fn matcher_max_features_is_a_strict_cap_for_sift_ties() {
+    let Views { reference, .. } = table_top_reference();
+    for cfg in [
+        MatcherConfig::orb(),
+        MatcherConfig::fast_orb(),
+        MatcherConfig::sift(),
+        MatcherConfig::akaze(),
+    ] {
+        for cap in [100u32, 1000] {
+            let mut m = KeypointMatcher::new(&MatcherConfig {
+                max_features: cap,
+                ..cfg.clone()
+            })
+            .expect("matcher");
+            let n = m
+                .build_reference(&reference.grey_image().expect("img"))
+                .expect("reference");
+            assert!(
+                n <= cap && n as f64 >= 0.8 * cap as f64,
+                "{} with cap {cap}: {n} keypoints",
+                cfg.detector
+            );
+        }
+    }
+}
+
+#[test]
+fn matcher_rejects_bad_configs_and_images() {
+    let bad = MatcherConfig {
+        detector: "NOPE".into(),
+        ..MatcherConfig::orb()
+    };
+    match KeypointMatcher::new(&bad) {
+        Err(VisionError::Cpp(msg)) => eprintln!("unknown detector: {msg}"),
+        Err(e) => panic!("expected a C++ error, got {e}"),
+        Ok(_) => panic!("unknown detector accepted"),
+    }
+    assert!(matches!(
+        KeypointMatcher::new(&MatcherConfig {
+            ratio: 1.5,
+            ..MatcherConfig::orb()
+        }),
+        Err(VisionError::InvalidArgument(_))
+    ));
+    let mut m = KeypointMatcher::new(&MatcherConfig::orb()).expect("orb");
+    let img = vec![0u8; 100];
+    assert!(matches!(
+        GreyImage::new(&img, 10, 10, 9),
+        Err(VisionError::InvalidImage(_))
+    ));
+    assert!(matches!(
+        GreyImage::new(&img, 10, 11, 10),
+        Err(VisionError::InvalidImage(_))
+    ));
+    // Matching before a reference exists is an error, not a crash.
+    let g = GreyImage::packed(&img, 10, 10).expect("img");
+    assert!(matches!(m.match_image(&g), Err(VisionError::Cpp(_))));
+}
+
+#[test]
+fn klt_tracks_a_small_motion_with_stable_ids() {
+    let Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    } = table_top_reference();
+    let params = KltParams {
+        max_features: 300,
+        min_distance: 8.0,
+        ..KltParams::default()
+    };
+    let mut klt = KltTracker::new(&params).expect("vpKltOpencv");
+    assert_eq!(klt.params().expect("params").max_features, 300);
+    let start = klt
+        .init_detect(&reference.grey_image().expect("img"))
+        .expect("init");
+    assert!(start.len() > 100, "only {} KLT features", start.len());
+
+    // Three small steps (≈ 4 mm and 0.4° each).
+    let mut pose = ref_pose;
+    let mut frames = vec![(ref_pose, reference)];
+    for _ in 0..3 {
+        pose = moved(
+            &pose,
+            Vector3::new(0.1, 0.3, 1.0),
+            0.4f64.to_radians(),
+            Vector3::new(0.004, -0.002, 0.003),
+        );
+        let f = scene.render(&k, &cam_from_world(&pose)).expect("render");
+        frames.push((pose, f));
+    }
+    let mut previous: Vec<Keypoint> = start.clone();
+    for w in 1..frames.len() {
+        let (p0, f0) = (&frames[w - 1].0, &frames[w - 1].1);
+        let (p1, f1) = (&frames[w].0, &frames[w].1);
+        let tracked = klt.track(&f1.grey_image().expect("img")).expect("track");
+        assert!(
+            tracked.len() as f64 > 0.8 * previous.len() as f64,
+            "lost too many: {} -> {}",
+            previous.len(),
+            tracked.len()
+        );
+        // Ids are a subset of the previous ones, and positions follow the geometry.
+        let (mut good, mut total) = (0, 0);
+        for t in &tracked {
+            let Some(prev) = previous.iter().find(|p| p.id == t.id) else {
+                panic!("new id {} appeared", t.id)
+            };
+            if let Some((u, v)) = transfer(&k, f0, p0, p1, prev.u, prev.v) {
+                total += 1;
+                if ((u - t.u).powi(2) + (v - t.v).powi(2)).sqrt() < 1.0 {
+                    good += 1;
+                }
+            }
+        }
+        assert!(
+            good as f64 > 0.85 * total as f64,
+            "frame {w}: only {good}/{total} tracks within 1 px"
+        );
+        previous = tracked;
+    }
+
+    // Backward tracking of the last step returns close to where the points were.
+    let back = klt.track_backward(&previous).expect("backward");
+    assert_eq!(back.len(), previous.len());
+    let ok = back.iter().filter(|b| b.ok).count();
+    assert!(ok as f64 > 0.9 * back.len() as f64);
+}
+
+#[test]
+fn klt_forward_backward_gate_and_seeded_points() {
+    let Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    } = table_top_reference();
+    let mut klt = KltTracker::new(&KltParams::default()).expect("vpKltOpencv");
+    // Seed with our own ids (e.g. those of matched keypoints).
+    let mut m = KeypointMatcher::new(&MatcherConfig::orb()).expect("orb");
+    m.build_reference(&reference.grey_image().expect("img"))
+        .expect("ref");
+    let seeds: Vec<Keypoint> = m
+        .reference_keypoints()
+        .expect("kps")
+        .into_iter()
+        .map(|p| Keypoint {
+            id: 1000 + p.id,
+            ..p
+        })
+        .collect();
+    klt.init_with_points(&reference.grey_image().expect("img"), &seeds)
+        .expect("init");
+    assert!(
+        matches!(
+            klt.add_points(&seeds[..1]),
+            Err(VisionError::InvalidArgument(_))
+        ),
+        "duplicate id accepted"
+    );
+    let pose = moved(
+        &ref_pose,
+        Vector3::z(),
+        0.5f64.to_radians(),
+        Vector3::new(0.003, 0.0, 0.0),
+    );
+    let f = scene.render(&k, &cam_from_world(&pose)).expect("render");
+    let kept = klt
+        .track_forward_backward(&f.grey_image().expect("img"), 0.5)
+        .expect("fb");
+    assert!(
+        kept.len() as f64 > 0.5 * seeds.len() as f64,
+        "fb gate kept {}/{}",
+        kept.len(),
+        seeds.len()
+    );
+    assert!(kept
+        .iter()
+        .all(|p| p.id >= 1000 && seeds.iter().any(|s| s.id == p.id)));
+    assert_eq!(klt.features().expect("features"), kept);
+    // Wrong image size is refused on the Rust side.
+    let small = vec![0u8; 320 * 240];
+    assert!(matches!(
+        klt.track(&GreyImage::packed(&small, 320, 240).expect("img")),
+        Err(VisionError::InvalidImage(_))
+    ));
+}

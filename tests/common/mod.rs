@@ -1,0 +1,120 @@
+//! Helpers shared by the integration tests that exercise the vision bridge: camera, random
+//! geometry, pose arithmetic and the rendered table-top views. Each test binary uses a part.
+#![allow(dead_code)]
+
+use nalgebra::{Rotation3, Unit, Vector3};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use vs3d::camera::Intrinsics;
+use vs3d::geometry::Rigid;
+use vs3d::vision::{Pose, RenderedFrame, SceneRenderer};
+
+/// D435i colour intrinsics (paper, Table I).
+pub fn d435i() -> Intrinsics {
+    Intrinsics::new(611.7402, 611.7601, 314.7, 246.49, 640, 480).expect("valid intrinsics")
+}
+
+pub fn random_unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+    loop {
+        let v = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
+        let n = v.norm();
+        if n > 0.1 && n <= 1.0 {
+            return v / n;
+        }
+    }
+}
+
+pub fn random_rotation(rng: &mut ChaCha8Rng, max_angle: f64) -> Rotation3<f64> {
+    Rotation3::from_axis_angle(
+        &Unit::new_normalize(random_unit(rng)),
+        rng.gen_range(-max_angle..max_angle),
+    )
+}
+
+/// Points in front of the camera, `z ∈ [0.3, 1.5]` m.
+pub fn random_points(rng: &mut ChaCha8Rng, n: usize) -> Vec<Vector3<f64>> {
+    (0..n)
+        .map(|_| {
+            Vector3::new(
+                rng.gen_range(-0.4..0.4),
+                rng.gen_range(-0.3..0.3),
+                rng.gen_range(0.3..1.5),
+            )
+        })
+        .collect()
+}
+
+pub fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+}
+
+pub fn inf_norm(a: &[f64]) -> f64 {
+    a.iter().map(|x| x.abs()).fold(0.0, f64::max)
+}
+
+pub fn pose_diff(a: &Pose, b: &Pose) -> f64 {
+    max_abs_diff(&a.m, &b.m)
+}
+
+pub fn cam_from_world(world_from_cam: &Pose) -> Pose {
+    world_from_cam.inverse()
+}
+
+/// Offset a `world_from_cam` pose by a motion expressed in the camera frame.
+pub fn moved(
+    world_from_cam: &Pose,
+    rot_axis_cam: Vector3<f64>,
+    angle: f64,
+    trans_cam: Vector3<f64>,
+) -> Pose {
+    let delta = Rigid {
+        rot: *Rotation3::from_axis_angle(&Unit::new_normalize(rot_axis_cam), angle).matrix(),
+        trans: trans_cam,
+    };
+    Pose::from_rigid(&world_from_cam.to_rigid().compose(&delta))
+}
+
+pub struct Views {
+    pub scene: SceneRenderer,
+    pub k: Intrinsics,
+    pub ref_pose: Pose, // world_from_cam
+    pub reference: RenderedFrame,
+}
+
+pub fn table_top_reference() -> Views {
+    let scene = SceneRenderer::table_top().expect("table-top scene (needs visp-images-data)");
+    let k = d435i();
+    let ref_pose = SceneRenderer::table_top_view().expect("view");
+    let reference = scene
+        .render(&k, &cam_from_world(&ref_pose))
+        .expect("render reference");
+    Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    }
+}
+
+/// Where a pixel of view A (with its depth) appears in view B: `None` if no depth or behind.
+pub fn transfer(
+    k: &Intrinsics,
+    depth_a: &RenderedFrame,
+    a: &Pose,
+    b: &Pose,
+    u: f64,
+    v: f64,
+) -> Option<(f64, f64)> {
+    let z = depth_a.depth_at(u.round() as u32, v.round() as u32)? as f64;
+    let p_a = k.back_project(u, v, z).ok()?;
+    let b_from_a = b.to_rigid().inverse().compose(&a.to_rigid());
+    k.project(&b_from_a.apply(&p_a))
+}
