@@ -256,4 +256,72 @@ mod tests {
             assert!((s - book.target(*id).unwrap()).norm() < 1e-12);
         }
     }
+
+    /// A 100×100 camera looking at a fronto-parallel plane at 0.5 m: one pixel is 1 mm there.
+    fn plane_setup() -> (Intrinsics, DepthImage, Vec<TrackedPixel>, Vec<Vector3<f64>>) {
+        let k = Intrinsics::new(500.0, 500.0, 50.0, 50.0, 100, 100).unwrap();
+        let depth = DepthImage::new(100, 100, vec![0.5; 10000]).unwrap();
+        let pix: Vec<TrackedPixel> = (0..12)
+            .map(|i| TrackedPixel {
+                id: i,
+                u: 20.0 + 15.0 * (i % 4) as f64,
+                v: 20.0 + 25.0 * (i / 4) as f64,
+            })
+            .collect();
+        let targets = pix
+            .iter()
+            .map(|p| k.back_project(p.u, p.v, 0.5).unwrap())
+            .collect();
+        (k, depth, pix, targets)
+    }
+
+    #[test]
+    fn a_drifting_track_is_dropped_as_inconsistent_once_past_the_threshold() {
+        let (k, depth, pix, targets) = plane_setup();
+        let ids: Vec<u64> = (0..12).collect();
+        let mut book = FeatureBook::new(&ids, &targets, Some(0.005), 2.0);
+        book.set_offsets(&ids, &targets, &crate::geometry::Rigid::identity());
+        // Id 5 drifts 1 px (1 mm) per frame while the others stay put.
+        let mut dropped_at = None;
+        for frame in 1..=10 {
+            let mut tracked = pix.clone();
+            tracked[5].u += frame as f64;
+            let f = book.frame(&k, &depth, &tracked).unwrap();
+            if f.dropped.contains(&5) {
+                dropped_at = Some(frame);
+                break;
+            }
+            assert!(f.set.ids.contains(&5), "frame {frame}");
+        }
+        // Kept while its drift is within 5 mm, dropped once it is clearly beyond.
+        let at = dropped_at.expect("the drifting track was never dropped");
+        assert!((5..=7).contains(&at), "dropped at {at} mm of drift");
+        assert_eq!(book.drops.inconsistent, 1);
+        assert_eq!(book.len(), 11);
+        assert!(book.target(5).is_none());
+    }
+
+    #[test]
+    fn a_constant_matching_offset_is_not_drift() {
+        let (k, depth, pix, targets) = plane_setup();
+        let ids: Vec<u64> = (0..12).collect();
+        // Id 7 was matched 8 px (8 mm) off and keeps that offset: matching error, not drift.
+        let mut tracked = pix.clone();
+        tracked[7].u += 8.0;
+        let initial: Vec<_> = tracked
+            .iter()
+            .map(|p| k.back_project(p.u, p.v, 0.5).unwrap())
+            .collect();
+        let mut with = FeatureBook::new(&ids, &targets, Some(0.005), 2.0);
+        with.set_offsets(&ids, &initial, &crate::geometry::Rigid::identity());
+        let mut without = FeatureBook::new(&ids, &targets, Some(0.005), 2.0);
+        for _ in 0..3 {
+            let f = with.frame(&k, &depth, &tracked).unwrap();
+            assert_eq!(f.set.len(), 12);
+        }
+        assert_eq!(with.drops.inconsistent, 0);
+        let f = without.frame(&k, &depth, &tracked).unwrap();
+        assert_eq!(f.dropped, vec![7]);
+        assert_eq!(without.drops.inconsistent, 1);
+    }
 }
