@@ -19,15 +19,36 @@ pub enum GeometryError {
     TooFewPoints(usize),
     #[error("point sets differ in size: {current} current vs {target} target points")]
     SizeMismatch { current: usize, target: usize },
+    #[error("not a rotation: ‖RᵀR − I‖∞ = {orthonormality:.2e}, det R = {det:.6} (tolerance {ROTATION_TOL:e}; write poses with at least 7 significant digits)")]
+    NotARotation { orthonormality: f64, det: f64 },
 }
 
-/// The skew-symmetric operator `S(a)` with `S(a) b = a × b` (paper, after eq. 6).
-pub fn skew(a: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
+/// A 3×3 block is accepted as a rotation when `‖RᵀR − I‖∞ ≤ ROTATION_TOL` and
+/// `|det R − 1| ≤ ROTATION_TOL`. This is the one tolerance for "is this a rotation" in vs3d: the
+/// value ViSP itself checks (`vpRotationMatrix::isARotationMatrix`, 1e-6), so every pose vs3d
+/// accepts can be handed to ViSP. ViSP's recorded poses (`mbt-depth`, stored as f32) are within
+/// 2.2e-7; a text file printed with fewer than 7 significant digits is refused.
+pub const ROTATION_TOL: f64 = 1e-6;
+
+/// Check that `rot` is a rotation within [`ROTATION_TOL`]; the error says how far it is.
+pub fn check_rotation(rot: &Matrix3<f64>) -> Result<(), GeometryError> {
+    if !rot.iter().all(|x| x.is_finite()) {
+        return Err(GeometryError::NonFinite("rotation"));
+    }
+    let orthonormality = (rot.transpose() * rot - Matrix3::identity()).abs().max();
+    let det = rot.determinant();
+    if orthonormality > ROTATION_TOL || (det - 1.0).abs() > ROTATION_TOL {
+        return Err(GeometryError::NotARotation {
+            orthonormality,
+            det,
+        });
+    }
+    Ok(())
 }
 
-/// Rotation `R(r, θ) = I + sin θ S(r) + (1 − cos θ) S²(r)` (Euler–Rodrigues, paper ref. [17]).
-/// The axis is normalised; a zero axis is an error.
+/// Rotation `R(r, θ) = I + sin θ S(r) + (1 − cos θ) S²(r)` (Euler–Rodrigues, paper ref. [17];
+/// `S(a)` is the skew-symmetric matrix of `a × ·`, nalgebra's `cross_matrix`), computed by
+/// nalgebra's `Rotation3::from_axis_angle`. The axis is normalised; a zero axis is an error.
 pub fn rotation_from_axis_angle(
     axis: &Vector3<f64>,
     angle: f64,
@@ -39,9 +60,8 @@ pub fn rotation_from_axis_angle(
     if norm < 1e-12 {
         return Err(GeometryError::ZeroAxis);
     }
-    let r = axis / norm;
-    let s = skew(&r);
-    Ok(Matrix3::identity() + s * angle.sin() + s * s * (1.0 - angle.cos()))
+    let r = nalgebra::Unit::new_unchecked(axis / norm);
+    Ok(*Rotation3::from_axis_angle(&r, angle).matrix())
 }
 
 /// Axis–angle of a rotation matrix, with `θ ∈ [0, π]` and a unit axis `r`.
@@ -109,7 +129,7 @@ pub fn se3_exp(v: &Vector3<f64>, w: &Vector3<f64>, dt: f64) -> Rigid {
     let phi = w * dt;
     let rho = v * dt;
     let theta = phi.norm();
-    let s = skew(&phi);
+    let s = phi.cross_matrix();
     let s2 = s * s;
     // Below 1e-3 rad the series (to θ⁴, truncation < 1e-19) replaces the closed forms, whose
     // `θ − sin θ` loses digits; above it, `1 − cos θ = 2 sin²(θ/2)` avoids the cancellation.
@@ -221,10 +241,36 @@ mod tests {
     }
 
     #[test]
-    fn skew_is_cross_product() {
-        let a = Vector3::new(1.0, 2.0, 3.0);
-        let b = Vector3::new(-0.5, 4.0, 0.25);
-        assert!((skew(&a) * b - a.cross(&b)).norm() < 1e-15);
+    fn rodrigues_by_hand_matches_nalgebra() {
+        // R = I + sin θ S(r) + (1 − cos θ) S²(r), written out for r = (1, 2, 2)/3, θ = 0.7.
+        let r = Vector3::new(1.0, 2.0, 2.0) / 3.0;
+        let th = 0.7f64;
+        let s = Matrix3::new(0.0, -r.z, r.y, r.z, 0.0, -r.x, -r.y, r.x, 0.0);
+        let by_hand = Matrix3::identity() + s * th.sin() + s * s * (1.0 - th.cos());
+        let ours = rotation_from_axis_angle(&(r * 5.0), th).unwrap();
+        assert!((ours - by_hand).abs().max() < 1e-15);
+    }
+
+    #[test]
+    fn rotation_check_uses_one_tolerance() {
+        let r = rotation_from_axis_angle(&Vector3::new(0.3, -1.0, 0.2), 1.1).unwrap();
+        assert!(check_rotation(&r).is_ok());
+        let mut near = r;
+        near[(0, 0)] += 0.5 * ROTATION_TOL;
+        assert!(check_rotation(&near).is_ok());
+        let mut off = r;
+        off[(0, 0)] += 5.0 * ROTATION_TOL;
+        assert!(matches!(
+            check_rotation(&off),
+            Err(GeometryError::NotARotation { .. })
+        ));
+        assert!(
+            check_rotation(&-r).is_err(),
+            "a reflection is not a rotation"
+        );
+        let mut nan = r;
+        nan[(1, 2)] = f64::NAN;
+        assert!(check_rotation(&nan).is_err());
     }
 
     #[test]

@@ -25,7 +25,6 @@
 //! SVD pseudo-inverse on random, noisy, non-rigid sets.
 
 use crate::features::{validate_points, FeatureError};
-use crate::geometry::skew;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector6};
 use thiserror::Error;
 
@@ -102,7 +101,7 @@ pub fn interaction_matrix(current: &[Vector3<f64>]) -> DMatrix<f64> {
         for k in 0..3 {
             l[(r + k, k)] = -1.0;
         }
-        l.view_mut((r, 3), (3, 3)).copy_from(&skew(s));
+        l.view_mut((r, 3), (3, 3)).copy_from(&s.cross_matrix());
     }
     l
 }

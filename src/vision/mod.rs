@@ -226,9 +226,6 @@ fn to_ffi_intrinsics(k: &Intrinsics) -> Result<ffi::bridge::CameraIntrinsics, Vi
     })
 }
 
-/// Tolerance on `RᵀR = I` and `det R = 1` for poses handed to C++ (ViSP checks 1e-6 too).
-pub const POSE_ORTHONORMAL_TOL: f64 = 1e-6;
-
 fn check_pose(p: &Pose, what: &str) -> Result<(), VisionError> {
     if !p.is_finite() {
         return Err(VisionError::InvalidArgument(format!(
@@ -241,14 +238,8 @@ fn check_pose(p: &Pose, what: &str) -> Result<(), VisionError> {
             "{what}: last row must be [0 0 0 1]"
         )));
     }
-    let r = p.to_rigid().rot;
-    let err = (r.transpose() * r - Matrix3::identity()).abs().max();
-    if err > POSE_ORTHONORMAL_TOL || (r.determinant() - 1.0).abs() > POSE_ORTHONORMAL_TOL {
-        return Err(VisionError::InvalidArgument(format!(
-            "{what}: rotation block is not a rotation"
-        )));
-    }
-    Ok(())
+    crate::geometry::check_rotation(&p.to_rigid().rot)
+        .map_err(|e| VisionError::InvalidArgument(format!("{what}: rotation block: {e}")))
 }
 
 fn non_null<T: cxx::memory::UniquePtrTarget>(
