@@ -1,5 +1,6 @@
 //! Output records, CSV/JSON writers and plots.
 
+mod clip;
 #[cfg(feature = "vision")]
 pub mod frames;
 pub mod plots;
