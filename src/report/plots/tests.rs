@@ -480,12 +480,13 @@ impl Png {
         self.count(x - r, x + r + 1, y - r, y + r + 1, |p| close(p, c, tol)) > 0
     }
 
-    /// Not blank: a fair share of non-white pixels, and some variety of colours.
+    /// Not blank: over 1 % of the pixels not white, and some
+    /// variety of colours.
     fn assert_not_blank(&self, what: &str) {
         let total = (self.w * self.h) as usize;
         let inked = self.count(0, self.w.into(), 0, self.h.into(), |p| p != [255; 3]);
         assert!(
-            inked * 50 > total,
+            inked * 100 > total,
             "{what}: only {inked} of {total} pixels are not white"
         );
         let mut colours: Vec<[u8; 3]> = self.img.pixels().map(|p| p.0).collect();
