@@ -14,9 +14,10 @@
 //!   - `vs3d_sim_path`: what `sim::vision` does per frame: forward–backward-gated KLT (1 px),
 //!     `FeatureBook::frame` (border, depth, 5 mm rigid-consistency pruning, rigid fit), law and
 //!     projections. No C++ counterpart; for scale.
-//!   Both main variants are checked against each other once, outside the timing; then (benchmark
-//!   mode only) an interleaved A/B run outside criterion alternates them sequence by sequence,
-//!   so that both see the same machine load, and prints the median time of each stage.
+//!
+//! Both main variants are checked against each other once, outside the timing; then (benchmark
+//! mode only) an interleaved A/B run outside criterion alternates them sequence by sequence, so
+//! that both see the same machine load, and prints the median time of each stage.
 //!
 //! Each timed iteration is one frame; the tracker is re-initialised on frame 0 (untimed) when
 //! the sequence is exhausted. Run: `cargo bench --bench vision`. Under `cargo test` (no

@@ -126,6 +126,8 @@ impl Intrinsics {
     /// Perspective projection `(u, v) = (F_x x/z + C_x, F_y y/z + C_y)`; `None` for points on or
     /// behind the camera plane (z ≤ 0).
     pub fn project(&self, p: &Vector3<f64>) -> Option<(f64, f64)> {
+        // Written so that NaN fails the test too.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(p.z > 0.0) || !p.iter().all(|x| x.is_finite()) {
             return None;
         }

@@ -80,6 +80,8 @@ pub fn thickness(points: &[Vector3<f64>]) -> (f64, f64) {
     }
     let tr = m.trace();
     let spread = (tr / points.len().max(1) as f64).sqrt();
+    // Written so that NaN fails the test too.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     if !(tr > 0.0) {
         return (0.0, spread);
     }

@@ -171,13 +171,9 @@ pub fn slow_start(
     let pi_minus = (std::f64::consts::PI - fit.angle).to_degrees();
     let warning = pi_minus < NEAR_PI_DEG && ang < NEAR_AXIS_DEG;
     let th = fit.angle;
-    let t90 = if th > std::f64::consts::FRAC_PI_2 && th < std::f64::consts::PI {
-        Some((th / 2.0).tan().ln() / lambda)
-    } else if th >= std::f64::consts::PI - 1e-12 {
-        None
-    } else {
-        None
-    };
+    // At θ = π exactly the eigen-axis law never starts rotating: no finite time.
+    let t90 = (th > std::f64::consts::FRAC_PI_2 && th < std::f64::consts::PI)
+        .then(|| (th / 2.0).tan().ln() / lambda);
     let kind_txt = match best.kind {
         EquilibriumKind::AxisStable => "axis errors decay near it, so the slow phase persists",
         EquilibriumKind::Saddle => "it is a saddle in the axis",
@@ -208,6 +204,40 @@ pub fn slow_start(
             message,
         },
     ))
+}
+
+/// The random-sample cloud of Fig. 1: `(‖e_N‖, ‖e_I‖)` for `count` rigid displacements of the
+/// target (eq. 11 literally) with `r` uniform on the sphere, `θ` uniform in [−π, π] and `p`
+/// uniform in the box `[−h, h]³`. Points outside the cloud violate the rigid constraint.
+pub fn rigid_cloud(target: &[Vector3<f64>], count: usize, h: f64, seed: u64) -> Vec<(f64, f64)> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(count);
+    while out.len() < count {
+        let v = Vector3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
+        let nv: f64 = v.norm();
+        if !(1e-3..=1.0).contains(&nv) {
+            continue;
+        }
+        let th = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let p = Vector3::new(
+            rng.gen_range(-h..h),
+            rng.gen_range(-h..h),
+            rng.gen_range(-h..h),
+        );
+        let Ok(rot) = crate::geometry::rotation_from_axis_angle(&v, th) else {
+            continue;
+        };
+        let cur: Vec<_> = target.iter().map(|s| rot * s + p).collect();
+        if let Ok((_, ei, en)) = crate::control::projection_norms(&cur, target) {
+            out.push((en, ei));
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -292,38 +322,4 @@ mod tests {
         let (_, d) = slow_start(&cur, &t, 0.5, &eqs).unwrap();
         assert!(!d.warning);
     }
-}
-
-/// The random-sample cloud of Fig. 1: `(‖e_N‖, ‖e_I‖)` for `count` rigid displacements of the
-/// target (eq. 11 literally) with `r` uniform on the sphere, `θ` uniform in [−π, π] and `p`
-/// uniform in the box `[−h, h]³`. Points outside the cloud violate the rigid constraint.
-pub fn rigid_cloud(target: &[Vector3<f64>], count: usize, h: f64, seed: u64) -> Vec<(f64, f64)> {
-    use rand::{Rng, SeedableRng};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut out = Vec::with_capacity(count);
-    while out.len() < count {
-        let v = Vector3::new(
-            rng.gen_range(-1.0..1.0),
-            rng.gen_range(-1.0..1.0),
-            rng.gen_range(-1.0..1.0),
-        );
-        let nv: f64 = v.norm();
-        if !(1e-3..=1.0).contains(&nv) {
-            continue;
-        }
-        let th = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
-        let p = Vector3::new(
-            rng.gen_range(-h..h),
-            rng.gen_range(-h..h),
-            rng.gen_range(-h..h),
-        );
-        let Ok(rot) = crate::geometry::rotation_from_axis_angle(&v, th) else {
-            continue;
-        };
-        let cur: Vec<_> = target.iter().map(|s| rot * s + p).collect();
-        if let Ok((_, ei, en)) = crate::control::projection_norms(&cur, target) {
-            out.push((en, ei));
-        }
-    }
-    out
 }

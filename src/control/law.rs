@@ -322,23 +322,26 @@ pub fn law_unchecked(
 }
 
 /// The projections of Section II-B at the current `s`: `e_I = L L⁺ e` on `Im(L)` and
+/// Per-feature `(e_I, e_N)`.
+pub type Projections = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+
 /// `e_N = e − e_I` on `ker(Lᵀ)`. Returned per feature, O(n).
 pub fn projections(
     current: &[Vector3<f64>],
     target: &[Vector3<f64>],
-) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>), LawError> {
+) -> Result<Projections, LawError> {
     if current.len() != target.len() {
         return Err(LawError::SizeMismatch(current.len(), target.len()));
     }
     validate_points("current", current, false)?;
-    Ok(projections_unchecked(current, target)?)
+    projections_unchecked(current, target)
 }
 
 /// [`projections`] without input validation (see [`law_unchecked`]).
 pub fn projections_unchecked(
     current: &[Vector3<f64>],
     target: &[Vector3<f64>],
-) -> Result<(Vec<Vector3<f64>>, Vec<Vector3<f64>>), LawError> {
+) -> Result<Projections, LawError> {
     let x = pinv_times_error(current, target)?;
     let mut ei = Vec::with_capacity(current.len());
     let mut en = Vec::with_capacity(current.len());
@@ -487,7 +490,7 @@ mod tests {
         /// Closed form == SVD on rigid displacements plus depth noise.
         #[test]
         fn closed_form_equals_svd_rigid_noisy(tgt in proptest::collection::vec(pt(), 4..40),
-                                               ax in pt(), th in 0.0..3.14f64, p in pt(),
+                                               ax in pt(), th in 0.0..std::f64::consts::PI, p in pt(),
                                                noise in proptest::collection::vec(-0.005..0.005f64, 40)) {
             prop_assume!(crate::features::thickness(&tgt).0 > 1e-2);
             let r = rotation_from_axis_angle(&ax, th).unwrap();

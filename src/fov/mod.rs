@@ -77,7 +77,9 @@ pub fn project_sphere(k: &Intrinsics, sphere: &Sphere) -> Option<PixelEllipse> {
         radius: rho,
     } = *sphere;
     let d = c.z * c.z - rho * rho;
-    if !(c.z > rho && d > 0.0) || !c.iter().all(|x| x.is_finite()) {
+    // Written so that NaN fails the test too.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    if !(c.z > rho && d > 0.0 && c.iter().all(|x| x.is_finite())) {
         return None;
     }
     // With f = 1 (normalised image plane), then scaled by F_x, F_y.
