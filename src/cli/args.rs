@@ -1,7 +1,8 @@
 //! Shared argument parsing and loading.
 
-use anyhow::{bail, Context};
+use anyhow::{anyhow, bail, Context};
 use nalgebra::Vector3;
+use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use vs3d::camera::Intrinsics;
 
@@ -58,37 +59,56 @@ pub fn parse_non_negative(s: &str) -> Result<f64, String> {
     Ok(v)
 }
 
-/// Parse points JSON text.
+/// A points file: `{"points": [[x, y, z], ...]}` (other keys, e.g. `description`, are allowed).
+#[derive(Debug, Deserialize)]
+struct PointsFile {
+    points: Vec<[f64; 3]>,
+}
+
+/// Parse points JSON text (`origin` names it in errors).
 pub fn parse_points(text: &str, origin: &str) -> anyhow::Result<Vec<Vector3<f64>>> {
-    let v: serde_json::Value =
-        serde_json::from_str(text).with_context(|| format!("{origin}: not valid JSON"))?;
-    let arr = v
-        .get("points")
-        .and_then(|p| p.as_array())
-        .with_context(|| {
-            format!("{origin}: expected an object {{\"points\": [[x, y, z], ...]}}")
-        })?;
-    let mut out = Vec::with_capacity(arr.len());
-    for (i, p) in arr.iter().enumerate() {
-        let xs = p
-            .as_array()
-            .filter(|a| a.len() == 3)
-            .with_context(|| format!("{origin}: point {i} is not an array of 3 numbers: {p}"))?;
-        let mut q = [0.0; 3];
-        for (k, x) in xs.iter().enumerate() {
-            q[k] = x.as_f64().with_context(|| {
-                format!("{origin}: point {i} component {k} is not a number: {x}")
-            })?;
-            if !q[k].is_finite() {
-                bail!("{origin}: point {i} component {k} is not finite");
-            }
-        }
-        out.push(Vector3::from(q));
-    }
-    if out.is_empty() {
+    let file: PointsFile = serde_json::from_str(text).map_err(|e| points_error(text, origin, e))?;
+    if file.points.is_empty() {
         bail!("{origin}: no points");
     }
-    Ok(out)
+    for (i, p) in file.points.iter().enumerate() {
+        // serde_json reads only finite numbers; checked anyway (the contract of the caller).
+        if let Some(k) = p.iter().position(|x| !x.is_finite()) {
+            bail!("{origin}: point {i} component {k} is not finite");
+        }
+    }
+    Ok(file.points.into_iter().map(Vector3::from).collect())
+}
+
+/// A helpful error for points JSON that does not deserialise: bad JSON, or the first point
+/// that is not 3 numbers, or the wrong shape overall.
+fn points_error(text: &str, origin: &str, e: serde_json::Error) -> anyhow::Error {
+    // Whether the text is JSON at all (serde's own error may be a syntax error for a point
+    // of 4 numbers, e.g. "trailing characters").
+    let v: serde_json::Value = match serde_json::from_str(text) {
+        Ok(v) => v,
+        Err(_) => return anyhow::Error::new(e).context(format!("{origin}: not valid JSON")),
+    };
+    if let Some(arr) = v.get("points").and_then(|p| p.as_array()) {
+        for (i, p) in arr.iter().enumerate() {
+            if serde_json::from_value::<[f64; 3]>(p.clone()).is_err() {
+                let shown = p.to_string();
+                let shown = if shown.len() > 80 {
+                    let cut = (0..=80)
+                        .rev()
+                        .find(|&i| shown.is_char_boundary(i))
+                        .unwrap_or(0);
+                    format!("{}…", &shown[..cut])
+                } else {
+                    shown
+                };
+                return anyhow!("{origin}: point {i} is not an array of 3 numbers: {shown}");
+            }
+        }
+    }
+    anyhow::Error::new(e).context(format!(
+        "{origin}: expected an object {{\"points\": [[x, y, z], ...]}}"
+    ))
 }
 
 /// Load a points file.
@@ -134,5 +154,39 @@ mod tests {
         assert!(parse_vec3("1,2").is_err());
         assert!(parse_vec3("1,x,2").is_err());
         assert!(parse_vec3("1,inf,2").is_err());
+    }
+
+    #[test]
+    fn bundled_target_parses() {
+        let p = parse_points(PAPER_TARGET, "bundled").unwrap();
+        assert_eq!(p.len(), 37);
+        assert_eq!(p[0], Vector3::new(0.0114, -0.0007, 0.5592));
+    }
+
+    #[test]
+    fn points_errors_name_the_problem() {
+        let e = |t: &str| format!("{:#}", parse_points(t, "f.json").unwrap_err());
+        assert!(e("{\"points\": [[0, 0, 1], ").contains("f.json: not valid JSON"));
+        assert!(e("{\"points\": [[NaN, 0, 1]]}").contains("not valid JSON"));
+        assert_eq!(e("{\"points\": []}"), "f.json: no points");
+        let m = e("{\"points\": [[0, 0, 1], [1, 2]]}");
+        assert!(
+            m.starts_with("f.json: point 1 is not an array of 3 numbers: [1,2]"),
+            "{m}"
+        );
+        let m = e("{\"points\": [[0, 0, 1], [1, 2, 3, 4]]}");
+        assert!(m.contains("point 1 is not an array of 3 numbers"), "{m}");
+        let m = e("{\"points\": [[0, \"x\", 1]]}");
+        assert!(m.contains("point 0 is not an array of 3 numbers"), "{m}");
+        let m = e("{\"pts\": []}");
+        assert!(
+            m.contains("expected an object {\"points\": [[x, y, z], ...]}"),
+            "{m}"
+        );
+        assert!(m.contains("missing field `points`"), "{m}");
+        let m = e("[[0, 0, 1]]");
+        assert!(m.contains("expected an object"), "{m}");
+        // Out of f64 range: not finite, rejected by the JSON reader.
+        assert!(parse_points("{\"points\": [[1e400, 0, 1]]}", "f").is_err());
     }
 }

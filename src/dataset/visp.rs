@@ -53,26 +53,31 @@ pub fn read_depth_bin(path: &Path) -> Result<(Vec<u16>, u32, u32), String> {
     Ok((data, w, h))
 }
 
-/// Parse the `<camera>` block of a ViSP tracker XML (`px, py, u0, v0`).
-fn xml_camera(path: &Path, width: u32, height: u32) -> Result<Intrinsics, DatasetError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| manifest_err(path, format!("cannot read: {e}")))?;
-    let cam = text
-        .split("<camera>")
-        .nth(1)
-        .and_then(|s| s.split("</camera>").next())
-        .ok_or_else(|| manifest_err(path, "no <camera> block"))?;
-    let field = |name: &str| -> Result<f64, DatasetError> {
-        let open = format!("<{name}>");
-        let close = format!("</{name}>");
-        let v = cam
-            .split(&open)
-            .nth(1)
-            .and_then(|s| s.split(&close).next())
-            .ok_or_else(|| manifest_err(path, format!("<camera> has no <{name}>")))?;
-        v.trim()
+/// Parse the `<camera>` block of a ViSP tracker XML (`px, py, u0, v0`, no distortion) into the
+/// intrinsics of a `width × height` camera. The first `<camera>` element anywhere in the
+/// document is used; its fields must each appear once.
+pub fn parse_camera_xml(text: &str, width: u32, height: u32) -> Result<Intrinsics, String> {
+    let doc = roxmltree::Document::parse(text).map_err(|e| format!("not valid XML: {e}"))?;
+    let cam = doc
+        .descendants()
+        .find(|n| n.has_tag_name("camera"))
+        .ok_or("no <camera> block")?;
+    let field = |name: &str| -> Result<f64, String> {
+        let mut found = cam.children().filter(|n| n.has_tag_name(name));
+        let node = found
+            .next()
+            .ok_or_else(|| format!("<camera> has no <{name}>"))?;
+        if found.next().is_some() {
+            return Err(format!("<camera> has more than one <{name}>"));
+        }
+        let text = node.text().unwrap_or("").trim();
+        let v = text
             .parse::<f64>()
-            .map_err(|_| manifest_err(path, format!("<{name}> is not a number: '{}'", v.trim())))
+            .map_err(|_| format!("<{name}> is not a number: '{text}'"))?;
+        if !v.is_finite() {
+            return Err(format!("<{name}> is not finite: '{text}'"));
+        }
+        Ok(v)
     };
     Intrinsics::new(
         field("px")?,
@@ -82,31 +87,53 @@ fn xml_camera(path: &Path, width: u32, height: u32) -> Result<Intrinsics, Datase
         width,
         height,
     )
-    .map_err(|e| manifest_err(path, e.to_string()))
+    .map_err(|e| e.to_string())
 }
 
-/// A whitespace-separated 4×4 matrix file.
-fn read_mat4(path: &Path) -> Result<Mat4, DatasetError> {
+/// Read a ViSP tracker XML's camera (see [`parse_camera_xml`]).
+pub fn read_camera_xml(path: &Path, width: u32, height: u32) -> Result<Intrinsics, DatasetError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| manifest_err(path, format!("cannot read: {e}")))?;
-    let vals: Vec<f64> = text
-        .split_whitespace()
-        .map(|s| {
-            s.parse::<f64>()
-                .map_err(|_| manifest_err(path, format!("'{s}' is not a number")))
-        })
-        .collect::<Result<_, _>>()?;
-    if vals.len() != 16 {
-        return Err(manifest_err(
-            path,
-            format!("expected 16 numbers (a 4×4 matrix), found {}", vals.len()),
-        ));
-    }
+    parse_camera_xml(&text, width, height).map_err(|e| manifest_err(path, e))
+}
+
+/// Parse a whitespace-separated 4×4 matrix (row-major, 16 finite numbers). Whether it is a
+/// rigid transform is checked by [`rigid_from_mat4`].
+pub fn parse_mat4(text: &str) -> Result<Mat4, String> {
     let mut m = [[0.0; 4]; 4];
-    for (i, v) in vals.iter().enumerate() {
-        m[i / 4][i % 4] = *v;
+    let mut n = 0;
+    for s in text.split_whitespace() {
+        let v = s
+            .parse::<f64>()
+            .map_err(|_| format!("'{s}' is not a number"))?;
+        if !v.is_finite() {
+            return Err(format!(
+                "entry ({}, {}) '{s}' is not finite",
+                n / 4 + 1,
+                n % 4 + 1
+            ));
+        }
+        if n < 16 {
+            m[n / 4][n % 4] = v;
+        }
+        n += 1;
+    }
+    if n != 16 {
+        return Err(format!("expected 16 numbers (a 4×4 matrix), found {n}"));
     }
     Ok(m)
+}
+
+/// Read a 4×4 matrix file (see [`parse_mat4`]).
+pub fn read_mat4(path: &Path) -> Result<Mat4, DatasetError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| manifest_err(path, format!("cannot read: {e}")))?;
+    parse_mat4(&text).map_err(|e| manifest_err(path, e))
+}
+
+/// A rigid transform from a 4×4 matrix file.
+pub fn read_pose(path: &Path) -> Result<Rigid, DatasetError> {
+    rigid_from_mat4(&read_mat4(path)?).map_err(|e| manifest_err(path, e))
 }
 
 /// Frame numbers `N` of files `dir/{prefix}N{suffix}` (N all digits), sorted.
@@ -172,10 +199,10 @@ pub fn open_castel(dir: &Path) -> Result<Sequence, DatasetError> {
     validate_frames(&seq_dir, &frames)?;
     let (w, h) = image_size(&frames[0].rgb)?;
     let (dw, dh) = depth_size(&frames[0].depth)?;
-    let colour = xml_camera(&dir.join("chateau.xml"), w, h)?;
-    let kd = xml_camera(&dir.join("chateau_depth.xml"), dw, dh)?;
+    let colour = read_camera_xml(&dir.join("chateau.xml"), w, h)?;
+    let kd = read_camera_xml(&dir.join("chateau_depth.xml"), dw, dh)?;
     let mp = dir.join("depth_M_color.txt");
-    let depth_from_colour = rigid_from_mat4(&read_mat4(&mp)?).map_err(|e| manifest_err(&mp, e))?;
+    let depth_from_colour = read_pose(&mp)?;
     Ok(Sequence {
         root: dir.to_path_buf(),
         format: SequenceFormat::VispCastel,
@@ -203,8 +230,7 @@ pub fn open_castle_simu(dir: &Path) -> Result<Sequence, DatasetError> {
                 msg: "missing file (ground-truth pose)".into(),
             });
         }
-        let c_m_o =
-            rigid_from_mat4(&read_mat4(&pose_path)?).map_err(|e| manifest_err(&pose_path, e))?;
+        let c_m_o = read_pose(&pose_path)?;
         frames.push(FrameMeta {
             index: *n,
             t: i as f64 / VISP_FPS,
@@ -217,8 +243,8 @@ pub fn open_castle_simu(dir: &Path) -> Result<Sequence, DatasetError> {
     validate_frames(dir, &frames)?;
     let (w, h) = image_size(&frames[0].rgb)?;
     let (dw, dh) = depth_size(&frames[0].depth)?;
-    let colour = xml_camera(&dir.join("Config").join("chateau.xml"), w, h)?;
-    let kd = xml_camera(&dir.join("Config").join("chateau_depth.xml"), dw, dh)?;
+    let colour = read_camera_xml(&dir.join("Config").join("chateau.xml"), w, h)?;
+    let kd = read_camera_xml(&dir.join("Config").join("chateau_depth.xml"), dw, dh)?;
     let depth_from_colour = Rigid {
         rot: Matrix3::identity(),
         trans: Vector3::new(-0.05, 0.0, 0.0),
@@ -235,4 +261,140 @@ pub fn open_castle_simu(dir: &Path) -> Result<Sequence, DatasetError> {
         frames,
         recording: None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const XML: &str = r#"<?xml version="1.0"?>
+<conf>
+  <klt><quality>0.01</quality></klt>
+  <camera>
+    <px>615.1674804688</px>
+    <py> 615.1675415039 </py>
+    <u0>312.1889953613</u0>
+    <v0>243.4373779297</v0>
+  </camera>
+</conf>"#;
+
+    #[test]
+    fn camera_xml_valid() {
+        let k = parse_camera_xml(XML, 640, 480).unwrap();
+        assert_eq!(
+            (k.fx, k.fy, k.cx, k.cy),
+            (
+                615.1674804688,
+                615.1675415039,
+                312.1889953613,
+                243.4373779297
+            )
+        );
+        assert_eq!((k.width, k.height), (640, 480));
+        // Comments and attributes do not confuse it.
+        let x = XML.replace("<camera>", "<!-- <px>1</px> --><camera name=\"c\">");
+        assert_eq!(parse_camera_xml(&x, 640, 480).unwrap().fx, 615.1674804688);
+    }
+
+    #[test]
+    fn camera_xml_missing_tags() {
+        let e = parse_camera_xml("<conf><klt/></conf>", 640, 480).unwrap_err();
+        assert_eq!(e, "no <camera> block");
+        let e =
+            parse_camera_xml(&XML.replace("<u0>312.1889953613</u0>", ""), 640, 480).unwrap_err();
+        assert_eq!(e, "<camera> has no <u0>");
+        let x = XML.replace("<v0>", "<v0>1</v0><v0>");
+        assert!(parse_camera_xml(&x, 640, 480)
+            .unwrap_err()
+            .contains("more than one <v0>"));
+        // Not well-formed: unclosed tag, empty file.
+        assert!(parse_camera_xml(&XML.replace("</camera>", ""), 640, 480)
+            .unwrap_err()
+            .starts_with("not valid XML"));
+        assert!(parse_camera_xml("", 640, 480)
+            .unwrap_err()
+            .starts_with("not valid XML"));
+    }
+
+    #[test]
+    fn camera_xml_non_numeric() {
+        let e = parse_camera_xml(&XML.replace("615.1674804688", "six"), 640, 480).unwrap_err();
+        assert_eq!(e, "<px> is not a number: 'six'");
+        let e = parse_camera_xml(&XML.replace("<py> 615.1675415039 </py>", "<py/>"), 640, 480)
+            .unwrap_err();
+        assert_eq!(e, "<py> is not a number: ''");
+        let e = parse_camera_xml(&XML.replace("312.1889953613", "NaN"), 640, 480).unwrap_err();
+        assert!(e.contains("not finite"), "{e}");
+        let e = parse_camera_xml(&XML.replace("615.1674804688", "1e999"), 640, 480).unwrap_err();
+        assert!(e.contains("not finite"), "{e}");
+        // Negative focal length, zero size: rejected by the intrinsics.
+        assert!(parse_camera_xml(&XML.replace("615.1674804688", "-615"), 640, 480).is_err());
+        assert!(parse_camera_xml(XML, 0, 480).is_err());
+    }
+
+    const POSE: &str = "0 -1 0 0.1\n1 0 0 -0.2\n0 0 1 0.5\n0 0 0 1\n";
+
+    #[test]
+    fn mat4_valid() {
+        let m = parse_mat4(POSE).unwrap();
+        assert_eq!(m[0], [0.0, -1.0, 0.0, 0.1]);
+        assert_eq!(m[3], [0.0, 0.0, 0.0, 1.0]);
+        let r = rigid_from_mat4(&m).unwrap();
+        assert_eq!(r.trans, Vector3::new(0.1, -0.2, 0.5));
+        // Any whitespace layout, ViSP's 10-digit rotations.
+        let m = parse_mat4("1.0000000000 0 0 0   0 0.9999999999 0 0\t0 0 1 0 0 0 0 1").unwrap();
+        assert!(rigid_from_mat4(&m).is_ok());
+    }
+
+    #[test]
+    fn mat4_wrong_count_or_non_numeric() {
+        assert_eq!(
+            parse_mat4("").unwrap_err(),
+            "expected 16 numbers (a 4×4 matrix), found 0"
+        );
+        assert!(parse_mat4(&POSE[..POSE.len() - 3])
+            .unwrap_err()
+            .contains("found 15"));
+        assert!(parse_mat4(&format!("{POSE} 1"))
+            .unwrap_err()
+            .contains("found 17"));
+        assert_eq!(
+            parse_mat4(&POSE.replace("0.1", "0,1")).unwrap_err(),
+            "'0,1' is not a number"
+        );
+        assert!(parse_mat4(&POSE.replace("0.5", "nan"))
+            .unwrap_err()
+            .contains("entry (3, 4) 'nan' is not finite"));
+        assert!(parse_mat4(&POSE.replace("-0.2", "1e400"))
+            .unwrap_err()
+            .contains("not finite"));
+    }
+
+    #[test]
+    fn mat4_non_rotation_is_rejected_as_pose() {
+        let scaled = parse_mat4(&POSE.replace("-1 0 0.1", "-2 0 0.1")).unwrap();
+        assert!(rigid_from_mat4(&scaled)
+            .unwrap_err()
+            .contains("not a rotation"));
+        let reflection = parse_mat4("1 0 0 0 0 1 0 0 0 0 -1 0 0 0 0 1").unwrap();
+        assert!(rigid_from_mat4(&reflection)
+            .unwrap_err()
+            .contains("det = -1"));
+        let bad_row = parse_mat4(&POSE.replace("0 0 0 1", "0 0 1 1")).unwrap();
+        assert!(rigid_from_mat4(&bad_row).unwrap_err().contains("last row"));
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("pose.txt");
+        std::fs::write(&p, "1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1").unwrap();
+        assert!(read_pose(&p).is_ok());
+        std::fs::write(&p, "2 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1").unwrap();
+        let e = read_pose(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("pose.txt") && e.contains("not a rotation"),
+            "{e}"
+        );
+        assert!(read_pose(&d.path().join("missing.txt"))
+            .unwrap_err()
+            .to_string()
+            .contains("cannot read"));
+    }
 }
