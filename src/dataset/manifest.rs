@@ -13,6 +13,11 @@ use std::path::{Component, Path, PathBuf};
 
 pub type Mat4 = [[f64; 4]; 4];
 
+/// Bounds of `depth_scale` (metres per 16-bit unit): a unit of 1 nm still reaches 65 µm, one
+/// of 1 m already 65 km; beyond, depths underflow to zero or overflow `f32` to infinity.
+pub const MIN_DEPTH_SCALE: f64 = 1e-9;
+pub const MAX_DEPTH_SCALE: f64 = 1.0;
+
 /// A separate depth sensor.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct DepthSensor {
@@ -168,11 +173,11 @@ pub(super) fn open_native(dir: &Path) -> Result<Sequence, DatasetError> {
     raw.colour
         .validate()
         .map_err(|e| manifest_err(&mpath, format!("colour: {e}")))?;
-    if !(raw.depth_scale.is_finite() && raw.depth_scale > 0.0) {
+    if !(MIN_DEPTH_SCALE..=MAX_DEPTH_SCALE).contains(&raw.depth_scale) {
         return Err(manifest_err(
             &mpath,
             format!(
-                "depth_scale must be > 0 m per unit, got {}",
+                "depth_scale must be in [{MIN_DEPTH_SCALE:e}, {MAX_DEPTH_SCALE}] m per unit, got {}",
                 raw.depth_scale
             ),
         ));

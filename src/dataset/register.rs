@@ -15,6 +15,10 @@ use crate::frontend::depth::DepthImage;
 use crate::geometry::Rigid;
 use nalgebra::Vector3;
 
+/// The largest footprint, in colour pixels, that one depth pixel is splatted over (real
+/// sensor pairs are at a few pixels: 640×480 depth into 1920×1080 colour is ~3).
+pub const MAX_SPLAT_PX: f64 = 32.0;
+
 /// Register `depth` (metres, depth sensor `k_depth`) into the colour camera `k_colour`.
 pub fn register_depth(
     depth: &DepthImage,
@@ -45,6 +49,13 @@ pub fn register_depth(
             else {
                 continue;
             };
+            // A footprint beyond MAX_SPLAT_PX (inconsistent intrinsics, e.g. a depth focal
+            // length far below the colour one) or non-finite is no measurement: splatting it
+            // would cost O(colour pixels) per depth pixel.
+            let finite = [a.0, a.1, a.2, b.0, b.1, b.2].iter().all(|x| x.is_finite());
+            if !finite || (a.0 - b.0).abs() > MAX_SPLAT_PX || (a.1 - b.1).abs() > MAX_SPLAT_PX {
+                continue;
+            }
             let zc = 0.5 * (a.2 + b.2);
             let (u0, u1) = (
                 (a.0.min(b.0) + 0.5).floor() as i64,

@@ -24,6 +24,9 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 use std::path::Path;
 
+/// Bound on every coordinate of a scene file, metres.
+pub const MAX_COORD_M: f64 = 1e6;
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SceneFile {
@@ -69,21 +72,35 @@ pub fn load_scene(path: &Path) -> Result<(SceneRenderer, Rigid), SimError> {
             path.display()
         )));
     }
-    let base = path.parent().unwrap_or_else(|| Path::new("."));
-    let mut r = SceneRenderer::new()?;
+    // World coordinates in metres: anything beyond this is a typo, and the view's `look_at`
+    // (cross products of these vectors) would overflow into a degenerate rotation.
+    let bounded = |v: &[f64; 3]| v.iter().all(|x| x.is_finite() && x.abs() <= MAX_COORD_M);
     for (i, q) in spec.quads.iter().enumerate() {
-        let finite = q
-            .top_left
-            .iter()
-            .chain(&q.right)
-            .chain(&q.down)
-            .all(|x| x.is_finite());
-        if !finite {
+        for (name, v) in [
+            ("top_left", &q.top_left),
+            ("right", &q.right),
+            ("down", &q.down),
+        ] {
+            if !bounded(v) {
+                return Err(SimError::Invalid(format!(
+                    "scene file {}: quad {i}: {name} {v:?} is not finite or beyond ±{MAX_COORD_M:e} m",
+                    path.display()
+                )));
+            }
+        }
+    }
+    let v = &spec.view;
+    for (name, x) in [("eye", &v.eye), ("target", &v.target), ("up", &v.up)] {
+        if !bounded(x) {
             return Err(SimError::Invalid(format!(
-                "scene file {}: quad {i} has non-finite coordinates",
+                "scene file {}: view: {name} {x:?} is not finite or beyond ±{MAX_COORD_M:e} m",
                 path.display()
             )));
         }
+    }
+    let base = path.parent().unwrap_or_else(|| Path::new("."));
+    let mut r = SceneRenderer::new()?;
+    for (i, q) in spec.quads.iter().enumerate() {
         let texture = match &q.texture {
             TextureSpec::Path(p) => {
                 let local = base.join(p);
