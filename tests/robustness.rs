@@ -141,6 +141,46 @@ fn text_of(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
 
+/// Values put into one numeric leaf of a JSON document.
+const LEAF_VALUES: &[f64] = &[
+    1e308,
+    -1e308,
+    -1.0,
+    0.0,
+    1e-308,
+    1e-320,
+    4294967296.0,
+    1.8446744073709552e19,
+    0.01,
+    1e6,
+];
+
+/// Set the `which`-th numeric leaf of a JSON document (in document order) to `LEAF_VALUES[val]`
+/// (or, for integers that fit, a huge integer): targets single fields such as `depth_scale` or
+/// one intrinsic, which byte-level mutations hit rarely.
+fn set_leaf(v: &mut serde_json::Value, which: Index, val: Index) {
+    fn leaves<'a>(v: &'a mut serde_json::Value, out: &mut Vec<&'a mut serde_json::Value>) {
+        match v {
+            serde_json::Value::Number(_) => out.push(v),
+            serde_json::Value::Array(a) => a.iter_mut().for_each(|x| leaves(x, out)),
+            serde_json::Value::Object(o) => o.values_mut().for_each(|x| leaves(x, out)),
+            _ => {}
+        }
+    }
+    let mut out = Vec::new();
+    leaves(v, &mut out);
+    if out.is_empty() {
+        return;
+    }
+    let k = which.index(out.len());
+    let x = val.index(LEAF_VALUES.len() + 1);
+    *out[k] = if x == LEAF_VALUES.len() {
+        serde_json::json!(u64::MAX)
+    } else {
+        serde_json::json!(LEAF_VALUES[x])
+    };
+}
+
 /// Run `f`, turning a panic into a test failure that names the input.
 fn no_panic<T>(what: &str, input: &[u8], f: impl FnOnce() -> T) -> T {
     match catch_unwind(AssertUnwindSafe(f)) {
@@ -405,6 +445,30 @@ fn open_and_load(dir: &Path, text: &[u8]) -> Result<(), TestCaseError> {
 
 proptest! {
     #![proptest_config(ProptestConfig { cases: 300, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn sequence_json_leaf_mutations(depth_sensor in any::<bool>(), which in any::<Index>(), val in any::<Index>()) {
+        let dir = tempfile::tempdir().unwrap();
+        let mut m = small_sequence(dir.path(), 2, depth_sensor);
+        set_leaf(&mut m, which, val);
+        let text = m.to_string();
+        std::fs::write(dir.path().join("sequence.json"), &text).unwrap();
+        open_and_load(dir.path(), text.as_bytes())?;
+    }
+
+    #[test]
+    fn scene_file_leaf_mutations(which in any::<Index>(), val in any::<Index>()) {
+        let dir = tempfile::tempdir().unwrap();
+        let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(repo(SCENE)).unwrap()).unwrap();
+        set_leaf(&mut v, which, val);
+        let text = v.to_string();
+        let p = dir.path().join("scene.json");
+        std::fs::write(&p, &text).unwrap();
+        if let Ok((r, view)) = no_panic("load_scene", text.as_bytes(), || vs3d::sim::scene_file::load_scene(&p)) {
+            prop_assert!(!r.quads().is_empty());
+            prop_assert!(finite_rigid(&view));
+        }
+    }
 
     #[test]
     fn sequence_json_mutations(depth_sensor in any::<bool>(), m in mutation()) {
