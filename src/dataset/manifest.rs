@@ -3,7 +3,7 @@
 
 use super::{
     frame_err, manifest_err, validate_frames, DatasetError, DepthEncoding, FrameMeta, Sequence,
-    SequenceFormat, FORMAT_NAME, FORMAT_VERSION, MANIFEST, ROTATION_TOL,
+    SequenceFormat, FORMAT_NAME, FORMAT_VERSION, MANIFEST,
 };
 use crate::camera::Intrinsics;
 use crate::geometry::Rigid;
@@ -93,13 +93,7 @@ pub fn rigid_from_mat4(m: &Mat4) -> Result<Rigid, String> {
     let rot = Matrix3::new(
         m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
     );
-    let dev = (rot.transpose() * rot - Matrix3::identity()).abs().max();
-    if dev > ROTATION_TOL || rot.determinant() < 0.0 {
-        return Err(format!(
-            "pose rotation block is not a rotation (‖RᵀR − I‖ = {dev:.2e}, det = {:.4})",
-            rot.determinant()
-        ));
-    }
+    crate::geometry::check_rotation(&rot).map_err(|e| format!("pose rotation block: {e}"))?;
     Ok(Rigid {
         rot,
         trans: Vector3::new(m[0][3], m[1][3], m[2][3]),

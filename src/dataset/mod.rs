@@ -48,9 +48,6 @@ pub const FORMAT_VERSION: u32 = 1;
 /// Depth unit written by vs3d: 1 mm (the RealSense default depth unit; the D435i's own
 /// quantisation at 0.5 m is about 1 mm, so nothing is lost).
 pub const DEPTH_SCALE_MM: f64 = 0.001;
-/// A pose's rotation block must be orthonormal to this tolerance (‖RᵀR − I‖∞); text files with
-/// 10 significant digits (ViSP's) are at ~1e-9.
-const ROTATION_TOL: f64 = 1e-4;
 
 #[derive(Debug, Error)]
 pub enum DatasetError {

@@ -379,7 +379,7 @@ mod tests {
         let reflection = parse_mat4("1 0 0 0 0 1 0 0 0 0 -1 0 0 0 0 1").unwrap();
         assert!(rigid_from_mat4(&reflection)
             .unwrap_err()
-            .contains("det = -1"));
+            .contains("det R = -1"));
         let bad_row = parse_mat4(&POSE.replace("0 0 0 1", "0 0 1 1")).unwrap();
         assert!(rigid_from_mat4(&bad_row).unwrap_err().contains("last row"));
         let d = tempfile::tempdir().unwrap();
