@@ -13,8 +13,13 @@ use crate::trace::Sample;
 use plotters::prelude::*;
 use std::path::Path;
 
-/// [`super::error_and_twist`]: keep the samples with a finite time, draw them at 1200×900 px.
-pub(super) fn plot(path: &Path, samples: &[Sample], title: &str) -> Result<(), ReportError> {
+/// Commanded twist and error norm against time (paper Fig. 3 right, Fig. 9), ~1200×900 px.
+///
+/// Top panel: linear velocities `vx, vy, vz` (cm/s, left axis) and `‖e‖` (right axis, mm when
+/// the largest error is below 0.1 m, m otherwise). Bottom panel: angular velocities
+/// `ωx, ωy, ωz` (deg/s). The time spans in FoV recovery (phase 1) are shaded in both panels.
+/// Non-finite values are skipped (lines are broken there). Errors if no sample has a finite `t`.
+pub fn error_and_twist(path: &Path, samples: &[Sample], title: &str) -> Result<(), ReportError> {
     let samples: Vec<&Sample> = samples.iter().filter(|s| ok(s.t)).collect();
     if samples.is_empty() {
         return Err(plot_err(path, "no samples with a finite time to plot"));

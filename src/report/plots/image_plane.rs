@@ -20,9 +20,16 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 
-/// [`super::image_plane`]: validate, lay the view out (its height depends on the title and
-/// legend), then draw.
-pub(super) fn plot(
+/// Feature trajectories in the image plane (paper Figs. 6–7), pixel coordinates with `u` to
+/// the right and `v` down, square pixels, 1000 px wide.
+///
+/// The image rectangle `[0, width] × [0, height]` is drawn as a black border with some padding
+/// around it (features may leave the image; the view is limited to one image size beyond each
+/// side). The union of `swept` is filled in semi-transparent light orange; `initial` is
+/// outlined dashed orange and `target` dashed green. Each track is a polyline, red in phase 1
+/// and blue in phase 2, with a cross at its first point and a square at its target pixel.
+/// Errors if there is nothing to draw (no finite track point and no ellipse).
+pub fn image_plane(
     path: &Path,
     k: &Intrinsics,
     tracks: &[FeatureTrack],

@@ -27,9 +27,8 @@ mod projection_plane;
 mod tests;
 
 use super::ReportError;
-use crate::camera::Intrinsics;
 use crate::fov::PixelEllipse;
-use crate::trace::{FeatureTrack, Sample};
+
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
@@ -79,51 +78,9 @@ const MAX_ABS: f64 = 1e15;
 // Public API
 // ------------------------------------------------------------------------------------------
 
-/// Commanded twist and error norm against time (paper Fig. 3 right, Fig. 9), ~1200×900 px.
-///
-/// Top panel: linear velocities `vx, vy, vz` (cm/s, left axis) and `‖e‖` (right axis, mm when
-/// the largest error is below 0.1 m, m otherwise). Bottom panel: angular velocities
-/// `ωx, ωy, ωz` (deg/s). The time spans in FoV recovery (phase 1) are shaded in both panels.
-/// Non-finite values are skipped (lines are broken there). Errors if no sample has a finite `t`.
-pub fn error_and_twist(path: &Path, samples: &[Sample], title: &str) -> Result<(), ReportError> {
-    error_twist::plot(path, samples, title)
-}
-
-/// The error trajectory on the plane `(‖e_N‖, ‖e_I‖)` (paper Fig. 1, Fig. 3 left), 1000×800 px.
-///
-/// `cloud` holds `(‖e_N‖, ‖e_I‖)` of random rigid displacements (light grey dots);
-/// `equilibria` holds `(name, ‖ê_x‖)` drawn as labelled vertical dashed lines. Both axes start
-/// at 0 and include cloud, trajectory and lines. Errors if no sample has finite norms.
-pub fn projection_plane(
-    path: &Path,
-    samples: &[Sample],
-    equilibria: &[(String, f64)],
-    cloud: &[(f64, f64)],
-    title: &str,
-) -> Result<(), ReportError> {
-    projection_plane::plot(path, samples, equilibria, cloud, title)
-}
-
-/// Feature trajectories in the image plane (paper Figs. 6–7), pixel coordinates with `u` to
-/// the right and `v` down, square pixels, 1000 px wide.
-///
-/// The image rectangle `[0, width] × [0, height]` is drawn as a black border with some padding
-/// around it (features may leave the image; the view is limited to one image size beyond each
-/// side). The union of `swept` is filled in semi-transparent light orange; `initial` is
-/// outlined dashed orange and `target` dashed green. Each track is a polyline, red in phase 1
-/// and blue in phase 2, with a cross at its first point and a square at its target pixel.
-/// Errors if there is nothing to draw (no finite track point and no ellipse).
-pub fn image_plane(
-    path: &Path,
-    k: &Intrinsics,
-    tracks: &[FeatureTrack],
-    swept: &[PixelEllipse],
-    initial: Option<PixelEllipse>,
-    target: Option<PixelEllipse>,
-    title: &str,
-) -> Result<(), ReportError> {
-    image_plane::plot(path, k, tracks, swept, initial, target, title)
-}
+pub use error_twist::error_and_twist;
+pub use image_plane::image_plane;
+pub use projection_plane::projection_plane;
 
 // ------------------------------------------------------------------------------------------
 // Common machinery

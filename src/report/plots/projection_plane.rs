@@ -14,9 +14,12 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 
-/// [`super::projection_plane`]: the `(‖e_N‖, ‖e_I‖)` points of the samples (`None` where not
-/// plottable), drawn at 1000×800 px.
-pub(super) fn plot(
+/// The error trajectory on the plane `(‖e_N‖, ‖e_I‖)` (paper Fig. 1, Fig. 3 left), 1000×800 px.
+///
+/// `cloud` holds `(‖e_N‖, ‖e_I‖)` of random rigid displacements (light grey dots);
+/// `equilibria` holds `(name, ‖ê_x‖)` drawn as labelled vertical dashed lines. Both axes start
+/// at 0 and include cloud, trajectory and lines. Errors if no sample has finite norms.
+pub fn projection_plane(
     path: &Path,
     samples: &[Sample],
     equilibria: &[(String, f64)],

@@ -2,6 +2,8 @@
 //! decoded PNGs show the series where the data puts them.
 
 use super::*;
+use crate::camera::Intrinsics;
+use crate::trace::{FeatureTrack, Sample};
 use std::path::PathBuf;
 
 /// Directory for the PNGs: `VS3D_PLOT_DIR` if set (kept, for looking at them), else a
