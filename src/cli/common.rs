@@ -18,6 +18,24 @@ pub fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
     )
 }
 
+/// The run-length checks of `simulate` (both modes) and `record`, made before anything is
+/// allocated or created: `dt > 0`, `duration > 0`, `duration / dt ≤ MAX_STEPS`
+/// ([`vs3d::sim::checked_steps`]) and `--keyframes ≤ steps + 1` (a key frame is one of the
+/// `steps + 1` frames). Returns the number of control steps.
+pub fn checked_steps(s: &SimArgs) -> anyhow::Result<usize> {
+    let steps = vs3d::sim::checked_steps(s.dt, s.duration)?;
+    let frames = steps.saturating_add(1);
+    if s.vision.keyframes > frames {
+        anyhow::bail!(
+            "--keyframes {} is more than the {frames} frames of this run (--duration {} / --dt {})",
+            s.vision.keyframes,
+            s.duration,
+            s.dt
+        );
+    }
+    Ok(steps)
+}
+
 /// Flags of the closed-loop simulation of the paper's experiment (default θ0 = 178° about r = [0,0,1],
 /// p = [0,0,−0.12] m). `--geometry` runs the geometric loop on 3D points: the initial features
 /// are s_i(0) = R(r, θ) s*_i + p (eq. 11 literally, `--pivot camera`) or a rotation about the

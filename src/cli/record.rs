@@ -51,9 +51,12 @@ impl Record {
         let Some(out) = s.out.clone() else {
             bail!("record needs --out DIR (the dataset directory)")
         };
+        // Every argument is checked (and the scene loaded) before anything is created.
         let cfg = vision_config(s)?;
         let k = cfg.base.camera;
         let v = &s.vision;
+        let steps = super::common::checked_steps(s)?;
+        let (renderer, world_from_des) = super::simulate_vision::scene(v)?;
         let recording = serde_json::json!({
             "by": format!("vs3d record {}", env!("CARGO_PKG_VERSION")),
             "angle_deg": s.angle, "axis": s.axis, "translation": s.translation,
@@ -72,9 +75,7 @@ impl Record {
         let mut writer = SequenceWriter::create(&out, k, 1.0 / s.dt, Some(recording))?;
         let dropped: BTreeSet<u64> = self.fault_drop.iter().copied().collect();
         let holes: BTreeSet<u64> = self.fault_holes.iter().copied().collect();
-        let (renderer, world_from_des) = super::simulate_vision::scene(v)?;
-        let steps = (s.duration / s.dt).round().max(1.0) as u64;
-        let pb = progress(steps + 1, "frames");
+        let pb = progress(steps as u64 + 1, "frames");
         let res = {
             let mut sink = |f: &FrameView| -> Result<(), vs3d::sim::SimError> {
                 pb.set_position(f.step as u64);

@@ -21,6 +21,7 @@ pub struct Simulate {
 impl Simulate {
     pub fn run(self) -> anyhow::Result<i32> {
         let a = &self.args;
+        super::common::checked_steps(a)?;
         if !a.geometry {
             return vision_mode(a);
         }

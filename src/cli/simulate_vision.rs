@@ -1,7 +1,7 @@
 //! `vs3d simulate` in vision mode: rendered RGB-D images, ViSP matching and KLT tracking.
 
 use super::args::*;
-use super::common::{progress, SimArgs, VisionArgs};
+use super::common::{checked_steps, progress, SimArgs, VisionArgs};
 use super::finish::{finish_run, print_summary};
 use anyhow::{bail, Context};
 use vs3d::control::Saturation;
@@ -12,6 +12,7 @@ use vs3d::vision::{KltParams, SceneRenderer};
 
 /// The vision-loop configuration from the simulate flags (shared with `record`).
 pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
+    super::common::checked_steps(s)?;
     vs3d::control::check_gain(s.lambda)?;
     let v = &s.vision;
     let mut matcher = v.detector.matcher();
@@ -39,6 +40,7 @@ pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
         stop_when_converged: false,
         record_tracks: true,
     };
+    base.validate()?;
     Ok(VisionConfig {
         base,
         matcher,
@@ -81,7 +83,7 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
     let k = cfg.base.camera;
     let v = &s.vision;
     let (renderer, world_from_des) = scene(v)?;
-    let steps = (s.duration / s.dt).round().max(1.0) as usize;
+    let steps = checked_steps(s)?;
     let frames_dir = s.out.as_ref().map(|d| d.join("frames"));
     if let Some(d) = &frames_dir {
         ensure_dir(d)?;

@@ -34,6 +34,12 @@ pub enum FovError {
     TargetOutside(Option<f64>),
     #[error("no waypoint on the centroid segment at the initial depth brings the FoV ellipse inside the image (the object is too close to the camera at z = {z:.3} m for its radius {radius:.3} m); start farther away or run without --fov-guard")]
     NoWaypoint { z: f64, radius: f64 },
+    #[error("the FoV recovery (phase 1) twist is not finite (feature centroid {centroid:?}, waypoint {waypoint:?}, λ = {lambda})")]
+    NonFiniteTwist {
+        centroid: [f64; 3],
+        waypoint: [f64; 3],
+        lambda: f64,
+    },
 }
 
 /// The phase-1 waypoint.
@@ -140,12 +146,21 @@ impl FovGuard {
     }
 
     /// In phase 1, the recovery twist `v = λ (s_Σ − s'_Σ)`, `ω = 0`; `None` once in phase 2
-    /// (the caller then applies the law). Applies the switch rule first.
-    pub fn step(&mut self, k: &Intrinsics, current: &[Vector3<f64>], lambda: f64) -> Option<Twist> {
+    /// (the caller then applies the law). Applies the switch rule first. A twist that is not
+    /// finite (non-finite features, waypoint or gain) is [`FovError::NonFiniteTwist`]: the
+    /// caller stops the camera rather than command it.
+    pub fn step(
+        &mut self,
+        k: &Intrinsics,
+        current: &[Vector3<f64>],
+        lambda: f64,
+    ) -> Result<Option<Twist>, FovError> {
         if self.phase == Phase::Servo {
-            return None;
+            return Ok(None);
         }
-        let plan = self.plan?;
+        let Some(plan) = self.plan else {
+            return Ok(None);
+        };
         let c = centroid(current);
         let e = project_sphere(
             k,
@@ -156,13 +171,21 @@ impl FovGuard {
         );
         if e.is_some_and(|e| e.inside(k, self.margin)) {
             self.phase = Phase::Servo;
-            return None;
+            return Ok(None);
         }
         let w = Vector3::from(plan.waypoint);
-        Some(Twist {
+        let tw = Twist {
             v: (c - w) * lambda,
             w: Vector3::zeros(),
-        })
+        };
+        if !tw.is_finite() {
+            return Err(FovError::NonFiniteTwist {
+                centroid: [c.x, c.y, c.z],
+                waypoint: plan.waypoint,
+                lambda,
+            });
+        }
+        Ok(Some(tw))
     }
 }
 
@@ -210,7 +233,7 @@ mod tests {
         let mut cur = c.clone();
         let dt = 0.01;
         let mut steps = 0;
-        while let Some(tw) = g.step(&k, &cur, 1.0) {
+        while let Some(tw) = g.step(&k, &cur, 1.0).unwrap() {
             assert_eq!(tw.w, Vector3::zeros());
             for p in cur.iter_mut() {
                 *p -= tw.v * dt;
@@ -221,6 +244,29 @@ mod tests {
         assert_eq!(g.phase, Phase::Servo);
         let e = project_sphere(&k, &Sphere::wrapping(&cur)).unwrap();
         assert!(e.inside(&k, 0.0));
+    }
+
+    /// A waypoint that is not finite (a corrupted plan) gives no twist to command but an error.
+    #[test]
+    fn non_finite_recovery_twist_is_an_error() {
+        let k = Intrinsics::d435i();
+        let t = grid(0.0, 0.0, 0.5);
+        let c = grid(0.2, 0.1, 0.45);
+        let mut g = FovGuard::new(&k, &c, &t, 0.0).unwrap();
+        assert!(g
+            .step(&k, &c, 1.0)
+            .unwrap()
+            .is_some_and(|tw| tw.is_finite()));
+        g.plan.as_mut().unwrap().waypoint[0] = f64::NAN;
+        assert!(matches!(
+            g.step(&k, &c, 1.0),
+            Err(FovError::NonFiniteTwist { .. })
+        ));
+        let mut g = FovGuard::new(&k, &c, &t, 0.0).unwrap();
+        assert!(matches!(
+            g.step(&k, &c, f64::INFINITY),
+            Err(FovError::NonFiniteTwist { .. })
+        ));
     }
 
     #[test]

@@ -100,27 +100,47 @@ pub struct SimConfig {
     pub record_tracks: bool,
 }
 
+/// The most control steps (`duration / dt`) a run may have. At the default 30 Hz this is about
+/// 3.9 days of simulated time, far beyond any experiment; every step keeps a [`Sample`]
+/// (~100 bytes) and the vision loop renders a frame per step, so a run this long already needs
+/// ~1 GB for its record. Anything beyond is a unit typo (`--dt` in ms, `--duration 1e300`) and is
+/// refused before anything is allocated, instead of overflowing or exhausting memory.
+pub const MAX_STEPS: u64 = 10_000_000;
+
+/// The number of control steps of a run (`round(duration / dt)`, at least 1; the loop records
+/// `steps + 1` samples): checks that `dt` and `duration` are finite and > 0 and the step count
+/// is at most [`MAX_STEPS`]. The one check every loop and CLI front end uses.
+pub fn checked_steps(dt: f64, duration: f64) -> Result<usize, SimError> {
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(SimError::Invalid(format!(
+            "dt must be a positive number of seconds, got {dt}"
+        )));
+    }
+    if !(duration.is_finite() && duration > 0.0) {
+        return Err(SimError::Invalid(format!(
+            "duration must be positive, got {duration}"
+        )));
+    }
+    let steps = (duration / dt).round().max(1.0);
+    // `!(<=)` also catches an infinite quotient (a subnormal dt).
+    if !(steps <= MAX_STEPS as f64) {
+        return Err(SimError::Invalid(format!(
+            "duration/dt = {duration}/{dt} = {steps:.3e} steps is more than the {MAX_STEPS} allowed; increase dt or shorten the duration"
+        )));
+    }
+    // In range [1, MAX_STEPS]: the conversion is exact.
+    usize::try_from(steps as u64).map_err(|_| SimError::Invalid("too many steps".into()))
+}
+
 impl SimConfig {
+    /// The number of control steps, validated ([`checked_steps`]).
+    pub fn steps(&self) -> Result<usize, SimError> {
+        checked_steps(self.dt, self.duration)
+    }
+
     pub fn validate(&self) -> Result<(), SimError> {
         crate::control::check_gain(self.lambda)?;
-        if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(SimError::Invalid(format!(
-                "dt must be a positive number of seconds, got {}",
-                self.dt
-            )));
-        }
-        if !(self.duration.is_finite() && self.duration > 0.0) {
-            return Err(SimError::Invalid(format!(
-                "duration must be positive, got {}",
-                self.duration
-            )));
-        }
-        if self.duration / self.dt > 1e7 {
-            return Err(SimError::Invalid(format!(
-                "duration/dt = {:.0} steps is more than 10⁷; increase dt",
-                self.duration / self.dt
-            )));
-        }
+        self.steps()?;
         if !(self.margin_px.is_finite() && self.margin_px >= 0.0) {
             return Err(SimError::Invalid(format!(
                 "margin must be ≥ 0 px, got {}",
@@ -259,7 +279,7 @@ pub fn run(
     validate_points("initial", initial, false)?;
     let k = &cfg.camera;
     let n = target.len();
-    let steps = (cfg.duration / cfg.dt).round().max(1.0) as usize;
+    let steps = cfg.steps()?;
     let mut pts: Vec<Vector3<f64>> = initial.to_vec();
     let mut active = vec![true; n];
     let mut guard = if cfg.fov_guard {
@@ -351,11 +371,14 @@ pub fn run(
         let (en, ein, enn) = projection_norms(&cur, &tgt)?;
         let converged_now = en <= CONVERGED_FRACTION * *e0.get_or_insert(en);
         // Control.
-        let phase_twist = guard.as_mut().and_then(|g| g.step(k, &cur, cfg.lambda));
-        let phase = if phase_twist.is_some() { 1u8 } else { 2u8 };
-        let raw = match phase_twist {
-            Some(tw) => tw,
-            None => law_unchecked(&cur, &tgt, cfg.lambda)?,
+        let (raw, phase) = match command(guard.as_mut(), k, &cur, &tgt, cfg.lambda)? {
+            Command::Move { raw, phase } => (raw, phase),
+            Command::Stop { reason, phase } => {
+                stop_reason = Some(format!(
+                    "t = {t:.3} s: {reason}; camera stopped (zero twist)"
+                ));
+                (Twist::default(), phase)
+            }
         };
         let sat = cfg.saturation.apply(&raw);
         if sat.scale < 1.0 {
@@ -379,7 +402,7 @@ pub fn run(
                 }
             }
         }
-        if cfg.stop_when_converged && converged_now {
+        if stop_reason.is_some() || (cfg.stop_when_converged && converged_now) {
             break;
         }
         if step == steps {
@@ -405,6 +428,49 @@ pub fn run(
         summary,
         final_points: pts,
     })
+}
+
+/// What a loop commands at one step ([`command`]).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum Command {
+    /// Command `raw` (before saturation) in `phase` (1 = FoV recovery, 2 = the law).
+    Move { raw: Twist, phase: u8 },
+    /// The twist of `phase` is not finite: stop the camera (zero twist) and end the run.
+    Stop { reason: String, phase: u8 },
+}
+
+/// The twist of one step, shared by the geometric and vision loops: the FoV guard's phase-1
+/// recovery twist while it lasts, else the law (9). A non-finite twist of either phase is never
+/// commanded: it is [`Command::Stop`] with the reason, the caller stops the camera. Other law
+/// failures are errors.
+pub(crate) fn command(
+    guard: Option<&mut FovGuard>,
+    k: &Intrinsics,
+    cur: &[Vector3<f64>],
+    tgt: &[Vector3<f64>],
+    lambda: f64,
+) -> Result<Command, SimError> {
+    if let Some(g) = guard {
+        match g.step(k, cur, lambda) {
+            Ok(Some(raw)) => return Ok(Command::Move { raw, phase: 1 }),
+            Ok(None) => {}
+            Err(e @ FovError::NonFiniteTwist { .. }) => {
+                return Ok(Command::Stop {
+                    reason: e.to_string(),
+                    phase: 1,
+                })
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    match law_unchecked(cur, tgt, lambda) {
+        Ok(raw) => Ok(Command::Move { raw, phase: 2 }),
+        Err(e @ crate::control::LawError::NonFinite) => Ok(Command::Stop {
+            reason: e.to_string(),
+            phase: 2,
+        }),
+        Err(e) => Err(e.into()),
+    }
 }
 
 /// Times at which the second difference of ‖e(t)‖ changes sign.

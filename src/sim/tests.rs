@@ -308,3 +308,152 @@ fn basin_converges_almost_everywhere() {
     let again = basin::run_basin(&bc, &t, &|| {}).unwrap();
     assert_eq!(r.time_to_1pct.median, again.time_to_1pct.median);
 }
+
+/// Item of issue #7: a run length that would overflow or exhaust memory is refused up front.
+#[test]
+fn run_length_is_checked_before_allocating() {
+    assert_eq!(checked_steps(1.0 / 30.0, 60.0).unwrap(), 1800);
+    assert_eq!(checked_steps(1.0, 0.1).unwrap(), 1, "at least one step");
+    assert_eq!(
+        checked_steps(1.0, MAX_STEPS as f64).unwrap() as u64,
+        MAX_STEPS
+    );
+    for (dt, d) in [
+        (0.0, 1.0),
+        (-0.1, 1.0),
+        (f64::NAN, 1.0),
+        (0.1, 0.0),
+        (0.1, -1.0),
+        (0.1, f64::INFINITY),
+        (0.1, 1e300),
+        (f64::MIN_POSITIVE / 4.0, 1.0),
+        (1.0, MAX_STEPS as f64 + 1.0),
+    ] {
+        let e = checked_steps(dt, d).expect_err(&format!("dt {dt}, duration {d}"));
+        assert!(e.to_string().contains("dt") || e.to_string().contains("duration"));
+    }
+    let t = paper_target();
+    let mut c = cfg(0.5, 1e300);
+    assert!(run(&c, &t, &t).err().unwrap().to_string().contains("steps"));
+    c.duration = 1.0;
+    c.dt = 0.0;
+    assert!(run(&c, &t, &t).err().unwrap().to_string().contains("dt"));
+}
+
+/// A non-finite twist of either phase is never commanded: the step is a stop with the reason.
+#[test]
+fn non_finite_twist_stops_instead_of_commanding() {
+    let k = Intrinsics::d435i();
+    let t = paper_target();
+    let init = displace(
+        &t,
+        &Vector3::z(),
+        60f64.to_radians(),
+        &Vector3::new(0.05, 0.03, -0.02),
+        Pivot::Centroid,
+    )
+    .unwrap();
+    let mut g = FovGuard::new(&k, &init, &t, 0.0).unwrap();
+    assert!(matches!(
+        command(Some(&mut g), &k, &init, &t, 0.5).unwrap(),
+        Command::Move { phase: 1, .. }
+    ));
+    // A corrupted plan: the phase-1 twist is NaN.
+    g.plan.as_mut().unwrap().waypoint[1] = f64::NAN;
+    match command(Some(&mut g), &k, &init, &t, 0.5).unwrap() {
+        Command::Stop { reason, phase } => {
+            assert_eq!(phase, 1);
+            assert!(reason.contains("recovery"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // Without a guard the law is used; features 10¹⁶⁰ m away overflow its twist.
+    assert!(matches!(
+        command(None, &k, &init, &t, 0.5).unwrap(),
+        Command::Move { phase: 2, .. }
+    ));
+    let far: Vec<_> = init.iter().map(|p| p * 1e160).collect();
+    match command(None, &k, &far, &t, 0.5).unwrap() {
+        Command::Stop { reason, phase } => {
+            assert_eq!(phase, 2);
+            assert!(reason.contains("non-finite"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+fn signal(dt: f64, duration: f64, e: impl Fn(f64) -> f64) -> Vec<Sample> {
+    let n = (duration / dt).round() as usize;
+    (0..=n)
+        .map(|i| {
+            let t = i as f64 * dt;
+            Sample {
+                t,
+                error_norm: e(t),
+                e_i_norm: 0.0,
+                e_n_norm: 0.0,
+                twist: [0.0; 6],
+                visible: 10,
+                n_features: 10,
+                phase: 2,
+            }
+        })
+        .collect()
+}
+
+/// `inflection_times` on signals whose inflections are known analytically.
+///
+/// Exact data (`smooth = false`): the sign of the second difference at sample i changes at the
+/// first sample past the inflection, so the time reported is within one dt of it.
+#[test]
+fn inflection_times_on_analytic_signals() {
+    let dt = 1.0 / 30.0;
+    // Logistic ‖e‖ = 1 / (1 + e^{k (t − t0)}): concave (slow start) then convex, one inflection
+    // at t0 exactly.
+    let (k, t0) = (1.5, 4.0);
+    let logistic = signal(dt, 20.0, |t| 1.0 / (1.0 + (k * (t - t0)).exp()));
+    let got = inflection_times(&logistic, false, dt);
+    assert_eq!(got.len(), 1, "{got:?}");
+    assert!((got[0] - t0).abs() <= dt + 1e-9, "{got:?} vs {t0}");
+    // Sum of exponentials 2e^{−t} − e^{−2t}: e'' = 2e^{−t} − 4e^{−2t} = 0 at t = ln 2.
+    let sum = signal(dt, 20.0, |t| 2.0 * (-t).exp() - (-2.0 * t).exp());
+    let got = inflection_times(&sum, false, dt);
+    assert_eq!(got.len(), 1, "{got:?}");
+    assert!((got[0] - 2f64.ln()).abs() <= dt + 1e-9, "{got:?}");
+    // Pure exponential decay: convex throughout, no inflection, exact or smoothed.
+    let decay = signal(dt, 20.0, |t| 0.3 * (-0.5 * t).exp());
+    assert!(inflection_times(&decay, false, dt).is_empty());
+    assert!(inflection_times(&decay, true, dt).is_empty());
+    // Smoothed (measured-data path) on the clean logistic: the centred moving average keeps the
+    // logistic's antisymmetry about t0, so the inflection stays at t0 (within one dt).
+    let got = inflection_times(&logistic, true, dt);
+    assert_eq!(got.len(), 1, "{got:?}");
+    assert!((got[0] - t0).abs() <= dt + 1e-9, "{got:?} vs {t0}");
+}
+
+/// The smoothed analysis on a noisy logistic (seeded Gaussian noise of 0.2 % of ‖e(0)‖): one
+/// inflection, near t0. Tolerance 0.25 s: the ±0.5 s moving average leaves residual noise in
+/// the second difference taken at 0.5 s stride, which can shift where the new sign first shows.
+/// Also a noisy exponential decay has none (the 0.5 s persistence rule rejects noise flips).
+#[test]
+fn inflection_times_on_noisy_signals() {
+    let dt = 1.0 / 30.0;
+    let (k, t0) = (1.5, 4.0);
+    for seed in 0..5u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let noise = Normal::new(0.0, 2e-3).unwrap();
+        let mut noisy = signal(dt, 20.0, |t| 1.0 / (1.0 + (k * (t - t0)).exp()));
+        for s in noisy.iter_mut() {
+            s.error_norm += noise.sample(&mut rng);
+        }
+        let got = inflection_times(&noisy, true, dt);
+        assert_eq!(got.len(), 1, "seed {seed}: {got:?}");
+        assert!((got[0] - t0).abs() <= 0.25, "seed {seed}: {got:?} vs {t0}");
+        let mut decay = signal(dt, 20.0, |t| 0.3 * (-0.5 * t).exp());
+        for s in decay.iter_mut() {
+            s.error_norm += 0.3 * noise.sample(&mut rng);
+        }
+        let got = inflection_times(&decay, true, dt);
+        assert!(got.is_empty(), "seed {seed}: {got:?}");
+    }
+}

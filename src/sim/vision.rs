@@ -7,7 +7,7 @@
 //! The core never prints: every frame is pushed to a caller-supplied sink.
 
 use super::{inflection_times, Pivot, SimConfig, SimError, Summary};
-use crate::control::{law_unchecked, projection_norms, Twist};
+use crate::control::{projection_norms, Twist};
 use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Sphere};
 use crate::frontend::depth::{add_stereo_noise, DepthImage};
 pub use crate::frontend::tracker::{
@@ -245,7 +245,7 @@ pub fn run_vision(
     let mut track_err_max: f64 = 0.0;
     let mut track_err_sum = 0.0;
     let mut track_err_n = 0usize;
-    let steps = (base.duration / base.dt).round().max(1.0) as usize;
+    let steps = base.steps()?;
     // Per-feature squared error per step, to evaluate ‖e‖ over the features that survive the
     // whole run (a curve without the jumps of feature loss, for the inflection analysis).
     let mut per_id_err: BTreeMap<u64, Vec<(usize, f64)>> = BTreeMap::new();
@@ -345,13 +345,23 @@ pub fn run_vision(
             }
         }
         let (en, ein, enn) = projection_norms(&fr.set.current, &fr.set.target)?;
-        let phase_twist = guard
-            .as_mut()
-            .and_then(|g| g.step(&k, &fr.set.current, base.lambda));
-        let phase = if phase_twist.is_some() { 1u8 } else { 2u8 };
-        let raw = match phase_twist {
-            Some(tw) => tw,
-            None => law_unchecked(&fr.set.current, &fr.set.target, base.lambda)?,
+        let mut stopped = false;
+        let (raw, phase) = match super::command(
+            guard.as_mut(),
+            &k,
+            &fr.set.current,
+            &fr.set.target,
+            base.lambda,
+        )? {
+            super::Command::Move { raw, phase } => (raw, phase),
+            super::Command::Stop { reason, phase } => {
+                stop_reason = Some(format!(
+                    "t = {t:.3} s: {reason}; camera stopped (zero twist)"
+                ));
+                cam.set_velocity(&[0.0; 6])?;
+                stopped = true;
+                (Twist::default(), phase)
+            }
         };
         let sat = base.saturation.apply(&raw);
         if sat.scale < 1.0 {
@@ -405,7 +415,7 @@ pub fn run_vision(
                 .filter_map(|id| before.get(id).copied())
                 .collect(),
             sample: Some(sample),
-            last: step == steps,
+            last: step == steps || stopped,
             current_ellipse: project_sphere(
                 &k,
                 &Sphere {
@@ -422,7 +432,7 @@ pub fn run_vision(
             world_from_target: *world_from_des,
         };
         sink(&view)?;
-        if step == steps {
+        if step == steps || stopped {
             break;
         }
         cam.set_velocity(&tw.to_array())?;
