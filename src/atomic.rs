@@ -64,6 +64,18 @@ impl AtomicFile {
     }
 }
 
+impl AtomicFile {
+    /// As [`AtomicFile::commit`], but under `other` instead of the final path (e.g. an incomplete
+    /// output kept as `NAME.partial`, leaving whatever is at the final path alone). `other` should
+    /// be in the final path's folder, where the temporary is, so the rename stays atomic.
+    pub fn commit_as(mut self, other: &Path) -> io::Result<()> {
+        self.tmp.as_file_mut().flush()?;
+        self.tmp.as_file().sync_all().ok();
+        self.tmp.persist(other).map_err(|e| e.error)?;
+        Ok(())
+    }
+}
+
 impl Write for AtomicFile {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
         self.tmp.as_file_mut().write(buf)
@@ -145,6 +157,22 @@ mod tests {
         });
         assert!(matches!(r, Err(WithError::Fill("drawing failed"))));
         assert!(names(d.path()).is_empty());
+    }
+
+    #[test]
+    fn commit_as_writes_the_other_name_only() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("r.csv");
+        std::fs::write(&p, "old").unwrap();
+        let mut f = AtomicFile::create(&p).unwrap();
+        f.write_all(b"rows").unwrap();
+        f.commit_as(&d.path().join("r.csv.partial")).unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "old");
+        assert_eq!(
+            std::fs::read_to_string(d.path().join("r.csv.partial")).unwrap(),
+            "rows"
+        );
+        assert_eq!(names(d.path()), vec!["r.csv", "r.csv.partial"]);
     }
 
     #[test]

@@ -5,21 +5,22 @@ use anyhow::{bail, Context};
 use clap::Args;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::io::{BufRead, BufReader, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
 
 /// Replay recorded sequences and compare with their expected outputs; exit 1 on a regression.
 ///
-/// Replays each sequence (default: every directory under `datasets/sequences/` with a
-/// `sequence.json`, relative to the current directory) and compares its rows with
+/// Replays each sequence found below the given directories (default: `datasets/`, relative to
+/// the current directory; a sequence is a directory with a `sequence.json` and an `expected/`,
+/// or any `sequence.json` directory with `--update`) and compares its rows with
 /// `DIR/expected/replay.csv`, column by column, within the absolute tolerances of
 /// `DIR/expected/expected.json`; also the frame count and completeness. Prints a table and
 /// exits 1 on any regression. `--update` rewrites the expected outputs (keeping the stated
 /// tolerances and replay arguments) and is never implied.
 #[derive(Debug, Args)]
 pub struct Regress {
-    /// Sequence directories.
+    /// Sequence directories, or directories searched recursively for sequences
+    /// (default: `datasets/`).
     dirs: Vec<PathBuf>,
     /// Rewrite the expected outputs from this replay.
     #[arg(long)]
@@ -28,6 +29,9 @@ pub struct Regress {
     #[arg(long)]
     json: bool,
 }
+
+/// Where `vs3d regress` looks for sequences when given no directory.
+pub const DEFAULT_ROOT: &str = "datasets";
 
 /// `expected/expected.json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -86,25 +90,27 @@ struct Outcome {
     reason: Option<String>,
 }
 
-/// Compare one row with its expected line; returns the worst |Δ|/tol and its column.
+/// Compare one replayed row with its expected record; returns the worst |Δ|/tol and its column.
+///
+/// A cell empty in both is equal (an undefined value, e.g. no ground truth, is an empty field on
+/// both sides); a cell empty in only one, a missing cell (a short row), a cell that is not a
+/// number, and a NaN or infinite value on either side are failures (`Err`), never a pass.
 fn compare(
-    got: &str,
-    want: &str,
+    got: &[String],
+    want: &csv::StringRecord,
     header: &[&str],
     exp: &Expected,
 ) -> Result<(f64, String), String> {
-    let g: Vec<&str> = got.split(',').collect();
-    let w: Vec<&str> = want.split(',').collect();
-    if g.len() != w.len() || g.len() != header.len() {
+    if got.len() != header.len() || want.len() != header.len() {
         return Err(format!(
             "row has {} fields, expected {} (header {})",
-            g.len(),
-            w.len(),
+            got.len(),
+            want.len(),
             header.len()
         ));
     }
     let mut worst = (0.0f64, String::new());
-    for ((a, b), col) in g.iter().zip(&w).zip(header) {
+    for ((a, b), col) in got.iter().map(String::as_str).zip(want.iter()).zip(header) {
         let tol = exp
             .tolerances
             .get(*col)
@@ -112,13 +118,21 @@ fn compare(
             .unwrap_or(exp.default_tolerance);
         let dev = match (a.is_empty(), b.is_empty()) {
             (true, true) => 0.0,
+            (true, false) => return Err(format!("{col}: empty, expected '{b}'")),
+            (false, true) => return Err(format!("{col}: '{a}', expected an empty cell")),
             (false, false) => {
-                let (x, y) = (
-                    a.parse::<f64>()
-                        .map_err(|_| format!("{col}: '{a}' is not a number"))?,
-                    b.parse::<f64>()
-                        .map_err(|_| format!("{col}: expected value '{b}' is not a number"))?,
-                );
+                let x = a
+                    .parse::<f64>()
+                    .map_err(|_| format!("{col}: '{a}' is not a number"))?;
+                let y = b
+                    .parse::<f64>()
+                    .map_err(|_| format!("{col}: expected value '{b}' is not a number"))?;
+                if !x.is_finite() {
+                    return Err(format!("{col}: replayed value '{a}' is not finite"));
+                }
+                if !y.is_finite() {
+                    return Err(format!("{col}: expected value '{b}' is not finite"));
+                }
                 let d = (x - y).abs();
                 if d == 0.0 {
                     0.0
@@ -128,13 +142,84 @@ fn compare(
                     f64::INFINITY
                 }
             }
-            _ => f64::INFINITY,
         };
         if dev > worst.0 || (dev.is_infinite() && worst.1.is_empty()) {
             worst = (dev, format!("{col} ({a} vs {b})"));
         }
     }
     Ok(worst)
+}
+
+/// Check the tolerances of an expected file: finite and ≥ 0 (a NaN or negative tolerance would
+/// let any deviation pass).
+fn check_tolerances(exp: &Expected, path: &Path) -> anyhow::Result<()> {
+    for (col, t) in exp
+        .tolerances
+        .iter()
+        .map(|(c, t)| (c.as_str(), *t))
+        .chain([("default_tolerance", exp.default_tolerance)])
+    {
+        if !(t.is_finite() && t >= 0.0) {
+            bail!(
+                "{}: tolerance of {col} must be finite and ≥ 0, got {t}",
+                path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// A CSV writer over an atomic file, with the header written.
+pub(super) fn csv_writer(
+    path: &Path,
+) -> anyhow::Result<csv::Writer<std::io::BufWriter<vs3d::atomic::AtomicFile>>> {
+    let f = vs3d::atomic::AtomicFile::create(path)
+        .with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(std::io::BufWriter::new(f));
+    w.write_record(CSV_HEADER.split(','))
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(w)
+}
+
+/// Flush a [`csv_writer`] and hand back its atomic file, to commit.
+pub(super) fn finish_csv(
+    w: csv::Writer<std::io::BufWriter<vs3d::atomic::AtomicFile>>,
+    path: &Path,
+) -> anyhow::Result<vs3d::atomic::AtomicFile> {
+    let buf = w
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error()))?;
+    buf.into_inner()
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error()))
+}
+
+/// Every sequence below `root` (`root` itself included): a directory with a `sequence.json`
+/// that has `expected/` (or, with `update`, will get it). The search does not descend into a
+/// sequence, nor into hidden directories, nor follow symbolic links. Sorted.
+fn discover(root: &Path, update: bool) -> anyhow::Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        if d.join(vs3d::dataset::MANIFEST).is_file() {
+            if update || d.join("expected").is_dir() {
+                out.push(d);
+            }
+            continue;
+        }
+        let entries =
+            std::fs::read_dir(&d).with_context(|| format!("cannot list {}", d.display()))?;
+        for e in entries {
+            let e = e.with_context(|| format!("cannot list {}", d.display()))?;
+            let hidden = e.file_name().to_string_lossy().starts_with('.');
+            if !hidden && e.file_type().is_ok_and(|t| t.is_dir()) {
+                stack.push(e.path());
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
 }
 
 fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
@@ -157,17 +242,13 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         let opts = ReplayOpts::from_args(&exp.replay_args)?;
         std::fs::create_dir_all(&exp_dir)
             .with_context(|| format!("cannot create {}", exp_dir.display()))?;
-        let partial = exp_dir.join("replay.csv.partial");
-        let mut w = BufWriter::new(
-            std::fs::File::create(&partial)
-                .with_context(|| format!("cannot create {}", partial.display()))?,
-        );
-        writeln!(w, "{CSV_HEADER}")?;
-        let mut on_row = |r: &ReplayRow| writeln!(w, "{}", r.to_csv()).map_err(|e| e.to_string());
+        let mut w = csv_writer(&exp_csv)?;
+        let mut on_row = |r: &ReplayRow| w.write_record(r.fields()).map_err(|e| e.to_string());
         let s = run_streaming(dir, &opts, &mut on_row)?;
-        w.flush()?;
-        drop(w);
-        std::fs::rename(&partial, &exp_csv)
+        // The expected output of a sequence is what its replay gives, complete or not (the
+        // completeness is part of what is compared).
+        finish_csv(w, &exp_csv)?
+            .commit()
             .with_context(|| format!("cannot write {}", exp_csv.display()))?;
         exp.frames = s.frames;
         exp.complete = s.complete;
@@ -194,23 +275,28 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
             )),
         });
     };
+    check_tolerances(&exp, &exp_json)?;
     let opts = ReplayOpts::from_args(&exp.replay_args)?;
-    let f = std::fs::File::open(&exp_csv)
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_path(&exp_csv)
         .with_context(|| format!("cannot open {}", exp_csv.display()))?;
-    let mut lines = BufReader::new(f).lines();
-    let header_line = lines.next().transpose()?.unwrap_or_default();
-    if header_line != CSV_HEADER {
+    let header: Vec<&str> = CSV_HEADER.split(',').collect();
+    let got_header = reader
+        .headers()
+        .with_context(|| format!("cannot read {}", exp_csv.display()))?;
+    if got_header.iter().ne(header.iter().copied()) {
         bail!(
-            "{}: header differs from this vs3d's replay.csv header",
+            "{}: header differs from this vs3d's replay.csv header (missing or extra columns: re-create it with --update after checking why)",
             exp_csv.display()
         );
     }
-    let header: Vec<&str> = CSV_HEADER.split(',').collect();
+    let mut records = reader.into_records();
     let mut worst = (0.0f64, String::new());
     let mut reason: Option<String> = None;
     let mut on_row = |r: &ReplayRow| -> Result<(), String> {
-        let got = r.to_csv();
-        match lines.next() {
+        let got = r.fields();
+        match records.next() {
             Some(Ok(want)) => match compare(&got, &want, &header, &exp) {
                 Ok((d, col)) => {
                     if d > worst.0 || (d.is_infinite() && worst.1.is_empty()) {
@@ -221,7 +307,10 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
                     reason.get_or_insert(format!("frame {}: {e}", r.frame));
                 }
             },
-            Some(Err(e)) => return Err(format!("cannot read {}: {e}", exp_csv.display())),
+            // A malformed record (e.g. a row with a missing cell) is a failure of this sequence.
+            Some(Err(e)) => {
+                reason.get_or_insert(format!("frame {}: {}: {e}", r.frame, exp_csv.display()));
+            }
             None => {
                 reason.get_or_insert(format!("more rows than expected ({})", exp.frames));
             }
@@ -229,7 +318,7 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         Ok(())
     };
     let s = run_streaming(dir, &opts, &mut on_row)?;
-    let extra = lines.count();
+    let extra = records.count();
     if extra > 0 {
         reason.get_or_insert(format!("{extra} expected rows were not produced"));
     }
@@ -262,19 +351,32 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
 
 impl Regress {
     pub fn run(self) -> anyhow::Result<i32> {
-        let dirs = if self.dirs.is_empty() {
-            let root = Path::new("datasets/sequences");
-            let mut v: Vec<PathBuf> = std::fs::read_dir(root)
-                .with_context(|| format!("no sequences given and cannot list {}", root.display()))?
-                .flatten()
-                .map(|e| e.path())
-                .filter(|p| p.join(vs3d::dataset::MANIFEST).is_file())
-                .collect();
-            v.sort();
-            v
+        let roots = if self.dirs.is_empty() {
+            vec![PathBuf::from(DEFAULT_ROOT)]
         } else {
             self.dirs.clone()
         };
+        let mut dirs = Vec::new();
+        for r in &roots {
+            if !r.is_dir() {
+                bail!("{} is not a directory", r.display());
+            }
+            // A sequence named explicitly is regressed even without expected/ (it then fails
+            // with a hint to create it).
+            if r.join(vs3d::dataset::MANIFEST).is_file() {
+                dirs.push(r.clone());
+                continue;
+            }
+            let found = discover(r, self.update)?;
+            if found.is_empty() {
+                bail!(
+                    "no sequence (a directory with {} and expected/) under {}",
+                    vs3d::dataset::MANIFEST,
+                    r.display()
+                );
+            }
+            dirs.extend(found);
+        }
         if dirs.is_empty() {
             bail!("no sequences to regress");
         }

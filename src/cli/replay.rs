@@ -4,12 +4,9 @@ use super::args::*;
 use super::common::{progress, Detector};
 use anyhow::{bail, Context};
 use clap::{Args, Parser};
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use vs3d::control::Saturation;
-use vs3d::dataset::replay::{
-    replay, Decimator, ReplayConfig, ReplayRow, ReplaySummary, CSV_HEADER,
-};
+use vs3d::dataset::replay::{replay, Decimator, ReplayConfig, ReplayRow, ReplaySummary};
 use vs3d::dataset::{Sequence, SequenceFormat};
 use vs3d::frontend::ransac::RIGID_INLIER_M;
 use vs3d::frontend::tracker::TrackingConfig;
@@ -20,9 +17,11 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 /// Matches the target (the manifest's, or frame K) to the first frame, tracks through every
 /// frame, and writes `OUT/replay.csv` (one row per frame, columns below: error norms, the rigid fit `s ≈ R s* + p` of the tracked features to the target's,
 /// the twist of the law (9), and the ground-truth errors of the fit when poses are known),
-/// `OUT/replay.json` and `OUT/error_twist.png`. The CSV is streamed to `replay.csv.partial`
-/// and renamed only when every frame was replayed; otherwise the summary says
-/// `"complete": false` and the exit code is 3 (1 for errors before the first frame).
+/// `OUT/replay.json` and `OUT/error_twist.png`. The sequence and the settings are checked before
+/// anything in OUT is touched. The CSV is streamed to a temporary file and appears as
+/// `replay.csv` only when every frame was replayed; otherwise the rows replayed are kept as
+/// `replay.csv.partial`, the summary says `"complete": false` and the exit code is 3 (1 for
+/// errors before the first frame, which leave OUT's files as they were).
 ///
 /// Columns: frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,
 /// rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,
@@ -235,39 +234,45 @@ pub(super) fn settings(cfg: &ReplayConfig) -> serde_json::Value {
 
 impl Replay {
     pub fn run(self) -> anyhow::Result<i32> {
+        // Open the sequence and check every setting before touching anything in --out.
+        let (seq, cfg) = self.opts.prepare(&self.dir)?;
         ensure_dir(&self.out)?;
         let csv = self.out.join("replay.csv");
         let partial = self.out.join("replay.csv.partial");
-        if csv.exists() {
-            std::fs::remove_file(&csv)
-                .with_context(|| format!("cannot remove the old {}", csv.display()))?;
-        }
-        let file = std::fs::File::create(&partial)
-            .with_context(|| format!("cannot create {}", partial.display()))?;
-        let mut w = BufWriter::new(file);
-        writeln!(w, "{CSV_HEADER}")
-            .with_context(|| format!("cannot write {}", partial.display()))?;
+        let mut w = super::regress::csv_writer(&csv)?;
         let mut plot = Decimator::new(4000);
         let mut on_row = |r: &ReplayRow| -> Result<(), String> {
             plot.push(r.sample());
-            writeln!(w, "{}", r.to_csv())
-                .map_err(|e| format!("cannot write {}: {e}", partial.display()))
+            w.write_record(r.fields())
+                .map_err(|e| format!("cannot write {}: {e}", csv.display()))
         };
-        let (seq, cfg) = self.opts.prepare(&self.dir)?;
+        // An error before the first row drops the temporary: an existing replay.csv stays.
         let summary = run_prepared(&seq, &cfg, &mut on_row)?;
-        w.flush()
-            .with_context(|| format!("cannot write {}", partial.display()))?;
-        drop(w);
+        let file = super::regress::finish_csv(w, &csv)?;
         let mut json = serde_json::to_value(&summary)?;
         json["settings"] = settings(&cfg);
-        if summary.complete {
-            std::fs::rename(&partial, &csv).with_context(|| {
-                format!("cannot rename {} to {}", partial.display(), csv.display())
-            })?;
-            json["csv"] = csv.display().to_string().into();
+        // Complete: replay.csv (and no stale partial). Incomplete: the rows replayed go to
+        // replay.csv.partial and an older replay.csv is removed, so replay.csv is never from
+        // another run than replay.json.
+        let (keep, stale) = if summary.complete {
+            file.commit()
         } else {
-            json["csv"] = partial.display().to_string().into();
+            file.commit_as(&partial)
         }
+        .map(|()| {
+            if summary.complete {
+                (&csv, &partial)
+            } else {
+                (&partial, &csv)
+            }
+        })
+        .with_context(|| format!("cannot write {}", csv.display()))?;
+        match std::fs::remove_file(stale) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => bail!("cannot remove the old {}: {e}", stale.display()),
+        }
+        json["csv"] = keep.display().to_string().into();
         if !self.no_plots && !plot.kept.is_empty() {
             let title = format!(
                 "replay of {} (target: {})",

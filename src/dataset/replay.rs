@@ -51,38 +51,45 @@ pub struct ReplayRow {
 pub const CSV_HEADER: &str = "frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,gt_rot_err_deg,gt_trans_err_m";
 
 impl ReplayRow {
-    /// The CSV line (no newline); missing values are empty fields.
-    pub fn to_csv(&self) -> String {
-        let mut s = format!(
-            "{},{:.6},{},{:.9e},{:.9e},{:.9e}",
-            self.frame, self.t, self.n_features, self.error_norm, self.e_i_norm, self.e_n_norm
-        );
+    /// The CSV fields, in [`CSV_HEADER`] order; missing values are empty fields. Numbers only, so
+    /// no field ever needs quoting.
+    pub fn fields(&self) -> Vec<String> {
+        let mut f = vec![
+            self.frame.to_string(),
+            format!("{:.6}", self.t),
+            self.n_features.to_string(),
+            format!("{:.9e}", self.error_norm),
+            format!("{:.9e}", self.e_i_norm),
+            format!("{:.9e}", self.e_n_norm),
+        ];
         match &self.rigid {
             Some(r) => {
                 let p = r.cur_from_des.trans;
-                s += &format!(
-                    ",{:.6},{:.6},{:.6},{:.6},{:.9e},{:.9e},{:.9e},{:.9e}",
-                    r.angle.to_degrees(),
-                    r.axis.x,
-                    r.axis.y,
-                    r.axis.z,
-                    p.x,
-                    p.y,
-                    p.z,
-                    r.rms_residual
-                );
+                for v in [r.angle.to_degrees(), r.axis.x, r.axis.y, r.axis.z] {
+                    f.push(format!("{v:.6}"));
+                }
+                for v in [p.x, p.y, p.z, r.rms_residual] {
+                    f.push(format!("{v:.9e}"));
+                }
             }
-            None => s += ",,,,,,,,",
+            None => f.extend(std::iter::repeat_n(String::new(), 8)),
         }
-        for v in self.twist {
-            s += &format!(",{v:.9e}");
-        }
+        f.extend(self.twist.iter().map(|v| format!("{v:.9e}")));
         match self.gt {
-            Some((a, d)) => s += &format!(",{a:.6},{d:.9e}"),
-            None => s += ",,",
+            Some((a, d)) => {
+                f.push(format!("{a:.6}"));
+                f.push(format!("{d:.9e}"));
+            }
+            None => f.extend([String::new(), String::new()]),
         }
-        s
+        f
     }
+
+    /// The CSV line (no newline): [`ReplayRow::fields`] joined by commas.
+    pub fn to_csv(&self) -> String {
+        self.fields().join(",")
+    }
+
     /// As a [`crate::trace::Sample`] for the plots (phase 2, visible = n).
     pub fn sample(&self) -> crate::trace::Sample {
         crate::trace::Sample {
