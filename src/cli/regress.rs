@@ -58,6 +58,7 @@ impl Expected {
         let mut t = BTreeMap::new();
         for (c, v) in [
             ("frame", 0.0),
+            ("dropped_before", 0.0),
             ("n_features", 0.0),
             ("t", 1e-6),
             ("rigid_angle_deg", 1e-4),

@@ -25,8 +25,10 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 ///
 /// Columns: frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,
 /// rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,
-/// gt_rot_err_deg,gt_trans_err_m (metres, degrees for angles, m/s and rad/s for the twist;
-/// empty where undefined, e.g. no ground truth).
+/// gt_rot_err_deg,gt_trans_err_m,dropped_before (metres, degrees for angles, m/s and rad/s for
+/// the twist; empty where undefined, e.g. no ground truth). `dropped_before` is the number of
+/// frames missing in the recording between the previous row's frame and this one (0 on the
+/// first row).
 #[derive(Debug, Args)]
 pub struct Replay {
     /// The sequence directory (vs3d `sequence.json`, or ViSP `mbt-depth/castel` / `Castle-simu`).
@@ -114,65 +116,88 @@ impl ReplayOpts {
                 bail!("--last-frame {last}: no frame has an index ≤ {last}");
             }
         }
-        let rec = seq.recording.as_ref();
-        let recf = |key: &str| rec.and_then(|r| r.get(key)).and_then(|v| v.as_f64());
-        let lambda = self.lambda.or_else(|| recf("lambda")).unwrap_or(0.2);
+        let rec = RecordingSettings(seq.recording.as_ref());
+        let lambda = match self.lambda {
+            Some(l) => l,
+            None => rec.number("lambda", Range::Positive)?.unwrap_or(0.2),
+        };
         let saturation = Saturation::new(
-            recf("max_linear").unwrap_or(1.0),
-            recf("max_angular_deg").unwrap_or(90.0).to_radians(),
+            rec.number("max_linear", Range::Positive)?.unwrap_or(1.0),
+            rec.number("max_angular_deg", Range::Positive)?
+                .unwrap_or(90.0)
+                .to_radians(),
         )?;
         // Settings not given on the command line default to the recording's (so a replay of a
         // `vs3d record` sequence runs the front end the loop ran), else to `simulate`'s.
-        let reci = |key: &str| recf(key).map(|x| x as i64);
         let detector = match self.detector {
             Some(d) => d,
-            None => match rec.and_then(|r| r.get("detector")).and_then(|v| v.as_str()) {
-                Some(name) => <Detector as clap::ValueEnum>::from_str(name, true)
-                    .map_err(|e| anyhow::anyhow!("recording.detector '{name}': {e}"))?,
+            None => match rec.get("detector") {
+                Some(v) => {
+                    let name = v.as_str().with_context(|| {
+                        format!("recording setting 'detector' must be a string, got {v}")
+                    })?;
+                    <Detector as clap::ValueEnum>::from_str(name, true)
+                        .map_err(|e| anyhow::anyhow!("recording.detector '{name}': {e}"))?
+                }
                 None => Detector::Sift,
             },
         };
         let mut matcher = detector.matcher();
-        matcher.ratio = self
-            .ratio
-            .or_else(|| recf("ratio"))
-            .unwrap_or(DEFAULT_RATIO);
+        matcher.ratio = match self.ratio {
+            Some(r) => r,
+            None => rec
+                .number("ratio", Range::UnitRatio)?
+                .unwrap_or(DEFAULT_RATIO),
+        };
         if matcher.ratio > 1.0 {
             bail!("--ratio must be in ]0, 1], got {}", matcher.ratio);
         }
-        matcher.max_features = self
-            .max_keypoints
-            .or_else(|| reci("max_keypoints").map(|x| x as u32))
-            .unwrap_or(DEFAULT_MAX_FEATURES);
-        let window_size = self
-            .klt_window
-            .or_else(|| reci("klt_window").map(|x| x as i32))
-            .unwrap_or(15);
-        let pyramid_levels = self
-            .klt_levels
-            .or_else(|| reci("klt_levels").map(|x| x as i32))
-            .unwrap_or(3);
+        matcher.max_features = match self.max_keypoints {
+            Some(m) => m,
+            None => rec
+                .integer::<u32>("max_keypoints", 1)?
+                .unwrap_or(DEFAULT_MAX_FEATURES),
+        };
+        let window_size = match self.klt_window {
+            Some(w) => w,
+            None => rec.integer::<i32>("klt_window", 1)?.unwrap_or(15),
+        };
+        let pyramid_levels = match self.klt_levels {
+            Some(l) => l,
+            None => rec.integer::<i32>("klt_levels", 0)?.unwrap_or(3),
+        };
         let klt = KltParams {
             window_size,
             pyramid_levels,
             ..KltParams::default()
         };
         klt.validate()?;
-        let fb_gate = self.fb_gate.or_else(|| recf("fb_gate")).unwrap_or(1.0);
-        let ransac_mm = self
-            .ransac_mm
-            .or_else(|| recf("ransac_mm"))
-            .unwrap_or(RIGID_INLIER_M * 1e3);
-        let consistency_mm = self
-            .consistency_mm
-            .or_else(|| recf("consistency_mm"))
-            .unwrap_or(5.0);
+        let fb_gate = match self.fb_gate {
+            Some(g) => g,
+            None => rec.number("fb_gate", Range::NonNegative)?.unwrap_or(1.0),
+        };
+        let ransac_mm = match self.ransac_mm {
+            Some(r) => r,
+            None => rec
+                .number("ransac_mm", Range::Positive)?
+                .unwrap_or(RIGID_INLIER_M * 1e3),
+        };
+        let consistency_mm = match self.consistency_mm {
+            Some(c) => c,
+            None => rec
+                .number("consistency_mm", Range::NonNegative)?
+                .unwrap_or(5.0),
+        };
+        let border_px = match self.border {
+            Some(b) => b,
+            None => rec.number("border", Range::NonNegative)?.unwrap_or(8.0),
+        };
         let tracking = TrackingConfig {
             klt,
             fb_gate_px: (fb_gate > 0.0).then_some(fb_gate),
             ransac_threshold: ransac_mm * 1e-3,
             consistency: (consistency_mm > 0.0).then_some(consistency_mm * 1e-3),
-            border_px: self.border.or_else(|| recf("border")).unwrap_or(8.0),
+            border_px,
         };
         let target_frame = match (self.target_frame, &seq.target) {
             (Some(k), _) => Some(k),
@@ -189,6 +214,67 @@ impl ReplayOpts {
                 target_frame,
             },
         ))
+    }
+}
+
+/// The range a numeric recording setting must be in.
+#[derive(Debug, Clone, Copy)]
+enum Range {
+    /// Finite and > 0.
+    Positive,
+    /// Finite and ≥ 0.
+    NonNegative,
+    /// In ]0, 1].
+    UnitRatio,
+}
+
+/// The `recording` object of a sequence's manifest: each value read is checked (type and
+/// range) with an error naming its key; an absent or `null` key is `None` (the default applies).
+struct RecordingSettings<'a>(Option<&'a serde_json::Value>);
+
+impl RecordingSettings<'_> {
+    fn get(&self, key: &str) -> Option<&serde_json::Value> {
+        self.0.and_then(|r| r.get(key)).filter(|v| !v.is_null())
+    }
+
+    fn number(&self, key: &str, range: Range) -> anyhow::Result<Option<f64>> {
+        let Some(v) = self.get(key) else {
+            return Ok(None);
+        };
+        let x = v
+            .as_f64()
+            .with_context(|| format!("recording setting '{key}' must be a number, got {v}"))?;
+        let (ok, what) = match range {
+            Range::Positive => (x.is_finite() && x > 0.0, "finite and > 0"),
+            Range::NonNegative => (x.is_finite() && x >= 0.0, "finite and ≥ 0"),
+            Range::UnitRatio => (x > 0.0 && x <= 1.0, "in ]0, 1]"),
+        };
+        if !ok {
+            bail!("recording setting '{key}' must be {what}, got {x}");
+        }
+        Ok(Some(x))
+    }
+
+    /// A whole number ≥ `min` that fits `T` (no float is truncated: 2.5 or 1e30 is an error).
+    fn integer<T: TryFrom<i64> + std::fmt::Display>(
+        &self,
+        key: &str,
+        min: i64,
+    ) -> anyhow::Result<Option<T>> {
+        let Some(v) = self.get(key) else {
+            return Ok(None);
+        };
+        let bad = || {
+            anyhow::anyhow!(
+                "recording setting '{key}' must be a whole number ≥ {min} that fits an {}, got {v}",
+                std::any::type_name::<T>()
+            )
+        };
+        let i = v.as_i64().ok_or_else(bad)?;
+        if i < min {
+            return Err(bad());
+        }
+        T::try_from(i).map(Some).map_err(|_| bad())
     }
 }
 

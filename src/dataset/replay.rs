@@ -46,9 +46,12 @@ pub struct ReplayRow {
     /// Ground truth, when the frame and the target have poses: angle (deg) of `R_fit R_trueᵀ`
     /// and `‖p_fit − p_true‖` (m), with `cur_from_des_true = world_from_cur⁻¹ ∘ world_from_des`.
     pub gt: Option<(f64, f64)>,
+    /// Frames missing in the recording between the previous row's frame and this one (gaps in
+    /// the frame indices; 0 on the first row).
+    pub dropped_before: u64,
 }
 
-pub const CSV_HEADER: &str = "frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,gt_rot_err_deg,gt_trans_err_m";
+pub const CSV_HEADER: &str = "frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,gt_rot_err_deg,gt_trans_err_m,dropped_before";
 
 impl ReplayRow {
     /// The CSV fields, in [`CSV_HEADER`] order; missing values are empty fields. Numbers only, so
@@ -82,6 +85,7 @@ impl ReplayRow {
             }
             None => f.extend([String::new(), String::new()]),
         }
+        f.push(self.dropped_before.to_string());
         f
     }
 
@@ -210,7 +214,7 @@ pub fn replay(
         dropped_frames: seq
             .frames
             .windows(2)
-            .map(|w| w[1].index - w[0].index - 1)
+            .map(|w| w[1].index.saturating_sub(w[0].index).saturating_sub(1))
             .sum(),
         complete: false,
         stop_reason: None,
@@ -287,6 +291,13 @@ pub fn replay(
             rigid,
             twist: cfg.saturation.apply(&tw).twist.to_array(),
             gt: gt_err,
+            dropped_before: match i {
+                0 => 0,
+                _ => meta
+                    .index
+                    .saturating_sub(seq.frames[i - 1].index)
+                    .saturating_sub(1),
+            },
         };
         if let Err(e) = sink(&row) {
             stop = Some(format!("{what}: {e}"));
