@@ -375,8 +375,40 @@ fn basin_json_contract() {
 #[test]
 fn help_lists_subcommands() {
     let out = vs3d().arg("--help").output().unwrap();
+    assert!(out.status.success(), "vs3d --help exit {:?}", out.status);
     let s = String::from_utf8_lossy(&out.stdout);
     for c in ["diagnose", "simulate", "basin"] {
         assert!(s.contains(c));
+    }
+}
+
+/// Run lengths that would overflow or exhaust memory: a clear error up front, in both simulate
+/// modes and in record (issue #7).
+#[test]
+fn run_length_is_checked_before_anything_runs() {
+    let huge = "18446744073709551615";
+    for mode in [
+        &["simulate", "--geometry"][..],
+        &["simulate"][..],
+        &["record"][..],
+    ] {
+        let d = tempfile::tempdir().unwrap();
+        let out = d.path().join("out");
+        let cases: [(&[&str], &str); 4] = [
+            (&["--dt", "0"], "dt"),
+            (&["--dt=-0.1"], "dt"),
+            (&["--duration", "1e300"], "steps"),
+            (&["--keyframes", huge], "keyframes"),
+        ];
+        for (extra, needle) in cases {
+            let mut cmd = vs3d();
+            cmd.args(mode).args(extra).arg("--out").arg(&out);
+            assert_clean_failure(&mut cmd, needle);
+            assert!(
+                !out.exists(),
+                "{mode:?} {extra:?} created {}",
+                out.display()
+            );
+        }
     }
 }

@@ -271,3 +271,177 @@ fn scene_file_errors_are_clear() {
         assert!(err.contains(needle), "{err}");
     }
 }
+
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), &dst).unwrap();
+        }
+    }
+}
+
+fn seq_dir(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("datasets/sequences")
+        .join(name)
+}
+
+fn vs3d_out(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    Command::cargo_bin("vs3d")
+        .unwrap()
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// A record with a bad argument (here a missing scene file, only found by loading it) creates
+/// no directory.
+#[test]
+fn bad_record_creates_no_directory() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("rec");
+    let o = vs3d_out(&[
+        "record".as_ref(),
+        "--scene".as_ref(),
+        "/nonexistent/scene.json".as_ref(),
+        "--duration".as_ref(),
+        "0.2".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert!(!o.status.success());
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("panicked"));
+    assert!(!out.exists(), "record created {}", out.display());
+}
+
+/// Recording settings are range-checked by key, and a replay that fails its checks leaves an
+/// existing OUT/replay.csv untouched.
+#[test]
+fn bad_recording_settings_fail_and_leave_outputs_alone() {
+    let d = tempfile::tempdir().unwrap();
+    let seq = d.path().join("seq");
+    copy_dir(&seq_dir("vision-178deg"), &seq);
+    let manifest = seq.join("sequence.json");
+    let original: Value =
+        serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+    let out = d.path().join("out");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("replay.csv"), "previous run\n").unwrap();
+    for (key, value) in [
+        ("klt_window", serde_json::json!(1e30)),
+        ("klt_window", serde_json::json!(-3)),
+        ("klt_window", serde_json::json!(2.5)),
+        ("max_keypoints", serde_json::json!(1e12)),
+        ("klt_levels", serde_json::json!("3")),
+        ("lambda", serde_json::json!(-0.5)),
+        ("max_linear", serde_json::json!(0)),
+        ("ratio", serde_json::json!(1.5)),
+        ("border", serde_json::json!(-1)),
+    ] {
+        let mut m = original.clone();
+        m["recording"][key] = value.clone();
+        std::fs::write(&manifest, serde_json::to_string_pretty(&m).unwrap()).unwrap();
+        let o = vs3d_out(&[
+            "replay".as_ref(),
+            seq.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{key} = {value} should fail");
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(err.contains(key), "{key} = {value}: {err}");
+        assert_eq!(
+            std::fs::read_to_string(out.join("replay.csv")).unwrap(),
+            "previous run\n",
+            "{key} = {value} touched replay.csv"
+        );
+        assert!(!out.join("replay.csv.partial").exists());
+    }
+}
+
+/// `dropped_before` (the last replay.csv column) counts the frames missing in the recording
+/// before each row; over the rows it adds up to the summary's dropped frames.
+#[test]
+fn replay_csv_counts_dropped_frames() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    let seq = seq_dir("faults-dropped-frames-depth-holes");
+    let o = vs3d_out(&[
+        "replay".as_ref(),
+        seq.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--no-plots".as_ref(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("replay.json")).unwrap()).unwrap();
+    let csv = std::fs::read_to_string(out.join("replay.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.last(), Some(&"dropped_before"));
+    let frame_col = header.iter().position(|c| *c == "frame").unwrap();
+    let mut prev: Option<u64> = None;
+    let mut total = 0;
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        let frame: u64 = f[frame_col].parse().unwrap();
+        let dropped: u64 = f.last().unwrap().parse().unwrap();
+        assert_eq!(dropped, prev.map(|p| frame - p - 1).unwrap_or(0), "{l}");
+        total += dropped;
+        prev = Some(frame);
+    }
+    assert!(total > 0, "the fault sequence has dropped frames");
+    assert_eq!(summary["dropped_frames"].as_u64(), Some(total));
+}
+
+/// `vs3d regress ROOT` finds sequences at any depth below ROOT (only those with expected/), and
+/// a NaN or an empty cell in the expected output is a failure, never a pass.
+#[test]
+fn regress_discovers_recursively_and_fails_on_nan_or_empty() {
+    let d = tempfile::tempdir().unwrap();
+    let s1 = d.path().join("group/deeper/s1");
+    copy_dir(&seq_dir("vision-178deg"), &s1);
+    let s2 = d.path().join("s2");
+    copy_dir(&seq_dir("vision-178deg"), &s2);
+    std::fs::remove_dir_all(s2.join("expected")).unwrap();
+    let regress = || {
+        let o = vs3d_out(&["regress".as_ref(), d.path().as_os_str(), "--json".as_ref()]);
+        let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+        let i = stdout.find("\n[").map(|i| i + 1).unwrap_or(0);
+        let v: Value = serde_json::from_str(&stdout[i..]).expect("JSON outcomes");
+        (o.status.code(), v)
+    };
+    let (code, v) = regress();
+    assert_eq!(code, Some(0), "{v}");
+    let seqs = v.as_array().unwrap();
+    assert_eq!(seqs.len(), 1, "{v}");
+    assert!(seqs[0]["sequence"].as_str().unwrap().ends_with("s1"));
+    let csv_path = s1.join("expected/replay.csv");
+    let good = std::fs::read_to_string(&csv_path).unwrap();
+    let poison = |col: usize, with: &str| {
+        let mut out = String::new();
+        for (i, l) in good.lines().enumerate() {
+            let mut f: Vec<&str> = l.split(',').collect();
+            if i == 3 {
+                f[col] = with;
+            }
+            out += &f.join(",");
+            out += "\n";
+        }
+        std::fs::write(&csv_path, out).unwrap();
+    };
+    // error_norm (column 3) NaN, then empty; gt_rot_err_deg (column 20) empty.
+    for (col, with) in [(3, "NaN"), (3, ""), (20, ""), (20, "NaN")] {
+        poison(col, with);
+        let (code, v) = regress();
+        assert_eq!(code, Some(1), "column {col} = '{with}' must fail: {v}");
+        assert_eq!(v[0]["pass"], false);
+    }
+}

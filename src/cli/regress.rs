@@ -438,3 +438,89 @@ impl Regress {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(cells: &[&str]) -> csv::StringRecord {
+        csv::StringRecord::from(cells.to_vec())
+    }
+    fn got(cells: &[&str]) -> Vec<String> {
+        cells.iter().map(|c| c.to_string()).collect()
+    }
+
+    #[test]
+    fn nan_empty_and_missing_cells_fail() {
+        let exp = Expected::defaults(Vec::new());
+        let h = ["frame", "error_norm", "gt_rot_err_deg"];
+        let ok = compare(&got(&["1", "0.5", ""]), &rec(&["1", "0.5", ""]), &h, &exp);
+        assert_eq!(ok.unwrap().0, 0.0, "empty in both is equal");
+        let near = compare(
+            &got(&["1", "0.5000001", ""]),
+            &rec(&["1", "0.5", ""]),
+            &h,
+            &exp,
+        );
+        assert!(near.unwrap().0 <= 1.0);
+        for (g, w) in [
+            (&["1", "NaN", ""][..], &["1", "0.5", ""][..]),
+            (&["1", "0.5", ""], &["1", "NaN", ""]),
+            (&["1", "NaN", ""], &["1", "NaN", ""]),
+            (&["1", "inf", ""], &["1", "inf", ""]),
+            (&["1", "", ""], &["1", "0.5", ""]),
+            (&["1", "0.5", ""], &["1", "", ""]),
+            (&["1", "0.5", "1.0"], &["1", "0.5", ""]),
+            (&["1", "0.5", ""], &["1", "0.5"]),
+            (&["1", "0.5"], &["1", "0.5", ""]),
+            (&["1", "x", ""], &["1", "0.5", ""]),
+        ] {
+            assert!(
+                compare(&got(g), &rec(w), &h, &exp).is_err(),
+                "{g:?} vs {w:?} must fail"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_tolerances_are_errors() {
+        let mut exp = Expected::defaults(Vec::new());
+        assert!(check_tolerances(&exp, Path::new("e.json")).is_ok());
+        exp.tolerances.insert("t".into(), -1.0);
+        assert!(check_tolerances(&exp, Path::new("e.json")).is_err());
+        let mut exp = Expected::defaults(Vec::new());
+        exp.default_tolerance = f64::NAN;
+        assert!(check_tolerances(&exp, Path::new("e.json")).is_err());
+    }
+
+    #[test]
+    fn discovers_sequences_recursively() {
+        let d = tempfile::tempdir().unwrap();
+        let mk = |rel: &str, expected: bool| {
+            let p = d.path().join(rel);
+            std::fs::create_dir_all(&p).unwrap();
+            std::fs::write(p.join(vs3d::dataset::MANIFEST), "{}").unwrap();
+            if expected {
+                std::fs::create_dir_all(p.join("expected")).unwrap();
+            }
+            p
+        };
+        let a = mk("a", true);
+        let c = mk("b/c", true);
+        let deep = mk("b/x/y/z", true);
+        let new = mk("n", false);
+        // Nothing inside a sequence is another sequence; hidden folders are skipped.
+        mk("a/rgb/inner", true);
+        mk(".hidden/s", true);
+        std::fs::create_dir_all(d.path().join("empty/dir")).unwrap();
+        assert_eq!(
+            discover(d.path(), false).unwrap(),
+            vec![a.clone(), c.clone(), deep.clone()]
+        );
+        assert_eq!(
+            discover(d.path(), true).unwrap(),
+            vec![a.clone(), c, deep, new]
+        );
+        assert_eq!(discover(&a, false).unwrap(), vec![a]);
+    }
+}
