@@ -10,6 +10,7 @@ use vs3d::sim::Pivot;
 use vs3d::vision::MatcherConfig;
 
 /// A progress bar on stderr; indicatif hides it when stderr is not a terminal.
+#[cfg_attr(not(feature = "vision"), allow(dead_code))]
 pub fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
     let tpl = format!("{{bar:40}} {{pos}}/{{len}} {unit}  {{elapsed}} (eta {{eta}})");
     indicatif::ProgressBar::new(len).with_style(

@@ -156,7 +156,6 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
         Ok(())
     };
     let res = run_vision(&cfg, &renderer, &world_from_des, &mut sink)?;
-    drop(sink);
     pb.finish_and_clear();
     if let Some(vs) = video {
         vs.finish()?;

@@ -122,10 +122,10 @@ pub fn checked_steps(dt: f64, duration: f64) -> Result<usize, SimError> {
         )));
     }
     let steps = (duration / dt).round().max(1.0);
-    // `!(<=)` also catches an infinite quotient (a subnormal dt).
-    if !(steps <= MAX_STEPS as f64) {
+    // Never NaN here (both finite and > 0); an infinite quotient (a subnormal dt) is caught too.
+    if steps > MAX_STEPS as f64 {
         return Err(SimError::Invalid(format!(
-            "duration/dt = {duration}/{dt} = {steps:.3e} steps is more than the {MAX_STEPS} allowed; increase dt or shorten the duration"
+            "duration/dt = {steps:.3e} steps is more than the {MAX_STEPS} allowed; increase dt or shorten the duration"
         )));
     }
     // In range [1, MAX_STEPS]: the conversion is exact.
