@@ -31,15 +31,22 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
 use vs3d::camera::Intrinsics;
 use vs3d::control::{law, law_unchecked, projection_norms};
-use vs3d::frontend::depth::DepthImage;
+use vs3d::frontend::depth::{DepthImage, DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_DEPTH, MIN_DEPTH};
 use vs3d::frontend::tracks::{FeatureBook, TrackedPixel};
 use vs3d::geometry::{rotation_from_axis_angle, Rigid};
-use vs3d::vision::bench::{BenchFrame, BenchReference};
+use vs3d::vision::bench::{BenchDepthRule, BenchFrame, BenchReference};
 use vs3d::vision::{
     GreyImage, Keypoint, KltParams, KltTracker, Pose, SceneRenderer, ServoReference,
 };
 
 const LAMBDA: f64 = 0.5;
+/// The front end's depth rule, handed to the C++ loop.
+const DEPTH_RULE: BenchDepthRule = BenchDepthRule {
+    min_depth: MIN_DEPTH,
+    max_depth: MAX_DEPTH,
+    edge_abs: DEPTH_EDGE_ABS,
+    edge_rel: DEPTH_EDGE_REL,
+};
 /// Features in the control, as in the paper's experiment (Fig. 2: 37 matched features).
 const N_FEATURES: usize = 37;
 /// Frames of the pre-rendered sequence (benchmark mode; 4 under `cargo test`).
@@ -160,10 +167,10 @@ fn sequence(n: usize) -> Result<Sequence, String> {
     let trans0 = Vector3::new(0.03, -0.02, 0.035);
     let world_from_cam = |i: usize| -> Rigid {
         let rest = 1.0 - i as f64 / (N_FRAMES - 1) as f64;
-        let target_from_cam = Rigid {
-            rot: rotation_from_axis_angle(&axis, 8f64.to_radians() * rest).expect("rotation"),
-            trans: trans0 * rest,
-        };
+        let target_from_cam = Rigid::new(
+            rotation_from_axis_angle(&axis, 8f64.to_radians() * rest).expect("rotation"),
+            trans0 * rest,
+        );
         world_from_target.compose(&target_from_cam)
     };
     let mut frames = Vec::with_capacity(n);
@@ -276,7 +283,7 @@ fn new_vs3d_tracker(seq: &Sequence) -> KltTracker {
 }
 
 fn new_cpp_reference(seq: &Sequence) -> BenchReference {
-    let mut r = BenchReference::new(&seq.klt, &seq.k, LAMBDA).expect("BenchReference");
+    let mut r = BenchReference::new(&seq.klt, &seq.k, DEPTH_RULE, LAMBDA).expect("BenchReference");
     r.init(&seq.image(0), &seq.points, &seq.targets)
         .expect("BenchReference init");
     r
@@ -299,7 +306,7 @@ fn check_agreement(seq: &Sequence) {
     for i in 1..seq.frames.len() {
         let (tw, n, (e, ei, en)) = vs3d_frame(&mut klt, seq, i, &mut cur, &mut tgt, &mut [0.0; 4]);
         let f: BenchFrame = cpp
-            .step(&seq.image(i), &seq.frames[i].depth)
+            .step(&seq.image(i), &seq.frames[i].depth.data)
             .expect("BenchReference step");
         assert_eq!(
             n, f.valid as usize,
@@ -365,7 +372,7 @@ fn interleaved_breakdown(seq: &Sequence, rounds: usize) {
         for i in 1..seq.frames.len() {
             let t = Instant::now();
             let f = black_box(
-                cpp.step(&seq.image(i), &seq.frames[i].depth)
+                cpp.step(&seq.image(i), &seq.frames[i].depth.data)
                     .expect("BenchReference step"),
             );
             cs[4].push(t.elapsed().as_secs_f64());
@@ -521,7 +528,7 @@ fn bench_frame_pipeline(c: &mut Criterion) {
                 |st| *st = new_cpp_reference(&seq),
                 |st, i| {
                     black_box(
-                        st.step(&seq.image(i), &seq.frames[i].depth)
+                        st.step(&seq.image(i), &seq.frames[i].depth.data)
                             .expect("BenchReference step"),
                     );
                 },

@@ -5,7 +5,7 @@
 //! camera frame, `s_i = R s*_i + p` (eq. 11). Twists are camera **body** twists `(v, ω)`, so a
 //! static point expressed in the camera frame moves as `ṡ = -v - ω × s`.
 
-use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{IsometryMatrix3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use thiserror::Error;
 
 /// Errors of the geometry module.
@@ -85,36 +85,44 @@ pub fn axis_angle(rot: &Matrix3<f64>) -> (Vector3<f64>, f64) {
     (axis, angle)
 }
 
-/// A rigid transform `(R, p)` acting as `x ↦ R x + p`.
+/// A rigid transform `(R, p)` acting as `x ↦ R x + p`: the one rigid-transform type of vs3d
+/// (geometry, the vision bridge's poses, dataset poses), a thin named wrapper over nalgebra's
+/// [`IsometryMatrix3`]. The rotation is kept as a matrix, so applying, composing and inverting
+/// are exactly the floating-point operations of `R x + p`, `(R₁R₂, R₁p₂ + p₁)` and
+/// `(Rᵀ, −Rᵀp)`. Name values by their frames: `cur_from_des`, `world_from_cam` (DESIGN.md).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Rigid {
-    pub rot: Matrix3<f64>,
-    pub trans: Vector3<f64>,
-}
+pub struct Rigid(pub IsometryMatrix3<f64>);
 
 impl Rigid {
-    pub fn identity() -> Self {
-        Rigid {
-            rot: Matrix3::identity(),
-            trans: Vector3::zeros(),
-        }
+    /// From a rotation matrix and a translation. `rot` is trusted to be a rotation: check input
+    /// from outside with [`check_rotation`] first.
+    pub fn new(rot: Matrix3<f64>, trans: Vector3<f64>) -> Self {
+        Rigid(IsometryMatrix3::from_parts(
+            Translation3::from(trans),
+            Rotation3::from_matrix_unchecked(rot),
+        ))
     }
+    pub fn identity() -> Self {
+        Rigid(IsometryMatrix3::identity())
+    }
+    /// `R`.
+    pub fn rot(&self) -> &Matrix3<f64> {
+        self.0.rotation.matrix()
+    }
+    /// `p`.
+    pub fn trans(&self) -> &Vector3<f64> {
+        &self.0.translation.vector
+    }
+    /// `R x + p`.
     pub fn apply(&self, x: &Vector3<f64>) -> Vector3<f64> {
-        self.rot * x + self.trans
+        self.rot() * x + self.trans()
     }
     pub fn inverse(&self) -> Self {
-        let rt = self.rot.transpose();
-        Rigid {
-            rot: rt,
-            trans: -(rt * self.trans),
-        }
+        Rigid(self.0.inverse())
     }
     /// `self ∘ other`: first `other`, then `self`.
     pub fn compose(&self, other: &Rigid) -> Self {
-        Rigid {
-            rot: self.rot * other.rot,
-            trans: self.rot * other.trans + self.trans,
-        }
+        Rigid(self.0 * other.0)
     }
 }
 
@@ -151,10 +159,7 @@ pub fn se3_exp(v: &Vector3<f64>, w: &Vector3<f64>, dt: f64) -> Rigid {
     };
     let rot = Matrix3::identity() + s * a + s2 * b;
     let vmat = Matrix3::identity() + s * b + s2 * c;
-    Rigid {
-        rot,
-        trans: vmat * rho,
-    }
+    Rigid::new(rot, vmat * rho)
 }
 
 /// Result of the rigid fit of `s ≈ R s* + p` (eq. 11).
@@ -208,7 +213,7 @@ pub fn rigid_fit(
     let d = if d == 0.0 { 1.0 } else { d };
     let rot = v * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * u.transpose();
     let trans = cc - rot * ct;
-    let xf = Rigid { rot, trans };
+    let xf = Rigid::new(rot, trans);
     let ss: f64 = current
         .iter()
         .zip(target)
@@ -302,7 +307,7 @@ mod tests {
     #[test]
     fn se3_exp_pure_translation_and_small_motion() {
         let x = se3_exp(&Vector3::new(0.1, 0.0, 0.0), &Vector3::zeros(), 2.0);
-        assert!((x.trans - Vector3::new(0.2, 0.0, 0.0)).norm() < 1e-15);
+        assert!((x.trans() - Vector3::new(0.2, 0.0, 0.0)).norm() < 1e-15);
         // A quarter turn about z while moving along x traces a quarter circle of radius 2/π·…:
         // exp of (v=[1,0,0], ω=[0,0,π/2]) for dt=1 ends at (2/π, 2/π, 0).
         let x = se3_exp(
@@ -312,9 +317,9 @@ mod tests {
         );
         let k = 2.0 / std::f64::consts::PI;
         assert!(
-            (x.trans - Vector3::new(k, k, 0.0)).norm() < 1e-12,
+            (x.trans() - Vector3::new(k, k, 0.0)).norm() < 1e-12,
             "{:?}",
-            x.trans
+            x.trans()
         );
     }
 
@@ -335,9 +340,9 @@ mod tests {
             let full = se3_exp(&v, &w, dt);
             let half = se3_exp(&v, &w, dt / 2.0);
             let two = half.compose(&half);
-            prop_assert!((full.rot - two.rot).norm() < 1e-9);
-            prop_assert!((full.trans - two.trans).norm() < 1e-9);
-            prop_assert!((full.rot.determinant() - 1.0).abs() < 1e-9);
+            prop_assert!((full.rot() - two.rot()).norm() < 1e-9);
+            prop_assert!((full.trans() - two.trans()).norm() < 1e-9);
+            prop_assert!((full.rot().determinant() - 1.0).abs() < 1e-9);
         }
 
         /// For small dt a static point moves as ṡ = -v - ω × s (body twist convention).
@@ -367,8 +372,8 @@ mod tests {
             prop_assume!(e[1] > 1e-3);
             let cur: Vec<_> = pts.iter().map(|q| rot * q + p).collect();
             let fit = rigid_fit(&cur, &pts).unwrap();
-            prop_assert!((fit.cur_from_des.rot - rot).norm() < 1e-7);
-            prop_assert!((fit.cur_from_des.trans - p).norm() < 1e-7);
+            prop_assert!((fit.cur_from_des.rot() - rot).norm() < 1e-7);
+            prop_assert!((fit.cur_from_des.trans() - p).norm() < 1e-7);
             prop_assert!(fit.rms_residual < 1e-9);
             prop_assert!((fit.angle - angle).abs() < 1e-6);
         }

@@ -200,8 +200,11 @@ fn no_panic<T>(what: &str, input: &[u8], f: impl FnOnce() -> T) -> T {
 }
 
 fn finite_rigid(r: &vs3d::geometry::Rigid) -> bool {
-    r.rot.iter().chain(r.trans.iter()).all(|x| x.is_finite())
-        && (r.rot.transpose() * r.rot - nalgebra::Matrix3::identity())
+    r.rot()
+        .iter()
+        .chain(r.trans().iter())
+        .all(|x| x.is_finite())
+        && (r.rot().transpose() * r.rot() - nalgebra::Matrix3::identity())
             .abs()
             .max()
             < 1e-3

@@ -57,7 +57,7 @@ impl Diagnose {
             "rigid": {
                 "rotation_angle_deg": fit.angle.to_degrees(),
                 "rotation_axis": arr(&fit.axis),
-                "translation": arr(&fit.cur_from_des.trans),
+                "translation": arr(&fit.cur_from_des.trans()),
                 "rms_residual": fit.rms_residual,
             },
             "equilibria": eqs.iter().map(|e| json!({
@@ -95,7 +95,7 @@ impl Diagnose {
         println!(
             "rigid fit (11)  θ = {:.3}°  r = [{:+.4}, {:+.4}, {:+.4}]  p = [{:+.4}, {:+.4}, {:+.4}] m  RMS residual = {:.3} mm",
             fit.angle.to_degrees(), fit.axis.x, fit.axis.y, fit.axis.z,
-            fit.cur_from_des.trans.x, fit.cur_from_des.trans.y, fit.cur_from_des.trans.z, fit.rms_residual * 1e3
+            fit.cur_from_des.trans().x, fit.cur_from_des.trans().y, fit.cur_from_des.trans().z, fit.rms_residual * 1e3
         );
         println!();
         println!("undesired equilibria (13)–(16), θ̂ = π, r̂ eigenvector of M̂:");

@@ -94,14 +94,11 @@ pub fn rigid_from_mat4(m: &Mat4) -> Result<Rigid, String> {
         m[0][0], m[0][1], m[0][2], m[1][0], m[1][1], m[1][2], m[2][0], m[2][1], m[2][2],
     );
     crate::geometry::check_rotation(&rot).map_err(|e| format!("pose rotation block: {e}"))?;
-    Ok(Rigid {
-        rot,
-        trans: Vector3::new(m[0][3], m[1][3], m[2][3]),
-    })
+    Ok(Rigid::new(rot, Vector3::new(m[0][3], m[1][3], m[2][3])))
 }
 
 pub fn mat4_from_rigid(r: &Rigid) -> Mat4 {
-    let (a, t) = (&r.rot, &r.trans);
+    let (a, t) = (&r.rot(), &r.trans());
     [
         [a[(0, 0)], a[(0, 1)], a[(0, 2)], t.x],
         [a[(1, 0)], a[(1, 1)], a[(1, 2)], t.y],
@@ -253,13 +250,14 @@ mod tests {
 
     #[test]
     fn mat4_round_trip_and_checks() {
-        let r = Rigid {
-            rot: crate::geometry::rotation_from_axis_angle(&Vector3::new(0.3, -1.0, 0.2), 1.1)
-                .unwrap(),
-            trans: Vector3::new(0.1, -0.2, 0.3),
-        };
+        let r = Rigid::new(
+            crate::geometry::rotation_from_axis_angle(&Vector3::new(0.3, -1.0, 0.2), 1.1).unwrap(),
+            Vector3::new(0.1, -0.2, 0.3),
+        );
         let back = rigid_from_mat4(&mat4_from_rigid(&r)).unwrap();
-        assert!((back.rot - r.rot).abs().max() < 1e-15 && (back.trans - r.trans).norm() < 1e-15);
+        assert!(
+            (back.rot() - r.rot()).abs().max() < 1e-15 && (back.trans() - r.trans()).norm() < 1e-15
+        );
         let mut m = mat4_from_rigid(&r);
         m[0][0] *= 1.1;
         assert!(rigid_from_mat4(&m).unwrap_err().contains("not a rotation"));

@@ -100,10 +100,8 @@ mod tests {
     fn plane_and_box_register_into_colour_frame() {
         let kd = Intrinsics::new(476.0, 476.0, 160.0, 120.0, 320, 240).unwrap();
         let kc = Intrinsics::new(615.0, 615.0, 160.0, 120.0, 320, 240).unwrap();
-        let depth_from_colour = Rigid {
-            rot: nalgebra::Matrix3::identity(),
-            trans: Vector3::new(-0.05, 0.0, 0.0),
-        };
+        let depth_from_colour =
+            Rigid::new(nalgebra::Matrix3::identity(), Vector3::new(-0.05, 0.0, 0.0));
         let scene = |with_box: bool| {
             let mut data = vec![0f32; 320 * 240];
             for v in 0..240 {

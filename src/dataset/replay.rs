@@ -67,7 +67,7 @@ impl ReplayRow {
         ];
         match &self.rigid {
             Some(r) => {
-                let p = r.cur_from_des.trans;
+                let p = r.cur_from_des.trans();
                 for v in [r.angle.to_degrees(), r.axis.x, r.axis.y, r.axis.z] {
                     f.push(format!("{v:.6}"));
                 }
@@ -274,10 +274,10 @@ pub fn replay(
         let gt_err = match (&rigid, frame.world_from_cam, world_from_des) {
             (Some(r), Some(w_c), Some(w_d)) => {
                 let truth = w_c.inverse().compose(&w_d);
-                let rot_err = axis_angle(&(r.cur_from_des.rot * truth.rot.transpose()))
+                let rot_err = axis_angle(&(r.cur_from_des.rot() * truth.rot().transpose()))
                     .1
                     .to_degrees();
-                Some((rot_err, (r.cur_from_des.trans - truth.trans).norm()))
+                Some((rot_err, (r.cur_from_des.trans() - truth.trans()).norm()))
             }
             _ => None,
         };

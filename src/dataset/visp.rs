@@ -245,10 +245,7 @@ pub fn open_castle_simu(dir: &Path) -> Result<Sequence, DatasetError> {
     let (dw, dh) = depth_size(&frames[0].depth)?;
     let colour = read_camera_xml(&dir.join("Config").join("chateau.xml"), w, h)?;
     let kd = read_camera_xml(&dir.join("Config").join("chateau_depth.xml"), dw, dh)?;
-    let depth_from_colour = Rigid {
-        rot: Matrix3::identity(),
-        trans: Vector3::new(-0.05, 0.0, 0.0),
-    };
+    let depth_from_colour = Rigid::new(Matrix3::identity(), Vector3::new(-0.05, 0.0, 0.0));
     Ok(Sequence {
         root: dir.to_path_buf(),
         format: SequenceFormat::VispCastleSimu,
@@ -340,7 +337,7 @@ mod tests {
         assert_eq!(m[0], [0.0, -1.0, 0.0, 0.1]);
         assert_eq!(m[3], [0.0, 0.0, 0.0, 1.0]);
         let r = rigid_from_mat4(&m).unwrap();
-        assert_eq!(r.trans, Vector3::new(0.1, -0.2, 0.5));
+        assert_eq!(*r.trans(), Vector3::new(0.1, -0.2, 0.5));
         // Any whitespace layout, ViSP's 10-digit rotations.
         let m = parse_mat4("1.0000000000 0 0 0   0 0.9999999999 0 0\t0 0 1 0 0 0 0 1").unwrap();
         assert!(rigid_from_mat4(&m).is_ok());

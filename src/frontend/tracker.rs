@@ -159,9 +159,9 @@ pub fn start_tracking(
         rotation_angle_deg: an.to_degrees(),
         rotation_axis: [ax.x, ax.y, ax.z],
         translation: [
-            cons.fit.cur_from_des.trans.x,
-            cons.fit.cur_from_des.trans.y,
-            cons.fit.cur_from_des.trans.z,
+            cons.fit.cur_from_des.trans().x,
+            cons.fit.cur_from_des.trans().y,
+            cons.fit.cur_from_des.trans().z,
         ],
     };
     let mut ids = Vec::new();

@@ -85,7 +85,7 @@ impl FeatureBook {
         initial: &[Vector3<f64>],
         fit: &crate::geometry::Rigid,
     ) {
-        let rt = fit.rot.transpose();
+        let rt = fit.rot().transpose();
         for (id, s0) in ids.iter().zip(initial) {
             if let Some(t) = self.targets.get(id) {
                 self.offsets.insert(*id, rt * (s0 - fit.apply(t)));

@@ -166,21 +166,45 @@ fn equilibria_axis_stability_matches_claims() {
     assert!(err_c > 10.0, "axis error near c should grow: {err_c}°");
 }
 
-#[test]
-fn features_lost_without_guard_and_kept_with_it() {
-    // Start near the image border: the target is centred, the start shifted sideways and close.
-    let t = paper_target();
+/// A planar target facing the camera, centred on the optical axis at 1 m: two features 215 px
+/// from the centre (at 31.5° and 211.5°) and four 40 px from it; its bounding sphere projects
+/// inside the image. The start has the set shifted 200 px up and turned by 148.5° about its
+/// centroid and the optical axis, so the far pair lies level with the centroid and every
+/// feature is visible, but the sphere pokes out of the top of the image. The optical axis is an
+/// eigen-axis of the set, so the law turns the set back about it while the centroid slides
+/// down: one of the far pair swings up through the top edge on the way.
+fn corner_sweep_start() -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    let k = Intrinsics::d435i();
+    let at = |r_px: f64, deg: f64| {
+        let a = deg.to_radians();
+        Vector3::new(r_px * a.cos() / k.fx, r_px * a.sin() / k.fy, 1.0)
+    };
+    let target = vec![
+        at(215.0, 31.5),
+        at(215.0, 211.5),
+        at(40.0, 0.0),
+        at(40.0, 90.0),
+        at(40.0, 180.0),
+        at(40.0, 270.0),
+    ];
     let init = displace(
-        &t,
+        &target,
         &Vector3::z(),
-        60f64.to_radians(),
-        &Vector3::new(0.05, 0.03, -0.02),
+        148.5f64.to_radians(),
+        &Vector3::new(0.0, -200.0 / k.fy, 0.0),
         Pivot::Centroid,
     )
     .unwrap();
-    let mut c = cfg(0.5, 20.0);
+    (target, init)
+}
+
+#[test]
+fn features_lost_without_guard_and_kept_with_it() {
+    let (t, init) = corner_sweep_start();
+    let mut c = cfg(0.5, 30.0);
     c.ignore_fov = false;
     let k = c.camera;
+    assert!(t.iter().all(|p| k.sees(p, 0.0)), "target must be visible");
     assert!(
         init.iter().all(|p| k.sees(p, 0.0)),
         "start must be fully visible"
@@ -188,6 +212,12 @@ fn features_lost_without_guard_and_kept_with_it() {
     let fov = crate::fov::analyse(&k, &init, &t, 0.0);
     assert!(!fov.guaranteed);
     let free = run(&c, &t, &init).unwrap();
+    // Without the guard the far pair leaves the image on the way.
+    assert!(
+        free.summary.min_visible < t.len(),
+        "unguarded run kept all {} features",
+        t.len()
+    );
     c.fov_guard = true;
     c.record_tracks = true;
     let guarded = run(&c, &t, &init).unwrap();
@@ -205,7 +235,6 @@ fn features_lost_without_guard_and_kept_with_it() {
         .iter()
         .filter(|s| s.phase == 1)
         .all(|s| s.twist[3..].iter().all(|w| *w == 0.0)));
-    assert!(free.summary.min_visible <= guarded.summary.min_visible);
 }
 
 #[test]

@@ -187,7 +187,7 @@ pub fn run_vision(
             c + cfg.translation - rot * c
         }
     };
-    let cur_from_des = Rigid { rot, trans: p_cur };
+    let cur_from_des = Rigid::new(rot, p_cur);
     let world_from_init = world_from_des.compose(&cur_from_des.inverse());
     let (grey0, depth0) = render(renderer, cfg, &world_from_init, 0)?;
     let tcfg = TrackingConfig {
@@ -440,7 +440,7 @@ pub fn run_vision(
     let world_from_cam = cam.position()?.to_rigid();
     let pose_err = |w_c: &Rigid| {
         let d = world_from_des.inverse().compose(w_c);
-        (axis_angle(&d.rot).1.to_degrees(), d.trans.norm())
+        (axis_angle(&d.rot()).1.to_degrees(), d.trans().norm())
     };
     let (fe_deg, fe_m) = pose_err(&world_from_cam);
     let (ie_deg, ie_m) = pose_err(&world_from_init);

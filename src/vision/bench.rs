@@ -1,13 +1,13 @@
 //! [`BenchReference`]: the per-frame work of the vision loop written as a plain ViSP program
 //! (`cpp/src/bench_reference.cpp`), one C++ call per frame. It exists for `benches/vision.rs`,
 //! which times it against the same work done by vs3d (KLT through [`super::KltTracker`], depth
-//! through [`DepthImage::lookup`], [`crate::control::law`] and
+//! through `frontend::depth::DepthImage::lookup`, [`crate::control::law`] and
 //! [`crate::control::projection_norms`]).
 //!
 //! One [`step`](BenchReference::step): `vpKltOpencv::track`; for every surviving point with a
-//! target, the bilinear depth of [`DepthImage::lookup`] with the same validity rule (the
-//! constants [`MIN_DEPTH`], [`MAX_DEPTH`], [`DEPTH_EDGE_ABS`], [`DEPTH_EDGE_REL`] are handed to
-//! C++) and the back-projection of eq. (2); one `vpFeaturePoint3D` per valid point and
+//! target, the bilinear depth of `DepthImage::lookup` with the same validity rule (its
+//! constants are handed to C++ as a [`BenchDepthRule`] by the caller, so the bridge does not
+//! depend on the front end) and the back-projection of eq. (2); one `vpFeaturePoint3D` per valid point and
 //! `vpServo` (`EYEINHAND_CAMERA`, `CURRENT`, `PSEUDO_INVERSE`) `computeControlLaw`; then
 //! `e_I = L L⁺ e` with `vpMatrix::pseudoInverse` and `e_N = e − e_I`.
 
@@ -16,9 +16,19 @@ use nalgebra::Vector3;
 use super::ffi::bridge as ffi;
 use super::{non_null, to_ffi_intrinsics, GreyImage, Keypoint, KltParams, VisionError};
 use crate::camera::Intrinsics;
-use crate::frontend::depth::{DepthImage, DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_DEPTH, MIN_DEPTH};
 
 pub use ffi::BenchFrame;
+
+/// The depth validity rule the C++ loop applies (the front end's constants, see
+/// `frontend::depth`): depth in `[min_depth, max_depth]` m, and a depth edge where neighbouring
+/// samples differ by more than `edge_abs + edge_rel · z`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BenchDepthRule {
+    pub min_depth: f64,
+    pub max_depth: f64,
+    pub edge_abs: f64,
+    pub edge_rel: f64,
+}
 
 /// A `vpKltOpencv` + `vpServo` loop owned by C++ (see the module doc).
 pub struct BenchReference {
@@ -27,8 +37,14 @@ pub struct BenchReference {
 }
 
 impl BenchReference {
-    /// A loop for images of `intrinsics`' size, with these KLT parameters and gain `lambda`.
-    pub fn new(klt: &KltParams, intrinsics: &Intrinsics, lambda: f64) -> Result<Self, VisionError> {
+    /// A loop for images of `intrinsics`' size, with these KLT parameters, depth rule and gain
+    /// `lambda`.
+    pub fn new(
+        klt: &KltParams,
+        intrinsics: &Intrinsics,
+        depth_rule: BenchDepthRule,
+        lambda: f64,
+    ) -> Result<Self, VisionError> {
         klt.validate()?;
         if !(lambda > 0.0 && lambda.is_finite()) {
             return Err(VisionError::InvalidArgument(format!(
@@ -38,10 +54,10 @@ impl BenchReference {
         let params = ffi::BenchParams {
             klt: *klt,
             intrinsics: to_ffi_intrinsics(intrinsics)?,
-            min_depth: MIN_DEPTH,
-            max_depth: MAX_DEPTH,
-            edge_abs: DEPTH_EDGE_ABS,
-            edge_rel: DEPTH_EDGE_REL,
+            min_depth: depth_rule.min_depth,
+            max_depth: depth_rule.max_depth,
+            edge_abs: depth_rule.edge_abs,
+            edge_rel: depth_rule.edge_rel,
             lambda,
         };
         Ok(BenchReference {
@@ -89,21 +105,19 @@ impl BenchReference {
         )?)
     }
 
-    /// Process one frame (grey image and its depth); see the module doc.
+    /// Process one frame: the grey image and its depth (m, row-major, packed, the image's
+    /// size); see the module doc.
     pub fn step(
         &mut self,
         image: &GreyImage<'_>,
-        depth: &DepthImage,
+        depth: &[f32],
     ) -> Result<BenchFrame, VisionError> {
         self.check_image(image)?;
-        if (depth.width, depth.height) != (image.width(), image.height())
-            || depth.data.len() != depth.width as usize * depth.height as usize
-        {
+        let n = image.width() as usize * image.height() as usize;
+        if depth.len() != n {
             return Err(VisionError::InvalidArgument(format!(
-                "depth is {}x{} ({} values), image {}x{}",
-                depth.width,
-                depth.height,
-                depth.data.len(),
+                "depth has {} values, the {}x{} image needs {n}",
+                depth.len(),
                 image.width(),
                 image.height()
             )));
@@ -113,7 +127,7 @@ impl BenchReference {
             image.width(),
             image.height(),
             image.stride(),
-            &depth.data,
+            depth,
         )?)
     }
 }

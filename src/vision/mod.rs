@@ -161,16 +161,16 @@ impl Pose {
     /// `x ↦ R x + t` as a homogeneous matrix.
     pub fn from_rigid(t: &Rigid) -> Self {
         let mut m = Matrix4::identity();
-        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&t.rot);
-        m.fixed_view_mut::<3, 1>(0, 3).copy_from(&t.trans);
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&t.rot());
+        m.fixed_view_mut::<3, 1>(0, 3).copy_from(&t.trans());
         Self::from_matrix4(&m)
     }
     pub fn to_rigid(&self) -> Rigid {
         let m = self.to_matrix4();
-        Rigid {
-            rot: Matrix3::from(m.fixed_view::<3, 3>(0, 0)),
-            trans: Vector3::from(m.fixed_view::<3, 1>(0, 3)),
-        }
+        Rigid::new(
+            Matrix3::from(m.fixed_view::<3, 3>(0, 0)),
+            Vector3::from(m.fixed_view::<3, 1>(0, 3)),
+        )
     }
     pub fn inverse(&self) -> Self {
         Self::from_rigid(&self.to_rigid().inverse())
@@ -238,7 +238,7 @@ fn check_pose(p: &Pose, what: &str) -> Result<(), VisionError> {
             "{what}: last row must be [0 0 0 1]"
         )));
     }
-    crate::geometry::check_rotation(&p.to_rigid().rot)
+    crate::geometry::check_rotation(&p.to_rigid().rot())
         .map_err(|e| VisionError::InvalidArgument(format!("{what}: rotation block: {e}")))
 }
 

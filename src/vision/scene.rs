@@ -223,10 +223,10 @@ pub fn look_at(
     }
     let x = x.normalize();
     let y = z.cross(&x);
-    Ok(Pose::from_rigid(&Rigid {
-        rot: Matrix3::from_columns(&[x, y, z]),
-        trans: *eye,
-    }))
+    Ok(Pose::from_rigid(&Rigid::new(
+        Matrix3::from_columns(&[x, y, z]),
+        *eye,
+    )))
 }
 
 /// `vpImageSimulator` scene of textured quads.
@@ -330,8 +330,8 @@ impl SceneRenderer {
             (v - intrinsics.cy) / intrinsics.fy,
             1.0,
         );
-        let dir = world_from_cam.rot * d_cam;
-        let origin = world_from_cam.trans;
+        let dir = world_from_cam.rot() * d_cam;
+        let origin = world_from_cam.trans();
         // With d_cam.z = 1 the ray parameter is the camera-frame depth.
         self.quads
             .iter()

@@ -75,10 +75,10 @@ pub fn moved(
     angle: f64,
     trans_cam: Vector3<f64>,
 ) -> Pose {
-    let delta = Rigid {
-        rot: *Rotation3::from_axis_angle(&Unit::new_normalize(rot_axis_cam), angle).matrix(),
-        trans: trans_cam,
-    };
+    let delta = Rigid::new(
+        *Rotation3::from_axis_angle(&Unit::new_normalize(rot_axis_cam), angle).matrix(),
+        trans_cam,
+    );
     Pose::from_rigid(&world_from_cam.to_rigid().compose(&delta))
 }
 
