@@ -2,7 +2,10 @@
 //! sequences against their ground truth, `regress` (passes on the repo's data, fails when an
 //! expected output is perturbed), and bad input with clear errors. All through the binary.
 
+mod common;
+
 use assert_cmd::Command;
+use common::copy_dir;
 use std::path::{Path, PathBuf};
 
 const VISP_MBT: &str = "/usr/share/visp-images-data/ViSP-images/mbt-depth";
@@ -16,19 +19,6 @@ fn visp(name: &str) -> PathBuf {
     let p = Path::new(VISP_MBT).join(name);
     assert!(p.is_dir(), "ViSP sequence {} is missing: install the Debian package visp-images-data (scripts/setup does)", p.display());
     p
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let dst = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &dst);
-        } else {
-            std::fs::copy(e.path(), &dst).unwrap();
-        }
-    }
 }
 
 /// CSV rows as name → value maps (empty fields are NaN).

@@ -8,7 +8,10 @@
 //! OpenCV's SIFT and KLT across builds, and still far below what a wrong loop gives (tens of
 //! degrees). Convergence is the product's own criterion, ‖e‖ ≤ 1% ‖e(0)‖.
 
+mod common;
+
 use assert_cmd::Command;
+use common::copy_dir;
 use serde_json::Value;
 
 fn run(args: &[&str]) -> (Value, String) {
@@ -269,19 +272,6 @@ fn scene_file_errors_are_clear() {
         assert!(!out.status.success());
         assert!(!err.contains("panicked"), "{err}");
         assert!(err.contains(needle), "{err}");
-    }
-}
-
-fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let dst = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &dst);
-        } else {
-            std::fs::copy(e.path(), &dst).unwrap();
-        }
     }
 }
 

@@ -5,6 +5,7 @@ use super::common::{checked_steps, progress, SimArgs, VisionArgs};
 use super::finish::{finish_run, print_summary};
 use anyhow::{bail, Context};
 use vs3d::control::Saturation;
+use vs3d::frontend::tracker::TrackingConfig;
 use vs3d::report;
 use vs3d::sim::vision::{run_vision, FrameView, VisionConfig};
 use vs3d::sim::SimConfig;
@@ -44,12 +45,14 @@ pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
     Ok(VisionConfig {
         base,
         matcher,
-        klt,
-        fb_gate_px: (v.fb_gate > 0.0).then_some(v.fb_gate),
-        ransac_threshold: v.ransac_mm * 1e-3,
-        consistency: (v.consistency_mm > 0.0).then_some(v.consistency_mm * 1e-3),
+        tracking: TrackingConfig {
+            klt,
+            fb_gate_px: (v.fb_gate > 0.0).then_some(v.fb_gate),
+            ransac_threshold: v.ransac_mm * 1e-3,
+            consistency: (v.consistency_mm > 0.0).then_some(v.consistency_mm * 1e-3),
+            border_px: v.border,
+        },
         depth_noise_seed: v.d435i_noise.then_some(s.seed),
-        border_px: v.border,
         axis: v3(s.axis),
         angle: s.angle.to_radians(),
         translation: v3(s.translation),

@@ -17,8 +17,7 @@ use crate::frontend::tracks::{Drops, TrackedPixel};
 use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
 use crate::trace::{FeatureTrack, Sample};
 use crate::vision::{
-    GreyImage, KeypointMatcher, KltParams, MatcherConfig, Pose, SceneRenderer, SimCamera,
-    VisionError,
+    GreyImage, KeypointMatcher, MatcherConfig, Pose, SceneRenderer, SimCamera, VisionError,
 };
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -30,17 +29,10 @@ use std::collections::BTreeMap;
 pub struct VisionConfig {
     pub base: SimConfig,
     pub matcher: MatcherConfig,
-    pub klt: KltParams,
-    /// KLT forward–backward gate (px); `None` disables it.
-    pub fb_gate_px: Option<f64>,
-    /// RANSAC inlier threshold on the matched 3D pairs (m).
-    pub ransac_threshold: f64,
-    /// Per-frame rigid-consistency threshold (m); `None` disables the check.
-    pub consistency: Option<f64>,
+    /// The front end's settings (KLT, gates, RANSAC and consistency thresholds, border).
+    pub tracking: TrackingConfig,
     /// D435i-like depth noise (σ ∝ z², 1 mm quantisation) with this seed.
     pub depth_noise_seed: Option<u64>,
-    /// Border (px) inside which a tracked feature counts as having left the image.
-    pub border_px: f64,
     /// Initial displacement (r, θ, p) of eq. (11) and its pivot.
     pub axis: Vector3<f64>,
     pub angle: f64,
@@ -149,12 +141,6 @@ pub fn run_vision(
     let base = &cfg.base;
     base.validate()?;
     let k = base.camera;
-    if !(cfg.ransac_threshold.is_finite() && cfg.ransac_threshold > 0.0) {
-        return Err(SimError::Invalid(format!(
-            "RANSAC threshold must be > 0 m, got {}",
-            cfg.ransac_threshold
-        )));
-    }
     // Target view.
     let (grey_t, depth_t) = render(renderer, cfg, world_from_des, u64::MAX)?;
     let (w, h) = (k.width, k.height);
@@ -190,15 +176,15 @@ pub fn run_vision(
     let cur_from_des = Rigid::new(rot, p_cur);
     let world_from_init = world_from_des.compose(&cur_from_des.inverse());
     let (grey0, depth0) = render(renderer, cfg, &world_from_init, 0)?;
-    let tcfg = TrackingConfig {
-        klt: cfg.klt,
-        fb_gate_px: cfg.fb_gate_px,
-        ransac_threshold: cfg.ransac_threshold,
-        consistency: cfg.consistency,
-        border_px: cfg.border_px,
-    };
-    let (mut tracker, matched) =
-        start_tracking(&tcfg, &k, &mut matcher, n_ref, &depth_t, &grey0, &depth0)?;
+    let (mut tracker, matched) = start_tracking(
+        &cfg.tracking,
+        &k,
+        &mut matcher,
+        n_ref,
+        &depth_t,
+        &grey0,
+        &depth0,
+    )?;
     let Matched {
         ids,
         targets,

@@ -118,3 +118,17 @@ pub fn transfer(
     let b_from_a = b.to_rigid().inverse().compose(&a.to_rigid());
     k.project(&b_from_a.apply(&p_a))
 }
+
+/// Copy a directory tree (a dataset) into `to`.
+pub fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), &dst).unwrap();
+        }
+    }
+}

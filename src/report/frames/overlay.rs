@@ -377,16 +377,7 @@ impl<'m> Drawer<'m> {
         }
         for (dx, dy) in [(half, half), (half, -half)] {
             let (a, b) = (Pt::new(p.x - dx, p.y - dy), Pt::new(p.x + dx, p.y + dy));
-            imgproc::line(
-                self.img,
-                a.cv(),
-                b.cv(),
-                color,
-                thickness,
-                imgproc::LINE_AA,
-                SHIFT,
-            )
-            .map_err(cv(self.label))?;
+            self.segment(a, b, color, thickness)?;
         }
         Ok(())
     }
