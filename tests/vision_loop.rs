@@ -435,3 +435,121 @@ fn regress_discovers_recursively_and_fails_on_nan_or_empty() {
         assert_eq!(v[0]["pass"], false);
     }
 }
+
+/// Each injected fault (issue #8's list: an occluder passing through the view, a brightness
+/// change, motion blur, depth holes) ends in a completed run or a clean stop with a reason:
+/// exit 0 or 3, never a signal or `panicked`, finite twists in every row, a zero twist last
+/// after a stop.
+#[test]
+fn injected_faults_end_in_a_completed_run_or_a_clean_stop() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, &[&str]); 4] = [
+        ("occluder", &["--fault-occluder", "0.5,2,0.5"]),
+        ("brightness", &["--fault-brightness", "0.5,1.6"]),
+        ("blur", &["--fault-blur", "0.5,1.5,9"]),
+        ("holes", &["--fault-holes", "10,11,12,13"]),
+    ];
+    let mut stopped = 0;
+    for (name, flags) in cases {
+        let out_dir = dir.path().join(name);
+        let mut args = vec![
+            "simulate",
+            "--duration",
+            "2.5",
+            "--dt",
+            "0.0666666666667",
+            "--lambda",
+            "0.5",
+            "--keyframes",
+            "0",
+            "--no-plots",
+            "--json",
+            "--out",
+        ];
+        let od = out_dir.to_str().unwrap().to_string();
+        args.push(&od);
+        args.extend_from_slice(flags);
+        let out = Command::cargo_bin("vs3d")
+            .unwrap()
+            .args(&args)
+            .timeout(std::time::Duration::from_secs(300))
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked"), "{name}: {stderr}");
+        let code = out
+            .status
+            .code()
+            .unwrap_or_else(|| panic!("{name}: killed by a signal"));
+        assert!(code == 0 || code == 3, "{name}: exit {code}: {stderr}");
+        let summary: Value =
+            serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+                .unwrap();
+        if code == 3 {
+            stopped += 1;
+            let reason = summary["stop_reason"].as_str().unwrap_or("");
+            assert!(reason.contains("camera stopped"), "{name}: {reason}");
+        } else {
+            assert_eq!(summary["completed"], true, "{name}");
+        }
+        let csv = std::fs::read_to_string(out_dir.join("trajectory.csv")).unwrap();
+        let rows: Vec<Vec<f64>> = csv
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|x| x.parse::<f64>().unwrap()).collect())
+            .collect();
+        assert!(rows.len() > 5, "{name}: {} rows", rows.len());
+        assert!(
+            rows.iter().all(|r| r[4..10].iter().all(|x| x.is_finite())),
+            "{name}"
+        );
+        if code == 3 {
+            assert!(
+                rows.last().unwrap()[4..10].iter().all(|x| *x == 0.0),
+                "{name}"
+            );
+        }
+    }
+    // The half-image occluder sweeping through the view takes every track with it today
+    // (re-acquisition is issue #8's next step); the other faults are survived.
+    assert!(stopped <= 1, "{stopped} runs stopped");
+}
+
+/// `record` writes what the loop saw: with `--fault-holes`, the recorded depth of those steps
+/// has the hole (and the other steps do not).
+#[test]
+fn record_writes_the_faulted_frames_the_loop_saw() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    let out = Command::cargo_bin("vs3d")
+        .unwrap()
+        .args([
+            "record",
+            "--duration",
+            "0.4",
+            "--dt",
+            "0.0666666666667",
+            "--lambda",
+            "0.5",
+            "--fault-holes",
+            "2",
+            "--out",
+        ])
+        .arg(&seq)
+        .timeout(std::time::Duration::from_secs(300))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = vs3d::dataset::Sequence::open(&seq, None).unwrap();
+    let centre_depth = |i: usize| {
+        let f = s.load(&s.frames[i], "frame").unwrap();
+        let (w, h) = (f.depth.width, f.depth.height);
+        f.depth.data[(h / 2 * w + w / 2) as usize]
+    };
+    assert_eq!(centre_depth(2), 0.0, "step 2 has the hole");
+    assert!(centre_depth(1) > 0.0 && centre_depth(3) > 0.0);
+}

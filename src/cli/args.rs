@@ -29,6 +29,17 @@ pub fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
     Ok(out)
 }
 
+/// Parse `A,B` into two finite numbers.
+pub fn parse_pair(s: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 2 {
+        return Err(format!(
+            "expected two comma-separated numbers A,B, got '{s}'"
+        ));
+    }
+    Ok([parse_finite(parts[0])?, parse_finite(parts[1])?])
+}
+
 /// Parse a finite number.
 pub fn parse_finite(s: &str) -> Result<f64, String> {
     let v: f64 = s

@@ -167,6 +167,24 @@ pub struct VisionArgs {
     /// Also write OUT/camera.avi (MJPG) with every frame.
     #[arg(long, help_heading = "Vision mode")]
     pub video: bool,
+    /// Fault injection: an untextured occluder without depth, a vertical band of WIDTH (fraction
+    /// of the image width) sweeping left to right across the view from T0 to T1 s: `T0,T1,WIDTH`.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, help_heading = "Faults (the loop sees them; record writes them)")]
+    pub fault_occluder: Option<[f64; 3]>,
+    /// Fault injection: from T0 s on, every grey level times GAIN: `T0,GAIN`.
+    #[arg(long, value_parser = parse_pair, help_heading = "Faults (the loop sees them; record writes them)")]
+    pub fault_brightness: Option<[f64; 2]>,
+    /// Fault injection: a horizontal motion blur of PX pixels from T0 to T1 s: `T0,T1,PX`.
+    #[arg(long, value_parser = parse_vec3, help_heading = "Faults (the loop sees them; record writes them)")]
+    pub fault_blur: Option<[f64; 3]>,
+    /// Fault injection: frame steps whose depth gets a 120×90 px hole (zeros) at the image
+    /// centre, e.g. `10,11,12`.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        help_heading = "Faults (the loop sees them; record writes them)"
+    )]
+    pub fault_holes: Vec<u64>,
     /// Scene file (JSON: textured quads and the target view; see README). Default: the built-in
     /// table-top scene.
     #[arg(long, help_heading = "Vision mode")]
@@ -192,5 +210,31 @@ impl Detector {
             Detector::Sift => MatcherConfig::sift(),
             Detector::Akaze => MatcherConfig::akaze(),
         }
+    }
+}
+
+#[cfg(feature = "vision")]
+impl VisionArgs {
+    /// The faults these flags ask for, checked.
+    pub fn faults(&self) -> anyhow::Result<vs3d::sim::faults::Faults> {
+        use vs3d::sim::faults::{Faults, Span};
+        let blur = match self.fault_blur {
+            Some([t0, t1, px]) => {
+                if !(px.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(&px)) {
+                    anyhow::bail!("--fault-blur: PX must be a whole number of pixels, got {px}");
+                }
+                Some((Span { t0, t1 }, px as u32))
+            }
+            None => None,
+        };
+        let f = Faults {
+            occluder: self.fault_occluder.map(|[t0, t1, w]| (Span { t0, t1 }, w)),
+            brightness: self.fault_brightness.map(|[t0, g]| (t0, g)),
+            blur,
+            depth_holes: self.fault_holes.clone(),
+        };
+        f.validate()
+            .map_err(|e| anyhow::anyhow!("--fault-*: {e}"))?;
+        Ok(f)
     }
 }

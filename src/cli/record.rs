@@ -15,8 +15,9 @@ use vs3d::sim::vision::{run_vision, FrameView, VisionConfig};
 /// `sequence.json`, `rgb/NNNNNN.png` (8-bit grey), `depth/NNNNNN.png` (16-bit, 1 mm),
 /// `target/`, with the ground-truth `world_from_cam` and the commanded twist of every frame.
 /// Takes the flags of `vs3d simulate` (vision mode; `--no-plots`, `--json`, `--keyframes` and
-/// `--video` are ignored). Optional recorded faults: frames left out of the files and depth
-/// holes (the loop itself runs on clean data; only the recording is damaged).
+/// `--video` are ignored). Faults: `--fault-drop` leaves frames out of the files (the loop
+/// itself saw them); the `--fault-occluder/-brightness/-blur/-holes` of `simulate` damage what
+/// the loop sees, and the recording holds exactly that.
 #[derive(Debug, Args)]
 pub struct Record {
     #[command(flatten)]
@@ -24,14 +25,7 @@ pub struct Record {
     /// Fault injection: frame steps not written (dropped frames), e.g. `20,21,40`.
     #[arg(long, value_delimiter = ',', help_heading = "Recorded faults")]
     fault_drop: Vec<u64>,
-    /// Fault injection: frame steps whose depth gets a 120×90 px hole (zeros) at the image
-    /// centre, e.g. `10,11,12`.
-    #[arg(long, value_delimiter = ',', help_heading = "Recorded faults")]
-    fault_holes: Vec<u64>,
 }
-
-/// Half-size (px) of the injected depth hole.
-const HOLE_HALF: (u32, u32) = (60, 45);
 
 fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
     if s.geometry {
@@ -69,12 +63,11 @@ impl Record {
             "klt_window": v.klt_window, "klt_levels": v.klt_levels, "border": v.border,
             "d435i_noise": v.d435i_noise, "seed": s.seed,
             "scene": v.scene.as_ref().map(|p| p.display().to_string()),
-            "faults": {"dropped_steps": self.fault_drop, "depth_hole_steps": self.fault_holes},
+            "faults": {"dropped_steps": self.fault_drop, "in_loop": &cfg.faults},
         });
         ensure_dir(&out)?;
         let mut writer = SequenceWriter::create(&out, k, 1.0 / s.dt, Some(recording))?;
         let dropped: BTreeSet<u64> = self.fault_drop.iter().copied().collect();
-        let holes: BTreeSet<u64> = self.fault_holes.iter().copied().collect();
         let pb = progress(steps as u64 + 1, "frames");
         let res = {
             let mut sink = |f: &FrameView| -> Result<(), vs3d::sim::SimError> {
@@ -91,22 +84,9 @@ impl Record {
                     return Ok(());
                 }
                 let twist = f.sample.map(|s| s.twist);
-                if holes.contains(&step) {
-                    let mut d = f.depth.to_vec();
-                    let (cx, cy) = (f.width / 2, f.height / 2);
-                    for y in cy.saturating_sub(HOLE_HALF.1)..(cy + HOLE_HALF.1).min(f.height) {
-                        for x in cx.saturating_sub(HOLE_HALF.0)..(cx + HOLE_HALF.0).min(f.width) {
-                            d[(y * f.width + x) as usize] = 0.0;
-                        }
-                    }
-                    writer
-                        .push(step, f.t, f.grey, &d, Some(&f.world_from_cam), twist)
-                        .map_err(err)
-                } else {
-                    writer
-                        .push(step, f.t, f.grey, f.depth, Some(&f.world_from_cam), twist)
-                        .map_err(err)
-                }
+                writer
+                    .push(step, f.t, f.grey, f.depth, Some(&f.world_from_cam), twist)
+                    .map_err(err)
             };
             run_vision(&cfg, &renderer, &world_from_des, &mut sink)
         };

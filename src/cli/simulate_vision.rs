@@ -53,6 +53,7 @@ pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
             border_px: v.border,
         },
         depth_noise_seed: v.d435i_noise.then_some(s.seed),
+        faults: v.faults()?,
         axis: v3(s.axis),
         angle: s.angle.to_radians(),
         translation: v3(s.translation),

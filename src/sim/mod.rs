@@ -5,6 +5,7 @@
 //! Section II).
 
 pub mod basin;
+pub mod faults;
 #[cfg(feature = "vision")]
 pub mod scene_file;
 #[cfg(feature = "vision")]

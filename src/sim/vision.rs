@@ -33,6 +33,8 @@ pub struct VisionConfig {
     pub tracking: TrackingConfig,
     /// D435i-like depth noise (σ ∝ z², 1 mm quantisation) with this seed.
     pub depth_noise_seed: Option<u64>,
+    /// Faults injected into every frame after the first (occluder, brightness, blur, holes).
+    pub faults: super::faults::Faults,
     /// Initial displacement (r, θ, p) of eq. (11) and its pivot.
     pub axis: Vector3<f64>,
     pub angle: f64,
@@ -140,6 +142,9 @@ pub fn run_vision(
 ) -> Result<VisionResult, SimError> {
     let base = &cfg.base;
     base.validate()?;
+    cfg.faults
+        .validate()
+        .map_err(|e| SimError::Invalid(format!("fault injection: {e}")))?;
     let k = base.camera;
     // Target view.
     let (grey_t, depth_t) = render(renderer, cfg, world_from_des, u64::MAX)?;
@@ -261,6 +266,8 @@ pub fn run_vision(
         };
         if step > 0 {
             frame = render(renderer, cfg, &world_from_cam, step as u64)?;
+            cfg.faults
+                .apply(step as u64, t, &mut frame.0, &mut frame.1.data, w, h);
         }
         let tp: Vec<TrackedPixel> = if step == 0 {
             tracker.current()?
