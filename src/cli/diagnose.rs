@@ -57,7 +57,7 @@ impl Diagnose {
             "rigid": {
                 "rotation_angle_deg": fit.angle.to_degrees(),
                 "rotation_axis": arr(&fit.axis),
-                "translation": arr(&fit.cur_from_des.trans()),
+                "translation": arr(fit.cur_from_des.trans()),
                 "rms_residual": fit.rms_residual,
             },
             "equilibria": eqs.iter().map(|e| json!({

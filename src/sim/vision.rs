@@ -433,7 +433,7 @@ pub fn run_vision(
     let world_from_cam = cam.position()?.to_rigid();
     let pose_err = |w_c: &Rigid| {
         let d = world_from_des.inverse().compose(w_c);
-        (axis_angle(&d.rot()).1.to_degrees(), d.trans().norm())
+        (axis_angle(d.rot()).1.to_degrees(), d.trans().norm())
     };
     let (fe_deg, fe_m) = pose_err(&world_from_cam);
     let (ie_deg, ie_m) = pose_err(&world_from_init);

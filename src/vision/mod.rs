@@ -161,8 +161,8 @@ impl Pose {
     /// `x ↦ R x + t` as a homogeneous matrix.
     pub fn from_rigid(t: &Rigid) -> Self {
         let mut m = Matrix4::identity();
-        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&t.rot());
-        m.fixed_view_mut::<3, 1>(0, 3).copy_from(&t.trans());
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(t.rot());
+        m.fixed_view_mut::<3, 1>(0, 3).copy_from(t.trans());
         Self::from_matrix4(&m)
     }
     pub fn to_rigid(&self) -> Rigid {
@@ -238,7 +238,7 @@ fn check_pose(p: &Pose, what: &str) -> Result<(), VisionError> {
             "{what}: last row must be [0 0 0 1]"
         )));
     }
-    crate::geometry::check_rotation(&p.to_rigid().rot())
+    crate::geometry::check_rotation(p.to_rigid().rot())
         .map_err(|e| VisionError::InvalidArgument(format!("{what}: rotation block: {e}")))
 }
 

@@ -335,7 +335,7 @@ impl SceneRenderer {
         // With d_cam.z = 1 the ray parameter is the camera-frame depth.
         self.quads
             .iter()
-            .filter_map(|q| q.intersect(&origin, &dir))
+            .filter_map(|q| q.intersect(origin, &dir))
             .min_by(|a, b| a.total_cmp(b))
     }
 
