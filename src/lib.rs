@@ -2,7 +2,11 @@
 //! M. Costanzo, G. De Maria, C. Natale, A. Russo, *Stability and Convergence Analysis of 3D
 //! Feature-Based Visual Servoing*, IEEE RA-L 2022.
 //!
-//! The core (camera, geometry, features, control, analysis, fov, sim) depends on nalgebra only.
+//! The core (`geometry`, `camera`, `features`, `control`, `analysis`, `fov`, `trace`, the pure
+//! parts of `frontend` and the geometric `sim`) depends on nalgebra only and builds without
+//! ViSP (`--no-default-features`). `vision` is the one module that sees C++ (the `cxx` bridge to
+//! ViSP/OpenCV); `imageio`, `dataset`, `frontend::tracker`, `sim::vision` and `report::frames`
+//! need it. See README.md, "Layout", for the whole map.
 
 pub mod analysis;
 pub mod atomic;
