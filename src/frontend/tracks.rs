@@ -42,6 +42,10 @@ pub struct Frame {
     pub rigid: Option<RigidFit>,
     /// Ids dropped in this frame (the tracker should forget them).
     pub dropped: Vec<u64>,
+    /// The pairs the rigid-consistency check dropped in this frame: id and its residual
+    /// `‖s_i − (R (s*_i + δ_i) + p)‖` (m) against the fit the check ended on (empty in most
+    /// frames; for diagnostics against ground truth).
+    pub inconsistent: Vec<(u64, f64)>,
 }
 
 /// The matched target features by id, and the rules that drop pairs.
@@ -156,14 +160,21 @@ impl FeatureBook {
             return Err(format!("only {} usable features remain (need {MIN_FEATURES}): {} lost by the tracker, {} left the image, {} without valid depth, {} inconsistent", cur.len(), self.drops.lost, self.drops.outside, self.drops.depth, self.drops.inconsistent));
         }
         let mut rigid = None;
+        let mut inconsistent = Vec::new();
         if let Some(thr) = self.consistency {
             let corrected: Vec<Vector3<f64>> = ids
                 .iter()
                 .zip(&tgt)
                 .map(|(id, t)| t + self.offsets.get(id).copied().unwrap_or_else(Vector3::zeros))
                 .collect();
-            let (keep, _) = prune_inconsistent(&cur, &corrected, thr, MIN_FEATURES)
+            let (keep, fit) = prune_inconsistent(&cur, &corrected, thr, MIN_FEATURES)
                 .map_err(|e| e.to_string())?;
+            for (i, id) in ids.iter().enumerate() {
+                if !keep[i] {
+                    inconsistent
+                        .push((*id, (cur[i] - fit.cur_from_des.apply(&corrected[i])).norm()));
+                }
+            }
             let mut i = 0;
             ids.retain(|id| {
                 let k = keep[i];
@@ -204,6 +215,7 @@ impl FeatureBook {
             pixels: px,
             rigid,
             dropped,
+            inconsistent,
         })
     }
 }

@@ -74,6 +74,8 @@ pub struct FrameView<'a> {
     pub target: Vec<(u64, f64, f64)>,
     /// Pixels of features dropped this frame.
     pub dropped: Vec<(f64, f64)>,
+    /// (id, u, v, residual m) of the features the rigid-consistency check dropped this frame.
+    pub inconsistent: Vec<(u64, f64, f64, f64)>,
     pub sample: Option<Sample>,
     /// Set on the last frame of the run.
     pub last: bool,
@@ -308,6 +310,7 @@ pub fn run_vision(
                     tracked: Vec::new(),
                     target: Vec::new(),
                     dropped: before.values().copied().collect(),
+                    inconsistent: Vec::new(),
                     sample: samples.last().copied(),
                     last: true,
                     current_ellipse: None,
@@ -406,6 +409,11 @@ pub fn run_vision(
                 .dropped
                 .iter()
                 .filter_map(|id| before.get(id).copied())
+                .collect(),
+            inconsistent: fr
+                .inconsistent
+                .iter()
+                .filter_map(|(id, r)| before.get(id).map(|(u, v)| (*id, *u, *v, *r)))
                 .collect(),
             sample: Some(sample),
             last: step == steps || stopped,
