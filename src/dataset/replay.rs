@@ -247,7 +247,7 @@ pub fn replay(
         let tp: Result<Vec<TrackedPixel>, _> = if i == 0 {
             tracker.current()
         } else {
-            tracker.track(&frame.grey)
+            tracker.track(&frame.grey, &frame.depth)
         };
         let tp = match tp {
             Ok(t) => t,

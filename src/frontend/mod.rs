@@ -7,6 +7,7 @@
 //!   validity rules, RANSAC rigid consistency of matched 3D pairs, the per-frame feature book.
 //! - [`tracker`] (feature `vision`) drives ViSP's matcher and KLT tracker through the bridge.
 
+pub mod anchor;
 pub mod depth;
 pub mod ransac;
 #[cfg(feature = "vision")]

@@ -2,6 +2,7 @@
 //! keep the 3D pairs that agree on one rigid motion (RANSAC), then track them frame to frame
 //! (`vpKltOpencv`, forward–backward gate) with stable ids in a [`FeatureBook`].
 
+use super::anchor::{align, local_warp, Grey};
 use super::depth::DepthImage;
 use super::ransac::{ransac_rigid, RANSAC_ITERATIONS};
 use super::tracks::{FeatureBook, TrackedPixel};
@@ -55,13 +56,21 @@ pub struct Matched {
     pub fit: Rigid,
 }
 
-/// KLT tracker + feature book.
+/// KLT tracker + feature book, with the first frame kept to anchor the tracks (see
+/// [`super::anchor`]).
 pub struct VisualTracker {
     klt: KltTracker,
     pub book: FeatureBook,
     fb_gate_px: Option<f64>,
     width: u32,
     height: u32,
+    k: Intrinsics,
+    /// Half the KLT window (px): the anchored template has the KLT window's size.
+    half: i32,
+    grey0: Vec<u8>,
+    depth0: DepthImage,
+    /// Per id: its pixel and 3D point in the first frame.
+    first: BTreeMap<u64, ((f64, f64), Vector3<f64>)>,
 }
 
 impl VisualTracker {
@@ -79,14 +88,91 @@ impl VisualTracker {
     pub fn current(&self) -> Result<Vec<TrackedPixel>, FrontendError> {
         Ok(Self::to_pixels(&self.klt.features()?))
     }
-    /// Track into the next grey frame (packed, the size of the first one).
-    pub fn track(&mut self, grey: &[u8]) -> Result<Vec<TrackedPixel>, FrontendError> {
+    /// Track into the next grey frame (packed, the size of the first one) with its depth:
+    /// KLT frame to frame, then each track re-aligned against its first-frame window
+    /// ([`super::anchor`]), so that KLT's drift does not accumulate; the tracker continues from
+    /// the re-aligned positions.
+    pub fn track(
+        &mut self,
+        grey: &[u8],
+        depth: &DepthImage,
+    ) -> Result<Vec<TrackedPixel>, FrontendError> {
         let img = GreyImage::packed(grey, self.width, self.height)?;
         let kps = match self.fb_gate_px {
             Some(g) => self.klt.track_forward_backward(&img, g)?,
             None => self.klt.track(&img)?,
         };
-        Ok(Self::to_pixels(&kps))
+        let mut px = Self::to_pixels(&kps);
+        if self.anchor(grey, depth, &mut px) > 0 {
+            let kps: Vec<Keypoint> = px
+                .iter()
+                .map(|p| Keypoint {
+                    id: p.id as i64,
+                    u: p.u,
+                    v: p.v,
+                })
+                .collect();
+            self.klt.init_with_points(&img, &kps)?;
+        }
+        Ok(px)
+    }
+
+    /// Re-align the tracks against the first frame; returns how many moved.
+    fn anchor(&self, grey: &[u8], depth: &DepthImage, px: &mut [TrackedPixel]) -> usize {
+        let k = &self.k;
+        // The rigid motion first frame → this frame, from the tracks still in the book.
+        let (mut cur, mut first) = (Vec::new(), Vec::new());
+        for p in px.iter() {
+            let Some((_, p0)) = self.first.get(&p.id) else {
+                continue;
+            };
+            if self.book.target(p.id).is_none() {
+                continue;
+            }
+            if let Some(c) = depth
+                .lookup(p.u, p.v)
+                .ok()
+                .and_then(|z| k.back_project(p.u, p.v, z).ok())
+            {
+                cur.push(c);
+                first.push(*p0);
+            }
+        }
+        let Ok(fit) = crate::geometry::rigid_fit(&cur, &first) else {
+            return 0;
+        };
+        let g0 = Grey {
+            data: &self.grey0,
+            width: self.width,
+            height: self.height,
+        };
+        let g1 = Grey {
+            data: grey,
+            width: self.width,
+            height: self.height,
+        };
+        let mut moved = 0;
+        for p in px.iter_mut() {
+            let Some((x0, p0)) = self.first.get(&p.id) else {
+                continue;
+            };
+            let Some(a) = local_warp(
+                k,
+                &self.depth0,
+                *x0,
+                p0.z,
+                &fit.cur_from_des,
+                self.half as f64,
+            ) else {
+                continue;
+            };
+            if let Some((u, v)) = align(&g0, *x0, &a, &g1, (p.u, p.v), self.half) {
+                p.u = u;
+                p.v = v;
+                moved += 1;
+            }
+        }
+        moved
     }
 }
 
@@ -191,6 +277,11 @@ pub fn start_tracking(
     let mut book = FeatureBook::new(&ids, &targets, cfg.consistency, cfg.border_px);
     book.set_offsets(&ids, &initial, &cons.fit.cur_from_des);
     let fit = cons.fit.cur_from_des;
+    let first = kps
+        .iter()
+        .zip(&initial)
+        .map(|(kp, p)| (kp.id as u64, ((kp.u, kp.v), *p)))
+        .collect();
     Ok((
         VisualTracker {
             klt,
@@ -198,6 +289,11 @@ pub fn start_tracking(
             fb_gate_px: cfg.fb_gate_px,
             width: w,
             height: h,
+            k: *k,
+            half: (cfg.klt.window_size.max(1) / 2),
+            grey0: grey0.to_vec(),
+            depth0: depth0.clone(),
+            first,
         },
         Matched {
             ids,

@@ -274,7 +274,7 @@ pub fn run_vision(
         let tp: Vec<TrackedPixel> = if step == 0 {
             tracker.current()?
         } else {
-            tracker.track(&frame.0)?
+            tracker.track(&frame.0, &frame.1)?
         };
         let book = &mut tracker.book;
         let visible = tp

@@ -1,0 +1,212 @@
+//! Drift-free tracking: re-align each KLT track against its *first-frame* appearance.
+//!
+//! # Why
+//!
+//! Frame-to-frame KLT (`vpKltOpencv`) matches each window against the previous frame, so its
+//! errors accumulate. Worse, the pyramidal LK model is a pure translation: when the view turns
+//! about the optical axis (the paper's 178° start turns the image by ~1°/frame at its fastest),
+//! the translation that best aligns a rotated window is the motion of the window's
+//! gradient-weighted centre, not of its centre pixel, and the tracked point creeps towards that
+//! centre, up to half a window away. Measured against ground truth on the paper's main run
+//! (`tests/drop_diagnosis.rs`), every one of the 176 "inconsistent" drops was a real drift of
+//! 0.7–7.5 px (median 3.5 px, never more than the 7 px half window) giving 3.4–7.4 mm of 3D
+//! error, while the depth at the true pixel was exact: the consistency check was right, the
+//! tracker was wrong.
+//!
+//! # What
+//!
+//! This is the classical cure of the template-update problem (Matthews, Ishikawa & Baker,
+//! PAMI 2004: track frame to frame for the large motion, then re-align against the first
+//! template to remove the drift). The template is the feature's window in the first frame; its
+//! geometric warp into the current image is predicted from the rigid motion of the feature set
+//! since the first frame and the local surface (the first depth image): the linear part `A` of
+//! pixel ↦ back-project ↦ rigid motion ↦ project at the feature. With `A` fixed, only the
+//! translation (and a brightness offset, for real images) are estimated by Gauss–Newton, from
+//! the KLT position. The warp's linear part comes from ~all features' rigid fit, where drifts of
+//! single tracks average out; a 1° error in it moves the edge of a 15 px window by 0.12 px.
+//! A track whose alignment does not converge keeps its KLT position, and the book's rigid
+//! consistency check still judges it.
+
+use crate::camera::Intrinsics;
+use crate::frontend::depth::DepthImage;
+use crate::geometry::Rigid;
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+
+/// Gauss–Newton iterations of the anchored alignment, and its convergence step (px): 0.01 px is
+/// well below the 0.1 px KLT noise, so more iterations would not change the result.
+pub const ANCHOR_ITERATIONS: usize = 15;
+pub const ANCHOR_EPS_PX: f64 = 0.01;
+
+/// A correction larger than this (px) is not accepted: the anchored alignment starts at the KLT
+/// position and its basin is about half the window; the largest drift measured on the paper's
+/// run is 7.5 px after the whole run, and with anchoring every frame a track never drifts more
+/// than a frame's worth, so a larger jump is a wrong local minimum (repeated texture).
+pub const ANCHOR_MAX_SHIFT_PX: f64 = 3.0;
+
+/// An 8-bit grey image (packed rows).
+#[derive(Debug, Clone, Copy)]
+pub struct Grey<'a> {
+    pub data: &'a [u8],
+    pub width: u32,
+    pub height: u32,
+}
+
+impl Grey<'_> {
+    /// Bilinear intensity at `(x, y)` (pixel centres at integers); `None` outside.
+    fn sample(&self, x: f64, y: f64) -> Option<f64> {
+        if !(x >= 0.0 && y >= 0.0) {
+            return None;
+        }
+        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        let (w, h) = (self.width as usize, self.height as usize);
+        if x0 + 1 >= w || y0 + 1 >= h {
+            return None;
+        }
+        let (a, b) = (x - x0 as f64, y - y0 as f64);
+        let p = |u: usize, v: usize| self.data[v * w + u] as f64;
+        Some(
+            p(x0, y0) * (1.0 - a) * (1.0 - b)
+                + p(x0 + 1, y0) * a * (1.0 - b)
+                + p(x0, y0 + 1) * (1.0 - a) * b
+                + p(x0 + 1, y0 + 1) * a * b,
+        )
+    }
+}
+
+/// The linear part `A` (2×2, columns = image of the pixel axes) of the warp first image → current
+/// image at pixel `x0` of the first image, for the rigid motion `cur_from_first`. The local
+/// surface is taken from `depth0` at `x0 ± h` along each axis (h = half window, for a baseline
+/// that averages depth noise), falling back to a fronto-parallel patch at `z0`.
+pub fn local_warp(
+    k: &Intrinsics,
+    depth0: &DepthImage,
+    x0: (f64, f64),
+    z0: f64,
+    cur_from_first: &Rigid,
+    h: f64,
+) -> Option<Matrix2<f64>> {
+    let proj = |u: f64, v: f64| -> Option<Vector2<f64>> {
+        let z = depth0.lookup(u, v).unwrap_or(z0);
+        let p = k.back_project(u, v, z).ok()?;
+        let (a, b) = k.project(&cur_from_first.apply(&p))?;
+        Some(Vector2::new(a, b))
+    };
+    let cu = (proj(x0.0 + h, x0.1)? - proj(x0.0 - h, x0.1)?) / (2.0 * h);
+    let cv = (proj(x0.0, x0.1 + h)? - proj(x0.0, x0.1 - h)?) / (2.0 * h);
+    let a = Matrix2::from_columns(&[cu, cv]);
+    (a.determinant().abs() > 1e-3).then_some(a)
+}
+
+/// Align the `(2 half + 1)²` window of `first` around `x0`, warped by `A`, to `cur`, starting
+/// at `start`: minimise `Σ_d (cur(t + A d) + b − first(x0 + d))²` over `t` and `b`. Returns the
+/// aligned position, or `None` when it does not converge, leaves the image, is ill-conditioned
+/// or moves more than [`ANCHOR_MAX_SHIFT_PX`] from `start`.
+pub fn align(
+    first: &Grey,
+    x0: (f64, f64),
+    a: &Matrix2<f64>,
+    cur: &Grey,
+    start: (f64, f64),
+    half: i32,
+) -> Option<(f64, f64)> {
+    // Inverse formulation (Hager & Belhumeur 1998): at alignment ∇cur(t + A d) = A⁻ᵀ ∇first(x0 + d),
+    // so the Jacobian and the Gauss–Newton matrix come from the template once, and each iteration
+    // samples the current image once per pixel.
+    let ait = a.try_inverse()?.transpose();
+    let mut tmpl = Vec::with_capacity(((2 * half + 1) * (2 * half + 1)) as usize);
+    let mut hm = Matrix3::<f64>::zeros();
+    for dy in -half..=half {
+        for dx in -half..=half {
+            let (x, y) = (x0.0 + dx as f64, x0.1 + dy as f64);
+            let i0 = first.sample(x, y)?;
+            let g0 = Vector2::new(
+                (first.sample(x + 1.0, y)? - first.sample(x - 1.0, y)?) / 2.0,
+                (first.sample(x, y + 1.0)? - first.sample(x, y - 1.0)?) / 2.0,
+            );
+            let g = ait * g0;
+            let j = Vector3::new(g.x, g.y, 1.0);
+            hm += j * j.transpose();
+            tmpl.push((a * Vector2::new(dx as f64, dy as f64), i0, j));
+        }
+    }
+    let hinv = hm.try_inverse()?;
+    let start = Vector2::new(start.0, start.1);
+    let mut t = start;
+    let mut b = 0.0;
+    for _ in 0..ANCHOR_ITERATIONS {
+        let mut g = Vector3::<f64>::zeros();
+        for (ad, i0, j) in &tmpl {
+            let p = t + ad;
+            g += j * (cur.sample(p.x, p.y)? + b - i0);
+        }
+        let step = hinv * (-g);
+        t += Vector2::new(step.x, step.y);
+        b += step.z;
+        if (t - start).norm() > ANCHOR_MAX_SHIFT_PX {
+            return None;
+        }
+        if step.x.hypot(step.y) < ANCHOR_EPS_PX {
+            return Some((t.x, t.y));
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A smooth texture: sum of sines, rotated by `ang` about (cx, cy) and shifted.
+    fn texture(w: u32, h: u32, ang: f64, c: (f64, f64), shift: (f64, f64)) -> Vec<u8> {
+        let (s, co) = ang.sin_cos();
+        let mut out = Vec::with_capacity((w * h) as usize);
+        for y in 0..h {
+            for x in 0..w {
+                // Inverse map: current pixel → texture coordinates.
+                let (dx, dy) = (x as f64 - c.0 - shift.0, y as f64 - c.1 - shift.1);
+                let (u, v) = (co * dx + s * dy + c.0, -s * dx + co * dy + c.1);
+                let i = 128.0
+                    + 50.0 * (0.31 * u + 0.2 * v).sin()
+                    + 40.0 * (0.17 * u - 0.37 * v).cos()
+                    + 20.0 * (0.05 * u * v / 10.0).sin();
+                out.push(i.clamp(0.0, 255.0) as u8);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn anchored_alignment_undoes_a_drift_under_rotation() {
+        let (w, h) = (80u32, 80u32);
+        let ang = 0.6f64;
+        let c = (40.0, 40.0);
+        let shift = (2.0, -1.0);
+        let f0 = texture(w, h, 0.0, c, (0.0, 0.0));
+        let f1 = texture(w, h, ang, c, shift);
+        let (g0, g1) = (
+            Grey {
+                data: &f0,
+                width: w,
+                height: h,
+            },
+            Grey {
+                data: &f1,
+                width: w,
+                height: h,
+            },
+        );
+        let x0 = (45.0, 37.0);
+        // True position of x0 in f1: rotate about c, then shift.
+        let (s, co) = ang.sin_cos();
+        let (dx, dy) = (x0.0 - c.0, x0.1 - c.1);
+        let truth = (
+            co * dx - s * dy + c.0 + shift.0,
+            s * dx + co * dy + c.1 + shift.1,
+        );
+        let a = Matrix2::new(co, -s, s, co);
+        // Start 2 px off (a drifted KLT position).
+        let got = align(&g0, x0, &a, &g1, (truth.0 + 1.5, truth.1 - 1.2), 7).unwrap();
+        let e = (got.0 - truth.0).hypot(got.1 - truth.1);
+        assert!(e < 0.2, "error {e} px");
+    }
+}
