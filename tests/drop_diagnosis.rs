@@ -49,6 +49,7 @@ fn paper_config(noise: Option<u64>) -> VisionConfig {
             border_px: 8.0,
         },
         depth_noise_seed: noise,
+        faults: Default::default(),
         axis: Vector3::z(),
         angle: 178f64.to_radians(),
         translation: Vector3::new(0.0, 0.0, -0.12),
