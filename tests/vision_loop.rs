@@ -80,7 +80,17 @@ fn paper_178deg_start_converges_in_the_vision_loop() {
         "--out",
         out_s,
     ]);
-    check_converged(&v, 10);
+    // Regression (issue #8, "the 178° run drops its tracks"): frame-to-frame KLT crept 3–4 px
+    // during the rotation and the rigid-consistency check dropped ~176 of ~220 tracks; with
+    // anchoring to the first frame (src/frontend/anchor.rs) ~156 remain (measured) and the
+    // final pose error is ~0.04°.
+    check_converged(&v, 100);
+    assert!(
+        v["drops"]["inconsistent"].as_u64().unwrap() < 60,
+        "{}",
+        v["drops"]
+    );
+    assert!(v["final_pose_error_deg"].as_f64().unwrap() < 0.2);
     // The matched set sees the commanded displacement.
     assert!((v["matching"]["rotation_angle_deg"].as_f64().unwrap() - 178.0).abs() < 0.5);
     // A slow start: the flex of Fig. 3 shows up as inflections of ‖e(t)‖.
