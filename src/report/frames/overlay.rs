@@ -270,20 +270,30 @@ impl<'m> Drawer<'m> {
         thickness: i32,
     ) -> Result<(), ReportError> {
         if let Some(poly) = self.ellipse_polygon(e) {
-            let mut pts = Vector::<Vector<Point>>::new();
-            pts.push(to_cv(&poly));
-            imgproc::polylines(
-                self.img,
-                &pts,
-                true,
-                color,
-                thickness,
-                imgproc::LINE_AA,
-                SHIFT,
-            )
-            .map_err(cv(self.label))?;
+            self.closed_polyline(to_cv(&poly), color, thickness)?;
         }
         Ok(())
+    }
+
+    /// One closed, anti-aliased outline through `pts` (sub-pixel coordinates).
+    fn closed_polyline(
+        &mut self,
+        pts: Vector<Point>,
+        color: Scalar,
+        thickness: i32,
+    ) -> Result<(), ReportError> {
+        let mut polys = Vector::<Vector<Point>>::new();
+        polys.push(pts);
+        imgproc::polylines(
+            self.img,
+            &polys,
+            true,
+            color,
+            thickness,
+            imgproc::LINE_AA,
+            SHIFT,
+        )
+        .map_err(cv(self.label))
     }
 
     fn segment(&mut self, a: Pt, b: Pt, color: Scalar, thickness: i32) -> Result<(), ReportError> {
@@ -346,23 +356,11 @@ impl<'m> Drawer<'m> {
             return Ok(());
         }
         let corners = [(-half, -half), (half, -half), (half, half), (-half, half)];
-        let mut pts = Vector::<Vector<Point>>::new();
-        pts.push(
-            corners
-                .iter()
-                .map(|&(dx, dy)| Pt::new(p.x + dx, p.y + dy).cv())
-                .collect(),
-        );
-        imgproc::polylines(
-            self.img,
-            &pts,
-            true,
-            color,
-            thickness,
-            imgproc::LINE_AA,
-            SHIFT,
-        )
-        .map_err(cv(self.label))
+        let pts = corners
+            .iter()
+            .map(|&(dx, dy)| Pt::new(p.x + dx, p.y + dy).cv())
+            .collect();
+        self.closed_polyline(pts, color, thickness)
     }
 
     fn cross(
