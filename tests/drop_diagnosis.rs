@@ -17,6 +17,9 @@ use vs3d::sim::vision::{run_vision, VisionConfig};
 use vs3d::sim::{Pivot, SimConfig};
 use vs3d::vision::{KltParams, MatcherConfig, SceneRenderer};
 
+/// A frame's camera pose and the `(id, u, v)` of the features the check kept.
+type KeptFrame = (Rigid, Vec<(u64, f64, f64)>);
+
 /// The `simulate` defaults (src/cli/common.rs).
 fn paper_config(noise: Option<u64>) -> VisionConfig {
     let mut matcher = MatcherConfig::sift();
@@ -93,7 +96,7 @@ fn diagnose(noise: Option<u64>) {
     let mut drops: Vec<Drop> = Vec::new();
     // Per frame with drops: KLT error of the features the check kept (for comparison), filled
     // after the run (needs the initial points).
-    let mut kept_frames: Vec<(Rigid, Vec<(u64, f64, f64)>)> = Vec::new();
+    let mut kept_frames: Vec<KeptFrame> = Vec::new();
     let res = run_vision(&cfg, &renderer, &world_from_des, &mut |f| {
         if f.step == 0 {
             world_from_init = Some(f.world_from_cam);

@@ -87,10 +87,6 @@ impl Faults {
         Ok(())
     }
 
-    pub fn is_empty(&self) -> bool {
-        *self == Faults::default()
-    }
-
     /// Apply the faults of frame `step` at time `t` to a `w × h` grey image and its depth.
     pub fn apply(&self, step: u64, t: f64, grey: &mut [u8], depth: &mut [f32], w: u32, h: u32) {
         let (wu, hu) = (w as usize, h as usize);
