@@ -22,6 +22,33 @@ pub struct Sample {
     pub n_features: usize,
     /// 1 = FoV recovery translation, 2 = the law (9).
     pub phase: u8,
+    /// The front end's state (always tracking in the geometric loop).
+    pub state: TrackState,
+    /// Features added on this step by re-acquisition.
+    pub features_added: usize,
+}
+
+/// The vision front end's state on a frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrackState {
+    /// Tracking the features it had.
+    #[default]
+    Tracking,
+    /// Fewer than 3 usable features: the law gets nothing (zero twist) while re-acquiring.
+    Holding,
+    /// New features were added on this frame.
+    Reacquired,
+}
+
+impl TrackState {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            TrackState::Tracking => "tracking",
+            TrackState::Holding => "holding",
+            TrackState::Reacquired => "reacquired",
+        }
+    }
 }
 
 /// The image-plane trajectory of one feature, for the image-plane plot.

@@ -50,6 +50,8 @@ fn paper_config(noise: Option<u64>) -> VisionConfig {
             ransac_threshold: RIGID_INLIER_M,
             consistency: Some(0.005),
             border_px: 8.0,
+            // The diagnosis is of the tracks matched once (the paper's scheme).
+            reacquire: None,
         },
         depth_noise_seed: noise,
         faults: Default::default(),
@@ -57,6 +59,7 @@ fn paper_config(noise: Option<u64>) -> VisionConfig {
         angle: 178f64.to_radians(),
         translation: Vector3::new(0.0, 0.0, -0.12),
         pivot: Pivot::Camera,
+        reacquire_timeout: 0.0,
     }
 }
 

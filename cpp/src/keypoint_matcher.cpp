@@ -13,6 +13,7 @@
 #include <algorithm>
 
 #include <opencv2/features2d.hpp>
+#include <visp3/core/vpImageConvert.h>
 #include <visp3/vision/vpKeyPoint.h>
 
 namespace vs3d {
@@ -37,10 +38,23 @@ struct KeypointMatcher::Impl {
     }
   }
 
-  void detect_describe(const vpImage<unsigned char> &I, std::vector<cv::KeyPoint> &kps, cv::Mat &desc)
+  void detect_describe(const vpImage<unsigned char> &I, rust::Slice<const std::uint8_t> mask,
+                       std::vector<cv::KeyPoint> &kps, cv::Mat &desc)
   {
     kps.clear();
-    kp.detect(I, kps);
+    if (mask.empty()) {
+      kp.detect(I, kps);
+    } else {
+      if (mask.size() != static_cast<std::size_t>(I.getWidth()) * I.getHeight())
+        throw std::invalid_argument("detection mask is " + std::to_string(mask.size()) + " bytes, expected " +
+                                    std::to_string(I.getWidth()) + "x" + std::to_string(I.getHeight()));
+      cv::Mat img;
+      vpImageConvert::convert(I, img);
+      // cv::Mat header over the caller's bytes: detect() only reads it, within this call.
+      const cv::Mat m(static_cast<int>(I.getHeight()), static_cast<int>(I.getWidth()), CV_8UC1,
+                      const_cast<std::uint8_t *>(mask.data()));
+      kp.detect(img, kps, m);
+    }
     if (max_features > 0 && kps.size() > max_features) {
       // Strongest responses first; a strict cap (cv::KeyPointsFilter::retainBest keeps ties,
       // and SIFT returns one keypoint per orientation with equal responses).
@@ -66,13 +80,14 @@ std::unique_ptr<KeypointMatcher> new_keypoint_matcher(const KeypointMatcherParam
 }
 
 std::uint32_t KeypointMatcher::build_reference(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
-                                               std::uint32_t height, std::uint32_t stride)
+                                               std::uint32_t height, std::uint32_t stride,
+                                               rust::Slice<const std::uint8_t> mask)
 {
   return detail::guarded("KeypointMatcher::build_reference", [&] {
     const vpImage<unsigned char> I = detail::to_vp_image(grey, width, height, stride);
     std::vector<cv::KeyPoint> kps;
     cv::Mat desc;
-    impl_->detect_describe(I, kps, desc);
+    impl_->detect_describe(I, mask, kps, desc);
     if (kps.empty())
       throw std::runtime_error("no keypoint found in the reference image");
     // No 3D model: vpKeyPoint only needs 3D points for its pose/RANSAC functions.
@@ -84,7 +99,8 @@ std::uint32_t KeypointMatcher::build_reference(rust::Slice<const std::uint8_t> g
 }
 
 rust::Vec<Match> KeypointMatcher::match_image(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
-                                              std::uint32_t height, std::uint32_t stride)
+                                              std::uint32_t height, std::uint32_t stride,
+                                              rust::Slice<const std::uint8_t> mask)
 {
   return detail::guarded("KeypointMatcher::match_image", [&] {
     if (!impl_->has_reference)
@@ -92,7 +108,7 @@ rust::Vec<Match> KeypointMatcher::match_image(rust::Slice<const std::uint8_t> gr
     const vpImage<unsigned char> I = detail::to_vp_image(grey, width, height, stride);
     std::vector<cv::KeyPoint> kps;
     cv::Mat desc;
-    impl_->detect_describe(I, kps, desc);
+    impl_->detect_describe(I, mask, kps, desc);
     rust::Vec<Match> out;
     if (kps.empty())
       return out;

@@ -189,6 +189,46 @@ pub struct VisionArgs {
     /// table-top scene.
     #[arg(long, help_heading = "Vision mode")]
     pub scene: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub reacquire: ReacquireArgs,
+    /// With fewer than 3 usable features the camera holds still (zero twist) while the front
+    /// end re-acquires; after this many seconds of holding the run stops with the reason.
+    #[arg(long, default_value_t = vs3d::sim::vision::DEFAULT_REACQUIRE_TIMEOUT_S, value_parser = parse_non_negative, help_heading = "Re-acquisition")]
+    pub reacquire_timeout: f64,
+}
+
+/// Re-acquisition settings (shared by simulate, record and replay).
+#[derive(Debug, Clone, Args)]
+pub struct ReacquireArgs {
+    /// Never match again after the first frame (the paper's match once, then track).
+    #[arg(long, help_heading = "Re-acquisition")]
+    pub no_reacquire: bool,
+    /// Match the current image to the target again when fewer than this fraction of the
+    /// initially matched features are tracked (in [0, 1]) …
+    #[arg(long, default_value = "0.5", value_parser = parse_non_negative, help_heading = "Re-acquisition")]
+    pub reacquire_fraction: f64,
+    /// … or fewer than this many.
+    #[arg(long, default_value = "40", help_heading = "Re-acquisition")]
+    pub reacquire_below: usize,
+    /// Also match again every N frames (0: only when the set thins out or while holding).
+    #[arg(long, default_value = "0", help_heading = "Re-acquisition")]
+    pub reacquire_every: u64,
+}
+
+impl ReacquireArgs {
+    pub fn config(&self) -> anyhow::Result<Option<vs3d::frontend::tracker::ReacquireConfig>> {
+        if !(0.0..=1.0).contains(&self.reacquire_fraction) {
+            anyhow::bail!(
+                "--reacquire-fraction must be in [0, 1], got {}",
+                self.reacquire_fraction
+            );
+        }
+        Ok((!self.no_reacquire).then_some(vs3d::frontend::tracker::ReacquireConfig {
+            below_fraction: self.reacquire_fraction,
+            below_count: self.reacquire_below,
+            every: self.reacquire_every,
+        }))
+    }
 }
 
 /// Keypoint detector/extractor of the matcher.

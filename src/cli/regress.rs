@@ -91,6 +91,9 @@ struct Outcome {
     reason: Option<String>,
 }
 
+/// Columns of replay.csv that hold words, compared exactly.
+pub const TEXT_COLUMNS: &[&str] = &["state"];
+
 /// Compare one replayed row with its expected record; returns the worst |Δ|/tol and its column.
 ///
 /// A cell empty in both is equal (an undefined value, e.g. no ground truth, is an empty field on
@@ -121,6 +124,13 @@ fn compare(
             (true, true) => 0.0,
             (true, false) => return Err(format!("{col}: empty, expected '{b}'")),
             (false, true) => return Err(format!("{col}: '{a}', expected an empty cell")),
+            // Text columns (`state`) must match exactly.
+            (false, false) if TEXT_COLUMNS.contains(col) => {
+                if a != b {
+                    return Err(format!("{col}: '{a}', expected '{b}'"));
+                }
+                0.0
+            }
             (false, false) => {
                 let x = a
                     .parse::<f64>()

@@ -1,7 +1,7 @@
 //! `vs3d replay`: offline, open-loop replay of a recorded sequence.
 
 use super::args::*;
-use super::common::{progress, Detector};
+use super::common::{progress, Detector, ReacquireArgs};
 use anyhow::{bail, Context};
 use clap::{Args, Parser};
 use std::path::{Path, PathBuf};
@@ -90,6 +90,8 @@ pub struct ReplayOpts {
     /// Border (px) inside which a feature counts as lost (default: the recording's, else 8).
     #[arg(long, value_parser = parse_non_negative)]
     pub border: Option<f64>,
+    #[command(flatten)]
+    pub reacquire: ReacquireArgs,
 }
 
 #[derive(Parser)]
@@ -198,6 +200,7 @@ impl ReplayOpts {
             ransac_threshold: ransac_mm * 1e-3,
             consistency: (consistency_mm > 0.0).then_some(consistency_mm * 1e-3),
             border_px,
+            reacquire: self.reacquire.config()?,
         };
         let target_frame = match (self.target_frame, &seq.target) {
             (Some(k), _) => Some(k),
@@ -328,7 +331,9 @@ impl Replay {
         let mut w = super::regress::csv_writer(&csv)?;
         let mut plot = Decimator::new(4000);
         let mut on_row = |r: &ReplayRow| -> Result<(), String> {
-            plot.push(r.sample());
+            if let Some(s) = r.sample() {
+                plot.push(s);
+            }
             w.write_record(r.fields())
                 .map_err(|e| format!("cannot write {}: {e}", csv.display()))
         };
@@ -402,7 +407,15 @@ fn print_summary(s: &ReplaySummary) {
         "frames:           {} of {} replayed ({} dropped in the recording), complete: {}",
         s.frames, s.frames_total, s.dropped_frames, s.complete
     );
-    println!("features:         min {}; dropped: {} lost, {} left the image, {} invalid depth, {} inconsistent", s.min_features, s.drops.lost, s.drops.outside, s.drops.depth, s.drops.inconsistent);
+    if let Some(e) = &s.initial_match_error {
+        println!("first frame:      did not match ({e}); held until a re-acquisition succeeded");
+    }
+    println!("features:         min {}, median {}; dropped: {} lost, {} left the image, {} invalid depth, {} inconsistent", s.min_features, s.median_features, s.drops.lost, s.drops.outside, s.drops.depth, s.drops.inconsistent);
+    let r = &s.reacquisition;
+    println!(
+        "re-acquisition:   {} attempts, {} of them added features ({} added in all); held on {} frames ({:.2} s, zero twist)",
+        r.attempts, r.successes, r.added, s.holding_frames, s.holding_time_s
+    );
     println!(
         "rigid residual:   mean {:.3} mm, worst {:.3} mm (frame {})",
         s.mean_rigid_rms_m * 1e3,

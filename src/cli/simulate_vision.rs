@@ -51,6 +51,7 @@ pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
             ransac_threshold: v.ransac_mm * 1e-3,
             consistency: (v.consistency_mm > 0.0).then_some(v.consistency_mm * 1e-3),
             border_px: v.border,
+            reacquire: v.reacquire.config()?,
         },
         depth_noise_seed: v.d435i_noise.then_some(s.seed),
         faults: v.faults()?,
@@ -58,6 +59,7 @@ pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
         angle: s.angle.to_radians(),
         translation: v3(s.translation),
         pivot: s.pivot.into(),
+        reacquire_timeout: v.reacquire_timeout,
     })
 }
 
@@ -127,9 +129,20 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
             return Ok(());
         }
         let caption = match &f.sample {
+            Some(_) if f.state == vs3d::trace::TrackState::Holding => format!(
+                "t = {:.2} s   HOLDING (zero twist, re-acquiring)",
+                f.t
+            ),
             Some(sm) => format!(
-                "t = {:.2} s   |e| = {:.4} m   n = {}   phase {}",
-                f.t, sm.error_norm, sm.n_features, sm.phase
+                "t = {:.2} s   |e| = {:.4} m   n = {}{}   phase {}",
+                f.t,
+                sm.error_norm,
+                sm.n_features,
+                match f.added.len() {
+                    0 => String::new(),
+                    a => format!(" (+{a} re-acquired)"),
+                },
+                sm.phase
             ),
             None => format!("t = {:.2} s", f.t),
         };
@@ -141,6 +154,7 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
             tracked: &f.tracked,
             target: &f.target,
             dropped: &f.dropped,
+            reacquired: &f.reacquired,
             current_ellipse: f.current_ellipse,
             target_ellipse: f.target_ellipse,
             swept: f.swept,
@@ -194,6 +208,11 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
         );
         let d = &sm.drops;
         println!("features dropped: {} lost by KLT, {} left the image, {} invalid depth, {} inconsistent", d.lost, d.outside, d.depth, d.inconsistent);
+        let r = &sm.reacquisition;
+        println!(
+            "re-acquisition:   {} attempts, {} of them added features ({} added in all); held {:.2} s ({} steps)",
+            r.attempts, r.successes, r.added, sm.holding_time_s, sm.holding_steps
+        );
     }
     Ok(if sm.base.completed { 0 } else { 3 })
 }

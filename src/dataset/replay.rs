@@ -6,10 +6,10 @@
 
 use super::{DatasetError, LoadedFrame, Sequence};
 use crate::control::{law_unchecked, projection_norms, Saturation};
-use crate::frontend::tracker::{start_tracking, MatchReport, TrackingConfig};
-use crate::frontend::tracks::{Drops, TrackedPixel};
+use crate::frontend::tracker::{MatchReport, ReacquireStats, TrackState, TrackingConfig, VisualTracker};
+use crate::frontend::tracks::Drops;
 use crate::geometry::{axis_angle, rigid_fit, Rigid, RigidFit};
-use crate::vision::{GreyImage, KeypointMatcher, MatcherConfig};
+use crate::vision::MatcherConfig;
 use serde::Serialize;
 use thiserror::Error;
 
@@ -37,9 +37,8 @@ pub struct ReplayRow {
     pub frame: u64,
     pub t: f64,
     pub n_features: usize,
-    pub error_norm: f64,
-    pub e_i_norm: f64,
-    pub e_n_norm: f64,
+    /// `(‖e‖, ‖e_I‖, ‖e_N‖)`; `None` while holding (no features).
+    pub norms: Option<(f64, f64, f64)>,
     pub rigid: Option<RigidFit>,
     /// The law's twist, saturated `[vx, vy, vz, wx, wy, wz]` (m/s, rad/s).
     pub twist: [f64; 6],
@@ -49,9 +48,13 @@ pub struct ReplayRow {
     /// Frames missing in the recording between the previous row's frame and this one (gaps in
     /// the frame indices; 0 on the first row).
     pub dropped_before: u64,
+    /// The front end's state: tracking, holding (zero twist) or reacquired (features added).
+    pub state: TrackState,
+    /// Features added on this frame by re-acquisition.
+    pub features_added: usize,
 }
 
-pub const CSV_HEADER: &str = "frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,gt_rot_err_deg,gt_trans_err_m,dropped_before";
+pub const CSV_HEADER: &str = "frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,gt_rot_err_deg,gt_trans_err_m,dropped_before,state,features_added";
 
 impl ReplayRow {
     /// The CSV fields, in [`CSV_HEADER`] order; missing values are empty fields. Numbers only, so
@@ -61,10 +64,11 @@ impl ReplayRow {
             self.frame.to_string(),
             format!("{:.6}", self.t),
             self.n_features.to_string(),
-            format!("{:.9e}", self.error_norm),
-            format!("{:.9e}", self.e_i_norm),
-            format!("{:.9e}", self.e_n_norm),
         ];
+        match self.norms {
+            Some((a, b, c)) => f.extend([a, b, c].iter().map(|v| format!("{v:.9e}"))),
+            None => f.extend(std::iter::repeat_n(String::new(), 3)),
+        }
         match &self.rigid {
             Some(r) => {
                 let p = r.cur_from_des.trans();
@@ -86,6 +90,8 @@ impl ReplayRow {
             None => f.extend([String::new(), String::new()]),
         }
         f.push(self.dropped_before.to_string());
+        f.push(self.state.as_str().to_string());
+        f.push(self.features_added.to_string());
         f
     }
 
@@ -94,18 +100,22 @@ impl ReplayRow {
         self.fields().join(",")
     }
 
-    /// As a [`crate::trace::Sample`] for the plots (phase 2, visible = n).
-    pub fn sample(&self) -> crate::trace::Sample {
-        crate::trace::Sample {
+    /// As a [`crate::trace::Sample`] for the plots (phase 2, visible = n); `None` while
+    /// holding (no error to plot).
+    pub fn sample(&self) -> Option<crate::trace::Sample> {
+        let (en, ei, enn) = self.norms?;
+        Some(crate::trace::Sample {
             t: self.t,
-            error_norm: self.error_norm,
-            e_i_norm: self.e_i_norm,
-            e_n_norm: self.e_n_norm,
+            error_norm: en,
+            e_i_norm: ei,
+            e_n_norm: enn,
             twist: self.twist,
             visible: self.n_features,
             n_features: self.n_features,
             phase: 2,
-        }
+            state: self.state,
+            features_added: self.features_added,
+        })
     }
 }
 
@@ -134,8 +144,17 @@ pub struct ReplaySummary {
     pub complete: bool,
     pub stop_reason: Option<String>,
     pub matching: MatchReport,
+    /// Why the first frame did not match (replay then held until a re-acquisition succeeded).
+    pub initial_match_error: Option<String>,
     pub drops: Drops,
+    /// Re-acquisition attempts, successes and features added.
+    pub reacquisition: ReacquireStats,
+    /// Frames (and sequence time, s) spent holding: fewer than 3 usable features, zero twist.
+    pub holding_frames: usize,
+    pub holding_time_s: f64,
+    /// Fewest features on a frame that was not holding.
     pub min_features: usize,
+    pub median_features: f64,
     pub worst_rigid_rms_m: f64,
     pub worst_rigid_rms_frame: Option<u64>,
     pub mean_rigid_rms_m: f64,
@@ -179,30 +198,19 @@ pub fn replay(
         },
     };
     let setup = |e: crate::frontend::FrontendError| ReplayError::Setup(e.to_string());
-    let mut matcher =
-        KeypointMatcher::new(&cfg.matcher).map_err(|e| ReplayError::Setup(e.to_string()))?;
-    let n_ref = matcher
-        .build_reference(
-            &GreyImage::packed(&target.grey, k.width, k.height)
-                .map_err(|e| ReplayError::Setup(e.to_string()))?,
-        )
-        .map_err(|e| ReplayError::Setup(e.to_string()))?;
-    if n_ref < 3 {
-        return Err(ReplayError::Setup(format!(
-            "only {n_ref} keypoints in the target image"
-        )));
-    }
+    let mut tracker =
+        VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &target.grey, &target.depth)
+            .map_err(setup)?;
     let first = seq.load(&seq.frames[0], &format!("frame {}", seq.frames[0].index))?;
-    let (mut tracker, matched) = start_tracking(
-        &cfg.tracking,
-        &k,
-        &mut matcher,
-        n_ref,
-        &target.depth,
-        &first.grey,
-        &first.depth,
-    )
-    .map_err(setup)?;
+    // A first frame that does not match is not the end: replay holds (zero twist) and
+    // re-acquires on the following frames, as a servo loop would.
+    let (matching, initial_match_error) = match tracker.start(&first.grey, &first.depth) {
+        Ok(m) => (m.report, None),
+        Err(crate::frontend::FrontendError::Matching(e)) if cfg.tracking.reacquire.is_some() => {
+            (MatchReport::none(tracker.reference_keypoints_count()), Some(e))
+        }
+        Err(e) => return Err(setup(e)),
+    };
     let world_from_des: Option<Rigid> = target.world_from_cam;
 
     let mut summary = ReplaySummary {
@@ -218,9 +226,14 @@ pub fn replay(
             .sum(),
         complete: false,
         stop_reason: None,
-        matching: matched.report.clone(),
+        matching,
+        initial_match_error,
         drops: Drops::default(),
+        reacquisition: ReacquireStats::default(),
+        holding_frames: 0,
+        holding_time_s: 0.0,
         min_features: usize::MAX,
+        median_features: 0.0,
         worst_rigid_rms_m: 0.0,
         worst_rigid_rms_frame: None,
         mean_rigid_rms_m: 0.0,
@@ -232,6 +245,8 @@ pub fn replay(
     let mut gt = GroundTruth::default();
     let mut first = Some(first);
     let mut stop: Option<String> = None;
+    let mut counts: Vec<usize> = Vec::new();
+    let mut prev_t: Option<f64> = None;
     for (i, meta) in seq.frames.iter().enumerate() {
         let what = format!("frame {}", meta.index);
         let frame: LoadedFrame = match first.take() {
@@ -244,68 +259,83 @@ pub fn replay(
                 }
             },
         };
-        let tp: Result<Vec<TrackedPixel>, _> = if i == 0 {
-            tracker.current()
-        } else {
-            tracker.track(&frame.grey, &frame.depth)
-        };
-        let tp = match tp {
-            Ok(t) => t,
+        let st = match tracker.step(&frame.grey, &frame.depth) {
+            Ok(s) => s,
             Err(e) => {
                 stop = Some(format!("{what}: tracking: {e}"));
                 break;
             }
         };
-        let fr = match tracker.book.frame(&k, &frame.depth, &tp) {
-            Ok(f) => f,
-            Err(reason) => {
-                stop = Some(format!("{what}: {reason}"));
-                break;
-            }
+        let dropped_before = match i {
+            0 => 0,
+            _ => meta
+                .index
+                .saturating_sub(seq.frames[i - 1].index)
+                .saturating_sub(1),
         };
-        let (cur, tgt) = (&fr.set.current, &fr.set.target);
-        let norms = projection_norms(cur, tgt).map_err(|e| e.to_string());
-        let twist = law_unchecked(cur, tgt, cfg.lambda).map_err(|e| e.to_string());
-        let (Ok((en, ein, enn)), Ok(tw)) = (norms, twist) else {
-            stop = Some(format!("{what}: the law failed on {} features", cur.len()));
-            break;
-        };
-        let rigid = rigid_fit(cur, tgt).ok();
-        let gt_err = match (&rigid, frame.world_from_cam, world_from_des) {
-            (Some(r), Some(w_c), Some(w_d)) => {
-                let truth = w_c.inverse().compose(&w_d);
-                let rot_err = axis_angle(&(r.cur_from_des.rot() * truth.rot().transpose()))
-                    .1
-                    .to_degrees();
-                Some((rot_err, (r.cur_from_des.trans() - truth.trans()).norm()))
-            }
-            _ => None,
-        };
-        let row = ReplayRow {
-            frame: meta.index,
-            t: meta.t,
-            n_features: cur.len(),
-            error_norm: en,
-            e_i_norm: ein,
-            e_n_norm: enn,
-            rigid,
-            twist: cfg.saturation.apply(&tw).twist.to_array(),
-            gt: gt_err,
-            dropped_before: match i {
-                0 => 0,
-                _ => meta
-                    .index
-                    .saturating_sub(seq.frames[i - 1].index)
-                    .saturating_sub(1),
+        let row = match &st.frame {
+            None => ReplayRow {
+                frame: meta.index,
+                t: meta.t,
+                n_features: 0,
+                norms: None,
+                rigid: None,
+                twist: [0.0; 6],
+                gt: None,
+                dropped_before,
+                state: st.state,
+                features_added: st.added.len(),
             },
+            Some(fr) => {
+                let (cur, tgt) = (&fr.set.current, &fr.set.target);
+                let norms = projection_norms(cur, tgt).map_err(|e| e.to_string());
+                let twist = law_unchecked(cur, tgt, cfg.lambda).map_err(|e| e.to_string());
+                let (Ok(norms), Ok(tw)) = (norms, twist) else {
+                    stop = Some(format!("{what}: the law failed on {} features", cur.len()));
+                    break;
+                };
+                let rigid = rigid_fit(cur, tgt).ok();
+                let gt_err = match (&rigid, frame.world_from_cam, world_from_des) {
+                    (Some(r), Some(w_c), Some(w_d)) => {
+                        let truth = w_c.inverse().compose(&w_d);
+                        let rot_err = axis_angle(&(r.cur_from_des.rot() * truth.rot().transpose()))
+                            .1
+                            .to_degrees();
+                        Some((rot_err, (r.cur_from_des.trans() - truth.trans()).norm()))
+                    }
+                    _ => None,
+                };
+                ReplayRow {
+                    frame: meta.index,
+                    t: meta.t,
+                    n_features: cur.len(),
+                    norms: Some(norms),
+                    rigid,
+                    twist: cfg.saturation.apply(&tw).twist.to_array(),
+                    gt: gt_err,
+                    dropped_before,
+                    state: st.state,
+                    features_added: st.added.len(),
+                }
+            }
         };
         if let Err(e) = sink(&row) {
             stop = Some(format!("{what}: {e}"));
             break;
         }
         summary.frames += 1;
-        summary.min_features = summary.min_features.min(row.n_features);
-        summary.final_error_norm = en;
+        if let Some((en, _, _)) = row.norms {
+            summary.min_features = summary.min_features.min(row.n_features);
+            counts.push(row.n_features);
+            summary.final_error_norm = en;
+        } else {
+            summary.holding_frames += 1;
+            if let Some(p) = prev_t {
+                summary.holding_time_s += meta.t - p;
+            }
+        }
+        prev_t = Some(meta.t);
+        let (rigid, gt_err) = (row.rigid, row.gt);
         if let Some(r) = &rigid {
             rms_sum += r.rms_residual;
             rms_n += 1;
@@ -332,6 +362,13 @@ pub fn replay(
         summary.min_features = 0;
     }
     summary.drops = tracker.book.drops;
+    summary.reacquisition = tracker.stats;
+    counts.sort_unstable();
+    summary.median_features = match counts.len() {
+        0 => 0.0,
+        n if n % 2 == 1 => counts[n / 2] as f64,
+        n => 0.5 * (counts[n / 2 - 1] + counts[n / 2]) as f64,
+    };
     summary.complete = stop.is_none() && summary.frames == seq.frames.len();
     summary.stop_reason = stop;
     Ok(summary)

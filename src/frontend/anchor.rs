@@ -73,28 +73,110 @@ impl Grey<'_> {
     }
 }
 
-/// The linear part `A` (2×2, columns = image of the pixel axes) of the warp first image → current
-/// image at pixel `x0` of the first image, for the rigid motion `cur_from_first`. The local
-/// surface is taken from `depth0` at `x0 ± h` along each axis (h = half window, for a baseline
-/// that averages depth noise), falling back to a fronto-parallel patch at `z0`.
+/// The linear part `A` (2×2, columns = image of the pixel axes) of the warp reference image →
+/// current image at pixel `x0` of the reference, for the rigid motion `cur_from_ref`. The local
+/// surface is taken from `depth_at` (reference depth, full-image pixel coordinates) at
+/// `x0 ± h` along each axis (h = half window, for a baseline that averages depth noise),
+/// falling back to a fronto-parallel patch at `z0`.
 pub fn local_warp(
     k: &Intrinsics,
-    depth0: &DepthImage,
+    depth_at: &dyn Fn(f64, f64) -> Option<f64>,
     x0: (f64, f64),
     z0: f64,
-    cur_from_first: &Rigid,
+    cur_from_ref: &Rigid,
     h: f64,
 ) -> Option<Matrix2<f64>> {
     let proj = |u: f64, v: f64| -> Option<Vector2<f64>> {
-        let z = depth0.lookup(u, v).unwrap_or(z0);
+        let z = depth_at(u, v).unwrap_or(z0);
         let p = k.back_project(u, v, z).ok()?;
-        let (a, b) = k.project(&cur_from_first.apply(&p))?;
+        let (a, b) = k.project(&cur_from_ref.apply(&p))?;
         Some(Vector2::new(a, b))
     };
     let cu = (proj(x0.0 + h, x0.1)? - proj(x0.0 - h, x0.1)?) / (2.0 * h);
     let cv = (proj(x0.0, x0.1 + h)? - proj(x0.0, x0.1 - h)?) / (2.0 * h);
     let a = Matrix2::from_columns(&[cu, cv]);
     (a.determinant().abs() > 1e-3).then_some(a)
+}
+
+/// A feature's reference appearance: the grey and depth patch around it in the frame where it
+/// was matched (the first frame, or a re-acquisition frame), with the pose of that frame. Only
+/// the patch is kept, so the memory is bounded by the number of live features however many
+/// re-acquisitions a long run makes.
+#[derive(Debug, Clone)]
+pub struct Template {
+    /// Top-left pixel of the patch in the full image.
+    origin: (i64, i64),
+    width: u32,
+    height: u32,
+    grey: Vec<u8>,
+    depth: DepthImage,
+    /// The feature's pixel (full image) and depth in the reference frame.
+    pub x0: (f64, f64),
+    pub z0: f64,
+    /// `ref_from_des`: the reference frame's rigid motion from the target (the drift fit of
+    /// the tracked set, on offset-corrected targets), so that `cur_from_ref = cur_from_des ∘
+    /// ref_from_des⁻¹` for every feature whatever frame it was matched in.
+    pub ref_from_des: Rigid,
+}
+
+impl Template {
+    /// The patch of `grey`/`depth` (full images, `width × height`) around `x0`: the window of
+    /// half size `half`, plus the margin the alignment's gradients and bilinear samples need.
+    pub fn cut(
+        grey: &[u8],
+        depth: &DepthImage,
+        x0: (f64, f64),
+        z0: f64,
+        half: i32,
+        ref_from_des: Rigid,
+    ) -> Template {
+        let (w, h) = (depth.width as i64, depth.height as i64);
+        let r = half as i64 + 4;
+        let (cu, cv) = (x0.0.round() as i64, x0.1.round() as i64);
+        let (u0, v0) = ((cu - r).clamp(0, w), (cv - r).clamp(0, h));
+        let (u1, v1) = ((cu + r + 1).clamp(0, w), (cv + r + 1).clamp(0, h));
+        let (pw, ph) = ((u1 - u0).max(0) as u32, (v1 - v0).max(0) as u32);
+        let mut g = Vec::with_capacity((pw * ph) as usize);
+        let mut d = Vec::with_capacity((pw * ph) as usize);
+        for y in v0..v1 {
+            for x in u0..u1 {
+                let i = (y * w + x) as usize;
+                g.push(grey[i]);
+                d.push(depth.data[i]);
+            }
+        }
+        Template {
+            origin: (u0, v0),
+            width: pw,
+            height: ph,
+            grey: g,
+            depth: DepthImage::new(pw, ph, d).expect("patch size matches its data"),
+            x0,
+            z0,
+            ref_from_des,
+        }
+    }
+
+    /// Re-align the track at `start` in `cur` against this template, for the motion
+    /// `cur_from_ref`; `None` when the alignment fails (see [`align`]).
+    pub fn realign(
+        &self,
+        k: &Intrinsics,
+        cur_from_ref: &Rigid,
+        cur: &Grey,
+        start: (f64, f64),
+        half: i32,
+    ) -> Option<(f64, f64)> {
+        let (ox, oy) = (self.origin.0 as f64, self.origin.1 as f64);
+        let depth_at = |u: f64, v: f64| self.depth.lookup(u - ox, v - oy).ok();
+        let a = local_warp(k, &depth_at, self.x0, self.z0, cur_from_ref, half as f64)?;
+        let g0 = Grey {
+            data: &self.grey,
+            width: self.width,
+            height: self.height,
+        };
+        align(&g0, (self.x0.0 - ox, self.x0.1 - oy), &a, cur, start, half)
+    }
 }
 
 /// Align the `(2 half + 1)²` window of `first` around `x0`, warped by `A`, to `cur`, starting

@@ -144,6 +144,42 @@ impl DepthImage {
         hi - lo <= DEPTH_EDGE_ABS + DEPTH_EDGE_REL * lo
     }
 
+    /// A keypoint-detection mask (row-major bytes, 255 = usable): pixels whose whole
+    /// `(2r+1)²` window lies inside the image and has depth everywhere, the first part of
+    /// [`window_ok`](Self::window_ok), in O(pixels) through an integral image. Detecting only
+    /// there spends the detector's keypoint budget on pixels that can become 3D features
+    /// (on ViSP's castel frames about half the image has no depth, and most keypoints of an
+    /// unmasked detector land there).
+    pub fn detection_mask(&self, r: u32) -> Vec<u8> {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let r = r as usize;
+        // integral[y][x] = number of invalid pixels in [0, x) × [0, y).
+        let mut integral = vec![0u32; (w + 1) * (h + 1)];
+        for y in 0..h {
+            let mut row = 0u32;
+            for x in 0..w {
+                row += u32::from(self.at(x as u32, y as u32).is_none());
+                integral[(y + 1) * (w + 1) + x + 1] = integral[y * (w + 1) + x + 1] + row;
+            }
+        }
+        let mut mask = vec![0u8; w * h];
+        if w <= 2 * r || h <= 2 * r {
+            return mask;
+        }
+        for y in r..h - r {
+            for x in r..w - r {
+                let (x0, y0, x1, y1) = (x - r, y - r, x + r + 1, y + r + 1);
+                let bad = integral[y1 * (w + 1) + x1] + integral[y0 * (w + 1) + x0]
+                    - integral[y0 * (w + 1) + x1]
+                    - integral[y1 * (w + 1) + x0];
+                if bad == 0 {
+                    mask[y * w + x] = 255;
+                }
+            }
+        }
+        mask
+    }
+
     /// Fraction of pixels with a valid depth.
     pub fn valid_fraction(&self) -> f64 {
         let n = self
@@ -229,6 +265,24 @@ mod tests {
         e.data[5 * 20 + 10] = 0.9;
         assert!(!e.window_ok(8.0, 5.0, 3));
         assert!(!d.window_ok(1.0, 5.0, 3), "window must fit in the image");
+    }
+
+    #[test]
+    fn detection_mask_is_the_hole_part_of_the_window_rule() {
+        let mut d = ramp();
+        d.data[5 * 20 + 12] = 0.0;
+        let m = d.detection_mask(2);
+        for v in 0..10u32 {
+            for u in 0..20u32 {
+                let near_hole = (u as i64 - 12).abs() <= 2 && (v as i64 - 5).abs() <= 2;
+                let inside = (2..18).contains(&u) && (2..8).contains(&v);
+                assert_eq!(m[(v * 20 + u) as usize] == 255, inside && !near_hole, "({u}, {v})");
+                if m[(v * 20 + u) as usize] == 255 {
+                    assert!(d.window_ok(u as f64, v as f64, 2));
+                }
+            }
+        }
+        assert!(DepthImage::new(3, 3, vec![0.5; 9]).unwrap().detection_mask(2).iter().all(|&b| b == 0));
     }
 
     #[test]

@@ -1,18 +1,66 @@
 //! The ViSP side of the front end: match the target image to the first image (`vpKeyPoint`),
 //! keep the 3D pairs that agree on one rigid motion (RANSAC), then track them frame to frame
-//! (`vpKltOpencv`, forward–backward gate) with stable ids in a [`FeatureBook`].
+//! (`vpKltOpencv`, forward–backward gate, re-aligned against each feature's reference window:
+//! [`super::anchor`]) with stable ids in a [`FeatureBook`]; match again when the set thins out
+//! (re-acquisition), and hold (no features for the law) rather than fail when fewer than 3
+//! remain.
+//!
+//! # Re-acquisition
+//!
+//! When the live set falls below `max(below_count, below_fraction · initial)` (tried at most
+//! every [`REACQUIRE_RETRY_FRAMES`] frames), every `every` frames, or on every frame while
+//! holding, the current image is matched to the target again with the same `vpKeyPoint`
+//! reference. Keypoints are detected only where the depth window is complete and away from the
+//! live tracks, and matches to reference keypoints already in use are skipped. The new 3D pairs
+//! must agree with the rigid motion of the tracked set (its drift fit, within the RANSAC
+//! threshold) or, when fewer than [`GATE_MIN_TRACKED`] are tracked, form a fresh RANSAC
+//! consensus of at least [`FRESH_MIN_INLIERS`]. They join with new ids (never reused), their
+//! matching offsets taken against the same motion so the consistency check sees them as part
+//! of one rigid set. Everything is a function of the frames alone (RANSAC is seeded with the
+//! frame number), so simulation and replay are deterministic.
 
-use super::anchor::{align, local_warp, Grey};
+use super::anchor::{Grey, Template};
 use super::depth::DepthImage;
 use super::ransac::{ransac_rigid, RANSAC_ITERATIONS};
-use super::tracks::{FeatureBook, TrackedPixel};
+use super::tracks::{FeatureBook, Frame, TrackedPixel};
 use super::FrontendError;
 use crate::camera::Intrinsics;
 use crate::geometry::Rigid;
-use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker};
+use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker, Match, MatcherConfig};
 use nalgebra::Vector3;
 use serde::Serialize;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
+
+/// A threshold-triggered re-acquisition that found nothing is retried after this many frames
+/// (matching costs tens of ms; the view changes little in 5 frames at 30 fps).
+pub const REACQUIRE_RETRY_FRAMES: u64 = 5;
+/// New pairs are gated by the tracked set's rigid motion when at least this many features are
+/// tracked (a fit over fewer is not trusted as a gate); otherwise a fresh RANSAC decides.
+pub const GATE_MIN_TRACKED: usize = 6;
+/// A fresh RANSAC (no trusted tracked set) must gather at least this many inliers: 3 pairs fit
+/// any rigid motion, 6 well-spread agreeing pairs do not happen by chance.
+pub const FRESH_MIN_INLIERS: usize = 6;
+
+/// When to match the current image to the target again.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReacquireConfig {
+    /// Re-acquire when fewer than this fraction of the initial matched count are tracked …
+    pub below_fraction: f64,
+    /// … or fewer than this many.
+    pub below_count: usize,
+    /// Also every this many frames (0: only on the thresholds and while holding).
+    pub every: u64,
+}
+
+impl Default for ReacquireConfig {
+    fn default() -> Self {
+        ReacquireConfig {
+            below_fraction: 0.5,
+            below_count: 40,
+            every: 0,
+        }
+    }
+}
 
 /// Front-end settings.
 #[derive(Debug, Clone)]
@@ -20,12 +68,14 @@ pub struct TrackingConfig {
     pub klt: KltParams,
     /// KLT forward–backward gate (px); `None` disables it.
     pub fb_gate_px: Option<f64>,
-    /// RANSAC inlier threshold on the matched 3D pairs (m).
+    /// RANSAC inlier threshold on the matched 3D pairs (m); also the gate of re-acquired pairs.
     pub ransac_threshold: f64,
     /// Per-frame rigid-consistency (drift) threshold (m); `None` disables the check.
     pub consistency: Option<f64>,
     /// Border (px) inside which a tracked feature counts as having left the image.
     pub border_px: f64,
+    /// Re-acquisition; `None` disables it (the paper's match-once-then-track).
+    pub reacquire: Option<ReacquireConfig>,
 }
 
 /// What the matching stage found.
@@ -44,6 +94,22 @@ pub struct MatchReport {
     pub translation: [f64; 3],
 }
 
+impl MatchReport {
+    /// No match (the first frame did not match).
+    pub fn none(reference_keypoints: u32) -> Self {
+        MatchReport {
+            reference_keypoints,
+            matches: 0,
+            with_depth: 0,
+            inliers: 0,
+            rms_residual: 0.0,
+            rotation_angle_deg: 0.0,
+            rotation_axis: [0.0; 3],
+            translation: [0.0; 3],
+        }
+    }
+}
+
 /// The matched set: ids `0..n`, target and first-frame 3D points, target pixels.
 #[derive(Debug, Clone)]
 pub struct Matched {
@@ -56,95 +122,509 @@ pub struct Matched {
     pub fit: Rigid,
 }
 
-/// KLT tracker + feature book, with the first frame kept to anchor the tracks (see
-/// [`super::anchor`]).
+pub use crate::trace::TrackState;
+
+/// One frame through the front end.
+#[derive(Debug, Clone)]
+pub struct Step {
+    /// The features for the law; `None` while holding.
+    pub frame: Option<Frame>,
+    pub state: TrackState,
+    /// Why it holds (fewer than 3 usable features, or collinear).
+    pub hold_reason: Option<String>,
+    /// Ids added on this frame (re-acquired), with their pixels.
+    pub added: Vec<(u64, (f64, f64))>,
+    /// Every tracked pixel before this frame's drops (for views of what was dropped).
+    pub before: BTreeMap<u64, (f64, f64)>,
+    /// A re-acquisition was tried on this frame (whether or not it added features).
+    pub attempted: bool,
+}
+
+/// Re-acquisition counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct ReacquireStats {
+    /// Attempts (matchings after the first).
+    pub attempts: usize,
+    /// Attempts that added features.
+    pub successes: usize,
+    /// Features added in all.
+    pub added: usize,
+}
+
+/// The front end: target reference (`vpKeyPoint`), KLT tracker, feature book, templates.
 pub struct VisualTracker {
+    cfg: TrackingConfig,
+    matcher: KeypointMatcher,
+    n_ref: u32,
+    depth_t: DepthImage,
     klt: KltTracker,
     pub book: FeatureBook,
-    fb_gate_px: Option<f64>,
     width: u32,
     height: u32,
     k: Intrinsics,
     /// Half the KLT window (px): the anchored template has the KLT window's size.
     half: i32,
-    grey0: Vec<u8>,
-    depth0: DepthImage,
-    /// Per id: its pixel and 3D point in the first frame.
-    first: BTreeMap<u64, ((f64, f64), Vector3<f64>)>,
+    /// Per live id: its reference window.
+    templates: BTreeMap<u64, Template>,
+    /// Per live id: the reference keypoint it was matched to.
+    train_of: BTreeMap<u64, u32>,
+    /// Target pixels of every id ever matched.
+    pub target_px: BTreeMap<u64, (f64, f64)>,
+    next_id: u64,
+    initial_count: usize,
+    /// Frames processed (0 = the first), and the frame of the last attempt.
+    frame_no: u64,
+    last_attempt: Option<u64>,
+    started: bool,
+    pub stats: ReacquireStats,
+}
+
+fn to_pixels(kps: &[Keypoint]) -> Vec<TrackedPixel> {
+    kps.iter()
+        .filter(|kp| kp.id >= 0)
+        .map(|kp| TrackedPixel {
+            id: kp.id as u64,
+            u: kp.u,
+            v: kp.v,
+        })
+        .collect()
+}
+
+fn to_keypoints(px: &[TrackedPixel]) -> Vec<Keypoint> {
+    px.iter()
+        .map(|p| Keypoint {
+            id: p.id as i64,
+            u: p.u,
+            v: p.v,
+        })
+        .collect()
+}
+
+/// Matched 3D pairs: current and target points, current and target pixels, reference index.
+struct Pairs {
+    cur: Vec<Vector3<f64>>,
+    tgt: Vec<Vector3<f64>>,
+    px: Vec<((f64, f64), (f64, f64))>,
+    train: Vec<u32>,
 }
 
 impl VisualTracker {
-    fn to_pixels(kps: &[Keypoint]) -> Vec<TrackedPixel> {
-        kps.iter()
-            .filter(|kp| kp.id >= 0)
-            .map(|kp| TrackedPixel {
-                id: kp.id as u64,
-                u: kp.u,
-                v: kp.v,
-            })
-            .collect()
+    /// Build the `vpKeyPoint` reference from the target view, detecting only where the target's
+    /// depth window is complete ([`DepthImage::detection_mask`]).
+    pub fn new(
+        cfg: &TrackingConfig,
+        k: &Intrinsics,
+        matcher: &MatcherConfig,
+        grey_t: &[u8],
+        depth_t: &DepthImage,
+    ) -> Result<Self, FrontendError> {
+        if !(cfg.ransac_threshold.is_finite() && cfg.ransac_threshold > 0.0) {
+            return Err(FrontendError::Invalid(format!(
+                "RANSAC threshold must be > 0 m, got {}",
+                cfg.ransac_threshold
+            )));
+        }
+        if let Some(r) = &cfg.reacquire {
+            if !(r.below_fraction.is_finite() && (0.0..=1.0).contains(&r.below_fraction)) {
+                return Err(FrontendError::Invalid(format!(
+                    "re-acquisition fraction must be in [0, 1], got {}",
+                    r.below_fraction
+                )));
+            }
+        }
+        let (w, h) = (k.width, k.height);
+        let half = cfg.klt.window_size.max(1) / 2;
+        let mut m = KeypointMatcher::new(matcher)?;
+        let mask = depth_t.detection_mask(half as u32);
+        if let Ok(p) = std::env::var("VS3D_DUMP_MASK") {
+            let mut b = format!("P5 {} {} 255\n", w, h).into_bytes();
+            for (i, m) in mask.iter().enumerate() { b.push(if *m > 0 { grey_t[i] } else { grey_t[i] / 4 }); }
+            std::fs::write(p, b).unwrap();
+        }
+        if mask.iter().all(|&b| b == 0) {
+            return Err(FrontendError::Matching(format!(
+                "the target's depth image has no {0}×{0} window with depth everywhere: no keypoint can become a 3D feature (check the depth image and its scale)",
+                2 * half + 1
+            )));
+        }
+        let n_ref = m.build_reference_masked(&GreyImage::packed(grey_t, w, h)?, Some(&mask))?;
+        if n_ref < 3 {
+            return Err(FrontendError::Matching(format!(
+                "only {n_ref} keypoints in the target image where it has depth: the target view shows too little texture"
+            )));
+        }
+        Ok(VisualTracker {
+            cfg: cfg.clone(),
+            matcher: m,
+            n_ref,
+            depth_t: depth_t.clone(),
+            klt: KltTracker::new(&cfg.klt)?,
+            book: FeatureBook::new(&[], &[], cfg.consistency, cfg.border_px),
+            width: w,
+            height: h,
+            k: *k,
+            half,
+            templates: BTreeMap::new(),
+            train_of: BTreeMap::new(),
+            target_px: BTreeMap::new(),
+            next_id: 0,
+            initial_count: 0,
+            frame_no: 0,
+            last_attempt: None,
+            started: false,
+            stats: ReacquireStats::default(),
+        })
     }
-    /// The points as initialised (first frame).
-    pub fn current(&self) -> Result<Vec<TrackedPixel>, FrontendError> {
-        Ok(Self::to_pixels(&self.klt.features()?))
+
+    /// Keypoints of the target reference (`id` = reference index).
+    pub fn reference_keypoints(&self) -> Result<Vec<Keypoint>, FrontendError> {
+        Ok(self.matcher.reference_keypoints()?)
     }
-    /// Track into the next grey frame (packed, the size of the first one) with its depth:
-    /// KLT frame to frame, then each track re-aligned against its first-frame window
-    /// ([`super::anchor`]), so that KLT's drift does not accumulate; the tracker continues from
-    /// the re-aligned positions.
-    pub fn track(
+
+    /// Keypoints in the target reference.
+    pub fn reference_keypoints_count(&self) -> u32 {
+        self.n_ref
+    }
+
+    /// Features in the book.
+    pub fn live(&self) -> usize {
+        self.book.len()
+    }
+
+    /// Match `grey`/`depth` to the target: the 3D pairs whose KLT windows have valid depth at
+    /// both ends, skipping reference keypoints in `used` and detecting only where `mask` allows.
+    fn pairs(
         &mut self,
         grey: &[u8],
         depth: &DepthImage,
-    ) -> Result<Vec<TrackedPixel>, FrontendError> {
-        let img = GreyImage::packed(grey, self.width, self.height)?;
-        let kps = match self.fb_gate_px {
-            Some(g) => self.klt.track_forward_backward(&img, g)?,
-            None => self.klt.track(&img)?,
+        mask: &[u8],
+        used: &BTreeSet<u32>,
+    ) -> Result<(usize, Pairs), FrontendError> {
+        let k = self.k;
+        let matches: Vec<Match> = self
+            .matcher
+            .match_image_masked(&GreyImage::packed(grey, self.width, self.height)?, Some(mask))?;
+        let mut out = Pairs {
+            cur: Vec::new(),
+            tgt: Vec::new(),
+            px: Vec::new(),
+            train: Vec::new(),
         };
-        let mut px = Self::to_pixels(&kps);
-        if self.anchor(grey, depth, &mut px) > 0 {
-            let kps: Vec<Keypoint> = px
-                .iter()
-                .map(|p| Keypoint {
-                    id: p.id as i64,
-                    u: p.u,
-                    v: p.v,
-                })
-                .collect();
-            self.klt.init_with_points(&img, &kps)?;
-        }
-        Ok(px)
-    }
-
-    /// Re-align the tracks against the first frame; returns how many moved.
-    fn anchor(&self, grey: &[u8], depth: &DepthImage, px: &mut [TrackedPixel]) -> usize {
-        let k = &self.k;
-        // The rigid motion first frame → this frame, from the tracks still in the book.
-        let (mut cur, mut first) = (Vec::new(), Vec::new());
-        for p in px.iter() {
-            let Some((_, p0)) = self.first.get(&p.id) else {
-                continue;
-            };
-            if self.book.target(p.id).is_none() {
+        let mut seen_train = BTreeSet::new();
+        let r = self.half as u32;
+        for m in &matches {
+            if used.contains(&m.train_index) || !seen_train.insert(m.train_index) {
+                continue; // one query per reference keypoint
+            }
+            // Both ends must sit inside one surface over the KLT window (see DepthImage::window_ok).
+            if !(depth.window_ok(m.query_u, m.query_v, r)
+                && self.depth_t.window_ok(m.train_u, m.train_v, r))
+            {
                 continue;
             }
-            if let Some(c) = depth
+            let c = depth
+                .lookup(m.query_u, m.query_v)
+                .ok()
+                .and_then(|z| k.back_project(m.query_u, m.query_v, z).ok());
+            let t = self
+                .depth_t
+                .lookup(m.train_u, m.train_v)
+                .ok()
+                .and_then(|z| k.back_project(m.train_u, m.train_v, z).ok());
+            if let (Some(c), Some(t)) = (c, t) {
+                out.cur.push(c);
+                out.tgt.push(t);
+                out.px.push(((m.query_u, m.query_v), (m.train_u, m.train_v)));
+                out.train.push(m.train_index);
+            }
+        }
+        Ok((matches.len(), out))
+    }
+
+    /// Admit pair `i` of `pairs` with a new id; returns the id.
+    fn admit(&mut self, pairs: &Pairs, i: usize, grey: &[u8], depth: &DepthImage, drift: &Rigid) -> u64 {
+        let id = self.next_id;
+        self.next_id += 1;
+        let (cpx, tpx) = pairs.px[i];
+        self.book.add(id, pairs.tgt[i], &pairs.cur[i], drift);
+        self.target_px.insert(id, tpx);
+        self.train_of.insert(id, pairs.train[i]);
+        self.templates.insert(
+            id,
+            Template::cut(grey, depth, cpx, pairs.cur[i].z, self.half, *drift),
+        );
+        id
+    }
+
+    /// Match the first image to the target, RANSAC the 3D pairs, and start KLT on the inliers.
+    pub fn start(&mut self, grey0: &[u8], depth0: &DepthImage) -> Result<Matched, FrontendError> {
+        let mask = depth0.detection_mask(self.half as u32);
+        let (n_matches, pairs) = self.pairs(grey0, depth0, &mask, &BTreeSet::new())?;
+        if n_matches == 0 {
+            return Err(FrontendError::Matching("no keypoint matches between the target and the initial image: the views share too little of the scene; use a smaller displacement".into()));
+        }
+        let with_depth = pairs.cur.len();
+        let cons = ransac_rigid(
+            &pairs.cur,
+            &pairs.tgt,
+            self.cfg.ransac_threshold,
+            RANSAC_ITERATIONS,
+            1,
+        )
+        .map_err(|e| {
+            FrontendError::Matching(format!(
+                "matching: {n_matches} matches, {with_depth} with valid depth: {e}"
+            ))
+        })?;
+        let fit = cons.fit.cur_from_des;
+        let (ax, an) = (cons.fit.axis, cons.fit.angle);
+        let report = MatchReport {
+            reference_keypoints: self.n_ref,
+            matches: n_matches,
+            with_depth,
+            inliers: cons.n_inliers,
+            rms_residual: cons.fit.rms_residual,
+            rotation_angle_deg: an.to_degrees(),
+            rotation_axis: [ax.x, ax.y, ax.z],
+            translation: [fit.trans().x, fit.trans().y, fit.trans().z],
+        };
+        let keep: Vec<usize> = (0..pairs.cur.len()).filter(|i| cons.inliers[*i]).collect();
+        let targets: Vec<Vector3<f64>> = keep.iter().map(|i| pairs.tgt[*i]).collect();
+        crate::features::validate_points("matched target", &targets, true).map_err(|e| {
+            FrontendError::Matching(format!("after matching ({} inliers): {e}", targets.len()))
+        })?;
+        let mut ids = Vec::new();
+        let mut kps = Vec::new();
+        for &i in &keep {
+            let id = self.admit(&pairs, i, grey0, depth0, &fit);
+            ids.push(id);
+            kps.push(Keypoint {
+                id: id as i64,
+                u: pairs.px[i].0 .0,
+                v: pairs.px[i].0 .1,
+            });
+        }
+        self.klt
+            .init_with_points(&GreyImage::packed(grey0, self.width, self.height)?, &kps)?;
+        self.initial_count = ids.len();
+        Ok(Matched {
+            target_px: ids.iter().map(|id| (*id, self.target_px[id])).collect(),
+            ids,
+            targets,
+            initial: keep.iter().map(|i| pairs.cur[*i]).collect(),
+            report,
+            fit,
+        })
+    }
+
+    /// Process one frame: the first frame as matched by [`start`](Self::start), later frames
+    /// tracked; then the book's checks; then re-acquisition when due. Errors are failures of
+    /// the libraries or of the frame itself; running out of features is [`TrackState::Holding`].
+    pub fn step(&mut self, grey: &[u8], depth: &DepthImage) -> Result<Step, FrontendError> {
+        let img = GreyImage::packed(grey, self.width, self.height)?;
+        if depth.width != self.width || depth.height != self.height {
+            return Err(FrontendError::Invalid(format!(
+                "depth image is {}×{}, the colour image {}×{}",
+                depth.width, depth.height, self.width, self.height
+            )));
+        }
+        let mut px = if !self.started {
+            self.started = true;
+            to_pixels(&self.klt.features()?)
+        } else {
+            self.frame_no += 1;
+            if self.book.is_empty() {
+                Vec::new()
+            } else {
+                let kps = match self.cfg.fb_gate_px {
+                    Some(g) => self.klt.track_forward_backward(&img, g)?,
+                    None => self.klt.track(&img)?,
+                };
+                let mut px = to_pixels(&kps);
+                px.retain(|p| self.book.target(p.id).is_some());
+                // KLT continues from the re-aligned positions (and forgets dropped ids).
+                if self.anchor(grey, depth, &mut px) > 0 || px.len() < kps.len() {
+                    self.klt.init_with_points(&img, &to_keypoints(&px))?;
+                }
+                px
+            }
+        };
+        let before: BTreeMap<u64, (f64, f64)> = px.iter().map(|p| (p.id, (p.u, p.v))).collect();
+        let mut fr = self.book.frame(&self.k, depth, &px);
+        let mut added = Vec::new();
+        let mut attempted = false;
+        if self.due(fr.is_err()) {
+            attempted = true;
+            self.last_attempt = Some(self.frame_no);
+            self.stats.attempts += 1;
+            let kept: Vec<TrackedPixel> = match &fr {
+                Ok(f) => f
+                    .set
+                    .ids
+                    .iter()
+                    .zip(&f.pixels)
+                    .map(|(id, (u, v))| TrackedPixel { id: *id, u: *u, v: *v })
+                    .collect(),
+                Err(_) => {
+                    px.retain(|p| self.book.target(p.id).is_some());
+                    px.clone()
+                }
+            };
+            added = self.reacquire(grey, depth, &kept, fr.as_ref().ok())?;
+            if !added.is_empty() {
+                self.stats.successes += 1;
+                self.stats.added += added.len();
+                let mut all = kept;
+                all.extend(added.iter().map(|(id, (u, v))| TrackedPixel { id: *id, u: *u, v: *v }));
+                let dropped_before: Vec<u64> = fr.as_ref().map(|f| f.dropped.clone()).unwrap_or_default();
+                let inconsistent_before = fr.as_ref().map(|f| f.inconsistent.clone()).unwrap_or_default();
+                fr = self.book.frame(&self.k, depth, &all).map(|mut f| {
+                    f.dropped.extend(dropped_before);
+                    f.inconsistent.extend(inconsistent_before);
+                    f
+                });
+                self.klt.init_with_points(&img, &to_keypoints(&all))?;
+            }
+        }
+        // Forget the templates of features that left the book.
+        let live: BTreeSet<u64> = self.book.ids().collect();
+        self.templates.retain(|id, _| live.contains(id));
+        self.train_of.retain(|id, _| live.contains(id));
+        Ok(match fr {
+            Ok(frame) => Step {
+                frame: Some(frame),
+                state: if added.is_empty() {
+                    TrackState::Tracking
+                } else {
+                    TrackState::Reacquired
+                },
+                hold_reason: None,
+                added,
+                before,
+                attempted,
+            },
+            Err(reason) => Step {
+                frame: None,
+                state: TrackState::Holding,
+                hold_reason: Some(reason),
+                added,
+                before,
+                attempted,
+            },
+        })
+    }
+
+    /// Is a re-acquisition due on this frame?
+    fn due(&self, holding: bool) -> bool {
+        let Some(r) = &self.cfg.reacquire else {
+            return false;
+        };
+        if holding {
+            return true;
+        }
+        if self.frame_no == 0 {
+            return false;
+        }
+        let since = self.last_attempt.map(|f| self.frame_no - f);
+        if r.every > 0 && since.is_none_or(|s| s >= r.every) {
+            return true;
+        }
+        let floor = (r.below_count as f64).max(r.below_fraction * self.initial_count as f64);
+        (self.book.len() as f64) < floor && since.is_none_or(|s| s >= REACQUIRE_RETRY_FRAMES)
+    }
+
+    /// Match again and admit the new pairs that agree with the tracked set's motion (or a fresh
+    /// consensus). Returns the new ids with their pixels.
+    fn reacquire(
+        &mut self,
+        grey: &[u8],
+        depth: &DepthImage,
+        kept: &[TrackedPixel],
+        frame: Option<&Frame>,
+    ) -> Result<Vec<(u64, (f64, f64))>, FrontendError> {
+        let (w, h) = (self.width as i64, self.height as i64);
+        let mut mask = depth.detection_mask(self.half as u32);
+        // Not on top of a live track: the keypoint budget goes to the rest of the image.
+        let r = self.half as i64;
+        for p in kept {
+            let (cu, cv) = (p.u.round() as i64, p.v.round() as i64);
+            for y in (cv - r).max(0)..=(cv + r).min(h - 1) {
+                for x in (cu - r).max(0)..=(cu + r).min(w - 1) {
+                    mask[(y * w + x) as usize] = 0;
+                }
+            }
+        }
+        if mask.iter().all(|&b| b == 0) {
+            return Ok(Vec::new());
+        }
+        let used: BTreeSet<u32> = kept
+            .iter()
+            .filter_map(|p| self.train_of.get(&p.id).copied())
+            .collect();
+        let (_, pairs) = self.pairs(grey, depth, &mask, &used)?;
+        if pairs.cur.is_empty() {
+            return Ok(Vec::new());
+        }
+        let thr = self.cfg.ransac_threshold;
+        let (accept, drift): (Vec<usize>, Rigid) = match frame.and_then(|f| f.drift_fit.map(|d| (f, d))) {
+            Some((f, drift)) if f.set.len() >= GATE_MIN_TRACKED => {
+                // Gate by the tracked set's motion. Their raw targets carry their own matching
+                // error, like the first match's, hence the RANSAC threshold.
+                let raw = f.rigid.map(|r| r.cur_from_des).unwrap_or(drift);
+                let ok = (0..pairs.cur.len())
+                    .filter(|i| (pairs.cur[*i] - raw.apply(&pairs.tgt[*i])).norm() <= thr)
+                    .collect();
+                (ok, drift)
+            }
+            _ => {
+                let Ok(cons) = ransac_rigid(
+                    &pairs.cur,
+                    &pairs.tgt,
+                    thr,
+                    RANSAC_ITERATIONS,
+                    self.frame_no.wrapping_add(1),
+                ) else {
+                    return Ok(Vec::new());
+                };
+                if cons.n_inliers < FRESH_MIN_INLIERS {
+                    return Ok(Vec::new());
+                }
+                let ok: Vec<usize> = (0..pairs.cur.len()).filter(|i| cons.inliers[*i]).collect();
+                let tg: Vec<Vector3<f64>> = ok.iter().map(|i| pairs.tgt[*i]).collect();
+                if crate::features::validate_points("re-acquired", &tg, true).is_err() {
+                    return Ok(Vec::new());
+                }
+                (ok, cons.fit.cur_from_des)
+            }
+        };
+        let mut added = Vec::new();
+        for i in accept {
+            let id = self.admit(&pairs, i, grey, depth, &drift);
+            added.push((id, pairs.px[i].0));
+        }
+        Ok(added)
+    }
+
+    /// Re-align the tracks against their reference windows; returns how many moved.
+    fn anchor(&self, grey: &[u8], depth: &DepthImage, px: &mut [TrackedPixel]) -> usize {
+        let k = &self.k;
+        // The drift motion target → this frame, from the tracks still in the book.
+        let (mut cur, mut cor) = (Vec::new(), Vec::new());
+        for p in px.iter() {
+            let Some(c) = self.book.corrected(p.id) else {
+                continue;
+            };
+            if let Some(s) = depth
                 .lookup(p.u, p.v)
                 .ok()
                 .and_then(|z| k.back_project(p.u, p.v, z).ok())
             {
-                cur.push(c);
-                first.push(*p0);
+                cur.push(s);
+                cor.push(c);
             }
         }
-        let Ok(fit) = crate::geometry::rigid_fit(&cur, &first) else {
+        let Ok(fit) = crate::geometry::rigid_fit(&cur, &cor) else {
             return 0;
-        };
-        let g0 = Grey {
-            data: &self.grey0,
-            width: self.width,
-            height: self.height,
         };
         let g1 = Grey {
             data: grey,
@@ -153,20 +633,11 @@ impl VisualTracker {
         };
         let mut moved = 0;
         for p in px.iter_mut() {
-            let Some((x0, p0)) = self.first.get(&p.id) else {
+            let Some(t) = self.templates.get(&p.id) else {
                 continue;
             };
-            let Some(a) = local_warp(
-                k,
-                &self.depth0,
-                *x0,
-                p0.z,
-                &fit.cur_from_des,
-                self.half as f64,
-            ) else {
-                continue;
-            };
-            if let Some((u, v)) = align(&g0, *x0, &a, &g1, (p.u, p.v), self.half) {
+            let cur_from_ref = fit.cur_from_des.compose(&t.ref_from_des.inverse());
+            if let Some((u, v)) = t.realign(k, &cur_from_ref, &g1, (p.u, p.v), self.half) {
                 p.u = u;
                 p.v = v;
                 moved += 1;
@@ -174,134 +645,4 @@ impl VisualTracker {
         }
         moved
     }
-}
-
-/// Match the first image to the target (the matcher's reference must already be built from the
-/// target image), RANSAC the 3D pairs, and start KLT on the inliers.
-#[allow(clippy::too_many_arguments)]
-pub fn start_tracking(
-    cfg: &TrackingConfig,
-    k: &Intrinsics,
-    matcher: &mut KeypointMatcher,
-    n_ref: u32,
-    depth_t: &DepthImage,
-    grey0: &[u8],
-    depth0: &DepthImage,
-) -> Result<(VisualTracker, Matched), FrontendError> {
-    if !(cfg.ransac_threshold.is_finite() && cfg.ransac_threshold > 0.0) {
-        return Err(FrontendError::Invalid(format!(
-            "RANSAC threshold must be > 0 m, got {}",
-            cfg.ransac_threshold
-        )));
-    }
-    let (w, h) = (k.width, k.height);
-    let matches = matcher.match_image(&GreyImage::packed(grey0, w, h)?)?;
-    if matches.is_empty() {
-        return Err(FrontendError::Matching("no keypoint matches between the target and the initial image: the views share too little of the scene; use a smaller displacement".into()));
-    }
-    let mut cur3 = Vec::new();
-    let mut tgt3 = Vec::new();
-    let mut pix = Vec::new();
-    let mut seen_train = std::collections::HashSet::new();
-    let r = (cfg.klt.window_size.max(1) / 2) as u32;
-    for m in &matches {
-        if !seen_train.insert(m.train_index) {
-            continue; // one query per reference keypoint
-        }
-        // Both ends must sit inside one surface over the KLT window (see DepthImage::window_ok).
-        if !(depth0.window_ok(m.query_u, m.query_v, r)
-            && depth_t.window_ok(m.train_u, m.train_v, r))
-        {
-            continue;
-        }
-        let zc = depth0.lookup(m.query_u, m.query_v).ok();
-        let zt = depth_t.lookup(m.train_u, m.train_v).ok();
-        if let (Some(zc), Some(zt)) = (zc, zt) {
-            if let (Ok(c), Ok(t)) = (
-                k.back_project(m.query_u, m.query_v, zc),
-                k.back_project(m.train_u, m.train_v, zt),
-            ) {
-                cur3.push(c);
-                tgt3.push(t);
-                pix.push((m.query_u, m.query_v, m.train_u, m.train_v));
-            }
-        }
-    }
-    let with_depth = cur3.len();
-    let cons =
-        ransac_rigid(&cur3, &tgt3, cfg.ransac_threshold, RANSAC_ITERATIONS, 1).map_err(|e| {
-            FrontendError::Matching(format!(
-                "matching: {} matches, {with_depth} with valid depth: {e}",
-                matches.len()
-            ))
-        })?;
-    let (ax, an) = (cons.fit.axis, cons.fit.angle);
-    let report = MatchReport {
-        reference_keypoints: n_ref,
-        matches: matches.len(),
-        with_depth,
-        inliers: cons.n_inliers,
-        rms_residual: cons.fit.rms_residual,
-        rotation_angle_deg: an.to_degrees(),
-        rotation_axis: [ax.x, ax.y, ax.z],
-        translation: [
-            cons.fit.cur_from_des.trans().x,
-            cons.fit.cur_from_des.trans().y,
-            cons.fit.cur_from_des.trans().z,
-        ],
-    };
-    let mut ids = Vec::new();
-    let mut targets = Vec::new();
-    let mut initial = Vec::new();
-    let mut kps = Vec::new();
-    let mut target_px = BTreeMap::new();
-    for (i, keep) in cons.inliers.iter().enumerate() {
-        if *keep {
-            let id = ids.len() as u64;
-            ids.push(id);
-            targets.push(tgt3[i]);
-            initial.push(cur3[i]);
-            kps.push(Keypoint {
-                id: id as i64,
-                u: pix[i].0,
-                v: pix[i].1,
-            });
-            target_px.insert(id, (pix[i].2, pix[i].3));
-        }
-    }
-    crate::features::validate_points("matched target", &targets, true).map_err(|e| {
-        FrontendError::Matching(format!("after matching ({} inliers): {e}", targets.len()))
-    })?;
-    let mut klt = KltTracker::new(&cfg.klt)?;
-    klt.init_with_points(&GreyImage::packed(grey0, w, h)?, &kps)?;
-    let mut book = FeatureBook::new(&ids, &targets, cfg.consistency, cfg.border_px);
-    book.set_offsets(&ids, &initial, &cons.fit.cur_from_des);
-    let fit = cons.fit.cur_from_des;
-    let first = kps
-        .iter()
-        .zip(&initial)
-        .map(|(kp, p)| (kp.id as u64, ((kp.u, kp.v), *p)))
-        .collect();
-    Ok((
-        VisualTracker {
-            klt,
-            book,
-            fb_gate_px: cfg.fb_gate_px,
-            width: w,
-            height: h,
-            k: *k,
-            half: (cfg.klt.window_size.max(1) / 2),
-            grey0: grey0.to_vec(),
-            depth0: depth0.clone(),
-            first,
-        },
-        Matched {
-            ids,
-            targets,
-            initial,
-            target_px,
-            report,
-            fit,
-        },
-    ))
 }

@@ -40,6 +40,9 @@ pub struct Frame {
     pub pixels: Vec<(f64, f64)>,
     /// Rigid fit `s ≈ R s* + p` over the kept pairs.
     pub rigid: Option<RigidFit>,
+    /// The drift fit: `s ≈ R (s* + δ) + p` over the kept pairs, with the matching offsets `δ`
+    /// (the motion every feature's offset is relative to; new features get theirs from it).
+    pub drift_fit: Option<crate::geometry::Rigid>,
     /// Ids dropped in this frame (the tracker should forget them).
     pub dropped: Vec<u64>,
     /// The pairs the rigid-consistency check dropped in this frame: id and its residual
@@ -106,6 +109,23 @@ impl FeatureBook {
     pub fn target(&self, id: u64) -> Option<Vector3<f64>> {
         self.targets.get(&id).copied()
     }
+    /// The offset-corrected target `s*_i + δ_i` (the point the drift fit maps to `s_i`).
+    pub fn corrected(&self, id: u64) -> Option<Vector3<f64>> {
+        let t = self.targets.get(&id)?;
+        Some(t + self.offsets.get(&id).copied().unwrap_or_else(Vector3::zeros))
+    }
+    /// The live ids, ascending.
+    pub fn ids(&self) -> impl Iterator<Item = u64> + '_ {
+        self.targets.keys().copied()
+    }
+    /// Admit a new pair (a re-acquired feature): its target `s*` and its current point `s`,
+    /// with the offset `δ = Rᵀ (s − R s* − p)` against the drift fit `(R, p)` of the set it
+    /// joins, so that it is consistent with the others by construction.
+    pub fn add(&mut self, id: u64, target: Vector3<f64>, current: &Vector3<f64>, drift_fit: &crate::geometry::Rigid) {
+        self.targets.insert(id, target);
+        self.offsets
+            .insert(id, drift_fit.rot().transpose() * (current - drift_fit.apply(&target)));
+    }
 
     /// Build this frame's set from the tracker output and the depth image. Returns `Err` with a
     /// reason when fewer than [`MIN_FEATURES`] usable (non-collinear) pairs remain: the caller
@@ -159,7 +179,7 @@ impl FeatureBook {
         if cur.len() < MIN_FEATURES {
             return Err(format!("only {} usable features remain (need {MIN_FEATURES}): {} lost by the tracker, {} left the image, {} without valid depth, {} inconsistent", cur.len(), self.drops.lost, self.drops.outside, self.drops.depth, self.drops.inconsistent));
         }
-        let mut rigid = None;
+        let mut drift_fit = None;
         let mut inconsistent = Vec::new();
         if let Some(thr) = self.consistency {
             let corrected: Vec<Vector3<f64>> = ids
@@ -169,6 +189,7 @@ impl FeatureBook {
                 .collect();
             let (keep, fit) = prune_inconsistent(&cur, &corrected, thr, MIN_FEATURES)
                 .map_err(|e| e.to_string())?;
+            drift_fit = Some(fit.cur_from_des);
             for (i, id) in ids.iter().enumerate() {
                 if !keep[i] {
                     inconsistent
@@ -207,13 +228,19 @@ impl FeatureBook {
         }
         let set = FeatureSet::with_ids(ids, cur, tgt)
             .map_err(|e| format!("the remaining features cannot drive 6 DoF: {e}"))?;
-        if rigid.is_none() {
-            rigid = crate::geometry::rigid_fit(&set.current, &set.target).ok();
+        let rigid = crate::geometry::rigid_fit(&set.current, &set.target).ok();
+        if drift_fit.is_none() {
+            let corrected: Vec<Vector3<f64>> =
+                set.ids.iter().filter_map(|id| self.corrected(*id)).collect();
+            drift_fit = crate::geometry::rigid_fit(&set.current, &corrected)
+                .ok()
+                .map(|f| f.cur_from_des);
         }
         Ok(Frame {
             set,
             pixels: px,
             rigid,
+            drift_fit,
             dropped,
             inconsistent,
         })

@@ -5,7 +5,7 @@ mod clip;
 pub mod frames;
 pub mod plots;
 
-use crate::trace::Sample;
+use crate::trace::{Sample, TrackState};
 use serde::Serialize;
 use std::path::Path;
 use thiserror::Error;
@@ -25,7 +25,7 @@ pub enum ReportError {
 }
 
 pub const TRAJECTORY_HEADER: &str =
-    "t,error_norm,e_I_norm,e_N_norm,vx,vy,vz,wx,wy,wz,visible,n_features,phase";
+    "t,error_norm,e_I_norm,e_N_norm,vx,vy,vz,wx,wy,wz,visible,n_features,phase,state,features_added";
 
 /// Write `trajectory.csv` atomically, so that an interrupted run never leaves a partial file
 /// under the final name.
@@ -35,12 +35,14 @@ pub fn write_trajectory_csv(path: &Path, samples: &[Sample]) -> Result<(), Repor
     s.push('\n');
     for r in samples {
         let t = r.twist;
+        // While holding there are no features, so no error: empty fields.
+        let norms = match r.state {
+            TrackState::Holding => ",,".to_string(),
+            _ => format!("{:.9e},{:.9e},{:.9e}", r.error_norm, r.e_i_norm, r.e_n_norm),
+        };
         s.push_str(&format!(
-            "{:.6},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{},{},{}\n",
+            "{:.6},{norms},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{},{},{},{},{}\n",
             r.t,
-            r.error_norm,
-            r.e_i_norm,
-            r.e_n_norm,
             t[0],
             t[1],
             t[2],
@@ -49,7 +51,9 @@ pub fn write_trajectory_csv(path: &Path, samples: &[Sample]) -> Result<(), Repor
             t[5],
             r.visible,
             r.n_features,
-            r.phase
+            r.phase,
+            r.state.as_str(),
+            r.features_added
         ));
     }
     write_atomic(path, s.as_bytes())

@@ -357,6 +357,8 @@ pub fn run(
                 visible,
                 n_features: n_active,
                 phase: 2,
+                state: Default::default(),
+                features_added: 0,
             });
             // Do not leave NaN in the record: use the last finite norms.
             if let Some(prev) = samples.iter().rev().nth(1).copied() {
@@ -395,6 +397,8 @@ pub fn run(
             visible,
             n_features: n_active,
             phase,
+            state: Default::default(),
+            features_added: 0,
         });
         if cfg.record_tracks {
             for (i, p) in pts.iter().enumerate() {

@@ -425,6 +425,8 @@ fn signal(dt: f64, duration: f64, e: impl Fn(f64) -> f64) -> Vec<Sample> {
                 visible: 10,
                 n_features: 10,
                 phase: 2,
+                state: Default::default(),
+                features_added: 0,
             }
         })
         .collect()

@@ -11,14 +11,13 @@ use crate::control::{projection_norms, Twist};
 use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Sphere};
 use crate::frontend::depth::{add_stereo_noise, DepthImage};
 pub use crate::frontend::tracker::{
-    start_tracking, MatchReport, Matched, TrackingConfig, VisualTracker,
+    MatchReport, Matched, ReacquireStats, TrackingConfig, VisualTracker,
 };
-use crate::frontend::tracks::{Drops, TrackedPixel};
+use crate::frontend::tracks::Drops;
+use crate::trace::TrackState;
 use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
 use crate::trace::{FeatureTrack, Sample};
-use crate::vision::{
-    GreyImage, KeypointMatcher, MatcherConfig, Pose, SceneRenderer, SimCamera, VisionError,
-};
+use crate::vision::{MatcherConfig, Pose, SceneRenderer, SimCamera, VisionError};
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -40,7 +39,13 @@ pub struct VisionConfig {
     pub angle: f64,
     pub translation: Vector3<f64>,
     pub pivot: Pivot,
+    /// Hold (zero twist, re-acquiring) at most this long (s) before stopping with a reason.
+    pub reacquire_timeout: f64,
 }
+
+/// Default hold time before giving up (s): long enough for an occluder to pass, short enough
+/// that a lost target stops the run.
+pub const DEFAULT_REACQUIRE_TIMEOUT_S: f64 = 5.0;
 
 /// Summary of a vision run: the geometric summary plus the vision-specific parts.
 #[derive(Debug, Clone, Serialize)]
@@ -49,6 +54,11 @@ pub struct VisionSummary {
     pub base: Summary,
     pub matching: MatchReport,
     pub drops: Drops,
+    /// Re-acquisition attempts, successes and features added.
+    pub reacquisition: ReacquireStats,
+    /// Steps (and time, s) spent holding: fewer than 3 usable features, zero twist.
+    pub holding_steps: usize,
+    pub holding_time_s: f64,
     /// Ground truth: the camera's final pose relative to the target pose.
     pub final_pose_error_deg: f64,
     pub final_pose_error_m: f64,
@@ -76,6 +86,11 @@ pub struct FrameView<'a> {
     pub dropped: Vec<(f64, f64)>,
     /// (id, u, v, residual m) of the features the rigid-consistency check dropped this frame.
     pub inconsistent: Vec<(u64, f64, f64, f64)>,
+    /// Ids of the features re-acquired on this frame.
+    pub added: Vec<u64>,
+    /// Ids among `tracked` that came from a re-acquisition (any frame).
+    pub reacquired: Vec<u64>,
+    pub state: TrackState,
     pub sample: Option<Sample>,
     /// Set on the last frame of the run.
     pub last: bool,
@@ -151,17 +166,22 @@ pub fn run_vision(
     // Target view.
     let (grey_t, depth_t) = render(renderer, cfg, world_from_des, u64::MAX)?;
     let (w, h) = (k.width, k.height);
-    let mut matcher = KeypointMatcher::new(&cfg.matcher)?;
-    let n_ref = matcher.build_reference(&GreyImage::packed(&grey_t, w, h)?)?;
-    if n_ref < 3 {
-        return Err(SimError::Invalid(format!("only {n_ref} keypoints detected in the target image: the target view shows too little texture")));
+    if !(cfg.reacquire_timeout.is_finite() && cfg.reacquire_timeout >= 0.0) {
+        return Err(SimError::Invalid(format!(
+            "re-acquisition timeout must be a finite number of seconds >= 0, got {}",
+            cfg.reacquire_timeout
+        )));
     }
+    let mut tracker = VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &grey_t, &depth_t)
+        .map_err(|e| SimError::Invalid(e.to_string()))?;
     // Initial pose from the displacement: X_cur = R X_des + p' (eq. 11; p' per pivot).
     let rot = rotation_from_axis_angle(&cfg.axis, cfg.angle)?;
     let p_cur = match cfg.pivot {
         Pivot::Camera => cfg.translation,
         Pivot::Centroid => {
-            let refs = matcher.reference_keypoints()?;
+            let refs = tracker
+                .reference_keypoints()
+                .map_err(|e| SimError::Invalid(e.to_string()))?;
             let pts: Vec<Vector3<f64>> = refs
                 .iter()
                 .filter_map(|kp| {
@@ -183,15 +203,9 @@ pub fn run_vision(
     let cur_from_des = Rigid::new(rot, p_cur);
     let world_from_init = world_from_des.compose(&cur_from_des.inverse());
     let (grey0, depth0) = render(renderer, cfg, &world_from_init, 0)?;
-    let (mut tracker, matched) = start_tracking(
-        &cfg.tracking,
-        &k,
-        &mut matcher,
-        n_ref,
-        &depth_t,
-        &grey0,
-        &depth0,
-    )?;
+    let matched = tracker
+        .start(&grey0, &depth0)
+        .map_err(|e| SimError::Invalid(e.to_string()))?;
     let Matched {
         ids,
         targets,
@@ -230,7 +244,8 @@ pub fn run_vision(
     cam.set_position(&pose_of(&world_from_init))?;
 
     // Ground truth for the tracking-error diagnostic: each feature's world point.
-    let world_pts: BTreeMap<u64, Vector3<f64>> = ids
+    // A re-acquired feature's is the surface point under its pixel when it was matched.
+    let mut world_pts: BTreeMap<u64, Vector3<f64>> = ids
         .iter()
         .zip(&init_pts)
         .map(|(id, p)| (*id, world_from_init.apply(p)))
@@ -256,8 +271,11 @@ pub fn run_vision(
             )
         })
         .collect();
+    let n_initial = ids.len() as u64;
     let mut stop_reason = None;
     let mut saturated_steps = 0;
+    let mut hold_since: Option<f64> = None;
+    let (mut holding_steps, mut holding_time) = (0usize, 0.0f64);
     let mut frame = (grey0, depth0);
     for step in 0..=steps {
         let t = step as f64 * base.dt;
@@ -271,60 +289,105 @@ pub fn run_vision(
             cfg.faults
                 .apply(step as u64, t, &mut frame.0, &mut frame.1.data, w, h);
         }
-        let tp: Vec<TrackedPixel> = if step == 0 {
-            tracker.current()?
-        } else {
-            tracker.track(&frame.0, &frame.1)?
-        };
-        let book = &mut tracker.book;
-        let visible = tp
+        let st = tracker
+            .step(&frame.0, &frame.1)
+            .map_err(|e| SimError::Invalid(format!("t = {t:.3} s: front end: {e}")))?;
+        for (id, (u, v)) in &st.added {
+            if let Some(p) = frame
+                .1
+                .lookup(*u, *v)
+                .ok()
+                .and_then(|z| k.back_project(*u, *v, z).ok())
+            {
+                world_pts.insert(*id, world_from_cam.apply(&p));
+            }
+            tracks.insert(
+                *id,
+                FeatureTrack {
+                    id: *id,
+                    points: Vec::new(),
+                    target: tracker.target_px.get(id).copied(),
+                },
+            );
+        }
+        let book = &tracker.book;
+        let visible = st
+            .before
             .iter()
-            .filter(|p| book.target(p.id).is_some() && k.in_image(p.u, p.v, 0.0))
+            .filter(|(id, (u, v))| book.target(**id).is_some() && k.in_image(*u, *v, 0.0))
             .count();
-        let before: BTreeMap<u64, (f64, f64)> = tp.iter().map(|p| (p.id, (p.u, p.v))).collect();
-        let fr = match book.frame(&k, &frame.1, &tp) {
-            Ok(f) => f,
-            Err(reason) => {
-                stop_reason = Some(format!(
-                    "t = {t:.3} s: {reason}; camera stopped (zero twist)"
-                ));
-                cam.set_velocity(&[0.0; 6])?;
-                let last = samples.last().copied();
-                if let Some(prev) = last {
-                    let s = Sample {
-                        t,
-                        twist: [0.0; 6],
-                        visible,
-                        n_features: 0,
-                        phase: prev.phase,
-                        ..prev
-                    };
-                    samples.push(s);
-                }
-                sink(&FrameView {
-                    step,
+        let before = &st.before;
+        let Some(fr) = st.frame else {
+            // Holding: zero twist while the front end re-acquires, up to the timeout.
+            cam.set_velocity(&[0.0; 6])?;
+            let since = *hold_since.get_or_insert(t);
+            holding_steps += 1;
+            let reason = st.hold_reason.clone().unwrap_or_default();
+            let give_up = cfg.tracking.reacquire.is_none() || t - since >= cfg.reacquire_timeout;
+            if give_up {
+                stop_reason = Some(match cfg.tracking.reacquire {
+                    None => format!("t = {t:.3} s: {reason}; camera stopped (zero twist)"),
+                    Some(_) => format!(
+                        "t = {t:.3} s: {reason}; no re-acquisition within {:.3} s (--reacquire-timeout); camera stopped (zero twist)",
+                        cfg.reacquire_timeout
+                    ),
+                });
+            }
+            let prev = samples.last().copied();
+            let s = Sample {
+                t,
+                twist: [0.0; 6],
+                visible,
+                n_features: 0,
+                state: TrackState::Holding,
+                features_added: st.added.len(),
+                ..prev.unwrap_or(Sample {
                     t,
-                    grey: &frame.0,
-                    width: w,
-                    height: h,
-                    tracked: Vec::new(),
-                    target: Vec::new(),
-                    dropped: before.values().copied().collect(),
-                    inconsistent: Vec::new(),
-                    sample: samples.last().copied(),
-                    last: true,
-                    current_ellipse: None,
-                    target_ellipse,
-                    swept: &swept,
-                    depth: &frame.1.data,
-                    world_from_cam,
-                    target_grey: &grey_t,
-                    target_depth: &depth_t.data,
-                    world_from_target: *world_from_des,
-                })?;
+                    error_norm: 0.0,
+                    e_i_norm: 0.0,
+                    e_n_norm: 0.0,
+                    twist: [0.0; 6],
+                    visible,
+                    n_features: 0,
+                    phase: 2,
+                    state: TrackState::Holding,
+                    features_added: 0,
+                })
+            };
+            samples.push(s);
+            let last = give_up || step == steps;
+            sink(&FrameView {
+                step,
+                t,
+                grey: &frame.0,
+                width: w,
+                height: h,
+                tracked: Vec::new(),
+                target: Vec::new(),
+                dropped: before.values().copied().collect(),
+                inconsistent: Vec::new(),
+                added: Vec::new(),
+                reacquired: Vec::new(),
+                state: TrackState::Holding,
+                sample: Some(s),
+                last,
+                current_ellipse: None,
+                target_ellipse,
+                swept: &swept,
+                depth: &frame.1.data,
+                world_from_cam,
+                target_grey: &grey_t,
+                target_depth: &depth_t.data,
+                world_from_target: *world_from_des,
+            })?;
+            if last {
                 break;
             }
+            continue;
         };
+        if let Some(since) = hold_since.take() {
+            holding_time += t - since;
+        }
         let n_active = fr.set.len();
         {
             let cam_from_world = cam.position()?.to_rigid().inverse();
@@ -373,6 +436,8 @@ pub fn run_vision(
             visible,
             n_features: n_active,
             phase,
+            state: st.state,
+            features_added: st.added.len(),
         };
         samples.push(sample);
         for ((id, c), t) in fr.set.ids.iter().zip(&fr.set.current).zip(&fr.set.target) {
@@ -403,13 +468,22 @@ pub fn run_vision(
                 .set
                 .ids
                 .iter()
-                .filter_map(|id| target_px.get(id).map(|(u, v)| (*id, *u, *v)))
+                .filter_map(|id| tracker.target_px.get(id).map(|(u, v)| (*id, *u, *v)))
                 .collect(),
             dropped: fr
                 .dropped
                 .iter()
                 .filter_map(|id| before.get(id).copied())
                 .collect(),
+            added: st.added.iter().map(|(id, _)| *id).collect(),
+            reacquired: fr
+                .set
+                .ids
+                .iter()
+                .copied()
+                .filter(|id| *id >= n_initial)
+                .collect(),
+            state: st.state,
             inconsistent: fr
                 .inconsistent
                 .iter()
@@ -438,6 +512,7 @@ pub fn run_vision(
         }
         cam.set_velocity(&tw.to_array())?;
     }
+    let last_t = samples.last().map_or(0.0, |l| l.t);
     let world_from_cam = cam.position()?.to_rigid();
     let pose_err = |w_c: &Rigid| {
         let d = world_from_des.inverse().compose(w_c);
@@ -470,6 +545,9 @@ pub fn run_vision(
             base: base_summary,
             matching,
             drops: tracker.book.drops,
+            reacquisition: tracker.stats,
+            holding_steps,
+            holding_time_s: holding_time + hold_since.map_or(0.0, |s| last_t - s),
             final_pose_error_deg: fe_deg,
             final_pose_error_m: fe_m,
             initial_pose_error_deg: ie_deg,

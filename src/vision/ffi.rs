@@ -178,6 +178,7 @@ pub(crate) mod bridge {
             width: u32,
             height: u32,
             stride: u32,
+            mask: &[u8],
         ) -> Result<u32>;
         fn match_image(
             self: Pin<&mut KeypointMatcher>,
@@ -185,6 +186,7 @@ pub(crate) mod bridge {
             width: u32,
             height: u32,
             stride: u32,
+            mask: &[u8],
         ) -> Result<Vec<Match>>;
         fn reference_keypoints(self: &KeypointMatcher) -> Result<Vec<Keypoint>>;
 

@@ -78,6 +78,20 @@ impl MatcherConfig {
     }
 }
 
+fn check_mask(image: &GreyImage<'_>, mask: Option<&[u8]>) -> Result<(), VisionError> {
+    match mask {
+        Some(m) if m.len() != image.width() as usize * image.height() as usize => {
+            Err(VisionError::InvalidArgument(format!(
+                "detection mask is {} bytes, expected {}×{}",
+                m.len(),
+                image.width(),
+                image.height()
+            )))
+        }
+        _ => Ok(()),
+    }
+}
+
 /// `vpKeyPoint` with a reference image. Typical use: [`build_reference`](Self::build_reference)
 /// on the target view, then [`match_image`](Self::match_image) on each current view.
 pub struct KeypointMatcher {
@@ -108,11 +122,24 @@ impl KeypointMatcher {
 
     /// Detect and describe the reference (train) keypoints; returns how many were kept.
     pub fn build_reference(&mut self, image: &GreyImage<'_>) -> Result<u32, VisionError> {
+        self.build_reference_masked(image, None)
+    }
+
+    /// As [`build_reference`](Self::build_reference), detecting only where `mask` (width ×
+    /// height bytes, row-major) is non-zero, e.g. where the depth is usable: the keypoint cap
+    /// then goes to pixels that can become 3D features.
+    pub fn build_reference_masked(
+        &mut self,
+        image: &GreyImage<'_>,
+        mask: Option<&[u8]>,
+    ) -> Result<u32, VisionError> {
+        check_mask(image, mask)?;
         Ok(self.inner.pin_mut().build_reference(
             image.data(),
             image.width(),
             image.height(),
             image.stride(),
+            mask.unwrap_or(&[]),
         )?)
     }
 
@@ -120,11 +147,23 @@ impl KeypointMatcher {
     /// that passed the ratio test (and ViSP's single-match filter: each reference keypoint is
     /// used at most once). An image without keypoints gives an empty list.
     pub fn match_image(&mut self, image: &GreyImage<'_>) -> Result<Vec<Match>, VisionError> {
+        self.match_image_masked(image, None)
+    }
+
+    /// As [`match_image`](Self::match_image), detecting query keypoints only where `mask` is
+    /// non-zero.
+    pub fn match_image_masked(
+        &mut self,
+        image: &GreyImage<'_>,
+        mask: Option<&[u8]>,
+    ) -> Result<Vec<Match>, VisionError> {
+        check_mask(image, mask)?;
         Ok(self.inner.pin_mut().match_image(
             image.data(),
             image.width(),
             image.height(),
             image.stride(),
+            mask.unwrap_or(&[]),
         )?)
     }
 

@@ -38,10 +38,12 @@ public:
   KeypointMatcher(const KeypointMatcher &) = delete;
   KeypointMatcher &operator=(const KeypointMatcher &) = delete;
 
+  // `mask`: empty (detect everywhere) or width*height bytes, non-zero where keypoints may be
+  // detected (vpKeyPoint::detect's OpenCV mask).
   std::uint32_t build_reference(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
-                                std::uint32_t stride);
+                                std::uint32_t stride, rust::Slice<const std::uint8_t> mask);
   rust::Vec<Match> match_image(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
-                               std::uint32_t stride);
+                               std::uint32_t stride, rust::Slice<const std::uint8_t> mask);
   rust::Vec<Keypoint> reference_keypoints() const;
 
   struct Impl;

@@ -5,7 +5,8 @@
 //!   BGR pixels: the swept field-of-view region as a translucent orange fill, the FoV wrapping
 //!   ellipse (42) of the current features (orange) and of the target features (green), for each
 //!   tracked feature a thin yellow line from its current pixel (cyan dot) to its target pixel
-//!   (green square), the features dropped this frame as red crosses, the caption in a dark box
+//!   (green square; re-acquired features are magenta dots), the features dropped this frame as
+//!   red crosses, the caption in a dark box
 //!   at the top-left and a small legend at the bottom-left.
 //! * [`write_keyframe`] writes that image as a PNG; [`VideoSink`] appends it to an MJPG `.avi`
 //!   (OpenCV's built-in AVI/MJPEG writer, which needs no external codec).
@@ -50,6 +51,8 @@ pub struct Overlay<'a> {
     pub target: &'a [(u64, f64, f64)],
     /// `(u, v)` of the features dropped this frame.
     pub dropped: &'a [(f64, f64)],
+    /// Ids among `tracked` that came from a re-acquisition (drawn magenta, not cyan).
+    pub reacquired: &'a [u64],
     /// FoV wrapping ellipse (42) of the current features.
     pub current_ellipse: Option<PixelEllipse>,
     /// FoV wrapping ellipse of the target features.

@@ -17,6 +17,7 @@ const SWEPT_FILL: Scalar = Scalar::new(0.0, 150.0, 255.0, 0.0);
 const GREEN: Scalar = Scalar::new(40.0, 215.0, 40.0, 0.0);
 const YELLOW: Scalar = Scalar::new(0.0, 230.0, 255.0, 0.0);
 const CYAN: Scalar = Scalar::new(255.0, 210.0, 0.0, 0.0);
+const MAGENTA: Scalar = Scalar::new(255.0, 60.0, 230.0, 0.0);
 const RED: Scalar = Scalar::new(30.0, 30.0, 255.0, 0.0);
 const DARK: Scalar = Scalar::new(20.0, 20.0, 20.0, 0.0);
 const WHITE: Scalar = Scalar::new(245.0, 245.0, 245.0, 0.0);
@@ -118,8 +119,12 @@ pub(super) fn render_mat(o: &Overlay, label: &str) -> Result<Mat, ReportError> {
     for &(_, u, v) in o.target {
         d.square(Pt::new(u, v), d.px(5.0), GREEN, stroke)?;
     }
-    for &(_, u, v) in o.tracked {
-        d.dot(Pt::new(u, v), d.px(4.0), CYAN)?;
+    let reacquired: std::collections::HashSet<u64> = o.reacquired.iter().copied().collect();
+    let mut n_new = 0;
+    for &(id, u, v) in o.tracked {
+        let new = reacquired.contains(&id);
+        n_new += usize::from(new);
+        d.dot(Pt::new(u, v), d.px(4.0), if new { MAGENTA } else { CYAN })?;
     }
     for &(u, v) in o.dropped {
         d.cross(Pt::new(u, v), d.px(5.0), RED, stroke)?;
@@ -128,8 +133,11 @@ pub(super) fn render_mat(o: &Overlay, label: &str) -> Result<Mat, ReportError> {
     d.caption(o.caption)?;
 
     let mut legend = Vec::new();
-    if !o.tracked.is_empty() {
+    if o.tracked.len() > n_new {
         legend.push((Icon::Dot(CYAN), "current"));
+    }
+    if n_new > 0 {
+        legend.push((Icon::Dot(MAGENTA), "re-acquired"));
     }
     if !o.target.is_empty() {
         legend.push((Icon::Square(GREEN), "target"));

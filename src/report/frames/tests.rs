@@ -69,6 +69,7 @@ fn overlay<'a>(s: &'a Scene, caption: &'a str) -> Overlay<'a> {
         tracked: &s.tracked,
         target: &s.target,
         dropped: &s.dropped,
+        reacquired: &[],
         current_ellipse: Some(PixelEllipse {
             u: 250.0,
             v: 225.0,
@@ -152,6 +153,7 @@ fn bare<'a>(grey: &'a [u8], swept: &'a [PixelEllipse]) -> Overlay<'a> {
         tracked: &[],
         target: &[],
         dropped: &[],
+        reacquired: &[],
         current_ellipse: None,
         target_ellipse: None,
         swept,
@@ -215,6 +217,7 @@ fn video_is_written_and_renamed() {
         tracked: &[],
         target: &[],
         dropped: &[],
+        reacquired: &[],
         current_ellipse: None,
         target_ellipse: None,
         swept: &[],
@@ -383,6 +386,7 @@ fn bad_inputs_are_errors_and_odd_geometry_is_skipped() {
         target: &target,
         dropped: &dropped,
         swept: &swept,
+        reacquired: &[],
         current_ellipse: Some(PixelEllipse {
             u: -1e15,
             v: 1e15,

@@ -92,6 +92,8 @@ fn synthetic_samples() -> Vec<Sample> {
                 visible: 30,
                 n_features: 30,
                 phase,
+                state: Default::default(),
+                features_added: 0,
             }
         })
         .collect()
@@ -359,6 +361,8 @@ fn edge_cases() {
         visible: 0,
         n_features: 0,
         phase: 2,
+        state: Default::default(),
+        features_added: 0,
     };
     let p1 = dir.join("single_twist.png");
     error_and_twist(&p1, &[zero], "").expect("plot");
