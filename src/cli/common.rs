@@ -171,6 +171,10 @@ pub struct VisionArgs {
     /// of the image width) sweeping left to right across the view from T0 to T1 s: `T0,T1,WIDTH`.
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, help_heading = "Faults (the loop sees them; record writes them)")]
     pub fault_occluder: Option<[f64; 3]>,
+    /// Fault injection: the left FRACTION of the image (full height) covered, flat grey and no
+    /// depth, from T0 to T1 s (a hand over the lens; 1 covers everything): `T0,T1,FRACTION`.
+    #[arg(long, value_parser = parse_vec3, help_heading = "Faults (the loop sees them; record writes them)")]
+    pub fault_cover: Option<[f64; 3]>,
     /// Fault injection: from T0 s on, every grey level times GAIN: `T0,GAIN`.
     #[arg(long, value_parser = parse_pair, help_heading = "Faults (the loop sees them; record writes them)")]
     pub fault_brightness: Option<[f64; 2]>,
@@ -269,6 +273,7 @@ impl VisionArgs {
         };
         let f = Faults {
             occluder: self.fault_occluder.map(|[t0, t1, w]| (Span { t0, t1 }, w)),
+            cover: self.fault_cover.map(|[t0, t1, f]| (Span { t0, t1 }, f)),
             brightness: self.fault_brightness.map(|[t0, g]| (t0, g)),
             blur,
             depth_holes: self.fault_holes.clone(),

@@ -12,9 +12,9 @@
 //! holding, the current image is matched to the target again with the same `vpKeyPoint`
 //! reference. Keypoints are detected only where the depth window is complete and away from the
 //! live tracks, and matches to reference keypoints already in use are skipped. The new 3D pairs
-//! must agree with the rigid motion of the tracked set (its drift fit, within the RANSAC
-//! threshold) or, when fewer than [`GATE_MIN_TRACKED`] are tracked, form a fresh RANSAC
-//! consensus of at least [`FRESH_MIN_INLIERS`]. They join with new ids (never reused), their
+//! must agree with the rigid motion of the tracked set (within 3× its RMS residual, between
+//! [`GATE_FLOOR_M`] and the RANSAC threshold) or, while holding (no usable tracked set), form
+//! a fresh RANSAC consensus of at least [`FRESH_MIN_INLIERS`]. They join with new ids (never reused), their
 //! matching offsets taken against the same motion so the consistency check sees them as part
 //! of one rigid set. Everything is a function of the frames alone (RANSAC is seeded with the
 //! frame number), so simulation and replay are deterministic.
@@ -34,9 +34,9 @@ use std::collections::{BTreeMap, BTreeSet};
 /// A threshold-triggered re-acquisition that found nothing is retried after this many frames
 /// (matching costs tens of ms; the view changes little in 5 frames at 30 fps).
 pub const REACQUIRE_RETRY_FRAMES: u64 = 5;
-/// New pairs are gated by the tracked set's rigid motion when at least this many features are
-/// tracked (a fit over fewer is not trusted as a gate); otherwise a fresh RANSAC decides.
-pub const GATE_MIN_TRACKED: usize = 6;
+/// The gate of re-acquired pairs never goes below this (m): depth noise and sub-pixel matching
+/// error of one pair, even when the tracked set fits to a tenth of a millimetre (rendered depth).
+pub const GATE_FLOOR_M: f64 = 0.001;
 /// A fresh RANSAC (no trusted tracked set) must gather at least this many inliers: 3 pairs fit
 /// any rigid motion, 6 well-spread agreeing pairs do not happen by chance.
 pub const FRESH_MIN_INLIERS: usize = 6;
@@ -567,12 +567,17 @@ impl VisualTracker {
         }
         let thr = self.cfg.ransac_threshold;
         let (accept, drift): (Vec<usize>, Rigid) = match frame.and_then(|f| f.drift_fit.map(|d| (f, d))) {
-            Some((f, drift)) if f.set.len() >= GATE_MIN_TRACKED => {
+            Some((f, drift)) => {
                 // Gate by the tracked set's motion. Their raw targets carry their own matching
-                // error, like the first match's, hence the RANSAC threshold.
-                let raw = f.rigid.map(|r| r.cur_from_des).unwrap_or(drift);
+                // error, like the tracked set's, so the gate is the spread of the tracked set
+                // (3× its RMS residual, at least GATE_FLOOR_M), never looser than RANSAC's.
+                let (raw, rms) = match f.rigid {
+                    Some(r) => (r.cur_from_des, r.rms_residual),
+                    None => (drift, thr),
+                };
+                let gate = (3.0 * rms).max(GATE_FLOOR_M).min(thr);
                 let ok = (0..pairs.cur.len())
-                    .filter(|i| (pairs.cur[*i] - raw.apply(&pairs.tgt[*i])).norm() <= thr)
+                    .filter(|i| (pairs.cur[*i] - raw.apply(&pairs.tgt[*i])).norm() <= gate)
                     .collect();
                 (ok, drift)
             }

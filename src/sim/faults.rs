@@ -41,6 +41,9 @@ pub struct Faults {
     /// right across the view during the span: flat grey, no depth (an untextured object too
     /// close for the depth sensor, or a hand over the lens).
     pub occluder: Option<(Span, f64)>,
+    /// During the span, the left `fraction` of the image (full height) is covered: flat grey,
+    /// no depth (a hand or a tool in front of the lens). `1` covers everything.
+    pub cover: Option<(Span, f64)>,
     /// From `t0` on, every grey level is multiplied by `gain` (clamped to 0..=255): an
     /// auto-exposure jump or a light switched on.
     pub brightness: Option<(f64, f64)>,
@@ -65,6 +68,16 @@ impl Faults {
             if !(w.is_finite() && *w > 0.0 && *w <= 1.0) {
                 return Err(format!(
                     "occluder width {w}: need a fraction of the image width in ]0, 1]"
+                ));
+            }
+        }
+        if let Some((s, f)) = &self.cover {
+            if !span_ok(s) {
+                return Err(format!("cover span {}..{} s: need 0 ≤ T0 ≤ T1", s.t0, s.t1));
+            }
+            if !(f.is_finite() && *f > 0.0 && *f <= 1.0) {
+                return Err(format!(
+                    "cover fraction {f}: need a fraction of the image width in ]0, 1]"
                 ));
             }
         }
@@ -116,6 +129,16 @@ impl Faults {
                     let r = row * wu;
                     grey[r + lo..r + hi].fill(OCCLUDER_GREY);
                     depth[r + lo..r + hi].fill(0.0);
+                }
+            }
+        }
+        if let Some((s, f)) = &self.cover {
+            if s.contains(t) {
+                let hi = ((f * f64::from(w)).round() as usize).clamp(1, wu);
+                for row in 0..hu {
+                    let r = row * wu;
+                    grey[r..r + hi].fill(OCCLUDER_GREY);
+                    depth[r..r + hi].fill(0.0);
                 }
             }
         }
@@ -174,6 +197,33 @@ mod tests {
         let (g0, d0) = (g.clone(), d.clone());
         Faults::default().apply(5, 1.0, &mut g, &mut d, W, H);
         assert_eq!((g, d), (g0, d0));
+    }
+
+    #[test]
+    fn cover_hides_the_left_part_during_its_span() {
+        let f = Faults {
+            cover: Some((Span { t0: 1.0, t1: 2.0 }, 0.75)),
+            ..Faults::default()
+        };
+        f.validate().unwrap();
+        let (w, h) = (8u32, 2u32);
+        let mut g = vec![7u8; 16];
+        let mut d = vec![0.5f32; 16];
+        f.apply(3, 0.5, &mut g, &mut d, w, h);
+        assert!(g.iter().all(|&x| x == 7));
+        f.apply(4, 1.5, &mut g, &mut d, w, h);
+        for row in 0..2 {
+            for x in 0..8 {
+                let i = row * 8 + x;
+                assert_eq!(g[i] == OCCLUDER_GREY && d[i] == 0.0, x < 6, "x = {x}");
+            }
+        }
+        assert!(Faults {
+            cover: Some((Span { t0: 1.0, t1: 2.0 }, 1.5)),
+            ..Faults::default()
+        }
+        .validate()
+        .is_err());
     }
 
     #[test]
