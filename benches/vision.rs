@@ -196,7 +196,7 @@ fn sequence(n: usize) -> Result<Sequence, String> {
             break;
         }
         let d0 = &frames[0].depth;
-        if !d0.window_ok(kp.u, kp.v, r) {
+        if !d0.window_ok(kp.u, kp.v, r, &k) {
             continue;
         }
         let Some(p0) = d0

@@ -1,5 +1,6 @@
 //! Depth images and sub-pixel depth lookup with a validity rule.
 
+use crate::camera::Intrinsics;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -12,6 +13,17 @@ use thiserror::Error;
 /// slanted surfaces pass and occlusion edges do not.
 pub const DEPTH_EDGE_ABS: f64 = 0.01;
 pub const DEPTH_EDGE_REL: f64 = 0.02;
+
+/// Largest residual from the window's plane, as a fraction of the edge rule (see
+/// [`DepthImage::window_ok`]).
+pub const PLANE_TOL_FRACTION: f64 = 0.5;
+
+/// Largest angle (deg) between the window's plane normal and the viewing ray. A face seen at
+/// incidence α changes depth by `tan α · z / f` per pixel, so a tracking error of δ px moves the
+/// feature by `δ · z / (f cos α)` in 3D: 2× the frontal error at 60°, 2.9× at 70°, 5.8× at 80°.
+/// 70° keeps faces at grazing views (the span rule stopped at ≈ 58° at 0.6 m) while refusing
+/// the near-edge-on ones whose 3D points are dominated by tracking error.
+pub const MAX_INCIDENCE_DEG: f64 = 70.0;
 
 /// Depths outside this range (metres) are treated as missing. The D435i's minimum range is
 /// ≈ 0.1 m at 640×480 and its useful range ≈ 10 m.
@@ -114,13 +126,26 @@ impl DepthImage {
         Ok(z00 * (1.0 - a) * (1.0 - b) + z10 * a * (1.0 - b) + z01 * (1.0 - a) * b + z11 * a * b)
     }
 
-    /// Is the `(2r+1)²` window around `(u, v)` free of holes and depth edges? A KLT window that
+    /// Does the `(2r+1)²` window around `(u, v)` lie on one surface? A KLT window that
     /// straddles an occlusion edge sees two surfaces moving differently and slides along the
-    /// edge (the paper's Fig. 3 drift), so features are only accepted where the whole window
-    /// lies on one surface: every pixel valid, and the depth span within the edge rule
-    /// (`DEPTH_EDGE_ABS + DEPTH_EDGE_REL · z` over the window: a 15 px window at 0.6 m spans
-    /// ~1.5 cm, so planes slanted up to ~55° pass and occlusion edges of a few cm do not).
-    pub fn window_ok(&self, u: f64, v: f64, r: u32) -> bool {
+    /// edge (the paper's Fig. 3 drift), so features are only accepted where
+    ///
+    /// 1. *no hole*: every pixel of the window has depth,
+    /// 2. *one surface*: a plane fitted to the window's depths leaves no residual larger than
+    ///    half the edge rule, `(DEPTH_EDGE_ABS + DEPTH_EDGE_REL · z) / 2`, and
+    /// 3. *not edge-on*: that plane is seen at most [`MAX_INCIDENCE_DEG`] from its normal
+    ///    (`k`: the camera of the depth image, for the viewing ray).
+    ///
+    /// The plane is fitted in inverse depth, `1/z = a + b (x − u) + c (y − v)`, which is exact
+    /// for any plane seen by a pinhole camera (`n·X = d` with `X = z K⁻¹ (x, y, 1)` gives
+    /// `1/z = n·K⁻¹ (x, y, 1) / d`), so a face is accepted however slanted it is: a bound on
+    /// the depth *span* (the previous rule) rejected a face at 70° incidence at 0.6 m, which
+    /// spans 3.3 cm over 15 px. A depth step `s` through the window leaves residuals of about
+    /// `s/2`, so steps beyond the edge rule (≈ 1.2 cm at 0.6 m) are still rejected, and a
+    /// smooth crease (two faces meeting at an angle, castel's walls) passes when it is within
+    /// the sensor's noise scale of one plane. On a symmetric window the normal equations are
+    /// diagonal, so the fit is one pass over the window.
+    pub fn window_ok(&self, u: f64, v: f64, r: u32, k: &Intrinsics) -> bool {
         if !(u.is_finite() && v.is_finite()) {
             return false;
         }
@@ -129,19 +154,48 @@ impl DepthImage {
         if uc - r < 0 || vc - r < 0 || uc + r >= self.width as i64 || vc + r >= self.height as i64 {
             return false;
         }
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let (mut s0, mut sx, mut sy, mut sxx) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let mut lo = f64::INFINITY;
         for y in vc - r..=vc + r {
             for x in uc - r..=uc + r {
-                match self.at(x as u32, y as u32) {
-                    Some(z) => {
-                        lo = lo.min(z);
-                        hi = hi.max(z);
-                    }
-                    None => return false,
+                let Some(z) = self.at(x as u32, y as u32) else {
+                    return false;
+                };
+                let (dx, dy) = ((x - uc) as f64, (y - vc) as f64);
+                s0 += 1.0 / z;
+                sx += dx / z;
+                sy += dy / z;
+                sxx += dx * dx;
+                lo = lo.min(z);
+            }
+        }
+        let n = ((2 * r + 1) * (2 * r + 1)) as f64;
+        let a = s0 / n;
+        // Σx² = Σy² over the square window; no slope for a 1×1 window.
+        let (b, c) = if sxx > 0.0 { (sx / sxx, sy / sxx) } else { (0.0, 0.0) };
+        // Incidence: with dx, dy in pixels the plane is n/d = (b fx, c fy, a − b (u − cx) −
+        // c (v − cy)) and n·ray/d = a for the ray (K⁻¹ (u, v, 1)) through the centre.
+        let n = nalgebra::Vector3::new(
+            b * k.fx,
+            c * k.fy,
+            a - b * (uc as f64 - k.cx) - c * (vc as f64 - k.cy),
+        );
+        let ray = nalgebra::Vector3::new((uc as f64 - k.cx) / k.fx, (vc as f64 - k.cy) / k.fy, 1.0);
+        let cos = a.abs() / (n.norm() * ray.norm());
+        if !(cos >= MAX_INCIDENCE_DEG.to_radians().cos()) {
+            return false;
+        }
+        let tol = PLANE_TOL_FRACTION * (DEPTH_EDGE_ABS + DEPTH_EDGE_REL * lo);
+        for y in vc - r..=vc + r {
+            for x in uc - r..=uc + r {
+                let z = self.at(x as u32, y as u32).unwrap_or(0.0);
+                let inv = a + b * (x - uc) as f64 + c * (y - vc) as f64;
+                if !(inv > 0.0) || (z - 1.0 / inv).abs() > tol {
+                    return false;
                 }
             }
         }
-        hi - lo <= DEPTH_EDGE_ABS + DEPTH_EDGE_REL * lo
+        true
     }
 
     /// A keypoint-detection mask (row-major bytes, 255 = usable): pixels whose whole
@@ -257,18 +311,88 @@ mod tests {
         assert!(DepthImage::new(3, 3, vec![0.0; 8]).is_err());
     }
 
+    /// A 640×480 depth image (f = 611.7 px, centre (320, 240)) of the plane through (0, 0, z0)
+    /// whose normal makes `incidence` with the optical axis (tilted about the image's y axis).
+    fn slanted_plane(z0: f64, incidence: f64) -> DepthImage {
+        let f = 611.7;
+        let n = (incidence.sin(), -incidence.cos());
+        let data = (0..480)
+            .flat_map(|_v| {
+                (0..640).map(move |u| {
+                    let rx = (u as f64 - 320.0) / f;
+                    let z = n.1 * z0 / (n.0 * rx + n.1);
+                    if z > 0.0 {
+                        z as f32
+                    } else {
+                        0.0
+                    }
+                })
+            })
+            .collect();
+        DepthImage::new(640, 480, data).unwrap()
+    }
+
+    fn cam640() -> Intrinsics {
+        Intrinsics::new(611.7, 611.7, 320.0, 240.0, 640, 480).unwrap()
+    }
+
+    #[test]
+    fn window_rule_accepts_a_face_at_grazing_incidence() {
+        let k = cam640();
+        let d = slanted_plane(0.6, 65f64.to_radians());
+        assert!(d.window_ok(320.0, 240.0, 7, &k));
+        assert!(d.window_ok(250.3, 100.6, 7, &k));
+        // Edge-on beyond MAX_INCIDENCE_DEG: refused (at the centre the ray is the optical axis).
+        assert!(!slanted_plane(0.6, 75f64.to_radians()).window_ok(320.0, 240.0, 7, &k));
+        // It spans more than the edge rule over the window: a span bound would reject it.
+        let (a, b) = (d.data[240 * 640 + 313] as f64, d.data[240 * 640 + 327] as f64);
+        assert!((a - b).abs() > DEPTH_EDGE_ABS + DEPTH_EDGE_REL * a.min(b));
+        // With D435i-like noise (σ ∝ z², ≈ 0.5–1.5 mm where this face is, 1 mm steps) the
+        // windows still pass.
+        let mut noisy = d.clone();
+        add_stereo_noise(&mut noisy, 611.7, 0.001, 3);
+        let pass = (0..200)
+            .filter(|i| noisy.window_ok(140.0 + 1.2 * *i as f64, 120.0 + (*i % 7) as f64 * 30.0, 7, &k))
+            .count();
+        assert!(pass > 190, "{pass}/200 noisy windows accepted");
+    }
+
+    #[test]
+    fn window_rule_rejects_steps_and_holes() {
+        let k = cam640();
+        // A 3 cm step (an object's edge in front of a slanted face) through the window, in its
+        // middle or near its side.
+        let mut d = slanted_plane(0.6, 45f64.to_radians());
+        for v in 0..480 {
+            for u in 320..640 {
+                d.data[v * 640 + u] -= 0.03;
+            }
+        }
+        assert!(!d.window_ok(320.0, 240.0, 7, &k));
+        assert!(!d.window_ok(316.0, 240.0, 7, &k));
+        assert!(d.window_ok(300.0, 240.0, 7, &k), "away from the step");
+        assert!(d.window_ok(340.0, 240.0, 7, &k), "on the near surface");
+        // One missing pixel in the window is a hole.
+        let mut d = slanted_plane(0.6, 30f64.to_radians());
+        d.data[243 * 640 + 318] = 0.0;
+        assert!(!d.window_ok(320.0, 240.0, 7, &k));
+        assert!(d.window_ok(300.0, 240.0, 7, &k));
+    }
+
     #[test]
     fn window_rule_rejects_edges_accepts_slopes() {
+        let k = Intrinsics::new(500.0, 500.0, 10.0, 5.0, 20, 10).unwrap();
         let d = ramp();
-        assert!(d.window_ok(8.0, 5.0, 3));
+        assert!(d.window_ok(8.0, 5.0, 3, &k));
         let mut e = ramp();
         e.data[5 * 20 + 10] = 0.9;
-        assert!(!e.window_ok(8.0, 5.0, 3));
-        assert!(!d.window_ok(1.0, 5.0, 3), "window must fit in the image");
+        assert!(!e.window_ok(8.0, 5.0, 3, &k));
+        assert!(!d.window_ok(1.0, 5.0, 3, &k), "window must fit in the image");
     }
 
     #[test]
     fn detection_mask_is_the_hole_part_of_the_window_rule() {
+        let k = Intrinsics::new(500.0, 500.0, 10.0, 5.0, 20, 10).unwrap();
         let mut d = ramp();
         d.data[5 * 20 + 12] = 0.0;
         let m = d.detection_mask(2);
@@ -278,7 +402,7 @@ mod tests {
                 let inside = (2..18).contains(&u) && (2..8).contains(&v);
                 assert_eq!(m[(v * 20 + u) as usize] == 255, inside && !near_hole, "({u}, {v})");
                 if m[(v * 20 + u) as usize] == 255 {
-                    assert!(d.window_ok(u as f64, v as f64, 2));
+                    assert!(d.window_ok(u as f64, v as f64, 2, &k));
                 }
             }
         }

@@ -37,8 +37,9 @@ pub const REACQUIRE_RETRY_FRAMES: u64 = 5;
 /// The gate of re-acquired pairs never goes below this (m): depth noise and sub-pixel matching
 /// error of one pair, even when the tracked set fits to a tenth of a millimetre (rendered depth).
 pub const GATE_FLOOR_M: f64 = 0.001;
-/// A fresh RANSAC (no trusted tracked set) must gather at least this many inliers: 3 pairs fit
-/// any rigid motion, 6 well-spread agreeing pairs do not happen by chance.
+/// A fresh RANSAC (the first match, or a re-acquisition while holding) must gather at least
+/// this many inliers: 3 pairs fit a rigid motion by chance too often, 6 well-spread agreeing
+/// pairs do not.
 pub const FRESH_MIN_INLIERS: usize = 6;
 
 /// When to match the current image to the target again.
@@ -317,8 +318,8 @@ impl VisualTracker {
                 continue; // one query per reference keypoint
             }
             // Both ends must sit inside one surface over the KLT window (see DepthImage::window_ok).
-            if !(depth.window_ok(m.query_u, m.query_v, r)
-                && self.depth_t.window_ok(m.train_u, m.train_v, r))
+            if !(depth.window_ok(m.query_u, m.query_v, r, &k)
+                && self.depth_t.window_ok(m.train_u, m.train_v, r, &k))
             {
                 continue;
             }
@@ -376,6 +377,12 @@ impl VisualTracker {
                 "matching: {n_matches} matches, {with_depth} with valid depth: {e}"
             ))
         })?;
+        if cons.n_inliers < FRESH_MIN_INLIERS {
+            return Err(FrontendError::Matching(format!(
+                "matching: {n_matches} matches, {with_depth} with valid depth, only {} agree on one rigid motion (need {FRESH_MIN_INLIERS}: 3 pairs fit a rigid motion by chance too often)",
+                cons.n_inliers
+            )));
+        }
         let fit = cons.fit.cur_from_des;
         let (ax, an) = (cons.fit.axis, cons.fit.angle);
         let report = MatchReport {
