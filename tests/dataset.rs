@@ -422,3 +422,98 @@ fn bad_input_not_a_sequence_and_corrupt_visp_depth() {
         "{e}"
     );
 }
+
+/// Cover the left `fraction` of a castel frame: flat grey in the image, no depth in the depth
+/// sensor's image (a hand over both lenses).
+fn cover_castel_frame(dir: &Path, n: u32, fraction: f64) {
+    let img = dir.join(format!("castel/image_{n:04}.pgm"));
+    let mut b = std::fs::read(&img).unwrap();
+    // Binary PGM: "P5", width, height, maxval, each followed by one whitespace byte.
+    let mut fields = 0;
+    let mut start = 0;
+    let mut i = 0;
+    while fields < 4 {
+        if b[i].is_ascii_whitespace() {
+            if i > start {
+                fields += 1;
+            }
+            start = i + 1;
+        }
+        i += 1;
+    }
+    let (w, h) = (640usize, 480usize);
+    let px = &mut b[start..start + w * h];
+    let cols = (fraction * w as f64).round() as usize;
+    for row in 0..h {
+        px[row * w..row * w + cols].fill(128);
+    }
+    std::fs::write(&img, b).unwrap();
+    let dep = dir.join(format!("castel/depth_image_{n:04}.bin"));
+    let mut d = std::fs::read(&dep).unwrap();
+    let dh = u32::from_le_bytes(d[0..4].try_into().unwrap()) as usize;
+    let dw = u32::from_le_bytes(d[4..8].try_into().unwrap()) as usize;
+    let dcols = (fraction * dw as f64).round() as usize;
+    for row in 0..dh {
+        for x in 0..dcols {
+            let o = 8 + 2 * (row * dw + x);
+            d[o] = 0;
+            d[o + 1] = 0;
+        }
+    }
+    std::fs::write(&dep, d).unwrap();
+}
+
+/// Real data with an occlusion: a copy of castel whose frames 12–13 are 85 % covered and
+/// 14–16 fully covered (no texture, no depth). Replay holds (zero twist) wherever fewer than 3
+/// features are usable, finishes every frame with exit 0, and within two frames after the
+/// occlusion has at least 20 features at a rigid RMS ≤ 3 mm again.
+#[test]
+fn castel_with_an_occlusion_holds_and_recovers() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("castel");
+    copy_dir(&visp("castel"), &dir);
+    for n in 12..=13 {
+        cover_castel_frame(&dir, n, 0.85);
+    }
+    for n in 14..=16 {
+        cover_castel_frame(&dir, n, 1.0);
+    }
+    let out = tmp.path().join("out");
+    vs3d()
+        .arg("replay")
+        .arg(&dir)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let rows = read_csv(&out.join("replay.csv"));
+    assert_eq!(rows.len(), 30);
+    let twist = ["vx", "vy", "vz", "wx", "wy", "wz"];
+    for r in &rows[10..20] {
+        println!(
+            "frame {}: {} features, state {}, rigid RMS {:.2} mm, added {}",
+            r["frame"], r["n_features"], r["state"], r["rigid_rms"] * 1e3, r["features_added"]
+        );
+    }
+    for r in &rows {
+        if r["n_features"] < 3.0 {
+            assert_eq!(r["state"], HOLDING, "{r:?}");
+            assert!(twist.iter().all(|c| r[*c] == 0.0), "non-zero twist while holding: {r:?}");
+        } else {
+            assert!(r["rigid_rms"] <= 3e-3, "{r:?}");
+        }
+    }
+    for f in 14..=16 {
+        assert_eq!(rows[f]["state"], HOLDING, "frame {f} is fully covered: {:?}", rows[f]);
+    }
+    let back = rows[17..=18]
+        .iter()
+        .find(|r| r["n_features"] >= 20.0 && r["rigid_rms"] <= 3e-3);
+    assert!(back.is_some(), "no recovery by frame 18: {:?}", &rows[17..=18]);
+    // Every later frame keeps tracking.
+    assert!(rows[19..].iter().all(|r| r["n_features"] >= 20.0), "{:?}", &rows[19..]);
+    let s = json(&out.join("replay.json"));
+    assert_eq!(s["complete"], true);
+    assert!(s["holding_frames"].as_u64().unwrap() >= 3, "{s}");
+    assert!(s["reacquisition"]["successes"].as_u64().unwrap() >= 1, "{s}");
+}
