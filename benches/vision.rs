@@ -14,6 +14,11 @@
 //!   - `vs3d_sim_path`: what `sim::vision` does per frame: forward–backward-gated KLT (1 px),
 //!     `FeatureBook::frame` (border, depth, 5 mm rigid-consistency pruning, rigid fit), law and
 //!     projections. No C++ counterpart; for scale.
+//! - `front_end/640x480`: the whole front end per frame (`VisualTracker::step`: KLT with the
+//!   forward–backward gate, anchoring against each feature's reference window, depth, book)
+//!   with re-acquisition off, on with the defaults (never triggered on this sequence) and on
+//!   every frame: the difference of the last two is the cost of one re-acquisition (masked
+//!   SIFT detection and matching against the target reference, the 3D pairs, the gate).
 //!
 //! Both main variants are checked against each other once, outside the timing; then (benchmark
 //! mode only) an interleaved A/B run outside criterion alternates them sequence by sequence, so
@@ -32,11 +37,13 @@ use nalgebra::Vector3;
 use vs3d::camera::Intrinsics;
 use vs3d::control::{law, law_unchecked, projection_norms};
 use vs3d::frontend::depth::{DepthImage, DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_DEPTH, MIN_DEPTH};
+use vs3d::frontend::tracker::{ReacquireConfig, TrackingConfig, VisualTracker};
 use vs3d::frontend::tracks::{FeatureBook, TrackedPixel};
 use vs3d::geometry::{rotation_from_axis_angle, Rigid};
 use vs3d::vision::bench::{BenchDepthRule, BenchFrame, BenchReference};
 use vs3d::vision::{
-    GreyImage, Keypoint, KltParams, KltTracker, Pose, SceneRenderer, ServoReference,
+    GreyImage, Keypoint, KltParams, KltTracker, MatcherConfig, Pose, SceneRenderer,
+    ServoReference,
 };
 
 const LAMBDA: f64 = 0.5;
@@ -589,5 +596,92 @@ fn bench_frame_pipeline(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_law_vs_vpservo, bench_frame_pipeline);
+// ---------------------------------------------------------------------------------------------
+// c. the whole front end, and one re-acquisition
+// ---------------------------------------------------------------------------------------------
+
+/// The front end as the simulator and replay run it (SIFT matching of the last frame, used as
+/// the target, to frame 0; then per frame: forward–backward KLT, anchoring against each
+/// feature's reference window, depth, book), with re-acquisition as configured.
+fn new_front_end(
+    seq: &Sequence,
+    reacquire: Option<ReacquireConfig>,
+) -> VisualTracker {
+    let cfg = TrackingConfig {
+        klt: seq.klt,
+        fb_gate_px: Some(1.0),
+        ransac_threshold: vs3d::frontend::ransac::RIGID_INLIER_M,
+        consistency: Some(0.005),
+        border_px: 8.0,
+        reacquire,
+    };
+    let last = seq.frames.last().expect("frames");
+    let mut t = VisualTracker::new(&cfg, &seq.k, &MatcherConfig::sift(), &last.grey, &last.depth)
+        .expect("front end");
+    t.start(&seq.frames[0].grey, &seq.frames[0].depth)
+        .expect("first match");
+    t.step(&seq.frames[0].grey, &seq.frames[0].depth)
+        .expect("frame 0");
+    t
+}
+
+fn bench_front_end(c: &mut Criterion) {
+    let n = if bench_mode() {
+        N_FRAMES
+    } else {
+        N_FRAMES_TEST
+    };
+    let Ok(seq) = sequence(n) else {
+        eprintln!("front_end skipped: cannot build the rendered sequence");
+        return;
+    };
+    // The thresholds are never reached on this slow approach (no feature is lost), so the
+    // default configuration never re-acquires: it must cost what no re-acquisition costs.
+    let never = Some(ReacquireConfig::default());
+    let every_frame = Some(ReacquireConfig {
+        every: 1,
+        ..ReacquireConfig::default()
+    });
+    {
+        let mut t = new_front_end(&seq, every_frame);
+        let s = t
+            .step(&seq.frames[1].grey, &seq.frames[1].depth)
+            .expect("frame 1");
+        println!(
+            "front_end: {} features tracked; a re-acquisition on frame 1 added {}",
+            t.live() - s.added.len(),
+            s.added.len()
+        );
+    }
+    let mut g = c.benchmark_group("front_end/640x480");
+    g.measurement_time(Duration::from_secs(4))
+        .warm_up_time(Duration::from_secs(1))
+        .sample_size(30);
+    for (name, cfg) in [
+        ("step_reacquire_off", None),
+        ("step_reacquire_default_not_triggered", never),
+        ("step_with_one_reacquisition", every_frame),
+    ] {
+        g.bench_function(name, |b| {
+            b.iter_custom(|iters| {
+                let mut st = new_front_end(&seq, cfg);
+                let mut next = 1;
+                time_frames(
+                    iters,
+                    seq.frames.len(),
+                    &mut st,
+                    |st| *st = new_front_end(&seq, cfg),
+                    |st, i| {
+                        let f = &seq.frames[i];
+                        black_box(st.step(&f.grey, &f.depth).expect("step"));
+                    },
+                    &mut next,
+                )
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_law_vs_vpservo, bench_frame_pipeline, bench_front_end);
 criterion_main!(benches);

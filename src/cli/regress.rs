@@ -60,6 +60,7 @@ impl Expected {
             ("frame", 0.0),
             ("dropped_before", 0.0),
             ("n_features", 0.0),
+            ("features_added", 0.0),
             ("t", 1e-6),
             ("rigid_angle_deg", 1e-4),
             ("rigid_axis_x", 1e-3),
