@@ -385,14 +385,14 @@ fn replay_csv_counts_dropped_frames() {
     let csv = std::fs::read_to_string(out.join("replay.csv")).unwrap();
     let mut lines = csv.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.last(), Some(&"dropped_before"));
     let frame_col = header.iter().position(|c| *c == "frame").unwrap();
+    let dropped_col = header.iter().position(|c| *c == "dropped_before").unwrap();
     let mut prev: Option<u64> = None;
     let mut total = 0;
     for l in lines {
         let f: Vec<&str> = l.split(',').collect();
         let frame: u64 = f[frame_col].parse().unwrap();
-        let dropped: u64 = f.last().unwrap().parse().unwrap();
+        let dropped: u64 = f[dropped_col].parse().unwrap();
         assert_eq!(dropped, prev.map(|p| frame - p - 1).unwrap_or(0), "{l}");
         total += dropped;
         prev = Some(frame);
@@ -446,15 +446,17 @@ fn regress_discovers_recursively_and_fails_on_nan_or_empty() {
     }
 }
 
-/// Each injected fault (issue #8's list: an occluder passing through the view, a brightness
-/// change, motion blur, depth holes) ends in a completed run or a clean stop with a reason:
-/// exit 0 or 3, never a signal or `panicked`, finite twists in every row, a zero twist last
-/// after a stop.
+/// Each injected fault (issue #8's list: an occluder passing through the view, a cover over
+/// the whole image, a brightness change, motion blur, depth holes) ends in a completed run or
+/// a clean stop with a reason: exit 0 or 3, never a signal or `panicked`, finite twists in
+/// every row, a zero twist on every holding row and last after a stop. With re-acquisition and
+/// hold-and-recover, every one of them completes.
 #[test]
 fn injected_faults_end_in_a_completed_run_or_a_clean_stop() {
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, &[&str]); 4] = [
+    let cases: [(&str, &[&str]); 5] = [
         ("occluder", &["--fault-occluder", "0.5,2,0.5"]),
+        ("cover", &["--fault-cover", "0.5,1.2,1"]),
         ("brightness", &["--fault-brightness", "0.5,1.6"]),
         ("blur", &["--fault-blur", "0.5,1.5,9"]),
         ("holes", &["--fault-holes", "10,11,12,13"]),
@@ -503,26 +505,38 @@ fn injected_faults_end_in_a_completed_run_or_a_clean_stop() {
             assert_eq!(summary["completed"], true, "{name}");
         }
         let csv = std::fs::read_to_string(out_dir.join("trajectory.csv")).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let state_col = header.iter().position(|c| *c == "state").unwrap();
+        let mut holding = 0;
         let rows: Vec<Vec<f64>> = csv
             .lines()
             .skip(1)
-            .map(|l| l.split(',').map(|x| x.parse::<f64>().unwrap()).collect())
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                let twist: Vec<f64> = f[4..10].iter().map(|x| x.parse::<f64>().unwrap()).collect();
+                if f[state_col] == "holding" {
+                    holding += 1;
+                    assert!(twist.iter().all(|x| *x == 0.0), "{name}: holding with a twist: {l}");
+                    assert!(f[1..4].iter().all(|x| x.is_empty()), "{name}: no error while holding: {l}");
+                }
+                twist
+            })
             .collect();
         assert!(rows.len() > 5, "{name}: {} rows", rows.len());
-        assert!(
-            rows.iter().all(|r| r[4..10].iter().all(|x| x.is_finite())),
-            "{name}"
-        );
+        assert!(rows.iter().all(|r| r.iter().all(|x| x.is_finite())), "{name}");
+        if name == "cover" {
+            // 0.5–1.2 s at 15 Hz: the covered frames hold, and the run goes on after them.
+            assert!(holding >= 9, "{name}: {holding} holding rows");
+            assert_eq!(summary["reacquisition"]["successes"].as_u64().map(|s| s >= 1), Some(true), "{name}");
+        }
         if code == 3 {
             assert!(
-                rows.last().unwrap()[4..10].iter().all(|x| *x == 0.0),
+                rows.last().unwrap().iter().all(|x| *x == 0.0),
                 "{name}"
             );
         }
     }
-    // The half-image occluder sweeping through the view takes every track with it today
-    // (re-acquisition is issue #8's next step); the other faults are survived.
-    assert!(stopped <= 1, "{stopped} runs stopped");
+    assert_eq!(stopped, 0, "{stopped} runs stopped");
 }
 
 /// `record` writes what the loop saw: with `--fault-holes`, the recorded depth of those steps
@@ -562,4 +576,58 @@ fn record_writes_the_faulted_frames_the_loop_saw() {
     };
     assert_eq!(centre_depth(2), 0.0, "step 2 has the hole");
     assert!(centre_depth(1) > 0.0 && centre_depth(3) > 0.0);
+}
+
+/// Hold, then give up: with the whole view covered from 0.5 s on, the camera holds still (zero
+/// twist, `holding`) while re-acquisition keeps failing, and after `--reacquire-timeout` the run
+/// stops with the reason (exit 3), its last command a zero twist.
+#[test]
+fn holding_past_the_reacquire_timeout_stops_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("out");
+    let out = Command::cargo_bin("vs3d")
+        .unwrap()
+        .args([
+            "simulate",
+            "--duration",
+            "3",
+            "--dt",
+            "0.0666666666667",
+            "--lambda",
+            "0.5",
+            "--keyframes",
+            "0",
+            "--no-plots",
+            "--json",
+            "--fault-cover",
+            "0.5,10,1",
+            "--reacquire-timeout",
+            "0.6",
+            "--out",
+        ])
+        .arg(&out_dir)
+        .timeout(std::time::Duration::from_secs(300))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let reason = summary["stop_reason"].as_str().unwrap();
+    assert!(
+        reason.contains("no re-acquisition within 0.600 s") && reason.contains("camera stopped"),
+        "{reason}"
+    );
+    let csv = std::fs::read_to_string(out_dir.join("trajectory.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let t_last: f64 = rows.last().unwrap()[0].parse().unwrap();
+    // Held from the first covered frame (t ≈ 0.53 s) for 0.6 s.
+    assert!((1.1..1.3).contains(&t_last), "stopped at {t_last} s");
+    let holding: Vec<&Vec<&str>> = rows.iter().filter(|r| r[13] == "holding").collect();
+    assert!(holding.len() >= 9, "{} holding rows", holding.len());
+    for r in &holding {
+        assert!(r[4..10].iter().all(|x| x.parse::<f64>().unwrap() == 0.0), "{r:?}");
+    }
+    assert_eq!(rows.last().unwrap()[13], "holding");
+    assert!(summary["holding_time_s"].as_f64().unwrap() >= 0.59, "{summary}");
 }
