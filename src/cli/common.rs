@@ -197,7 +197,7 @@ pub struct VisionArgs {
     pub reacquire: ReacquireArgs,
     /// With fewer than 3 usable features the camera holds still (zero twist) while the front
     /// end re-acquires; after this many seconds of holding the run stops with the reason.
-    #[arg(long, default_value_t = vs3d::sim::vision::DEFAULT_REACQUIRE_TIMEOUT_S, value_parser = parse_non_negative, help_heading = "Re-acquisition")]
+    #[arg(long, default_value_t = vs3d::sim::DEFAULT_REACQUIRE_TIMEOUT_S, value_parser = parse_non_negative, help_heading = "Re-acquisition")]
     pub reacquire_timeout: f64,
 }
 
@@ -219,15 +219,16 @@ pub struct ReacquireArgs {
     pub reacquire_every: u64,
 }
 
+#[cfg(feature = "vision")]
 impl ReacquireArgs {
-    pub fn config(&self) -> anyhow::Result<Option<vs3d::frontend::tracker::ReacquireConfig>> {
+    pub fn config(&self) -> anyhow::Result<Option<vs3d::frontend::tracks::ReacquireConfig>> {
         if !(0.0..=1.0).contains(&self.reacquire_fraction) {
             anyhow::bail!(
                 "--reacquire-fraction must be in [0, 1], got {}",
                 self.reacquire_fraction
             );
         }
-        Ok((!self.no_reacquire).then_some(vs3d::frontend::tracker::ReacquireConfig {
+        Ok((!self.no_reacquire).then_some(vs3d::frontend::tracks::ReacquireConfig {
             below_fraction: self.reacquire_fraction,
             below_count: self.reacquire_below,
             every: self.reacquire_every,

@@ -42,26 +42,7 @@ pub const GATE_FLOOR_M: f64 = 0.001;
 /// pairs do not.
 pub const FRESH_MIN_INLIERS: usize = 6;
 
-/// When to match the current image to the target again.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ReacquireConfig {
-    /// Re-acquire when fewer than this fraction of the initial matched count are tracked …
-    pub below_fraction: f64,
-    /// … or fewer than this many.
-    pub below_count: usize,
-    /// Also every this many frames (0: only on the thresholds and while holding).
-    pub every: u64,
-}
-
-impl Default for ReacquireConfig {
-    fn default() -> Self {
-        ReacquireConfig {
-            below_fraction: 0.5,
-            below_count: 40,
-            every: 0,
-        }
-    }
-}
+pub use super::tracks::ReacquireConfig;
 
 /// Front-end settings.
 #[derive(Debug, Clone)]

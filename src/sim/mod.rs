@@ -106,6 +106,10 @@ pub struct SimConfig {
 /// (~100 bytes) and the vision loop renders a frame per step, so a run this long already needs
 /// ~1 GB for its record. Anything beyond is a unit typo (`--dt` in ms, `--duration 1e300`) and is
 /// refused before anything is allocated, instead of overflowing or exhausting memory.
+/// Default hold time of the vision loop before giving up (s): long enough for an occluder to
+/// pass, short enough that a lost target stops the run.
+pub const DEFAULT_REACQUIRE_TIMEOUT_S: f64 = 5.0;
+
 pub const MAX_STEPS: u64 = 10_000_000;
 
 /// The number of control steps of a run (`round(duration / dt)`, at least 1; the loop records

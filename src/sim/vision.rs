@@ -43,9 +43,7 @@ pub struct VisionConfig {
     pub reacquire_timeout: f64,
 }
 
-/// Default hold time before giving up (s): long enough for an occluder to pass, short enough
-/// that a lost target stops the run.
-pub const DEFAULT_REACQUIRE_TIMEOUT_S: f64 = 5.0;
+pub use super::DEFAULT_REACQUIRE_TIMEOUT_S;
 
 /// Summary of a vision run: the geometric summary plus the vision-specific parts.
 #[derive(Debug, Clone, Serialize)]
