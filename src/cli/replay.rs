@@ -23,12 +23,18 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 /// `replay.csv.partial`, the summary says `"complete": false` and the exit code is 3 (1 for
 /// errors before the first frame, which leave OUT's files as they were).
 ///
+/// The front end re-acquires (matches the current image to the target again) when the tracked
+/// set thins out, and holds when fewer than 3 usable features remain: that frame's row has
+/// state `holding`, no error and a zero twist, and replay goes on to the next frame. A first
+/// frame that does not match is held the same way.
+///
 /// Columns: frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,
 /// rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,
-/// gt_rot_err_deg,gt_trans_err_m,dropped_before (metres, degrees for angles, m/s and rad/s for
-/// the twist; empty where undefined, e.g. no ground truth). `dropped_before` is the number of
-/// frames missing in the recording between the previous row's frame and this one (0 on the
-/// first row).
+/// gt_rot_err_deg,gt_trans_err_m,dropped_before,state,features_added (metres, degrees for
+/// angles, m/s and rad/s for the twist; empty where undefined, e.g. no ground truth, or no
+/// features while holding). `dropped_before` is the number of frames missing in the recording
+/// between the previous row's frame and this one (0 on the first row); `state` is `tracking`,
+/// `holding` or `reacquired` (features added on this frame), `features_added` their number.
 #[derive(Debug, Args)]
 pub struct Replay {
     /// The sequence directory (vs3d `sequence.json`, or ViSP `mbt-depth/castel` / `Castle-simu`).
