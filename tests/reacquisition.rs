@@ -1,0 +1,112 @@
+#![cfg(feature = "vision")]
+//! The front end's re-acquisition through the library API, on ViSP's real castel frames:
+//! new ids are fresh (greater than every id before, never reused), each re-acquired feature is
+//! consistent with the tracked set's motion, and two runs over the same frames give the same
+//! ids at the same pixels (simulation and replay must be deterministic for `regress`).
+
+use vs3d::dataset::Sequence;
+use vs3d::frontend::tracker::{ReacquireConfig, TrackState, TrackingConfig, VisualTracker};
+use vs3d::vision::{KltParams, MatcherConfig};
+
+const CASTEL: &str = "/usr/share/visp-images-data/ViSP-images/mbt-depth/castel";
+
+fn config(reacquire: Option<ReacquireConfig>) -> TrackingConfig {
+    TrackingConfig {
+        klt: KltParams {
+            window_size: 15,
+            pyramid_levels: 3,
+            ..KltParams::default()
+        },
+        fb_gate_px: Some(1.0),
+        ransac_threshold: 0.005,
+        consistency: Some(0.005),
+        border_px: 8.0,
+        reacquire,
+    }
+}
+
+/// Per frame: state, and the (id, u, v) of the features in the law.
+type Trace = Vec<(TrackState, Vec<(u64, f64, f64)>, Vec<u64>)>;
+
+fn run(reacquire: Option<ReacquireConfig>) -> (Trace, usize) {
+    let seq = Sequence::open(std::path::Path::new(CASTEL), None).expect(
+        "ViSP's castel sequence is missing: install visp-images-data (scripts/setup does)",
+    );
+    let k = seq.colour;
+    let target = seq.load(seq.frames.last().unwrap(), "target").unwrap();
+    let mut fe = VisualTracker::new(
+        &config(reacquire),
+        &k,
+        &MatcherConfig::sift(),
+        &target.grey,
+        &target.depth,
+    )
+    .unwrap();
+    let first = seq.load(&seq.frames[0], "frame 0").unwrap();
+    let matched = fe.start(&first.grey, &first.depth).unwrap();
+    let mut trace = Vec::new();
+    for (i, meta) in seq.frames.iter().enumerate() {
+        let f = if i == 0 {
+            first.clone()
+        } else {
+            seq.load(meta, "frame").unwrap()
+        };
+        let st = fe.step(&f.grey, &f.depth).unwrap();
+        let fr = st.frame.expect("castel never holds");
+        let feats = fr
+            .set
+            .ids
+            .iter()
+            .zip(&fr.pixels)
+            .map(|(id, (u, v))| (*id, *u, *v))
+            .collect();
+        trace.push((st.state, feats, st.added.iter().map(|(id, _)| *id).collect()));
+        // Every feature in the law is within the consistency threshold of the set's motion.
+        if let Some(r) = &fr.rigid {
+            assert!(r.rms_residual < 3e-3, "frame {i}: rigid RMS {}", r.rms_residual);
+        }
+    }
+    (trace, matched.ids.len())
+}
+
+#[test]
+fn reacquired_ids_are_fresh_and_runs_are_deterministic() {
+    let every = Some(ReacquireConfig {
+        every: 4,
+        ..ReacquireConfig::default()
+    });
+    let (a, n0) = run(every);
+    let mut seen: std::collections::BTreeSet<u64> = (0..n0 as u64).collect();
+    let mut max_id = n0 as u64 - 1;
+    let mut added_total = 0;
+    for (i, (state, feats, added)) in a.iter().enumerate() {
+        for id in added {
+            assert!(*id > max_id, "frame {i}: id {id} is not fresh (max so far {max_id})");
+            assert!(seen.insert(*id), "frame {i}: id {id} reused");
+            max_id = *id;
+        }
+        added_total += added.len();
+        assert_eq!(*state == TrackState::Reacquired, !added.is_empty(), "frame {i}");
+        // Ids in the law are unique and known.
+        let ids: std::collections::BTreeSet<u64> = feats.iter().map(|f| f.0).collect();
+        assert_eq!(ids.len(), feats.len(), "frame {i}: duplicate ids");
+        assert!(ids.iter().all(|id| seen.contains(id)), "frame {i}");
+    }
+    assert!(added_total >= 20, "only {added_total} features re-acquired over castel");
+    let last = a.last().unwrap().1.len();
+    assert!(last > n0, "{last} features at the end, {n0} matched at first");
+    // Same inputs, same outputs, bit for bit.
+    let (b, _) = run(every);
+    assert_eq!(a.len(), b.len());
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(x.0, y.0, "frame {i}");
+        assert_eq!(x.2, y.2, "frame {i}");
+        assert_eq!(x.1.len(), y.1.len(), "frame {i}");
+        for (p, q) in x.1.iter().zip(&y.1) {
+            assert!(p.0 == q.0 && p.1.to_bits() == q.1.to_bits() && p.2.to_bits() == q.2.to_bits(), "frame {i}: {p:?} vs {q:?}");
+        }
+    }
+    // Without re-acquisition nothing is ever added.
+    let (c, _) = run(None);
+    assert!(c.iter().all(|(s, _, added)| *s == TrackState::Tracking && added.is_empty()));
+}
