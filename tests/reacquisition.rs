@@ -110,3 +110,67 @@ fn reacquired_ids_are_fresh_and_runs_are_deterministic() {
     let (c, _) = run(None);
     assert!(c.iter().all(|(s, _, added)| *s == TrackState::Tracking && added.is_empty()));
 }
+
+/// Background re-acquisition (live use): the frame that starts a re-acquisition returns without
+/// its result; the result is merged on a later frame, tracked there from the snapshot, with
+/// fresh ids and consistent with the set's motion.
+#[test]
+fn background_reacquisition_merges_on_a_later_frame() {
+    let seq = Sequence::open(std::path::Path::new(CASTEL), None).unwrap();
+    let k = seq.colour;
+    let target = seq.load(seq.frames.last().unwrap(), "target").unwrap();
+    let cfg = config(Some(ReacquireConfig {
+        every: 6,
+        background: true,
+        ..ReacquireConfig::default()
+    }));
+    let mut fe =
+        VisualTracker::new(&cfg, &k, &MatcherConfig::sift(), &target.grey, &target.depth).unwrap();
+    let first = seq.load(&seq.frames[0], "frame 0").unwrap();
+    let n0 = fe.start(&first.grey, &first.depth).unwrap().ids.len() as u64;
+    let frames: Vec<_> = seq
+        .frames
+        .iter()
+        .map(|m| seq.load(m, "frame").unwrap())
+        .collect();
+    let (mut launched, mut merged_after) = (None, Vec::new());
+    let mut max_id = n0 - 1;
+    // The frames once, then the last frame again until a merge happens (bounded: a slow
+    // machine may not have finished the first job within 30 frames).
+    let order = (0..frames.len()).chain(std::iter::repeat_n(frames.len() - 1, 400));
+    for (step, i) in order.enumerate() {
+        let st = fe.step(&frames[i].grey, &frames[i].depth).unwrap();
+        let fr = st.frame.as_ref().expect("castel never holds");
+        if st.attempted {
+            assert!(st.added.is_empty(), "step {step}: the result came back on its own frame");
+            launched.get_or_insert(step);
+        }
+        if !st.added.is_empty() {
+            let at = launched.expect("a merge before any launch");
+            assert!(step > at, "merged on step {step}, launched on {at}");
+            merged_after.push(step - at);
+            for (id, _) in &st.added {
+                assert!(*id > max_id, "id {id} not fresh");
+                max_id = *id;
+                assert!(fr.set.ids.contains(id), "added id {id} not in the law's set");
+            }
+            assert!(fr.rigid.unwrap().rms_residual < 3e-3);
+        }
+        if step >= frames.len() && !merged_after.is_empty() {
+            break;
+        }
+        if step < frames.len() {
+            continue;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    println!(
+        "background: merged {} results, {:?} steps after launch; {:?}",
+        merged_after.len(),
+        merged_after,
+        fe.stats
+    );
+    assert!(launched.is_some(), "no background re-acquisition was started");
+    assert!(!merged_after.is_empty(), "no background result was merged");
+    assert!(fe.stats.added > 0 && fe.stats.successes >= 1, "{:?}", fe.stats);
+}

@@ -232,6 +232,8 @@ impl ReacquireArgs {
             below_fraction: self.reacquire_fraction,
             below_count: self.reacquire_below,
             every: self.reacquire_every,
+            // Simulation and replay match inline: deterministic, so `regress` stays exact.
+            background: false,
         }))
     }
 }

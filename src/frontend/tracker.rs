@@ -30,6 +30,7 @@ use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker,
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
+use std::sync::mpsc;
 
 /// A threshold-triggered re-acquisition that found nothing is retried after this many frames
 /// (matching costs tens of ms; the view changes little in 5 frames at 30 fps).
@@ -159,6 +160,8 @@ pub struct VisualTracker {
     last_attempt: Option<u64>,
     started: bool,
     pub stats: ReacquireStats,
+    /// The background re-acquisition thread (`ReacquireConfig::background`).
+    worker: Option<Worker>,
 }
 
 fn to_pixels(kps: &[Keypoint]) -> Vec<TrackedPixel> {
@@ -183,11 +186,140 @@ fn to_keypoints(px: &[TrackedPixel]) -> Vec<Keypoint> {
 }
 
 /// Matched 3D pairs: current and target points, current and target pixels, reference index.
+#[derive(Default)]
 struct Pairs {
     cur: Vec<Vector3<f64>>,
     tgt: Vec<Vector3<f64>>,
     px: Vec<((f64, f64), (f64, f64))>,
     train: Vec<u32>,
+}
+
+/// Match `grey`/`depth` to the target reference of `matcher`: the 3D pairs whose KLT windows
+/// have valid depth at both ends, skipping reference keypoints in `used` and detecting only
+/// where `mask` allows. Returns the number of matches and the pairs.
+#[allow(clippy::too_many_arguments)]
+fn match_pairs(
+    matcher: &mut KeypointMatcher,
+    k: &Intrinsics,
+    half: i32,
+    depth_t: &DepthImage,
+    grey: &[u8],
+    depth: &DepthImage,
+    mask: &[u8],
+    used: &BTreeSet<u32>,
+) -> Result<(usize, Pairs), FrontendError> {
+    let matches: Vec<Match> =
+        matcher.match_image_masked(&GreyImage::packed(grey, k.width, k.height)?, Some(mask))?;
+    let mut out = Pairs::default();
+    let mut seen_train = BTreeSet::new();
+    let r = half as u32;
+    for m in &matches {
+        if used.contains(&m.train_index) || !seen_train.insert(m.train_index) {
+            continue; // one query per reference keypoint
+        }
+        // Both ends must sit inside one surface over the KLT window (see DepthImage::window_ok).
+        if !(depth.window_ok(m.query_u, m.query_v, r, k)
+            && depth_t.window_ok(m.train_u, m.train_v, r, k))
+        {
+            continue;
+        }
+        let c = depth
+            .lookup(m.query_u, m.query_v)
+            .ok()
+            .and_then(|z| k.back_project(m.query_u, m.query_v, z).ok());
+        let t = depth_t
+            .lookup(m.train_u, m.train_v)
+            .ok()
+            .and_then(|z| k.back_project(m.train_u, m.train_v, z).ok());
+        if let (Some(c), Some(t)) = (c, t) {
+            out.cur.push(c);
+            out.tgt.push(t);
+            out.px.push(((m.query_u, m.query_v), (m.train_u, m.train_v)));
+            out.train.push(m.train_index);
+        }
+    }
+    Ok((matches.len(), out))
+}
+
+/// A re-acquisition handed to the background worker: a snapshot of the frame.
+struct Job {
+    frame_no: u64,
+    grey: Vec<u8>,
+    depth: DepthImage,
+    mask: Vec<u8>,
+    used: BTreeSet<u32>,
+}
+
+/// The worker's answer: the pairs at the snapshot's pixels.
+struct Done {
+    frame_no: u64,
+    grey: Vec<u8>,
+    pairs: Result<Pairs, String>,
+}
+
+/// The background re-acquisition thread: its own `vpKeyPoint` reference of the target, fed one
+/// snapshot at a time. Dropping it closes the queue and joins the thread.
+struct Worker {
+    jobs: Option<mpsc::Sender<Job>>,
+    done: mpsc::Receiver<Done>,
+    busy: bool,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Worker {
+    fn spawn(
+        mut matcher: KeypointMatcher,
+        k: Intrinsics,
+        half: i32,
+        depth_t: DepthImage,
+    ) -> Result<Self, FrontendError> {
+        let (jobs, jobs_rx) = mpsc::channel::<Job>();
+        let (done_tx, done) = mpsc::channel::<Done>();
+        let thread = std::thread::Builder::new()
+            .name("vs3d-reacquire".into())
+            .spawn(move || {
+                while let Ok(job) = jobs_rx.recv() {
+                    let pairs = match_pairs(
+                        &mut matcher,
+                        &k,
+                        half,
+                        &depth_t,
+                        &job.grey,
+                        &job.depth,
+                        &job.mask,
+                        &job.used,
+                    )
+                    .map(|(_, p)| p)
+                    .map_err(|e| e.to_string());
+                    let answer = Done {
+                        frame_no: job.frame_no,
+                        grey: job.grey,
+                        pairs,
+                    };
+                    if done_tx.send(answer).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| {
+                FrontendError::Invalid(format!("cannot start the re-acquisition thread: {e}"))
+            })?;
+        Ok(Worker {
+            jobs: Some(jobs),
+            done,
+            busy: false,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        self.jobs.take();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 impl VisualTracker {
@@ -235,6 +367,21 @@ impl VisualTracker {
                 "only {n_ref} keypoints in the target image where it has depth: the target view shows too little texture"
             )));
         }
+        let worker = match &cfg.reacquire {
+            Some(r) if r.background => {
+                // The worker's own reference: the same detector on the same image and mask
+                // gives the same keypoints, so reference indices mean the same on both sides.
+                let mut wm = KeypointMatcher::new(matcher)?;
+                let n = wm.build_reference_masked(&GreyImage::packed(grey_t, w, h)?, Some(&mask))?;
+                if n != n_ref {
+                    return Err(FrontendError::Invalid(format!(
+                        "the background matcher's reference has {n} keypoints, the main one {n_ref}"
+                    )));
+                }
+                Some(Worker::spawn(wm, *k, half, depth_t.clone())?)
+            }
+            _ => None,
+        };
         Ok(VisualTracker {
             cfg: cfg.clone(),
             matcher: m,
@@ -255,6 +402,7 @@ impl VisualTracker {
             last_attempt: None,
             started: false,
             stats: ReacquireStats::default(),
+            worker,
         })
     }
 
@@ -273,8 +421,7 @@ impl VisualTracker {
         self.book.len()
     }
 
-    /// Match `grey`/`depth` to the target: the 3D pairs whose KLT windows have valid depth at
-    /// both ends, skipping reference keypoints in `used` and detecting only where `mask` allows.
+    /// Match `grey`/`depth` to the target (see [`match_pairs`]).
     fn pairs(
         &mut self,
         grey: &[u8],
@@ -282,45 +429,16 @@ impl VisualTracker {
         mask: &[u8],
         used: &BTreeSet<u32>,
     ) -> Result<(usize, Pairs), FrontendError> {
-        let k = self.k;
-        let matches: Vec<Match> = self
-            .matcher
-            .match_image_masked(&GreyImage::packed(grey, self.width, self.height)?, Some(mask))?;
-        let mut out = Pairs {
-            cur: Vec::new(),
-            tgt: Vec::new(),
-            px: Vec::new(),
-            train: Vec::new(),
-        };
-        let mut seen_train = BTreeSet::new();
-        let r = self.half as u32;
-        for m in &matches {
-            if used.contains(&m.train_index) || !seen_train.insert(m.train_index) {
-                continue; // one query per reference keypoint
-            }
-            // Both ends must sit inside one surface over the KLT window (see DepthImage::window_ok).
-            if !(depth.window_ok(m.query_u, m.query_v, r, &k)
-                && self.depth_t.window_ok(m.train_u, m.train_v, r, &k))
-            {
-                continue;
-            }
-            let c = depth
-                .lookup(m.query_u, m.query_v)
-                .ok()
-                .and_then(|z| k.back_project(m.query_u, m.query_v, z).ok());
-            let t = self
-                .depth_t
-                .lookup(m.train_u, m.train_v)
-                .ok()
-                .and_then(|z| k.back_project(m.train_u, m.train_v, z).ok());
-            if let (Some(c), Some(t)) = (c, t) {
-                out.cur.push(c);
-                out.tgt.push(t);
-                out.px.push(((m.query_u, m.query_v), (m.train_u, m.train_v)));
-                out.train.push(m.train_index);
-            }
-        }
-        Ok((matches.len(), out))
+        match_pairs(
+            &mut self.matcher,
+            &self.k,
+            self.half,
+            &self.depth_t,
+            grey,
+            depth,
+            mask,
+            used,
+        )
     }
 
     /// Admit pair `i` of `pairs` with a new id; returns the id.
@@ -416,7 +534,7 @@ impl VisualTracker {
                 depth.width, depth.height, self.width, self.height
             )));
         }
-        let mut px = if !self.started {
+        let px = if !self.started {
             self.started = true;
             to_pixels(&self.klt.features()?)
         } else {
@@ -439,13 +557,9 @@ impl VisualTracker {
         };
         let before: BTreeMap<u64, (f64, f64)> = px.iter().map(|p| (p.id, (p.u, p.v))).collect();
         let mut fr = self.book.frame(&self.k, depth, &px);
-        let mut added = Vec::new();
         let mut attempted = false;
-        if self.due(fr.is_err()) {
-            attempted = true;
-            self.last_attempt = Some(self.frame_no);
-            self.stats.attempts += 1;
-            let kept: Vec<TrackedPixel> = match &fr {
+        let kept = |fr: &Result<Frame, String>, px: &[TrackedPixel], book: &FeatureBook| -> Vec<TrackedPixel> {
+            match fr {
                 Ok(f) => f
                     .set
                     .ids
@@ -453,26 +567,70 @@ impl VisualTracker {
                     .zip(&f.pixels)
                     .map(|(id, (u, v))| TrackedPixel { id: *id, u: *u, v: *v })
                     .collect(),
-                Err(_) => {
-                    px.retain(|p| self.book.target(p.id).is_some());
-                    px.clone()
+                Err(_) => px.iter().filter(|p| book.target(p.id).is_some()).copied().collect(),
+            }
+        };
+        let mut added = Vec::new();
+        let mut kept_px = Vec::new();
+        if self.worker.is_some() {
+            // Background: merge a finished job, else start one when due.
+            let done = self.worker.as_mut().and_then(|w| match w.done.try_recv() {
+                Ok(d) => {
+                    w.busy = false;
+                    Some(d)
                 }
-            };
-            added = self.reacquire(grey, depth, &kept, fr.as_ref().ok())?;
+                Err(_) => None,
+            });
+            if let Some(d) = done {
+                kept_px = kept(&fr, &px, &self.book);
+                added = self.merge(d, grey, depth, &kept_px, fr.as_ref().ok())?;
+                if !added.is_empty() {
+                    self.stats.successes += 1;
+                }
+            } else if !self.worker.as_ref().is_some_and(|w| w.busy) && self.due(fr.is_err()) {
+                attempted = true;
+                self.last_attempt = Some(self.frame_no);
+                self.stats.attempts += 1;
+                let k = kept(&fr, &px, &self.book);
+                let (mask, used) = self.request(depth, &k);
+                let job = Job {
+                    frame_no: self.frame_no,
+                    grey: grey.to_vec(),
+                    depth: depth.clone(),
+                    mask,
+                    used,
+                };
+                let w = self.worker.as_mut().expect("worker");
+                let sent = w.jobs.as_ref().is_some_and(|j| j.send(job).is_ok());
+                if !sent {
+                    return Err(FrontendError::Invalid(
+                        "the re-acquisition thread has stopped".into(),
+                    ));
+                }
+                w.busy = true;
+            }
+        } else if self.due(fr.is_err()) {
+            attempted = true;
+            self.last_attempt = Some(self.frame_no);
+            self.stats.attempts += 1;
+            kept_px = kept(&fr, &px, &self.book);
+            added = self.reacquire(grey, depth, &kept_px, fr.as_ref().ok())?;
             if !added.is_empty() {
                 self.stats.successes += 1;
-                self.stats.added += added.len();
-                let mut all = kept;
-                all.extend(added.iter().map(|(id, (u, v))| TrackedPixel { id: *id, u: *u, v: *v }));
-                let dropped_before: Vec<u64> = fr.as_ref().map(|f| f.dropped.clone()).unwrap_or_default();
-                let inconsistent_before = fr.as_ref().map(|f| f.inconsistent.clone()).unwrap_or_default();
-                fr = self.book.frame(&self.k, depth, &all).map(|mut f| {
-                    f.dropped.extend(dropped_before);
-                    f.inconsistent.extend(inconsistent_before);
-                    f
-                });
-                self.klt.init_with_points(&img, &to_keypoints(&all))?;
             }
+        }
+        if !added.is_empty() {
+            self.stats.added += added.len();
+            let mut all = kept_px;
+            all.extend(added.iter().map(|(id, (u, v))| TrackedPixel { id: *id, u: *u, v: *v }));
+            let dropped_before: Vec<u64> = fr.as_ref().map(|f| f.dropped.clone()).unwrap_or_default();
+            let inconsistent_before = fr.as_ref().map(|f| f.inconsistent.clone()).unwrap_or_default();
+            fr = self.book.frame(&self.k, depth, &all).map(|mut f| {
+                f.dropped.extend(dropped_before);
+                f.inconsistent.extend(inconsistent_before);
+                f
+            });
+            self.klt.init_with_points(&img, &to_keypoints(&all))?;
         }
         // Forget the templates of features that left the book.
         let live: BTreeSet<u64> = self.book.ids().collect();
@@ -521,15 +679,9 @@ impl VisualTracker {
         (self.book.len() as f64) < floor && since.is_none_or(|s| s >= REACQUIRE_RETRY_FRAMES)
     }
 
-    /// Match again and admit the new pairs that agree with the tracked set's motion (or a fresh
-    /// consensus). Returns the new ids with their pixels.
-    fn reacquire(
-        &mut self,
-        grey: &[u8],
-        depth: &DepthImage,
-        kept: &[TrackedPixel],
-        frame: Option<&Frame>,
-    ) -> Result<Vec<(u64, (f64, f64))>, FrontendError> {
+    /// The detection mask (complete depth windows, away from the live tracks `kept`) and the
+    /// reference keypoints in use, for a re-acquisition on this frame.
+    fn request(&self, depth: &DepthImage, kept: &[TrackedPixel]) -> (Vec<u8>, BTreeSet<u32>) {
         let (w, h) = (self.width as i64, self.height as i64);
         let mut mask = depth.detection_mask(self.half as u32);
         // Not on top of a live track: the keypoint budget goes to the rest of the image.
@@ -542,16 +694,111 @@ impl VisualTracker {
                 }
             }
         }
+        let used = kept
+            .iter()
+            .filter_map(|p| self.train_of.get(&p.id).copied())
+            .collect();
+        (mask, used)
+    }
+
+    /// Match again (inline) and admit the new pairs that agree with the tracked set's motion
+    /// (or a fresh consensus). Returns the new ids with their pixels.
+    fn reacquire(
+        &mut self,
+        grey: &[u8],
+        depth: &DepthImage,
+        kept: &[TrackedPixel],
+        frame: Option<&Frame>,
+    ) -> Result<Vec<(u64, (f64, f64))>, FrontendError> {
+        let (mask, used) = self.request(depth, kept);
         if mask.iter().all(|&b| b == 0) {
             return Ok(Vec::new());
         }
+        let (_, pairs) = self.pairs(grey, depth, &mask, &used)?;
+        Ok(self.gate_and_admit(&pairs, grey, depth, frame))
+    }
+
+    /// Merge a background job: track its pairs from the snapshot to this frame (pyramidal LK,
+    /// forward–backward gate), refresh their 3D points from this frame's depth, drop those now
+    /// on top of a live track or on a reference keypoint in use, then gate and admit.
+    fn merge(
+        &mut self,
+        done: Done,
+        grey: &[u8],
+        depth: &DepthImage,
+        kept: &[TrackedPixel],
+        frame: Option<&Frame>,
+    ) -> Result<Vec<(u64, (f64, f64))>, FrontendError> {
+        let pairs = match done.pairs {
+            Ok(p) => p,
+            Err(e) => return Err(FrontendError::Invalid(format!("re-acquisition: {e}"))),
+        };
+        if pairs.cur.is_empty() {
+            return Ok(Vec::new());
+        }
+        let (w, h) = (self.width, self.height);
+        let moved: BTreeMap<u64, (f64, f64)> = if done.frame_no == self.frame_no {
+            (0..pairs.px.len()).map(|i| (i as u64, pairs.px[i].0)).collect()
+        } else {
+            let mut klt = KltTracker::new(&self.cfg.klt)?;
+            let kps: Vec<Keypoint> = pairs
+                .px
+                .iter()
+                .enumerate()
+                .map(|(i, (c, _))| Keypoint {
+                    id: i as i64,
+                    u: c.0,
+                    v: c.1,
+                })
+                .collect();
+            klt.init_with_points(&GreyImage::packed(&done.grey, w, h)?, &kps)?;
+            let img = GreyImage::packed(grey, w, h)?;
+            let out = match self.cfg.fb_gate_px {
+                Some(g) => klt.track_forward_backward(&img, g)?,
+                None => klt.track(&img)?,
+            };
+            out.iter()
+                .filter(|kp| kp.id >= 0)
+                .map(|kp| (kp.id as u64, (kp.u, kp.v)))
+                .collect()
+        };
         let used: BTreeSet<u32> = kept
             .iter()
             .filter_map(|p| self.train_of.get(&p.id).copied())
             .collect();
-        let (_, pairs) = self.pairs(grey, depth, &mask, &used)?;
+        let r = self.half as f64;
+        let k = self.k;
+        let mut now = Pairs::default();
+        for (i, (u, v)) in moved {
+            let i = i as usize;
+            if used.contains(&pairs.train[i])
+                || kept.iter().any(|p| (p.u - u).abs() <= r && (p.v - v).abs() <= r)
+                || !depth.window_ok(u, v, self.half as u32, &k)
+            {
+                continue;
+            }
+            let Some(c) = depth.lookup(u, v).ok().and_then(|z| k.back_project(u, v, z).ok()) else {
+                continue;
+            };
+            now.cur.push(c);
+            now.tgt.push(pairs.tgt[i]);
+            now.px.push(((u, v), pairs.px[i].1));
+            now.train.push(pairs.train[i]);
+        }
+        Ok(self.gate_and_admit(&now, grey, depth, frame))
+    }
+
+    /// Keep the pairs that agree with the tracked set's motion (or, without one, a fresh
+    /// consensus of at least [`FRESH_MIN_INLIERS`]) and admit them with new ids.
+    fn gate_and_admit(
+        &mut self,
+        pairs: &Pairs,
+        grey: &[u8],
+        depth: &DepthImage,
+        frame: Option<&Frame>,
+    ) -> Vec<(u64, (f64, f64))> {
         if pairs.cur.is_empty() {
-            return Ok(Vec::new());
+            return Vec::new();
         }
         let thr = self.cfg.ransac_threshold;
         let (accept, drift): (Vec<usize>, Rigid) = match frame.and_then(|f| f.drift_fit.map(|d| (f, d))) {
@@ -577,25 +824,25 @@ impl VisualTracker {
                     RANSAC_ITERATIONS,
                     self.frame_no.wrapping_add(1),
                 ) else {
-                    return Ok(Vec::new());
+                    return Vec::new();
                 };
                 if cons.n_inliers < FRESH_MIN_INLIERS {
-                    return Ok(Vec::new());
+                    return Vec::new();
                 }
                 let ok: Vec<usize> = (0..pairs.cur.len()).filter(|i| cons.inliers[*i]).collect();
                 let tg: Vec<Vector3<f64>> = ok.iter().map(|i| pairs.tgt[*i]).collect();
                 if crate::features::validate_points("re-acquired", &tg, true).is_err() {
-                    return Ok(Vec::new());
+                    return Vec::new();
                 }
                 (ok, cons.fit.cur_from_des)
             }
         };
         let mut added = Vec::new();
         for i in accept {
-            let id = self.admit(&pairs, i, grey, depth, &drift);
+            let id = self.admit(pairs, i, grey, depth, &drift);
             added.push((id, pairs.px[i].0));
         }
-        Ok(added)
+        added
     }
 
     /// Re-align the tracks against their reference windows; returns how many moved.

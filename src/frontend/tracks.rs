@@ -60,6 +60,11 @@ pub struct ReacquireConfig {
     pub below_count: usize,
     /// Also every this many frames (0: only on the thresholds and while holding).
     pub every: u64,
+    /// Match on a background thread and merge the result on the first frame after it is ready
+    /// (live use: a re-acquisition costs several frames of time). The merge tracks the new
+    /// features from the snapshot to the current frame. Not deterministic in time, so
+    /// simulation and replay match inline (`false`).
+    pub background: bool,
 }
 
 impl Default for ReacquireConfig {
@@ -68,6 +73,7 @@ impl Default for ReacquireConfig {
             below_fraction: 0.5,
             below_count: 40,
             every: 0,
+            background: false,
         }
     }
 }
