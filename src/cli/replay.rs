@@ -337,9 +337,7 @@ impl Replay {
         let mut w = super::regress::csv_writer(&csv)?;
         let mut plot = Decimator::new(4000);
         let mut on_row = |r: &ReplayRow| -> Result<(), String> {
-            if let Some(s) = r.sample() {
-                plot.push(s);
-            }
+            plot.push(r.sample());
             w.write_record(r.fields())
                 .map_err(|e| format!("cannot write {}: {e}", csv.display()))
         };

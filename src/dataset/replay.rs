@@ -100,11 +100,12 @@ impl ReplayRow {
         self.fields().join(",")
     }
 
-    /// As a [`crate::trace::Sample`] for the plots (phase 2, visible = n); `None` while
-    /// holding (no error to plot).
-    pub fn sample(&self) -> Option<crate::trace::Sample> {
-        let (en, ei, enn) = self.norms?;
-        Some(crate::trace::Sample {
+    /// As a [`crate::trace::Sample`] for the plots (phase 2, visible = n). While holding there
+    /// is no error: the norms are 0 and the state says `Holding` (the plot leaves a gap and
+    /// shades the span).
+    pub fn sample(&self) -> crate::trace::Sample {
+        let (en, ei, enn) = self.norms.unwrap_or((0.0, 0.0, 0.0));
+        crate::trace::Sample {
             t: self.t,
             error_norm: en,
             e_i_norm: ei,
@@ -115,7 +116,7 @@ impl ReplayRow {
             phase: 2,
             state: self.state,
             features_added: self.features_added,
-        })
+        }
     }
 }
 

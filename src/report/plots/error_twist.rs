@@ -1,15 +1,16 @@
 //! Figure "error and twist" ([`super::error_and_twist`]): commanded twist and error norm
 //! against time, paper Fig. 3 (right) / Fig. 9 style. Top panel: linear velocities and `‖e‖`
-//! on a right axis; bottom panel: angular velocities; FoV-recovery (phase 1) spans shaded.
+//! on a right axis; bottom panel: angular velocities; FoV-recovery (phase 1) spans shaded, and
+//! the spans where the front end holds (no features, zero twist) shaded grey.
 
 use super::axes::{extent, pad_range, tick_formatter, zero_based};
 use super::legend::{draw_legend, entry, legend_height, Entry, Glyph};
 use super::{
     draw_runs, ok, plot_err, render, runs, s, titled, Area, DrawResult, C_BLUE, C_GREEN, C_GRID,
-    C_GRID_BOLD, C_RED, C_ZERO, DESC_SIZE, FONT, PHASE1_SHADE, TICK_SIZE,
+    C_GRID_BOLD, C_RED, C_ZERO, DESC_SIZE, FONT, HOLD_SHADE, PHASE1_SHADE, TICK_SIZE,
 };
 use crate::report::ReportError;
-use crate::trace::Sample;
+use crate::trace::{Sample, TrackState};
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -29,12 +30,12 @@ pub fn error_and_twist(path: &Path, samples: &[Sample], title: &str) -> Result<(
     })
 }
 
-/// Time spans `[t_start, t_end]` where `phase == 1`; a span ends at the first later sample.
-fn phase1_spans(samples: &[&Sample]) -> Vec<(f64, f64)> {
+/// Time spans `[t_start, t_end]` where `pred` holds; a span ends at the first later sample.
+fn spans_where(samples: &[&Sample], pred: impl Fn(&Sample) -> bool) -> Vec<(f64, f64)> {
     let mut spans = Vec::new();
     let mut start: Option<f64> = None;
     for s in samples {
-        match (s.phase == 1, start) {
+        match (pred(s), start) {
             (true, None) => start = Some(s.t),
             (false, Some(a)) => {
                 spans.push((a, s.t));
@@ -71,17 +72,23 @@ fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawRe
         Some(m) if m >= 0.1 => (1.0, "m"),
         _ => (1000.0, "mm"),
     };
-    let err = runs(samples.iter().map(|s| Some((s.t, s.error_norm * e_scale))));
-    let spans: Vec<(f64, f64)> = phase1_spans(samples)
-        .into_iter()
-        .map(|(a, b)| {
-            if b - a < 2e-3 * (t1 - t0) {
-                (a, a + 2e-3 * (t1 - t0))
-            } else {
-                (a, b)
-            }
-        })
-        .collect();
+    // No error while holding (no features): the curve has a gap there.
+    let err = runs(samples.iter().map(|s| {
+        (s.state != TrackState::Holding).then_some((s.t, s.error_norm * e_scale))
+    }));
+    let widen = |v: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
+        v.into_iter()
+            .map(|(a, b)| {
+                if b - a < 2e-3 * (t1 - t0) {
+                    (a, a + 2e-3 * (t1 - t0))
+                } else {
+                    (a, b)
+                }
+            })
+            .collect()
+    };
+    let spans = widen(spans_where(samples, |s| s.phase == 1));
+    let holds = widen(spans_where(samples, |s| s.state == TrackState::Holding));
 
     let body = titled(root, title)?;
     let panels = body.split_evenly((2, 1));
@@ -118,6 +125,12 @@ fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawRe
             entries.push(entry(
                 Glyph::Fill(PHASE1_SHADE, RGBColor(240, 170, 90)),
                 "FoV recovery (phase 1)",
+            ));
+        }
+        if !holds.is_empty() {
+            entries.push(entry(
+                Glyph::Fill(HOLD_SHADE, RGBColor(150, 150, 165)),
+                "holding (< 3 features, zero twist)",
             ));
         }
         let lh = legend_height(&entries, w)?;
@@ -189,6 +202,13 @@ fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawRe
                 spans
                     .iter()
                     .map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], PHASE1_SHADE.filled())),
+            )
+            .map_err(s)?;
+        chart
+            .draw_series(
+                holds
+                    .iter()
+                    .map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], HOLD_SHADE.filled())),
             )
             .map_err(s)?;
         if y0 < 0.0 && y1 > 0.0 {

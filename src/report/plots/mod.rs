@@ -69,6 +69,8 @@ const C_TARGET: RGBColor = RGBColor(0, 128, 64);
 const C_OTHER_PHASE: RGBColor = RGBColor(128, 128, 128);
 /// Shading of the FoV-recovery time span (phase 1).
 const PHASE1_SHADE: RGBAColor = RGBAColor(255, 160, 40, 0.20);
+/// Spans where the vision front end holds (no features, zero twist).
+const HOLD_SHADE: RGBAColor = RGBAColor(110, 110, 140, 0.22);
 /// Fill of the swept sphere projection in the image plane.
 const SWEPT_FILL: RGBAColor = RGBAColor(255, 165, 60, 0.35);
 
