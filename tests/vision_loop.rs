@@ -454,8 +454,9 @@ fn regress_discovers_recursively_and_fails_on_nan_or_empty() {
 #[test]
 fn injected_faults_end_in_a_completed_run_or_a_clean_stop() {
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, &[&str]); 5] = [
+    let cases: [(&str, &[&str]); 6] = [
         ("occluder", &["--fault-occluder", "0.5,2,0.5"]),
+        ("dropped", &["--fault-drop", "10,11,12,13,14"]),
         ("cover", &["--fault-cover", "0.5,1.2,1"]),
         ("brightness", &["--fault-brightness", "0.5,1.6"]),
         ("blur", &["--fault-blur", "0.5,1.5,9"]),
@@ -524,6 +525,10 @@ fn injected_faults_end_in_a_completed_run_or_a_clean_stop() {
             .collect();
         assert!(rows.len() > 5, "{name}: {} rows", rows.len());
         assert!(rows.iter().all(|r| r.iter().all(|x| x.is_finite())), "{name}");
+        if name == "dropped" {
+            // 2.5 s at 15 Hz is 38 steps; 5 of them never reach the loop, so no row.
+            assert_eq!(rows.len(), 38 - 5, "{name}");
+        }
         if name == "cover" {
             // 0.5–1.2 s at 15 Hz: the covered frames hold, and the run goes on after them.
             assert!(holding >= 9, "{name}: {holding} holding rows");

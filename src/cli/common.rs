@@ -189,6 +189,15 @@ pub struct VisionArgs {
         help_heading = "Faults (the loop sees them; record writes them)"
     )]
     pub fault_holes: Vec<u64>,
+    /// Fault injection: frame steps the camera does not deliver (dropped frames), e.g.
+    /// `20,21,40`: the loop gets no image there and the last command stays in force; `record`
+    /// leaves them out of the files.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        help_heading = "Faults (the loop sees them; record writes them)"
+    )]
+    pub fault_drop: Vec<u64>,
     /// Scene file (JSON: textured quads and the target view; see README). Default: the built-in
     /// table-top scene.
     #[arg(long, help_heading = "Vision mode")]
@@ -280,6 +289,7 @@ impl VisionArgs {
             brightness: self.fault_brightness.map(|[t0, g]| (t0, g)),
             blur,
             depth_holes: self.fault_holes.clone(),
+            dropped: self.fault_drop.clone(),
         };
         f.validate()
             .map_err(|e| anyhow::anyhow!("--fault-*: {e}"))?;

@@ -5,7 +5,6 @@ use super::args::*;
 use super::common::{progress, SimArgs};
 use anyhow::bail;
 use clap::Args;
-use std::collections::BTreeSet;
 use vs3d::dataset::SequenceWriter;
 use vs3d::sim::vision::{run_vision, FrameView, VisionConfig};
 
@@ -15,16 +14,13 @@ use vs3d::sim::vision::{run_vision, FrameView, VisionConfig};
 /// `sequence.json`, `rgb/NNNNNN.png` (8-bit grey), `depth/NNNNNN.png` (16-bit, 1 mm),
 /// `target/`, with the ground-truth `world_from_cam` and the commanded twist of every frame.
 /// Takes the flags of `vs3d simulate` (vision mode; `--no-plots`, `--json`, `--keyframes` and
-/// `--video` are ignored). Faults: `--fault-drop` leaves frames out of the files (the loop
-/// itself saw them); the `--fault-occluder/-brightness/-blur/-holes` of `simulate` damage what
-/// the loop sees, and the recording holds exactly that.
+/// `--video` are ignored). Faults: the `--fault-*` flags of `simulate` damage what the loop
+/// sees, and the recording holds exactly that; `--fault-drop` steps reach neither the loop nor
+/// the files (gaps in the frame indices).
 #[derive(Debug, Args)]
 pub struct Record {
     #[command(flatten)]
     sim: SimArgs,
-    /// Fault injection: frame steps not written (dropped frames), e.g. `20,21,40`.
-    #[arg(long, value_delimiter = ',', help_heading = "Recorded faults")]
-    fault_drop: Vec<u64>,
 }
 
 fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
@@ -63,11 +59,10 @@ impl Record {
             "klt_window": v.klt_window, "klt_levels": v.klt_levels, "border": v.border,
             "d435i_noise": v.d435i_noise, "seed": s.seed,
             "scene": v.scene.as_ref().map(|p| p.display().to_string()),
-            "faults": {"dropped_steps": self.fault_drop, "in_loop": &cfg.faults},
+            "faults": {"dropped_steps": &cfg.faults.dropped, "in_loop": &cfg.faults},
         });
         ensure_dir(&out)?;
         let mut writer = SequenceWriter::create(&out, k, 1.0 / s.dt, Some(recording))?;
-        let dropped: BTreeSet<u64> = self.fault_drop.iter().copied().collect();
         let pb = progress(steps as u64 + 1, "frames");
         let res = {
             let mut sink = |f: &FrameView| -> Result<(), vs3d::sim::SimError> {
@@ -80,9 +75,6 @@ impl Record {
                         .map_err(err)?;
                 }
                 let step = f.step as u64;
-                if dropped.contains(&step) {
-                    return Ok(());
-                }
                 let twist = f.sample.map(|s| s.twist);
                 writer
                     .push(step, f.t, f.grey, f.depth, Some(&f.world_from_cam), twist)

@@ -51,6 +51,10 @@ pub struct Faults {
     pub blur: Option<(Span, u32)>,
     /// Frame steps whose depth gets a hole (zeros) of [`HOLE_HALF`] at the image centre.
     pub depth_holes: Vec<u64>,
+    /// Frame steps the camera does not deliver (dropped frames): the loop gets no image there
+    /// and the last command stays in force for that period. Not applied here (there is no
+    /// frame to damage): the loop skips them.
+    pub dropped: Vec<u64>,
 }
 
 impl Faults {

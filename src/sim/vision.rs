@@ -273,6 +273,7 @@ pub fn run_vision(
     let mut stop_reason = None;
     let mut saturated_steps = 0;
     let mut hold_since: Option<f64> = None;
+    let mut last_cmd = [0.0f64; 6];
     let (mut holding_steps, mut holding_time) = (0usize, 0.0f64);
     let mut frame = (grey0, depth0);
     for step in 0..=steps {
@@ -282,6 +283,12 @@ pub fn run_vision(
         } else {
             world_from_init
         };
+        if step > 0 && step < steps && cfg.faults.dropped.contains(&(step as u64)) {
+            // A frame the camera does not deliver: no image, no new command; the robot keeps
+            // the last one for another period, as a velocity controller does.
+            cam.set_velocity(&last_cmd)?;
+            continue;
+        }
         if step > 0 {
             frame = render(renderer, cfg, &world_from_cam, step as u64)?;
             cfg.faults
@@ -508,7 +515,8 @@ pub fn run_vision(
         if step == steps || stopped {
             break;
         }
-        cam.set_velocity(&tw.to_array())?;
+        last_cmd = tw.to_array();
+        cam.set_velocity(&last_cmd)?;
     }
     let last_t = samples.last().map_or(0.0, |l| l.t);
     let world_from_cam = cam.position()?.to_rigid();
