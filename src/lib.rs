@@ -21,6 +21,7 @@ pub mod geometry;
 #[cfg(feature = "vision")]
 pub mod imageio;
 pub mod report;
+pub mod robot;
 pub mod sim;
 pub mod trace;
 #[cfg(feature = "vision")]

@@ -156,3 +156,25 @@ fn sim_camera_saturation_scales_the_whole_twist() {
         Err(VisionError::InvalidArgument(_))
     ));
 }
+
+/// The hand-eye velocity twist transform against ViSP's `vpVelocityTwistMatrix(bMc) · v`, over
+/// random transforms and twists: the same 6×6 product, 1e-14 absolute.
+#[test]
+fn twist_in_frame_matches_vp_velocity_twist_matrix() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for _ in 0..200 {
+        let rot = random_rotation(&mut rng, std::f64::consts::PI);
+        let p = random_unit(&mut rng) * rng.gen_range(0.0..0.5);
+        let b_from_cam = vs3d::geometry::Rigid::new(*rot.matrix(), p);
+        let t = random_twist(&mut rng, 0.5, 2.0);
+        let ours = vs3d::geometry::twist_in_frame(
+            &b_from_cam,
+            &vs3d::control::Twist::from_array(t),
+        )
+        .to_array();
+        let visp = vs3d::vision::vp_velocity_twist(&Pose::from_rigid(&b_from_cam), &t).unwrap();
+        for i in 0..6 {
+            assert!((ours[i] - visp[i]).abs() < 1e-14, "{ours:?} vs {visp:?}");
+        }
+    }
+}

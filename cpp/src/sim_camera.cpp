@@ -9,6 +9,8 @@
 // - the default sampling time is 0.04 s; it is set explicitly too.
 #include "common.h"
 
+#include <visp3/core/vpVelocityTwistMatrix.h>
+
 #include <cmath>
 
 #include <visp3/core/vpExponentialMap.h>
@@ -107,6 +109,21 @@ Pose vp_exponential_map(const CameraTwist &twist, double dt)
     for (unsigned int i = 0; i < 6; ++i)
       v[i] = twist.v[i];
     return detail::from_vp(vpExponentialMap::direct(v, dt));
+  });
+}
+
+CameraTwist vp_velocity_twist(const Pose &b_from_cam, const CameraTwist &twist)
+{
+  return detail::guarded("vp_velocity_twist", [&] {
+    const vpVelocityTwistMatrix bVc(detail::to_vp(b_from_cam));
+    vpColVector v(6);
+    for (unsigned int i = 0; i < 6; ++i)
+      v[i] = twist.v[i];
+    const vpColVector out = bVc * v;
+    CameraTwist r{};
+    for (unsigned int i = 0; i < 6; ++i)
+      r.v[i] = out[i];
+    return r;
   });
 }
 

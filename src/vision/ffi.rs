@@ -278,6 +278,7 @@ pub(crate) mod bridge {
 
         // vpExponentialMap::direct
         fn vp_exponential_map(twist: &CameraTwist, dt: f64) -> Result<Pose>;
+        fn vp_velocity_twist(b_from_cam: &Pose, twist: &CameraTwist) -> Result<CameraTwist>;
 
         // 6. Benchmark reference: a plain ViSP per-frame loop in one call (cpp/src/bench_reference.cpp)
         type BenchReference;

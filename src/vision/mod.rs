@@ -45,7 +45,7 @@ pub use scene::{
     look_at, procedural_texture, visp_images_dir, SceneRenderer, Texture, TexturedQuad,
     VISP_IMAGES_DEFAULT, VISP_IMAGES_ENV,
 };
-pub use servo::{vp_exponential_map, ServoReference};
+pub use servo::{vp_exponential_map, vp_velocity_twist, ServoReference};
 pub use sim_camera::{
     SimCamera, DEFAULT_MAX_ROTATION_VELOCITY, DEFAULT_MAX_TRANSLATION_VELOCITY,
     DEFAULT_SAMPLING_TIME,

@@ -100,3 +100,13 @@ pub fn vp_exponential_map(twist: &[f64; 6], dt: f64) -> Result<Pose, VisionError
     }
     Ok(ffi::vp_exponential_map(&CameraTwist::new(*twist), dt)?)
 }
+
+/// `vpVelocityTwistMatrix(bMc) · ξ`: the camera-frame twist `ξ` expressed in frame `b`
+/// (`b_from_cam`, e.g. the hand-eye `ee_from_camera`). The reference of
+/// [`crate::geometry::twist_in_frame`].
+pub fn vp_velocity_twist(b_from_cam: &Pose, twist: &[f64; 6]) -> Result<[f64; 6], VisionError> {
+    if twist.iter().any(|x| !x.is_finite()) {
+        return Err(VisionError::InvalidArgument("non-finite twist".into()));
+    }
+    Ok(ffi::vp_velocity_twist(b_from_cam, &CameraTwist::new(*twist))?.v)
+}

@@ -162,6 +162,9 @@ std::unique_ptr<ServoReference> new_servo_reference(InteractionMatrixKind kind);
 // vpExponentialMap::direct(v, dt): cam_old_from_cam_new as a homogeneous matrix.
 Pose vp_exponential_map(const CameraTwist &twist, double dt);
 
+// vpVelocityTwistMatrix(bMc) * v: a camera-frame velocity twist expressed in frame b.
+CameraTwist vp_velocity_twist(const Pose &b_from_cam, const CameraTwist &twist);
+
 // ---------------------------------------------------------------------------------------------
 // 6. Benchmark reference (benches/vision.rs only): what a plain ViSP program does per frame, in
 // one call: vpKltOpencv::track, bilinear depth lookup with the validity rule of vs3d's
