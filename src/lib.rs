@@ -23,6 +23,7 @@ pub mod imageio;
 pub mod report;
 pub mod robot;
 pub mod sim;
+pub mod source;
 pub mod trace;
 #[cfg(feature = "vision")]
 pub mod vision;

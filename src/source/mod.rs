@@ -1,0 +1,86 @@
+//! Frame sources: where RGB-D frames come from (the simulator, a recorded sequence, a camera).
+//! Every source delivers the same [`SourceFrame`]: an 8-bit grey image of the colour camera,
+//! the depth registered to it in metres, the source's frame number and time stamp, and the
+//! ground-truth pose when the source knows it. The closed-loop runner reads any source the same
+//! way; a source that moves with the command (the simulated camera) takes it in
+//! [`FrameSource::command`].
+
+use crate::camera::Intrinsics;
+use crate::frontend::depth::DepthImage;
+use crate::geometry::Rigid;
+use thiserror::Error;
+
+#[cfg(feature = "realsense")]
+pub mod realsense;
+
+#[derive(Debug, Error)]
+pub enum SourceError {
+    /// The source cannot be opened or read (missing file, no device, bad recording).
+    #[error("{0}")]
+    Open(String),
+    /// A frame that cannot be used (wrong size, corrupt).
+    #[error("{0}")]
+    Frame(String),
+    /// No frame within the source's timeout (a camera that stopped delivering).
+    #[error("{0}")]
+    Timeout(String),
+}
+
+/// What a source is, fixed for its lifetime.
+#[derive(Debug, Clone)]
+pub struct SourceInfo {
+    /// Colour camera intrinsics (the depth is registered to this camera).
+    pub colour: Intrinsics,
+    /// Metres per unit of the raw depth (informative: frames carry metres).
+    pub depth_scale: f64,
+    /// For messages and summaries, e.g. `realsense:123456789012`, `playback:run.db3`.
+    pub description: String,
+}
+
+/// One RGB-D frame.
+#[derive(Debug, Clone)]
+pub struct SourceFrame {
+    /// The source's own frame number (gaps are dropped frames).
+    pub number: u64,
+    /// Time stamp (s) on the source's clock.
+    pub stamp: f64,
+    /// 8-bit grey, packed rows, `colour.width × colour.height`.
+    pub grey: Vec<u8>,
+    /// Depth registered to the colour camera, metres, 0 = no measurement.
+    pub depth: DepthImage,
+    /// Ground truth `world_from_cam`, when the source knows it.
+    pub world_from_cam: Option<Rigid>,
+}
+
+impl SourceFrame {
+    /// Check the frame against the source's camera: sizes must match.
+    pub fn check(&self, k: &Intrinsics) -> Result<(), SourceError> {
+        let n = k.width as usize * k.height as usize;
+        if self.grey.len() != n || self.depth.width != k.width || self.depth.height != k.height {
+            return Err(SourceError::Frame(format!(
+                "frame {}: image {} bytes and depth {}×{}, the camera is {}×{}",
+                self.number,
+                self.grey.len(),
+                self.depth.width,
+                self.depth.height,
+                k.width,
+                k.height
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// A stream of RGB-D frames.
+pub trait FrameSource {
+    fn info(&self) -> &SourceInfo;
+    /// The next frame, `Ok(None)` at the end of the stream (end of a recording). A live camera
+    /// blocks until a frame arrives or its timeout passes ([`SourceError::Timeout`]).
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError>;
+    /// The twist commanded from the last frame (camera frame, m/s and rad/s). A simulated
+    /// camera moves with it; recordings and real cameras ignore it (the robot sink moves the
+    /// robot).
+    fn command(&mut self, _twist: &[f64; 6]) -> Result<(), SourceError> {
+        Ok(())
+    }
+}
