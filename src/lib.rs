@@ -22,6 +22,8 @@ pub mod geometry;
 pub mod imageio;
 pub mod report;
 pub mod robot;
+#[cfg(feature = "vision")]
+pub mod runner;
 pub mod sim;
 pub mod source;
 pub mod trace;

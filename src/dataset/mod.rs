@@ -29,6 +29,7 @@ pub mod manifest;
 pub mod reader;
 pub mod register;
 pub mod replay;
+pub mod source;
 pub mod visp;
 pub mod writer;
 

@@ -4,8 +4,11 @@
 //! Frames are read one at a time; rows go to a caller-supplied sink (the core never prints),
 //! so memory stays flat however long the sequence.
 
-use super::{DatasetError, LoadedFrame, Sequence};
-use crate::control::{law_unchecked, projection_norms, Saturation};
+use super::{DatasetError, Sequence};
+use crate::control::Saturation;
+use crate::runner::{run, Outcome, RunConfig};
+use crate::source::FrameSource;
+use super::source::DatasetSource;
 use crate::frontend::tracker::{MatchReport, ReacquireStats, TrackState, TrackingConfig, VisualTracker};
 use crate::frontend::tracks::Drops;
 use crate::geometry::{axis_angle, rigid_fit, Rigid, RigidFit};
@@ -202,7 +205,12 @@ pub fn replay(
     let mut tracker =
         VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &target.grey, &target.depth)
             .map_err(setup)?;
-    let first = seq.load(&seq.frames[0], &format!("frame {}", seq.frames[0].index))?;
+    let mut source = DatasetSource::new(seq);
+    let first = match source.next_frame() {
+        Ok(Some(f)) => f,
+        Ok(None) => return Err(ReplayError::Setup(format!("{}: no frames", seq.root.display()))),
+        Err(e) => return Err(ReplayError::Setup(e.to_string())),
+    };
     // A first frame that does not match is not the end: replay holds (zero twist) and
     // re-acquires on the following frames, as a servo loop would.
     let (matching, initial_match_error) = match tracker.start(&first.grey, &first.depth) {
@@ -244,105 +252,64 @@ pub fn replay(
     };
     let (mut rms_sum, mut rms_n) = (0.0, 0usize);
     let mut gt = GroundTruth::default();
-    let mut first = Some(first);
-    let mut stop: Option<String> = None;
     let mut counts: Vec<usize> = Vec::new();
-    let mut prev_t: Option<f64> = None;
-    for (i, meta) in seq.frames.iter().enumerate() {
-        let what = format!("frame {}", meta.index);
-        let frame: LoadedFrame = match first.take() {
-            Some(f) => f,
-            None => match seq.load(meta, &what) {
-                Ok(f) => f,
-                Err(e) => {
-                    stop = Some(e.to_string());
-                    break;
-                }
-            },
+    let mut prev_number: Option<u64> = None;
+    let run_cfg = RunConfig {
+        lambda: cfg.lambda,
+        saturation: cfg.saturation,
+        // Replay holds to the end of the sequence: every frame gets a row.
+        hold_timeout: None,
+        reacquire: cfg.tracking.reacquire.is_some(),
+    };
+    let mut observe = |o: &Outcome| -> Result<(), String> {
+        let frame = o.frame;
+        let dropped_before = prev_number.map_or(0, |p| {
+            frame.number.saturating_sub(p).saturating_sub(1)
+        });
+        prev_number = Some(frame.number);
+        let fr = o.step.frame.as_ref();
+        let rigid = match (fr, o.norms) {
+            (Some(fr), Some(_)) => rigid_fit(&fr.set.current, &fr.set.target).ok(),
+            _ => None,
         };
-        let st = match tracker.step(&frame.grey, &frame.depth) {
-            Ok(s) => s,
-            Err(e) => {
-                stop = Some(format!("{what}: tracking: {e}"));
-                break;
+        let gt_err = match (&rigid, frame.world_from_cam, world_from_des) {
+            (Some(r), Some(w_c), Some(w_d)) => {
+                let truth = w_c.inverse().compose(&w_d);
+                let rot_err = axis_angle(&(r.cur_from_des.rot() * truth.rot().transpose()))
+                    .1
+                    .to_degrees();
+                Some((rot_err, (r.cur_from_des.trans() - truth.trans()).norm()))
             }
+            _ => None,
         };
-        let dropped_before = match i {
-            0 => 0,
-            _ => meta
-                .index
-                .saturating_sub(seq.frames[i - 1].index)
-                .saturating_sub(1),
-        };
-        let row = match &st.frame {
-            None => ReplayRow {
-                frame: meta.index,
-                t: meta.t,
-                n_features: 0,
-                norms: None,
-                rigid: None,
-                twist: [0.0; 6],
-                gt: None,
-                dropped_before,
-                state: st.state,
-                features_added: st.added.len(),
+        let row = ReplayRow {
+            frame: frame.number,
+            t: frame.stamp,
+            n_features: match (fr, o.norms) {
+                (Some(fr), Some(_)) => fr.set.len(),
+                _ => 0,
             },
-            Some(fr) => {
-                let (cur, tgt) = (&fr.set.current, &fr.set.target);
-                let norms = projection_norms(cur, tgt).map_err(|e| e.to_string());
-                let twist = law_unchecked(cur, tgt, cfg.lambda).map_err(|e| e.to_string());
-                let (Ok(norms), Ok(tw)) = (norms, twist) else {
-                    stop = Some(format!("{what}: the law failed on {} features", cur.len()));
-                    break;
-                };
-                let rigid = rigid_fit(cur, tgt).ok();
-                let gt_err = match (&rigid, frame.world_from_cam, world_from_des) {
-                    (Some(r), Some(w_c), Some(w_d)) => {
-                        let truth = w_c.inverse().compose(&w_d);
-                        let rot_err = axis_angle(&(r.cur_from_des.rot() * truth.rot().transpose()))
-                            .1
-                            .to_degrees();
-                        Some((rot_err, (r.cur_from_des.trans() - truth.trans()).norm()))
-                    }
-                    _ => None,
-                };
-                ReplayRow {
-                    frame: meta.index,
-                    t: meta.t,
-                    n_features: cur.len(),
-                    norms: Some(norms),
-                    rigid,
-                    twist: cfg.saturation.apply(&tw).twist.to_array(),
-                    gt: gt_err,
-                    dropped_before,
-                    state: st.state,
-                    features_added: st.added.len(),
-                }
-            }
+            norms: o.norms,
+            rigid,
+            twist: o.twist.to_array(),
+            gt: gt_err,
+            dropped_before,
+            state: o.step.state,
+            features_added: o.step.added.len(),
         };
-        if let Err(e) = sink(&row) {
-            stop = Some(format!("{what}: {e}"));
-            break;
-        }
+        sink(&row)?;
         summary.frames += 1;
         if let Some((en, _, _)) = row.norms {
             summary.min_features = summary.min_features.min(row.n_features);
             counts.push(row.n_features);
             summary.final_error_norm = en;
-        } else {
-            summary.holding_frames += 1;
-            if let Some(p) = prev_t {
-                summary.holding_time_s += meta.t - p;
-            }
         }
-        prev_t = Some(meta.t);
-        let (rigid, gt_err) = (row.rigid, row.gt);
         if let Some(r) = &rigid {
             rms_sum += r.rms_residual;
             rms_n += 1;
             if r.rms_residual > summary.worst_rigid_rms_m {
                 summary.worst_rigid_rms_m = r.rms_residual;
-                summary.worst_rigid_rms_frame = Some(meta.index);
+                summary.worst_rigid_rms_frame = Some(frame.number);
             }
         }
         if let Some((a, d)) = gt_err {
@@ -352,7 +319,9 @@ pub fn replay(
             gt.mean_rot_err_deg += a;
             gt.mean_trans_err_m += d;
         }
-    }
+        Ok(())
+    };
+    let end = run(&mut source, &mut tracker, first, &run_cfg, None, &mut observe);
     if gt.frames > 0 {
         gt.mean_rot_err_deg /= gt.frames as f64;
         gt.mean_trans_err_m /= gt.frames as f64;
@@ -364,14 +333,16 @@ pub fn replay(
     }
     summary.drops = tracker.book.drops;
     summary.reacquisition = tracker.stats;
+    summary.holding_frames = end.holding_frames;
+    summary.holding_time_s = end.holding_time;
     counts.sort_unstable();
     summary.median_features = match counts.len() {
         0 => 0.0,
         n if n % 2 == 1 => counts[n / 2] as f64,
         n => 0.5 * (counts[n / 2 - 1] + counts[n / 2]) as f64,
     };
-    summary.complete = stop.is_none() && summary.frames == seq.frames.len();
-    summary.stop_reason = stop;
+    summary.complete = end.stop_reason.is_none() && summary.frames == seq.frames.len();
+    summary.stop_reason = end.stop_reason;
     Ok(summary)
 }
 
