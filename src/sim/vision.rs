@@ -7,13 +7,14 @@
 //! The core never prints: every frame is pushed to a caller-supplied sink.
 
 use super::{inflection_times, Pivot, SimConfig, SimError, Summary};
-use crate::control::{projection_norms, Twist};
+
 use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Sphere};
 use crate::frontend::depth::{add_stereo_noise, DepthImage};
 pub use crate::frontend::tracker::{
     MatchReport, Matched, ReacquireStats, TrackingConfig, VisualTracker,
 };
 use crate::frontend::tracks::Drops;
+use crate::source::{FrameSource, SourceError, SourceFrame};
 use crate::trace::TrackState;
 use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
 use crate::trace::{FeatureTrack, Sample};
@@ -147,6 +148,76 @@ fn render(
     Ok((f.grey, depth))
 }
 
+/// The rendered RGB-D camera on `vpSimulatorCamera` as a [`FrameSource`]: frame `i` is
+/// rendered at the camera's pose after `i` commands (step `i`, `t = i dt`), with the configured
+/// faults; dropped steps deliver nothing and keep the last command in force; commands after
+/// the last step are ignored.
+struct SimSource<'a> {
+    renderer: &'a SceneRenderer,
+    cfg: &'a VisionConfig,
+    cam: SimCamera,
+    info: crate::source::SourceInfo,
+    world_from_init: Rigid,
+    /// The next step to deliver, the last one, the last delivered.
+    step: u64,
+    steps: u64,
+    delivered: u64,
+    last_cmd: [f64; 6],
+}
+
+impl FrameSource for SimSource<'_> {
+    fn info(&self) -> &crate::source::SourceInfo {
+        &self.info
+    }
+    fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError> {
+        let e = |e: SimError| SourceError::Frame(e.to_string());
+        let v = |e: VisionError| SourceError::Frame(e.to_string());
+        loop {
+            let step = self.step;
+            if step > self.steps {
+                return Ok(None);
+            }
+            self.step += 1;
+            if step > 0 && step < self.steps && self.cfg.faults.dropped.contains(&step) {
+                // A frame the camera does not deliver: no image, no new command; the robot
+                // keeps the last one for another period, as a velocity controller does.
+                self.cam.set_velocity(&self.last_cmd).map_err(v)?;
+                continue;
+            }
+            let t = step as f64 * self.cfg.base.dt;
+            let world_from_cam = if step > 0 {
+                self.cam.position().map_err(v)?.to_rigid()
+            } else {
+                self.world_from_init
+            };
+            let (mut grey, mut depth) = render(self.renderer, self.cfg, &world_from_cam, step).map_err(e)?;
+            if step > 0 {
+                let k = &self.cfg.base.camera;
+                self.cfg
+                    .faults
+                    .apply(step, t, &mut grey, &mut depth.data, k.width, k.height);
+            }
+            self.delivered = step;
+            return Ok(Some(SourceFrame {
+                number: step,
+                stamp: t,
+                grey,
+                depth,
+                world_from_cam: Some(world_from_cam),
+            }));
+        }
+    }
+    fn command(&mut self, twist: &[f64; 6]) -> Result<(), SourceError> {
+        if self.delivered >= self.steps {
+            return Ok(());
+        }
+        self.last_cmd = *twist;
+        self.cam
+            .set_velocity(twist)
+            .map_err(|e| SourceError::Frame(e.to_string()))
+    }
+}
+
 /// Run the vision closed loop. `target_from_world` is the target view (`world_from_cam` of the
 /// camera at the goal); `sink` receives every frame.
 pub fn run_vision(
@@ -200,9 +271,35 @@ pub fn run_vision(
     };
     let cur_from_des = Rigid::new(rot, p_cur);
     let world_from_init = world_from_des.compose(&cur_from_des.inverse());
-    let (grey0, depth0) = render(renderer, cfg, &world_from_init, 0)?;
+    let steps = base.steps()?;
+    let mut cam = SimCamera::new()?;
+    cam.set_sampling_time(base.dt)?;
+    // vpSimulatorCamera saturates by itself (1 m/s, 90°/s per component by default): give it
+    // the same limits as vs3d's norm saturation, which is never looser, so ViSP never rescales.
+    cam.set_max_translation_velocity(base.saturation.max_linear)?;
+    cam.set_max_rotation_velocity(base.saturation.max_angular)?;
+    cam.set_position(&pose_of(&world_from_init))?;
+    let mut source = SimSource {
+        renderer,
+        cfg,
+        cam,
+        info: crate::source::SourceInfo {
+            colour: k,
+            depth_scale: 0.001,
+            description: "simulation (vpImageSimulator + vpSimulatorCamera)".into(),
+        },
+        world_from_init,
+        step: 0,
+        steps: steps as u64,
+        delivered: 0,
+        last_cmd: [0.0; 6],
+    };
+    let first = source
+        .next_frame()
+        .map_err(|e| SimError::Invalid(e.to_string()))?
+        .ok_or_else(|| SimError::Invalid("the simulation delivered no frame".into()))?;
     let matched = tracker
-        .start(&grey0, &depth0)
+        .start(&first.grey, &first.depth)
         .map_err(|e| SimError::Invalid(e.to_string()))?;
     let Matched {
         ids,
@@ -233,14 +330,6 @@ pub fn run_vision(
             .into_iter()
             .flatten()
             .collect();
-    let mut cam = SimCamera::new()?;
-    cam.set_sampling_time(base.dt)?;
-    // vpSimulatorCamera saturates by itself (1 m/s, 90°/s per component by default): give it
-    // the same limits as vs3d's norm saturation, which is never looser, so ViSP never rescales.
-    cam.set_max_translation_velocity(base.saturation.max_linear)?;
-    cam.set_max_rotation_velocity(base.saturation.max_angular)?;
-    cam.set_position(&pose_of(&world_from_init))?;
-
     // Ground truth for the tracking-error diagnostic: each feature's world point.
     // A re-acquired feature's is the surface point under its pixel when it was matched.
     let mut world_pts: BTreeMap<u64, Vector3<f64>> = ids
@@ -251,7 +340,6 @@ pub fn run_vision(
     let mut track_err_max: f64 = 0.0;
     let mut track_err_sum = 0.0;
     let mut track_err_n = 0usize;
-    let steps = base.steps()?;
     // Per-feature squared error per step, to evaluate ‖e‖ over the features that survive the
     // whole run (a curve without the jumps of feature loss, for the inflection analysis).
     let mut per_id_err: BTreeMap<u64, Vec<(usize, f64)>> = BTreeMap::new();
@@ -270,36 +358,26 @@ pub fn run_vision(
         })
         .collect();
     let n_initial = ids.len() as u64;
-    let mut stop_reason = None;
     let mut saturated_steps = 0;
-    let mut hold_since: Option<f64> = None;
-    let mut last_cmd = [0.0f64; 6];
-    let (mut holding_steps, mut holding_time) = (0usize, 0.0f64);
-    let mut frame = (grey0, depth0);
-    for step in 0..=steps {
-        let t = step as f64 * base.dt;
-        let world_from_cam = if step > 0 {
-            cam.position()?.to_rigid()
-        } else {
-            world_from_init
-        };
-        if step > 0 && step < steps && cfg.faults.dropped.contains(&(step as u64)) {
-            // A frame the camera does not deliver: no image, no new command; the robot keeps
-            // the last one for another period, as a velocity controller does.
-            cam.set_velocity(&last_cmd)?;
-            continue;
-        }
-        if step > 0 {
-            frame = render(renderer, cfg, &world_from_cam, step as u64)?;
-            cfg.faults
-                .apply(step as u64, t, &mut frame.0, &mut frame.1.data, w, h);
-        }
-        let st = tracker
-            .step(&frame.0, &frame.1)
-            .map_err(|e| SimError::Invalid(format!("t = {t:.3} s: front end: {e}")))?;
+    let run_cfg = crate::runner::RunConfig {
+        lambda: base.lambda,
+        saturation: base.saturation,
+        // Without re-acquisition there is nothing to wait for: stop at once.
+        hold_timeout: Some(match cfg.tracking.reacquire {
+            Some(_) => cfg.reacquire_timeout,
+            None => 0.0,
+        }),
+        reacquire: cfg.tracking.reacquire.is_some(),
+    };
+    let mut sink_error: Option<SimError> = None;
+    let mut observe = |o: &crate::runner::Outcome| -> Result<(), String> {
+        let f = o.frame;
+        let (step, t) = (f.number as usize, f.stamp);
+        let world_from_cam = f.world_from_cam.unwrap_or(world_from_init);
+        let st = o.step;
         for (id, (u, v)) in &st.added {
-            if let Some(p) = frame
-                .1
+            if let Some(p) = f
+                .depth
                 .lookup(*u, *v)
                 .ok()
                 .and_then(|z| k.back_project(*u, *v, z).ok())
@@ -311,214 +389,191 @@ pub fn run_vision(
                 FeatureTrack {
                     id: *id,
                     points: Vec::new(),
-                    target: tracker.target_px.get(id).copied(),
+                    target: o
+                        .target_px
+                        .iter()
+                        .find(|(i, _, _)| i == id)
+                        .map(|(_, u, v)| (*u, *v)),
                 },
             );
         }
-        let book = &tracker.book;
         let visible = st
             .before
             .iter()
-            .filter(|(id, (u, v))| book.target(**id).is_some() && k.in_image(*u, *v, 0.0))
+            .filter(|(id, (u, v))| {
+                st.frame.as_ref().is_none_or(|fr| !fr.dropped.contains(id)) && k.in_image(*u, *v, 0.0)
+            })
             .count();
         let before = &st.before;
-        let Some(fr) = st.frame else {
-            // Holding: zero twist while the front end re-acquires, up to the timeout.
-            cam.set_velocity(&[0.0; 6])?;
-            let since = *hold_since.get_or_insert(t);
-            holding_steps += 1;
-            let reason = st.hold_reason.clone().unwrap_or_default();
-            let give_up = cfg.tracking.reacquire.is_none() || t - since >= cfg.reacquire_timeout;
-            if give_up {
-                stop_reason = Some(match cfg.tracking.reacquire {
-                    None => format!("t = {t:.3} s: {reason}; camera stopped (zero twist)"),
-                    Some(_) => format!(
-                        "t = {t:.3} s: {reason}; no re-acquisition within {:.3} s (--reacquire-timeout); camera stopped (zero twist)",
-                        cfg.reacquire_timeout
-                    ),
-                });
-            }
-            let prev = samples.last().copied();
-            let s = Sample {
-                t,
-                twist: [0.0; 6],
-                visible,
-                n_features: 0,
-                state: TrackState::Holding,
-                features_added: st.added.len(),
-                ..prev.unwrap_or(Sample {
+        let last = step == steps || o.stop.is_some();
+        let view = match (&st.frame, o.norms) {
+            (Some(fr), Some((en, ein, enn))) => {
+                if o.scale < 1.0 {
+                    saturated_steps += 1;
+                }
+                let cam_from_world = world_from_cam.inverse();
+                for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
+                    if let Some((tu, tv)) = world_pts
+                        .get(id)
+                        .and_then(|w| k.project(&cam_from_world.apply(w)))
+                    {
+                        let e = ((u - tu).powi(2) + (v - tv).powi(2)).sqrt();
+                        track_err_max = track_err_max.max(e);
+                        track_err_sum += e;
+                        track_err_n += 1;
+                    }
+                }
+                let sample = Sample {
                     t,
-                    error_norm: 0.0,
-                    e_i_norm: 0.0,
-                    e_n_norm: 0.0,
+                    error_norm: en,
+                    e_i_norm: ein,
+                    e_n_norm: enn,
+                    twist: o.twist.to_array(),
+                    visible,
+                    n_features: fr.set.len(),
+                    phase: o.phase,
+                    state: st.state,
+                    features_added: st.added.len(),
+                };
+                samples.push(sample);
+                for ((id, c), tg) in fr.set.ids.iter().zip(&fr.set.current).zip(&fr.set.target) {
+                    per_id_err
+                        .entry(*id)
+                        .or_default()
+                        .push((samples.len() - 1, (c - tg).norm_squared()));
+                }
+                for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
+                    if let Some(tr) = tracks.get_mut(id) {
+                        tr.points.push((*u, *v, o.phase));
+                    }
+                }
+                FrameView {
+                    step,
+                    t,
+                    grey: &f.grey,
+                    width: w,
+                    height: h,
+                    tracked: fr
+                        .set
+                        .ids
+                        .iter()
+                        .zip(&fr.pixels)
+                        .map(|(id, (u, v))| (*id, *u, *v))
+                        .collect(),
+                    target: o.target_px.clone(),
+                    dropped: fr
+                        .dropped
+                        .iter()
+                        .filter_map(|id| before.get(id).copied())
+                        .collect(),
+                    inconsistent: fr
+                        .inconsistent
+                        .iter()
+                        .filter_map(|(id, r)| before.get(id).map(|(u, v)| (*id, *u, *v, *r)))
+                        .collect(),
+                    added: st.added.iter().map(|(id, _)| *id).collect(),
+                    reacquired: fr
+                        .set
+                        .ids
+                        .iter()
+                        .copied()
+                        .filter(|id| *id >= n_initial)
+                        .collect(),
+                    state: st.state,
+                    sample: Some(sample),
+                    last,
+                    current_ellipse: project_sphere(
+                        &k,
+                        &Sphere {
+                            centre: centroid(&fr.set.current),
+                            radius,
+                        },
+                    ),
+                    target_ellipse,
+                    swept: &swept,
+                    depth: &f.depth.data,
+                    world_from_cam,
+                    target_grey: &grey_t,
+                    target_depth: &depth_t.data,
+                    world_from_target: *world_from_des,
+                }
+            }
+            _ => {
+                // Holding: zero twist while the front end re-acquires (the norms of the last
+                // tracked step are kept for the plots; trajectory.csv leaves them empty).
+                let prev = samples.last().copied();
+                let sample = Sample {
+                    t,
                     twist: [0.0; 6],
                     visible,
                     n_features: 0,
-                    phase: 2,
                     state: TrackState::Holding,
-                    features_added: 0,
-                })
-            };
-            samples.push(s);
-            let last = give_up || step == steps;
-            sink(&FrameView {
-                step,
-                t,
-                grey: &frame.0,
-                width: w,
-                height: h,
-                tracked: Vec::new(),
-                target: Vec::new(),
-                dropped: before.values().copied().collect(),
-                inconsistent: Vec::new(),
-                added: Vec::new(),
-                reacquired: Vec::new(),
-                state: TrackState::Holding,
-                sample: Some(s),
-                last,
-                current_ellipse: None,
-                target_ellipse,
-                swept: &swept,
-                depth: &frame.1.data,
-                world_from_cam,
-                target_grey: &grey_t,
-                target_depth: &depth_t.data,
-                world_from_target: *world_from_des,
-            })?;
-            if last {
-                break;
-            }
-            continue;
-        };
-        if let Some(since) = hold_since.take() {
-            holding_time += t - since;
-        }
-        let n_active = fr.set.len();
-        {
-            let cam_from_world = cam.position()?.to_rigid().inverse();
-            for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
-                if let Some((tu, tv)) = world_pts
-                    .get(id)
-                    .and_then(|w| k.project(&cam_from_world.apply(w)))
-                {
-                    let e = ((u - tu).powi(2) + (v - tv).powi(2)).sqrt();
-                    track_err_max = track_err_max.max(e);
-                    track_err_sum += e;
-                    track_err_n += 1;
+                    features_added: st.added.len(),
+                    ..prev.unwrap_or(Sample {
+                        t,
+                        error_norm: 0.0,
+                        e_i_norm: 0.0,
+                        e_n_norm: 0.0,
+                        twist: [0.0; 6],
+                        visible,
+                        n_features: 0,
+                        phase: 2,
+                        state: TrackState::Holding,
+                        features_added: 0,
+                    })
+                };
+                samples.push(sample);
+                FrameView {
+                    step,
+                    t,
+                    grey: &f.grey,
+                    width: w,
+                    height: h,
+                    tracked: Vec::new(),
+                    target: Vec::new(),
+                    dropped: before.values().copied().collect(),
+                    inconsistent: Vec::new(),
+                    added: Vec::new(),
+                    reacquired: Vec::new(),
+                    state: TrackState::Holding,
+                    sample: Some(sample),
+                    last,
+                    current_ellipse: None,
+                    target_ellipse,
+                    swept: &swept,
+                    depth: &f.depth.data,
+                    world_from_cam,
+                    target_grey: &grey_t,
+                    target_depth: &depth_t.data,
+                    world_from_target: *world_from_des,
                 }
             }
-        }
-        let (en, ein, enn) = projection_norms(&fr.set.current, &fr.set.target)?;
-        let mut stopped = false;
-        let (raw, phase) = match super::command(
-            guard.as_mut(),
-            &k,
-            &fr.set.current,
-            &fr.set.target,
-            base.lambda,
-        )? {
-            super::Command::Move { raw, phase } => (raw, phase),
-            super::Command::Stop { reason, phase } => {
-                stop_reason = Some(format!(
-                    "t = {t:.3} s: {reason}; camera stopped (zero twist)"
-                ));
-                cam.set_velocity(&[0.0; 6])?;
-                stopped = true;
-                (Twist::default(), phase)
-            }
         };
-        let sat = base.saturation.apply(&raw);
-        if sat.scale < 1.0 {
-            saturated_steps += 1;
+        if let Err(e) = sink(&view) {
+            let msg = e.to_string();
+            sink_error = Some(e);
+            return Err(msg);
         }
-        let tw: Twist = sat.twist;
-        let sample = Sample {
-            t,
-            error_norm: en,
-            e_i_norm: ein,
-            e_n_norm: enn,
-            twist: tw.to_array(),
-            visible,
-            n_features: n_active,
-            phase,
-            state: st.state,
-            features_added: st.added.len(),
-        };
-        samples.push(sample);
-        for ((id, c), t) in fr.set.ids.iter().zip(&fr.set.current).zip(&fr.set.target) {
-            per_id_err
-                .entry(*id)
-                .or_default()
-                .push((samples.len() - 1, (c - t).norm_squared()));
-        }
-        for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
-            if let Some(tr) = tracks.get_mut(id) {
-                tr.points.push((*u, *v, phase));
-            }
-        }
-        let view = FrameView {
-            step,
-            t,
-            grey: &frame.0,
-            width: w,
-            height: h,
-            tracked: fr
-                .set
-                .ids
-                .iter()
-                .zip(&fr.pixels)
-                .map(|(id, (u, v))| (*id, *u, *v))
-                .collect(),
-            target: fr
-                .set
-                .ids
-                .iter()
-                .filter_map(|id| tracker.target_px.get(id).map(|(u, v)| (*id, *u, *v)))
-                .collect(),
-            dropped: fr
-                .dropped
-                .iter()
-                .filter_map(|id| before.get(id).copied())
-                .collect(),
-            added: st.added.iter().map(|(id, _)| *id).collect(),
-            reacquired: fr
-                .set
-                .ids
-                .iter()
-                .copied()
-                .filter(|id| *id >= n_initial)
-                .collect(),
-            state: st.state,
-            inconsistent: fr
-                .inconsistent
-                .iter()
-                .filter_map(|(id, r)| before.get(id).map(|(u, v)| (*id, *u, *v, *r)))
-                .collect(),
-            sample: Some(sample),
-            last: step == steps || stopped,
-            current_ellipse: project_sphere(
-                &k,
-                &Sphere {
-                    centre: centroid(&fr.set.current),
-                    radius,
-                },
-            ),
-            target_ellipse,
-            swept: &swept,
-            depth: &frame.1.data,
-            world_from_cam,
-            target_grey: &grey_t,
-            target_depth: &depth_t.data,
-            world_from_target: *world_from_des,
-        };
-        sink(&view)?;
-        if step == steps || stopped {
-            break;
-        }
-        last_cmd = tw.to_array();
-        cam.set_velocity(&last_cmd)?;
+        Ok(())
+    };
+    let end = crate::runner::run(
+        &mut source,
+        &mut tracker,
+        first,
+        &run_cfg,
+        guard.as_mut(),
+        &mut observe,
+    );
+    if let Some(e) = sink_error {
+        return Err(e);
     }
-    let last_t = samples.last().map_or(0.0, |l| l.t);
+    let holding_steps = end.holding_frames;
+    let holding_time = end.holding_time;
+    let stop_reason = end.stop_reason.map(|r| {
+        let t = samples.last().map_or(0.0, |l| l.t);
+        format!("t = {t:.3} s: {r}; camera stopped (zero twist)")
+    });
+    let cam = source.cam;
     let world_from_cam = cam.position()?.to_rigid();
     let pose_err = |w_c: &Rigid| {
         let d = world_from_des.inverse().compose(w_c);
@@ -553,7 +608,7 @@ pub fn run_vision(
             drops: tracker.book.drops,
             reacquisition: tracker.stats,
             holding_steps,
-            holding_time_s: holding_time + hold_since.map_or(0.0, |s| last_t - s),
+            holding_time_s: holding_time,
             final_pose_error_deg: fe_deg,
             final_pose_error_m: fe_m,
             initial_pose_error_deg: ie_deg,
