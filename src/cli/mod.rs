@@ -6,6 +6,8 @@ mod common;
 mod diagnose;
 mod finish;
 #[cfg(feature = "vision")]
+mod live;
+#[cfg(feature = "vision")]
 mod record;
 #[cfg(feature = "vision")]
 mod regress;
@@ -22,6 +24,8 @@ use without_vision as record;
 use without_vision as replay;
 #[cfg(not(feature = "vision"))]
 use without_vision as regress;
+#[cfg(not(feature = "vision"))]
+use without_vision as live;
 
 /// The message of a command that needs the vision bridge in a build without it (`CMD` is
 /// replaced by the command).
@@ -51,6 +55,7 @@ pub enum Command {
     Record(record::Record),
     Replay(replay::Replay),
     Regress(regress::Regress),
+    Live(live::Live),
 }
 
 impl Cli {
@@ -63,6 +68,7 @@ impl Cli {
             Command::Record(c) => c.run(),
             Command::Replay(c) => c.run(),
             Command::Regress(c) => c.run(),
+            Command::Live(c) => c.run(),
         }
     }
 }

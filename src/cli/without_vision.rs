@@ -36,3 +36,8 @@ needs_vision!(
     "regress",
     "Replay recorded sequences and compare with their expected outputs."
 );
+needs_vision!(
+    Live,
+    "live",
+    "Live mode: servo a camera back to a target view, streaming velocities to a robot."
+);

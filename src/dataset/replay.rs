@@ -60,6 +60,37 @@ pub struct ReplayRow {
 pub const CSV_HEADER: &str = "frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,gt_rot_err_deg,gt_trans_err_m,dropped_before,state,features_added";
 
 impl ReplayRow {
+    /// The row of one runner outcome: the rigid fit and its ground-truth error (when the frame
+    /// and the target have poses), the twist as commanded, and the frames missing since the
+    /// previous frame number `prev`.
+    pub fn from_outcome(o: &Outcome, world_from_des: Option<&Rigid>, prev: Option<u64>) -> Self {
+        let frame = o.frame;
+        let fr = o.step.frame.as_ref().filter(|_| o.norms.is_some());
+        let rigid = fr.and_then(|fr| rigid_fit(&fr.set.current, &fr.set.target).ok());
+        let gt = match (&rigid, frame.world_from_cam, world_from_des) {
+            (Some(r), Some(w_c), Some(w_d)) => {
+                let truth = w_c.inverse().compose(w_d);
+                let rot_err = axis_angle(&(r.cur_from_des.rot() * truth.rot().transpose()))
+                    .1
+                    .to_degrees();
+                Some((rot_err, (r.cur_from_des.trans() - truth.trans()).norm()))
+            }
+            _ => None,
+        };
+        ReplayRow {
+            frame: frame.number,
+            t: frame.stamp,
+            n_features: fr.map_or(0, |fr| fr.set.len()),
+            norms: o.norms,
+            rigid,
+            twist: o.twist.to_array(),
+            gt,
+            dropped_before: prev.map_or(0, |p| frame.number.saturating_sub(p).saturating_sub(1)),
+            state: o.step.state,
+            features_added: o.step.added.len(),
+        }
+    }
+
     /// The CSV fields, in [`CSV_HEADER`] order; missing values are empty fields. Numbers only, so
     /// no field ever needs quoting.
     pub fn fields(&self) -> Vec<String> {
@@ -262,41 +293,9 @@ pub fn replay(
         reacquire: cfg.tracking.reacquire.is_some(),
     };
     let mut observe = |o: &Outcome| -> Result<(), String> {
-        let frame = o.frame;
-        let dropped_before = prev_number.map_or(0, |p| {
-            frame.number.saturating_sub(p).saturating_sub(1)
-        });
-        prev_number = Some(frame.number);
-        let fr = o.step.frame.as_ref();
-        let rigid = match (fr, o.norms) {
-            (Some(fr), Some(_)) => rigid_fit(&fr.set.current, &fr.set.target).ok(),
-            _ => None,
-        };
-        let gt_err = match (&rigid, frame.world_from_cam, world_from_des) {
-            (Some(r), Some(w_c), Some(w_d)) => {
-                let truth = w_c.inverse().compose(&w_d);
-                let rot_err = axis_angle(&(r.cur_from_des.rot() * truth.rot().transpose()))
-                    .1
-                    .to_degrees();
-                Some((rot_err, (r.cur_from_des.trans() - truth.trans()).norm()))
-            }
-            _ => None,
-        };
-        let row = ReplayRow {
-            frame: frame.number,
-            t: frame.stamp,
-            n_features: match (fr, o.norms) {
-                (Some(fr), Some(_)) => fr.set.len(),
-                _ => 0,
-            },
-            norms: o.norms,
-            rigid,
-            twist: o.twist.to_array(),
-            gt: gt_err,
-            dropped_before,
-            state: o.step.state,
-            features_added: o.step.added.len(),
-        };
+        let row = ReplayRow::from_outcome(o, world_from_des.as_ref(), prev_number);
+        prev_number = Some(o.frame.number);
+        let (rigid, gt_err, frame) = (row.rigid, row.gt, o.frame);
         sink(&row)?;
         summary.frames += 1;
         if let Some((en, _, _)) = row.norms {

@@ -3,38 +3,41 @@
 
 use super::Sequence;
 use crate::source::{FrameSource, SourceError, SourceFrame, SourceInfo};
+use std::borrow::Borrow;
 
-pub struct DatasetSource<'a> {
-    seq: &'a Sequence,
+/// Over a borrowed (`&Sequence`, replay) or an owned sequence (`Sequence`, live mode's
+/// `dataset:DIR` source).
+pub struct DatasetSource<S: Borrow<Sequence>> {
+    seq: S,
     info: SourceInfo,
     next: usize,
 }
 
-impl<'a> DatasetSource<'a> {
-    pub fn new(seq: &'a Sequence) -> Self {
-        DatasetSource {
-            info: SourceInfo {
-                colour: seq.colour,
-                depth_scale: seq.depth_scale,
-                description: format!("dataset:{}", seq.root.display()),
-            },
-            seq,
-            next: 0,
-        }
+impl<S: Borrow<Sequence>> DatasetSource<S> {
+    pub fn new(seq: S) -> Self {
+        let info = {
+            let q: &Sequence = seq.borrow();
+            SourceInfo {
+                colour: q.colour,
+                depth_scale: q.depth_scale,
+                description: format!("dataset:{}", q.root.display()),
+            }
+        };
+        DatasetSource { info, seq, next: 0 }
     }
 }
 
-impl FrameSource for DatasetSource<'_> {
+impl<S: Borrow<Sequence>> FrameSource for DatasetSource<S> {
     fn info(&self) -> &SourceInfo {
         &self.info
     }
     fn next_frame(&mut self) -> Result<Option<SourceFrame>, SourceError> {
-        let Some(meta) = self.seq.frames.get(self.next) else {
+        let seq: &Sequence = self.seq.borrow();
+        let Some(meta) = seq.frames.get(self.next) else {
             return Ok(None);
         };
         self.next += 1;
-        let f = self
-            .seq
+        let f = seq
             .load(meta, &format!("frame {}", meta.index))
             .map_err(|e| SourceError::Frame(e.to_string()))?;
         Ok(Some(SourceFrame {

@@ -1,0 +1,501 @@
+//! `vs3d live capture-target` and `vs3d live servo`: a frame source (a RealSense camera, a
+//! librealsense recording, or a recorded vs3d/ViSP sequence), the one runner, and the robot
+//! output behind its safety rules (finite, saturated, watchdog, zero twist last).
+
+use super::args::*;
+use super::replay::ReplayOpts;
+use anyhow::{bail, Context};
+use clap::{Args, Subcommand};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use vs3d::control::Saturation;
+use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
+use vs3d::dataset::{Sequence, SequenceWriter};
+use vs3d::fov::FovGuard;
+use vs3d::frontend::tracker::{MatchReport, VisualTracker};
+use vs3d::robot::{open_sink, OutputState, SafeOutput, Watchdog};
+use vs3d::runner::{run, Outcome, RunConfig};
+use vs3d::source::{FrameSource, SourceError};
+
+/// Live mode: servo a camera back to a target view, streaming velocities to a robot.
+///
+/// Sources (`--source`): `realsense` or `realsense:SERIAL` (a RealSense camera, colour and depth
+/// aligned to colour by librealsense), `playback:FILE` (a librealsense recording, every frame,
+/// not real time) — both need a build with `--features realsense` — and `dataset:DIR` (a
+/// recorded vs3d or ViSP sequence, frame by frame: a dry run of the whole live path without a
+/// camera).
+#[derive(Debug, Args)]
+pub struct Live {
+    #[command(subcommand)]
+    cmd: LiveCmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum LiveCmd {
+    CaptureTarget(CaptureTarget),
+    Servo(Servo),
+}
+
+impl Live {
+    pub fn run(self) -> anyhow::Result<i32> {
+        match self.cmd {
+            LiveCmd::CaptureTarget(c) => c.run(),
+            LiveCmd::Servo(c) => c.run(),
+        }
+    }
+}
+
+/// Open `--source SPEC`.
+fn open_source(spec: &str) -> anyhow::Result<Box<dyn FrameSource>> {
+    if let Some(dir) = spec.strip_prefix("dataset:") {
+        let seq = Sequence::open(Path::new(dir), None)
+            .with_context(|| format!("--source {spec}"))?;
+        return Ok(Box::new(vs3d::dataset::source::DatasetSource::new(seq)));
+    }
+    if spec == "realsense" || spec.starts_with("realsense:") || spec.starts_with("playback:") {
+        return open_realsense(spec);
+    }
+    bail!("--source {spec:?}: unknown source; use realsense[:SERIAL], playback:FILE or dataset:DIR")
+}
+
+#[cfg(feature = "realsense")]
+fn open_realsense(spec: &str) -> anyhow::Result<Box<dyn FrameSource>> {
+    Ok(Box::new(
+        vs3d::source::realsense::RealsenseSource::open(spec)
+            .with_context(|| format!("--source {spec}"))?,
+    ))
+}
+
+#[cfg(not(feature = "realsense"))]
+fn open_realsense(spec: &str) -> anyhow::Result<Box<dyn FrameSource>> {
+    bail!("--source {spec}: this vs3d was built without RealSense support. Install Intel's librealsense2-dev (https://github.com/IntelRealSense/librealsense, distribution packages) and rebuild with `cargo build --release --features realsense`; to try it without a camera, `scripts/setup --realsense` installs a test harness from the pyrealsense2 wheel. A recorded sequence works without it: --source dataset:DIR")
+}
+
+/// Save a target view from a source (image, registered depth, intrinsics) in the dataset
+/// format: `DIR/sequence.json` with the view as its target (and as its one frame).
+#[derive(Debug, Args)]
+pub struct CaptureTarget {
+    /// realsense[:SERIAL] | playback:FILE | dataset:DIR
+    #[arg(long)]
+    source: String,
+    /// Skip the first N frames (auto-exposure settling on a camera, a chosen frame of a
+    /// recording).
+    #[arg(long, default_value = "0")]
+    after_frames: u64,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+impl CaptureTarget {
+    fn run(self) -> anyhow::Result<i32> {
+        let mut src = open_source(&self.source)?;
+        let k = src.info().colour;
+        let mut skipped = 0;
+        let frame = loop {
+            match src.next_frame().with_context(|| format!("--source {}", self.source))? {
+                Some(f) if skipped < self.after_frames => {
+                    skipped += 1;
+                    drop(f);
+                }
+                Some(f) => break f,
+                None => bail!(
+                    "--source {}: the stream ended after {skipped} frames, before a target frame (--after-frames {})",
+                    self.source,
+                    self.after_frames
+                ),
+            }
+        };
+        frame.check(&k)?;
+        let valid = frame.depth.valid_fraction();
+        if valid < 0.05 {
+            bail!(
+                "frame {}: only {:.1} % of the pixels have depth: not a usable target view (check the camera's depth stream)",
+                frame.number,
+                valid * 100.0
+            );
+        }
+        ensure_dir(&self.out)?;
+        let recording = serde_json::json!({
+            "by": format!("vs3d live capture-target {}", env!("CARGO_PKG_VERSION")),
+            "source": src.info().description, "source_frame": frame.number,
+            "depth_scale_source": src.info().depth_scale,
+        });
+        let mut w = SequenceWriter::create(&self.out, k, 30.0, Some(recording))?;
+        w.write_target(&frame.grey, &frame.depth.data, frame.world_from_cam.as_ref())?;
+        w.push(
+            frame.number,
+            frame.stamp,
+            &frame.grey,
+            &frame.depth.data,
+            frame.world_from_cam.as_ref(),
+            None,
+        )?;
+        let m = w.finish()?;
+        println!(
+            "target:           frame {} of {} ({}×{}, {:.0} % with depth) → {}",
+            frame.number,
+            src.info().description,
+            k.width,
+            k.height,
+            valid * 100.0,
+            m.display()
+        );
+        Ok(0)
+    }
+}
+
+/// Servo to a target view: per frame, front end → law (9) → FoV guard → saturation → robot.
+///
+/// `--out DIR` writes `live.csv` (the columns of replay.csv, then `latency_ms`: frame in →
+/// command out; `frame` is the source's frame number) and `live.json`. `--record DIR` saves the
+/// stream in the dataset format (replay and regress it later). The robot output: `none` (dry
+/// run), `stdout` (JSON lines), `udp:HOST:PORT` (one JSON datagram per frame:
+/// `{"version":1,"seq":N,"stamp":S,"frame":K,"frame_id":"camera"|"ee","state":"…",
+/// "twist":[vx,vy,vz,wx,wy,wz]}`, m/s and rad/s). Every command is finite and saturated; a
+/// zero twist goes out while holding, when no fresh frame came within --watchdog-ms, and last
+/// of all (end of stream, error, SIGINT/SIGTERM, exit). Exit 0 at the end of the stream, 3 on a
+/// stop (timeout, source failure), 130 on SIGINT/SIGTERM.
+#[derive(Debug, Args)]
+pub struct Servo {
+    /// realsense[:SERIAL] | playback:FILE | dataset:DIR
+    #[arg(long)]
+    source: String,
+    /// The target view: a dataset directory (as written by capture-target).
+    #[arg(long)]
+    target: PathBuf,
+    /// Robot output: none | stdout | udp:HOST:PORT.
+    #[arg(long, default_value = "none")]
+    robot: String,
+    /// The 4×4 `ee_from_camera` transform (16 numbers, row-major, whitespace-separated): the
+    /// twist then goes out in the end-effector frame.
+    #[arg(long)]
+    hand_eye: Option<PathBuf>,
+    /// FoV guard (Section III): plan the two-phase recovery when the start violates the
+    /// sufficient condition.
+    #[arg(long)]
+    fov_guard: bool,
+    /// FoV guard margin (px).
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    margin: f64,
+    /// Linear speed limit (m/s), in the frame the twist is sent in.
+    #[arg(long, default_value = "0.1", value_parser = parse_positive)]
+    max_linear: f64,
+    /// Angular speed limit (deg/s).
+    #[arg(long, default_value = "30", value_parser = parse_positive)]
+    max_angular: f64,
+    /// No fresh frame within this many ms → a zero twist is sent.
+    #[arg(long, default_value = "100")]
+    watchdog_ms: u64,
+    /// Hold (zero twist, re-acquiring) at most this many seconds, then stop.
+    #[arg(long, default_value_t = vs3d::sim::DEFAULT_REACQUIRE_TIMEOUT_S, value_parser = parse_non_negative)]
+    reacquire_timeout: f64,
+    /// Write live.csv and live.json here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Save the stream in the dataset format here.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Deliver the frames of a recorded source at the pace of their time stamps (as a camera
+    /// would), instead of as fast as they are processed.
+    #[arg(long)]
+    realtime: bool,
+    /// Front-end and law settings, as for replay (defaults from the target's recording).
+    #[command(flatten)]
+    opts: ReplayOpts,
+}
+
+/// SIGINT/SIGTERM set this (registered once per process).
+fn interrupted_flag() -> anyhow::Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, flag.clone())
+            .context("cannot install the SIGINT/SIGTERM handler")?;
+    }
+    Ok(flag)
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+impl Servo {
+    fn run(self) -> anyhow::Result<i32> {
+        let interrupted = interrupted_flag()?;
+        // Everything is checked before the robot output opens.
+        let hand_eye = match &self.hand_eye {
+            Some(p) => Some(
+                vs3d::dataset::visp::read_pose(p)
+                    .with_context(|| format!("--hand-eye {}", p.display()))?,
+            ),
+            None => None,
+        };
+        let saturation = Saturation::new(self.max_linear, self.max_angular.to_radians())?;
+        if self.watchdog_ms == 0 {
+            bail!("--watchdog-ms must be > 0");
+        }
+        let (tseq, mut cfg) = self.opts.prepare(&self.target)?;
+        cfg.saturation = saturation;
+        if let Some(r) = cfg.tracking.reacquire.as_mut() {
+            // Live: a re-acquisition (~0.1 s) must not stall the frame loop.
+            r.background = true;
+        }
+        let target = match cfg.target_frame {
+            Some(ix) => {
+                let m = tseq.frame_by_index(ix).with_context(|| {
+                    format!("--target-frame {ix}: no frame with that index in {}", self.target.display())
+                })?;
+                tseq.load(m, "target")?
+            }
+            None => match &tseq.target {
+                Some(m) => tseq.load(m, "target")?,
+                None => bail!("{} has no target view: pass --target-frame K", self.target.display()),
+            },
+        };
+        let mut source = open_source(&self.source)?;
+        let k = source.info().colour;
+        let kt = tseq.colour;
+        let same = |a: f64, b: f64| (a - b).abs() <= 1e-3 * a.abs().max(1.0);
+        if (k.width, k.height) != (kt.width, kt.height)
+            || !(same(k.fx, kt.fx) && same(k.fy, kt.fy) && same(k.cx, kt.cx) && same(k.cy, kt.cy))
+        {
+            bail!(
+                "the target ({}×{}, f = {:.2}/{:.2}, c = {:.2}/{:.2}) was not taken by this source's camera ({}×{}, f = {:.2}/{:.2}, c = {:.2}/{:.2}): capture the target with the same camera and stream settings",
+                kt.width, kt.height, kt.fx, kt.fy, kt.cx, kt.cy, k.width, k.height, k.fx, k.fy, k.cx, k.cy
+            );
+        }
+        let mut tracker =
+            VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &target.grey, &target.depth)?;
+        if let Some(d) = &self.out {
+            ensure_dir(d)?;
+        }
+        let mut csv = match &self.out {
+            Some(d) => {
+                let mut f = vs3d::atomic::AtomicFile::create(&d.join("live.csv"))
+                    .with_context(|| format!("{}", d.join("live.csv").display()))?;
+                writeln!(f, "{CSV_HEADER},latency_ms")?;
+                Some(f)
+            }
+            None => None,
+        };
+        let mut recorder = match &self.record {
+            Some(d) => {
+                ensure_dir(d)?;
+                let rec = serde_json::json!({"by": format!("vs3d live servo {}", env!("CARGO_PKG_VERSION")), "source": source.info().description});
+                let mut w = SequenceWriter::create(d, k, 30.0, Some(rec))?;
+                w.write_target(&target.grey, &target.depth.data, target.world_from_cam.as_ref())?;
+                Some(w)
+            }
+            None => None,
+        };
+
+        // The robot output opens last; from here on, every path ends in a zero twist.
+        let sink = open_sink(&self.robot)?;
+        let out = Arc::new(Mutex::new(SafeOutput::new(sink, saturation, hand_eye)));
+        let dog = Watchdog::start(out.clone(), Duration::from_millis(self.watchdog_ms));
+        let t_start = Instant::now();
+        let first = match source.next_frame() {
+            Ok(Some(f)) => f,
+            Ok(None) => {
+                out.lock().expect("output").stop(0.0, 0)?;
+                bail!("--source {}: no frames", self.source)
+            }
+            Err(e) => {
+                out.lock().expect("output").stop(0.0, 0)?;
+                return Err(anyhow::Error::new(e).context(format!("--source {}", self.source)));
+            }
+        };
+        dog.feed();
+        let first_stamp = first.stamp;
+        // When the frame the runner is working on arrived (set by TimedSource; the first frame's
+        // latency also includes the initial matching).
+        let arrived = std::rc::Rc::new(std::cell::Cell::new(Instant::now()));
+        let (matching, first_error, mut guard) = match tracker.start(&first.grey, &first.depth) {
+            Ok(m) => {
+                let guard = if self.fov_guard {
+                    Some(FovGuard::new(&k, &m.initial, &m.targets, self.margin)?)
+                } else {
+                    None
+                };
+                (m.report, None, guard)
+            }
+            Err(vs3d::frontend::FrontendError::Matching(e)) if cfg.tracking.reacquire.is_some() => {
+                (MatchReport::none(tracker.reference_keypoints_count()), Some(e), None)
+            }
+            Err(e) => {
+                out.lock().expect("output").stop(first.stamp, first.number)?;
+                return Err(e.into());
+            }
+        };
+        let run_cfg = RunConfig {
+            lambda: cfg.lambda,
+            saturation,
+            hold_timeout: Some(self.reacquire_timeout),
+            reacquire: cfg.tracking.reacquire.is_some(),
+        };
+        let world_from_des = target.world_from_cam;
+        let mut latencies: Vec<f64> = Vec::new();
+        let mut prev: Option<u64> = None;
+        let mut sent = 0usize;
+        let headless = !std::io::IsTerminal::is_terminal(&std::io::stderr());
+        let mut last_status = Instant::now();
+        let mut observe = |o: &Outcome| -> Result<(), String> {
+            dog.feed();
+            let state: OutputState = o.step.state.into();
+            let msg = out
+                .lock()
+                .map_err(|_| "robot output lock poisoned".to_string())?
+                .command(o.frame.stamp, o.frame.number, state, &o.twist)
+                .map_err(|e| e.to_string())?;
+            sent += 1;
+            let latency = arrived.get().elapsed().as_secs_f64() * 1e3;
+            latencies.push(latency);
+            let row = ReplayRow::from_outcome(o, world_from_des.as_ref(), prev);
+            prev = Some(o.frame.number);
+            if let Some(f) = csv.as_mut() {
+                writeln!(f, "{},{latency:.3}", row.to_csv()).map_err(|e| format!("live.csv: {e}"))?;
+            }
+            if let Some(w) = recorder.as_mut() {
+                w.push(
+                    o.frame.number,
+                    o.frame.stamp,
+                    &o.frame.grey,
+                    &o.frame.depth.data,
+                    o.frame.world_from_cam.as_ref(),
+                    Some(msg.twist),
+                )
+                .map_err(|e| format!("--record: {e}"))?;
+            }
+            if last_status.elapsed() > Duration::from_millis(500) || o.index == 0 {
+                last_status = Instant::now();
+                let line = format!(
+                    "frame {:>6}  {:<10}  n = {:>3}  |e| = {}  |v| = {:.4} m/s  |w| = {:.2} deg/s  latency {:.1} ms",
+                    o.frame.number,
+                    state_name(state),
+                    row.n_features,
+                    o.norms.map_or("-".to_string(), |n| format!("{:.4} m", n.0)),
+                    o.twist.v.norm(),
+                    o.twist.w.norm().to_degrees(),
+                    latency
+                );
+                if headless {
+                    eprintln!("{line}");
+                } else {
+                    eprint!("\r{line}");
+                }
+            }
+            if interrupted.load(Ordering::Acquire) {
+                return Err("interrupted (SIGINT/SIGTERM)".into());
+            }
+            Ok(())
+        };
+        let end = {
+            let mut src = TimedSource {
+                inner: source.as_mut(),
+                arrived: arrived.clone(),
+                pace: self.realtime.then_some((Instant::now(), first_stamp)),
+            };
+            run(&mut src, &mut tracker, first, &run_cfg, guard.as_mut(), &mut observe)
+        };
+        // The last message is a zero twist, whatever happened.
+        let (last_stamp, last_frame) = out
+            .lock()
+            .ok()
+            .and_then(|o| o.last().map(|m| (m.stamp, m.frame)))
+            .unwrap_or((0.0, 0));
+        let stop_result = out.lock().expect("output").stop(last_stamp, last_frame);
+        let watchdog_fired = dog.fired();
+        drop(dog);
+        if !headless {
+            eprintln!();
+        }
+        let was_interrupted = interrupted.load(Ordering::Acquire);
+        let complete = end.stop_reason.is_none();
+        if let Some(f) = csv {
+            if complete {
+                f.commit()?;
+            } else if let Some(d) = &self.out {
+                f.commit_as(&d.join("live.csv.partial"))?;
+            }
+        }
+        if let Some(w) = recorder {
+            w.finish()?;
+        }
+        latencies.sort_by(|a, b| a.total_cmp(b));
+        let summary = serde_json::json!({
+            "source": self.source, "target": self.target.display().to_string(), "robot": self.robot,
+            "frame_id": if self.hand_eye.is_some() { "ee" } else { "camera" },
+            "frames": end.frames, "commands_sent": sent + 1, "complete": complete,
+            "stop_reason": end.stop_reason, "interrupted": was_interrupted,
+            "watchdog_fired": watchdog_fired, "watchdog_ms": self.watchdog_ms,
+            "matching": matching, "initial_match_error": first_error,
+            "drops": tracker.book.drops, "reacquisition": tracker.stats,
+            "holding_frames": end.holding_frames, "holding_time_s": end.holding_time,
+            "latency_ms": {"p50": percentile(&latencies, 0.5), "p99": percentile(&latencies, 0.99), "max": latencies.last().copied().unwrap_or(0.0)},
+            "wall_time_s": t_start.elapsed().as_secs_f64(),
+            "max_linear": saturation.max_linear, "max_angular": saturation.max_angular, "lambda": cfg.lambda,
+        });
+        if let Some(d) = &self.out {
+            vs3d::report::write_json(&d.join("live.json"), &summary)?;
+        }
+        // With `--robot stdout` standard output is the command stream: the summary goes to
+        // standard error there. A closed stream is not worth a panic.
+        let text = serde_json::to_string_pretty(&summary)?;
+        if self.robot == "stdout" {
+            let _ = writeln!(std::io::stderr(), "{text}");
+        } else {
+            let _ = writeln!(std::io::stdout(), "{text}");
+        }
+        stop_result?;
+        Ok(if was_interrupted {
+            130
+        } else if complete {
+            0
+        } else {
+            3
+        })
+    }
+}
+
+fn state_name(s: OutputState) -> &'static str {
+    match s {
+        OutputState::Tracking => "tracking",
+        OutputState::Reacquired => "reacquired",
+        OutputState::Holding => "holding",
+        OutputState::Watchdog => "watchdog",
+        OutputState::Stopped => "stopped",
+    }
+}
+
+/// A borrowed source, for the runner, that notes when each frame arrived (latency = frame
+/// in → command out).
+struct TimedSource<'a> {
+    inner: &'a mut dyn FrameSource,
+    arrived: std::rc::Rc<std::cell::Cell<Instant>>,
+    /// `--realtime`: the wall time and stamp of the first frame.
+    pace: Option<(Instant, f64)>,
+}
+
+impl FrameSource for TimedSource<'_> {
+    fn info(&self) -> &vs3d::source::SourceInfo {
+        self.inner.info()
+    }
+    fn next_frame(&mut self) -> Result<Option<vs3d::source::SourceFrame>, SourceError> {
+        let f = self.inner.next_frame();
+        if let (Some((t0, s0)), Ok(Some(fr))) = (self.pace, &f) {
+            let due = Duration::from_secs_f64((fr.stamp - s0).max(0.0));
+            if let Some(wait) = due.checked_sub(t0.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        self.arrived.set(Instant::now());
+        f
+    }
+}

@@ -1,0 +1,318 @@
+#![cfg(feature = "vision")]
+//! `vs3d live` end to end on recorded sequences (`--source dataset:DIR`), with the robot output
+//! on a real loopback UDP socket: every datagram is finite and saturated, `seq` increases, the
+//! last one is a zero twist, the watchdog zeroes the robot in a gap of the stream, SIGINT stops
+//! with a zero twist, and bad input is a clear error. Sockets: one receiver per test on
+//! 127.0.0.1, read timeouts, bounded counts.
+
+use assert_cmd::Command;
+use serde_json::Value;
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+fn seq(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("datasets/sequences")
+        .join(name)
+}
+
+fn vs3d() -> Command {
+    Command::cargo_bin("vs3d").unwrap()
+}
+
+fn capture(source: &Path, after: u64, out: &Path) {
+    vs3d()
+        .args(["live", "capture-target", "--source"])
+        .arg(format!("dataset:{}", source.display()))
+        .args(["--after-frames", &after.to_string(), "--out"])
+        .arg(out)
+        .timeout(Duration::from_secs(120))
+        .assert()
+        .success();
+}
+
+/// Every datagram until the final `stopped` one (at most `max`, 5 s timeout each).
+fn receive_all(rx: &UdpSocket, max: usize) -> Vec<Value> {
+    rx.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut buf = [0u8; 4096];
+    let mut out = Vec::new();
+    while out.len() < max {
+        let Ok((n, from)) = rx.recv_from(&mut buf) else {
+            break;
+        };
+        assert!(from.ip().is_loopback());
+        let v: Value = serde_json::from_slice(&buf[..n]).expect("a JSON datagram");
+        let stop = v["state"] == "stopped";
+        out.push(v);
+        if stop {
+            break;
+        }
+    }
+    out
+}
+
+fn twist(v: &Value) -> Vec<f64> {
+    v["twist"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn servo_on_a_recording_streams_safe_twists_over_udp() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = seq("vision-178deg");
+    let target = dir.path().join("target");
+    capture(&s, 9, &target);
+    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = rx.local_addr().unwrap().port();
+    let out = dir.path().join("out");
+    let rec = dir.path().join("rec");
+    let child = std::thread::spawn({
+        let (s, target, out, rec) = (s.clone(), target.clone(), out.clone(), rec.clone());
+        move || {
+            vs3d()
+                .args(["live", "servo", "--source"])
+                .arg(format!("dataset:{}", s.display()))
+                .arg("--target")
+                .arg(&target)
+                .args(["--robot", &format!("udp:127.0.0.1:{port}")])
+                .args(["--max-linear", "0.005", "--max-angular", "0.3"])
+                // Frames here take longer than 100 ms when the machine is loaded (tests run
+                // in parallel); the watchdog has its own test.
+                .args(["--watchdog-ms", "5000"])
+                .arg("--out")
+                .arg(&out)
+                .arg("--record")
+                .arg(&rec)
+                .timeout(Duration::from_secs(300))
+                .output()
+                .unwrap()
+        }
+    });
+    let msgs = receive_all(&rx, 100);
+    let o = child.join().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    // 10 frames, then the final zero.
+    assert_eq!(msgs.len(), 11, "{msgs:?}");
+    for (i, m) in msgs.iter().enumerate() {
+        assert_eq!(m["seq"].as_u64(), Some(i as u64));
+        assert_eq!(m["version"], 1);
+        assert_eq!(m["frame_id"], "camera");
+        let t = twist(m);
+        assert!(t.iter().all(|x| x.is_finite()));
+        let v = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+        let w = (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]).sqrt();
+        assert!(v <= 0.005 + 1e-12 && w <= 0.3f64.to_radians() + 1e-12, "{m}");
+    }
+    let last = msgs.last().unwrap();
+    assert_eq!(last["state"], "stopped");
+    assert!(twist(last).iter().all(|x| *x == 0.0));
+    // The linear limit bites on the first frames (the law asks ~9 mm/s): saturated, not zero.
+    assert!(twist(&msgs[0]).iter().any(|x| x.abs() > 1e-4));
+    // live.csv: replay's columns plus latency; the rigid fit follows the true pose.
+    let csv = std::fs::read_to_string(out.join("live.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.last(), Some(&"latency_ms"));
+    assert!(header.contains(&"state"));
+    let gt = header.iter().position(|c| *c == "gt_rot_err_deg").unwrap();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 10);
+    for r in &rows {
+        let a: f64 = r[gt].parse().unwrap();
+        assert!(a < 0.1, "rigid fit {a}° off the true pose: {r:?}");
+    }
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap()).unwrap();
+    assert_eq!(summary["complete"], true);
+    assert_eq!(summary["commands_sent"], 11);
+    // --record: the stream is a sequence again, and replays.
+    let r = vs3d()
+        .arg("replay")
+        .arg(&rec)
+        .arg("--out")
+        .arg(dir.path().join("replayed"))
+        .arg("--no-plots")
+        .timeout(Duration::from_secs(300))
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+}
+
+/// A gap of 200 ms in the stream (two dropped frames at 15 Hz), delivered in real time: the
+/// watchdog (100 ms) sends a zero twist in the gap, the run goes on after it.
+#[test]
+fn watchdog_zeroes_the_robot_in_a_gap_of_the_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = seq("faults-dropped-frames-depth-holes");
+    let target = dir.path().join("target");
+    capture(&s, 13, &target);
+    let o = vs3d()
+        .args(["live", "servo", "--source"])
+        .arg(format!("dataset:{}", s.display()))
+        .arg("--target")
+        .arg(&target)
+        .args(["--robot", "stdout", "--realtime", "--watchdog-ms", "100"])
+        .timeout(Duration::from_secs(300))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let msgs: Vec<Value> = String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // Every watchdog message is a zero twist; one came between frame 4 and frame 7 (5 and 6
+    // are missing). (On a loaded machine a slow frame can trip it elsewhere too.)
+    let dog: Vec<&Value> = msgs.iter().filter(|m| m["state"] == "watchdog").collect();
+    assert!(!dog.is_empty(), "{msgs:?}");
+    assert!(dog.iter().all(|m| twist(m).iter().all(|x| *x == 0.0)));
+    let i4 = msgs.iter().position(|m| m["frame"] == 4 && m["state"] == "tracking").unwrap();
+    let i7 = msgs.iter().position(|m| m["frame"] == 7).unwrap();
+    assert!(
+        msgs[i4 + 1..i7].iter().any(|m| m["state"] == "watchdog"),
+        "no watchdog zero in the gap: {:?}",
+        &msgs[i4..=i7]
+    );
+    assert_eq!(msgs.last().unwrap()["state"], "stopped");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let summary: Value = serde_json::from_str(&stderr[stderr.find('{').unwrap()..]).unwrap();
+    assert_eq!(summary["watchdog_fired"], true);
+}
+
+/// SIGINT in the middle of a real-time run: the robot's last command is a zero twist, and the
+/// exit code says it was interrupted.
+#[test]
+fn sigint_stops_with_a_zero_twist() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = seq("occlusion-hold-recover");
+    let target = dir.path().join("target");
+    capture(&s, 15, &target);
+    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = rx.local_addr().unwrap().port();
+    let bin = assert_cmd::cargo::cargo_bin("vs3d");
+    let mut child = std::process::Command::new(bin)
+        .args(["live", "servo", "--source"])
+        .arg(format!("dataset:{}", s.display()))
+        .arg("--target")
+        .arg(&target)
+        .args(["--robot", &format!("udp:127.0.0.1:{port}"), "--realtime"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    rx.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    let mut buf = [0u8; 4096];
+    // The first command arrives after the initial matching; then interrupt.
+    let (n, _) = rx.recv_from(&mut buf).expect("a first datagram");
+    let first: Value = serde_json::from_slice(&buf[..n]).unwrap();
+    assert_eq!(first["seq"], 0);
+    let pid = child.id() as i32;
+    assert_eq!(unsafe { libc_kill(pid, 2) }, 0);
+    let status = {
+        let t0 = std::time::Instant::now();
+        loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(30), "no exit within 30 s of SIGINT");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    assert_eq!(status.code(), Some(130));
+    let msgs = receive_all(&rx, 100);
+    let last = msgs.last().expect("datagrams after the first");
+    assert_eq!(last["state"], "stopped");
+    assert!(twist(last).iter().all(|x| *x == 0.0));
+    // Interrupted before the end: fewer than the 16 frames went out.
+    assert!(msgs.len() < 16, "{} messages", msgs.len());
+}
+
+extern "C" {
+    #[link_name = "kill"]
+    fn libc_kill(pid: i32, sig: i32) -> i32;
+}
+
+#[test]
+fn hand_eye_twists_go_out_in_the_end_effector_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = seq("vision-178deg");
+    let target = dir.path().join("target");
+    capture(&s, 9, &target);
+    let he = dir.path().join("ee_from_camera.txt");
+    std::fs::write(&he, "1 0 0 0\n0 1 0 0\n0 0 1 0.1\n0 0 0 1\n").unwrap();
+    let run = |hand_eye: bool| -> Vec<Value> {
+        let mut c = vs3d();
+        c.args(["live", "servo", "--source"])
+            .arg(format!("dataset:{}", s.display()))
+            .arg("--target")
+            .arg(&target)
+            .args(["--robot", "stdout", "--watchdog-ms", "5000"]);
+        if hand_eye {
+            c.arg("--hand-eye").arg(&he);
+        }
+        let o = c.timeout(Duration::from_secs(300)).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let (cam, ee) = (run(false), run(true));
+    assert!(cam.iter().all(|m| m["frame_id"] == "camera"));
+    assert!(ee.iter().all(|m| m["frame_id"] == "ee"));
+    assert_eq!(cam.len(), ee.len());
+    // Same rotation, camera 10 cm along the end effector's z: ω_ee = ω_c,
+    // v_ee = v_c + p × ω_c with p = (0, 0, 0.1) (well inside the default limits).
+    for (c, e) in cam.iter().zip(&ee) {
+        let (c, e) = (twist(c), twist(e));
+        let pxw = [-0.1 * c[4], 0.1 * c[3], 0.0];
+        for i in 0..3 {
+            assert!((e[i] - (c[i] + pxw[i])).abs() < 1e-12, "{c:?} {e:?}");
+            assert!((e[3 + i] - c[3 + i]).abs() < 1e-15);
+        }
+    }
+    assert!(twist(&ee[0]).iter().any(|x| x.abs() > 1e-4));
+}
+
+#[test]
+fn bad_live_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = seq("vision-178deg");
+    let target = dir.path().join("target");
+    capture(&s, 0, &target);
+    let run = |args: &[&str]| {
+        let o = vs3d()
+            .args(args)
+            .timeout(Duration::from_secs(120))
+            .output()
+            .unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    let src = format!("dataset:{}", s.display());
+    let t = target.to_str().unwrap();
+    let (c, e) = run(&["live", "servo", "--source", "webcam:0", "--target", t]);
+    assert!(c != Some(0) && e.contains("unknown source"), "{e}");
+    let (c, e) = run(&["live", "servo", "--source", &src, "--target", "/no/such/dir"]);
+    assert!(c != Some(0) && e.contains("/no/such/dir"), "{e}");
+    let (c, e) = run(&["live", "servo", "--source", &src, "--target", t, "--robot", "udp:239.1.1.1:9000"]);
+    assert!(c != Some(0) && e.contains("multicast"), "{e}");
+    // A target taken by another camera (castel: other intrinsics).
+    let castel = "/usr/share/visp-images-data/ViSP-images/mbt-depth/castel";
+    let (c, e) = run(&["live", "servo", "--source", &src, "--target", castel]);
+    assert!(c != Some(0) && e.contains("was not taken by this source's camera"), "{e}");
+    #[cfg(not(feature = "realsense"))]
+    {
+        let (c, e) = run(&["live", "servo", "--source", "playback:x.db3", "--target", t]);
+        assert!(c != Some(0) && e.contains("--features realsense"), "{e}");
+        let (c, e) = run(&["live", "capture-target", "--source", "realsense", "--out", t]);
+        assert!(c != Some(0) && e.contains("without RealSense support"), "{e}");
+    }
+    let (c, e) = run(&["live", "capture-target", "--source", &src, "--after-frames", "99", "--out", t]);
+    assert!(c != Some(0) && e.contains("ended after 10 frames"), "{e}");
+}
