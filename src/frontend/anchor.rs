@@ -106,10 +106,9 @@ pub fn local_warp(
 pub struct Template {
     /// Top-left pixel of the patch in the full image.
     origin: (i64, i64),
-    width: u32,
-    height: u32,
-    grey: Vec<u8>,
     depth: DepthImage,
+    /// The alignment template ([`template_samples`]), `None` when the window leaves the image.
+    samples: Option<Vec<TemplateSample>>,
     /// The feature's pixel (full image) and depth in the reference frame.
     pub x0: (f64, f64),
     pub z0: f64,
@@ -145,12 +144,19 @@ impl Template {
                 d.push(depth.data[i]);
             }
         }
+        let samples = template_samples(
+            &Grey {
+                data: &g,
+                width: pw,
+                height: ph,
+            },
+            (x0.0 - u0 as f64, x0.1 - v0 as f64),
+            half,
+        );
         Template {
             origin: (u0, v0),
-            width: pw,
-            height: ph,
-            grey: g,
             depth: DepthImage::new(pw, ph, d).expect("patch size matches its data"),
+            samples,
             x0,
             z0,
             ref_from_des,
@@ -169,14 +175,42 @@ impl Template {
     ) -> Option<(f64, f64)> {
         let (ox, oy) = (self.origin.0 as f64, self.origin.1 as f64);
         let depth_at = |u: f64, v: f64| self.depth.lookup(u - ox, v - oy).ok();
+        let samples = self.samples.as_ref()?;
         let a = local_warp(k, &depth_at, self.x0, self.z0, cur_from_ref, half as f64)?;
-        let g0 = Grey {
-            data: &self.grey,
-            width: self.width,
-            height: self.height,
-        };
-        align(&g0, (self.x0.0 - ox, self.x0.1 - oy), &a, cur, start, half)
+        align_samples(samples, &a, cur, start)
     }
+}
+
+/// The template of the alignment: for each pixel offset `d` of the `(2 half + 1)²` window, the
+/// reference intensity `first(x0 + d)` and gradient `∇first(x0 + d)` (central differences,
+/// bilinear). They do not change from frame to frame, so a [`Template`] computes them once.
+/// `None` when the window (with its gradient margin) leaves `first`.
+pub fn template_samples(first: &Grey, x0: (f64, f64), half: i32) -> Option<Vec<TemplateSample>> {
+    let mut out = Vec::with_capacity(((2 * half + 1) * (2 * half + 1)) as usize);
+    for dy in -half..=half {
+        for dx in -half..=half {
+            let (x, y) = (x0.0 + dx as f64, x0.1 + dy as f64);
+            let i0 = first.sample(x, y)?;
+            let g0 = Vector2::new(
+                (first.sample(x + 1.0, y)? - first.sample(x - 1.0, y)?) / 2.0,
+                (first.sample(x, y + 1.0)? - first.sample(x, y - 1.0)?) / 2.0,
+            );
+            out.push(TemplateSample {
+                d: Vector2::new(dx as f64, dy as f64),
+                i0,
+                g0,
+            });
+        }
+    }
+    Some(out)
+}
+
+/// One pixel of an alignment template: offset, intensity, gradient.
+#[derive(Debug, Clone, Copy)]
+pub struct TemplateSample {
+    pub d: Vector2<f64>,
+    pub i0: f64,
+    pub g0: Vector2<f64>,
 }
 
 /// Align the `(2 half + 1)²` window of `first` around `x0`, warped by `A`, to `cur`, starting
@@ -191,25 +225,27 @@ pub fn align(
     start: (f64, f64),
     half: i32,
 ) -> Option<(f64, f64)> {
+    align_samples(&template_samples(first, x0, half)?, a, cur, start)
+}
+
+/// [`align`] over precomputed [`template_samples`].
+pub fn align_samples(
+    samples: &[TemplateSample],
+    a: &Matrix2<f64>,
+    cur: &Grey,
+    start: (f64, f64),
+) -> Option<(f64, f64)> {
     // Inverse formulation (Hager & Belhumeur 1998): at alignment ∇cur(t + A d) = A⁻ᵀ ∇first(x0 + d),
     // so the Jacobian and the Gauss–Newton matrix come from the template once, and each iteration
     // samples the current image once per pixel.
     let ait = a.try_inverse()?.transpose();
-    let mut tmpl = Vec::with_capacity(((2 * half + 1) * (2 * half + 1)) as usize);
+    let mut tmpl = Vec::with_capacity(samples.len());
     let mut hm = Matrix3::<f64>::zeros();
-    for dy in -half..=half {
-        for dx in -half..=half {
-            let (x, y) = (x0.0 + dx as f64, x0.1 + dy as f64);
-            let i0 = first.sample(x, y)?;
-            let g0 = Vector2::new(
-                (first.sample(x + 1.0, y)? - first.sample(x - 1.0, y)?) / 2.0,
-                (first.sample(x, y + 1.0)? - first.sample(x, y - 1.0)?) / 2.0,
-            );
-            let g = ait * g0;
-            let j = Vector3::new(g.x, g.y, 1.0);
-            hm += j * j.transpose();
-            tmpl.push((a * Vector2::new(dx as f64, dy as f64), i0, j));
-        }
+    for s in samples {
+        let g = ait * s.g0;
+        let j = Vector3::new(g.x, g.y, 1.0);
+        hm += j * j.transpose();
+        tmpl.push((a * s.d, s.i0, j));
     }
     let hinv = hm.try_inverse()?;
     let start = Vector2::new(start.0, start.1);
