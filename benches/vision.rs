@@ -653,6 +653,33 @@ fn bench_front_end(c: &mut Criterion) {
             s.added.len()
         );
     }
+    if bench_mode() {
+        // Frame in → twist out (front end, projections, law, saturation), as live mode runs it
+        // without re-acquisition: p50 / p99 over 10 passes of the sequence.
+        let sat = vs3d::control::Saturation::default();
+        let mut times = Vec::new();
+        for _ in 0..10 {
+            let mut t = new_front_end(&seq, None);
+            for f in &seq.frames[1..] {
+                let t0 = Instant::now();
+                let st = t.step(&f.grey, &f.depth).expect("step");
+                let fr = st.frame.as_ref().expect("features");
+                let n = projection_norms(&fr.set.current, &fr.set.target).expect("norms");
+                let tw = law_unchecked(&fr.set.current, &fr.set.target, LAMBDA).expect("law");
+                black_box((n, sat.apply(&tw)));
+                times.push(t0.elapsed().as_secs_f64() * 1e6);
+            }
+        }
+        times.sort_by(|a, b| a.total_cmp(b));
+        let q = |p: f64| times[((times.len() - 1) as f64 * p).round() as usize];
+        println!(
+            "front_end latency (frame in → twist out, {} frames, 219 features): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+            times.len(),
+            q(0.5),
+            q(0.99),
+            times.last().unwrap()
+        );
+    }
     let mut g = c.benchmark_group("front_end/640x480");
     g.measurement_time(Duration::from_secs(4))
         .warm_up_time(Duration::from_secs(1))
