@@ -42,8 +42,7 @@ use vs3d::frontend::tracks::{FeatureBook, TrackedPixel};
 use vs3d::geometry::{rotation_from_axis_angle, Rigid};
 use vs3d::vision::bench::{BenchDepthRule, BenchFrame, BenchReference};
 use vs3d::vision::{
-    GreyImage, Keypoint, KltParams, KltTracker, MatcherConfig, Pose, SceneRenderer,
-    ServoReference,
+    GreyImage, Keypoint, KltParams, KltTracker, MatcherConfig, Pose, SceneRenderer, ServoReference,
 };
 
 const LAMBDA: f64 = 0.5;
@@ -603,10 +602,7 @@ fn bench_frame_pipeline(c: &mut Criterion) {
 /// The front end as the simulator and replay run it (SIFT matching of the last frame, used as
 /// the target, to frame 0; then per frame: forward–backward KLT, anchoring against each
 /// feature's reference window, depth, book), with re-acquisition as configured.
-fn new_front_end(
-    seq: &Sequence,
-    reacquire: Option<ReacquireConfig>,
-) -> VisualTracker {
+fn new_front_end(seq: &Sequence, reacquire: Option<ReacquireConfig>) -> VisualTracker {
     let cfg = TrackingConfig {
         klt: seq.klt,
         fb_gate_px: Some(1.0),
@@ -616,8 +612,14 @@ fn new_front_end(
         reacquire,
     };
     let last = seq.frames.last().expect("frames");
-    let mut t = VisualTracker::new(&cfg, &seq.k, &MatcherConfig::sift(), &last.grey, &last.depth)
-        .expect("front end");
+    let mut t = VisualTracker::new(
+        &cfg,
+        &seq.k,
+        &MatcherConfig::sift(),
+        &last.grey,
+        &last.depth,
+    )
+    .expect("front end");
     t.start(&seq.frames[0].grey, &seq.frames[0].depth)
         .expect("first match");
     t.step(&seq.frames[0].grey, &seq.frames[0].depth)
@@ -710,5 +712,10 @@ fn bench_front_end(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_law_vs_vpservo, bench_frame_pipeline, bench_front_end);
+criterion_group!(
+    benches,
+    bench_law_vs_vpservo,
+    bench_frame_pipeline,
+    bench_front_end
+);
 criterion_main!(benches);

@@ -492,28 +492,46 @@ fn castel_with_an_occlusion_holds_and_recovers() {
     for r in &rows[10..20] {
         println!(
             "frame {}: {} features, state {}, rigid RMS {:.2} mm, added {}",
-            r["frame"], r["n_features"], r["state"], r["rigid_rms"] * 1e3, r["features_added"]
+            r["frame"],
+            r["n_features"],
+            r["state"],
+            r["rigid_rms"] * 1e3,
+            r["features_added"]
         );
     }
     for r in &rows {
         if r["n_features"] < 3.0 {
             assert_eq!(r["state"], HOLDING, "{r:?}");
-            assert!(twist.iter().all(|c| r[*c] == 0.0), "non-zero twist while holding: {r:?}");
+            assert!(
+                twist.iter().all(|c| r[*c] == 0.0),
+                "non-zero twist while holding: {r:?}"
+            );
         } else {
             assert!(r["rigid_rms"] <= 3e-3, "{r:?}");
         }
     }
-    for f in 14..=16 {
-        assert_eq!(rows[f]["state"], HOLDING, "frame {f} is fully covered: {:?}", rows[f]);
+    for (f, r) in rows.iter().enumerate().take(17).skip(14) {
+        assert_eq!(r["state"], HOLDING, "frame {f} is fully covered: {r:?}");
     }
     let back = rows[17..=18]
         .iter()
         .find(|r| r["n_features"] >= 20.0 && r["rigid_rms"] <= 3e-3);
-    assert!(back.is_some(), "no recovery by frame 18: {:?}", &rows[17..=18]);
+    assert!(
+        back.is_some(),
+        "no recovery by frame 18: {:?}",
+        &rows[17..=18]
+    );
     // Every later frame keeps tracking.
-    assert!(rows[19..].iter().all(|r| r["n_features"] >= 20.0), "{:?}", &rows[19..]);
+    assert!(
+        rows[19..].iter().all(|r| r["n_features"] >= 20.0),
+        "{:?}",
+        &rows[19..]
+    );
     let s = json(&out.join("replay.json"));
     assert_eq!(s["complete"], true);
     assert!(s["holding_frames"].as_u64().unwrap() >= 3, "{s}");
-    assert!(s["reacquisition"]["successes"].as_u64().unwrap() >= 1, "{s}");
+    assert!(
+        s["reacquisition"]["successes"].as_u64().unwrap() >= 1,
+        "{s}"
+    );
 }

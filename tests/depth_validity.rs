@@ -196,12 +196,9 @@ fn castel_matched_features_with_valid_depth() {
             mm.train_u.round() as i64,
             mm.train_v.round() as i64,
         )) as usize;
-        new += (first
-            .depth
-            .window_ok(mm.query_u, mm.query_v, R as u32, &k)
-            && target
-                .depth
-                .window_ok(mm.train_u, mm.train_v, R as u32, &k)) as usize;
+        new += (first.depth.window_ok(mm.query_u, mm.query_v, R as u32, &k)
+            && target.depth.window_ok(mm.train_u, mm.train_v, R as u32, &k))
+            as usize;
     }
     // Detection restricted to complete depth windows (what the front end does).
     let mut mm = KeypointMatcher::new(&MatcherConfig::sift()).unwrap();
@@ -232,7 +229,11 @@ fn castel_matched_features_with_valid_depth() {
     // unmasked detector spends its keypoints there. On the rest the two rules agree within a
     // crease or two (castel's windows are seldom steeper than 60°).
     assert!(new + 2 >= old, "plane rule {new}, span rule {old}");
-    assert!(masked_ok >= 60, "only {masked_ok} of {} masked matches", masked.len());
+    assert!(
+        masked_ok >= 60,
+        "only {masked_ok} of {} masked matches",
+        masked.len()
+    );
     // Real holes and occlusion edges: over a grid of windows of the first frame, every window
     // with a pixel without depth, or with a jump of more than 3 cm between neighbouring pixels
     // (the castle against the wall behind it), is refused.
@@ -246,7 +247,7 @@ fn castel_matched_features_with_valid_depth() {
             let mut jump = 0.0f64;
             for y in vc - R..=vc + R {
                 for x in uc - R..=uc + R {
-                    hole |= !(z(x, y) > 0.05);
+                    hole |= z(x, y).is_nan() || z(x, y) <= 0.05;
                     if x < uc + R {
                         jump = jump.max((z(x + 1, y) - z(x, y)).abs());
                     }
@@ -262,10 +263,16 @@ fn castel_matched_features_with_valid_depth() {
                 assert!(!ok, "window at ({uc}, {vc}) has a hole");
             } else if jump > 0.03 {
                 edges += 1;
-                assert!(!ok, "window at ({uc}, {vc}) straddles a {jump:.3} m depth jump");
+                assert!(
+                    !ok,
+                    "window at ({uc}, {vc}) straddles a {jump:.3} m depth jump"
+                );
             }
         }
     }
     println!("castel frame 0: {holes} windows with holes, {edges} across depth jumps > 3 cm, all refused; {accepted} accepted");
-    assert!(holes > 100 && edges >= 10 && accepted > 1000, "{holes} {edges} {accepted}");
+    assert!(
+        holes > 100 && edges >= 10 && accepted > 1000,
+        "{holes} {edges} {accepted}"
+    );
 }

@@ -95,7 +95,12 @@ fn servo_on_a_recording_streams_safe_twists_over_udp() {
     });
     let msgs = receive_all(&rx, 100);
     let o = child.join().unwrap();
-    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     // 10 frames, then the final zero.
     assert_eq!(msgs.len(), 11, "{msgs:?}");
     for (i, m) in msgs.iter().enumerate() {
@@ -106,7 +111,10 @@ fn servo_on_a_recording_streams_safe_twists_over_udp() {
         assert!(t.iter().all(|x| x.is_finite()));
         let v = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
         let w = (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]).sqrt();
-        assert!(v <= 0.005 + 1e-12 && w <= 0.3f64.to_radians() + 1e-12, "{m}");
+        assert!(
+            v <= 0.005 + 1e-12 && w <= 0.3f64.to_radians() + 1e-12,
+            "{m}"
+        );
     }
     let last = msgs.last().unwrap();
     assert_eq!(last["state"], "stopped");
@@ -160,7 +168,12 @@ fn watchdog_zeroes_the_robot_in_a_gap_of_the_stream() {
         .timeout(Duration::from_secs(300))
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let msgs: Vec<Value> = String::from_utf8(o.stdout)
         .unwrap()
         .lines()
@@ -171,7 +184,10 @@ fn watchdog_zeroes_the_robot_in_a_gap_of_the_stream() {
     let dog: Vec<&Value> = msgs.iter().filter(|m| m["state"] == "watchdog").collect();
     assert!(!dog.is_empty(), "{msgs:?}");
     assert!(dog.iter().all(|m| twist(m).iter().all(|x| *x == 0.0)));
-    let i4 = msgs.iter().position(|m| m["frame"] == 4 && m["state"] == "tracking").unwrap();
+    let i4 = msgs
+        .iter()
+        .position(|m| m["frame"] == 4 && m["state"] == "tracking")
+        .unwrap();
     let i7 = msgs.iter().position(|m| m["frame"] == 7).unwrap();
     assert!(
         msgs[i4 + 1..i7].iter().any(|m| m["state"] == "watchdog"),
@@ -219,7 +235,10 @@ fn sigint_stops_with_a_zero_twist() {
             if let Some(s) = child.try_wait().unwrap() {
                 break s;
             }
-            assert!(t0.elapsed() < Duration::from_secs(30), "no exit within 30 s of SIGINT");
+            assert!(
+                t0.elapsed() < Duration::from_secs(30),
+                "no exit within 30 s of SIGINT"
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     };
@@ -292,27 +311,68 @@ fn bad_live_input_is_a_clear_error() {
             .timeout(Duration::from_secs(120))
             .output()
             .unwrap();
-        (o.status.code(), String::from_utf8_lossy(&o.stderr).to_string())
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
     };
     let src = format!("dataset:{}", s.display());
     let t = target.to_str().unwrap();
     let (c, e) = run(&["live", "servo", "--source", "webcam:0", "--target", t]);
     assert!(c != Some(0) && e.contains("unknown source"), "{e}");
-    let (c, e) = run(&["live", "servo", "--source", &src, "--target", "/no/such/dir"]);
+    let (c, e) = run(&[
+        "live",
+        "servo",
+        "--source",
+        &src,
+        "--target",
+        "/no/such/dir",
+    ]);
     assert!(c != Some(0) && e.contains("/no/such/dir"), "{e}");
-    let (c, e) = run(&["live", "servo", "--source", &src, "--target", t, "--robot", "udp:239.1.1.1:9000"]);
+    let (c, e) = run(&[
+        "live",
+        "servo",
+        "--source",
+        &src,
+        "--target",
+        t,
+        "--robot",
+        "udp:239.1.1.1:9000",
+    ]);
     assert!(c != Some(0) && e.contains("multicast"), "{e}");
     // A target taken by another camera (castel: other intrinsics).
     let castel = "/usr/share/visp-images-data/ViSP-images/mbt-depth/castel";
     let (c, e) = run(&["live", "servo", "--source", &src, "--target", castel]);
-    assert!(c != Some(0) && e.contains("was not taken by this source's camera"), "{e}");
+    assert!(
+        c != Some(0) && e.contains("was not taken by this source's camera"),
+        "{e}"
+    );
     #[cfg(not(feature = "realsense"))]
     {
         let (c, e) = run(&["live", "servo", "--source", "playback:x.db3", "--target", t]);
         assert!(c != Some(0) && e.contains("--features realsense"), "{e}");
-        let (c, e) = run(&["live", "capture-target", "--source", "realsense", "--out", t]);
-        assert!(c != Some(0) && e.contains("without RealSense support"), "{e}");
+        let (c, e) = run(&[
+            "live",
+            "capture-target",
+            "--source",
+            "realsense",
+            "--out",
+            t,
+        ]);
+        assert!(
+            c != Some(0) && e.contains("without RealSense support"),
+            "{e}"
+        );
     }
-    let (c, e) = run(&["live", "capture-target", "--source", &src, "--after-frames", "99", "--out", t]);
+    let (c, e) = run(&[
+        "live",
+        "capture-target",
+        "--source",
+        &src,
+        "--after-frames",
+        "99",
+        "--out",
+        t,
+    ]);
     assert!(c != Some(0) && e.contains("ended after 10 frames"), "{e}");
 }

@@ -29,9 +29,8 @@ fn config(reacquire: Option<ReacquireConfig>) -> TrackingConfig {
 type Trace = Vec<(TrackState, Vec<(u64, f64, f64)>, Vec<u64>)>;
 
 fn run(reacquire: Option<ReacquireConfig>) -> (Trace, usize) {
-    let seq = Sequence::open(std::path::Path::new(CASTEL), None).expect(
-        "ViSP's castel sequence is missing: install visp-images-data (scripts/setup does)",
-    );
+    let seq = Sequence::open(std::path::Path::new(CASTEL), None)
+        .expect("ViSP's castel sequence is missing: install visp-images-data (scripts/setup does)");
     let k = seq.colour;
     let target = seq.load(seq.frames.last().unwrap(), "target").unwrap();
     let mut fe = VisualTracker::new(
@@ -60,10 +59,18 @@ fn run(reacquire: Option<ReacquireConfig>) -> (Trace, usize) {
             .zip(&fr.pixels)
             .map(|(id, (u, v))| (*id, *u, *v))
             .collect();
-        trace.push((st.state, feats, st.added.iter().map(|(id, _)| *id).collect()));
+        trace.push((
+            st.state,
+            feats,
+            st.added.iter().map(|(id, _)| *id).collect(),
+        ));
         // Every feature in the law is within the consistency threshold of the set's motion.
         if let Some(r) = &fr.rigid {
-            assert!(r.rms_residual < 3e-3, "frame {i}: rigid RMS {}", r.rms_residual);
+            assert!(
+                r.rms_residual < 3e-3,
+                "frame {i}: rigid RMS {}",
+                r.rms_residual
+            );
         }
     }
     (trace, matched.ids.len())
@@ -81,20 +88,33 @@ fn reacquired_ids_are_fresh_and_runs_are_deterministic() {
     let mut added_total = 0;
     for (i, (state, feats, added)) in a.iter().enumerate() {
         for id in added {
-            assert!(*id > max_id, "frame {i}: id {id} is not fresh (max so far {max_id})");
+            assert!(
+                *id > max_id,
+                "frame {i}: id {id} is not fresh (max so far {max_id})"
+            );
             assert!(seen.insert(*id), "frame {i}: id {id} reused");
             max_id = *id;
         }
         added_total += added.len();
-        assert_eq!(*state == TrackState::Reacquired, !added.is_empty(), "frame {i}");
+        assert_eq!(
+            *state == TrackState::Reacquired,
+            !added.is_empty(),
+            "frame {i}"
+        );
         // Ids in the law are unique and known.
         let ids: std::collections::BTreeSet<u64> = feats.iter().map(|f| f.0).collect();
         assert_eq!(ids.len(), feats.len(), "frame {i}: duplicate ids");
         assert!(ids.iter().all(|id| seen.contains(id)), "frame {i}");
     }
-    assert!(added_total >= 20, "only {added_total} features re-acquired over castel");
+    assert!(
+        added_total >= 20,
+        "only {added_total} features re-acquired over castel"
+    );
     let last = a.last().unwrap().1.len();
-    assert!(last > n0, "{last} features at the end, {n0} matched at first");
+    assert!(
+        last > n0,
+        "{last} features at the end, {n0} matched at first"
+    );
     // Same inputs, same outputs, bit for bit.
     let (b, _) = run(every);
     assert_eq!(a.len(), b.len());
@@ -103,12 +123,17 @@ fn reacquired_ids_are_fresh_and_runs_are_deterministic() {
         assert_eq!(x.2, y.2, "frame {i}");
         assert_eq!(x.1.len(), y.1.len(), "frame {i}");
         for (p, q) in x.1.iter().zip(&y.1) {
-            assert!(p.0 == q.0 && p.1.to_bits() == q.1.to_bits() && p.2.to_bits() == q.2.to_bits(), "frame {i}: {p:?} vs {q:?}");
+            assert!(
+                p.0 == q.0 && p.1.to_bits() == q.1.to_bits() && p.2.to_bits() == q.2.to_bits(),
+                "frame {i}: {p:?} vs {q:?}"
+            );
         }
     }
     // Without re-acquisition nothing is ever added.
     let (c, _) = run(None);
-    assert!(c.iter().all(|(s, _, added)| *s == TrackState::Tracking && added.is_empty()));
+    assert!(c
+        .iter()
+        .all(|(s, _, added)| *s == TrackState::Tracking && added.is_empty()));
 }
 
 /// Background re-acquisition (live use): the frame that starts a re-acquisition returns without
@@ -124,8 +149,14 @@ fn background_reacquisition_merges_on_a_later_frame() {
         background: true,
         ..ReacquireConfig::default()
     }));
-    let mut fe =
-        VisualTracker::new(&cfg, &k, &MatcherConfig::sift(), &target.grey, &target.depth).unwrap();
+    let mut fe = VisualTracker::new(
+        &cfg,
+        &k,
+        &MatcherConfig::sift(),
+        &target.grey,
+        &target.depth,
+    )
+    .unwrap();
     let first = seq.load(&seq.frames[0], "frame 0").unwrap();
     let n0 = fe.start(&first.grey, &first.depth).unwrap().ids.len() as u64;
     let frames: Vec<_> = seq
@@ -142,7 +173,10 @@ fn background_reacquisition_merges_on_a_later_frame() {
         let st = fe.step(&frames[i].grey, &frames[i].depth).unwrap();
         let fr = st.frame.as_ref().expect("castel never holds");
         if st.attempted {
-            assert!(st.added.is_empty(), "step {step}: the result came back on its own frame");
+            assert!(
+                st.added.is_empty(),
+                "step {step}: the result came back on its own frame"
+            );
             launched.get_or_insert(step);
         }
         if !st.added.is_empty() {
@@ -152,7 +186,10 @@ fn background_reacquisition_merges_on_a_later_frame() {
             for (id, _) in &st.added {
                 assert!(*id > max_id, "id {id} not fresh");
                 max_id = *id;
-                assert!(fr.set.ids.contains(id), "added id {id} not in the law's set");
+                assert!(
+                    fr.set.ids.contains(id),
+                    "added id {id} not in the law's set"
+                );
             }
             assert!(fr.rigid.unwrap().rms_residual < 3e-3);
         }
@@ -170,7 +207,14 @@ fn background_reacquisition_merges_on_a_later_frame() {
         merged_after,
         fe.stats
     );
-    assert!(launched.is_some(), "no background re-acquisition was started");
+    assert!(
+        launched.is_some(),
+        "no background re-acquisition was started"
+    );
     assert!(!merged_after.is_empty(), "no background result was merged");
-    assert!(fe.stats.added > 0 && fe.stats.successes >= 1, "{:?}", fe.stats);
+    assert!(
+        fe.stats.added > 0 && fe.stats.successes >= 1,
+        "{:?}",
+        fe.stats
+    );
 }

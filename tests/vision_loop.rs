@@ -517,14 +517,23 @@ fn injected_faults_end_in_a_completed_run_or_a_clean_stop() {
                 let twist: Vec<f64> = f[4..10].iter().map(|x| x.parse::<f64>().unwrap()).collect();
                 if f[state_col] == "holding" {
                     holding += 1;
-                    assert!(twist.iter().all(|x| *x == 0.0), "{name}: holding with a twist: {l}");
-                    assert!(f[1..4].iter().all(|x| x.is_empty()), "{name}: no error while holding: {l}");
+                    assert!(
+                        twist.iter().all(|x| *x == 0.0),
+                        "{name}: holding with a twist: {l}"
+                    );
+                    assert!(
+                        f[1..4].iter().all(|x| x.is_empty()),
+                        "{name}: no error while holding: {l}"
+                    );
                 }
                 twist
             })
             .collect();
         assert!(rows.len() > 5, "{name}: {} rows", rows.len());
-        assert!(rows.iter().all(|r| r.iter().all(|x| x.is_finite())), "{name}");
+        assert!(
+            rows.iter().all(|r| r.iter().all(|x| x.is_finite())),
+            "{name}"
+        );
         if name == "dropped" {
             // 2.5 s at 15 Hz is 38 steps; 5 of them never reach the loop, so no row.
             assert_eq!(rows.len(), 38 - 5, "{name}");
@@ -532,13 +541,16 @@ fn injected_faults_end_in_a_completed_run_or_a_clean_stop() {
         if name == "cover" {
             // 0.5–1.2 s at 15 Hz: the covered frames hold, and the run goes on after them.
             assert!(holding >= 9, "{name}: {holding} holding rows");
-            assert_eq!(summary["reacquisition"]["successes"].as_u64().map(|s| s >= 1), Some(true), "{name}");
-        }
-        if code == 3 {
-            assert!(
-                rows.last().unwrap().iter().all(|x| *x == 0.0),
+            assert_eq!(
+                summary["reacquisition"]["successes"]
+                    .as_u64()
+                    .map(|s| s >= 1),
+                Some(true),
                 "{name}"
             );
+        }
+        if code == 3 {
+            assert!(rows.last().unwrap().iter().all(|x| *x == 0.0), "{name}");
         }
     }
     assert_eq!(stopped, 0, "{stopped} runs stopped");
@@ -614,7 +626,12 @@ fn holding_past_the_reacquire_timeout_stops_with_the_reason() {
         .timeout(std::time::Duration::from_secs(300))
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let summary: Value =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
             .unwrap();
@@ -624,15 +641,25 @@ fn holding_past_the_reacquire_timeout_stops_with_the_reason() {
         "{reason}"
     );
     let csv = std::fs::read_to_string(out_dir.join("trajectory.csv")).unwrap();
-    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
     let t_last: f64 = rows.last().unwrap()[0].parse().unwrap();
     // Held from the first covered frame (t ≈ 0.53 s) for 0.6 s.
     assert!((1.1..1.3).contains(&t_last), "stopped at {t_last} s");
     let holding: Vec<&Vec<&str>> = rows.iter().filter(|r| r[13] == "holding").collect();
     assert!(holding.len() >= 9, "{} holding rows", holding.len());
     for r in &holding {
-        assert!(r[4..10].iter().all(|x| x.parse::<f64>().unwrap() == 0.0), "{r:?}");
+        assert!(
+            r[4..10].iter().all(|x| x.parse::<f64>().unwrap() == 0.0),
+            "{r:?}"
+        );
     }
     assert_eq!(rows.last().unwrap()[13], "holding");
-    assert!(summary["holding_time_s"].as_f64().unwrap() >= 0.59, "{summary}");
+    assert!(
+        summary["holding_time_s"].as_f64().unwrap() >= 0.59,
+        "{summary}"
+    );
 }

@@ -237,13 +237,15 @@ impl ReacquireArgs {
                 self.reacquire_fraction
             );
         }
-        Ok((!self.no_reacquire).then_some(vs3d::frontend::tracks::ReacquireConfig {
-            below_fraction: self.reacquire_fraction,
-            below_count: self.reacquire_below,
-            every: self.reacquire_every,
-            // Simulation and replay match inline: deterministic, so `regress` stays exact.
-            background: false,
-        }))
+        Ok(
+            (!self.no_reacquire).then_some(vs3d::frontend::tracks::ReacquireConfig {
+                below_fraction: self.reacquire_fraction,
+                below_count: self.reacquire_below,
+                every: self.reacquire_every,
+                // Simulation and replay match inline: deterministic, so `regress` stays exact.
+                background: false,
+            }),
+        )
     }
 }
 

@@ -36,7 +36,7 @@ pub struct Live {
 #[derive(Debug, Subcommand)]
 enum LiveCmd {
     CaptureTarget(CaptureTarget),
-    Servo(Servo),
+    Servo(Box<Servo>),
 }
 
 impl Live {
@@ -51,8 +51,8 @@ impl Live {
 /// Open `--source SPEC`.
 fn open_source(spec: &str) -> anyhow::Result<Box<dyn FrameSource>> {
     if let Some(dir) = spec.strip_prefix("dataset:") {
-        let seq = Sequence::open(Path::new(dir), None)
-            .with_context(|| format!("--source {spec}"))?;
+        let seq =
+            Sequence::open(Path::new(dir), None).with_context(|| format!("--source {spec}"))?;
         return Ok(Box::new(vs3d::dataset::source::DatasetSource::new(seq)));
     }
     if spec == "realsense" || spec.starts_with("realsense:") || spec.starts_with("playback:") {
@@ -125,7 +125,11 @@ impl CaptureTarget {
             "depth_scale_source": src.info().depth_scale,
         });
         let mut w = SequenceWriter::create(&self.out, k, 30.0, Some(recording))?;
-        w.write_target(&frame.grey, &frame.depth.data, frame.world_from_cam.as_ref())?;
+        w.write_target(
+            &frame.grey,
+            &frame.depth.data,
+            frame.world_from_cam.as_ref(),
+        )?;
         w.push(
             frame.number,
             frame.stamp,
@@ -250,13 +254,19 @@ impl Servo {
         let target = match cfg.target_frame {
             Some(ix) => {
                 let m = tseq.frame_by_index(ix).with_context(|| {
-                    format!("--target-frame {ix}: no frame with that index in {}", self.target.display())
+                    format!(
+                        "--target-frame {ix}: no frame with that index in {}",
+                        self.target.display()
+                    )
                 })?;
                 tseq.load(m, "target")?
             }
             None => match &tseq.target {
                 Some(m) => tseq.load(m, "target")?,
-                None => bail!("{} has no target view: pass --target-frame K", self.target.display()),
+                None => bail!(
+                    "{} has no target view: pass --target-frame K",
+                    self.target.display()
+                ),
             },
         };
         let mut source = open_source(&self.source)?;
@@ -290,7 +300,11 @@ impl Servo {
                 ensure_dir(d)?;
                 let rec = serde_json::json!({"by": format!("vs3d live servo {}", env!("CARGO_PKG_VERSION")), "source": source.info().description});
                 let mut w = SequenceWriter::create(d, k, 30.0, Some(rec))?;
-                w.write_target(&target.grey, &target.depth.data, target.world_from_cam.as_ref())?;
+                w.write_target(
+                    &target.grey,
+                    &target.depth.data,
+                    target.world_from_cam.as_ref(),
+                )?;
                 Some(w)
             }
             None => None,
@@ -327,10 +341,16 @@ impl Servo {
                 (m.report, None, guard)
             }
             Err(vs3d::frontend::FrontendError::Matching(e)) if cfg.tracking.reacquire.is_some() => {
-                (MatchReport::none(tracker.reference_keypoints_count()), Some(e), None)
+                (
+                    MatchReport::none(tracker.reference_keypoints_count()),
+                    Some(e),
+                    None,
+                )
             }
             Err(e) => {
-                out.lock().expect("output").stop(first.stamp, first.number)?;
+                out.lock()
+                    .expect("output")
+                    .stop(first.stamp, first.number)?;
                 return Err(e.into());
             }
         };
@@ -360,7 +380,8 @@ impl Servo {
             let row = ReplayRow::from_outcome(o, world_from_des.as_ref(), prev);
             prev = Some(o.frame.number);
             if let Some(f) = csv.as_mut() {
-                writeln!(f, "{},{latency:.3}", row.to_csv()).map_err(|e| format!("live.csv: {e}"))?;
+                writeln!(f, "{},{latency:.3}", row.to_csv())
+                    .map_err(|e| format!("live.csv: {e}"))?;
             }
             if let Some(w) = recorder.as_mut() {
                 w.push(
@@ -402,7 +423,14 @@ impl Servo {
                 arrived: arrived.clone(),
                 pace: self.realtime.then_some((Instant::now(), first_stamp)),
             };
-            run(&mut src, &mut tracker, first, &run_cfg, guard.as_mut(), &mut observe)
+            run(
+                &mut src,
+                &mut tracker,
+                first,
+                &run_cfg,
+                guard.as_mut(),
+                &mut observe,
+            )
         };
         // The last message is a zero twist, whatever happened.
         let (last_stamp, last_frame) = out

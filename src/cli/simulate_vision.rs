@@ -129,10 +129,9 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
             return Ok(());
         }
         let caption = match &f.sample {
-            Some(_) if f.state == vs3d::trace::TrackState::Holding => format!(
-                "t = {:.2} s   HOLDING (zero twist, re-acquiring)",
-                f.t
-            ),
+            Some(_) if f.state == vs3d::trace::TrackState::Holding => {
+                format!("t = {:.2} s   HOLDING (zero twist, re-acquiring)", f.t)
+            }
             Some(sm) => format!(
                 "t = {:.2} s   |e| = {:.4} m   n = {}{}   phase {}",
                 f.t,

@@ -182,7 +182,8 @@ impl DepthImage {
         );
         let ray = nalgebra::Vector3::new((uc as f64 - k.cx) / k.fx, (vc as f64 - k.cy) / k.fy, 1.0);
         let cos = a.abs() / (n.norm() * ray.norm());
-        if !(cos >= MAX_INCIDENCE_DEG.to_radians().cos()) {
+        // NaN (a degenerate plane) is refused too.
+        if cos.is_nan() || cos < MAX_INCIDENCE_DEG.to_radians().cos() {
             return false;
         }
         let tol = PLANE_TOL_FRACTION * (DEPTH_EDGE_ABS + DEPTH_EDGE_REL * lo);
@@ -190,7 +191,7 @@ impl DepthImage {
             for x in uc - r..=uc + r {
                 let z = self.at(x as u32, y as u32).unwrap_or(0.0);
                 let inv = a + b * (x - uc) as f64 + c * (y - vc) as f64;
-                if !(inv > 0.0) || (z - 1.0 / inv).abs() > tol {
+                if inv.is_nan() || inv <= 0.0 || (z - 1.0 / inv).abs() > tol {
                     return false;
                 }
             }

@@ -123,6 +123,9 @@ pub struct Step {
     pub attempted: bool,
 }
 
+/// New features: id and pixel.
+pub type Added = Vec<(u64, (f64, f64))>;
+
 /// Re-acquisition counters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct ReacquireStats {
@@ -709,7 +712,7 @@ impl VisualTracker {
         depth: &DepthImage,
         kept: &[TrackedPixel],
         frame: Option<&Frame>,
-    ) -> Result<Vec<(u64, (f64, f64))>, FrontendError> {
+    ) -> Result<Added, FrontendError> {
         let (mask, used) = self.request(depth, kept);
         if mask.iter().all(|&b| b == 0) {
             return Ok(Vec::new());
@@ -728,7 +731,7 @@ impl VisualTracker {
         depth: &DepthImage,
         kept: &[TrackedPixel],
         frame: Option<&Frame>,
-    ) -> Result<Vec<(u64, (f64, f64))>, FrontendError> {
+    ) -> Result<Added, FrontendError> {
         let pairs = match done.pairs {
             Ok(p) => p,
             Err(e) => return Err(FrontendError::Invalid(format!("re-acquisition: {e}"))),
