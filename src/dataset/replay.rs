@@ -4,14 +4,16 @@
 //! Frames are read one at a time; rows go to a caller-supplied sink (the core never prints),
 //! so memory stays flat however long the sequence.
 
+use super::source::DatasetSource;
 use super::{DatasetError, Sequence};
 use crate::control::Saturation;
-use crate::runner::{run, Outcome, RunConfig};
-use crate::source::FrameSource;
-use super::source::DatasetSource;
-use crate::frontend::tracker::{MatchReport, ReacquireStats, TrackState, TrackingConfig, VisualTracker};
+use crate::frontend::tracker::{
+    MatchReport, ReacquireStats, TrackState, TrackingConfig, VisualTracker,
+};
 use crate::frontend::tracks::Drops;
 use crate::geometry::{axis_angle, rigid_fit, Rigid, RigidFit};
+use crate::runner::{run, Outcome, RunConfig};
+use crate::source::FrameSource;
 use crate::vision::MatcherConfig;
 use serde::Serialize;
 use thiserror::Error;
@@ -239,16 +241,22 @@ pub fn replay(
     let mut source = DatasetSource::new(seq);
     let first = match source.next_frame() {
         Ok(Some(f)) => f,
-        Ok(None) => return Err(ReplayError::Setup(format!("{}: no frames", seq.root.display()))),
+        Ok(None) => {
+            return Err(ReplayError::Setup(format!(
+                "{}: no frames",
+                seq.root.display()
+            )))
+        }
         Err(e) => return Err(ReplayError::Setup(e.to_string())),
     };
     // A first frame that does not match is not the end: replay holds (zero twist) and
     // re-acquires on the following frames, as a servo loop would.
     let (matching, initial_match_error) = match tracker.start(&first.grey, &first.depth) {
         Ok(m) => (m.report, None),
-        Err(crate::frontend::FrontendError::Matching(e)) if cfg.tracking.reacquire.is_some() => {
-            (MatchReport::none(tracker.reference_keypoints_count()), Some(e))
-        }
+        Err(crate::frontend::FrontendError::Matching(e)) if cfg.tracking.reacquire.is_some() => (
+            MatchReport::none(tracker.reference_keypoints_count()),
+            Some(e),
+        ),
         Err(e) => return Err(setup(e)),
     };
     let world_from_des: Option<Rigid> = target.world_from_cam;
@@ -320,7 +328,14 @@ pub fn replay(
         }
         Ok(())
     };
-    let end = run(&mut source, &mut tracker, first, &run_cfg, None, &mut observe);
+    let end = run(
+        &mut source,
+        &mut tracker,
+        first,
+        &run_cfg,
+        None,
+        &mut observe,
+    );
     if gt.frames > 0 {
         gt.mean_rot_err_deg /= gt.frames as f64;
         gt.mean_trans_err_m /= gt.frames as f64;

@@ -172,7 +172,11 @@ impl DepthImage {
         let n = ((2 * r + 1) * (2 * r + 1)) as f64;
         let a = s0 / n;
         // Σx² = Σy² over the square window; no slope for a 1×1 window.
-        let (b, c) = if sxx > 0.0 { (sx / sxx, sy / sxx) } else { (0.0, 0.0) };
+        let (b, c) = if sxx > 0.0 {
+            (sx / sxx, sy / sxx)
+        } else {
+            (0.0, 0.0)
+        };
         // Incidence: with dx, dy in pixels the plane is n/d = (b fx, c fy, a − b (u − cx) −
         // c (v − cy)) and n·ray/d = a for the ray (K⁻¹ (u, v, 1)) through the centre.
         let n = nalgebra::Vector3::new(
@@ -346,14 +350,24 @@ mod tests {
         // Edge-on beyond MAX_INCIDENCE_DEG: refused (at the centre the ray is the optical axis).
         assert!(!slanted_plane(0.6, 75f64.to_radians()).window_ok(320.0, 240.0, 7, &k));
         // It spans more than the edge rule over the window: a span bound would reject it.
-        let (a, b) = (d.data[240 * 640 + 313] as f64, d.data[240 * 640 + 327] as f64);
+        let (a, b) = (
+            d.data[240 * 640 + 313] as f64,
+            d.data[240 * 640 + 327] as f64,
+        );
         assert!((a - b).abs() > DEPTH_EDGE_ABS + DEPTH_EDGE_REL * a.min(b));
         // With D435i-like noise (σ ∝ z², ≈ 0.5–1.5 mm where this face is, 1 mm steps) the
         // windows still pass.
         let mut noisy = d.clone();
         add_stereo_noise(&mut noisy, 611.7, 0.001, 3);
         let pass = (0..200)
-            .filter(|i| noisy.window_ok(140.0 + 1.2 * *i as f64, 120.0 + (*i % 7) as f64 * 30.0, 7, &k))
+            .filter(|i| {
+                noisy.window_ok(
+                    140.0 + 1.2 * *i as f64,
+                    120.0 + (*i % 7) as f64 * 30.0,
+                    7,
+                    &k,
+                )
+            })
             .count();
         assert!(pass > 190, "{pass}/200 noisy windows accepted");
     }
@@ -388,7 +402,10 @@ mod tests {
         let mut e = ramp();
         e.data[5 * 20 + 10] = 0.9;
         assert!(!e.window_ok(8.0, 5.0, 3, &k));
-        assert!(!d.window_ok(1.0, 5.0, 3, &k), "window must fit in the image");
+        assert!(
+            !d.window_ok(1.0, 5.0, 3, &k),
+            "window must fit in the image"
+        );
     }
 
     #[test]
@@ -401,13 +418,21 @@ mod tests {
             for u in 0..20u32 {
                 let near_hole = (u as i64 - 12).abs() <= 2 && (v as i64 - 5).abs() <= 2;
                 let inside = (2..18).contains(&u) && (2..8).contains(&v);
-                assert_eq!(m[(v * 20 + u) as usize] == 255, inside && !near_hole, "({u}, {v})");
+                assert_eq!(
+                    m[(v * 20 + u) as usize] == 255,
+                    inside && !near_hole,
+                    "({u}, {v})"
+                );
                 if m[(v * 20 + u) as usize] == 255 {
                     assert!(d.window_ok(u as f64, v as f64, 2, &k));
                 }
             }
         }
-        assert!(DepthImage::new(3, 3, vec![0.5; 9]).unwrap().detection_mask(2).iter().all(|&b| b == 0));
+        assert!(DepthImage::new(3, 3, vec![0.5; 9])
+            .unwrap()
+            .detection_mask(2)
+            .iter()
+            .all(|&b| b == 0));
     }
 
     #[test]

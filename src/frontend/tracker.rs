@@ -26,7 +26,9 @@ use super::tracks::{FeatureBook, Frame, TrackedPixel};
 use super::FrontendError;
 use crate::camera::Intrinsics;
 use crate::geometry::Rigid;
-use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker, Match, MatcherConfig};
+use crate::vision::{
+    GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker, Match, MatcherConfig,
+};
 use nalgebra::Vector3;
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
@@ -237,7 +239,8 @@ fn match_pairs(
         if let (Some(c), Some(t)) = (c, t) {
             out.cur.push(c);
             out.tgt.push(t);
-            out.px.push(((m.query_u, m.query_v), (m.train_u, m.train_v)));
+            out.px
+                .push(((m.query_u, m.query_v), (m.train_u, m.train_v)));
             out.train.push(m.train_index);
         }
     }
@@ -355,7 +358,9 @@ impl VisualTracker {
         let mask = depth_t.detection_mask(half as u32);
         if let Ok(p) = std::env::var("VS3D_DUMP_MASK") {
             let mut b = format!("P5 {} {} 255\n", w, h).into_bytes();
-            for (i, m) in mask.iter().enumerate() { b.push(if *m > 0 { grey_t[i] } else { grey_t[i] / 4 }); }
+            for (i, m) in mask.iter().enumerate() {
+                b.push(if *m > 0 { grey_t[i] } else { grey_t[i] / 4 });
+            }
             std::fs::write(p, b).unwrap();
         }
         if mask.iter().all(|&b| b == 0) {
@@ -375,7 +380,8 @@ impl VisualTracker {
                 // The worker's own reference: the same detector on the same image and mask
                 // gives the same keypoints, so reference indices mean the same on both sides.
                 let mut wm = KeypointMatcher::new(matcher)?;
-                let n = wm.build_reference_masked(&GreyImage::packed(grey_t, w, h)?, Some(&mask))?;
+                let n =
+                    wm.build_reference_masked(&GreyImage::packed(grey_t, w, h)?, Some(&mask))?;
                 if n != n_ref {
                     return Err(FrontendError::Invalid(format!(
                         "the background matcher's reference has {n} keypoints, the main one {n_ref}"
@@ -445,7 +451,14 @@ impl VisualTracker {
     }
 
     /// Admit pair `i` of `pairs` with a new id; returns the id.
-    fn admit(&mut self, pairs: &Pairs, i: usize, grey: &[u8], depth: &DepthImage, drift: &Rigid) -> u64 {
+    fn admit(
+        &mut self,
+        pairs: &Pairs,
+        i: usize,
+        grey: &[u8],
+        depth: &DepthImage,
+        drift: &Rigid,
+    ) -> u64 {
         let id = self.next_id;
         self.next_id += 1;
         let (cpx, tpx) = pairs.px[i];
@@ -561,16 +574,27 @@ impl VisualTracker {
         let before: BTreeMap<u64, (f64, f64)> = px.iter().map(|p| (p.id, (p.u, p.v))).collect();
         let mut fr = self.book.frame(&self.k, depth, &px);
         let mut attempted = false;
-        let kept = |fr: &Result<Frame, String>, px: &[TrackedPixel], book: &FeatureBook| -> Vec<TrackedPixel> {
+        let kept = |fr: &Result<Frame, String>,
+                    px: &[TrackedPixel],
+                    book: &FeatureBook|
+         -> Vec<TrackedPixel> {
             match fr {
                 Ok(f) => f
                     .set
                     .ids
                     .iter()
                     .zip(&f.pixels)
-                    .map(|(id, (u, v))| TrackedPixel { id: *id, u: *u, v: *v })
+                    .map(|(id, (u, v))| TrackedPixel {
+                        id: *id,
+                        u: *u,
+                        v: *v,
+                    })
                     .collect(),
-                Err(_) => px.iter().filter(|p| book.target(p.id).is_some()).copied().collect(),
+                Err(_) => px
+                    .iter()
+                    .filter(|p| book.target(p.id).is_some())
+                    .copied()
+                    .collect(),
             }
         };
         let mut added = Vec::new();
@@ -625,9 +649,17 @@ impl VisualTracker {
         if !added.is_empty() {
             self.stats.added += added.len();
             let mut all = kept_px;
-            all.extend(added.iter().map(|(id, (u, v))| TrackedPixel { id: *id, u: *u, v: *v }));
-            let dropped_before: Vec<u64> = fr.as_ref().map(|f| f.dropped.clone()).unwrap_or_default();
-            let inconsistent_before = fr.as_ref().map(|f| f.inconsistent.clone()).unwrap_or_default();
+            all.extend(added.iter().map(|(id, (u, v))| TrackedPixel {
+                id: *id,
+                u: *u,
+                v: *v,
+            }));
+            let dropped_before: Vec<u64> =
+                fr.as_ref().map(|f| f.dropped.clone()).unwrap_or_default();
+            let inconsistent_before = fr
+                .as_ref()
+                .map(|f| f.inconsistent.clone())
+                .unwrap_or_default();
             fr = self.book.frame(&self.k, depth, &all).map(|mut f| {
                 f.dropped.extend(dropped_before);
                 f.inconsistent.extend(inconsistent_before);
@@ -741,7 +773,9 @@ impl VisualTracker {
         }
         let (w, h) = (self.width, self.height);
         let moved: BTreeMap<u64, (f64, f64)> = if done.frame_no == self.frame_no {
-            (0..pairs.px.len()).map(|i| (i as u64, pairs.px[i].0)).collect()
+            (0..pairs.px.len())
+                .map(|i| (i as u64, pairs.px[i].0))
+                .collect()
         } else {
             let mut klt = KltTracker::new(&self.cfg.klt)?;
             let kps: Vec<Keypoint> = pairs
@@ -775,12 +809,18 @@ impl VisualTracker {
         for (i, (u, v)) in moved {
             let i = i as usize;
             if used.contains(&pairs.train[i])
-                || kept.iter().any(|p| (p.u - u).abs() <= r && (p.v - v).abs() <= r)
+                || kept
+                    .iter()
+                    .any(|p| (p.u - u).abs() <= r && (p.v - v).abs() <= r)
                 || !depth.window_ok(u, v, self.half as u32, &k)
             {
                 continue;
             }
-            let Some(c) = depth.lookup(u, v).ok().and_then(|z| k.back_project(u, v, z).ok()) else {
+            let Some(c) = depth
+                .lookup(u, v)
+                .ok()
+                .and_then(|z| k.back_project(u, v, z).ok())
+            else {
                 continue;
             };
             now.cur.push(c);
@@ -804,7 +844,9 @@ impl VisualTracker {
             return Vec::new();
         }
         let thr = self.cfg.ransac_threshold;
-        let (accept, drift): (Vec<usize>, Rigid) = match frame.and_then(|f| f.drift_fit.map(|d| (f, d))) {
+        let (accept, drift): (Vec<usize>, Rigid) = match frame
+            .and_then(|f| f.drift_fit.map(|d| (f, d)))
+        {
             Some((f, drift)) => {
                 // Gate by the tracked set's motion. Their raw targets carry their own matching
                 // error, like the tracked set's, so the gate is the spread of the tracked set

@@ -139,7 +139,13 @@ impl FeatureBook {
     /// The offset-corrected target `s*_i + δ_i` (the point the drift fit maps to `s_i`).
     pub fn corrected(&self, id: u64) -> Option<Vector3<f64>> {
         let t = self.targets.get(&id)?;
-        Some(t + self.offsets.get(&id).copied().unwrap_or_else(Vector3::zeros))
+        Some(
+            t + self
+                .offsets
+                .get(&id)
+                .copied()
+                .unwrap_or_else(Vector3::zeros),
+        )
     }
     /// The live ids, ascending.
     pub fn ids(&self) -> impl Iterator<Item = u64> + '_ {
@@ -148,10 +154,18 @@ impl FeatureBook {
     /// Admit a new pair (a re-acquired feature): its target `s*` and its current point `s`,
     /// with the offset `δ = Rᵀ (s − R s* − p)` against the drift fit `(R, p)` of the set it
     /// joins, so that it is consistent with the others by construction.
-    pub fn add(&mut self, id: u64, target: Vector3<f64>, current: &Vector3<f64>, drift_fit: &crate::geometry::Rigid) {
+    pub fn add(
+        &mut self,
+        id: u64,
+        target: Vector3<f64>,
+        current: &Vector3<f64>,
+        drift_fit: &crate::geometry::Rigid,
+    ) {
         self.targets.insert(id, target);
-        self.offsets
-            .insert(id, drift_fit.rot().transpose() * (current - drift_fit.apply(&target)));
+        self.offsets.insert(
+            id,
+            drift_fit.rot().transpose() * (current - drift_fit.apply(&target)),
+        );
     }
 
     /// Build this frame's set from the tracker output and the depth image. Returns `Err` with a
@@ -257,8 +271,11 @@ impl FeatureBook {
             .map_err(|e| format!("the remaining features cannot drive 6 DoF: {e}"))?;
         let rigid = crate::geometry::rigid_fit(&set.current, &set.target).ok();
         if drift_fit.is_none() {
-            let corrected: Vec<Vector3<f64>> =
-                set.ids.iter().filter_map(|id| self.corrected(*id)).collect();
+            let corrected: Vec<Vector3<f64>> = set
+                .ids
+                .iter()
+                .filter_map(|id| self.corrected(*id))
+                .collect();
             drift_fit = crate::geometry::rigid_fit(&set.current, &corrected)
                 .ok()
                 .map(|f| f.cur_from_des);

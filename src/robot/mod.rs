@@ -173,7 +173,11 @@ impl SafeOutput {
         }
         let moving = matches!(state, OutputState::Tracking | OutputState::Reacquired);
         let finite = twist.is_finite();
-        let cam = if moving && finite { *twist } else { Twist::zero() };
+        let cam = if moving && finite {
+            *twist
+        } else {
+            Twist::zero()
+        };
         let out = match &self.hand_eye {
             Some(ee_from_cam) => crate::geometry::twist_in_frame(ee_from_cam, &cam),
             None => cam,
@@ -187,7 +191,9 @@ impl SafeOutput {
         if !finite {
             return Err(SinkError::Spec {
                 spec: self.sink.describe(),
-                msg: format!("frame {frame}: the law's twist was not finite; a zero twist was sent instead"),
+                msg: format!(
+                    "frame {frame}: the law's twist was not finite; a zero twist was sent instead"
+                ),
             });
         }
         Ok(msg)
@@ -216,7 +222,13 @@ impl SafeOutput {
         r
     }
 
-    fn message(&mut self, stamp: f64, frame: u64, state: OutputState, twist: [f64; 6]) -> TwistMessage {
+    fn message(
+        &mut self,
+        stamp: f64,
+        frame: u64,
+        state: OutputState,
+        twist: [f64; 6],
+    ) -> TwistMessage {
         let seq = self.next_seq;
         self.next_seq += 1;
         TwistMessage {

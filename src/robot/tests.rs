@@ -21,21 +21,41 @@ fn commands_are_saturated_numbered_and_end_with_a_zero_twist() {
     let (mut out, mem) = output(sat);
     // Within the limits: unchanged.
     let a = out
-        .command(0.0, 0, OutputState::Tracking, &twist([0.01, 0.0, 0.0], [0.0, 0.1, 0.0]))
+        .command(
+            0.0,
+            0,
+            OutputState::Tracking,
+            &twist([0.01, 0.0, 0.0], [0.0, 0.1, 0.0]),
+        )
         .unwrap();
     assert_eq!(a.twist, [0.01, 0.0, 0.0, 0.0, 0.1, 0.0]);
     // 2× over the linear limit: every component scaled by 1/2 (direction kept).
     let b = out
-        .command(0.033, 1, OutputState::Tracking, &twist([0.2, 0.0, 0.0], [0.0, 0.2, 0.0]))
+        .command(
+            0.033,
+            1,
+            OutputState::Tracking,
+            &twist([0.2, 0.0, 0.0], [0.0, 0.2, 0.0]),
+        )
         .unwrap();
     assert!((b.twist[0] - 0.1).abs() < 1e-15 && (b.twist[4] - 0.1).abs() < 1e-15);
     // Holding sends zero whatever the law said.
     let c = out
-        .command(0.066, 2, OutputState::Holding, &twist([0.05, 0.0, 0.0], [0.0; 3]))
+        .command(
+            0.066,
+            2,
+            OutputState::Holding,
+            &twist([0.05, 0.0, 0.0], [0.0; 3]),
+        )
         .unwrap();
     assert!(c.is_zero() && c.state == OutputState::Holding);
     // Non-finite: a zero goes out, and the caller hears about it.
-    let e = out.command(0.1, 3, OutputState::Tracking, &twist([f64::NAN, 0.0, 0.0], [0.0; 3]));
+    let e = out.command(
+        0.1,
+        3,
+        OutputState::Tracking,
+        &twist([f64::NAN, 0.0, 0.0], [0.0; 3]),
+    );
     assert!(e.is_err());
     drop(out);
     let m = mem.messages.lock().unwrap();
@@ -60,14 +80,22 @@ fn stop_is_final_and_idempotent() {
     drop(out);
     let m = mem.messages.lock().unwrap();
     assert_eq!(m.len(), 2);
-    assert_eq!((m[1].state, m[1].frame, m[1].is_zero()), (OutputState::Stopped, 8, true));
+    assert_eq!(
+        (m[1].state, m[1].frame, m[1].is_zero()),
+        (OutputState::Stopped, 8, true)
+    );
 }
 
 #[test]
 fn the_json_message_has_the_documented_fields() {
     let (mut out, _mem) = output(Saturation::default());
     let m = out
-        .command(1.25, 42, OutputState::Reacquired, &twist([0.01, -0.02, 0.0], [0.0, 0.0, 0.1]))
+        .command(
+            1.25,
+            42,
+            OutputState::Reacquired,
+            &twist([0.01, -0.02, 0.0], [0.0, 0.0, 0.1]),
+        )
         .unwrap();
     let v: serde_json::Value = serde_json::from_str(&m.to_json()).unwrap();
     assert_eq!(v["version"], 1);
@@ -91,7 +119,12 @@ fn hand_eye_commands_go_out_in_the_end_effector_frame_saturated_there() {
     assert_eq!(out.frame_id(), FrameId::EndEffector);
     // ω = 0.2 rad/s about x at 0.5 m: v_e = p × ω = (0, 0.1, 0) m/s, twice the limit.
     let m = out
-        .command(0.0, 0, OutputState::Tracking, &twist([0.0; 3], [0.2, 0.0, 0.0]))
+        .command(
+            0.0,
+            0,
+            OutputState::Tracking,
+            &twist([0.0; 3], [0.2, 0.0, 0.0]),
+        )
         .unwrap();
     assert!((m.twist[1] - 0.05).abs() < 1e-12, "{:?}", m.twist);
     assert!((m.twist[3] - 0.1).abs() < 1e-12, "{:?}", m.twist);
@@ -127,7 +160,9 @@ fn sink_specs_are_checked() {
         "udp:255.255.255.255:9000",
         "udp:[ff02::1]:9000",
     ] {
-        let e = open_sink(bad).err().unwrap_or_else(|| panic!("{bad} accepted"));
+        let e = open_sink(bad)
+            .err()
+            .unwrap_or_else(|| panic!("{bad} accepted"));
         assert!(e.to_string().contains("robot output"), "{bad}: {e}");
     }
 }
@@ -143,8 +178,13 @@ fn udp_sink_sends_json_datagrams_on_loopback() {
     assert_eq!(sink.describe(), format!("udp:127.0.0.1:{port}"));
     let mut out = SafeOutput::new(sink, Saturation::default(), None);
     for i in 0..3 {
-        out.command(i as f64 / 30.0, i, OutputState::Tracking, &twist([0.01, 0.0, 0.0], [0.0; 3]))
-            .unwrap();
+        out.command(
+            i as f64 / 30.0,
+            i,
+            OutputState::Tracking,
+            &twist([0.01, 0.0, 0.0], [0.0; 3]),
+        )
+        .unwrap();
     }
     drop(out);
     let mut buf = [0u8; 2048];
@@ -156,11 +196,17 @@ fn udp_sink_sends_json_datagrams_on_loopback() {
         got.push(v);
     }
     assert_eq!(
-        got.iter().map(|v| v["seq"].as_u64().unwrap()).collect::<Vec<_>>(),
+        got.iter()
+            .map(|v| v["seq"].as_u64().unwrap())
+            .collect::<Vec<_>>(),
         vec![0, 1, 2, 3]
     );
     assert_eq!(got[3]["state"], "stopped");
-    assert!(got[3]["twist"].as_array().unwrap().iter().all(|x| x.as_f64() == Some(0.0)));
+    assert!(got[3]["twist"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|x| x.as_f64() == Some(0.0)));
 }
 
 /// The watchdog zeroes a moving robot when frames stop coming, and leaves it alone while they
@@ -179,7 +225,12 @@ fn watchdog_sends_a_zero_twist_when_frames_stop() {
         dog.feed();
         out.lock()
             .unwrap()
-            .command(i as f64, i, OutputState::Tracking, &twist([0.01, 0.0, 0.0], [0.0; 3]))
+            .command(
+                i as f64,
+                i,
+                OutputState::Tracking,
+                &twist([0.01, 0.0, 0.0], [0.0; 3]),
+            )
             .unwrap();
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -193,7 +244,15 @@ fn watchdog_sends_a_zero_twist_when_frames_stop() {
     drop(dog);
     let m = mem.messages.lock().unwrap();
     let last = m.last().unwrap();
-    assert!(last.is_zero() && last.state == OutputState::Watchdog, "{last:?}");
+    assert!(
+        last.is_zero() && last.state == OutputState::Watchdog,
+        "{last:?}"
+    );
     // Exactly one watchdog zero (it does not repeat while the robot stands).
-    assert_eq!(m.iter().filter(|x| x.state == OutputState::Watchdog).count(), 1);
+    assert_eq!(
+        m.iter()
+            .filter(|x| x.state == OutputState::Watchdog)
+            .count(),
+        1
+    );
 }

@@ -71,7 +71,10 @@ impl Watchdog {
 
     /// Time since the last fresh frame.
     pub fn since_fresh(&self) -> Duration {
-        self.fresh.lock().map(|t| t.elapsed()).unwrap_or(self.timeout)
+        self.fresh
+            .lock()
+            .map(|t| t.elapsed())
+            .unwrap_or(self.timeout)
     }
 }
 

@@ -14,9 +14,9 @@ pub use crate::frontend::tracker::{
     MatchReport, Matched, ReacquireStats, TrackingConfig, VisualTracker,
 };
 use crate::frontend::tracks::Drops;
+use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
 use crate::source::{FrameSource, SourceError, SourceFrame};
 use crate::trace::TrackState;
-use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
 use crate::trace::{FeatureTrack, Sample};
 use crate::vision::{MatcherConfig, Pose, SceneRenderer, SimCamera, VisionError};
 use nalgebra::Vector3;
@@ -190,7 +190,8 @@ impl FrameSource for SimSource<'_> {
             } else {
                 self.world_from_init
             };
-            let (mut grey, mut depth) = render(self.renderer, self.cfg, &world_from_cam, step).map_err(e)?;
+            let (mut grey, mut depth) =
+                render(self.renderer, self.cfg, &world_from_cam, step).map_err(e)?;
             if step > 0 {
                 let k = &self.cfg.base.camera;
                 self.cfg
@@ -401,7 +402,8 @@ pub fn run_vision(
             .before
             .iter()
             .filter(|(id, (u, v))| {
-                st.frame.as_ref().is_none_or(|fr| !fr.dropped.contains(id)) && k.in_image(*u, *v, 0.0)
+                st.frame.as_ref().is_none_or(|fr| !fr.dropped.contains(id))
+                    && k.in_image(*u, *v, 0.0)
             })
             .count();
         let before = &st.before;

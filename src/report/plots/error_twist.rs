@@ -73,9 +73,11 @@ fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawRe
         _ => (1000.0, "mm"),
     };
     // No error while holding (no features): the curve has a gap there.
-    let err = runs(samples.iter().map(|s| {
-        (s.state != TrackState::Holding).then_some((s.t, s.error_norm * e_scale))
-    }));
+    let err = runs(
+        samples
+            .iter()
+            .map(|s| (s.state != TrackState::Holding).then_some((s.t, s.error_norm * e_scale))),
+    );
     let widen = |v: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
         v.into_iter()
             .map(|(a, b)| {
