@@ -10,13 +10,53 @@
 //!    header is a pimpl and includes no ViSP/OpenCV header);
 //! 4. link order: `vs3d_bridge`, `vs3d_cpp`, then the ViSP/OpenCV shared libraries read from
 //!    the file of step 2 (falling back to `pkg-config --libs visp` if it is missing).
+//!
+//! With feature `realsense`: an rpath to librealsense2's directory (see `realsense::rpath`).
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
+    if std::env::var_os("CARGO_FEATURE_REALSENSE").is_some() {
+        realsense::rpath();
+    }
     if std::env::var_os("CARGO_FEATURE_VISION").is_none() {
         return;
     }
     // The vision bridge build lives here (cmake crate + cxx-build); see cpp/.
     vision::build();
+}
+
+mod realsense {
+    use std::process::Command;
+
+    /// realsense-sys links librealsense2 through `pkg-config realsense2`, but the link arguments
+    /// of a dependency's build script never reach our binaries, so a library outside the
+    /// loader's default path (the test harness in `.venv-realsense`, Intel's package in a
+    /// custom prefix) would need LD_LIBRARY_PATH. Emit `-Wl,-rpath,<libdir>` for our binaries,
+    /// tests, benches and examples instead; system directories (`/usr/lib…`, `/lib…`) need none.
+    pub fn rpath() {
+        println!("cargo:rerun-if-env-changed=PKG_CONFIG_PATH");
+        let Some(libdir) = variable("libdir") else {
+            println!(
+                "cargo:warning=pkg-config finds no realsense2: install Intel's librealsense2-dev, \
+                 or run `scripts/setup --realsense` for the test harness"
+            );
+            return;
+        };
+        if let Some(dir) = variable("pcfiledir") {
+            println!("cargo:rerun-if-changed={dir}/realsense2.pc");
+        }
+        if !(libdir.starts_with("/usr/lib") || libdir.starts_with("/lib")) {
+            println!("cargo:rustc-link-arg=-Wl,-rpath,{libdir}");
+        }
+    }
+
+    fn variable(name: &str) -> Option<String> {
+        let out = Command::new("pkg-config")
+            .args([&format!("--variable={name}"), "realsense2"])
+            .output()
+            .ok()?;
+        let value = String::from_utf8_lossy(&out.stdout).trim().to_string();
+        (out.status.success() && !value.is_empty()).then_some(value)
+    }
 }
 
 mod vision {
