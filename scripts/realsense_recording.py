@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Write a librealsense recording (.db3, rosbag2) from a vs3d sequence directory.
 
 usage: .venv-realsense/bin/python scripts/realsense_recording.py SEQUENCE_DIR OUT.db3
