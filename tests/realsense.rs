@@ -276,3 +276,86 @@ fn bad_specs_and_absent_cameras_are_refused_clearly() {
         "{msg}"
     );
 }
+
+/// `vs3d live` end to end through librealsense playback: capture a target from a recording of
+/// the 178° sequence, then servo on the same recording with the UDP sink on loopback. Every
+/// datagram finite and saturated, `seq` increasing, the last a zero twist; the end of the
+/// recording is a normal end (exit 0); and the rigid fit ends at the identity on the last
+/// frame, which is the target view itself (a librealsense recording carries no ground-truth
+/// poses, so this is the check of the fit that the recording allows).
+#[test]
+fn live_capture_target_and_servo_on_a_playback() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = record(dir.path(), "seq.db3", &[]);
+    let spec = format!("playback:{}", rec.display());
+    let target = dir.path().join("target");
+    let bin = assert_cmd::cargo::cargo_bin("vs3d");
+    let cap = Command::new(&bin)
+        .args(["live", "capture-target", "--source", &spec, "--after-frames", "9", "--out"])
+        .arg(&target)
+        .output()
+        .unwrap();
+    assert!(cap.status.success(), "{}", String::from_utf8_lossy(&cap.stderr));
+    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    rx.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let port = rx.local_addr().unwrap().port();
+    let out = dir.path().join("out");
+    let child = std::thread::spawn({
+        let (bin, spec, target, out) = (bin.clone(), spec.clone(), target.clone(), out.clone());
+        move || {
+            Command::new(&bin)
+                .args(["live", "servo", "--source", &spec, "--target"])
+                .arg(&target)
+                .args(["--robot", &format!("udp:127.0.0.1:{port}"), "--watchdog-ms", "5000"])
+                .args(["--max-linear", "0.005", "--out"])
+                .arg(&out)
+                .output()
+                .unwrap()
+        }
+    });
+    let mut buf = [0u8; 4096];
+    let mut msgs: Vec<serde_json::Value> = Vec::new();
+    while msgs.len() < 100 {
+        let Ok((n, from)) = rx.recv_from(&mut buf) else {
+            break;
+        };
+        assert!(from.ip().is_loopback());
+        let v: serde_json::Value = serde_json::from_slice(&buf[..n]).unwrap();
+        let stop = v["state"] == "stopped";
+        msgs.push(v);
+        if stop {
+            break;
+        }
+    }
+    let o = child.join().unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(msgs.len(), 11, "10 frames and the final zero: {msgs:?}");
+    for (i, m) in msgs.iter().enumerate() {
+        assert_eq!(m["seq"].as_u64(), Some(i as u64));
+        let t: Vec<f64> = m["twist"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert!(t.iter().all(|x| x.is_finite()));
+        assert!((t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt() <= 0.005 + 1e-12);
+    }
+    let last = msgs.last().unwrap();
+    assert_eq!(last["state"], "stopped");
+    assert!(last["twist"].as_array().unwrap().iter().all(|x| x.as_f64() == Some(0.0)));
+    // live.csv: on the last frame (the target view itself) the fit is the identity.
+    let csv = std::fs::read_to_string(out.join("live.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |c: &str| header.iter().position(|h| *h == c).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 10);
+    let lastrow = rows.last().unwrap();
+    let angle: f64 = lastrow[col("rigid_angle_deg")].parse().unwrap();
+    let n: usize = lastrow[col("n_features")].parse().unwrap();
+    assert!(angle < 0.05 && n >= 100, "{lastrow:?}");
+    // Frame numbers are librealsense's.
+    let f0: u64 = rows[0][col("frame")].parse().unwrap();
+    let f9: u64 = lastrow[col("frame")].parse().unwrap();
+    assert_eq!(f9 - f0, 9);
+}
