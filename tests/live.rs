@@ -32,6 +32,16 @@ fn capture(source: &Path, after: u64, out: &Path) {
         .success();
 }
 
+/// `vs3d live servo --source dataset:SEQ --target TARGET` (a std `Command`: add the rest).
+fn servo(seq: &Path, target: &Path) -> std::process::Command {
+    let mut c = std::process::Command::new(assert_cmd::cargo::cargo_bin("vs3d"));
+    c.args(["live", "servo", "--source"])
+        .arg(format!("dataset:{}", seq.display()))
+        .arg("--target")
+        .arg(target);
+    c
+}
+
 /// Every datagram until the final `stopped` one (at most `max`, 5 s timeout each).
 fn receive_all(rx: &UdpSocket, max: usize) -> Vec<Value> {
     rx.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
@@ -74,11 +84,7 @@ fn servo_on_a_recording_streams_safe_twists_over_udp() {
     let child = std::thread::spawn({
         let (s, target, out, rec) = (s.clone(), target.clone(), out.clone(), rec.clone());
         move || {
-            vs3d()
-                .args(["live", "servo", "--source"])
-                .arg(format!("dataset:{}", s.display()))
-                .arg("--target")
-                .arg(&target)
+            assert_cmd::Command::from_std(servo(&s, &target))
                 .args(["--robot", &format!("udp:127.0.0.1:{port}")])
                 .args(["--max-linear", "0.005", "--max-angular", "0.3"])
                 // Frames here take longer than 100 ms when the machine is loaded (tests run
@@ -159,11 +165,7 @@ fn watchdog_zeroes_the_robot_in_a_gap_of_the_stream() {
     let s = seq("faults-dropped-frames-depth-holes");
     let target = dir.path().join("target");
     capture(&s, 13, &target);
-    let o = vs3d()
-        .args(["live", "servo", "--source"])
-        .arg(format!("dataset:{}", s.display()))
-        .arg("--target")
-        .arg(&target)
+    let o = assert_cmd::Command::from_std(servo(&s, &target))
         .args(["--robot", "stdout", "--realtime", "--watchdog-ms", "100"])
         .timeout(Duration::from_secs(300))
         .output()
@@ -210,12 +212,7 @@ fn sigint_stops_with_a_zero_twist() {
     capture(&s, 15, &target);
     let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
     let port = rx.local_addr().unwrap().port();
-    let bin = assert_cmd::cargo::cargo_bin("vs3d");
-    let mut child = std::process::Command::new(bin)
-        .args(["live", "servo", "--source"])
-        .arg(format!("dataset:{}", s.display()))
-        .arg("--target")
-        .arg(&target)
+    let mut child = servo(&s, &target)
         .args(["--robot", &format!("udp:127.0.0.1:{port}"), "--realtime"])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -265,12 +262,8 @@ fn hand_eye_twists_go_out_in_the_end_effector_frame() {
     let he = dir.path().join("ee_from_camera.txt");
     std::fs::write(&he, "1 0 0 0\n0 1 0 0\n0 0 1 0.1\n0 0 0 1\n").unwrap();
     let run = |hand_eye: bool| -> Vec<Value> {
-        let mut c = vs3d();
-        c.args(["live", "servo", "--source"])
-            .arg(format!("dataset:{}", s.display()))
-            .arg("--target")
-            .arg(&target)
-            .args(["--robot", "stdout", "--watchdog-ms", "5000"]);
+        let mut c = assert_cmd::Command::from_std(servo(&s, &target));
+        c.args(["--robot", "stdout", "--watchdog-ms", "5000"]);
         if hand_eye {
             c.arg("--hand-eye").arg(&he);
         }

@@ -291,11 +291,23 @@ fn live_capture_target_and_servo_on_a_playback() {
     let target = dir.path().join("target");
     let bin = assert_cmd::cargo::cargo_bin("vs3d");
     let cap = Command::new(&bin)
-        .args(["live", "capture-target", "--source", &spec, "--after-frames", "9", "--out"])
+        .args([
+            "live",
+            "capture-target",
+            "--source",
+            &spec,
+            "--after-frames",
+            "9",
+            "--out",
+        ])
         .arg(&target)
         .output()
         .unwrap();
-    assert!(cap.status.success(), "{}", String::from_utf8_lossy(&cap.stderr));
+    assert!(
+        cap.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cap.stderr)
+    );
     let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     rx.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     let port = rx.local_addr().unwrap().port();
@@ -306,7 +318,12 @@ fn live_capture_target_and_servo_on_a_playback() {
             Command::new(&bin)
                 .args(["live", "servo", "--source", &spec, "--target"])
                 .arg(&target)
-                .args(["--robot", &format!("udp:127.0.0.1:{port}"), "--watchdog-ms", "5000"])
+                .args([
+                    "--robot",
+                    &format!("udp:127.0.0.1:{port}"),
+                    "--watchdog-ms",
+                    "5000",
+                ])
                 .args(["--max-linear", "0.005", "--out"])
                 .arg(&out)
                 .output()
@@ -328,7 +345,12 @@ fn live_capture_target_and_servo_on_a_playback() {
         }
     }
     let o = child.join().unwrap();
-    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert_eq!(msgs.len(), 11, "10 frames and the final zero: {msgs:?}");
     for (i, m) in msgs.iter().enumerate() {
         assert_eq!(m["seq"].as_u64(), Some(i as u64));
@@ -343,12 +365,20 @@ fn live_capture_target_and_servo_on_a_playback() {
     }
     let last = msgs.last().unwrap();
     assert_eq!(last["state"], "stopped");
-    assert!(last["twist"].as_array().unwrap().iter().all(|x| x.as_f64() == Some(0.0)));
+    assert!(last["twist"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|x| x.as_f64() == Some(0.0)));
     // live.csv: on the last frame (the target view itself) the fit is the identity.
     let csv = std::fs::read_to_string(out.join("live.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = |c: &str| header.iter().position(|h| *h == c).unwrap();
-    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
     assert_eq!(rows.len(), 10);
     let lastrow = rows.last().unwrap();
     let angle: f64 = lastrow[col("rigid_angle_deg")].parse().unwrap();
