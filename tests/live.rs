@@ -322,6 +322,8 @@ fn bad_live_input_is_a_clear_error() {
         "/no/such/dir",
     ]);
     assert!(c != Some(0) && e.contains("/no/such/dir"), "{e}");
+    // A multicast robot address is refused while the spec is parsed, before any socket
+    // exists: nothing is sent to it.
     let (c, e) = run(&[
         "live",
         "servo",

@@ -147,6 +147,8 @@ fn a_failing_sink_is_an_error_not_a_panic() {
     assert!(e.to_string().contains("injected failure"), "{e}");
 }
 
+/// Multicast and broadcast destinations are refused while parsing the spec, before any socket
+/// exists: nothing is ever sent to them (the addresses below are only parsed).
 #[test]
 fn sink_specs_are_checked() {
     assert!(open_sink("none").is_ok());
