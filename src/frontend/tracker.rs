@@ -356,13 +356,6 @@ impl VisualTracker {
         let half = cfg.klt.window_size.max(1) / 2;
         let mut m = KeypointMatcher::new(matcher)?;
         let mask = depth_t.detection_mask(half as u32);
-        if let Ok(p) = std::env::var("VS3D_DUMP_MASK") {
-            let mut b = format!("P5 {} {} 255\n", w, h).into_bytes();
-            for (i, m) in mask.iter().enumerate() {
-                b.push(if *m > 0 { grey_t[i] } else { grey_t[i] / 4 });
-            }
-            std::fs::write(p, b).unwrap();
-        }
         if mask.iter().all(|&b| b == 0) {
             return Err(FrontendError::Matching(format!(
                 "the target's depth image has no {0}×{0} window with depth everywhere: no keypoint can become a 3D feature (check the depth image and its scale)",
