@@ -19,6 +19,8 @@
 //! of one rigid set. Everything is a function of the frames alone (RANSAC is seeded with the
 //! frame number), so simulation and replay are deterministic.
 
+mod reacquire;
+
 use super::anchor::{Grey, Template};
 use super::depth::DepthImage;
 use super::ransac::{ransac_rigid, RANSAC_ITERATIONS};
@@ -26,13 +28,11 @@ use super::tracks::{FeatureBook, Frame, TrackedPixel};
 use super::FrontendError;
 use crate::camera::Intrinsics;
 use crate::geometry::Rigid;
-use crate::vision::{
-    GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker, Match, MatcherConfig,
-};
+use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker, MatcherConfig};
 use nalgebra::Vector3;
+use reacquire::{Job, Pairs, Worker};
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::mpsc;
 
 /// A threshold-triggered re-acquisition that found nothing is retried after this many frames
 /// (matching costs tens of ms; the view changes little in 5 frames at 30 fps).
@@ -190,144 +190,6 @@ fn to_keypoints(px: &[TrackedPixel]) -> Vec<Keypoint> {
         .collect()
 }
 
-/// Matched 3D pairs: current and target points, current and target pixels, reference index.
-#[derive(Default)]
-struct Pairs {
-    cur: Vec<Vector3<f64>>,
-    tgt: Vec<Vector3<f64>>,
-    px: Vec<((f64, f64), (f64, f64))>,
-    train: Vec<u32>,
-}
-
-/// Match `grey`/`depth` to the target reference of `matcher`: the 3D pairs whose KLT windows
-/// have valid depth at both ends, skipping reference keypoints in `used` and detecting only
-/// where `mask` allows. Returns the number of matches and the pairs.
-#[allow(clippy::too_many_arguments)]
-fn match_pairs(
-    matcher: &mut KeypointMatcher,
-    k: &Intrinsics,
-    half: i32,
-    depth_t: &DepthImage,
-    grey: &[u8],
-    depth: &DepthImage,
-    mask: &[u8],
-    used: &BTreeSet<u32>,
-) -> Result<(usize, Pairs), FrontendError> {
-    let matches: Vec<Match> =
-        matcher.match_image_masked(&GreyImage::packed(grey, k.width, k.height)?, Some(mask))?;
-    let mut out = Pairs::default();
-    let mut seen_train = BTreeSet::new();
-    let r = half as u32;
-    for m in &matches {
-        if used.contains(&m.train_index) || !seen_train.insert(m.train_index) {
-            continue; // one query per reference keypoint
-        }
-        // Both ends must sit inside one surface over the KLT window (see DepthImage::window_ok).
-        if !(depth.window_ok(m.query_u, m.query_v, r, k)
-            && depth_t.window_ok(m.train_u, m.train_v, r, k))
-        {
-            continue;
-        }
-        let c = depth
-            .lookup(m.query_u, m.query_v)
-            .ok()
-            .and_then(|z| k.back_project(m.query_u, m.query_v, z).ok());
-        let t = depth_t
-            .lookup(m.train_u, m.train_v)
-            .ok()
-            .and_then(|z| k.back_project(m.train_u, m.train_v, z).ok());
-        if let (Some(c), Some(t)) = (c, t) {
-            out.cur.push(c);
-            out.tgt.push(t);
-            out.px
-                .push(((m.query_u, m.query_v), (m.train_u, m.train_v)));
-            out.train.push(m.train_index);
-        }
-    }
-    Ok((matches.len(), out))
-}
-
-/// A re-acquisition handed to the background worker: a snapshot of the frame.
-struct Job {
-    frame_no: u64,
-    grey: Vec<u8>,
-    depth: DepthImage,
-    mask: Vec<u8>,
-    used: BTreeSet<u32>,
-}
-
-/// The worker's answer: the pairs at the snapshot's pixels.
-struct Done {
-    frame_no: u64,
-    grey: Vec<u8>,
-    pairs: Result<Pairs, String>,
-}
-
-/// The background re-acquisition thread: its own `vpKeyPoint` reference of the target, fed one
-/// snapshot at a time. Dropping it closes the queue and joins the thread.
-struct Worker {
-    jobs: Option<mpsc::Sender<Job>>,
-    done: mpsc::Receiver<Done>,
-    busy: bool,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Worker {
-    fn spawn(
-        mut matcher: KeypointMatcher,
-        k: Intrinsics,
-        half: i32,
-        depth_t: DepthImage,
-    ) -> Result<Self, FrontendError> {
-        let (jobs, jobs_rx) = mpsc::channel::<Job>();
-        let (done_tx, done) = mpsc::channel::<Done>();
-        let thread = std::thread::Builder::new()
-            .name("vs3d-reacquire".into())
-            .spawn(move || {
-                while let Ok(job) = jobs_rx.recv() {
-                    let pairs = match_pairs(
-                        &mut matcher,
-                        &k,
-                        half,
-                        &depth_t,
-                        &job.grey,
-                        &job.depth,
-                        &job.mask,
-                        &job.used,
-                    )
-                    .map(|(_, p)| p)
-                    .map_err(|e| e.to_string());
-                    let answer = Done {
-                        frame_no: job.frame_no,
-                        grey: job.grey,
-                        pairs,
-                    };
-                    if done_tx.send(answer).is_err() {
-                        break;
-                    }
-                }
-            })
-            .map_err(|e| {
-                FrontendError::Invalid(format!("cannot start the re-acquisition thread: {e}"))
-            })?;
-        Ok(Worker {
-            jobs: Some(jobs),
-            done,
-            busy: false,
-            thread: Some(thread),
-        })
-    }
-}
-
-impl Drop for Worker {
-    fn drop(&mut self) {
-        self.jobs.take();
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
 impl VisualTracker {
     /// Build the `vpKeyPoint` reference from the target view, detecting only where the target's
     /// depth window is complete ([`DepthImage::detection_mask`]).
@@ -421,26 +283,6 @@ impl VisualTracker {
     /// Features in the book.
     pub fn live(&self) -> usize {
         self.book.len()
-    }
-
-    /// Match `grey`/`depth` to the target (see [`match_pairs`]).
-    fn pairs(
-        &mut self,
-        grey: &[u8],
-        depth: &DepthImage,
-        mask: &[u8],
-        used: &BTreeSet<u32>,
-    ) -> Result<(usize, Pairs), FrontendError> {
-        match_pairs(
-            &mut self.matcher,
-            &self.k,
-            self.half,
-            &self.depth_t,
-            grey,
-            depth,
-            mask,
-            used,
-        )
     }
 
     /// Admit pair `i` of `pairs` with a new id; returns the id.
@@ -686,201 +528,6 @@ impl VisualTracker {
                 attempted,
             },
         })
-    }
-
-    /// Is a re-acquisition due on this frame?
-    fn due(&self, holding: bool) -> bool {
-        let Some(r) = &self.cfg.reacquire else {
-            return false;
-        };
-        if holding {
-            return true;
-        }
-        if self.frame_no == 0 {
-            return false;
-        }
-        let since = self.last_attempt.map(|f| self.frame_no - f);
-        if r.every > 0 && since.is_none_or(|s| s >= r.every) {
-            return true;
-        }
-        let floor = (r.below_count as f64).max(r.below_fraction * self.initial_count as f64);
-        (self.book.len() as f64) < floor && since.is_none_or(|s| s >= REACQUIRE_RETRY_FRAMES)
-    }
-
-    /// The detection mask (complete depth windows, away from the live tracks `kept`) and the
-    /// reference keypoints in use, for a re-acquisition on this frame.
-    fn request(&self, depth: &DepthImage, kept: &[TrackedPixel]) -> (Vec<u8>, BTreeSet<u32>) {
-        let (w, h) = (self.width as i64, self.height as i64);
-        let mut mask = depth.detection_mask(self.half as u32);
-        // Not on top of a live track: the keypoint budget goes to the rest of the image.
-        let r = self.half as i64;
-        for p in kept {
-            let (cu, cv) = (p.u.round() as i64, p.v.round() as i64);
-            for y in (cv - r).max(0)..=(cv + r).min(h - 1) {
-                for x in (cu - r).max(0)..=(cu + r).min(w - 1) {
-                    mask[(y * w + x) as usize] = 0;
-                }
-            }
-        }
-        let used = kept
-            .iter()
-            .filter_map(|p| self.train_of.get(&p.id).copied())
-            .collect();
-        (mask, used)
-    }
-
-    /// Match again (inline) and admit the new pairs that agree with the tracked set's motion
-    /// (or a fresh consensus). Returns the new ids with their pixels.
-    fn reacquire(
-        &mut self,
-        grey: &[u8],
-        depth: &DepthImage,
-        kept: &[TrackedPixel],
-        frame: Option<&Frame>,
-    ) -> Result<Added, FrontendError> {
-        let (mask, used) = self.request(depth, kept);
-        if mask.iter().all(|&b| b == 0) {
-            return Ok(Vec::new());
-        }
-        let (_, pairs) = self.pairs(grey, depth, &mask, &used)?;
-        Ok(self.gate_and_admit(&pairs, grey, depth, frame))
-    }
-
-    /// Merge a background job: track its pairs from the snapshot to this frame (pyramidal LK,
-    /// forward–backward gate), refresh their 3D points from this frame's depth, drop those now
-    /// on top of a live track or on a reference keypoint in use, then gate and admit.
-    fn merge(
-        &mut self,
-        done: Done,
-        grey: &[u8],
-        depth: &DepthImage,
-        kept: &[TrackedPixel],
-        frame: Option<&Frame>,
-    ) -> Result<Added, FrontendError> {
-        let pairs = match done.pairs {
-            Ok(p) => p,
-            Err(e) => return Err(FrontendError::Invalid(format!("re-acquisition: {e}"))),
-        };
-        if pairs.cur.is_empty() {
-            return Ok(Vec::new());
-        }
-        let (w, h) = (self.width, self.height);
-        let moved: BTreeMap<u64, (f64, f64)> = if done.frame_no == self.frame_no {
-            (0..pairs.px.len())
-                .map(|i| (i as u64, pairs.px[i].0))
-                .collect()
-        } else {
-            let mut klt = KltTracker::new(&self.cfg.klt)?;
-            let kps: Vec<Keypoint> = pairs
-                .px
-                .iter()
-                .enumerate()
-                .map(|(i, (c, _))| Keypoint {
-                    id: i as i64,
-                    u: c.0,
-                    v: c.1,
-                })
-                .collect();
-            klt.init_with_points(&GreyImage::packed(&done.grey, w, h)?, &kps)?;
-            let img = GreyImage::packed(grey, w, h)?;
-            let out = match self.cfg.fb_gate_px {
-                Some(g) => klt.track_forward_backward(&img, g)?,
-                None => klt.track(&img)?,
-            };
-            out.iter()
-                .filter(|kp| kp.id >= 0)
-                .map(|kp| (kp.id as u64, (kp.u, kp.v)))
-                .collect()
-        };
-        let used: BTreeSet<u32> = kept
-            .iter()
-            .filter_map(|p| self.train_of.get(&p.id).copied())
-            .collect();
-        let r = self.half as f64;
-        let k = self.k;
-        let mut now = Pairs::default();
-        for (i, (u, v)) in moved {
-            let i = i as usize;
-            if used.contains(&pairs.train[i])
-                || kept
-                    .iter()
-                    .any(|p| (p.u - u).abs() <= r && (p.v - v).abs() <= r)
-                || !depth.window_ok(u, v, self.half as u32, &k)
-            {
-                continue;
-            }
-            let Some(c) = depth
-                .lookup(u, v)
-                .ok()
-                .and_then(|z| k.back_project(u, v, z).ok())
-            else {
-                continue;
-            };
-            now.cur.push(c);
-            now.tgt.push(pairs.tgt[i]);
-            now.px.push(((u, v), pairs.px[i].1));
-            now.train.push(pairs.train[i]);
-        }
-        Ok(self.gate_and_admit(&now, grey, depth, frame))
-    }
-
-    /// Keep the pairs that agree with the tracked set's motion (or, without one, a fresh
-    /// consensus of at least [`FRESH_MIN_INLIERS`]) and admit them with new ids.
-    fn gate_and_admit(
-        &mut self,
-        pairs: &Pairs,
-        grey: &[u8],
-        depth: &DepthImage,
-        frame: Option<&Frame>,
-    ) -> Vec<(u64, (f64, f64))> {
-        if pairs.cur.is_empty() {
-            return Vec::new();
-        }
-        let thr = self.cfg.ransac_threshold;
-        let (accept, drift): (Vec<usize>, Rigid) = match frame
-            .and_then(|f| f.drift_fit.map(|d| (f, d)))
-        {
-            Some((f, drift)) => {
-                // Gate by the tracked set's motion. Their raw targets carry their own matching
-                // error, like the tracked set's, so the gate is the spread of the tracked set
-                // (3× its RMS residual, at least GATE_FLOOR_M), never looser than RANSAC's.
-                let (raw, rms) = match f.rigid {
-                    Some(r) => (r.cur_from_des, r.rms_residual),
-                    None => (drift, thr),
-                };
-                let gate = (3.0 * rms).max(GATE_FLOOR_M).min(thr);
-                let ok = (0..pairs.cur.len())
-                    .filter(|i| (pairs.cur[*i] - raw.apply(&pairs.tgt[*i])).norm() <= gate)
-                    .collect();
-                (ok, drift)
-            }
-            _ => {
-                let Ok(cons) = ransac_rigid(
-                    &pairs.cur,
-                    &pairs.tgt,
-                    thr,
-                    RANSAC_ITERATIONS,
-                    self.frame_no.wrapping_add(1),
-                ) else {
-                    return Vec::new();
-                };
-                if cons.n_inliers < FRESH_MIN_INLIERS {
-                    return Vec::new();
-                }
-                let ok: Vec<usize> = (0..pairs.cur.len()).filter(|i| cons.inliers[*i]).collect();
-                let tg: Vec<Vector3<f64>> = ok.iter().map(|i| pairs.tgt[*i]).collect();
-                if crate::features::validate_points("re-acquired", &tg, true).is_err() {
-                    return Vec::new();
-                }
-                (ok, cons.fit.cur_from_des)
-            }
-        };
-        let mut added = Vec::new();
-        for i in accept {
-            let id = self.admit(pairs, i, grey, depth, &drift);
-            added.push((id, pairs.px[i].0));
-        }
-        added
     }
 
     /// Re-align the tracks against their reference windows; returns how many moved.
