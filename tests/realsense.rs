@@ -280,9 +280,8 @@ fn bad_specs_and_absent_cameras_are_refused_clearly() {
 /// `vs3d live` end to end through librealsense playback: capture a target from a recording of
 /// the 178° sequence, then servo on the same recording with the UDP sink on loopback. Every
 /// datagram finite and saturated, `seq` increasing, the last a zero twist; the end of the
-/// recording is a normal end (exit 0); and the rigid fit ends at the identity on the last
-/// frame, which is the target view itself (a librealsense recording carries no ground-truth
-/// poses, so this is the check of the fit that the recording allows).
+/// recording is a normal end (exit 0); the rigid fit of every frame follows the sequence's
+/// ground truth (within 0.1° and 2 mm) and ends at the identity on the target view.
 #[test]
 fn live_capture_target_and_servo_on_a_playback() {
     let dir = tempfile::tempdir().unwrap();
@@ -384,8 +383,31 @@ fn live_capture_target_and_servo_on_a_playback() {
     let angle: f64 = lastrow[col("rigid_angle_deg")].parse().unwrap();
     let n: usize = lastrow[col("n_features")].parse().unwrap();
     assert!(angle < 0.05 && n >= 100, "{lastrow:?}");
-    // Frame numbers are librealsense's.
+    // Frame numbers are librealsense's; the recording carries the sequence's indices, so each
+    // row's rigid fit can be held against the sequence's ground truth: cur_from_des =
+    // world_from_cur⁻¹ ∘ world_from_target (the target is frame 9).
     let f0: u64 = rows[0][col("frame")].parse().unwrap();
     let f9: u64 = lastrow[col("frame")].parse().unwrap();
-    assert_eq!(f9 - f0, 9);
+    assert_eq!((f0, f9), (0, 9));
+    let seq = Sequence::open(&root().join(SEQUENCE), None).unwrap();
+    let pose = |n: u64| seq.frame_by_index(n).unwrap().world_from_cam.unwrap();
+    let w_d = pose(9);
+    for r in &rows {
+        let n: u64 = r[col("frame")].parse().unwrap();
+        let truth = pose(n).inverse().compose(&w_d);
+        let f = |c: &str| -> f64 { r[col(c)].parse().unwrap() };
+        let axis = nalgebra::Vector3::new(f("rigid_axis_x"), f("rigid_axis_y"), f("rigid_axis_z"));
+        let rot =
+            vs3d::geometry::rotation_from_axis_angle(&axis, f("rigid_angle_deg").to_radians())
+                .unwrap_or_else(|_| nalgebra::Matrix3::identity());
+        let rot_err = vs3d::geometry::axis_angle(&(rot * truth.rot().transpose()))
+            .1
+            .to_degrees();
+        let p = nalgebra::Vector3::new(f("rigid_px"), f("rigid_py"), f("rigid_pz"));
+        let p_err = (p - truth.trans()).norm();
+        assert!(
+            rot_err < 0.1 && p_err < 2e-3,
+            "frame {n}: {rot_err}° {p_err} m off the ground truth"
+        );
+    }
 }
