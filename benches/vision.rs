@@ -603,6 +603,15 @@ fn bench_frame_pipeline(c: &mut Criterion) {
 /// the target, to frame 0; then per frame: forward–backward KLT, anchoring against each
 /// feature's reference window, depth, book), with re-acquisition as configured.
 fn new_front_end(seq: &Sequence, reacquire: Option<ReacquireConfig>) -> VisualTracker {
+    new_front_end_anchoring(seq, reacquire, 1)
+}
+
+/// As [`new_front_end`], anchoring each track every `anchor_every` frames.
+fn new_front_end_anchoring(
+    seq: &Sequence,
+    reacquire: Option<ReacquireConfig>,
+    anchor_every: u64,
+) -> VisualTracker {
     let cfg = TrackingConfig {
         klt: seq.klt,
         fb_gate_px: Some(1.0),
@@ -610,6 +619,7 @@ fn new_front_end(seq: &Sequence, reacquire: Option<ReacquireConfig>) -> VisualTr
         consistency: Some(0.005),
         border_px: 8.0,
         reacquire,
+        anchor_every,
     };
     let last = seq.frames.last().expect("frames");
     let mut t = VisualTracker::new(
@@ -686,20 +696,21 @@ fn bench_front_end(c: &mut Criterion) {
     g.measurement_time(Duration::from_secs(4))
         .warm_up_time(Duration::from_secs(1))
         .sample_size(30);
-    for (name, cfg) in [
-        ("step_reacquire_off", None),
-        ("step_reacquire_default_not_triggered", never),
-        ("step_with_one_reacquisition", every_frame),
+    for (name, cfg, every) in [
+        ("step_reacquire_off", None, 1),
+        ("step_reacquire_off_anchor_every_3", None, 3),
+        ("step_reacquire_default_not_triggered", never, 1),
+        ("step_with_one_reacquisition", every_frame, 1),
     ] {
         g.bench_function(name, |b| {
             b.iter_custom(|iters| {
-                let mut st = new_front_end(&seq, cfg);
+                let mut st = new_front_end_anchoring(&seq, cfg, every);
                 let mut next = 1;
                 time_frames(
                     iters,
                     seq.frames.len(),
                     &mut st,
-                    |st| *st = new_front_end(&seq, cfg),
+                    |st| *st = new_front_end_anchoring(&seq, cfg, every),
                     |st, i| {
                         let f = &seq.frames[i];
                         black_box(st.step(&f.grey, &f.depth).expect("step"));

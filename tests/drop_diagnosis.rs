@@ -52,6 +52,7 @@ fn paper_config(noise: Option<u64>) -> VisionConfig {
             border_px: 8.0,
             // The diagnosis is of the tracks matched once (the paper's scheme).
             reacquire: None,
+            anchor_every: 1,
         },
         depth_noise_seed: noise,
         faults: Default::default(),

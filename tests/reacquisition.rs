@@ -22,6 +22,7 @@ fn config(reacquire: Option<ReacquireConfig>) -> TrackingConfig {
         consistency: Some(0.005),
         border_px: 8.0,
         reacquire,
+        anchor_every: 1,
     }
 }
 

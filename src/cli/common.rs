@@ -204,6 +204,10 @@ pub struct VisionArgs {
     pub scene: Option<std::path::PathBuf>,
     #[command(flatten)]
     pub reacquire: ReacquireArgs,
+    /// Re-align each KLT track against its reference window every N frames (round robin by
+    /// id); 1 = every frame.
+    #[arg(long, default_value = "1", value_parser = clap::value_parser!(u64).range(1..), help_heading = "Vision mode")]
+    pub anchor_every: u64,
     /// With fewer than 3 usable features the camera holds still (zero twist) while the front
     /// end re-acquires; after this many seconds of holding the run stops with the reason.
     #[arg(long, default_value_t = vs3d::sim::DEFAULT_REACQUIRE_TIMEOUT_S, value_parser = parse_non_negative, help_heading = "Re-acquisition")]

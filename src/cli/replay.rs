@@ -98,6 +98,10 @@ pub struct ReplayOpts {
     pub border: Option<f64>,
     #[command(flatten)]
     pub reacquire: ReacquireArgs,
+    /// Re-align each KLT track against its reference window every N frames (round robin by
+    /// id); 1 = every frame.
+    #[arg(long, default_value = "1", value_parser = clap::value_parser!(u64).range(1..))]
+    pub anchor_every: u64,
 }
 
 #[derive(Parser)]
@@ -207,6 +211,7 @@ impl ReplayOpts {
             consistency: (consistency_mm > 0.0).then_some(consistency_mm * 1e-3),
             border_px,
             reacquire: self.reacquire.config()?,
+            anchor_every: self.anchor_every,
         };
         let target_frame = match (self.target_frame, &seq.target) {
             (Some(k), _) => Some(k),

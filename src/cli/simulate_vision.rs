@@ -52,6 +52,7 @@ pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
             consistency: (v.consistency_mm > 0.0).then_some(v.consistency_mm * 1e-3),
             border_px: v.border,
             reacquire: v.reacquire.config()?,
+            anchor_every: v.anchor_every,
         },
         depth_noise_seed: v.d435i_noise.then_some(s.seed),
         faults: v.faults()?,

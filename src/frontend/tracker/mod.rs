@@ -61,6 +61,10 @@ pub struct TrackingConfig {
     pub border_px: f64,
     /// Re-acquisition; `None` disables it (the paper's match-once-then-track).
     pub reacquire: Option<ReacquireConfig>,
+    /// Re-align each track against its reference window every this many frames (≥ 1), round
+    /// robin by id so every frame does 1/N of the work: 1 (the default) anchors every track
+    /// every frame; larger values trade a few frames' worth of KLT drift for latency.
+    pub anchor_every: u64,
 }
 
 /// What the matching stage found.
@@ -557,7 +561,11 @@ impl VisualTracker {
             height: self.height,
         };
         let mut moved = 0;
+        let every = self.cfg.anchor_every.max(1);
         for p in px.iter_mut() {
+            if (p.id + self.frame_no) % every != 0 {
+                continue;
+            }
             let Some(t) = self.templates.get(&p.id) else {
                 continue;
             };
