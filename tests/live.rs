@@ -5,7 +5,10 @@
 //! with a zero twist, and bad input is a clear error. Sockets: one receiver per test on
 //! 127.0.0.1, read timeouts, bounded counts.
 
+mod common;
+
 use assert_cmd::Command;
+use common::receive_all;
 use serde_json::Value;
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
@@ -40,26 +43,6 @@ fn servo(seq: &Path, target: &Path) -> std::process::Command {
         .arg("--target")
         .arg(target);
     c
-}
-
-/// Every datagram until the final `stopped` one (at most `max`, 5 s timeout each).
-fn receive_all(rx: &UdpSocket, max: usize) -> Vec<Value> {
-    rx.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    let mut buf = [0u8; 4096];
-    let mut out = Vec::new();
-    while out.len() < max {
-        let Ok((n, from)) = rx.recv_from(&mut buf) else {
-            break;
-        };
-        assert!(from.ip().is_loopback());
-        let v: Value = serde_json::from_slice(&buf[..n]).expect("a JSON datagram");
-        let stop = v["state"] == "stopped";
-        out.push(v);
-        if stop {
-            break;
-        }
-    }
-    out
 }
 
 fn twist(v: &Value) -> Vec<f64> {

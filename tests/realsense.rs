@@ -21,6 +21,8 @@
 //!   become holes. Measured on this sequence with librealsense 2.59.1: 96.1–96.5 % exact,
 //!   3.4–3.8 % holes, every moved value a neighbour's.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
@@ -308,7 +310,6 @@ fn live_capture_target_and_servo_on_a_playback() {
         String::from_utf8_lossy(&cap.stderr)
     );
     let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    rx.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     let port = rx.local_addr().unwrap().port();
     let out = dir.path().join("out");
     let child = std::thread::spawn({
@@ -329,20 +330,7 @@ fn live_capture_target_and_servo_on_a_playback() {
                 .unwrap()
         }
     });
-    let mut buf = [0u8; 4096];
-    let mut msgs: Vec<serde_json::Value> = Vec::new();
-    while msgs.len() < 100 {
-        let Ok((n, from)) = rx.recv_from(&mut buf) else {
-            break;
-        };
-        assert!(from.ip().is_loopback());
-        let v: serde_json::Value = serde_json::from_slice(&buf[..n]).unwrap();
-        let stop = v["state"] == "stopped";
-        msgs.push(v);
-        if stop {
-            break;
-        }
-    }
+    let msgs = common::receive_all(&rx, 100);
     let o = child.join().unwrap();
     assert_eq!(
         o.status.code(),

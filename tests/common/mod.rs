@@ -132,3 +132,25 @@ pub fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
         }
     }
 }
+
+/// The robot output's datagrams on a loopback socket (tests of `vs3d live`).
+/// Every datagram until the final `stopped` one (at most `max`, 5 s timeout each).
+pub fn receive_all(rx: &std::net::UdpSocket, max: usize) -> Vec<serde_json::Value> {
+    rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+        .unwrap();
+    let mut buf = [0u8; 4096];
+    let mut out = Vec::new();
+    while out.len() < max {
+        let Ok((n, from)) = rx.recv_from(&mut buf) else {
+            break;
+        };
+        assert!(from.ip().is_loopback());
+        let v: serde_json::Value = serde_json::from_slice(&buf[..n]).expect("a JSON datagram");
+        let stop = v["state"] == "stopped";
+        out.push(v);
+        if stop {
+            break;
+        }
+    }
+    out
+}
