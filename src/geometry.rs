@@ -5,7 +5,9 @@
 //! camera frame, `s_i = R s*_i + p` (eq. 11). Twists are camera **body** twists `(v, ω)`, so a
 //! static point expressed in the camera frame moves as `ṡ = -v - ω × s`.
 
-use nalgebra::{IsometryMatrix3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    DMatrix, IsometryMatrix3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
 use thiserror::Error;
 
 /// Errors of the geometry module.
@@ -216,12 +218,12 @@ pub fn rigid_fit(
     if !h.iter().all(|x| x.is_finite()) {
         return Err(GeometryError::NonFinite("rigid-fit cross-covariance"));
     }
-    let svd = h.svd(true, true);
-    let (u, vt) = match (svd.u, svd.v_t) {
-        (Some(u), Some(vt)) => (u, vt),
-        _ => return Err(GeometryError::NonFinite("rigid-fit SVD")),
-    };
-    let v = vt.transpose();
+    // nalgebra's SVD can fail to reconstruct a 3×3 cross-covariance (nalgebra #1172); the
+    // Jacobi SVD is exact to round-off.
+    let hd = DMatrix::from_column_slice(3, 3, h.as_slice());
+    let svd = crate::linalg::svd(&hd).map_err(|_| GeometryError::NonFinite("rigid-fit SVD"))?;
+    let u = Matrix3::from_column_slice(svd.u.as_slice());
+    let v = Matrix3::from_column_slice(svd.v.as_slice());
     let d = (v * u.transpose()).determinant().signum();
     let d = if d == 0.0 { 1.0 } else { d };
     let rot = v * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * u.transpose();

@@ -2,7 +2,7 @@
 //! M. Costanzo, G. De Maria, C. Natale, A. Russo, *Stability and Convergence Analysis of 3D
 //! Feature-Based Visual Servoing*, IEEE RA-L 2022.
 //!
-//! The core (`geometry`, `camera`, `features`, `control`, `analysis`, `fov`, `trace`, the pure
+//! The core (`geometry`, `linalg`, `camera`, `features`, `control`, `analysis`, `fov`, `trace`, the pure
 //! parts of `frontend` and the geometric `sim`) depends on nalgebra only and builds without
 //! ViSP (`--no-default-features`). `vision` is the one module that sees C++ (the `cxx` bridge to
 //! ViSP/OpenCV); `imageio`, `dataset`, `frontend::tracker`, `sim::vision` and `report::frames`
@@ -20,6 +20,7 @@ pub mod frontend;
 pub mod geometry;
 #[cfg(feature = "vision")]
 pub mod imageio;
+pub mod linalg;
 pub mod report;
 pub mod robot;
 #[cfg(feature = "vision")]

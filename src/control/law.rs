@@ -126,7 +126,8 @@ fn check_sets(
 }
 
 /// Reference implementation of eq. (9): `v = −λ L⁺ e` through an SVD pseudo-inverse of the
-/// current interaction matrix. O(n) memory for `L`, used by tests and benchmarks.
+/// current interaction matrix (the one-sided Jacobi SVD of [`crate::linalg`], accurate to
+/// round-off where nalgebra's is not). O(n) memory for `L`, used by tests and benchmarks.
 pub fn law_svd(
     current: &[Vector3<f64>],
     target: &[Vector3<f64>],
@@ -136,20 +137,12 @@ pub fn law_svd(
     let l = interaction_matrix(current);
     let e: Vec<Vector3<f64>> = current.iter().zip(target).map(|(s, t)| s - t).collect();
     let e = stack(&e);
-    let svd = l.svd(true, true);
-    let smax = svd.singular_values.max();
-    let rank = svd
-        .singular_values
-        .iter()
-        .filter(|s| **s > RANK_TOL * smax)
-        .count();
+    let svd = crate::linalg::svd(&l).map_err(|_| LawError::NonFinite)?;
+    let rank = svd.rank(RANK_TOL);
     if rank < 6 {
         return Err(LawError::RankDeficient(rank));
     }
-    let pinv = svd
-        .pseudo_inverse(RANK_TOL * smax)
-        .map_err(|_| LawError::NonFinite)?;
-    let x = pinv * e * (-lambda);
+    let x = svd.solve_pinv(&e, RANK_TOL) * (-lambda);
     let t = Twist {
         v: Vector3::new(x[0], x[1], x[2]),
         w: Vector3::new(x[3], x[4], x[5]),
@@ -482,8 +475,8 @@ mod tests {
             let rhs = l.transpose() * stack(&e) * (-lambda);
             let res = (l.transpose() * &l * a.to_vector6() - &rhs).norm();
             prop_assert!(res <= 1e-10 * rhs.norm().max(1e-12) + 1e-15, "normal-equation residual {res:e}");
-            // Equal to the SVD reference within nalgebra's SVD accuracy (~1e-8 relative here).
-            prop_assert!((a.to_vector6() - b.to_vector6()).norm() / scale < 1e-6,
+            // Equal to the Jacobi-SVD reference to round-off times cond(L).
+            prop_assert!((a.to_vector6() - b.to_vector6()).norm() / scale < 1e-9,
                 "closed {:?} svd {:?}", a, b);
         }
 
@@ -507,9 +500,9 @@ mod tests {
             let res_a = (&lhs * a.to_vector6() - &rhs).norm();
             let res_b = (&lhs * b.to_vector6() - &rhs).norm();
             prop_assert!(res_a <= 1e-10 * rhs.norm().max(1e-12) + 1e-14, "closed-form normal residual {res_a} (svd {res_b})");
-            // … and nalgebra's SVD agrees to its own accuracy, which degrades with cond(L) when
-            // the points are far from the camera (p up to 1 m here, cond(L) ~ 10³): 1e-5.
-            prop_assert!((a.to_vector6() - b.to_vector6()).norm() / scale < 1e-5, "closed {:?} svd {:?} (normal residuals {res_a:e} vs {res_b:e})", a, b);
+            // … and equals the Jacobi-SVD reference to round-off times cond(L) (p up to 1 m
+            // here, cond(L) ~ 10³). nalgebra's own SVD failed this at 3·10⁻⁵ (see crate::linalg).
+            prop_assert!((a.to_vector6() - b.to_vector6()).norm() / scale < 1e-9, "closed {:?} svd {:?} (normal residuals {res_a:e} vs {res_b:e})", a, b);
         }
 
         /// e = e_I + e_N, e_I ∈ Im(L) (Lᵀ e_N = 0), and e_I equals L L⁺ e from the SVD.
@@ -525,11 +518,9 @@ mod tests {
             prop_assert!(ltn.norm() < 1e-9 * (1.0 + stack(&e).norm()));
             let sum: Vec<_> = ei.iter().zip(&en).map(|(a, b)| a + b).collect();
             prop_assert!((stack(&sum) - stack(&e)).norm() < 1e-12);
-            let svd = l.clone().svd(true, true);
-            let pinv = svd.pseudo_inverse(1e-12).unwrap();
-            let ei_ref = &l * (pinv * stack(&e));
-            // SVD reference: agreement within nalgebra's SVD accuracy (see closed_form_equals_svd).
-            prop_assert!((ei_ref - stack(&ei)).norm() < 1e-6 * (1.0 + stack(&e).norm()));
+            let svd = crate::linalg::svd(&l).unwrap();
+            let ei_ref = &l * svd.solve_pinv(&stack(&e), 1e-12);
+            prop_assert!((ei_ref - stack(&ei)).norm() < 1e-9 * (1.0 + stack(&e).norm()));
         }
     }
 }
