@@ -563,7 +563,7 @@ impl VisualTracker {
         let mut moved = 0;
         let every = self.cfg.anchor_every.max(1);
         for p in px.iter_mut() {
-            if (p.id + self.frame_no) % every != 0 {
+            if !(p.id + self.frame_no).is_multiple_of(every) {
                 continue;
             }
             let Some(t) = self.templates.get(&p.id) else {
