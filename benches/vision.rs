@@ -319,6 +319,16 @@ fn check_agreement(seq: &Sequence) {
             "frame {i}: vs3d has {n} features with depth, the C++ loop {}",
             f.valid
         );
+        // Identical tracks: the shared-pyramid KLT against vpKltOpencv, bit for bit.
+        let ours = klt.features().expect("features");
+        let theirs = cpp.features().expect("features");
+        assert!(
+            ours.len() == theirs.len()
+                && ours.iter().zip(&theirs).all(|(a, b)| a.id == b.id
+                    && a.u.to_bits() == b.u.to_bits()
+                    && a.v.to_bits() == b.v.to_bits()),
+            "frame {i}: vs3d's KLT tracks differ from vpKltOpencv's"
+        );
         worst_twist = worst_twist.max(rel_diff(&tw, &f.twist));
         for (a, b) in [(e, f.e_norm), (ei, f.e_i_norm), (en, f.e_n_norm)] {
             worst_norm = worst_norm.max((a - b).abs() / e.max(f64::MIN_POSITIVE));
@@ -327,7 +337,7 @@ fn check_agreement(seq: &Sequence) {
     }
     println!(
         "frame_pipeline: {} frames, {N_FEATURES} features at start, {}..{} with valid depth; vs3d vs C++ ViSP loop: \
-         twist {worst_twist:.3e} relative, ‖e‖/‖e_I‖/‖e_N‖ {worst_norm:.3e} relative to ‖e‖",
+         KLT tracks bit-identical, twist {worst_twist:.3e} relative, ‖e‖/‖e_I‖/‖e_N‖ {worst_norm:.3e} relative to ‖e‖",
         seq.frames.len(),
         valid.iter().min().copied().unwrap_or(0),
         valid.iter().max().copied().unwrap_or(0),
@@ -670,11 +680,19 @@ fn bench_front_end(c: &mut Criterion) {
         // without re-acquisition: p50 / p99 over 10 passes of the sequence.
         let sat = vs3d::control::Saturation::default();
         let mut times = Vec::new();
+        let mut stages: [Vec<f64>; 4] = Default::default();
         for _ in 0..10 {
             let mut t = new_front_end(&seq, None);
             for f in &seq.frames[1..] {
                 let t0 = Instant::now();
                 let st = t.step(&f.grey, &f.depth).expect("step");
+                let tm = st.timings;
+                for (v, x) in stages
+                    .iter_mut()
+                    .zip([tm.klt, tm.anchor, tm.book, tm.reacquire])
+                {
+                    v.push(x * 1e6);
+                }
                 let fr = st.frame.as_ref().expect("features");
                 let n = projection_norms(&fr.set.current, &fr.set.target).expect("norms");
                 let tw = law_unchecked(&fr.set.current, &fr.set.target, LAMBDA).expect("law");
@@ -690,6 +708,15 @@ fn bench_front_end(c: &mut Criterion) {
             q(0.5),
             q(0.99),
             times.last().unwrap()
+        );
+        let med = |v: &mut Vec<f64>| median(v);
+        let [a, b, c_, d] = &mut stages;
+        println!(
+            "front_end stages (medians, µs): KLT forward-backward {:.0}, anchoring {:.0}, book {:.0}, re-acquisition check {:.0}",
+            med(a),
+            med(b),
+            med(c_),
+            med(d)
         );
     }
     let mut g = c.benchmark_group("front_end/640x480");

@@ -276,3 +276,97 @@ fn klt_forward_backward_gate_and_seeded_points() {
         Err(VisionError::InvalidImage(_))
     ));
 }
+
+/// vs3d's KLT builds one pyramid per image and shares it between the forward pass, the backward
+/// pass and the next frame; `vpKltOpencv::track` rebuilds both pyramids on every call. The tracks
+/// must be bit-identical to a plain `vpKltOpencv` (the C++ loop of the benchmarks) over a
+/// sequence, including after `set_points` (which keeps the image and its pyramid) and with the
+/// forward–backward pass run in between (which must not disturb the forward tracks).
+#[test]
+fn shared_pyramid_klt_is_bit_identical_to_plain_vpkltopencv() {
+    use vs3d::frontend::depth::{DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_DEPTH, MIN_DEPTH};
+    use vs3d::vision::bench::{BenchDepthRule, BenchReference};
+    let Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    } = table_top_reference();
+    let params = KltParams {
+        window_size: 15,
+        max_features: 200,
+        min_distance: 10.0,
+        ..KltParams::default()
+    };
+    let mut probe = KltTracker::new(&params).expect("klt");
+    let start: Vec<Keypoint> = probe
+        .init_detect(&reference.grey_image().expect("img"))
+        .expect("detect");
+    assert!(start.len() > 100, "only {} corners", start.len());
+    let rule = BenchDepthRule {
+        min_depth: MIN_DEPTH,
+        max_depth: MAX_DEPTH,
+        edge_abs: DEPTH_EDGE_ABS,
+        edge_rel: DEPTH_EDGE_REL,
+    };
+    let targets: Vec<Vector3<f64>> = vec![Vector3::new(0.0, 0.0, 0.5); start.len()];
+    let mut plain = BenchReference::new(&params, &k, rule, 0.5).expect("bench reference");
+    plain
+        .init(&reference.grey_image().expect("img"), &start, &targets)
+        .expect("init");
+    let mut ours = KltTracker::new(&params).expect("klt");
+    ours.init_with_points(&reference.grey_image().expect("img"), &start)
+        .expect("init");
+    let mut pose = ref_pose;
+    for frame in 1..=8 {
+        pose = moved(
+            &pose,
+            Vector3::new(0.2, 0.3, 1.0),
+            0.6f64.to_radians(),
+            Vector3::new(0.004, -0.003, 0.002),
+        );
+        let f = scene.render(&k, &cam_from_world(&pose)).expect("render");
+        let img = f.grey_image().expect("img");
+        let got = ours.track(&img).expect("track");
+        plain.step(&img, &f.depth).expect("plain step");
+        let want = plain.features().expect("features");
+        assert!(
+            want.len() > 50,
+            "frame {frame}: plain KLT kept {}",
+            want.len()
+        );
+        assert_eq!(got.len(), want.len(), "frame {frame}: point counts differ");
+        for (a, b) in got.iter().zip(&want) {
+            assert_eq!(a.id, b.id, "frame {frame}: ids differ");
+            assert_eq!(
+                (a.u.to_bits(), a.v.to_bits()),
+                (b.u.to_bits(), b.v.to_bits()),
+                "frame {frame}, id {}: ({}, {}) vs ({}, {})",
+                a.id,
+                a.u,
+                a.v,
+                b.u,
+                b.v
+            );
+        }
+        // A backward pass on the shared pyramids between frames changes nothing forward.
+        let back = ours.track_backward(&got).expect("backward");
+        assert!(back.iter().filter(|b| b.ok).count() as f64 > 0.9 * got.len() as f64);
+        if frame == 4 {
+            // Replacing the points in place (keeping the pyramid) = re-initialising on the same
+            // image: do both, on the two trackers, with the same subset.
+            let subset: Vec<Keypoint> = got.iter().step_by(2).copied().collect();
+            ours.set_points(&subset).expect("set_points");
+            let sub_targets = vec![Vector3::new(0.0, 0.0, 0.5); subset.len()];
+            let renumbered: Vec<Keypoint> = subset
+                .iter()
+                .enumerate()
+                .map(|(i, p)| Keypoint { id: i as i64, ..*p })
+                .collect();
+            ours.set_points(&renumbered).expect("set_points");
+            plain
+                .init(&img, &renumbered, &sub_targets)
+                .expect("re-init");
+        }
+    }
+}

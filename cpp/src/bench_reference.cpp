@@ -236,4 +236,19 @@ BenchFrame BenchReference::step(rust::Slice<const std::uint8_t> grey, std::uint3
   });
 }
 
+rust::Vec<Keypoint> BenchReference::features() const
+{
+  return detail::guarded("BenchReference::features", [&] {
+    rust::Vec<Keypoint> out;
+    const int n = impl_->klt.getNbFeatures();
+    for (int i = 0; i < n; ++i) {
+      long id;
+      float x, y;
+      impl_->klt.getFeature(i, id, x, y);
+      out.push_back(Keypoint{static_cast<std::int64_t>(id), x, y});
+    }
+    return out;
+  });
+}
+
 } // namespace vs3d

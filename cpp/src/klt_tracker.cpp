@@ -9,9 +9,18 @@
 // - initTracking(I, mask) always calls goodFeaturesToTrack with useHarrisDetector = false:
 //   setUseHarris() has no effect, harris_k is unused by detection;
 // - the forward-backward check is not part of vpKltOpencv; we derive a class to reach the
-//   protected previous/current images and point lists.
+//   protected previous/current images and point lists;
+// - vpKltOpencv::track passes two images to calcOpticalFlowPyrLK, which then builds both
+//   pyramids (and the previous image's derivatives) on every call, although the previous image's
+//   pyramid was built on the call before. lk_track() below is vpKltOpencv::track step for step,
+//   with one pyramid (and its Scharr derivatives) built per image by buildOpticalFlowPyramid and
+//   shared by the forward pass, the backward pass and the next frame's forward pass. OpenCV's LK
+//   computes exactly the same levels and derivatives internally (same borders, same window), so
+//   the tracks are bit-identical to vpKltOpencv's (tests/bridge_tracking.rs checks it against a
+//   plain vpKltOpencv).
 #include "common.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <opencv2/video/tracking.hpp>
@@ -68,12 +77,84 @@ struct KltTracker::Impl : public vpKltOpencv {
     return out;
   }
 
+  // Pyramids of m_gray and m_prevGray (levels with derivatives, as buildOpticalFlowPyramid lays
+  // them out), built lazily and at most once per image.
+  std::vector<cv::Mat> pyr_gray, pyr_prev;
+  bool pyr_gray_ok = false, pyr_prev_ok = false;
+
+  void build_pyramid(const cv::Mat &img, std::vector<cv::Mat> &pyr) const
+  {
+    cv::buildOpticalFlowPyramid(img, pyr, cv::Size(m_winSize, m_winSize), m_pyrMaxLevel, true, cv::BORDER_REFLECT_101,
+                                cv::BORDER_CONSTANT, false);
+  }
+  const std::vector<cv::Mat> &gray_pyramid()
+  {
+    if (!pyr_gray_ok) {
+      build_pyramid(m_gray, pyr_gray);
+      pyr_gray_ok = true;
+    }
+    return pyr_gray;
+  }
+  const std::vector<cv::Mat> &prev_pyramid()
+  {
+    if (!pyr_prev_ok) {
+      build_pyramid(m_prevGray, pyr_prev);
+      pyr_prev_ok = true;
+    }
+    return pyr_prev;
+  }
+  // m_gray or m_prevGray changed outside lk_track (init*, new parameters).
+  void invalidate_pyramids() { pyr_gray_ok = pyr_prev_ok = false; }
+
+  // The current image becomes the previous one, with its pyramid.
+  void shift_images()
+  {
+    cv::swap(m_prevGray, m_gray);
+    std::swap(pyr_prev, pyr_gray);
+    std::swap(pyr_prev_ok, pyr_gray_ok);
+    pyr_gray_ok = false;
+  }
+
   // Track without features: keep vpKltOpencv's image bookkeeping consistent.
   void take_image(const cv::Mat &I)
   {
-    cv::swap(m_prevGray, m_gray);
+    shift_images();
     I.copyTo(m_gray);
     m_points[0].clear();
+  }
+
+  // vpKltOpencv::track (ViSP 3.5, modules/klt/src/vpKltOpencv.cpp) on shared pyramids.
+  void lk_track(const cv::Mat &I)
+  {
+    if (m_points[1].empty())
+      throw std::runtime_error("lk_track: no point to track");
+    int flags = 0;
+    const bool had_image = !m_gray.empty();
+    if (had_image)
+      gray_pyramid(); // the current image's pyramid, kept as the previous one's below
+    shift_images();
+    if (m_initial_guess) {
+      flags |= cv::OPTFLOW_USE_INITIAL_FLOW;
+      m_initial_guess = false;
+    } else {
+      std::swap(m_points[1], m_points[0]);
+    }
+    I.copyTo(m_gray);
+    if (!had_image) {
+      m_gray.copyTo(m_prevGray);
+      pyr_prev_ok = false;
+    }
+    std::vector<uchar> status;
+    std::vector<float> err;
+    cv::calcOpticalFlowPyrLK(prev_pyramid(), gray_pyramid(), m_points[0], m_points[1], status, err,
+                             cv::Size(m_winSize, m_winSize), m_pyrMaxLevel, m_termcrit, flags, m_minEigThreshold);
+    for (int i = static_cast<int>(status.size()) - 1; i >= 0; --i) {
+      if (status[static_cast<std::size_t>(i)] == 0) {
+        m_points[0].erase(m_points[0].begin() + i);
+        m_points[1].erase(m_points[1].begin() + i);
+        m_points_id.erase(m_points_id.begin() + i);
+      }
+    }
   }
 
   void do_track(const cv::Mat &I)
@@ -81,12 +162,30 @@ struct KltTracker::Impl : public vpKltOpencv {
     if (m_points[1].empty())
       take_image(I);
     else
-      vpKltOpencv::track(I);
+      lk_track(I);
     has_image = true;
   }
 
+  // Replace the tracked points (positions in the current image) and their ids, keeping the
+  // images and their pyramids: what initTracking(m_gray, pts, ids) does, without the copy.
+  void replace_points(const std::vector<cv::Point2f> &pts, const std::vector<long> &ids)
+  {
+    m_initial_guess = false;
+    m_points[1] = pts;
+    m_points[0].clear();
+    m_points_id = ids;
+    long max = 0;
+    for (long id : ids)
+      max = std::max(max, id);
+    m_next_points_id = ids.empty() ? 0 : max + 1;
+  }
+
   // After init*(): there is no previous frame to track backward into.
-  void forget_previous() { m_prevGray.release(); }
+  void forget_previous()
+  {
+    m_prevGray.release();
+    invalidate_pyramids();
+  }
 
   // Drop the points whose backward track (current -> previous image) fails or ends farther than
   // `max_fb` pixels from where they were in the previous image. After vpKltOpencv::track,
@@ -111,7 +210,7 @@ struct KltTracker::Impl : public vpKltOpencv {
   }
 
   // LK from the current image back to the previous one, starting at `from`.
-  void backward(const std::vector<cv::Point2f> &from, std::vector<cv::Point2f> &to, std::vector<uchar> &status) const
+  void backward(const std::vector<cv::Point2f> &from, std::vector<cv::Point2f> &to, std::vector<uchar> &status)
   {
     to = from;
     status.assign(from.size(), 0);
@@ -120,7 +219,7 @@ struct KltTracker::Impl : public vpKltOpencv {
     if (m_prevGray.empty() || m_gray.empty())
       throw std::runtime_error("backward tracking needs two frames (call track() first)");
     std::vector<float> err;
-    cv::calcOpticalFlowPyrLK(m_gray, m_prevGray, from, to, status, err, cv::Size(m_winSize, m_winSize),
+    cv::calcOpticalFlowPyrLK(gray_pyramid(), prev_pyramid(), from, to, status, err, cv::Size(m_winSize, m_winSize),
                              m_pyrMaxLevel, m_termcrit, cv::OPTFLOW_USE_INITIAL_FLOW, m_minEigThreshold);
   }
 };
@@ -142,6 +241,7 @@ void KltTracker::set_params(const KltParams &params)
   detail::guarded("KltTracker::set_params", [&] {
     apply(*impl_, params);
     impl_->params = params;
+    impl_->invalidate_pyramids();
   });
 }
 
@@ -208,6 +308,25 @@ void KltTracker::add_points(rust::Slice<const Keypoint> points)
   });
 }
 
+void KltTracker::set_points(rust::Slice<const Keypoint> points)
+{
+  detail::guarded("KltTracker::set_points", [&] {
+    if (!impl_->has_image)
+      throw std::runtime_error("set_points() needs an initialised tracker (init_* or track first)");
+    std::vector<cv::Point2f> pts;
+    std::vector<long> ids;
+    pts.reserve(points.size());
+    ids.reserve(points.size());
+    for (const Keypoint &k : points) {
+      if (!std::isfinite(k.u) || !std::isfinite(k.v))
+        throw std::invalid_argument("non-finite point coordinates (id " + std::to_string(k.id) + ")");
+      pts.emplace_back(static_cast<float>(k.u), static_cast<float>(k.v));
+      ids.push_back(static_cast<long>(k.id));
+    }
+    impl_->replace_points(pts, ids);
+  });
+}
+
 rust::Vec<Keypoint> KltTracker::track(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
                                       std::uint32_t height, std::uint32_t stride)
 {
@@ -218,7 +337,7 @@ rust::Vec<Keypoint> KltTracker::track(rust::Slice<const std::uint8_t> grey, std:
   });
 }
 
-rust::Vec<BackTrack> KltTracker::track_backward(rust::Slice<const Keypoint> points) const
+rust::Vec<BackTrack> KltTracker::track_backward(rust::Slice<const Keypoint> points)
 {
   return detail::guarded("KltTracker::track_backward", [&] {
     std::vector<cv::Point2f> from, to;

@@ -161,8 +161,9 @@ impl CaptureTarget {
 /// `{"version":1,"seq":N,"stamp":S,"frame":K,"frame_id":"camera"|"ee","state":"…",
 /// "twist":[vx,vy,vz,wx,wy,wz]}`, m/s and rad/s). Every command is finite and saturated; a
 /// zero twist goes out while holding, when no fresh frame came within --watchdog-ms, and last
-/// of all (end of stream, error, SIGINT/SIGTERM, exit). Exit 0 at the end of the stream, 3 on a
-/// stop (timeout, source failure), 130 on SIGINT/SIGTERM.
+/// of all (end of stream, error, SIGINT/SIGTERM, exit). Exit 0 at the end of the stream (or when
+/// stopped from the `--view` window), 3 on a stop (timeout, source failure), 130 on
+/// SIGINT/SIGTERM.
 #[derive(Debug, Args)]
 pub struct Servo {
     /// realsense[:SERIAL] | playback:FILE | dataset:DIR
@@ -207,6 +208,14 @@ pub struct Servo {
     /// would), instead of as fast as they are processed.
     #[arg(long)]
     realtime: bool,
+    /// Show a window (OpenCV highgui) with the live image, the tracked features (cyan;
+    /// re-acquired magenta), their targets (green squares, joined by yellow segments), the
+    /// features dropped on this frame (red), the FoV wrapping ellipses of the current and
+    /// target sets, and the state. `q` or Esc, or
+    /// closing the window, stops the run (zero twist; exit 0). Needs a display; without
+    /// `--view`, the one-line status goes to standard error.
+    #[arg(long)]
+    view: bool,
     /// Front-end and law settings, as for replay (defaults from the target's recording).
     #[command(flatten)]
     opts: ReplayOpts,
@@ -283,6 +292,11 @@ impl Servo {
         }
         let mut tracker =
             VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &target.grey, &target.depth)?;
+        let mut viewer = if self.view {
+            Some(LiveView::open(&k)?)
+        } else {
+            None
+        };
         if let Some(d) = &self.out {
             ensure_dir(d)?;
         }
@@ -366,6 +380,7 @@ impl Servo {
         let mut sent = 0usize;
         let headless = !std::io::IsTerminal::is_terminal(&std::io::stderr());
         let mut last_status = Instant::now();
+        let mut quit_from_view = false;
         let mut observe = |o: &Outcome| -> Result<(), String> {
             dog.feed();
             let state: OutputState = o.step.state.into();
@@ -414,6 +429,22 @@ impl Servo {
             }
             if interrupted.load(Ordering::Acquire) {
                 return Err("interrupted (SIGINT/SIGTERM)".into());
+            }
+            if let Some(v) = viewer.as_mut() {
+                let caption = format!(
+                    "frame {}  {}  n = {}  |e| = {}\n|v| = {:.4} m/s  |w| = {:.2} deg/s  latency {:.1} ms",
+                    o.frame.number,
+                    state_name(state).to_uppercase(),
+                    row.n_features,
+                    o.norms.map_or("-".to_string(), |n| format!("{:.4} m", n.0)),
+                    o.twist.v.norm(),
+                    o.twist.w.norm().to_degrees(),
+                    latency
+                );
+                if v.show(o, &caption).map_err(|e| format!("--view: {e}"))? {
+                    quit_from_view = true;
+                    return Err(QUIT_FROM_VIEW.into());
+                }
             }
             Ok(())
         };
@@ -484,11 +515,91 @@ impl Servo {
         stop_result?;
         Ok(if was_interrupted {
             130
-        } else if complete {
+        } else if complete || quit_from_view {
             0
         } else {
             3
         })
+    }
+}
+
+/// The stop reason when the user quits from the `--view` window.
+const QUIT_FROM_VIEW: &str = "stopped from the view (q, Esc or window closed)";
+
+/// The `--view` window and what it draws beside the frame: the FoV ellipses of the current and
+/// target sets (with the larger wrapping radius of the two, as in the key frames) and the ids
+/// that came from a re-acquisition.
+struct LiveView {
+    window: vs3d::vision::view::Viewer,
+    k: vs3d::camera::Intrinsics,
+    reacquired: Vec<u64>,
+}
+
+impl LiveView {
+    fn open(k: &vs3d::camera::Intrinsics) -> anyhow::Result<Self> {
+        Ok(LiveView {
+            window: vs3d::vision::view::Viewer::open("vs3d live servo")?,
+            k: *k,
+            reacquired: Vec::new(),
+        })
+    }
+
+    /// Draw and show one frame; `true` when the user asked to quit.
+    fn show(&mut self, o: &Outcome, caption: &str) -> anyhow::Result<bool> {
+        use vs3d::fov::{project_sphere, Sphere};
+        use vs3d::geometry::centroid;
+        self.reacquired
+            .extend(o.step.added.iter().map(|(id, _)| *id));
+        let (tracked, ellipses) = match &o.step.frame {
+            Some(f) => {
+                let tracked: Vec<(u64, f64, f64)> = f
+                    .set
+                    .ids
+                    .iter()
+                    .zip(&f.pixels)
+                    .map(|(id, (u, v))| (*id, *u, *v))
+                    .collect();
+                let radius = Sphere::wrapping(&f.set.current)
+                    .radius
+                    .max(Sphere::wrapping(&f.set.target).radius);
+                let ell = |pts: &[nalgebra::Vector3<f64>]| {
+                    project_sphere(
+                        &self.k,
+                        &Sphere {
+                            centre: centroid(pts),
+                            radius,
+                        },
+                    )
+                };
+                (tracked, (ell(&f.set.current), ell(&f.set.target)))
+            }
+            None => (Vec::new(), (None, None)),
+        };
+        let kept: std::collections::BTreeSet<u64> = tracked.iter().map(|t| t.0).collect();
+        let dropped: Vec<(f64, f64)> = o
+            .step
+            .before
+            .iter()
+            .filter(|(id, _)| !kept.contains(id))
+            .map(|(_, p)| *p)
+            .collect();
+        let (w, h) = (o.frame.depth.width, o.frame.depth.height);
+        let overlay = vs3d::report::frames::Overlay {
+            grey: &o.frame.grey,
+            width: w,
+            height: h,
+            stride: w,
+            tracked: &tracked,
+            target: &o.target_px,
+            dropped: &dropped,
+            reacquired: &self.reacquired,
+            current_ellipse: ellipses.0,
+            target_ellipse: ellipses.1,
+            swept: &[],
+            caption,
+        };
+        let bgr = vs3d::report::frames::render_overlay(&overlay)?;
+        Ok(self.window.show(&bgr, w, h)? == vs3d::vision::view::ViewEvent::Quit)
     }
 }
 

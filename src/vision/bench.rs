@@ -130,4 +130,9 @@ impl BenchReference {
             depth,
         )?)
     }
+
+    /// The points `vpKltOpencv` tracks after the last step, `(id, u, v)` in its order.
+    pub fn features(&self) -> Result<Vec<Keypoint>, VisionError> {
+        Ok(self.inner.features()?)
+    }
 }

@@ -218,7 +218,11 @@ pub(crate) mod bridge {
             height: u32,
             stride: u32,
         ) -> Result<Vec<Keypoint>>;
-        fn track_backward(self: &KltTracker, points: &[Keypoint]) -> Result<Vec<BackTrack>>;
+        fn track_backward(
+            self: Pin<&mut KltTracker>,
+            points: &[Keypoint],
+        ) -> Result<Vec<BackTrack>>;
+        fn set_points(self: Pin<&mut KltTracker>, points: &[Keypoint]) -> Result<()>;
         fn track_forward_backward(
             self: Pin<&mut KltTracker>,
             grey: &[u8],
@@ -300,6 +304,13 @@ pub(crate) mod bridge {
             stride: u32,
             depth: &[f32],
         ) -> Result<BenchFrame>;
+        fn features(self: &BenchReference) -> Result<Vec<Keypoint>>;
+
+        // 7. A highgui window (cpp/src/viewer.cpp)
+        type Viewer;
+        fn new_viewer(title: &str) -> Result<UniquePtr<Viewer>>;
+        fn show(self: Pin<&mut Viewer>, bgr: &[u8], width: u32, height: u32) -> Result<i32>;
+        fn is_open(self: &Viewer) -> Result<bool>;
     }
 }
 

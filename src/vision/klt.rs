@@ -184,9 +184,18 @@ impl KltTracker {
 
     /// Track `points` (positions in the last image) backward into the previous image, with the
     /// tracker's window and pyramid. Needs at least one [`track`](Self::track) call.
-    pub fn track_backward(&self, points: &[Keypoint]) -> Result<Vec<BackTrack>, VisionError> {
+    pub fn track_backward(&mut self, points: &[Keypoint]) -> Result<Vec<BackTrack>, VisionError> {
         check_points(points)?;
-        Ok(self.inner.track_backward(points)?)
+        Ok(self.inner.pin_mut().track_backward(points)?)
+    }
+
+    /// Replace the tracked points (positions in the last image; ids must be unique), keeping
+    /// the last image and its pyramid: the same as [`init_with_points`](Self::init_with_points)
+    /// with the last image, without copying it and building its pyramid again. Later
+    /// automatically assigned ids continue from `max(id) + 1`.
+    pub fn set_points(&mut self, points: &[Keypoint]) -> Result<(), VisionError> {
+        check_points(points)?;
+        Ok(self.inner.pin_mut().set_points(points)?)
     }
 
     /// Track into `image`, then track the survivors back into the previous image and drop those

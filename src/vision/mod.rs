@@ -29,6 +29,7 @@ mod matcher;
 mod scene;
 mod servo;
 mod sim_camera;
+pub mod view;
 
 use nalgebra::{Matrix3, Matrix4, Vector3};
 use thiserror::Error;

@@ -72,7 +72,8 @@ public:
   void add_points(rust::Slice<const Keypoint> points);
   rust::Vec<Keypoint> track(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
                             std::uint32_t stride);
-  rust::Vec<BackTrack> track_backward(rust::Slice<const Keypoint> points) const;
+  rust::Vec<BackTrack> track_backward(rust::Slice<const Keypoint> points);
+  void set_points(rust::Slice<const Keypoint> points);
   rust::Vec<Keypoint> track_forward_backward(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
                                              std::uint32_t height, std::uint32_t stride, double max_fb_error_px);
   rust::Vec<Keypoint> features() const;
@@ -187,6 +188,8 @@ public:
   // One frame: `depth` is width x height metres, row-major (0 = no surface).
   BenchFrame step(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
                   std::uint32_t stride, rust::Slice<const float> depth);
+  // The points vpKltOpencv tracks now, (id, u, v).
+  rust::Vec<Keypoint> features() const;
 
   struct Impl;
 
@@ -195,5 +198,27 @@ private:
 };
 
 std::unique_ptr<BenchReference> new_bench_reference(const BenchParams &params);
+
+// 7. A highgui window for `live servo --view`: shows BGR images, returns the key pressed.
+class Viewer {
+public:
+  explicit Viewer(rust::Str title);
+  ~Viewer();
+  Viewer(const Viewer &) = delete;
+  Viewer &operator=(const Viewer &) = delete;
+
+  // Show `bgr` (width x height x 3 bytes, packed) and poll the window for 1 ms: the key code
+  // pressed, or -1.
+  std::int32_t show(rust::Slice<const std::uint8_t> bgr, std::uint32_t width, std::uint32_t height);
+  // False once the user closed the window.
+  bool is_open() const;
+
+  struct Impl;
+
+private:
+  std::unique_ptr<Impl> impl_;
+};
+
+std::unique_ptr<Viewer> new_viewer(rust::Str title);
 
 } // namespace vs3d

@@ -33,6 +33,7 @@ use nalgebra::Vector3;
 use reacquire::{Job, Pairs, Worker};
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
+use std::time::Instant;
 
 /// A threshold-triggered re-acquisition that found nothing is retried after this many frames
 /// (matching costs tens of ms; the view changes little in 5 frames at 30 fps).
@@ -44,6 +45,10 @@ pub const GATE_FLOOR_M: f64 = 0.001;
 /// this many inliers: 3 pairs fit a rigid motion by chance too often, 6 well-spread agreeing
 /// pairs do not.
 pub const FRESH_MIN_INLIERS: usize = 6;
+
+/// From this many tracks on, anchoring runs on all cores (rayon); below it the thread hand-off
+/// costs more than the ~15 µs alignment of a track.
+const PARALLEL_ANCHOR_MIN: usize = 16;
 
 pub use super::tracks::ReacquireConfig;
 
@@ -127,6 +132,21 @@ pub struct Step {
     pub before: BTreeMap<u64, (f64, f64)>,
     /// A re-acquisition was tried on this frame (whether or not it added features).
     pub attempted: bool,
+    /// Where the frame's time went.
+    pub timings: StepTimings,
+}
+
+/// Wall time of the stages of one [`VisualTracker::step`] (seconds).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct StepTimings {
+    /// KLT (forward, and backward when gated).
+    pub klt: f64,
+    /// Anchoring against the reference windows (with the drift fit).
+    pub anchor: f64,
+    /// Depth, back-projection and the book's checks.
+    pub book: f64,
+    /// Re-acquisition (inline) or merging a background result, and the book again after it.
+    pub reacquire: f64,
 }
 
 /// New features: id and pixel.
@@ -389,6 +409,11 @@ impl VisualTracker {
                 depth.width, depth.height, self.width, self.height
             )));
         }
+        // Whether KLT's last image is this frame (then its points can be replaced in place,
+        // keeping the image's pyramid).
+        let mut klt_on_this_frame = false;
+        let mut timings = StepTimings::default();
+        let t0 = Instant::now();
         let px = if !self.started {
             self.started = true;
             to_pixels(&self.klt.features()?)
@@ -401,17 +426,24 @@ impl VisualTracker {
                     Some(g) => self.klt.track_forward_backward(&img, g)?,
                     None => self.klt.track(&img)?,
                 };
+                klt_on_this_frame = true;
+                timings.klt = t0.elapsed().as_secs_f64();
+                let t1 = Instant::now();
                 let mut px = to_pixels(&kps);
                 px.retain(|p| self.book.target(p.id).is_some());
                 // KLT continues from the re-aligned positions (and forgets dropped ids).
                 if self.anchor(grey, depth, &mut px) > 0 || px.len() < kps.len() {
-                    self.klt.init_with_points(&img, &to_keypoints(&px))?;
+                    self.klt.set_points(&to_keypoints(&px))?;
                 }
+                timings.anchor = t1.elapsed().as_secs_f64();
                 px
             }
         };
         let before: BTreeMap<u64, (f64, f64)> = px.iter().map(|p| (p.id, (p.u, p.v))).collect();
+        let t2 = Instant::now();
         let mut fr = self.book.frame(&self.k, depth, &px);
+        timings.book = t2.elapsed().as_secs_f64();
+        let t3 = Instant::now();
         let mut attempted = false;
         let kept = |fr: &Result<Frame, String>,
                     px: &[TrackedPixel],
@@ -504,12 +536,17 @@ impl VisualTracker {
                 f.inconsistent.extend(inconsistent_before);
                 f
             });
-            self.klt.init_with_points(&img, &to_keypoints(&all))?;
+            if klt_on_this_frame {
+                self.klt.set_points(&to_keypoints(&all))?;
+            } else {
+                self.klt.init_with_points(&img, &to_keypoints(&all))?;
+            }
         }
         // Forget the templates of features that left the book.
         let live: BTreeSet<u64> = self.book.ids().collect();
         self.templates.retain(|id, _| live.contains(id));
         self.train_of.retain(|id, _| live.contains(id));
+        timings.reacquire = t3.elapsed().as_secs_f64();
         Ok(match fr {
             Ok(frame) => Step {
                 frame: Some(frame),
@@ -522,6 +559,7 @@ impl VisualTracker {
                 added,
                 before,
                 attempted,
+                timings,
             },
             Err(reason) => Step {
                 frame: None,
@@ -530,6 +568,7 @@ impl VisualTracker {
                 added,
                 before,
                 attempted,
+                timings,
             },
         })
     }
@@ -560,22 +599,33 @@ impl VisualTracker {
             width: self.width,
             height: self.height,
         };
-        let mut moved = 0;
         let every = self.cfg.anchor_every.max(1);
-        for p in px.iter_mut() {
-            if !(p.id + self.frame_no).is_multiple_of(every) {
-                continue;
+        let frame_no = self.frame_no;
+        let (templates, half) = (&self.templates, self.half);
+        // Each track's alignment is independent of the others: run them on all cores (the
+        // result does not depend on the order or the thread).
+        let realign = |p: &mut TrackedPixel| -> bool {
+            if !(p.id + frame_no).is_multiple_of(every) {
+                return false;
             }
-            let Some(t) = self.templates.get(&p.id) else {
-                continue;
+            let Some(t) = templates.get(&p.id) else {
+                return false;
             };
             let cur_from_ref = fit.cur_from_des.compose(&t.ref_from_des.inverse());
-            if let Some((u, v)) = t.realign(k, &cur_from_ref, &g1, (p.u, p.v), self.half) {
-                p.u = u;
-                p.v = v;
-                moved += 1;
+            match t.realign(k, &cur_from_ref, &g1, (p.u, p.v), half) {
+                Some((u, v)) => {
+                    p.u = u;
+                    p.v = v;
+                    true
+                }
+                None => false,
             }
+        };
+        if px.len() >= PARALLEL_ANCHOR_MIN {
+            use rayon::prelude::*;
+            px.par_iter_mut().map(realign).filter(|m| *m).count()
+        } else {
+            px.iter_mut().map(realign).filter(|m| *m).count()
         }
-        moved
     }
 }
