@@ -109,6 +109,173 @@ pub struct SimArgs {
     pub json: bool,
     #[command(flatten)]
     pub vision: VisionArgs,
+    #[command(flatten)]
+    pub robot: RobotArgs,
+}
+
+/// Where `simulate` streams its commands (one message per trajectory.csv row, paced to the wall
+/// clock at --dt), behind the same rules as `live servo`: saturated, a watchdog, zero twist last.
+#[derive(Debug, Args)]
+pub struct RobotArgs {
+    /// Robot output: none | udp:HOST:PORT | ros2:TOPIC (geometry_msgs/msg/TwistStamped; a build
+    /// with --features ros2). With anything but none the run is paced to the wall clock.
+    #[arg(long, default_value = "none", help_heading = "Robot output")]
+    pub robot: String,
+    /// ROS 2 domain id for ros2:TOPIC (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long, help_heading = "Robot output")]
+    pub ros_domain: Option<u32>,
+    /// No command within this many ms → a zero twist is sent (the loop fell behind real time).
+    #[arg(long, default_value = "500", help_heading = "Robot output")]
+    pub watchdog_ms: u64,
+    /// Before the first command, wait up to this many seconds for a subscriber (outputs that
+    /// can tell: ros2:TOPIC); none by then is an error. 0: do not wait.
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Robot output")]
+    pub wait_subscriber: f64,
+}
+
+/// Wait until `sink` has a listener, at most `seconds` (0: do not wait).
+pub fn wait_for_listener(sink: &dyn vs3d::robot::TwistSink, seconds: f64) -> anyhow::Result<()> {
+    if seconds <= 0.0 {
+        return Ok(());
+    }
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs_f64(seconds);
+    loop {
+        match sink.listeners() {
+            None => anyhow::bail!(
+                "--wait-subscriber: {} cannot tell whether anyone listens",
+                sink.describe()
+            ),
+            Some(n) if n > 0 => return Ok(()),
+            Some(_) if std::time::Instant::now() >= deadline => anyhow::bail!(
+                "no subscriber on {} within {seconds} s (--wait-subscriber): is the receiver running, on the same ROS domain and CYCLONEDDS_URI?",
+                sink.describe()
+            ),
+            Some(_) => std::thread::sleep(std::time::Duration::from_millis(20)),
+        }
+    }
+}
+
+/// The ROS 2 domain: `--ros-domain`, else `$ROS_DOMAIN_ID`, else 0.
+pub fn ros_domain(flag: Option<u32>) -> anyhow::Result<u32> {
+    if let Some(d) = flag {
+        return Ok(d);
+    }
+    match std::env::var("ROS_DOMAIN_ID") {
+        Ok(v) if !v.trim().is_empty() => v.trim().parse().map_err(|_| {
+            anyhow::anyhow!(
+                "ROS_DOMAIN_ID={v:?} is not a domain id (0–232); unset it or pass --ros-domain"
+            )
+        }),
+        _ => Ok(0),
+    }
+}
+
+/// Open a robot output: `ros2:TOPIC` here (it needs the DDS side of the bridge), everything else
+/// through [`vs3d::robot::open_sink`].
+pub fn open_robot(spec: &str, ros_domain: u32) -> anyhow::Result<Box<dyn vs3d::robot::TwistSink>> {
+    if let Some(topic) = spec.strip_prefix("ros2:") {
+        #[cfg(feature = "ros2")]
+        {
+            let sink = vs3d::vision::dds::Ros2TwistSink::open(topic, ros_domain, "camera", "ee")?;
+            return Ok(Box::new(sink));
+        }
+        #[cfg(not(feature = "ros2"))]
+        {
+            let _ = ros_domain;
+            anyhow::bail!(
+                "--robot ros2:{topic}: this vs3d was built without ROS 2; run `scripts/setup --ros2`, then `cargo build --release --features ros2`"
+            );
+        }
+    }
+    Ok(vs3d::robot::open_sink(spec)?)
+}
+
+/// Streams a simulation's commands to a robot output at the pace of the simulated clock.
+pub struct RobotStream {
+    out: std::sync::Arc<std::sync::Mutex<vs3d::robot::SafeOutput>>,
+    dog: vs3d::robot::Watchdog,
+    start: std::time::Instant,
+    /// Simulated time of the first command.
+    t0: Option<f64>,
+    pub sent: usize,
+    pub describe: String,
+}
+
+impl RobotStream {
+    /// `None` for `--robot none`.
+    pub fn open(
+        r: &RobotArgs,
+        saturation: vs3d::control::Saturation,
+    ) -> anyhow::Result<Option<RobotStream>> {
+        if r.robot == "none" {
+            return Ok(None);
+        }
+        if r.robot == "stdout" {
+            anyhow::bail!("--robot stdout is for live servo (simulate prints its summary there): use udp:HOST:PORT or ros2:TOPIC");
+        }
+        if r.watchdog_ms == 0 {
+            anyhow::bail!("--watchdog-ms must be > 0");
+        }
+        let sink = open_robot(&r.robot, ros_domain(r.ros_domain)?)?;
+        wait_for_listener(sink.as_ref(), r.wait_subscriber)?;
+        let describe = sink.describe();
+        let out = std::sync::Arc::new(std::sync::Mutex::new(vs3d::robot::SafeOutput::new(
+            sink, saturation, None,
+        )));
+        let dog = vs3d::robot::Watchdog::start(
+            out.clone(),
+            std::time::Duration::from_millis(r.watchdog_ms),
+        );
+        Ok(Some(RobotStream {
+            out,
+            dog,
+            start: std::time::Instant::now(),
+            t0: None,
+            sent: 0,
+            describe,
+        }))
+    }
+
+    /// Send the command of simulated time `t` (s) once the wall clock has reached it.
+    pub fn send(
+        &mut self,
+        t: f64,
+        frame: u64,
+        state: vs3d::robot::OutputState,
+        twist: &[f64; 6],
+    ) -> anyhow::Result<()> {
+        let t0 = *self.t0.get_or_insert(t);
+        let due = self.start + std::time::Duration::from_secs_f64((t - t0).max(0.0));
+        let now = std::time::Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+        self.dog.feed();
+        self.out
+            .lock()
+            .map_err(|_| anyhow::anyhow!("robot output lock poisoned"))?
+            .command(t, frame, state, &vs3d::control::Twist::from_array(*twist))?;
+        self.sent += 1;
+        Ok(())
+    }
+
+    /// The final zero twist; whether the watchdog had to step in.
+    pub fn finish(self) -> anyhow::Result<bool> {
+        let (stamp, frame) = {
+            let o = self
+                .out
+                .lock()
+                .map_err(|_| anyhow::anyhow!("robot output lock poisoned"))?;
+            o.last().map(|m| (m.stamp, m.frame)).unwrap_or((0.0, 0))
+        };
+        let fired = self.dog.fired();
+        drop(self.dog);
+        self.out
+            .lock()
+            .map_err(|_| anyhow::anyhow!("robot output lock poisoned"))?
+            .stop(stamp, frame)?;
+        Ok(fired)
+    }
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]

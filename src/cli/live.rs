@@ -16,7 +16,7 @@ use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
 use vs3d::dataset::{Sequence, SequenceWriter};
 use vs3d::fov::FovGuard;
 use vs3d::frontend::tracker::{MatchReport, VisualTracker};
-use vs3d::robot::{open_sink, OutputState, SafeOutput, Watchdog};
+use vs3d::robot::{OutputState, SafeOutput, Watchdog};
 use vs3d::runner::{run, Outcome, RunConfig};
 use vs3d::source::{FrameSource, SourceError};
 
@@ -172,9 +172,13 @@ pub struct Servo {
     /// The target view: a dataset directory (as written by capture-target).
     #[arg(long)]
     target: PathBuf,
-    /// Robot output: none | stdout | udp:HOST:PORT.
+    /// Robot output: none | stdout | udp:HOST:PORT | ros2:TOPIC (geometry_msgs/msg/TwistStamped
+    /// through Cyclone DDS; a build with --features ros2).
     #[arg(long, default_value = "none")]
     robot: String,
+    /// ROS 2 domain id for ros2:TOPIC (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    ros_domain: Option<u32>,
     /// The 4×4 `ee_from_camera` transform (16 numbers, row-major, whitespace-separated): the
     /// twist then goes out in the end-effector frame.
     #[arg(long)]
@@ -325,7 +329,8 @@ impl Servo {
         };
 
         // The robot output opens last; from here on, every path ends in a zero twist.
-        let sink = open_sink(&self.robot)?;
+        let sink =
+            super::common::open_robot(&self.robot, super::common::ros_domain(self.ros_domain)?)?;
         let out = Arc::new(Mutex::new(SafeOutput::new(sink, saturation, hand_eye)));
         let dog = Watchdog::start(out.clone(), Duration::from_millis(self.watchdog_ms));
         let t_start = Instant::now();

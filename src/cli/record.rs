@@ -41,6 +41,9 @@ impl Record {
         let Some(out) = s.out.clone() else {
             bail!("record needs --out DIR (the dataset directory)")
         };
+        if s.robot.robot != "none" {
+            bail!("record writes a dataset and drives no robot: drop --robot (simulate and live servo stream commands)");
+        }
         // Every argument is checked (and the scene loaded) before anything is created.
         let cfg = vision_config(s)?;
         let k = cfg.base.camera;

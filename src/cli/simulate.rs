@@ -59,12 +59,32 @@ impl Simulate {
                 bail!("initial feature {i} does not project inside the {}×{} image; choose a smaller displacement, --pivot centroid, or --ignore-fov", k.width, k.height);
             }
         }
+        let mut robot = super::common::RobotStream::open(&a.robot, cfg.saturation)?;
         let res = sim::run(&cfg, &target, &initial)?;
+        // The geometric loop runs far faster than real time: its commands are streamed after
+        // it, one per trajectory.csv row at the pace of --dt.
+        let robot_report = match robot.take() {
+            Some(mut r) => {
+                for (i, sm) in res.samples.iter().enumerate() {
+                    r.send(sm.t, i as u64, sm.state.into(), &sm.twist)?;
+                }
+                let (sent, describe) = (r.sent, r.describe.clone());
+                let fired = r.finish()?;
+                Some(
+                    serde_json::json!({"output": describe, "commands_sent": sent + 1, "watchdog_fired": fired}),
+                )
+            }
+            None => None,
+        };
         let s = &res.summary;
+        let mut summary = serde_json::to_value(s)?;
+        if let Some(r) = robot_report {
+            summary["robot"] = r;
+        }
         finish_run(
             a,
             "geometry",
-            serde_json::to_value(s)?,
+            summary,
             &k,
             &res.samples,
             &res.tracks,

@@ -122,8 +122,16 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
         _ => None,
     };
     let mut keyframes_written = Vec::new();
+    let mut robot = super::common::RobotStream::open(&s.robot, cfg.base.saturation)?;
     let mut sink = |f: &FrameView| -> Result<(), vs3d::sim::SimError> {
         pb.set_position(f.step as u64);
+        // The command of this frame, once the wall clock reaches its time (a frame without a
+        // sample, e.g. a dropped one, sends nothing: the last command stays, the watchdog
+        // covers a gap).
+        if let (Some(r), Some(sm)) = (robot.as_mut(), &f.sample) {
+            r.send(sm.t, f.step as u64, sm.state.into(), &sm.twist)
+                .map_err(|e| vs3d::sim::SimError::Invalid(format!("--robot: {e:#}")))?;
+        }
         let want_key = frames_dir.is_some()
             && (key_steps.contains(&f.step) || (f.last && !key_steps.is_empty()));
         if !want_key && video.is_none() {
@@ -173,7 +181,20 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
         }
         Ok(())
     };
-    let res = run_vision(&cfg, &renderer, &world_from_des, &mut sink)?;
+    let res = run_vision(&cfg, &renderer, &world_from_des, &mut sink);
+    drop(sink);
+    // The final zero twist, whatever happened in the loop.
+    let robot_report = match robot.take() {
+        Some(r) => {
+            let (sent, describe) = (r.sent, r.describe.clone());
+            let fired = r.finish()?;
+            Some(
+                serde_json::json!({"output": describe, "commands_sent": sent + 1, "watchdog_fired": fired}),
+            )
+        }
+        None => None,
+    };
+    let res = res?;
     pb.finish_and_clear();
     if let Some(vs) = video {
         vs.finish()?;
@@ -181,6 +202,9 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
     let sm = &res.summary;
     let mut summary = serde_json::to_value(sm)?;
     summary["n_features_initial"] = res.target_points.len().into();
+    if let Some(r) = robot_report {
+        summary["robot"] = r;
+    }
     summary["keyframes"] = keyframes_written
         .iter()
         .map(|p| p.display().to_string())

@@ -107,6 +107,11 @@ pub trait TwistSink: Send {
     fn send(&mut self, msg: &TwistMessage) -> Result<(), SinkError>;
     /// A name for messages (`udp:127.0.0.1:9000`, `stdout`, ...).
     fn describe(&self) -> String;
+    /// Receivers known to be listening, for outputs that can tell (a DDS topic's matched
+    /// readers); `None` when the output cannot know (UDP, stdout).
+    fn listeners(&self) -> Option<u32> {
+        None
+    }
 }
 
 /// A sink behind the safety rules: every command finite and saturated (uniform scaling, as
