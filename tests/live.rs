@@ -354,3 +354,82 @@ fn bad_live_input_is_a_clear_error() {
     ]);
     assert!(c != Some(0) && e.contains("ended after 10 frames"), "{e}");
 }
+
+/// `simulate --robot udp:…` (vision mode): the loop's commands go out paced to the wall clock,
+/// one datagram per trajectory.csv row (the same twist), then the final zero.
+#[test]
+fn simulate_streams_its_trajectory_to_a_udp_robot() {
+    let dir = tempfile::tempdir().unwrap();
+    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = rx.local_addr().unwrap().port();
+    let out = dir.path().join("sim");
+    let child = std::thread::spawn({
+        let out = out.clone();
+        move || {
+            vs3d()
+                .args([
+                    "simulate",
+                    "--duration",
+                    "1",
+                    "--keyframes",
+                    "0",
+                    "--no-plots",
+                ])
+                .args([
+                    "--robot",
+                    &format!("udp:127.0.0.1:{port}"),
+                    "--watchdog-ms",
+                    "5000",
+                ])
+                .arg("--out")
+                .arg(&out)
+                .timeout(Duration::from_secs(300))
+                .output()
+                .unwrap()
+        }
+    });
+    let msgs = receive_all(&rx, 1000);
+    let o = child.join().unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let cols: Vec<usize> = ["vx", "vy", "vz", "wx", "wy", "wz"]
+        .iter()
+        .map(|n| header.iter().position(|h| h == n).unwrap())
+        .collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            cols.iter().map(|c| f[*c].parse().unwrap()).collect()
+        })
+        .collect();
+    assert_eq!(
+        msgs.len(),
+        rows.len() + 1,
+        "{} datagrams, {} rows",
+        msgs.len(),
+        rows.len()
+    );
+    for (i, (m, row)) in msgs.iter().zip(&rows).enumerate() {
+        assert_eq!(m["seq"].as_u64(), Some(i as u64));
+        for (a, b) in twist(m).iter().zip(row) {
+            assert!(
+                (a - b).abs() <= 1e-9 * b.abs().max(1e-6),
+                "row {i}: {a} vs {b}"
+            );
+        }
+    }
+    let last = msgs.last().unwrap();
+    assert_eq!(last["state"], "stopped");
+    assert!(twist(last).iter().all(|x| *x == 0.0));
+    // Stamped with the simulated time: 31 frames at dt = 1/30 s span one second.
+    let t0 = msgs[0]["stamp"].as_f64().unwrap();
+    let t1 = msgs[rows.len() - 1]["stamp"].as_f64().unwrap();
+    assert!((t1 - t0 - 1.0).abs() < 1e-6, "stamps {t0} … {t1}");
+}
