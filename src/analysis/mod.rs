@@ -27,6 +27,8 @@
 //! The axis drift is slower than the θ escape for typical scenes, so the slow start is seen
 //! from all three; the tests in `sim` check what is claimed here.
 
+pub mod paper;
+
 use crate::control::{law, LawError};
 use crate::features::{validate_points, FeatureError};
 use crate::geometry::{centroid, rigid_fit, RigidFit};

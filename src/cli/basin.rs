@@ -60,7 +60,9 @@ pub struct Basin {
 }
 
 impl Basin {
-    pub fn run(self) -> anyhow::Result<i32> {
+    /// The validated Monte-Carlo configuration and target of these flags (shared with
+    /// `paper`, which runs the same configuration in-process).
+    pub fn config(&self) -> anyhow::Result<(BasinConfig, Vec<nalgebra::Vector3<f64>>)> {
         vs3d::control::check_gain(self.lambda)?;
         if self.angle_max > 180.0 {
             anyhow::bail!("--angle-max must be ≤ 180°, got {}", self.angle_max);
@@ -90,6 +92,11 @@ impl Basin {
             sim,
             worst: self.worst,
         };
+        Ok((cfg, target))
+    }
+
+    pub fn run(self) -> anyhow::Result<i32> {
+        let (cfg, target) = self.config()?;
         let pb = ProgressBar::new(self.trials as u64);
         if std::io::stderr().is_terminal() {
             pb.set_style(

@@ -109,6 +109,10 @@ pub struct SimArgs {
     pub json: bool,
     #[command(flatten)]
     pub vision: VisionArgs,
+    /// Set by callers that run the loop in-process (`paper`): no per-run progress bar and no
+    /// slow-start warning on stderr.
+    #[arg(skip)]
+    pub quiet: bool,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]

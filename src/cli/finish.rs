@@ -140,7 +140,7 @@ pub fn finish_run(
         .ok()
         .map(|(_, s)| s);
     summary["slow_start"] = serde_json::to_value(&slow)?;
-    if let Some(sl) = slow.as_ref().filter(|s| s.warning) {
+    if let Some(sl) = slow.as_ref().filter(|sl| sl.warning && !s.quiet) {
         eprintln!("warning: {}", sl.message);
     }
     summary["equilibria"] = eqs

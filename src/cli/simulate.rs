@@ -25,57 +25,81 @@ impl Simulate {
         if !a.geometry {
             return vision_mode(a);
         }
-        vs3d::control::check_gain(a.lambda)?;
-        let k = camera(&a.camera)?;
-        let target = load_target(&a.target)?;
-        vs3d::features::validate_points("target", &target, true).context("invalid target")?;
-        let initial = displace(
-            &target,
-            &v3(a.axis),
-            a.angle.to_radians(),
-            &v3(a.translation),
-            a.pivot.into(),
-        )?;
-        let noise = (a.pixel_noise > 0.0 || a.depth_noise > 0.0).then_some(Noise {
-            pixel_sigma: a.pixel_noise,
-            depth_sigma: a.depth_noise,
-            seed: a.seed,
-        });
-        let cfg = SimConfig {
-            camera: k,
-            lambda: a.lambda,
-            dt: a.dt,
-            duration: a.duration,
-            ignore_fov: a.ignore_fov,
-            fov_guard: a.fov_guard,
-            margin_px: a.margin,
-            saturation: Saturation::new(a.max_linear, a.max_angular.to_radians())?,
-            noise,
-            stop_when_converged: false,
-            record_tracks: true,
-        };
-        if !a.ignore_fov {
-            if let Some(i) = initial.iter().position(|p| !k.sees(p, 0.0)) {
-                bail!("initial feature {i} does not project inside the {}×{} image; choose a smaller displacement, --pivot centroid, or --ignore-fov", k.width, k.height);
-            }
-        }
-        let res = sim::run(&cfg, &target, &initial)?;
-        let s = &res.summary;
-        finish_run(
-            a,
-            "geometry",
-            serde_json::to_value(s)?,
-            &k,
-            &res.samples,
-            &res.tracks,
-            &target,
-            &initial,
-        )?;
+        let g = run_geometry(a)?;
+        let s = &g.result.summary;
         if !a.json {
             print_summary(s, a.out.as_ref());
         }
         Ok(if s.completed { 0 } else { 3 })
     }
+}
+
+/// A finished `simulate --geometry` run: the loop's result, its inputs and the summary as
+/// written to `summary.json` (with the Section II/III analysis of the start).
+pub struct GeometryRun {
+    pub result: sim::SimResult,
+    pub target: Vec<nalgebra::Vector3<f64>>,
+    pub initial: Vec<nalgebra::Vector3<f64>>,
+    pub camera: vs3d::camera::Intrinsics,
+    pub summary: serde_json::Value,
+}
+
+/// `simulate --geometry` up to its printed summary: the loop, then the outputs of
+/// [`finish_run`] into `--out`. Used by `simulate` and, in-process, by `paper`.
+pub fn run_geometry(a: &SimArgs) -> anyhow::Result<GeometryRun> {
+    super::common::checked_steps(a)?;
+    vs3d::control::check_gain(a.lambda)?;
+    let k = camera(&a.camera)?;
+    let target = load_target(&a.target)?;
+    vs3d::features::validate_points("target", &target, true).context("invalid target")?;
+    let initial = displace(
+        &target,
+        &v3(a.axis),
+        a.angle.to_radians(),
+        &v3(a.translation),
+        a.pivot.into(),
+    )?;
+    let noise = (a.pixel_noise > 0.0 || a.depth_noise > 0.0).then_some(Noise {
+        pixel_sigma: a.pixel_noise,
+        depth_sigma: a.depth_noise,
+        seed: a.seed,
+    });
+    let cfg = SimConfig {
+        camera: k,
+        lambda: a.lambda,
+        dt: a.dt,
+        duration: a.duration,
+        ignore_fov: a.ignore_fov,
+        fov_guard: a.fov_guard,
+        margin_px: a.margin,
+        saturation: Saturation::new(a.max_linear, a.max_angular.to_radians())?,
+        noise,
+        stop_when_converged: false,
+        record_tracks: true,
+    };
+    if !a.ignore_fov {
+        if let Some(i) = initial.iter().position(|p| !k.sees(p, 0.0)) {
+            bail!("initial feature {i} does not project inside the {}×{} image; choose a smaller displacement, --pivot centroid, or --ignore-fov", k.width, k.height);
+        }
+    }
+    let result = sim::run(&cfg, &target, &initial)?;
+    let summary = finish_run(
+        a,
+        "geometry",
+        serde_json::to_value(&result.summary)?,
+        &k,
+        &result.samples,
+        &result.tracks,
+        &target,
+        &initial,
+    )?;
+    Ok(GeometryRun {
+        result,
+        target,
+        initial,
+        camera: k,
+        summary,
+    })
 }
 
 #[cfg(feature = "vision")]

@@ -76,6 +76,32 @@ pub fn scene(v: &VisionArgs) -> anyhow::Result<(SceneRenderer, vs3d::geometry::R
 }
 
 pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
+    let (res, _) = execute(s)?;
+    let sm = &res.summary;
+    if !s.json {
+        let m = &sm.matching;
+        println!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
+        print_summary(&sm.base, s.out.as_ref());
+        println!(
+            "final pose error: {:.3}° / {:.2} mm (ground truth)",
+            sm.final_pose_error_deg,
+            sm.final_pose_error_m * 1e3
+        );
+        let d = &sm.drops;
+        println!("features dropped: {} lost by KLT, {} left the image, {} invalid depth, {} inconsistent", d.lost, d.outside, d.depth, d.inconsistent);
+        let r = &sm.reacquisition;
+        println!(
+            "re-acquisition:   {} attempts, {} of them added features ({} added in all); held {:.2} s ({} steps)",
+            r.attempts, r.successes, r.added, sm.holding_time_s, sm.holding_steps
+        );
+    }
+    Ok(if sm.base.completed { 0 } else { 3 })
+}
+
+/// `simulate` in vision mode up to its printed summary: the loop, key frames and video, then
+/// the outputs of [`finish_run`] into `--out`; returns the loop's result and the summary as
+/// written. Used by `simulate` and, in-process, by `paper`.
+pub fn execute(s: &SimArgs) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
     vs3d::control::check_gain(s.lambda)?;
     if s.target.is_some() {
         bail!("--target is a points file for --geometry; vision mode renders its own table-top scene (its target view is the scene's default view)");
@@ -108,7 +134,11 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
             })
             .collect()
     };
-    let pb = progress(steps as u64, "frames");
+    let pb = if s.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        progress(steps as u64, "frames")
+    };
     let mut video = match (&s.out, v.video) {
         (Some(d), true) => {
             ensure_dir(d)?;
@@ -187,7 +217,7 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
         .collect::<Vec<_>>()
         .into();
     // `summary.json` is written last, so add everything before handing it over.
-    finish_run(
+    let summary = finish_run(
         s,
         "vision",
         summary,
@@ -197,22 +227,5 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
         &res.target_points,
         &res.initial_points,
     )?;
-    if !s.json {
-        let m = &sm.matching;
-        println!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
-        print_summary(&sm.base, s.out.as_ref());
-        println!(
-            "final pose error: {:.3}° / {:.2} mm (ground truth)",
-            sm.final_pose_error_deg,
-            sm.final_pose_error_m * 1e3
-        );
-        let d = &sm.drops;
-        println!("features dropped: {} lost by KLT, {} left the image, {} invalid depth, {} inconsistent", d.lost, d.outside, d.depth, d.inconsistent);
-        let r = &sm.reacquisition;
-        println!(
-            "re-acquisition:   {} attempts, {} of them added features ({} added in all); held {:.2} s ({} steps)",
-            r.attempts, r.successes, r.added, sm.holding_time_s, sm.holding_steps
-        );
-    }
-    Ok(if sm.base.completed { 0 } else { 3 })
+    Ok((res, summary))
 }

@@ -1,0 +1,339 @@
+//! The paper's printed equations of Section II-C, evaluated literally, and the measures the
+//! `vs3d paper` report reads off a run (slow-motion interval, velocity spikes, verdicts).
+//! Pure nalgebra: every number the report puts next to the paper's comes from here or from a
+//! simulation.
+//!
+//! Notation as in the paper: `q*_i = s*_i − s*_Σ`, `S(a) b = a × b`, `G = Σ S²(q*_i)` (negative
+//! definite, as printed under (27)), the rigid start `s_i = R s*_i + p` (eq. 11 literally).
+
+use crate::control::{interaction_matrix, law, LawError};
+use crate::geometry::centroid;
+use crate::trace::Sample;
+use nalgebra::{DMatrix, Matrix3, Vector3};
+use serde::Serialize;
+
+/// `G = Σ S²(q*_i)` of (27).
+fn g_matrix(target: &[Vector3<f64>]) -> Matrix3<f64> {
+    let c = centroid(target);
+    target
+        .iter()
+        .map(|s| {
+            let k = (s - c).cross_matrix();
+            k * k
+        })
+        .sum()
+}
+
+/// Eq. (28) as printed: `ω = −λ R G⁻¹ Σ S(q*_i)(I₃ − Rᵀ) q*_i`. `None` if `G` is singular.
+pub fn omega_eq28(target: &[Vector3<f64>], rot: &Matrix3<f64>, lambda: f64) -> Option<Vector3<f64>> {
+    let c = centroid(target);
+    let sum: Vector3<f64> = target
+        .iter()
+        .map(|s| {
+            let q = s - c;
+            q.cross_matrix() * (Matrix3::identity() - rot.transpose()) * q
+        })
+        .sum();
+    let g_inv = g_matrix(target).try_inverse()?;
+    Some(-lambda * rot * g_inv * sum)
+}
+
+/// Eq. (29) as printed: `v = λ p + S(p) ω`.
+pub fn v_eq29(p: &Vector3<f64>, omega: &Vector3<f64>, lambda: f64) -> Vector3<f64> {
+    lambda * p + p.cross(omega)
+}
+
+/// Eq. (27) as printed: the `3n`-column pseudo-inverse, blocks
+/// `[−I/n + S(p) R G⁻¹ S(q*_i) Rᵀ ; R G⁻¹ S(q*_i) Rᵀ]`. `None` if `G` is singular.
+pub fn pinv_eq27(target: &[Vector3<f64>], rot: &Matrix3<f64>, p: &Vector3<f64>) -> Option<DMatrix<f64>> {
+    let n = target.len();
+    let c = centroid(target);
+    let g_inv = g_matrix(target).try_inverse()?;
+    let mut m = DMatrix::zeros(6, 3 * n);
+    for (i, s) in target.iter().enumerate() {
+        let low = rot * g_inv * (s - c).cross_matrix() * rot.transpose();
+        let top = -Matrix3::identity() / n as f64 + p.cross_matrix() * low;
+        m.view_mut((0, 3 * i), (3, 3)).copy_from(&top);
+        m.view_mut((3, 3 * i), (3, 3)).copy_from(&low);
+    }
+    Some(m)
+}
+
+/// Eq. (30) as printed: `R̃ = (π − θ) S(r̂) + r̂ r̂ᵀ`.
+pub fn r_tilde_eq30(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
+    let r = axis.normalize();
+    (std::f64::consts::PI - angle) * r.cross_matrix() + r * r.transpose()
+}
+
+/// The first-order expansion of Euler–Rodrigues at θ = π that (30) should be:
+/// `R ≈ 2 r̂ r̂ᵀ − I₃ + (π − θ) S(r̂)`.
+pub fn r_first_order_at_pi(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
+    let r = axis.normalize();
+    2.0 * r * r.transpose() - Matrix3::identity() + (std::f64::consts::PI - angle) * r.cross_matrix()
+}
+
+/// One printed equation against vs3d's exact law at one rigid configuration.
+#[derive(Debug, Clone, Serialize)]
+pub struct EquationCheck {
+    /// `‖printed − exact‖ / ‖exact‖`.
+    pub rel_error: f64,
+    pub printed: Vec<f64>,
+    pub exact: Vec<f64>,
+}
+
+fn check(printed: &[f64], exact: &[f64]) -> EquationCheck {
+    let d: f64 = printed.iter().zip(exact).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+    let n: f64 = exact.iter().map(|b| b * b).sum::<f64>().sqrt().max(f64::MIN_POSITIVE);
+    EquationCheck {
+        rel_error: d / n,
+        printed: printed.to_vec(),
+        exact: exact.to_vec(),
+    }
+}
+
+/// Eqs. (27)–(29) and (33) at the rigid start `s = R(r, θ) s* + p`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SectionIIC {
+    /// (27): the printed pseudo-inverse against `(LᵀL)⁻¹Lᵀ` (Frobenius, relative).
+    pub eq27: EquationCheck,
+    /// (28): ω of the printed closed form against the law.
+    pub eq28: EquationCheck,
+    /// (29): `v = λp + S(p)ω` (with the law's ω) against the law's v.
+    pub eq29: EquationCheck,
+    /// (33): `λ δθ r̂` with `δθ = θ − π` against the law's ω (meaningful for an eigen-axis r).
+    pub eq33: EquationCheck,
+    /// (33) with the sign of (32), `λ (π − θ) r̂`, against the law's ω.
+    pub eq33_sign_of_32: EquationCheck,
+    /// `‖R(r, θ) − R̃‖_F` with R̃ of (30), and with the first-order form
+    /// [`r_first_order_at_pi`].
+    pub eq30_abs_error: f64,
+    pub first_order_abs_error: f64,
+}
+
+/// Evaluate (27)–(30), (33) at `s = R(axis, angle) s* + p` against the exact law.
+pub fn section_ii_c(
+    target: &[Vector3<f64>],
+    axis: &Vector3<f64>,
+    angle: f64,
+    p: &Vector3<f64>,
+    lambda: f64,
+) -> Result<SectionIIC, LawError> {
+    let r = axis.normalize();
+    let rot = *nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(r), angle).matrix();
+    let cur: Vec<Vector3<f64>> = target.iter().map(|s| rot * s + p).collect();
+    let tw = law(&cur, target, lambda)?;
+    let singular = || LawError::RankDeficient(5);
+    let w28 = omega_eq28(target, &rot, lambda).ok_or_else(singular)?;
+    let v29 = v_eq29(p, &tw.w, lambda);
+    let l = interaction_matrix(&cur);
+    let ltl = (l.transpose() * &l).try_inverse().ok_or_else(singular)?;
+    let pinv = ltl * l.transpose();
+    let p27 = pinv_eq27(target, &rot, p).ok_or_else(singular)?;
+    let w33 = lambda * (angle - std::f64::consts::PI) * r;
+    let w32 = -w33;
+    let full = rotation_error(&rot, &r_tilde_eq30(&r, angle));
+    let first = rotation_error(&rot, &r_first_order_at_pi(&r, angle));
+    Ok(SectionIIC {
+        eq27: check(p27.as_slice(), pinv.as_slice()),
+        eq28: check(w28.as_slice(), tw.w.as_slice()),
+        eq29: check(v29.as_slice(), tw.v.as_slice()),
+        eq33: check(w33.as_slice(), tw.w.as_slice()),
+        eq33_sign_of_32: check(w32.as_slice(), tw.w.as_slice()),
+        eq30_abs_error: full,
+        first_order_abs_error: first,
+    })
+}
+
+fn rotation_error(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    (a - b).norm()
+}
+
+/// `‖v‖` (m/s) and `‖ω‖` (rad/s) of a sample's twist.
+pub fn speeds(s: &Sample) -> (f64, f64) {
+    let t = s.twist;
+    (
+        (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt(),
+        (t[3] * t[3] + t[4] * t[4] + t[5] * t[5]).sqrt(),
+    )
+}
+
+/// The slow-motion interval of a start near θ = π (the paper's "very small camera velocity in
+/// [8.8, 20] s followed by an increase in the angular velocity"), made precise: it starts at
+/// the first sample where both `‖v‖ < frac·max‖v‖` and `‖ω‖ < frac·max‖ω‖`, and ends at the
+/// first later sample where `‖ω‖ ≥ frac·max‖ω‖` again. `None` when the speeds never drop
+/// together or never pick up again (a plain exponential decay has no such interval).
+pub fn slow_interval(samples: &[Sample], frac: f64) -> Option<(f64, f64)> {
+    let (vmax, wmax) = samples.iter().map(speeds).fold((0.0f64, 0.0f64), |(a, b), (v, w)| (a.max(v), b.max(w)));
+    if !(vmax > 0.0 && wmax > 0.0) {
+        return None;
+    }
+    let start = samples.iter().position(|s| {
+        let (v, w) = speeds(s);
+        v < frac * vmax && w < frac * wmax
+    })?;
+    let end = samples[start..].iter().position(|s| speeds(s).1 >= frac * wmax)?;
+    Some((samples[start].t, samples[start + end].t))
+}
+
+/// Intersection over union of two intervals (0 when disjoint).
+pub fn interval_iou(a: (f64, f64), b: (f64, f64)) -> f64 {
+    let inter = (a.1.min(b.1) - a.0.max(b.0)).max(0.0);
+    let union = a.1.max(b.1) - a.0.min(b.0);
+    if union > 0.0 {
+        inter / union
+    } else {
+        0.0
+    }
+}
+
+/// The largest step-to-step jump of the commanded linear velocity, `(t, ‖Δv‖ m/s)`, and the
+/// median jump: a feature loss makes `e` jump, so the twist spikes (Fig. 9).
+pub fn largest_velocity_jump(samples: &[Sample]) -> Option<((f64, f64), f64)> {
+    let mut jumps: Vec<(f64, f64)> = samples
+        .windows(2)
+        .map(|w| {
+            let d: f64 = (0..3).map(|k| (w[1].twist[k] - w[0].twist[k]).powi(2)).sum::<f64>().sqrt();
+            (w[1].t, d)
+        })
+        .filter(|j| j.1.is_finite())
+        .collect();
+    let best = *jumps.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    jumps.sort_by(|a, b| a.1.total_cmp(&b.1));
+    Some((best, jumps[jumps.len() / 2].1))
+}
+
+/// How a vs3d value compares with the paper's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Verdict {
+    /// Within the stated tolerance.
+    Agrees,
+    /// Same qualitative behaviour, numbers outside the tolerance (the scene differs).
+    Qualitative,
+    /// vs3d's runs contradict the paper's value or claim.
+    Differs,
+    /// The paper's text or equation is inconsistent (with itself or with exact computation).
+    PaperInconsistent,
+}
+
+impl Verdict {
+    pub fn label(self) -> &'static str {
+        match self {
+            Verdict::Agrees => "agrees",
+            Verdict::Qualitative => "agrees qualitatively",
+            Verdict::Differs => "differs",
+            Verdict::PaperInconsistent => "paper inconsistent",
+        }
+    }
+}
+
+/// Compare a number: within `rel_tol` of the paper's → agrees; within a factor 3 → qualitative;
+/// else differs (or a non-finite value).
+pub fn compare(paper: f64, ours: f64, rel_tol: f64) -> Verdict {
+    if !(paper.is_finite() && ours.is_finite()) {
+        return Verdict::Differs;
+    }
+    let rel = (ours - paper).abs() / paper.abs().max(f64::MIN_POSITIVE);
+    if rel <= rel_tol {
+        Verdict::Agrees
+    } else if ours != 0.0 && paper != 0.0 && (ours / paper) > 1.0 / 3.0 && (ours / paper) < 3.0 {
+        Verdict::Qualitative
+    } else {
+        Verdict::Differs
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::Sample;
+
+    fn target() -> Vec<Vector3<f64>> {
+        (0..12)
+            .map(|i| {
+                let a = i as f64 * 0.7;
+                Vector3::new(0.1 * a.cos() + 0.02, 0.06 * a.sin() - 0.01, 0.5 + 0.03 * (1.3 * a).sin())
+            })
+            .collect()
+    }
+
+    #[test]
+    fn eq28_is_exact_and_eq29_only_for_a_centred_target() {
+        let t = target();
+        let c = section_ii_c(&t, &Vector3::new(0.3, -0.2, 0.9), 1.1, &Vector3::new(0.01, 0.02, -0.1), 0.3).unwrap();
+        assert!(c.eq28.rel_error < 1e-9, "{}", c.eq28.rel_error);
+        assert!(c.eq29.rel_error > 1e-3, "(29) should not hold off-centre: {}", c.eq29.rel_error);
+        assert!(c.eq27.rel_error > 1e-3);
+        let cc = centroid(&t);
+        let centred: Vec<_> = t.iter().map(|s| s - cc).collect();
+        let c0 = section_ii_c(&centred, &Vector3::new(0.3, -0.2, 0.9), 1.1, &Vector3::new(0.01, 0.02, -0.1), 0.3).unwrap();
+        assert!(c0.eq29.rel_error < 1e-9, "{}", c0.eq29.rel_error);
+        assert!(c0.eq27.rel_error < 1e-9, "{}", c0.eq27.rel_error);
+    }
+
+    #[test]
+    fn eq30_is_not_a_rotation_near_pi_but_the_first_order_form_is() {
+        let r = Vector3::new(0.0, 0.0, 1.0);
+        let th = std::f64::consts::PI - 0.01;
+        let rot = *nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), th).matrix();
+        assert!((rot - r_tilde_eq30(&r, th)).norm() > 1.4);
+        assert!((rot - r_first_order_at_pi(&r, th)).norm() < 1e-4);
+    }
+
+    #[test]
+    fn eq33_has_the_wrong_sign_about_an_eigen_axis() {
+        let t = target();
+        let eq = crate::analysis::equilibria(&t).unwrap();
+        let axis = Vector3::from(eq[2].axis);
+        let c = section_ii_c(&t, &axis, 178f64.to_radians(), &Vector3::new(0.0, 0.0, -0.12), 0.2).unwrap();
+        assert!(c.eq33_sign_of_32.rel_error < 1e-3, "{}", c.eq33_sign_of_32.rel_error);
+        assert!((c.eq33.rel_error - 2.0).abs() < 1e-2, "{}", c.eq33.rel_error);
+    }
+
+    fn sample(t: f64, v: f64, w: f64) -> Sample {
+        Sample {
+            t,
+            error_norm: 1.0,
+            e_i_norm: 0.5,
+            e_n_norm: 0.5,
+            twist: [v, 0.0, 0.0, 0.0, 0.0, w],
+            visible: 3,
+            n_features: 3,
+            phase: 2,
+            state: Default::default(),
+            features_added: 0,
+        }
+    }
+
+    #[test]
+    fn slow_interval_needs_a_pick_up() {
+        // v decays from 1, ω stays small until t = 6, then rises to 1.
+        let s: Vec<Sample> = (0..100)
+            .map(|i| {
+                let t = i as f64 * 0.1;
+                sample(t, (-t).exp(), if t < 6.0 { 0.01 } else { (t - 6.0).min(1.0) })
+            })
+            .collect();
+        let (a, b) = slow_interval(&s, 0.25).unwrap();
+        assert!((a - 1.4).abs() < 0.11, "{a}");
+        assert!((b - 6.3).abs() < 0.11, "{b}");
+        // A plain decay has none.
+        let d: Vec<Sample> = (0..100).map(|i| sample(i as f64 * 0.1, (-(i as f64) * 0.1).exp(), 0.5 * (-(i as f64) * 0.1).exp())).collect();
+        assert_eq!(slow_interval(&d, 0.25), None);
+    }
+
+    #[test]
+    fn intervals_jumps_verdicts() {
+        assert!((interval_iou((0.0, 2.0), (1.0, 3.0)) - 1.0 / 3.0).abs() < 1e-12);
+        assert_eq!(interval_iou((0.0, 1.0), (2.0, 3.0)), 0.0);
+        let mut s: Vec<Sample> = (0..10).map(|i| sample(i as f64, 0.1, 0.0)).collect();
+        s[5].twist[0] = 0.6;
+        s[6].twist[0] = 0.4;
+        let ((t, j), med) = largest_velocity_jump(&s).unwrap();
+        assert_eq!(t, 5.0);
+        assert!((j - 0.5).abs() < 1e-12 && med == 0.0);
+        assert_eq!(compare(2.0, 2.2, 0.2), Verdict::Agrees);
+        assert_eq!(compare(2.0, 4.0, 0.2), Verdict::Qualitative);
+        assert_eq!(compare(2.0, 40.0, 0.2), Verdict::Differs);
+        assert_eq!(compare(2.0, f64::NAN, 0.2), Verdict::Differs);
+    }
+}
