@@ -3,6 +3,7 @@
 mod clip;
 #[cfg(feature = "vision")]
 pub mod frames;
+pub mod markdown;
 pub mod plots;
 
 use crate::trace::{Sample, TrackState};

@@ -23,6 +23,7 @@ mod error_twist;
 mod image_plane;
 mod legend;
 mod projection_plane;
+mod series;
 #[cfg(test)]
 mod tests;
 
@@ -74,6 +75,18 @@ const HOLD_SHADE: RGBAColor = RGBAColor(110, 110, 140, 0.22);
 /// Fill of the swept sphere projection in the image plane.
 const SWEPT_FILL: RGBAColor = RGBAColor(255, 165, 60, 0.35);
 
+const C_DARK: RGBColor = RGBColor(60, 60, 60);
+/// Colours of the series of multi-run figures, in order.
+const SERIES: [RGBColor; 7] = [
+    C_BLUE,
+    C_RED,
+    C_GREEN,
+    RGBColor(200, 0, 200),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(23, 190, 207),
+];
+
 /// Values beyond this magnitude are treated like NaN (they would break axis ranges).
 const MAX_ABS: f64 = 1e15;
 // ------------------------------------------------------------------------------------------
@@ -82,7 +95,8 @@ const MAX_ABS: f64 = 1e15;
 
 pub use error_twist::error_and_twist;
 pub use image_plane::image_plane;
-pub use projection_plane::projection_plane;
+pub use projection_plane::{projection_plane, projection_plane_multi};
+pub use series::{xy_chart, Chart, Series, SeriesStyle};
 
 // ------------------------------------------------------------------------------------------
 // Common machinery

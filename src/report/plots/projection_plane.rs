@@ -6,7 +6,7 @@ use super::axes::{extent, tick_formatter, zero_based};
 use super::legend::{draw_legend, entry, legend_height, Glyph, LEGEND_ROW_H};
 use super::{
     draw_runs, ok, plot_err, render, runs, s, titled, Area, DrawResult, C_BLUE, C_CLOUD,
-    C_EQUILIBRIUM, C_GRID, C_GRID_BOLD, DESC_SIZE, FONT, LEGEND_SIZE, TICK_SIZE,
+    C_DARK, C_EQUILIBRIUM, C_GRID, C_GRID_BOLD, DESC_SIZE, FONT, LEGEND_SIZE, SERIES, TICK_SIZE,
 };
 use crate::report::ReportError;
 use crate::trace::Sample;
@@ -26,24 +26,68 @@ pub fn projection_plane(
     cloud: &[(f64, f64)],
     title: &str,
 ) -> Result<(), ReportError> {
-    let traj: Vec<Option<(f64, f64)>> = samples
-        .iter()
-        .map(|s| (ok(s.e_n_norm) && ok(s.e_i_norm)).then_some((s.e_n_norm, s.e_i_norm)))
-        .collect();
+    let traj = trajectory(samples);
     if !traj.iter().any(Option::is_some) {
         return Err(plot_err(
             path,
             "no samples with finite ‖e_N‖, ‖e_I‖ to plot",
         ));
     }
+    let series = [Trajectory {
+        label: "error trajectory".into(),
+        colour: C_BLUE,
+        points: traj,
+    }];
     render(path, (1000, 800), |root| {
-        draw_projection_plane(root, &traj, equilibria, cloud, title)
+        draw_projection_plane(root, &series, equilibria, cloud, title)
     })
+}
+
+/// Several error trajectories on the plane `(‖e_N‖, ‖e_I‖)` (paper Fig. 3 left: experiment
+/// and simulation; Fig. 4 left), each `(label, samples)` in its own colour with start circle
+/// and end triangle; with no trajectory at all it is paper Fig. 1 (the cloud and the lines).
+/// Errors if there is nothing plottable (no finite trajectory point and no cloud).
+pub fn projection_plane_multi(
+    path: &Path,
+    runs_: &[(String, &[Sample])],
+    equilibria: &[(String, f64)],
+    cloud: &[(f64, f64)],
+    title: &str,
+) -> Result<(), ReportError> {
+    let series: Vec<Trajectory> = runs_
+        .iter()
+        .enumerate()
+        .map(|(i, (label, samples))| Trajectory {
+            label: label.clone(),
+            colour: SERIES[i % SERIES.len()],
+            points: trajectory(samples),
+        })
+        .collect();
+    let any_traj = series.iter().any(|t| t.points.iter().any(Option::is_some));
+    if !any_traj && !cloud.iter().any(|p| ok(p.0) && ok(p.1)) {
+        return Err(plot_err(path, "no trajectory and no cloud to plot"));
+    }
+    render(path, (1000, 800), |root| {
+        draw_projection_plane(root, &series, equilibria, cloud, title)
+    })
+}
+
+struct Trajectory {
+    label: String,
+    colour: RGBColor,
+    points: Vec<Option<(f64, f64)>>,
+}
+
+fn trajectory(samples: &[Sample]) -> Vec<Option<(f64, f64)>> {
+    samples
+        .iter()
+        .map(|s| (ok(s.e_n_norm) && ok(s.e_i_norm)).then_some((s.e_n_norm, s.e_i_norm)))
+        .collect()
 }
 
 fn draw_projection_plane(
     root: &Area,
-    traj: &[Option<(f64, f64)>],
+    series: &[Trajectory],
     equilibria: &[(String, f64)],
     cloud: &[(f64, f64)],
     title: &str,
@@ -60,8 +104,11 @@ fn draw_projection_plane(
         .filter(|e| ok(e.1))
         .map(|e| (e.0.as_str(), e.1))
         .collect();
-    let lines = runs(traj.iter().copied());
-    let pts = || lines.iter().flatten().chain(cloud.iter());
+    let lines: Vec<Vec<Vec<(f64, f64)>>> = series
+        .iter()
+        .map(|t| runs(t.points.iter().copied()))
+        .collect();
+    let pts = || lines.iter().flatten().flatten().chain(cloud.iter());
     let x_max = extent(pts().map(|p| p.0).chain(eqs.iter().map(|e| e.1))).map(|e| e.1);
     let y_max = extent(pts().map(|p| p.1)).map(|e| e.1);
     let (x0, x1) = zero_based(x_max, 0.06, 1.0);
@@ -75,9 +122,14 @@ fn draw_projection_plane(
     if !cloud.is_empty() {
         entries.push(entry(Glyph::Dot(C_CLOUD), "random rigid displacements"));
     }
-    entries.push(entry(Glyph::Line(C_BLUE, 2), "error trajectory"));
-    entries.push(entry(Glyph::Circle(C_BLUE), "start"));
-    entries.push(entry(Glyph::Triangle(C_BLUE), "end"));
+    for t in series {
+        entries.push(entry(Glyph::Line(t.colour, 2), t.label.clone()));
+    }
+    if !series.is_empty() {
+        let c = if series.len() == 1 { series[0].colour } else { C_DARK };
+        entries.push(entry(Glyph::Circle(c), "start"));
+        entries.push(entry(Glyph::Triangle(c), "end"));
+    }
     if !eqs.is_empty() {
         entries.push(entry(
             Glyph::Dashed(C_EQUILIBRIUM, 2),
@@ -171,24 +223,26 @@ fn draw_projection_plane(
             .map_err(s)?;
     }
 
-    draw_runs(&mut chart, &lines, C_BLUE, 2)?;
-    if let Some(&start) = lines.first().and_then(|r| r.first()) {
-        chart
-            .draw_series(std::iter::once(Circle::new(
-                start,
-                7,
-                C_BLUE.stroke_width(2),
-            )))
-            .map_err(s)?;
-    }
-    if let Some(&end) = lines.last().and_then(|r| r.last()) {
-        chart
-            .draw_series(std::iter::once(TriangleMarker::new(
-                end,
-                8,
-                C_BLUE.filled(),
-            )))
-            .map_err(s)?;
+    for (t, lines) in series.iter().zip(&lines) {
+        draw_runs(&mut chart, lines, t.colour, 2)?;
+        if let Some(&start) = lines.first().and_then(|r| r.first()) {
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    start,
+                    7,
+                    t.colour.stroke_width(2),
+                )))
+                .map_err(s)?;
+        }
+        if let Some(&end) = lines.last().and_then(|r| r.last()) {
+            chart
+                .draw_series(std::iter::once(TriangleMarker::new(
+                    end,
+                    8,
+                    t.colour.filled(),
+                )))
+                .map_err(s)?;
+        }
     }
     Ok(())
 }
