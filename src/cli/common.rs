@@ -49,6 +49,11 @@ pub struct SimArgs {
     /// Target features s* (JSON points file); default: the bundled 37-point table-top target.
     #[arg(long)]
     pub target: Option<PathBuf>,
+    /// Initial features s(0) (JSON points file, in the target's order) instead of the
+    /// displacement (--axis/--angle/--translation/--pivot are then not used); `--geometry` only.
+    /// E.g. the matched points a vision run writes, to simulate from its e(0).
+    #[arg(long)]
+    pub initial: Option<PathBuf>,
     /// Rotation axis r of the initial displacement, X,Y,Z (normalised).
     #[arg(long, default_value = "0,0,1", value_parser = parse_vec3, allow_hyphen_values = true)]
     pub axis: [f64; 3],

@@ -6,6 +6,8 @@ mod common;
 mod diagnose;
 mod finish;
 #[cfg(feature = "vision")]
+mod paper;
+#[cfg(feature = "vision")]
 mod live;
 #[cfg(feature = "vision")]
 mod record;
@@ -26,6 +28,8 @@ use without_vision as replay;
 use without_vision as regress;
 #[cfg(not(feature = "vision"))]
 use without_vision as live;
+#[cfg(not(feature = "vision"))]
+use without_vision as paper;
 
 /// The message of a command that needs the vision bridge in a build without it (`CMD` is
 /// replaced by the command).
@@ -56,6 +60,7 @@ pub enum Command {
     Replay(replay::Replay),
     Regress(regress::Regress),
     Live(live::Live),
+    Paper(paper::Paper),
 }
 
 impl Cli {
@@ -69,6 +74,7 @@ impl Cli {
             Command::Replay(c) => c.run(),
             Command::Regress(c) => c.run(),
             Command::Live(c) => c.run(),
+            Command::Paper(c) => c.run(),
         }
     }
 }

@@ -52,13 +52,26 @@ pub fn run_geometry(a: &SimArgs) -> anyhow::Result<GeometryRun> {
     let k = camera(&a.camera)?;
     let target = load_target(&a.target)?;
     vs3d::features::validate_points("target", &target, true).context("invalid target")?;
-    let initial = displace(
-        &target,
-        &v3(a.axis),
-        a.angle.to_radians(),
-        &v3(a.translation),
-        a.pivot.into(),
-    )?;
+    let initial = match &a.initial {
+        Some(path) => {
+            let p = load_points(path)?;
+            if p.len() != target.len() {
+                bail!(
+                    "--initial has {} points and the target {}: they are matched by order",
+                    p.len(),
+                    target.len()
+                );
+            }
+            p
+        }
+        None => displace(
+            &target,
+            &v3(a.axis),
+            a.angle.to_radians(),
+            &v3(a.translation),
+            a.pivot.into(),
+        )?,
+    };
     let noise = (a.pixel_noise > 0.0 || a.depth_noise > 0.0).then_some(Noise {
         pixel_sigma: a.pixel_noise,
         depth_sigma: a.depth_noise,

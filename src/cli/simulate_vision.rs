@@ -103,6 +103,9 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
 /// written. Used by `simulate` and, in-process, by `paper`.
 pub fn execute(s: &SimArgs) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
     vs3d::control::check_gain(s.lambda)?;
+    if s.initial.is_some() {
+        bail!("--initial is a points file for --geometry; vision mode starts from the displacement of its scene's target view");
+    }
     if s.target.is_some() {
         bail!("--target is a points file for --geometry; vision mode renders its own table-top scene (its target view is the scene's default view)");
     }

@@ -41,3 +41,8 @@ needs_vision!(
     "live",
     "Live mode: servo a camera back to a target view, streaming velocities to a robot."
 );
+needs_vision!(
+    Paper,
+    "paper",
+    "Regenerate the paper's figures and claims (needs the vision loop for Figs. 3, 6, 8)."
+);
