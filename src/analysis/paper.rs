@@ -158,21 +158,27 @@ pub fn speeds(s: &Sample) -> (f64, f64) {
 }
 
 /// The slow-motion interval of a start near θ = π (the paper's "very small camera velocity in
-/// [8.8, 20] s followed by an increase in the angular velocity"), made precise: it starts at
-/// the first sample where both `‖v‖ < frac·max‖v‖` and `‖ω‖ < frac·max‖ω‖`, and ends at the
-/// first later sample where `‖ω‖ ≥ frac·max‖ω‖` again. `None` when the speeds never drop
-/// together or never pick up again (a plain exponential decay has no such interval).
+/// the time interval [8.8, 20] s followed by an increase in the angular velocity", where ‖e‖
+/// has its plateau), made precise on the error norm: with `r(t) = |d‖e‖/dt|` (centred
+/// differences), it starts at the first sample where `r < frac · max r` and ends at the first
+/// later sample where `r ≥ frac · max r` again. `None` when the rate never drops or never picks
+/// up again (a plain exponential decay has no such interval).
 pub fn slow_interval(samples: &[Sample], frac: f64) -> Option<(f64, f64)> {
-    let (vmax, wmax) = samples.iter().map(speeds).fold((0.0f64, 0.0f64), |(a, b), (v, w)| (a.max(v), b.max(w)));
-    if !(vmax > 0.0 && wmax > 0.0) {
+    if samples.len() < 3 {
         return None;
     }
-    let start = samples.iter().position(|s| {
-        let (v, w) = speeds(s);
-        v < frac * vmax && w < frac * wmax
-    })?;
-    let end = samples[start..].iter().position(|s| speeds(s).1 >= frac * wmax)?;
-    Some((samples[start].t, samples[start + end].t))
+    let rate: Vec<(f64, f64)> = samples
+        .windows(3)
+        .map(|w| (w[1].t, ((w[2].error_norm - w[0].error_norm) / (w[2].t - w[0].t)).abs()))
+        .filter(|r| r.1.is_finite())
+        .collect();
+    let max = rate.iter().map(|r| r.1).fold(0.0, f64::max);
+    if !(max > 0.0) {
+        return None;
+    }
+    let start = rate.iter().position(|r| r.1 < frac * max)?;
+    let end = rate[start..].iter().position(|r| r.1 >= frac * max)?;
+    Some((rate[start].0, rate[start + end].0))
 }
 
 /// Intersection over union of two intervals (0 when disjoint).
@@ -306,19 +312,28 @@ mod tests {
 
     #[test]
     fn slow_interval_needs_a_pick_up() {
-        // v decays from 1, ω stays small until t = 6, then rises to 1.
-        let s: Vec<Sample> = (0..100)
-            .map(|i| {
-                let t = i as f64 * 0.1;
-                sample(t, (-t).exp(), if t < 6.0 { 0.01 } else { (t - 6.0).min(1.0) })
-            })
-            .collect();
+        // ‖e‖ falls at rate 1 until t = 2, at rate 0.1 until t = 6, at rate 1 until t = 9.
+        let e = |t: f64| {
+            if t < 2.0 {
+                10.0 - t
+            } else if t < 6.0 {
+                8.0 - 0.1 * (t - 2.0)
+            } else {
+                7.6 - (t - 6.0).min(3.0)
+            }
+        };
+        let mut s: Vec<Sample> = (0..100).map(|i| sample(i as f64 * 0.1, 0.0, 0.0)).collect();
+        for x in s.iter_mut() {
+            x.error_norm = e(x.t);
+        }
         let (a, b) = slow_interval(&s, 0.25).unwrap();
-        assert!((a - 1.4).abs() < 0.11, "{a}");
-        assert!((b - 6.3).abs() < 0.11, "{b}");
-        // A plain decay has none.
-        let d: Vec<Sample> = (0..100).map(|i| sample(i as f64 * 0.1, (-(i as f64) * 0.1).exp(), 0.5 * (-(i as f64) * 0.1).exp())).collect();
-        assert_eq!(slow_interval(&d, 0.25), None);
+        assert!((a - 2.0).abs() < 0.11, "{a}");
+        assert!((b - 6.0).abs() < 0.11, "{b}");
+        // A plain exponential decay has none.
+        for x in s.iter_mut() {
+            x.error_norm = (-x.t).exp();
+        }
+        assert_eq!(slow_interval(&s, 0.25), None);
     }
 
     #[test]

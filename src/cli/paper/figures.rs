@@ -80,7 +80,7 @@ fn error_chart(path: &std::path::Path, title: &str, runs: &[(String, &[Sample], 
         series.push(Series { label: label.clone(), points: normalised(s), style: SeriesStyle::Line(2), colour: i });
         series.push(Series { label: String::new(), points: at_times(s, infl), style: SeriesStyle::Markers, colour: i });
     }
-    series.push(Series { label: "inflection points (d²‖e‖/dt² changes sign)".into(), points: Vec::new(), style: SeriesStyle::Markers, colour: 6 });
+    series.push(Series { label: "inflection points, in each run's colour (d²‖e‖/dt² changes sign)".into(), points: Vec::new(), style: SeriesStyle::Markers, colour: 0 });
     plots::xy_chart(
         path,
         &Chart { title: title.into(), x_desc: "t (s)".into(), y_desc: "‖e(t)‖ / ‖e(0)‖".into(), series, log_y: false, vlines: Vec::new(), size: (1100, 700) },
@@ -178,7 +178,7 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     let eqs = equilibria(t37)?;
     let rc = Vector3::from(eqs[2].axis);
     let ax_c = axis_arg(&eqs[2].axis);
-    let ge = ctx.geometry(fig, "fig3-geometry-eigen-axis", &[&ax_c, "--angle", "178", "--translation=0,0,-0.12", "--lambda", LAMBDA, "--duration", "60"])?;
+    let ge = ctx.geometry(fig, "fig3-geometry-eigen-axis", &[&ax_c, "--angle", "178", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", "60"])?;
     let gs = &g.result.summary;
     keep("178", &g.result.samples, &gs.inflection_times);
 
@@ -209,7 +209,7 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
         "Fig. 3: ‖e‖ with its inflection points, θ0 = 178°",
         &[
             ("geometric, 37 features".into(), &g.result.samples, &gs.inflection_times),
-            ("geometric, 37 features, r = r̂_c".into(), &ge.result.samples, &ge.result.summary.inflection_times),
+            ("geometric, 37 features, r = eigen-axis c".into(), &ge.result.samples, &ge.result.summary.inflection_times),
             ("vision in the loop".into(), &v.samples, &vs.inflection_times),
             ("geometric from the vision e(0)".into(), &gv.result.samples, &gv.result.summary.inflection_times),
         ],
@@ -225,7 +225,7 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
         "2 cm/s (the maximum)",
         format!("{} cm/s geometric; {} cm/s vision", num(100.0 * v_g, 2), num(100.0 * v_v, 2)),
         compare(2.0, 100.0 * v_g, 0.3),
-        format!("λ = {LAMBDA} s⁻¹, ‖v(0)‖ ≈ λ‖p‖ = {} cm/s; the paper does not give λ (2 cm/s would be λ ≈ 0.17)", num(0.2 * 12.0, 1)),
+        format!("λ = {LAMBDA} s⁻¹ (the paper does not give λ): λ‖p‖ = {} cm/s plus the s_Σ × ω term of the exact v (see eq. (29) below)", num(0.2 * 12.0, 1)),
     ));
     ctx.rows.push(row(
         "Fig. 3: initial angular speed ‖ω(0)‖",
@@ -243,7 +243,7 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
         "[8.8, 20] s, then the angular velocity increases",
         format!("{} geometric (r = z); {} (r = r̂_c); inflections at {}", fmt_iv(sl), fmt_iv(sle), times(&gs.inflection_times)),
         if iou >= 0.5 { Verdict::Agrees } else if iou > 0.0 { Verdict::Qualitative } else { Verdict::Differs },
-        format!("interval = both ‖v‖ < {SLOW_FRAC}·max‖v‖ and ‖ω‖ < {SLOW_FRAC}·max‖ω‖, until ‖ω‖ ≥ {SLOW_FRAC}·max‖ω‖ again; overlap (IoU) with [8.8, 20] s = {}", num(iou, 2)),
+        format!("the plateau of ‖e‖: from the first t with |d‖e‖/dt| < {SLOW_FRAC}·max until it exceeds that again; overlap (IoU) with [8.8, 20] s = {}; vs3d's plateau starts earlier: its ‖e‖ falls fastest at t = 0, the paper's starts flat", num(iou, 2)),
     ));
     let m = &v.summary.matching;
     ctx.rows.push(row(
@@ -300,17 +300,18 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
         runs.push((format!("{ang}°, r = z"), ctx.geometry(fig, &format!("fig4-{ang}"), &a)?));
     }
     runs.push(("122°, r = [0.2, −0.05, −0.98]".into(), ctx.geometry(fig, "fig4-122", &["--axis=0.2,-0.05,-0.98", "--angle", "122", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", "60"])?));
-    let exact = ctx.geometry(fig, "fig4-180-exact-manifold", &[&ax_c, "--angle", "180", "--translation=0,0,-0.12", "--lambda", LAMBDA, "--duration", "60"])?;
+    let exact = ctx.geometry(fig, "fig4-180-exact-manifold", &[&ax_c, "--angle", "180", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", "60"])?;
     let seed = ctx.seed.to_string();
-    let noisy = ctx.geometry(fig, "fig4-180-perturbed", &[&ax_c, "--angle", "180", "--translation=0,0,-0.12", "--lambda", LAMBDA, "--duration", "60", "--pixel-noise", "0.1", "--depth-noise", "0.0005", "--seed", &seed])?;
+    let noisy = ctx.geometry(fig, "fig4-180-perturbed", &[&ax_c, "--angle", "180", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", "60", "--pixel-noise", "0.1", "--depth-noise", "0.0005", "--seed", &seed])?;
     let (s178, i178) = kept("178").context("Fig. 3 runs first")?;
 
     let mut chart: Vec<(String, &[Sample], &[f64])> = vec![("178°, r = z".into(), &s178, &i178)];
     for (l, r) in &runs {
         chart.push((l.clone(), &r.result.samples, &r.result.summary.inflection_times));
     }
-    chart.push(("180°, r = r̂_c (on N_e)".into(), &exact.result.samples, &exact.result.summary.inflection_times));
-    chart.push(("180°, r = r̂_c, with noise".into(), &noisy.result.samples, &noisy.result.summary.inflection_times));
+    chart.push(("180°, r = eigen-axis c (on N_e)".into(), &exact.result.samples, &exact.result.summary.inflection_times));
+    // The noisy run's plateau is all noise for the inflection detector: not marked.
+    chart.push(("180°, r = eigen-axis c, with noise (inflections not marked)".into(), &noisy.result.samples, &[]));
     error_chart(&ctx.out.join("fig4_error_norm.png"), "Fig. 4: ‖e‖/‖e(0)‖ of the starts, inflection points marked", &chart)?;
     let plane: Vec<(String, &[Sample])> = chart.iter().map(|(l, s, _)| (l.clone(), *s)).collect();
     let all: Vec<&[Sample]> = plane.iter().map(|p| p.1).collect();
@@ -333,7 +334,7 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
         wmax = wmax.max(speeds(s).1);
     }
     let curves: Vec<Series> = vec![
-        Series { label: "‖e_I‖/‖e_I(0)‖, 180° about r̂_c (on N_e)".into(), points: exact.result.samples.iter().map(|s| (s.t, s.e_i_norm / ei0)).collect(), style: SeriesStyle::Line(3), colour: 0 },
+        Series { label: "‖e_I‖/‖e_I(0)‖, 180° about eigen-axis c (on N_e)".into(), points: exact.result.samples.iter().map(|s| (s.t, s.e_i_norm / ei0)).collect(), style: SeriesStyle::Line(3), colour: 0 },
         Series { label: "eq. (22): e^(−λt)".into(), points: exact.result.samples.iter().map(|s| (s.t, (-lam * s.t).exp())).collect(), style: SeriesStyle::Dashed, colour: 1 },
         Series { label: "with noise".into(), points: noisy.result.samples.iter().map(|s| (s.t, s.e_i_norm / noisy.result.samples[0].e_i_norm)).collect(), style: SeriesStyle::Line(2), colour: 2 },
         Series { label: "180° about r = z".into(), points: runs[2].1.result.samples.iter().map(|s| (s.t, s.e_i_norm / runs[2].1.result.samples[0].e_i_norm)).collect(), style: SeriesStyle::Line(2), colour: 3 },
@@ -367,7 +368,7 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
     ctx.rows.push(row(
         "Fig. 4: θ0 = 180° (on N_e)",
         "with camera noise the trajectory stays close to N_e: translation first, then the rotation",
-        format!("exactly on N_e: max‖ω‖ = {:.1e} °/s, ends at ‖e‖ = {} m = ‖ê_c‖ (never converges); with noise: rotation > 1 °/s from {}, ‖e‖ ≤ 1 % at {}", wmax.to_degrees(), num(es.final_error_norm, 4), opt(rot_start, 1, " s"), opt(ns.time_to_1pct, 1, " s")),
+        format!("exactly on N_e: max‖ω‖ = {:.1e} °/s, ends at ‖e‖ = {} m = ‖ê_c‖ (never converges); with noise: rotation > 1 °/s from {}, ‖e‖ ≤ 1 % at {}", wmax.to_degrees(), num(es.final_error_norm, 4), opt(rot_start, 1, " s"), opt(ns.time_to_1pct, 1, " s").replace("never", "not within 60 s")),
         Verdict::Agrees,
         format!("‖ê_c‖ = {} m; noise 0.1 px, 0.5 mm (seed {}); 180° about r = z (not an eigen-axis here) converges at {}", num(ehat, 4), ctx.seed, opt(runs[2].1.result.summary.time_to_1pct, 1, " s")),
     ));
@@ -514,8 +515,12 @@ fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
         "Fig. 9 right: duration of the corrective phase (v = λ(s_Σ − s′_Σ), ω = 0)",
         "up to t = 2 s",
         format!("phase 1 until {} (γ′ = {})", opt(gs.phases.phase1_until, 2, " s"), gs.recovery.map(|r| num(r.gamma, 3)).unwrap_or_else(|| "—".into())),
-        gs.phases.phase1_until.map(|t| compare(2.0, t, 0.5)).unwrap_or(Verdict::Differs),
-        "a different scene and λ = 0.5: the duration depends on both".into(),
+        match gs.phases.phase1_until {
+            Some(t) if compare(2.0, t, 0.5) == Verdict::Agrees => Verdict::Agrees,
+            Some(_) if gs.phase2_start.is_some() => Verdict::Qualitative,
+            _ => Verdict::Differs,
+        },
+        "two phases as in the paper, ending when the ellipse is inside V; the duration depends on the scene, the start and λ (here 0.5), none of which the paper gives for Fig. 9".into(),
     ));
     ctx.push("## Figs. 7–9 — a start that violates the sufficient condition\n");
     ctx.push(&format!(
@@ -714,7 +719,7 @@ fn lambda_sweep(ctx: &mut Ctx) -> anyhow::Result<()> {
     let mut free = Vec::new();
     let mut sat = Vec::new();
     let mut theory = Vec::new();
-    let mut lines = String::from("| λ·dt | λ (s⁻¹) | ‖e(10 s)‖/‖e(0)‖, no saturation | same, saturated (1 m/s, 90 °/s) | linear-model |1 − λdt|^(10 s/dt) |\n|---|---|---|---|---|\n");
+    let mut lines = String::from("| λ·dt | λ (s⁻¹) | ‖e(10 s)‖/‖e(0)‖, no saturation | same, saturated (1 m/s, 90 °/s) | linear model ∣1 − λdt∣^(10 s / dt) |\n|---|---|---|---|---|\n");
     let mut last_ok = None;
     let mut first_bad = None;
     for &x in &products {
@@ -746,7 +751,7 @@ fn lambda_sweep(ctx: &mut Ctx) -> anyhow::Result<()> {
         if s.is_finite() {
             sat.push((x, s.max(floor)));
         }
-        theory.push((x, th.clamp(floor, 1e30)));
+        theory.push((x, th.clamp(floor, 1e6)));
     }
     plots::xy_chart(
         &ctx.out.join("lambda_dt_sweep.png"),
@@ -759,7 +764,7 @@ fn lambda_sweep(ctx: &mut Ctx) -> anyhow::Result<()> {
                 Series { label: String::new(), points: free, style: SeriesStyle::Markers, colour: 0 },
                 Series { label: "saturated 1 m/s, 90 °/s".into(), points: sat.clone(), style: SeriesStyle::Line(2), colour: 1 },
                 Series { label: String::new(), points: sat, style: SeriesStyle::Markers, colour: 1 },
-                Series { label: "linear model |1 − λdt|^k".into(), points: theory, style: SeriesStyle::Dashed, colour: 2 },
+                Series { label: "linear model |1 − λdt|^k (clipped at 1e6)".into(), points: theory, style: SeriesStyle::Dashed, colour: 2 },
             ],
             log_y: true,
             vlines: vec![("λdt = 1 (dead-beat)".into(), 1.0), ("λdt = 2 (bound)".into(), 2.0)],
@@ -768,7 +773,7 @@ fn lambda_sweep(ctx: &mut Ctx) -> anyhow::Result<()> {
     )?;
     ctx.push("## Beyond the paper — the gain against the sampled-data bound\n");
     ctx.push(&format!(
-        "Proposition 3 holds \"for any λ > 0\" in continuous time. A camera delivers features every dt (1/30 s at 30 fps) and the twist is held in between, so on Im(L) the error evolves as e_I(k+1) ≈ (1 − λ dt) e_I(k): monotone for λ dt < 1, oscillating for 1 < λ dt < 2, divergent beyond 2. The 122° start, image bounds ignored, 10 s, with and without the velocity saturation: the loop converged for λ·dt up to {} and stopped converging from λ·dt = {} (λ = {} s⁻¹ at 30 fps). With saturation the divergence is bounded (a limit cycle at the saturation level) but the loop still does not converge. A user at 30 fps must keep λ well below 60 s⁻¹ (λ < 30 s⁻¹ for no overshoot); the paper's regime (λ ≈ 0.2 s⁻¹) is far inside.\n\n{lines}\n",
+        "Proposition 3 holds \"for any λ > 0\" in continuous time. A camera delivers features every dt (1/30 s at 30 fps) and the twist is held in between, so on Im(L) the error evolves as e_I(k+1) ≈ (1 − λ dt) e_I(k): monotone for λ dt < 1, oscillating for 1 < λ dt < 2, divergent beyond 2. The 122° start, image bounds ignored, 10 s, with and without the velocity saturation: the loop converged for λ·dt up to {} and stopped converging from λ·dt = {} (λ = {} s⁻¹ at 30 fps). Past the bound the saturation keeps the error bounded, chattering at the velocity limits, but the loop does not converge either (table). A user at 30 fps must keep λ well below 60 s⁻¹ (λ < 30 s⁻¹ for no overshoot); the paper's regime (λ ≈ 0.2 s⁻¹) is far inside.\n\n{lines}\n",
         last_ok.map(|x| x.to_string()).unwrap_or_else(|| "—".into()),
         first_bad.map(|x| x.to_string()).unwrap_or_else(|| "— (none in the sweep)".into()),
         first_bad.map(|x| num(x / dt, 1)).unwrap_or_else(|| "—".into())

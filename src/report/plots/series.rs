@@ -100,10 +100,12 @@ fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
     let x_fmt = tick_formatter(x1 - x0, N_X);
     let y_lin = tick_formatter(y1 - y0, N_Y);
     let log_y = chart.log_y;
+    // On a log axis label at most ~10 decades (every `stride`-th).
+    let stride = (((y1 - y0) / 10.0).ceil() as i64).max(1);
     let y_fmt = move |v: &f64| {
         if log_y {
             let e = v.round();
-            if (v - e).abs() < 1e-9 {
+            if (v - e).abs() < 1e-9 && (e as i64).rem_euclid(stride) == 0 {
                 format!("1e{}", e as i64)
             } else {
                 String::new()
