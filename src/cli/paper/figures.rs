@@ -164,6 +164,19 @@ fn keep(name: &str, samples: &[Sample], inflections: &[f64]) {
     KEPT.with(|k| k.borrow_mut().insert(name.into(), Kept { samples: samples.to_vec(), inflections: inflections.to_vec() }));
 }
 
+thread_local! {
+    static POSE: std::cell::RefCell<BTreeMap<String, (f64, f64)>> = const { std::cell::RefCell::new(BTreeMap::new()) };
+}
+
+/// Keep a vision run's final pose error (deg, m).
+fn keep_pose(name: &str, s: &vs3d::sim::vision::VisionSummary) {
+    POSE.with(|p| p.borrow_mut().insert(name.into(), (s.final_pose_error_deg, s.final_pose_error_m)));
+}
+
+fn kept_pose(name: &str) -> (f64, f64) {
+    POSE.with(|p| p.borrow().get(name).copied()).unwrap_or((f64::NAN, f64::NAN))
+}
+
 fn kept(name: &str) -> Option<(Vec<Sample>, Vec<f64>)> {
     KEPT.with(|k| k.borrow().get(name).map(|k| (k.samples.clone(), k.inflections.clone())))
 }
@@ -195,6 +208,7 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     let gv = ctx.geometry(fig, "fig3-geometry-from-vision-e0", &["--target", &tp, "--initial", &ip, "--lambda", LAMBDA, "--duration", "60"])?;
     let vs = &v.summary.base;
     keep("178-vision", &v.samples, &vs.inflection_times);
+    keep_pose("178-vision", &v.summary);
 
     // Figures.
     let veqs = equilibria(&v.target_points)?;
@@ -383,7 +397,7 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
     ctx.push("## Fig. 4 — 170°, 160°, 180° (on N_e and perturbed), 122°\n");
     ctx.push(&format!(
         "Geometric runs on the 37-feature target, λ = {LAMBDA}. The paper's 180° run is about r = z; here z is not an eigen-axis of M̂ (the eigen-axes are r̂_a = {:?}, r̂_b = {:?}, r̂_c = {:?}), so 180° about z is *not* on N_e and converges ({}). The run exactly on N_e uses r̂_c: it translates only (max ‖ω‖ = {:.1e} °/s), e_I decays as eq. (22) says and the error stays at ‖ê_c‖ — Proposition 2's invariant manifold. With 0.1 px / 0.5 mm measurement noise the same start leaves N_e (the paper's \"due to the camera noise\"): the rotation starts at {} and it converges at {} (the paper's run was stopped at 25 s by a collision).\n",
-        round3(&eqs[0].axis), round3(&eqs[1].axis), round3(&eqs[2].axis), opt(runs[2].1.result.summary.time_to_1pct, 1, " s"), wmax.to_degrees(), opt(rot_start, 1, " s"), opt(ns.time_to_1pct, 1, " s")
+        round3(&eqs[0].axis), round3(&eqs[1].axis), round3(&eqs[2].axis), opt(runs[2].1.result.summary.time_to_1pct, 1, " s"), wmax.to_degrees(), opt(rot_start, 1, " s"), opt(ns.time_to_1pct, 1, " s").replace("never", "not within the 60 s")
     ));
     ctx.figure("fig4_error_norm.png", "Fig. 4: normalised error norm of each start with its inflection points");
     ctx.figure("fig4_projection_plane.png", "Fig. 4: the same runs on the (‖e_N‖, ‖e_I‖) plane");
@@ -435,6 +449,7 @@ fn fig6(ctx: &mut Ctx) -> anyhow::Result<()> {
     a.extend(["--duration", &d, "--no-reacquire", "--keyframes", "2"]);
     let (v, _) = vision_or_skip(ctx, fig, "fig6-vision-122", &a)?;
     keep("122-vision", &v.samples, &v.summary.base.inflection_times);
+    keep_pose("122-vision", &v.summary);
     let k = Intrinsics::d435i();
     let (rep, swept) = swept_of(&k, &v.initial_points, &v.target_points);
     let usable: Vec<&FeatureTrack> = v.tracks.iter().filter(|t| t.points.len() >= 2).collect();
@@ -667,8 +682,8 @@ fn beyond_noise(ctx: &mut Ctx) -> anyhow::Result<()> {
     let fig = "Beyond: noise";
     let d = format!("{}", ctx.budget.vision_noise);
     let seed = ctx.seed.to_string();
-    let (n178, _) = vision_or_skip(ctx, fig, "beyond-178-d435i-noise", &["--axis", "0,0,1", "--angle", "178", "--translation=0,0,-0.12", "--lambda", LAMBDA, "--duration", &d, "--d435i-noise", "--seed", &seed, "--keyframes", "2"])?;
-    let (n122, _) = vision_or_skip(ctx, fig, "beyond-122-d435i-noise", &["--axis=0.2,-0.05,-0.98", "--angle", "122", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", &d, "--d435i-noise", "--seed", &seed, "--keyframes", "2"])?;
+    let (n178, _) = vision_or_skip(ctx, fig, "beyond-178-d435i-noise", &["--axis", "0,0,1", "--angle", "178", "--translation=0,0,-0.12", "--lambda", LAMBDA, "--duration", &d, "--d435i-noise", "--seed", &seed, "--reacquire-every", "30", "--keyframes", "2"])?;
+    let (n122, _) = vision_or_skip(ctx, fig, "beyond-122-d435i-noise", &["--axis=0.2,-0.05,-0.98", "--angle", "122", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", &d, "--d435i-noise", "--seed", &seed, "--reacquire-every", "30", "--keyframes", "2"])?;
     let (c178, i178) = kept("178-vision").context("Fig. 3 first")?;
     let (c122, i122) = kept("122-vision").context("Fig. 6 first")?;
     let e_at = |s: &[Sample], t: f64| {
@@ -678,7 +693,7 @@ fn beyond_noise(ctx: &mut Ctx) -> anyhow::Result<()> {
     let horizon = ctx.budget.vision_noise;
     ctx.push("## Beyond the paper — D435i-like depth noise and re-acquisition\n");
     ctx.push(&format!(
-        "The Fig. 3 (178°) and Fig. 4/6 (122°) starts in the vision loop with D435i-like depth noise (σ = z²·0.08/(F·50 mm), 1 mm quantisation, seed {}) and vs3d's re-acquisition (match again when fewer than half of the matched features, or fewer than 40, are tracked), against the paper-like runs (no noise, match once). Compared at t = {horizon} s.\n\n| run | features at t = 0 → fewest | ‖e({horizon} s)‖/‖e(0)‖ | re-acquired | final pose error | inflections |\n|---|---|---|---|---|---|\n",
+        "The Fig. 3 (178°) and Fig. 4/6 (122°) starts in the vision loop with D435i-like depth noise (σ = z²·0.08/(F·50 mm), 1 mm quantisation, seed {}) and vs3d's re-acquisition (the current image matched to the target again every 30 frames = 1 s, and whenever fewer than half of the matched features, or fewer than 40, are tracked; new matches that fit the rigid motion join the set), against the paper-like runs (no noise, match once). Compared at t = {horizon} s.\n\n| run | features at t = 0 → fewest | ‖e({horizon} s)‖/‖e(0)‖ | re-acquired | final pose error | inflections |\n|---|---|---|---|---|---|\n",
         ctx.seed
     ));
     let line = |name: &str, r: &vs3d::sim::vision::VisionResult| {
@@ -692,10 +707,20 @@ fn beyond_noise(ctx: &mut Ctx) -> anyhow::Result<()> {
     let l2 = line("122°, D435i noise + re-acquisition", &n122);
     ctx.push(&l1);
     ctx.push(&l2);
-    ctx.push(&format!(
-        "| 178°, paper-like (Fig. 3 run) | — | {} | — | — | {} |\n| 122°, paper-like (Fig. 6 run) | — | {} | — | — | {} |\n",
-        num(e_at(&c178, horizon), 4), times(&i178), num(e_at(&c122, horizon), 4), times(&i122)
-    ));
+    let plain = |name: &str, s: &[Sample], infl: &[f64]| {
+        let (deg, m) = kept_pose(name);
+        let n0 = s.first().map(|x| x.n_features).unwrap_or(0);
+        let nmin = s.iter().filter(|x| x.t <= horizon + 1e-9).map(|x| x.n_features).min().unwrap_or(0);
+        format!(
+            "| {} | {n0} → {nmin} | {} | none (match once) | {}° / {} mm (at the end of its run) | {} |\n",
+            if name.starts_with("178") { "178°, paper-like (Fig. 3 run)" } else { "122°, paper-like (Fig. 6 run)" },
+            num(e_at(s, horizon), 4), num(deg, 3), num(1e3 * m, 2), times(infl)
+        )
+    };
+    let p1 = plain("178-vision", &c178, &i178);
+    let p2 = plain("122-vision", &c122, &i122);
+    ctx.push(&p1);
+    ctx.push(&p2);
     error_chart(
         &ctx.out.join("beyond_noise_error_norm.png"),
         "Vision loop: paper-like runs vs D435i noise + re-acquisition",
