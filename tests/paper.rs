@@ -30,7 +30,11 @@ fn quick_report_is_complete_and_filled() {
         .args(["paper", "--quick", "--out", out.to_str().unwrap()])
         .output()
         .unwrap();
-    assert!(o.status.success(), "vs3d paper failed: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "vs3d paper failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let wall = t0.elapsed().as_secs_f64();
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
@@ -51,9 +55,18 @@ fn quick_report_is_complete_and_filled() {
     for r in &rows {
         let cells: Vec<&str> = r.split('|').map(str::trim).collect();
         assert!(cells.len() >= 7, "{r}");
-        assert!(cells[4].chars().any(|c| c.is_ascii_digit()), "no number in the vs3d column: {r}");
         assert!(
-            ["**agrees**", "**agrees qualitatively**", "**differs**", "**paper inconsistent**"].contains(&cells[5]),
+            cells[4].chars().any(|c| c.is_ascii_digit()),
+            "no number in the vs3d column: {r}"
+        );
+        assert!(
+            [
+                "**agrees**",
+                "**agrees qualitatively**",
+                "**differs**",
+                "**paper inconsistent**"
+            ]
+            .contains(&cells[5]),
             "verdict: {r}"
         );
     }
@@ -71,7 +84,17 @@ fn quick_report_is_complete_and_filled() {
         assert!(rows.iter().any(|r| r.contains(q)), "no row for {q}");
     }
     // Sections, commands, run time.
-    for s in ["## Fig. 1", "## Fig. 3", "## Fig. 4", "## Fig. 6", "## Figs. 7–9", "## Proposition 3", "## Beyond the paper", "## Every command", "## Run time"] {
+    for s in [
+        "## Fig. 1",
+        "## Fig. 3",
+        "## Fig. 4",
+        "## Fig. 6",
+        "## Figs. 7–9",
+        "## Proposition 3",
+        "## Beyond the paper",
+        "## Every command",
+        "## Run time",
+    ] {
         assert!(md.contains(s), "missing section {s}");
     }
     assert!(md.contains("vs3d simulate --geometry --axis 0,0,1 --angle 178"));
@@ -91,7 +114,10 @@ fn quick_report_is_complete_and_filled() {
         let (w, h) = png_size(&out.join(i));
         assert!(w >= 600 && h >= 400, "{i}: {w}×{h}");
     }
-    assert_eq!(html.matches("src=\"data:image/png;base64,").count(), imgs.len());
+    assert_eq!(
+        html.matches("src=\"data:image/png;base64,").count(),
+        imgs.len()
+    );
     assert!(html.contains("<table>") && html.ends_with("</body></html>\n"));
     assert!(!html.contains("src=\"fig"), "an image was not inlined");
 }

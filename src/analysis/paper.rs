@@ -25,7 +25,11 @@ fn g_matrix(target: &[Vector3<f64>]) -> Matrix3<f64> {
 }
 
 /// Eq. (28) as printed: `ω = −λ R G⁻¹ Σ S(q*_i)(I₃ − Rᵀ) q*_i`. `None` if `G` is singular.
-pub fn omega_eq28(target: &[Vector3<f64>], rot: &Matrix3<f64>, lambda: f64) -> Option<Vector3<f64>> {
+pub fn omega_eq28(
+    target: &[Vector3<f64>],
+    rot: &Matrix3<f64>,
+    lambda: f64,
+) -> Option<Vector3<f64>> {
     let c = centroid(target);
     let sum: Vector3<f64> = target
         .iter()
@@ -45,7 +49,11 @@ pub fn v_eq29(p: &Vector3<f64>, omega: &Vector3<f64>, lambda: f64) -> Vector3<f6
 
 /// Eq. (27) as printed: the `3n`-column pseudo-inverse, blocks
 /// `[−I/n + S(p) R G⁻¹ S(q*_i) Rᵀ ; R G⁻¹ S(q*_i) Rᵀ]`. `None` if `G` is singular.
-pub fn pinv_eq27(target: &[Vector3<f64>], rot: &Matrix3<f64>, p: &Vector3<f64>) -> Option<DMatrix<f64>> {
+pub fn pinv_eq27(
+    target: &[Vector3<f64>],
+    rot: &Matrix3<f64>,
+    p: &Vector3<f64>,
+) -> Option<DMatrix<f64>> {
     let n = target.len();
     let c = centroid(target);
     let g_inv = g_matrix(target).try_inverse()?;
@@ -69,7 +77,8 @@ pub fn r_tilde_eq30(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
 /// `R ≈ 2 r̂ r̂ᵀ − I₃ + (π − θ) S(r̂)`.
 pub fn r_first_order_at_pi(axis: &Vector3<f64>, angle: f64) -> Matrix3<f64> {
     let r = axis.normalize();
-    2.0 * r * r.transpose() - Matrix3::identity() + (std::f64::consts::PI - angle) * r.cross_matrix()
+    2.0 * r * r.transpose() - Matrix3::identity()
+        + (std::f64::consts::PI - angle) * r.cross_matrix()
 }
 
 /// One printed equation against vs3d's exact law at one rigid configuration.
@@ -82,8 +91,18 @@ pub struct EquationCheck {
 }
 
 fn check(printed: &[f64], exact: &[f64]) -> EquationCheck {
-    let d: f64 = printed.iter().zip(exact).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
-    let n: f64 = exact.iter().map(|b| b * b).sum::<f64>().sqrt().max(f64::MIN_POSITIVE);
+    let d: f64 = printed
+        .iter()
+        .zip(exact)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let n: f64 = exact
+        .iter()
+        .map(|b| b * b)
+        .sum::<f64>()
+        .sqrt()
+        .max(f64::MIN_POSITIVE);
     EquationCheck {
         rel_error: d / n,
         printed: printed.to_vec(),
@@ -119,7 +138,8 @@ pub fn section_ii_c(
     lambda: f64,
 ) -> Result<SectionIIC, LawError> {
     let r = axis.normalize();
-    let rot = *nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(r), angle).matrix();
+    let rot =
+        *nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(r), angle).matrix();
     let cur: Vec<Vector3<f64>> = target.iter().map(|s| rot * s + p).collect();
     let tw = law(&cur, target, lambda)?;
     let singular = || LawError::RankDeficient(5);
@@ -169,11 +189,16 @@ pub fn slow_interval(samples: &[Sample], frac: f64) -> Option<(f64, f64)> {
     }
     let rate: Vec<(f64, f64)> = samples
         .windows(3)
-        .map(|w| (w[1].t, ((w[2].error_norm - w[0].error_norm) / (w[2].t - w[0].t)).abs()))
+        .map(|w| {
+            (
+                w[1].t,
+                ((w[2].error_norm - w[0].error_norm) / (w[2].t - w[0].t)).abs(),
+            )
+        })
         .filter(|r| r.1.is_finite())
         .collect();
     let max = rate.iter().map(|r| r.1).fold(0.0, f64::max);
-    if !(max > 0.0) {
+    if max.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
         return None;
     }
     let start = rate.iter().position(|r| r.1 < frac * max)?;
@@ -198,7 +223,10 @@ pub fn largest_velocity_jump(samples: &[Sample]) -> Option<((f64, f64), f64)> {
     let mut jumps: Vec<(f64, f64)> = samples
         .windows(2)
         .map(|w| {
-            let d: f64 = (0..3).map(|k| (w[1].twist[k] - w[0].twist[k]).powi(2)).sum::<f64>().sqrt();
+            let d: f64 = (0..3)
+                .map(|k| (w[1].twist[k] - w[0].twist[k]).powi(2))
+                .sum::<f64>()
+                .sqrt();
             (w[1].t, d)
         })
         .filter(|j| j.1.is_finite())
@@ -257,7 +285,11 @@ mod tests {
         (0..12)
             .map(|i| {
                 let a = i as f64 * 0.7;
-                Vector3::new(0.1 * a.cos() + 0.02, 0.06 * a.sin() - 0.01, 0.5 + 0.03 * (1.3 * a).sin())
+                Vector3::new(
+                    0.1 * a.cos() + 0.02,
+                    0.06 * a.sin() - 0.01,
+                    0.5 + 0.03 * (1.3 * a).sin(),
+                )
             })
             .collect()
     }
@@ -265,13 +297,31 @@ mod tests {
     #[test]
     fn eq28_is_exact_and_eq29_only_for_a_centred_target() {
         let t = target();
-        let c = section_ii_c(&t, &Vector3::new(0.3, -0.2, 0.9), 1.1, &Vector3::new(0.01, 0.02, -0.1), 0.3).unwrap();
+        let c = section_ii_c(
+            &t,
+            &Vector3::new(0.3, -0.2, 0.9),
+            1.1,
+            &Vector3::new(0.01, 0.02, -0.1),
+            0.3,
+        )
+        .unwrap();
         assert!(c.eq28.rel_error < 1e-9, "{}", c.eq28.rel_error);
-        assert!(c.eq29.rel_error > 1e-3, "(29) should not hold off-centre: {}", c.eq29.rel_error);
+        assert!(
+            c.eq29.rel_error > 1e-3,
+            "(29) should not hold off-centre: {}",
+            c.eq29.rel_error
+        );
         assert!(c.eq27.rel_error > 1e-3);
         let cc = centroid(&t);
         let centred: Vec<_> = t.iter().map(|s| s - cc).collect();
-        let c0 = section_ii_c(&centred, &Vector3::new(0.3, -0.2, 0.9), 1.1, &Vector3::new(0.01, 0.02, -0.1), 0.3).unwrap();
+        let c0 = section_ii_c(
+            &centred,
+            &Vector3::new(0.3, -0.2, 0.9),
+            1.1,
+            &Vector3::new(0.01, 0.02, -0.1),
+            0.3,
+        )
+        .unwrap();
         assert!(c0.eq29.rel_error < 1e-9, "{}", c0.eq29.rel_error);
         assert!(c0.eq27.rel_error < 1e-9, "{}", c0.eq27.rel_error);
     }
@@ -290,9 +340,24 @@ mod tests {
         let t = target();
         let eq = crate::analysis::equilibria(&t).unwrap();
         let axis = Vector3::from(eq[2].axis);
-        let c = section_ii_c(&t, &axis, 178f64.to_radians(), &Vector3::new(0.0, 0.0, -0.12), 0.2).unwrap();
-        assert!(c.eq33_sign_of_32.rel_error < 1e-3, "{}", c.eq33_sign_of_32.rel_error);
-        assert!((c.eq33.rel_error - 2.0).abs() < 1e-2, "{}", c.eq33.rel_error);
+        let c = section_ii_c(
+            &t,
+            &axis,
+            178f64.to_radians(),
+            &Vector3::new(0.0, 0.0, -0.12),
+            0.2,
+        )
+        .unwrap();
+        assert!(
+            c.eq33_sign_of_32.rel_error < 1e-3,
+            "{}",
+            c.eq33_sign_of_32.rel_error
+        );
+        assert!(
+            (c.eq33.rel_error - 2.0).abs() < 1e-2,
+            "{}",
+            c.eq33.rel_error
+        );
     }
 
     fn sample(t: f64, v: f64, w: f64) -> Sample {

@@ -6,9 +6,9 @@ mod common;
 mod diagnose;
 mod finish;
 #[cfg(feature = "vision")]
-mod paper;
-#[cfg(feature = "vision")]
 mod live;
+#[cfg(feature = "vision")]
+mod paper;
 #[cfg(feature = "vision")]
 mod record;
 #[cfg(feature = "vision")]

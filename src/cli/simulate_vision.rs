@@ -101,7 +101,9 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
 /// `simulate` in vision mode up to its printed summary: the loop, key frames and video, then
 /// the outputs of [`finish_run`] into `--out`; returns the loop's result and the summary as
 /// written. Used by `simulate` and, in-process, by `paper`.
-pub fn execute(s: &SimArgs) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
+pub fn execute(
+    s: &SimArgs,
+) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
     vs3d::control::check_gain(s.lambda)?;
     if s.initial.is_some() {
         bail!("--initial is a points file for --geometry; vision mode starts from the displacement of its scene's target view");

@@ -61,8 +61,12 @@ fn links(s: &str) -> String {
     let mut out = String::new();
     let mut rest = s;
     while let Some(a) = rest.find('[') {
-        let Some(b) = rest[a..].find("](").map(|x| a + x) else { break };
-        let Some(c) = rest[b..].find(')').map(|x| b + x) else { break };
+        let Some(b) = rest[a..].find("](").map(|x| a + x) else {
+            break;
+        };
+        let Some(c) = rest[b..].find(')').map(|x| b + x) else {
+            break;
+        };
         out.push_str(&rest[..a]);
         out.push_str(&format!(
             "<a href=\"{}\">{}</a>",
@@ -128,7 +132,10 @@ pub fn to_html(md: &str, title: &str, image_bytes: &dyn Fn(&str) -> Option<Vec<u
             i += 1;
             continue;
         }
-        if let Some(level) = (1..=3).rev().find(|&n| t.starts_with(&format!("{} ", "#".repeat(n)))) {
+        if let Some(level) = (1..=3)
+            .rev()
+            .find(|&n| t.starts_with(&format!("{} ", "#".repeat(n))))
+        {
             flush(&mut para, &mut h);
             let text = &t[level + 1..];
             h.push_str(&format!("<h{level}>{}</h{level}>\n", inline(text)));
@@ -142,7 +149,9 @@ pub fn to_html(md: &str, title: &str, image_bytes: &dyn Fn(&str) -> Option<Vec<u
             while i < lines.len() && lines[i].trim_start().starts_with('|') {
                 let row = lines[i];
                 let cs = cells(row);
-                let is_sep = cs.iter().all(|c| !c.is_empty() && c.chars().all(|ch| ch == '-' || ch == ':'));
+                let is_sep = cs
+                    .iter()
+                    .all(|c| !c.is_empty() && c.chars().all(|ch| ch == '-' || ch == ':'));
                 if !is_sep {
                     let tag = if first { "th" } else { "td" };
                     h.push_str("<tr>");
@@ -214,7 +223,15 @@ mod tests {
 
     #[test]
     fn base64_matches_rfc4648_vectors() {
-        let v = [("", ""), ("f", "Zg=="), ("fo", "Zm8="), ("foo", "Zm9v"), ("foob", "Zm9vYg=="), ("fooba", "Zm9vYmE="), ("foobar", "Zm9vYmFy")];
+        let v = [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ];
         for (a, b) in v {
             assert_eq!(base64(a.as_bytes()), b);
         }

@@ -39,13 +39,27 @@ fn target37() -> anyhow::Result<Vec<Vector3<f64>>> {
 }
 
 fn eq_lines(eqs: &[Equilibrium; 3]) -> Vec<(String, f64)> {
-    eqs.iter().map(|e| (format!("ρ{}", e.name), e.error_norm)).collect()
+    eqs.iter()
+        .map(|e| (format!("ρ{}", e.name), e.error_norm))
+        .collect()
 }
 
 /// The cloud of Fig. 1 for `target`, translation box half-width `h`, clipped to the part of
 /// the plane the trajectories use (so they stay readable), as in `simulate`'s plot.
-fn clipped_cloud(target: &[Vector3<f64>], h: f64, count: usize, seed: u64, runs: &[&[Sample]], eqs: &[Equilibrium; 3]) -> Vec<(f64, f64)> {
-    let ei = runs.iter().flat_map(|r| r.iter()).map(|s| s.e_i_norm).filter(|x| x.is_finite()).fold(0.0, f64::max);
+fn clipped_cloud(
+    target: &[Vector3<f64>],
+    h: f64,
+    count: usize,
+    seed: u64,
+    runs: &[&[Sample]],
+    eqs: &[Equilibrium; 3],
+) -> Vec<(f64, f64)> {
+    let ei = runs
+        .iter()
+        .flat_map(|r| r.iter())
+        .map(|s| s.e_i_norm)
+        .filter(|x| x.is_finite())
+        .fold(0.0, f64::max);
     let en = runs
         .iter()
         .flat_map(|r| r.iter())
@@ -61,29 +75,68 @@ fn clipped_cloud(target: &[Vector3<f64>], h: f64, count: usize, seed: u64, runs:
 
 /// `(t, ‖e‖/‖e(0)‖)`.
 fn normalised(samples: &[Sample]) -> Vec<(f64, f64)> {
-    let e0 = samples.first().map(|s| s.error_norm).unwrap_or(1.0).max(f64::MIN_POSITIVE);
-    samples.iter().filter(|s| s.error_norm.is_finite()).map(|s| (s.t, s.error_norm / e0)).collect()
+    let e0 = samples
+        .first()
+        .map(|s| s.error_norm)
+        .unwrap_or(1.0)
+        .max(f64::MIN_POSITIVE);
+    samples
+        .iter()
+        .filter(|s| s.error_norm.is_finite())
+        .map(|s| (s.t, s.error_norm / e0))
+        .collect()
 }
 
 /// The points of `normalised` at the given times (nearest sample).
 fn at_times(samples: &[Sample], ts: &[f64]) -> Vec<(f64, f64)> {
     let n = normalised(samples);
     ts.iter()
-        .filter_map(|t| n.iter().min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs())).copied())
+        .filter_map(|t| {
+            n.iter()
+                .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+                .copied()
+        })
         .collect()
 }
 
 /// ‖e‖/‖e(0)‖ of several runs against time, inflection points as markers of the same colour.
-fn error_chart(path: &std::path::Path, title: &str, runs: &[(String, &[Sample], &[f64])]) -> anyhow::Result<()> {
+fn error_chart(
+    path: &std::path::Path,
+    title: &str,
+    runs: &[(String, &[Sample], &[f64])],
+) -> anyhow::Result<()> {
     let mut series = Vec::new();
     for (i, (label, s, infl)) in runs.iter().enumerate() {
-        series.push(Series { label: label.clone(), points: normalised(s), style: SeriesStyle::Line(2), colour: i });
-        series.push(Series { label: String::new(), points: at_times(s, infl), style: SeriesStyle::Markers, colour: i });
+        series.push(Series {
+            label: label.clone(),
+            points: normalised(s),
+            style: SeriesStyle::Line(2),
+            colour: i,
+        });
+        series.push(Series {
+            label: String::new(),
+            points: at_times(s, infl),
+            style: SeriesStyle::Markers,
+            colour: i,
+        });
     }
-    series.push(Series { label: "inflection points, in each run's colour (d²‖e‖/dt² changes sign)".into(), points: Vec::new(), style: SeriesStyle::Markers, colour: 0 });
+    series.push(Series {
+        label: "inflection points, in each run's colour (d²‖e‖/dt² changes sign)".into(),
+        points: Vec::new(),
+        style: SeriesStyle::Markers,
+        colour: 0,
+    });
     plots::xy_chart(
         path,
-        &Chart { title: title.into(), x_desc: "t (s)".into(), y_desc: "‖e(t)‖ / ‖e(0)‖".into(), series, log_y: false, vlines: Vec::new(), size: (1100, 700) },
+        &Chart {
+            title: title.into(),
+            x_desc: "t (s)".into(),
+            y_desc: "‖e(t)‖ / ‖e(0)‖".into(),
+            series,
+            log_y: false,
+            vlines: Vec::new(),
+            size: (1100, 700),
+        },
     )?;
     Ok(())
 }
@@ -100,10 +153,21 @@ fn flex_depth(samples: &[Sample], t: f64) -> f64 {
         return f64::NAN;
     }
     let slope: Vec<(f64, f64)> = (1..n - 1)
-        .map(|i| (samples[i].t, ((samples[i + 1].error_norm - samples[i - 1].error_norm) / (samples[i + 1].t - samples[i - 1].t)).abs()))
+        .map(|i| {
+            (
+                samples[i].t,
+                ((samples[i + 1].error_norm - samples[i - 1].error_norm)
+                    / (samples[i + 1].t - samples[i - 1].t))
+                    .abs(),
+            )
+        })
         .collect();
     let max = slope.iter().map(|s| s.1).fold(0.0, f64::max);
-    let at = slope.iter().min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs())).map(|s| s.1).unwrap_or(f64::NAN);
+    let at = slope
+        .iter()
+        .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+        .map(|s| s.1)
+        .unwrap_or(f64::NAN);
     at / max
 }
 
@@ -118,7 +182,9 @@ fn axis_arg(a: &[f64; 3]) -> String {
 }
 
 fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
-    (a.normalize().dot(&b.normalize()).abs().min(1.0)).acos().to_degrees()
+    (a.normalize().dot(&b.normalize()).abs().min(1.0))
+        .acos()
+        .to_degrees()
 }
 
 // ------------------------------------------------------------------------------------------
@@ -132,7 +198,10 @@ fn fig1(ctx: &mut Ctx) -> anyhow::Result<()> {
         &[],
         &eq_lines(&eqs),
         &cloud,
-        &format!("Fig. 1: (‖e_N‖, ‖e_I‖) of {} random rigid displacements", cloud.len()),
+        &format!(
+            "Fig. 1: (‖e_N‖, ‖e_I‖) of {} random rigid displacements",
+            cloud.len()
+        ),
     )?;
     let min_ei = cloud.iter().map(|c| c.1).fold(f64::INFINITY, f64::min);
     ctx.push("## Fig. 1 — the plane (‖e_N‖, ‖e_I‖)\n");
@@ -161,7 +230,15 @@ thread_local! {
 }
 
 fn keep(name: &str, samples: &[Sample], inflections: &[f64]) {
-    KEPT.with(|k| k.borrow_mut().insert(name.into(), Kept { samples: samples.to_vec(), inflections: inflections.to_vec() }));
+    KEPT.with(|k| {
+        k.borrow_mut().insert(
+            name.into(),
+            Kept {
+                samples: samples.to_vec(),
+                inflections: inflections.to_vec(),
+            },
+        )
+    });
 }
 
 thread_local! {
@@ -170,20 +247,36 @@ thread_local! {
 
 /// Keep a vision run's final pose error (deg, m).
 fn keep_pose(name: &str, s: &vs3d::sim::vision::VisionSummary) {
-    POSE.with(|p| p.borrow_mut().insert(name.into(), (s.final_pose_error_deg, s.final_pose_error_m)));
+    POSE.with(|p| {
+        p.borrow_mut()
+            .insert(name.into(), (s.final_pose_error_deg, s.final_pose_error_m))
+    });
 }
 
 fn kept_pose(name: &str) -> (f64, f64) {
-    POSE.with(|p| p.borrow().get(name).copied()).unwrap_or((f64::NAN, f64::NAN))
+    POSE.with(|p| p.borrow().get(name).copied())
+        .unwrap_or((f64::NAN, f64::NAN))
 }
 
 fn kept(name: &str) -> Option<(Vec<Sample>, Vec<f64>)> {
-    KEPT.with(|k| k.borrow().get(name).map(|k| (k.samples.clone(), k.inflections.clone())))
+    KEPT.with(|k| {
+        k.borrow()
+            .get(name)
+            .map(|k| (k.samples.clone(), k.inflections.clone()))
+    })
 }
 
 fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     let fig = "Fig. 3";
-    let start = ["--axis", "0,0,1", "--angle", "178", "--translation=0,0,-0.12", "--lambda", LAMBDA];
+    let start = [
+        "--axis",
+        "0,0,1",
+        "--angle",
+        "178",
+        "--translation=0,0,-0.12",
+        "--lambda",
+        LAMBDA,
+    ];
     let mut a = start.to_vec();
     a.extend(["--duration", "60"]);
     let g = ctx.geometry(fig, "fig3-geometry", &a)?;
@@ -191,7 +284,22 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     let eqs = equilibria(t37)?;
     let rc = Vector3::from(eqs[2].axis);
     let ax_c = axis_arg(&eqs[2].axis);
-    let ge = ctx.geometry(fig, "fig3-geometry-eigen-axis", &[&ax_c, "--angle", "178", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", "60"])?;
+    let ge = ctx.geometry(
+        fig,
+        "fig3-geometry-eigen-axis",
+        &[
+            &ax_c,
+            "--angle",
+            "178",
+            "--translation=0,0,-0.12",
+            "--pivot",
+            "centroid",
+            "--lambda",
+            LAMBDA,
+            "--duration",
+            "60",
+        ],
+    )?;
     let gs = &g.result.summary;
     keep("178", &g.result.samples, &gs.inflection_times);
 
@@ -205,7 +313,20 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     write_points(&vdir.join("initial_points.json"), &v.initial_points)?;
     let tp = ctx.path("runs/fig3-vision/target_points.json");
     let ip = ctx.path("runs/fig3-vision/initial_points.json");
-    let gv = ctx.geometry(fig, "fig3-geometry-from-vision-e0", &["--target", &tp, "--initial", &ip, "--lambda", LAMBDA, "--duration", "60"])?;
+    let gv = ctx.geometry(
+        fig,
+        "fig3-geometry-from-vision-e0",
+        &[
+            "--target",
+            &tp,
+            "--initial",
+            &ip,
+            "--lambda",
+            LAMBDA,
+            "--duration",
+            "60",
+        ],
+    )?;
     let vs = &v.summary.base;
     keep("178-vision", &v.samples, &vs.inflection_times);
     keep_pose("178-vision", &v.summary);
@@ -213,19 +334,58 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     // Figures.
     let veqs = equilibria(&v.target_points)?;
     let runs: Vec<(String, &[Sample])> = vec![
-        (format!("vision in the loop ({} features, {} s)", v.target_points.len(), ctx.budget.vision_fig3), &v.samples),
-        ("geometric simulation from the same e(0)".into(), &gv.result.samples),
+        (
+            format!(
+                "vision in the loop ({} features, {} s)",
+                v.target_points.len(),
+                ctx.budget.vision_fig3
+            ),
+            &v.samples,
+        ),
+        (
+            "geometric simulation from the same e(0)".into(),
+            &gv.result.samples,
+        ),
     ];
-    let cloud = clipped_cloud(&v.target_points, 0.18, 20000, ctx.seed, &[&v.samples, &gv.result.samples], &veqs);
-    plots::projection_plane_multi(&ctx.out.join("fig3_projection_plane.png"), &runs, &eq_lines(&veqs), &cloud, "Fig. 3 left: θ0 = 178°, r = z, vision run and simulation")?;
+    let cloud = clipped_cloud(
+        &v.target_points,
+        0.18,
+        20000,
+        ctx.seed,
+        &[&v.samples, &gv.result.samples],
+        &veqs,
+    );
+    plots::projection_plane_multi(
+        &ctx.out.join("fig3_projection_plane.png"),
+        &runs,
+        &eq_lines(&veqs),
+        &cloud,
+        "Fig. 3 left: θ0 = 178°, r = z, vision run and simulation",
+    )?;
     error_chart(
         &ctx.out.join("fig3_error_norm.png"),
         "Fig. 3: ‖e‖ with its inflection points, θ0 = 178°",
         &[
-            ("geometric, 37 features".into(), &g.result.samples, &gs.inflection_times),
-            ("geometric, 37 features, r = eigen-axis c".into(), &ge.result.samples, &ge.result.summary.inflection_times),
-            ("vision in the loop".into(), &v.samples, &vs.inflection_times),
-            ("geometric from the vision e(0)".into(), &gv.result.samples, &gv.result.summary.inflection_times),
+            (
+                "geometric, 37 features".into(),
+                &g.result.samples,
+                &gs.inflection_times,
+            ),
+            (
+                "geometric, 37 features, r = eigen-axis c".into(),
+                &ge.result.samples,
+                &ge.result.summary.inflection_times,
+            ),
+            (
+                "vision in the loop".into(),
+                &v.samples,
+                &vs.inflection_times,
+            ),
+            (
+                "geometric from the vision e(0)".into(),
+                &gv.result.samples,
+                &gv.result.summary.inflection_times,
+            ),
         ],
     )?;
 
@@ -251,7 +411,10 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     let sl = slow_interval(&g.result.samples, SLOW_FRAC);
     let sle = slow_interval(&ge.result.samples, SLOW_FRAC);
     let iou = sl.map(|s| interval_iou(s, (8.8, 20.0))).unwrap_or(0.0);
-    let fmt_iv = |x: Option<(f64, f64)>| x.map(|(a, b)| format!("[{a:.1}, {b:.1}] s")).unwrap_or_else(|| "none".into());
+    let fmt_iv = |x: Option<(f64, f64)>| {
+        x.map(|(a, b)| format!("[{a:.1}, {b:.1}] s"))
+            .unwrap_or_else(|| "none".into())
+    };
     ctx.rows.push(row(
         "Fig. 3: interval of very small camera velocity",
         "[8.8, 20] s, then the angular velocity increases",
@@ -286,18 +449,36 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
         ctx.budget.vision_fig3, v.target_points.len(), num(100.0 * v_v, 2), num(w_v.to_degrees(), 2), num(1e3 * fit.rms_residual, 2), times(&vs.inflection_times)
     ));
     ctx.figure("fig3_projection_plane.png", "Fig. 3 left: the error trajectory on (‖e_N‖, ‖e_I‖), vision run (blue) and the geometric simulation from the same e(0) (red), with the ρ lines of the matched target");
-    ctx.figure("runs/fig3-geometry/projection_plane.png", "Fig. 3 left, geometric run on the 37-feature target");
-    ctx.figure("fig3_error_norm.png", "Fig. 3: the error norm over time with its inflection points");
+    ctx.figure(
+        "runs/fig3-geometry/projection_plane.png",
+        "Fig. 3 left, geometric run on the 37-feature target",
+    );
+    ctx.figure(
+        "fig3_error_norm.png",
+        "Fig. 3: the error norm over time with its inflection points",
+    );
     ctx.figure("runs/fig3-geometry/error_twist.png", "Fig. 3 right, geometric run: linear (cm/s) and angular (deg/s) velocity, ‖e‖ on the right axis");
-    ctx.figure("runs/fig3-vision/error_twist.png", "Fig. 3 right, vision-in-the-loop run");
-    if ctx.out.join("runs/fig3-vision/frames/frame_00000.png").exists() {
+    ctx.figure(
+        "runs/fig3-vision/error_twist.png",
+        "Fig. 3 right, vision-in-the-loop run",
+    );
+    if ctx
+        .out
+        .join("runs/fig3-vision/frames/frame_00000.png")
+        .exists()
+    {
         ctx.figure("runs/fig3-vision/frames/frame_00000.png", "Fig. 2 analogue: the initial camera view of the vision run with the matched features and their targets");
     }
     ctx.commands_of(fig);
     Ok(())
 }
 
-fn vision_or_skip(ctx: &mut Ctx, fig: &str, name: &str, args: &[&str]) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
+fn vision_or_skip(
+    ctx: &mut Ctx,
+    fig: &str,
+    name: &str,
+    args: &[&str],
+) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
     ctx.vision(fig, name, args)
 }
 
@@ -306,35 +487,127 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
     let t37 = target37()?;
     let eqs = equilibria(&t37)?;
     let ax_c = axis_arg(&eqs[2].axis);
-    let z = ["--axis", "0,0,1", "--translation=0,0,-0.12", "--lambda", LAMBDA, "--duration", "60"];
+    let z = [
+        "--axis",
+        "0,0,1",
+        "--translation=0,0,-0.12",
+        "--lambda",
+        LAMBDA,
+        "--duration",
+        "60",
+    ];
     let mut runs = Vec::new();
     for ang in ["170", "160", "180"] {
         let mut a = z.to_vec();
         a.extend(["--angle", ang]);
-        runs.push((format!("{ang}°, r = z"), ctx.geometry(fig, &format!("fig4-{ang}"), &a)?));
+        runs.push((
+            format!("{ang}°, r = z"),
+            ctx.geometry(fig, &format!("fig4-{ang}"), &a)?,
+        ));
     }
-    runs.push(("122°, r = [0.2, −0.05, −0.98]".into(), ctx.geometry(fig, "fig4-122", &["--axis=0.2,-0.05,-0.98", "--angle", "122", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", "60"])?));
-    let exact = ctx.geometry(fig, "fig4-180-exact-manifold", &[&ax_c, "--angle", "180", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", "60"])?;
+    runs.push((
+        "122°, r = [0.2, −0.05, −0.98]".into(),
+        ctx.geometry(
+            fig,
+            "fig4-122",
+            &[
+                "--axis=0.2,-0.05,-0.98",
+                "--angle",
+                "122",
+                "--translation=0,0,-0.12",
+                "--pivot",
+                "centroid",
+                "--lambda",
+                LAMBDA,
+                "--duration",
+                "60",
+            ],
+        )?,
+    ));
+    let exact = ctx.geometry(
+        fig,
+        "fig4-180-exact-manifold",
+        &[
+            &ax_c,
+            "--angle",
+            "180",
+            "--translation=0,0,-0.12",
+            "--pivot",
+            "centroid",
+            "--lambda",
+            LAMBDA,
+            "--duration",
+            "60",
+        ],
+    )?;
     let seed = ctx.seed.to_string();
-    let noisy = ctx.geometry(fig, "fig4-180-perturbed", &[&ax_c, "--angle", "180", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", "60", "--pixel-noise", "0.1", "--depth-noise", "0.0005", "--seed", &seed])?;
+    let noisy = ctx.geometry(
+        fig,
+        "fig4-180-perturbed",
+        &[
+            &ax_c,
+            "--angle",
+            "180",
+            "--translation=0,0,-0.12",
+            "--pivot",
+            "centroid",
+            "--lambda",
+            LAMBDA,
+            "--duration",
+            "60",
+            "--pixel-noise",
+            "0.1",
+            "--depth-noise",
+            "0.0005",
+            "--seed",
+            &seed,
+        ],
+    )?;
     let (s178, i178) = kept("178").context("Fig. 3 runs first")?;
 
     let mut chart: Vec<(String, &[Sample], &[f64])> = vec![("178°, r = z".into(), &s178, &i178)];
     for (l, r) in &runs {
-        chart.push((l.clone(), &r.result.samples, &r.result.summary.inflection_times));
+        chart.push((
+            l.clone(),
+            &r.result.samples,
+            &r.result.summary.inflection_times,
+        ));
     }
-    chart.push(("180°, r = eigen-axis c (on N_e)".into(), &exact.result.samples, &exact.result.summary.inflection_times));
+    chart.push((
+        "180°, r = eigen-axis c (on N_e)".into(),
+        &exact.result.samples,
+        &exact.result.summary.inflection_times,
+    ));
     // The noisy run's plateau is all noise for the inflection detector: not marked.
-    chart.push(("180°, r = eigen-axis c, with noise (inflections not marked)".into(), &noisy.result.samples, &[]));
-    error_chart(&ctx.out.join("fig4_error_norm.png"), "Fig. 4: ‖e‖/‖e(0)‖ of the starts, inflection points marked", &chart)?;
+    chart.push((
+        "180°, r = eigen-axis c, with noise (inflections not marked)".into(),
+        &noisy.result.samples,
+        &[],
+    ));
+    error_chart(
+        &ctx.out.join("fig4_error_norm.png"),
+        "Fig. 4: ‖e‖/‖e(0)‖ of the starts, inflection points marked",
+        &chart,
+    )?;
     let plane: Vec<(String, &[Sample])> = chart.iter().map(|(l, s, _)| (l.clone(), *s)).collect();
     let all: Vec<&[Sample]> = plane.iter().map(|p| p.1).collect();
     let cloud = clipped_cloud(&t37, 0.18, 20000, ctx.seed, &all, &eqs);
-    plots::projection_plane_multi(&ctx.out.join("fig4_projection_plane.png"), &plane, &eq_lines(&eqs), &cloud, "Fig. 4: error trajectories on (‖e_N‖, ‖e_I‖)")?;
+    plots::projection_plane_multi(
+        &ctx.out.join("fig4_projection_plane.png"),
+        &plane,
+        &eq_lines(&eqs),
+        &cloud,
+        "Fig. 4: error trajectories on (‖e_N‖, ‖e_I‖)",
+    )?;
 
     // Eq. (22) on N_e: ‖e_I(t)‖ = e^{−λt} ‖e_I(0)‖, e_N = ê.
     let lam = 0.2;
-    let dt = exact.result.samples.get(1).map(|s| s.t).unwrap_or(1.0 / 30.0);
+    let dt = exact
+        .result
+        .samples
+        .get(1)
+        .map(|s| s.t)
+        .unwrap_or(1.0 / 30.0);
     let ei0 = exact.result.samples[0].e_i_norm;
     let ehat = eqs[2].error_norm;
     let (mut dev_c, mut dev_d, mut dev_n, mut wmax) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
@@ -348,16 +621,69 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
         wmax = wmax.max(speeds(s).1);
     }
     let curves: Vec<Series> = vec![
-        Series { label: "‖e_I‖/‖e_I(0)‖, 180° about eigen-axis c (on N_e)".into(), points: exact.result.samples.iter().map(|s| (s.t, s.e_i_norm / ei0)).collect(), style: SeriesStyle::Line(3), colour: 0 },
-        Series { label: "eq. (22): e^(−λt)".into(), points: exact.result.samples.iter().map(|s| (s.t, (-lam * s.t).exp())).collect(), style: SeriesStyle::Dashed, colour: 1 },
-        Series { label: "with noise".into(), points: noisy.result.samples.iter().map(|s| (s.t, s.e_i_norm / noisy.result.samples[0].e_i_norm)).collect(), style: SeriesStyle::Line(2), colour: 2 },
-        Series { label: "180° about r = z".into(), points: runs[2].1.result.samples.iter().map(|s| (s.t, s.e_i_norm / runs[2].1.result.samples[0].e_i_norm)).collect(), style: SeriesStyle::Line(2), colour: 3 },
+        Series {
+            label: "‖e_I‖/‖e_I(0)‖, 180° about eigen-axis c (on N_e)".into(),
+            points: exact
+                .result
+                .samples
+                .iter()
+                .map(|s| (s.t, s.e_i_norm / ei0))
+                .collect(),
+            style: SeriesStyle::Line(3),
+            colour: 0,
+        },
+        Series {
+            label: "eq. (22): e^(−λt)".into(),
+            points: exact
+                .result
+                .samples
+                .iter()
+                .map(|s| (s.t, (-lam * s.t).exp()))
+                .collect(),
+            style: SeriesStyle::Dashed,
+            colour: 1,
+        },
+        Series {
+            label: "with noise".into(),
+            points: noisy
+                .result
+                .samples
+                .iter()
+                .map(|s| (s.t, s.e_i_norm / noisy.result.samples[0].e_i_norm))
+                .collect(),
+            style: SeriesStyle::Line(2),
+            colour: 2,
+        },
+        Series {
+            label: "180° about r = z".into(),
+            points: runs[2]
+                .1
+                .result
+                .samples
+                .iter()
+                .map(|s| (s.t, s.e_i_norm / runs[2].1.result.samples[0].e_i_norm))
+                .collect(),
+            style: SeriesStyle::Line(2),
+            colour: 3,
+        },
     ];
-    plots::xy_chart(&ctx.out.join("fig4_manifold.png"), &Chart { title: "Proposition 2, eq. (22): on N_e, e_I decays as e^(−λt) and e_N stays ê".into(), x_desc: "t (s)".into(), y_desc: "‖e_I(t)‖ / ‖e_I(0)‖ (log)".into(), series: curves, log_y: true, vlines: Vec::new(), size: (1100, 700) })?;
+    plots::xy_chart(
+        &ctx.out.join("fig4_manifold.png"),
+        &Chart {
+            title: "Proposition 2, eq. (22): on N_e, e_I decays as e^(−λt) and e_N stays ê".into(),
+            x_desc: "t (s)".into(),
+            y_desc: "‖e_I(t)‖ / ‖e_I(0)‖ (log)".into(),
+            series: curves,
+            log_y: true,
+            vlines: Vec::new(),
+            size: (1100, 700),
+        },
+    )?;
 
     // Rows.
     let inf = |i: usize| &runs[i].1.result.summary.inflection_times;
-    let depth = |s: &[Sample], ts: &[f64]| ts.first().map(|t| flex_depth(s, *t)).unwrap_or(f64::NAN);
+    let depth =
+        |s: &[Sample], ts: &[f64]| ts.first().map(|t| flex_depth(s, *t)).unwrap_or(f64::NAN);
     let d178 = depth(&s178, &i178);
     let d170 = depth(&runs[0].1.result.samples, inf(0));
     let d160 = depth(&runs[1].1.result.samples, inf(1));
@@ -372,13 +698,26 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
     ctx.rows.push(row(
         "Fig. 4: 122° start",
         "starts far from N_e, converges rapidly, no flex",
-        format!("no inflection ({}); ‖e‖ ≤ 1 % at {}", times(&r122.inflection_times), opt(r122.time_to_1pct, 1, " s")),
-        if r122.inflection_times.is_empty() { Verdict::Agrees } else { Verdict::Differs },
+        format!(
+            "no inflection ({}); ‖e‖ ≤ 1 % at {}",
+            times(&r122.inflection_times),
+            opt(r122.time_to_1pct, 1, " s")
+        ),
+        if r122.inflection_times.is_empty() {
+            Verdict::Agrees
+        } else {
+            Verdict::Differs
+        },
         format!("178° needs {}", opt(kept_t1(&s178), 1, " s")),
     ));
     let es = &exact.result.summary;
     let ns = &noisy.result.summary;
-    let rot_start = noisy.result.samples.iter().find(|s| speeds(s).1 > 1f64.to_radians()).map(|s| s.t);
+    let rot_start = noisy
+        .result
+        .samples
+        .iter()
+        .find(|s| speeds(s).1 > 1f64.to_radians())
+        .map(|s| s.t);
     ctx.rows.push(row(
         "Fig. 4: θ0 = 180° (on N_e)",
         "with camera noise the trajectory stays close to N_e: translation first, then the rotation",
@@ -399,9 +738,18 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
         "Geometric runs on the 37-feature target, λ = {LAMBDA}. The paper's 180° run is about r = z; here z is not an eigen-axis of M̂ (the eigen-axes are r̂_a = {:?}, r̂_b = {:?}, r̂_c = {:?}), so 180° about z is *not* on N_e and converges ({}). The run exactly on N_e uses r̂_c: it translates only (max ‖ω‖ = {:.1e} °/s), e_I decays as eq. (22) says and the error stays at ‖ê_c‖ — Proposition 2's invariant manifold. With 0.1 px / 0.5 mm measurement noise the same start leaves N_e (the paper's \"due to the camera noise\"): the rotation starts at {} and it converges at {} (the paper's run was stopped at 25 s by a collision).\n",
         round3(&eqs[0].axis), round3(&eqs[1].axis), round3(&eqs[2].axis), opt(runs[2].1.result.summary.time_to_1pct, 1, " s"), wmax.to_degrees(), opt(rot_start, 1, " s"), opt(ns.time_to_1pct, 1, " s").replace("never", "not within the 60 s")
     ));
-    ctx.figure("fig4_error_norm.png", "Fig. 4: normalised error norm of each start with its inflection points");
-    ctx.figure("fig4_projection_plane.png", "Fig. 4: the same runs on the (‖e_N‖, ‖e_I‖) plane");
-    ctx.figure("fig4_manifold.png", "Proposition 2 / eq. (22): ‖e_I(t)‖ on and near N_e against e^(−λt) (log scale)");
+    ctx.figure(
+        "fig4_error_norm.png",
+        "Fig. 4: normalised error norm of each start with its inflection points",
+    );
+    ctx.figure(
+        "fig4_projection_plane.png",
+        "Fig. 4: the same runs on the (‖e_N‖, ‖e_I‖) plane",
+    );
+    ctx.figure(
+        "fig4_manifold.png",
+        "Proposition 2 / eq. (22): ‖e_I(t)‖ on and near N_e against e^(−λt) (log scale)",
+    );
     ctx.commands_of(fig);
     Ok(())
 }
@@ -421,7 +769,10 @@ fn inside_swept(tracks: &[FeatureTrack], swept: &[PixelEllipse]) -> f64 {
     for t in tracks {
         for &(u, v, _) in &t.points {
             n += 1;
-            if swept.iter().any(|e| ((u - e.u) / e.ru).powi(2) + ((v - e.v) / e.rv).powi(2) <= 1.0 + 1e-9) {
+            if swept
+                .iter()
+                .any(|e| ((u - e.u) / e.ru).powi(2) + ((v - e.v) / e.rv).powi(2) <= 1.0 + 1e-9)
+            {
                 inside += 1;
             }
         }
@@ -433,17 +784,33 @@ fn inside_swept(tracks: &[FeatureTrack], swept: &[PixelEllipse]) -> f64 {
     }
 }
 
-fn swept_of(k: &Intrinsics, initial: &[Vector3<f64>], target: &[Vector3<f64>]) -> (fov::FovReport, Vec<PixelEllipse>) {
+fn swept_of(
+    k: &Intrinsics,
+    initial: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+) -> (fov::FovReport, Vec<PixelEllipse>) {
     let rep = fov::analyse(k, initial, target, 0.0);
     let c0 = vs3d::geometry::centroid(initial);
     let ct = vs3d::geometry::centroid(target);
-    let swept: Vec<_> = fov::swept_region(k, &c0, &ct, rep.radius, 60).into_iter().flatten().collect();
+    let swept: Vec<_> = fov::swept_region(k, &c0, &ct, rep.radius, 60)
+        .into_iter()
+        .flatten()
+        .collect();
     (rep, swept)
 }
 
 fn fig6(ctx: &mut Ctx) -> anyhow::Result<()> {
     let fig = "Fig. 6";
-    let start = ["--axis=0.2,-0.05,-0.98", "--angle", "122", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA];
+    let start = [
+        "--axis=0.2,-0.05,-0.98",
+        "--angle",
+        "122",
+        "--translation=0,0,-0.12",
+        "--pivot",
+        "centroid",
+        "--lambda",
+        LAMBDA,
+    ];
     let d = format!("{}", ctx.budget.vision_122);
     let mut a = start.to_vec();
     a.extend(["--duration", &d, "--no-reacquire", "--keyframes", "2"]);
@@ -454,8 +821,21 @@ fn fig6(ctx: &mut Ctx) -> anyhow::Result<()> {
     let (rep, swept) = swept_of(&k, &v.initial_points, &v.target_points);
     let usable: Vec<&FeatureTrack> = v.tracks.iter().filter(|t| t.points.len() >= 2).collect();
     let step = (usable.len() as f64 / 30.0).max(1.0);
-    let picked: Vec<FeatureTrack> = (0..30.min(usable.len())).map(|i| usable[(i as f64 * step) as usize].clone()).collect();
-    plots::image_plane(&ctx.out.join("fig6_image_plane.png"), &k, &picked, &swept, rep.initial_ellipse, rep.target_ellipse, &format!("Fig. 6: 30 of {} feature trajectories, vision run, θ0 = 122°", v.tracks.len()))?;
+    let picked: Vec<FeatureTrack> = (0..30.min(usable.len()))
+        .map(|i| usable[(i as f64 * step) as usize].clone())
+        .collect();
+    plots::image_plane(
+        &ctx.out.join("fig6_image_plane.png"),
+        &k,
+        &picked,
+        &swept,
+        rep.initial_ellipse,
+        rep.target_ellipse,
+        &format!(
+            "Fig. 6: 30 of {} feature trajectories, vision run, θ0 = 122°",
+            v.tracks.len()
+        ),
+    )?;
     let frac_v = inside_swept(&v.tracks, &swept);
     let mut ga = start.to_vec();
     ga.extend(["--duration", "60"]);
@@ -474,8 +854,14 @@ fn fig6(ctx: &mut Ctx) -> anyhow::Result<()> {
         "θ0 = 122° about r = [0.2, −0.05, −0.98] (rotation about the target centroid). The orange region is the union of the circles (42) of the sphere (36) along the centroid segment (38), γ ∈ [0, 1]; crosses are the initial features, squares the targets. {} % of the geometric run's track points and {} % of the vision run's ({} s) lie inside it.\n",
         num(100.0 * frac_g, 1), num(100.0 * frac_v, 1), ctx.budget.vision_122
     ));
-    ctx.figure("fig6_image_plane.png", "Fig. 6: 30 feature trajectories of the vision run inside the swept region");
-    ctx.figure("runs/fig6-geometry-122/image_plane.png", "Fig. 6, geometric run (37 features)");
+    ctx.figure(
+        "fig6_image_plane.png",
+        "Fig. 6: 30 feature trajectories of the vision run inside the swept region",
+    );
+    ctx.figure(
+        "runs/fig6-geometry-122/image_plane.png",
+        "Fig. 6, geometric run (37 features)",
+    );
     ctx.commands_of(fig);
     Ok(())
 }
@@ -487,17 +873,41 @@ fn corner_sweep_target(k: &Intrinsics) -> Vec<Vector3<f64>> {
         let a = f64::to_radians(deg);
         Vector3::new(r_px * a.cos() / k.fx, r_px * a.sin() / k.fy, 1.0)
     };
-    vec![at(215.0, 31.5), at(215.0, 211.5), at(40.0, 0.0), at(40.0, 90.0), at(40.0, 180.0), at(40.0, 270.0)]
+    vec![
+        at(215.0, 31.5),
+        at(215.0, 211.5),
+        at(40.0, 0.0),
+        at(40.0, 90.0),
+        at(40.0, 180.0),
+        at(40.0, 270.0),
+    ]
 }
 
 fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
     let fig = "Figs. 7–9";
     let k = Intrinsics::d435i();
     super::super::args::ensure_dir(&ctx.out.join("inputs"))?;
-    write_points(&ctx.out.join("inputs/corner_sweep_target.json"), &corner_sweep_target(&k))?;
+    write_points(
+        &ctx.out.join("inputs/corner_sweep_target.json"),
+        &corner_sweep_target(&k),
+    )?;
     let tp = ctx.path("inputs/corner_sweep_target.json");
     let tr = format!("--translation=0,{},0", -200.0 / k.fy);
-    let base = ["--target", &tp, "--axis", "0,0,1", "--angle", "148.5", &tr, "--pivot", "centroid", "--lambda", "0.5", "--duration", "30"];
+    let base = [
+        "--target",
+        &tp,
+        "--axis",
+        "0,0,1",
+        "--angle",
+        "148.5",
+        &tr,
+        "--pivot",
+        "centroid",
+        "--lambda",
+        "0.5",
+        "--duration",
+        "30",
+    ];
     let plain = ctx.geometry(fig, "fig7-plain", &base)?;
     let mut ga = base.to_vec();
     ga.push("--fov-guard");
@@ -505,17 +915,37 @@ fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
     let n = plain.target.len();
     let ps = &plain.result.summary;
     let gs = &guard.result.summary;
-    let first_loss = plain.result.samples.iter().find(|s| s.visible < n).map(|s| s.t);
+    let first_loss = plain
+        .result
+        .samples
+        .iter()
+        .find(|s| s.visible < n)
+        .map(|s| s.t);
     let left: Vec<String> = plain
         .result
         .tracks
         .iter()
         .filter(|t| t.points.iter().any(|&(u, v, _)| !k.in_image(u, v, 0.0)))
-        .map(|t| format!("#{} ({} px from the centre)", t.id, if t.id < 2 { 215 } else { 40 }))
+        .map(|t| {
+            format!(
+                "#{} ({} px from the centre)",
+                t.id,
+                if t.id < 2 { 215 } else { 40 }
+            )
+        })
         .collect();
     let jp = largest_velocity_jump(&plain.result.samples);
     let jg = largest_velocity_jump(&guard.result.samples);
-    let fmt_j = |j: Option<((f64, f64), f64)>| j.map(|((t, d), m)| format!("{} cm/s at t = {t:.2} s (median step {} cm/s)", num(100.0 * d, 2), num(100.0 * m, 3))).unwrap_or_else(|| "—".into());
+    let fmt_j = |j: Option<((f64, f64), f64)>| {
+        j.map(|((t, d), m)| {
+            format!(
+                "{} cm/s at t = {t:.2} s (median step {} cm/s)",
+                num(100.0 * d, 2),
+                num(100.0 * m, 3)
+            )
+        })
+        .unwrap_or_else(|| "—".into())
+    };
     ctx.rows.push(row(
         "Fig. 7 (simulation): features leaving the image without / with the algorithm",
         "1 feature leaves; none with the two-phase algorithm",
@@ -526,7 +956,11 @@ fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
     ctx.rows.push(row(
         "Fig. 9: velocity spike at the feature loss",
         "spike at t = 0.8 s without the algorithm, none with it",
-        format!("largest step change of v: {} plain; {} guarded", fmt_j(jp), fmt_j(jg)),
+        format!(
+            "largest step change of v: {} plain; {} guarded",
+            fmt_j(jp),
+            fmt_j(jg)
+        ),
         match (jp, jg) {
             (Some(((_, a), _)), Some(((_, b), _))) if a > 3.0 * b => Verdict::Agrees,
             _ => Verdict::Qualitative,
@@ -549,10 +983,22 @@ fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
         "A planar 6-feature target at 1 m (written to `inputs/corner_sweep_target.json`: two features 215 px from the image centre, four at 40 px; its sphere's ellipse lies in V), started shifted 200 px up and turned 148.5° about its centroid and the optical axis: every feature is visible but the initial ellipse pokes out of the top of the image. λ = 0.5. Plain servoing: {} feature(s) leave the image, the first at {}, and the twist jumps ({}). Two-phase recovery (Section III-B): γ′ = {}, phase 1 (pure translation) until {}, then the law; no feature leaves and the twist is smooth.\n",
         n - ps.min_visible, opt(first_loss, 2, " s"), fmt_j(jp), gs.recovery.map(|r| num(r.gamma, 3)).unwrap_or_else(|| "—".into()), opt(gs.phases.phase1_until, 2, " s")
     ));
-    ctx.figure("runs/fig7-plain/image_plane.png", "Fig. 7 left: plain servoing, a feature leaves the image");
-    ctx.figure("runs/fig7-fov-guard/image_plane.png", "Fig. 7 right: two-phase recovery, phase 1 (red/orange) then the law (blue)");
-    ctx.figure("runs/fig7-plain/error_twist.png", "Fig. 9 left: twist without the algorithm (spike at the loss)");
-    ctx.figure("runs/fig7-fov-guard/error_twist.png", "Fig. 9 right: twist with the algorithm (phase 1 shaded)");
+    ctx.figure(
+        "runs/fig7-plain/image_plane.png",
+        "Fig. 7 left: plain servoing, a feature leaves the image",
+    );
+    ctx.figure(
+        "runs/fig7-fov-guard/image_plane.png",
+        "Fig. 7 right: two-phase recovery, phase 1 (red/orange) then the law (blue)",
+    );
+    ctx.figure(
+        "runs/fig7-plain/error_twist.png",
+        "Fig. 9 left: twist without the algorithm (spike at the loss)",
+    );
+    ctx.figure(
+        "runs/fig7-fov-guard/error_twist.png",
+        "Fig. 9 right: twist with the algorithm (phase 1 shaded)",
+    );
     fig8(ctx, fig)?;
     ctx.commands_of(fig);
     Ok(())
@@ -565,10 +1011,34 @@ fn fig8(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
         ctx.push("Fig. 8 (the experiment) is run by the vision loop in the full report only (`--quick` skips it).\n");
         return Ok(());
     }
-    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/datasets/scenes/central_object.json");
-    let scene = if std::path::Path::new("datasets/scenes/central_object.json").exists() { "datasets/scenes/central_object.json" } else { scene };
+    let scene = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/datasets/scenes/central_object.json"
+    );
+    let scene = if std::path::Path::new("datasets/scenes/central_object.json").exists() {
+        "datasets/scenes/central_object.json"
+    } else {
+        scene
+    };
     let d = format!("{}", ctx.budget.vision_fig8);
-    let base = ["--scene", scene, "--axis", "0,0,1", "--angle", "40", "--translation=0.3,0.18,-0.1", "--pivot", "centroid", "--lambda", "0.5", "--duration", &d, "--no-reacquire", "--keyframes", "2"];
+    let base = [
+        "--scene",
+        scene,
+        "--axis",
+        "0,0,1",
+        "--angle",
+        "40",
+        "--translation=0.3,0.18,-0.1",
+        "--pivot",
+        "centroid",
+        "--lambda",
+        "0.5",
+        "--duration",
+        &d,
+        "--no-reacquire",
+        "--keyframes",
+        "2",
+    ];
     let (p, _) = vision_or_skip(ctx, fig, "fig8-vision-plain", &base)?;
     let mut ga = base.to_vec();
     ga.push("--fov-guard");
@@ -585,8 +1055,14 @@ fn fig8(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
         },
     ));
     ctx.push(&format!("Fig. 8 analogue (vision loop, `datasets/scenes/central_object.json`, {} s): plain run {} features left the image; with the guard {} (phase 1 until {}).\n", ctx.budget.vision_fig8, p.summary.drops.outside, g.summary.drops.outside, opt(g.summary.base.phases.phase1_until, 2, " s")));
-    ctx.figure("runs/fig8-vision-plain/image_plane.png", "Fig. 8 left (vision loop): plain servoing");
-    ctx.figure("runs/fig8-vision-fov-guard/image_plane.png", "Fig. 8 right (vision loop): two-phase recovery");
+    ctx.figure(
+        "runs/fig8-vision-plain/image_plane.png",
+        "Fig. 8 left (vision loop): plain servoing",
+    );
+    ctx.figure(
+        "runs/fig8-vision-fov-guard/image_plane.png",
+        "Fig. 8 right (vision loop): two-phase recovery",
+    );
     Ok(())
 }
 
@@ -595,16 +1071,35 @@ fn prop3(ctx: &mut Ctx) -> anyhow::Result<()> {
     let trials = ctx.budget.basin_trials.to_string();
     let seed = ctx.seed.to_string();
     let r = ctx.basin(fig, &["--trials", &trials, "--seed", &seed])?;
-    let w = if r.histogram.len() >= 2 { r.histogram[1].0 - r.histogram[0].0 } else { 1.0 };
+    let w = if r.histogram.len() >= 2 {
+        r.histogram[1].0 - r.histogram[0].0
+    } else {
+        1.0
+    };
     plots::xy_chart(
         &ctx.out.join("prop3_times.png"),
         &Chart {
-            title: format!("Proposition 3: time to ‖e‖ ≤ 1 % ‖e(0)‖ over {} random starts", r.trials),
+            title: format!(
+                "Proposition 3: time to ‖e‖ ≤ 1 % ‖e(0)‖ over {} random starts",
+                r.trials
+            ),
             x_desc: "time to 1 % (s)".into(),
             y_desc: "starts".into(),
-            series: vec![Series { label: format!("{} of {} converged (λ = 1, θ ∈ [0°, 180°], p ∈ [−0.1, 0.1]³ m)", r.converged, r.trials), points: r.histogram.iter().map(|&(t, c)| (t, c as f64)).collect(), style: SeriesStyle::Bars { width: w }, colour: 0 }],
+            series: vec![Series {
+                label: format!(
+                    "{} of {} converged (λ = 1, θ ∈ [0°, 180°], p ∈ [−0.1, 0.1]³ m)",
+                    r.converged, r.trials
+                ),
+                points: r.histogram.iter().map(|&(t, c)| (t, c as f64)).collect(),
+                style: SeriesStyle::Bars { width: w },
+                colour: 0,
+            }],
             log_y: false,
-            vlines: r.time_to_1pct.median.map(|m| vec![(format!("median {m:.2} s"), m)]).unwrap_or_default(),
+            vlines: r
+                .time_to_1pct
+                .median
+                .map(|m| vec![(format!("median {m:.2} s"), m)])
+                .unwrap_or_default(),
             size: (1000, 650),
         },
     )?;
@@ -621,7 +1116,10 @@ fn prop3(ctx: &mut Ctx) -> anyhow::Result<()> {
         "{} random starts (axis uniform on the sphere, θ uniform in [0°, 180°], p uniform in [−0.1, 0.1]³ m, rotation about the camera centre, image bounds ignored as in Section II), λ = 1 s⁻¹, dt = 1/30 s, each run until ‖e‖ ≤ 1 % ‖e(0)‖ or 60 s. {} converged. The slow tail of the distribution is the starts near θ = π (Section II-C).\n",
         r.trials, r.converged
     ));
-    ctx.figure("prop3_times.png", "Proposition 3: distribution of the convergence times");
+    ctx.figure(
+        "prop3_times.png",
+        "Proposition 3: distribution of the convergence times",
+    );
     ctx.commands_of(fig);
     Ok(())
 }
@@ -641,8 +1139,16 @@ fn equations(ctx: &mut Ctx) -> anyhow::Result<()> {
     ctx.rows.push(row(
         "Eq. (28): ω in closed form",
         "ω = −λ R G⁻¹ Σ S(q*_i)(I − Rᵀ) q*_i",
-        format!("relative error vs the law (9): {} (r = z), {} (r = r̂_c)", e(at_z.eq28.rel_error), e(at_c.eq28.rel_error)),
-        if at_z.eq28.rel_error < 1e-9 { Verdict::Agrees } else { Verdict::Differs },
+        format!(
+            "relative error vs the law (9): {} (r = z), {} (r = r̂_c)",
+            e(at_z.eq28.rel_error),
+            e(at_c.eq28.rel_error)
+        ),
+        if at_z.eq28.rel_error < 1e-9 {
+            Verdict::Agrees
+        } else {
+            Verdict::Differs
+        },
         "exact under the rigid constraint (11), with G = Σ S²(q*_i) as printed".into(),
     ));
     ctx.rows.push(row(
@@ -673,7 +1179,10 @@ fn equations(ctx: &mut Ctx) -> anyhow::Result<()> {
         Verdict::PaperInconsistent,
         "magnitude right (|ω| = λ|δθ|, the slow start), sign wrong: (32) gives λ(π − θ) r̂ = −λ δθ r̂, and the law agrees with (32); exactly ω = λ sin θ r̂ on an eigen-axis".into(),
     ));
-    let eq_twist = eqs.iter().map(|q| vs3d::control::law(&q.features, &t, 0.2).map(|tw| tw.v.norm() + tw.w.norm())).collect::<Result<Vec<_>, _>>()?;
+    let eq_twist = eqs
+        .iter()
+        .map(|q| vs3d::control::law(&q.features, &t, 0.2).map(|tw| tw.v.norm() + tw.w.norm()))
+        .collect::<Result<Vec<_>, _>>()?;
     ctx.rows.push(row(
         "Eq. (13b): translation of the undesired equilibria",
         "p̂ = (I₃ − R̂) s*",
@@ -693,13 +1202,61 @@ fn beyond_noise(ctx: &mut Ctx) -> anyhow::Result<()> {
     let fig = "Beyond: noise";
     let d = format!("{}", ctx.budget.vision_noise);
     let seed = ctx.seed.to_string();
-    let (n178, _) = vision_or_skip(ctx, fig, "beyond-178-d435i-noise", &["--axis", "0,0,1", "--angle", "178", "--translation=0,0,-0.12", "--lambda", LAMBDA, "--duration", &d, "--d435i-noise", "--seed", &seed, "--reacquire-every", "30", "--keyframes", "2"])?;
-    let (n122, _) = vision_or_skip(ctx, fig, "beyond-122-d435i-noise", &["--axis=0.2,-0.05,-0.98", "--angle", "122", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", LAMBDA, "--duration", &d, "--d435i-noise", "--seed", &seed, "--reacquire-every", "30", "--keyframes", "2"])?;
+    let (n178, _) = vision_or_skip(
+        ctx,
+        fig,
+        "beyond-178-d435i-noise",
+        &[
+            "--axis",
+            "0,0,1",
+            "--angle",
+            "178",
+            "--translation=0,0,-0.12",
+            "--lambda",
+            LAMBDA,
+            "--duration",
+            &d,
+            "--d435i-noise",
+            "--seed",
+            &seed,
+            "--reacquire-every",
+            "30",
+            "--keyframes",
+            "2",
+        ],
+    )?;
+    let (n122, _) = vision_or_skip(
+        ctx,
+        fig,
+        "beyond-122-d435i-noise",
+        &[
+            "--axis=0.2,-0.05,-0.98",
+            "--angle",
+            "122",
+            "--translation=0,0,-0.12",
+            "--pivot",
+            "centroid",
+            "--lambda",
+            LAMBDA,
+            "--duration",
+            &d,
+            "--d435i-noise",
+            "--seed",
+            &seed,
+            "--reacquire-every",
+            "30",
+            "--keyframes",
+            "2",
+        ],
+    )?;
     let (c178, i178) = kept("178-vision").context("Fig. 3 first")?;
     let (c122, i122) = kept("122-vision").context("Fig. 6 first")?;
     let e_at = |s: &[Sample], t: f64| {
         let e0 = s.first().map(|x| x.error_norm).unwrap_or(f64::NAN);
-        s.iter().filter(|x| x.t <= t + 1e-9).last().map(|x| x.error_norm / e0).unwrap_or(f64::NAN)
+        s.iter()
+            .rfind(|x| x.t <= t + 1e-9)
+            .map(|x| x.error_norm / e0)
+            .unwrap_or(f64::NAN)
     };
     let horizon = ctx.budget.vision_noise;
     ctx.push("## Beyond the paper — D435i-like depth noise and re-acquisition\n");
@@ -710,8 +1267,14 @@ fn beyond_noise(ctx: &mut Ctx) -> anyhow::Result<()> {
     let line = |name: &str, r: &vs3d::sim::vision::VisionResult| {
         format!(
             "| {name} | {} → {} | {} | {} features in {} attempts | {}° / {} mm | {} |\n",
-            r.target_points.len(), r.summary.base.min_features, num(e_at(&r.samples, horizon), 4), r.summary.reacquisition.added, r.summary.reacquisition.attempts,
-            num(r.summary.final_pose_error_deg, 3), num(1e3 * r.summary.final_pose_error_m, 2), times(&r.summary.base.inflection_times)
+            r.target_points.len(),
+            r.summary.base.min_features,
+            num(e_at(&r.samples, horizon), 4),
+            r.summary.reacquisition.added,
+            r.summary.reacquisition.attempts,
+            num(r.summary.final_pose_error_deg, 3),
+            num(1e3 * r.summary.final_pose_error_m, 2),
+            times(&r.summary.base.inflection_times)
         )
     };
     let l1 = line("178°, D435i noise + re-acquisition", &n178);
@@ -721,7 +1284,12 @@ fn beyond_noise(ctx: &mut Ctx) -> anyhow::Result<()> {
     let plain = |name: &str, s: &[Sample], infl: &[f64]| {
         let (deg, m) = kept_pose(name);
         let n0 = s.first().map(|x| x.n_features).unwrap_or(0);
-        let nmin = s.iter().filter(|x| x.t <= horizon + 1e-9).map(|x| x.n_features).min().unwrap_or(0);
+        let nmin = s
+            .iter()
+            .filter(|x| x.t <= horizon + 1e-9)
+            .map(|x| x.n_features)
+            .min()
+            .unwrap_or(0);
         format!(
             "| {} | {n0} → {nmin} | {} | none (match once) | {}° / {} mm (at the end of its run) | {} |\n",
             if name.starts_with("178") { "178°, paper-like (Fig. 3 run)" } else { "122°, paper-like (Fig. 6 run)" },
@@ -737,12 +1305,23 @@ fn beyond_noise(ctx: &mut Ctx) -> anyhow::Result<()> {
         "Vision loop: paper-like runs vs D435i noise + re-acquisition",
         &[
             ("178°, paper-like".into(), &c178, &i178),
-            ("178°, D435i noise + re-acquisition".into(), &n178.samples, &n178.summary.base.inflection_times),
+            (
+                "178°, D435i noise + re-acquisition".into(),
+                &n178.samples,
+                &n178.summary.base.inflection_times,
+            ),
             ("122°, paper-like".into(), &c122, &i122),
-            ("122°, D435i noise + re-acquisition".into(), &n122.samples, &n122.summary.base.inflection_times),
+            (
+                "122°, D435i noise + re-acquisition".into(),
+                &n122.samples,
+                &n122.summary.base.inflection_times,
+            ),
         ],
     )?;
-    ctx.figure("beyond_noise_error_norm.png", "Beyond the paper: the error norm of the vision runs with and without D435i-like noise");
+    ctx.figure(
+        "beyond_noise_error_norm.png",
+        "Beyond the paper: the error norm of the vision runs with and without D435i-like noise",
+    );
     ctx.commands_of(fig);
     Ok(())
 }
@@ -760,7 +1339,20 @@ fn lambda_sweep(ctx: &mut Ctx) -> anyhow::Result<()> {
     let mut first_bad = None;
     for &x in &products {
         let lam = format!("{}", x / dt);
-        let base = ["--axis=0.2,-0.05,-0.98", "--angle", "122", "--translation=0,0,-0.12", "--pivot", "centroid", "--lambda", &lam, "--duration", "10", "--ignore-fov", "--no-plots"];
+        let base = [
+            "--axis=0.2,-0.05,-0.98",
+            "--angle",
+            "122",
+            "--translation=0,0,-0.12",
+            "--pivot",
+            "centroid",
+            "--lambda",
+            &lam,
+            "--duration",
+            "10",
+            "--ignore-fov",
+            "--no-plots",
+        ];
         let mut a = base.to_vec();
         a.extend(["--max-linear", "1000", "--max-angular", "1000000"]);
         let rf = ctx.geometry(fig, &format!("lambda-dt-{x}-unsaturated"), &a)?;
@@ -768,7 +1360,11 @@ fn lambda_sweep(ctx: &mut Ctx) -> anyhow::Result<()> {
         let ratio = |r: &super::super::simulate::GeometryRun| {
             let s = &r.result.summary;
             let v = s.final_error_norm / s.initial_error_norm;
-            if r.result.summary.completed { v } else { f64::INFINITY }
+            if r.result.summary.completed {
+                v
+            } else {
+                f64::INFINITY
+            }
         };
         let (f, s) = (ratio(&rf), ratio(&rs));
         let th = (1.0f64 - x).abs().powf(horizon / dt);
@@ -778,8 +1374,22 @@ fn lambda_sweep(ctx: &mut Ctx) -> anyhow::Result<()> {
         } else if first_bad.is_none() {
             first_bad = Some(x);
         }
-        let fmt = |v: f64, r: &super::super::simulate::GeometryRun| if v.is_finite() { format!("{v:.2e}") } else { format!("stopped: {}", r.result.summary.stop_reason.clone().unwrap_or_default()) };
-        lines.push_str(&format!("| {x} | {} | {} | {} | {th:.2e} |\n", num(x / dt, 1), fmt(f, &rf), fmt(s, &rs)));
+        let fmt = |v: f64, r: &super::super::simulate::GeometryRun| {
+            if v.is_finite() {
+                format!("{v:.2e}")
+            } else {
+                format!(
+                    "stopped: {}",
+                    r.result.summary.stop_reason.clone().unwrap_or_default()
+                )
+            }
+        };
+        lines.push_str(&format!(
+            "| {x} | {} | {} | {} | {th:.2e} |\n",
+            num(x / dt, 1),
+            fmt(f, &rf),
+            fmt(s, &rs)
+        ));
         let floor = 1e-16;
         if f.is_finite() {
             free.push((x, f.max(floor)));
@@ -796,14 +1406,42 @@ fn lambda_sweep(ctx: &mut Ctx) -> anyhow::Result<()> {
             x_desc: "λ·dt (dt = 1/30 s)".into(),
             y_desc: "‖e(10 s)‖ / ‖e(0)‖ (log)".into(),
             series: vec![
-                Series { label: "no saturation".into(), points: free.clone(), style: SeriesStyle::Line(2), colour: 0 },
-                Series { label: String::new(), points: free, style: SeriesStyle::Markers, colour: 0 },
-                Series { label: "saturated 1 m/s, 90 °/s".into(), points: sat.clone(), style: SeriesStyle::Line(2), colour: 1 },
-                Series { label: String::new(), points: sat, style: SeriesStyle::Markers, colour: 1 },
-                Series { label: "linear model |1 − λdt|^k (clipped at 1e6)".into(), points: theory, style: SeriesStyle::Dashed, colour: 2 },
+                Series {
+                    label: "no saturation".into(),
+                    points: free.clone(),
+                    style: SeriesStyle::Line(2),
+                    colour: 0,
+                },
+                Series {
+                    label: String::new(),
+                    points: free,
+                    style: SeriesStyle::Markers,
+                    colour: 0,
+                },
+                Series {
+                    label: "saturated 1 m/s, 90 °/s".into(),
+                    points: sat.clone(),
+                    style: SeriesStyle::Line(2),
+                    colour: 1,
+                },
+                Series {
+                    label: String::new(),
+                    points: sat,
+                    style: SeriesStyle::Markers,
+                    colour: 1,
+                },
+                Series {
+                    label: "linear model |1 − λdt|^k (clipped at 1e6)".into(),
+                    points: theory,
+                    style: SeriesStyle::Dashed,
+                    colour: 2,
+                },
             ],
             log_y: true,
-            vlines: vec![("λdt = 1 (dead-beat)".into(), 1.0), ("λdt = 2 (bound)".into(), 2.0)],
+            vlines: vec![
+                ("λdt = 1 (dead-beat)".into(), 1.0),
+                ("λdt = 2 (bound)".into(), 2.0),
+            ],
             size: (1100, 700),
         },
     )?;
@@ -814,7 +1452,10 @@ fn lambda_sweep(ctx: &mut Ctx) -> anyhow::Result<()> {
         first_bad.map(|x| x.to_string()).unwrap_or_else(|| "— (none in the sweep)".into()),
         first_bad.map(|x| num(x / dt, 1)).unwrap_or_else(|| "—".into())
     ));
-    ctx.figure("lambda_dt_sweep.png", "Beyond the paper: final error against λ·dt, with the bounds λdt = 1 and λdt = 2");
+    ctx.figure(
+        "lambda_dt_sweep.png",
+        "Beyond the paper: final error against λ·dt, with the bounds λdt = 1 and λdt = 2",
+    );
     ctx.commands_of(fig);
     Ok(())
 }

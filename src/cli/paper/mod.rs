@@ -110,7 +110,12 @@ impl Ctx {
 
     /// Parse `vs3d simulate ARGS --out DIR/runs/NAME` and return the parsed flags, recording
     /// the command under `figure`.
-    fn simulate_line(&mut self, figure: &str, name: &str, args: &[&str]) -> anyhow::Result<SimArgs> {
+    fn simulate_line(
+        &mut self,
+        figure: &str,
+        name: &str,
+        args: &[&str],
+    ) -> anyhow::Result<SimArgs> {
         let out = self.path(&format!("runs/{name}"));
         let mut argv: Vec<String> = vec!["vs3d simulate".into()];
         argv.extend(args.iter().map(|s| s.to_string()));
@@ -125,7 +130,12 @@ impl Ctx {
     }
 
     /// Run a `simulate --geometry` command in-process.
-    pub fn geometry(&mut self, figure: &str, name: &str, args: &[&str]) -> anyhow::Result<super::simulate::GeometryRun> {
+    pub fn geometry(
+        &mut self,
+        figure: &str,
+        name: &str,
+        args: &[&str],
+    ) -> anyhow::Result<super::simulate::GeometryRun> {
         let mut full = vec!["--geometry"];
         full.extend_from_slice(args);
         let a = self.simulate_line(figure, name, &full)?;
@@ -133,13 +143,22 @@ impl Ctx {
     }
 
     /// Run a vision-mode `simulate` command in-process.
-    pub fn vision(&mut self, figure: &str, name: &str, args: &[&str]) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
+    pub fn vision(
+        &mut self,
+        figure: &str,
+        name: &str,
+        args: &[&str],
+    ) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
         let a = self.simulate_line(figure, name, args)?;
         super::simulate_vision::execute(&a).with_context(|| format!("{figure}: run {name}"))
     }
 
     /// Run a `basin` command in-process.
-    pub fn basin(&mut self, figure: &str, args: &[&str]) -> anyhow::Result<vs3d::sim::basin::BasinResult> {
+    pub fn basin(
+        &mut self,
+        figure: &str,
+        args: &[&str],
+    ) -> anyhow::Result<vs3d::sim::basin::BasinResult> {
         let mut argv: Vec<String> = vec!["vs3d basin".into()];
         argv.extend(args.iter().map(|s| s.to_string()));
         let b = BasinLine::try_parse_from(&argv)
@@ -171,7 +190,10 @@ impl Ctx {
             .map(|(_, c)| c.clone())
             .collect();
         if !lines.is_empty() {
-            self.push(&format!("\nCommands ({figure}):\n\n```sh\n{}\n```\n", lines.join("\n")));
+            self.push(&format!(
+                "\nCommands ({figure}):\n\n```sh\n{}\n```\n",
+                lines.join("\n")
+            ));
         }
     }
 }
@@ -195,8 +217,10 @@ impl Paper {
         };
         let stages = figures::stages();
         let pb = indicatif::ProgressBar::new(stages.len() as u64).with_style(
-            indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} stages  {elapsed}  {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} stages  {elapsed}  {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         if !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
             pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
@@ -208,7 +232,8 @@ impl Paper {
             ctx.md.clear();
             f(&mut ctx).with_context(|| format!("stage “{name}”"))?;
             body.push_str(&ctx.md);
-            ctx.timings.push((name.to_string(), ts.elapsed().as_secs_f64()));
+            ctx.timings
+                .push((name.to_string(), ts.elapsed().as_secs_f64()));
             pb.inc(1);
         }
         pb.finish_and_clear();

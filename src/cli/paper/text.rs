@@ -47,7 +47,10 @@ pub fn times(ts: &[f64]) -> String {
     } else {
         format!(
             "{} s",
-            ts.iter().map(|t| format!("{t:.2}")).collect::<Vec<_>>().join(", ")
+            ts.iter()
+                .map(|t| format!("{t:.2}"))
+                .collect::<Vec<_>>()
+                .join(", ")
         )
     }
 }
@@ -57,7 +60,10 @@ pub fn shell_line(argv: &[String]) -> String {
     argv.iter()
         .enumerate()
         .map(|(i, a)| {
-            if i == 0 || a.chars().all(|c| c.is_ascii_alphanumeric() || "-_=.,/:+".contains(c)) {
+            if i == 0
+                || a.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_=.,/:+".contains(c))
+            {
                 a.clone()
             } else {
                 format!("'{}'", a.replace('\'', "'\\''"))
@@ -73,7 +79,9 @@ fn cell(s: &str) -> String {
 
 /// The table as Markdown.
 pub fn table(rows: &[Row]) -> String {
-    let mut t = String::from("| # | quantity | paper | vs3d | verdict | evidence |\n|---|---|---|---|---|---|\n");
+    let mut t = String::from(
+        "| # | quantity | paper | vs3d | verdict | evidence |\n|---|---|---|---|---|---|\n",
+    );
     for (i, r) in rows.iter().enumerate() {
         t.push_str(&format!(
             "| {} | {} | {} | {} | **{}** | {} |\n",
@@ -103,7 +111,10 @@ pub fn assemble(ctx: &Ctx, body: &str, total_s: f64) -> String {
     md.push_str("- **Geometric runs**: the bundled 37-feature table-top target `datasets/paper_target_37.json` (the paper's Fig. 2 has 37 matched features), gain λ = 0.2 s⁻¹ (the paper does not state λ; 0.2 reproduces its initial speeds, see rows 1–2). Features leaving the image are lost unless stated.\n");
     md.push_str("- **Vision-in-the-loop runs**: a rendered table-top scene (five textured planes, ViSP `vpImageSimulator` with a z-buffer depth image), SIFT matching once at t = 0 with RANSAC, KLT tracking with anchoring; the paper's match-once-then-track with `--no-reacquire`, re-acquisition (vs3d's default) in the \"beyond\" runs.\n");
     md.push_str("- **eq. (11)**: `--pivot camera` is s_i(0) = R s*_i + p literally (the paper's r = z starts); `--pivot centroid` rotates about the target centroid (the 122° start, whose literal reading takes the object out of view).\n");
-    md.push_str(&format!("- **Seeds**: {} for the Fig. 1 cloud, the basin and the D435i noise.\n\n", ctx.seed));
+    md.push_str(&format!(
+        "- **Seeds**: {} for the Fig. 1 cloud, the basin and the D435i noise.\n\n",
+        ctx.seed
+    ));
     md.push_str("## Paper vs vs3d\n\nVerdicts: **agrees** (within the stated tolerance), **agrees qualitatively** (same behaviour, numbers differ because the scene/gain differ), **differs**, **paper inconsistent** (the printed text or equation contradicts itself or exact computation; the evidence column says how).\n\n");
     md.push_str(&table(&ctx.rows));
     md.push('\n');
@@ -136,8 +147,14 @@ mod tests {
 
     #[test]
     fn shell_lines_quote_what_needs_it() {
-        let a: Vec<String> = ["vs3d simulate", "--translation=0,0,-0.12", "--out", "a b"].iter().map(|s| s.to_string()).collect();
-        assert_eq!(shell_line(&a), "vs3d simulate --translation=0,0,-0.12 --out 'a b'");
+        let a: Vec<String> = ["vs3d simulate", "--translation=0,0,-0.12", "--out", "a b"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        assert_eq!(
+            shell_line(&a),
+            "vs3d simulate --translation=0,0,-0.12 --out 'a b'"
+        );
     }
 
     #[test]

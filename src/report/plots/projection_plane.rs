@@ -5,8 +5,8 @@
 use super::axes::{extent, tick_formatter, zero_based};
 use super::legend::{draw_legend, entry, legend_height, Glyph, LEGEND_ROW_H};
 use super::{
-    draw_runs, ok, plot_err, render, runs, s, titled, Area, DrawResult, C_BLUE, C_CLOUD,
-    C_DARK, C_EQUILIBRIUM, C_GRID, C_GRID_BOLD, DESC_SIZE, FONT, LEGEND_SIZE, SERIES, TICK_SIZE,
+    draw_runs, ok, plot_err, render, runs, s, titled, Area, DrawResult, C_BLUE, C_CLOUD, C_DARK,
+    C_EQUILIBRIUM, C_GRID, C_GRID_BOLD, DESC_SIZE, FONT, LEGEND_SIZE, SERIES, TICK_SIZE,
 };
 use crate::report::ReportError;
 use crate::trace::Sample;
@@ -126,7 +126,11 @@ fn draw_projection_plane(
         entries.push(entry(Glyph::Line(t.colour, 2), t.label.clone()));
     }
     if !series.is_empty() {
-        let c = if series.len() == 1 { series[0].colour } else { C_DARK };
+        let c = if series.len() == 1 {
+            series[0].colour
+        } else {
+            C_DARK
+        };
         entries.push(entry(Glyph::Circle(c), "start"));
         entries.push(entry(Glyph::Triangle(c), "end"));
     }

@@ -52,7 +52,13 @@ pub struct Chart {
 /// Draw `chart` into the PNG `path`. Non-finite points (and y ≤ 0 on a log axis) are skipped;
 /// errors if no series has a plottable point.
 pub fn xy_chart(path: &Path, chart: &Chart) -> Result<(), ReportError> {
-    let tf = |y: f64| if chart.log_y { (y > 0.0).then(|| y.log10()) } else { Some(y) };
+    let tf = |y: f64| {
+        if chart.log_y {
+            (y > 0.0).then(|| y.log10())
+        } else {
+            Some(y)
+        }
+    };
     let data: Vec<Vec<(f64, f64)>> = chart
         .series
         .iter()
@@ -73,10 +79,14 @@ pub fn xy_chart(path: &Path, chart: &Chart) -> Result<(), ReportError> {
 fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
     const N_X: usize = 10;
     const N_Y: usize = 8;
-    let bars_right = chart.series.iter().zip(data).flat_map(|(s, d)| match s.style {
-        SeriesStyle::Bars { width } => d.iter().map(|p| p.0 + width).collect::<Vec<_>>(),
-        _ => Vec::new(),
-    });
+    let bars_right = chart
+        .series
+        .iter()
+        .zip(data)
+        .flat_map(|(s, d)| match s.style {
+            SeriesStyle::Bars { width } => d.iter().map(|p| p.0 + width).collect::<Vec<_>>(),
+            _ => Vec::new(),
+        });
     let xs = data
         .iter()
         .flatten()
@@ -89,7 +99,11 @@ fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
         .iter()
         .any(|s| matches!(s.style, SeriesStyle::Bars { .. }));
     let (yl, yh) = extent(data.iter().flatten().map(|p| p.1)).unwrap_or((0.0, 1.0));
-    let yl = if has_bars && !chart.log_y { yl.min(0.0) } else { yl };
+    let yl = if has_bars && !chart.log_y {
+        yl.min(0.0)
+    } else {
+        yl
+    };
     let (x0, x1) = pad_range(xl, xh, 0.03, 0.5);
     let (y0, y1) = if chart.log_y {
         (yl.floor().min(yh - 1.0), yh.ceil().max(yl + 1.0))
@@ -140,7 +154,11 @@ fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
         (plot, lh)
     };
     let _ = leg_h;
-    let y_steps = if log_y { ((y1 - y0).round() as usize + 1).max(2) } else { N_Y };
+    let y_steps = if log_y {
+        ((y1 - y0).round() as usize + 1).max(2)
+    } else {
+        N_Y
+    };
     let mut c = ChartBuilder::on(&plot)
         .margin_left(10)
         .margin_right(30)
