@@ -36,6 +36,7 @@ impl Simulate {
 
 /// A finished `simulate --geometry` run: the loop's result, its inputs and the summary as
 /// written to `summary.json` (with the Section II/III analysis of the start).
+#[cfg_attr(not(feature = "vision"), allow(dead_code))] // `paper` reads them (vision builds)
 pub struct GeometryRun {
     pub result: sim::SimResult,
     pub target: Vec<nalgebra::Vector3<f64>>,
