@@ -444,7 +444,7 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     // Section.
     ctx.push("## Fig. 3 — θ0 = 178° about r = [0, 0, 1], p(0) = [0, 0, −0.12] m\n");
     ctx.push(&format!(
-        "Geometric run (37 features): ‖v(0)‖ = {} cm/s, ‖ω(0)‖ = {} °/s, inflection points at {}, ‖e‖ ≤ 1 % of ‖e(0)‖ at {}. The vision-in-the-loop run ({} s, match once then track, {} features) starts at ‖v(0)‖ = {} cm/s, ‖ω(0)‖ = {} °/s (the matched e(0) breaks the rigid constraint, RMS {} mm, and its fitted axis is off the eigen-axis) with inflections at {}. As in the paper, the trajectory starts near the ρ_c line (‖e_N‖ almost constant while the camera mostly translates), leaves it as the rotation picks up, and ‖e‖ has a flex with a small slope.\n",
+        "Geometric run (37 features): ‖v(0)‖ = {} cm/s, ‖ω(0)‖ = {} °/s, inflection points at {}, ‖e‖ ≤ 1 % of ‖e(0)‖ at {}. The vision-in-the-loop run ({} s, match once then track, {} features) starts at ‖v(0)‖ = {} cm/s, ‖ω(0)‖ = {} °/s (the matched e(0) breaks the rigid constraint, RMS {} mm, and its fitted axis is off the eigen-axis) with inflections at {}. The rendered images carry no sensor noise: the vision run's errors are those of matching and tracking, as in the paper's simulation-vs-experiment comparison (D435i-like depth noise is in the \"beyond\" section). As in the paper, the trajectory starts near the ρ_c line (‖e_N‖ almost constant while the camera mostly translates), leaves it as the rotation picks up, and ‖e‖ has a flex with a small slope.\n",
         num(100.0 * v_g, 2), num(w_g.to_degrees(), 2), times(&gs.inflection_times), opt(gs.time_to_1pct, 1, " s"),
         ctx.budget.vision_fig3, v.target_points.len(), num(100.0 * v_v, 2), num(w_v.to_degrees(), 2), num(1e3 * fit.rms_residual, 2), times(&vs.inflection_times)
     ));
@@ -1318,6 +1318,7 @@ fn beyond_noise(ctx: &mut Ctx) -> anyhow::Result<()> {
             ),
         ],
     )?;
+    ctx.push("\n‖e‖ is taken over the current feature set, so each re-acquisition that adds features makes it step up (the new features carry their whole remaining error); the final pose error (ground truth of the simulated camera) is the comparable measure. Depth noise enters s directly (3D features), which is what the paper's conclusion suggests avoiding by servoing on (u, v, z).\n");
     ctx.figure(
         "beyond_noise_error_norm.png",
         "Beyond the paper: the error norm of the vision runs with and without D435i-like noise",
