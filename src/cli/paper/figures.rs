@@ -1192,7 +1192,7 @@ fn equations(ctx: &mut Ctx) -> anyhow::Result<()> {
     ));
     ctx.push("## Eqs. (13), (27)–(33) against the exact law\n");
     ctx.push(&format!(
-        "vs3d implements the law (9) in an exact closed form (`src/control/law.rs`: ω = λ G*⁻¹ Σ q_i × e_i, v = λ ē + s_Σ × ω), tested against an SVD pseudo-inverse. The printed equations were evaluated literally (`src/analysis/paper.rs`) on the 37-feature target (‖s*_Σ‖ = {} m) at the Fig. 3 start and at the same angle about r̂_c; rows above. Summary: (28) is exact; (27) and (29) hold only for a target centred on the camera (s*_Σ = 0), which no camera sees; (30) is not a first-order expansion of R at π; (33) has the right magnitude and the wrong sign; (13b) writes s* for s*_Σ. The conclusions the paper draws from them (slow rotation near π, straight centroid path) do hold in the runs.\n",
+        "vs3d implements the law (9) in an exact closed form (`src/control/law.rs`: ω = λ G*⁻¹ Σ q_i × e_i, v = λ ē + s_Σ × ω), tested against an SVD pseudo-inverse. The printed equations were evaluated literally (`src/analysis/paper.rs`) on the 37-feature target (‖s*_Σ‖ = {} m) at the Fig. 3 start and at the same angle about r̂_c; rows above. Summary: (28) is exact; (27) and (29) hold only for a target centred on the camera (s*_Σ = 0), which no camera sees; (30) is not a first-order expansion of R at π; (33) has the right magnitude and the wrong sign; (13b) writes s* for s*_Σ. The conclusion the paper draws from them, a slow rotation near θ = π at |ω| ≈ λ|δθ|, does hold (the rows on ‖ω(0)‖ and eq. (33)).\n",
         num(c.norm(), 3)
     ));
     Ok(())
