@@ -25,77 +25,107 @@ impl Simulate {
         if !a.geometry {
             return vision_mode(a);
         }
-        vs3d::control::check_gain(a.lambda)?;
-        let k = camera(&a.camera)?;
-        let target = load_target(&a.target)?;
-        vs3d::features::validate_points("target", &target, true).context("invalid target")?;
-        let initial = displace(
-            &target,
-            &v3(a.axis),
-            a.angle.to_radians(),
-            &v3(a.translation),
-            a.pivot.into(),
-        )?;
-        let noise = (a.pixel_noise > 0.0 || a.depth_noise > 0.0).then_some(Noise {
-            pixel_sigma: a.pixel_noise,
-            depth_sigma: a.depth_noise,
-            seed: a.seed,
-        });
-        let cfg = SimConfig {
-            camera: k,
-            lambda: a.lambda,
-            dt: a.dt,
-            duration: a.duration,
-            ignore_fov: a.ignore_fov,
-            fov_guard: a.fov_guard,
-            margin_px: a.margin,
-            saturation: Saturation::new(a.max_linear, a.max_angular.to_radians())?,
-            noise,
-            stop_when_converged: false,
-            record_tracks: true,
-        };
-        if !a.ignore_fov {
-            if let Some(i) = initial.iter().position(|p| !k.sees(p, 0.0)) {
-                bail!("initial feature {i} does not project inside the {}×{} image; choose a smaller displacement, --pivot centroid, or --ignore-fov", k.width, k.height);
-            }
-        }
-        let mut robot = super::common::RobotStream::open(&a.robot, cfg.saturation)?;
-        let res = sim::run(&cfg, &target, &initial)?;
-        // The geometric loop runs far faster than real time: its commands are streamed after
-        // it, one per trajectory.csv row at the pace of --dt.
-        let robot_report = match robot.take() {
-            Some(mut r) => {
-                for (i, sm) in res.samples.iter().enumerate() {
-                    r.send(sm.t, i as u64, sm.state.into(), &sm.twist)?;
-                }
-                let (sent, describe) = (r.sent, r.describe.clone());
-                let fired = r.finish()?;
-                Some(
-                    serde_json::json!({"output": describe, "commands_sent": sent + 1, "watchdog_fired": fired}),
-                )
-            }
-            None => None,
-        };
-        let s = &res.summary;
-        let mut summary = serde_json::to_value(s)?;
-        if let Some(r) = robot_report {
-            summary["robot"] = r;
-        }
-        finish_run(
-            a,
-            "geometry",
-            summary,
-            &k,
-            &res.samples,
-            &res.tracks,
-            &target,
-            &initial,
-        )?;
+        let g = run_geometry(a)?;
+        let s = &g.result.summary;
         if !a.json {
             print_summary(s, a.out.as_ref());
         }
         Ok(if s.completed { 0 } else { 3 })
     }
+}
+
+/// A finished `simulate --geometry` run: the loop's result, its inputs and the summary as
+/// written to `summary.json` (with the Section II/III analysis of the start).
+#[cfg_attr(not(feature = "vision"), allow(dead_code))] // `paper` reads them (vision builds)
+pub struct GeometryRun {
+    pub result: sim::SimResult,
+    pub target: Vec<nalgebra::Vector3<f64>>,
+    pub initial: Vec<nalgebra::Vector3<f64>>,
+    pub camera: vs3d::camera::Intrinsics,
+    pub summary: serde_json::Value,
+}
+
+/// `simulate --geometry` up to its printed summary: the loop, then the outputs of
+/// [`finish_run`] into `--out`. Used by `simulate` and, in-process, by `paper`.
+pub fn run_geometry(a: &SimArgs) -> anyhow::Result<GeometryRun> {
+    super::common::checked_steps(a)?;
+    vs3d::control::check_gain(a.lambda)?;
+    let k = camera(&a.camera)?;
+    let target = load_target(&a.target)?;
+    vs3d::features::validate_points("target", &target, true).context("invalid target")?;
+    let initial = match &a.initial {
+        Some(path) => {
+            let p = load_points(path)?;
+            if p.len() != target.len() {
+                bail!(
+                    "--initial has {} points and the target {}: they are matched by order",
+                    p.len(),
+                    target.len()
+                );
+            }
+            p
+        }
+        None => displace(
+            &target,
+            &v3(a.axis),
+            a.angle.to_radians(),
+            &v3(a.translation),
+            a.pivot.into(),
+        )?,
+    };
+    let noise = (a.pixel_noise > 0.0 || a.depth_noise > 0.0).then_some(Noise {
+        pixel_sigma: a.pixel_noise,
+        depth_sigma: a.depth_noise,
+        seed: a.seed,
+    });
+    let cfg = SimConfig {
+        camera: k,
+        lambda: a.lambda,
+        dt: a.dt,
+        duration: a.duration,
+        ignore_fov: a.ignore_fov,
+        fov_guard: a.fov_guard,
+        margin_px: a.margin,
+        saturation: Saturation::new(a.max_linear, a.max_angular.to_radians())?,
+        noise,
+        stop_when_converged: false,
+        record_tracks: true,
+    };
+    if !a.ignore_fov {
+        if let Some(i) = initial.iter().position(|p| !k.sees(p, 0.0)) {
+            bail!("initial feature {i} does not project inside the {}×{} image; choose a smaller displacement, --pivot centroid, or --ignore-fov", k.width, k.height);
+        }
+    }
+    let mut robot = super::common::RobotStream::open(&a.robot, cfg.saturation)?;
+    let result = sim::run(&cfg, &target, &initial)?;
+    // The geometric loop runs far faster than real time: its commands are streamed after it,
+    // one per trajectory.csv row at the pace of --dt.
+    let mut summary = serde_json::to_value(&result.summary)?;
+    if let Some(mut r) = robot.take() {
+        for (i, sm) in result.samples.iter().enumerate() {
+            r.send(sm.t, i as u64, sm.state.into(), &sm.twist)?;
+        }
+        let (sent, describe) = (r.sent, r.describe.clone());
+        let fired = r.finish()?;
+        summary["robot"] = serde_json::json!({"output": describe, "commands_sent": sent + 1, "watchdog_fired": fired});
+    }
+    let summary = finish_run(
+        a,
+        "geometry",
+        summary,
+        &k,
+        &result.samples,
+        &result.tracks,
+        &target,
+        &initial,
+    )?;
+    Ok(GeometryRun {
+        result,
+        target,
+        initial,
+        camera: k,
+        summary,
+    })
 }
 
 #[cfg(feature = "vision")]
