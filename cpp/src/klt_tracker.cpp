@@ -23,7 +23,6 @@
 #include <algorithm>
 #include <cmath>
 
-#include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
 #include <visp3/klt/vpKltOpencv.h>
 
@@ -59,131 +58,6 @@ void apply(vpKltOpencv &klt, const KltParams &p)
 
 } // namespace
 
-// One image's LK pyramid, as calcOpticalFlowPyrLK takes it: the levels (with their borders)
-// built once by buildOpticalFlowPyramid, and each level's Scharr derivatives (CV_16SC2, inside
-// a zero border of the window size, as buildOpticalFlowPyramid lays them out).
-//
-// OpenCV computes the derivatives of every level of the whole image, but LK reads them only in
-// each point's window on each level of the image it tracks *from*: rows and columns
-// floor(p / 2^L - (w - 1) / 2) + [0, w] (bilinear weights need the extra row and column). So
-// derivatives_for() computes them there only (with two pixels of margin), with the same integer
-// formula and the same reflect-101 borders as OpenCV's calcScharrDeriv; whole levels (with
-// cv::Scharr, the same kernels) when the windows would cover a good part of a level anyway. Pixels outside the windows keep stale values that
-// LK never reads; the border stays zero. The result is bit-identical (tests/bridge_tracking.rs
-// compares with a plain vpKltOpencv).
-struct Pyramid {
-  std::vector<cv::Mat> levels;
-  std::vector<cv::Mat> deriv;      // ROI inside deriv_full, one per level
-  std::vector<cv::Mat> deriv_full; // with the zero border
-  int border = 0;
-  bool ok = false;
-  std::vector<int> tmp0, tmp1; // row buffers of scharr()
-
-  void build(const cv::Mat &img, int win, int max_level)
-  {
-    cv::buildOpticalFlowPyramid(img, levels, cv::Size(win, win), max_level, false, cv::BORDER_REFLECT_101,
-                                cv::BORDER_CONSTANT, false);
-    if (static_cast<int>(deriv.size()) != static_cast<int>(levels.size()) || border != win) {
-      deriv.assign(levels.size(), cv::Mat());
-      deriv_full.assign(levels.size(), cv::Mat());
-    }
-    border = win;
-    for (std::size_t l = 0; l < levels.size(); ++l) {
-      const cv::Size sz = levels[l].size();
-      if (deriv[l].size() != sz) {
-        deriv_full[l] = cv::Mat::zeros(sz.height + 2 * win, sz.width + 2 * win, CV_16SC2);
-        deriv[l] = deriv_full[l](cv::Rect(win, win, sz.width, sz.height));
-      }
-    }
-    ok = true;
-  }
-
-  // Scharr derivatives of level `l` at rows [y0, y1] and columns [x0, x1] (clipped).
-  void scharr(std::size_t l, int x0, int y0, int x1, int y1)
-  {
-    const cv::Mat &I = levels[l];
-    cv::Mat &D = deriv[l];
-    const int rows = I.rows, cols = I.cols;
-    x0 = std::max(x0, 0);
-    y0 = std::max(y0, 0);
-    x1 = std::min(x1, cols - 1);
-    y1 = std::min(y1, rows - 1);
-    if (x0 > x1 || y0 > y1)
-      return;
-    const int r_lo = rows > 1 ? 1 : 0, r_hi = rows > 1 ? rows - 2 : 0;
-    const int c_lo = cols > 1 ? 1 : 0, c_hi = cols > 1 ? cols - 2 : 0;
-    // Vertical pass into row buffers over [x0 - 1, x1 + 1] (reflect-101 at the image edges, as
-    // OpenCV's ScharrDerivInvoker), then the horizontal pass.
-    const int n = x1 - x0 + 1;
-    tmp0.resize(static_cast<std::size_t>(n + 2));
-    tmp1.resize(static_cast<std::size_t>(n + 2));
-    int *t0 = tmp0.data() + 1, *t1 = tmp1.data() + 1;
-    const int cl = x0 > 0 ? x0 - 1 : c_lo, cr = x1 < cols - 1 ? x1 + 1 : c_hi;
-    for (int y = y0; y <= y1; ++y) {
-      const uchar *s0 = I.ptr<uchar>(y > 0 ? y - 1 : r_lo);
-      const uchar *s1 = I.ptr<uchar>(y);
-      const uchar *s2 = I.ptr<uchar>(y < rows - 1 ? y + 1 : r_hi);
-      for (int i = 0; i < n; ++i) {
-        const int c = x0 + i;
-        t0[i] = (s0[c] + s2[c]) * 3 + s1[c] * 10;
-        t1[i] = s2[c] - s0[c];
-      }
-      t0[-1] = (s0[cl] + s2[cl]) * 3 + s1[cl] * 10;
-      t1[-1] = s2[cl] - s0[cl];
-      t0[n] = (s0[cr] + s2[cr]) * 3 + s1[cr] * 10;
-      t1[n] = s2[cr] - s0[cr];
-      short *d = D.ptr<short>(y) + 2 * x0;
-      for (int i = 0; i < n; ++i) {
-        d[2 * i] = static_cast<short>(t0[i + 1] - t0[i - 1]);
-        d[2 * i + 1] = static_cast<short>((t1[i + 1] + t1[i - 1]) * 3 + t1[i] * 10);
-      }
-    }
-  }
-
-  // Fill the derivatives LK will read when tracking `pts` from this image with window `win`.
-  void derivatives_for(const std::vector<cv::Point2f> &pts, int win)
-  {
-    const float half = (win - 1) * 0.5f;
-    const int m = 2; // margin (px) beyond the window LK reads
-    for (std::size_t l = 0; l < levels.size(); ++l) {
-      const long area = static_cast<long>(levels[l].rows) * levels[l].cols;
-      const long side = win + 1 + 2 * m;
-      if (static_cast<long>(pts.size()) * side * side * 4 >= area) {
-        // The windows would cover a good part of the level: OpenCV's vectorised Scharr over the
-        // whole level is cheaper (the same kernels, exact in 16-bit integers).
-        cv::Mat dx, dy;
-        cv::Scharr(levels[l], dx, CV_16S, 1, 0, 1.0, 0.0, cv::BORDER_REFLECT_101);
-        cv::Scharr(levels[l], dy, CV_16S, 0, 1, 1.0, 0.0, cv::BORDER_REFLECT_101);
-        const cv::Mat both[2] = {dx, dy};
-        cv::merge(both, 2, deriv[l]);
-        if (deriv[l].datastart != deriv_full[l].datastart)
-          throw std::logic_error("Pyramid: the derivatives left their bordered buffer");
-        continue;
-      }
-      const float scale = static_cast<float>(1. / (1 << l));
-      for (const cv::Point2f &p : pts) {
-        const cv::Point2f q = p * scale - cv::Point2f(half, half);
-        if (!(std::isfinite(q.x) && std::isfinite(q.y)))
-          continue;
-        const int x = cvFloor(q.x), y = cvFloor(q.y);
-        scharr(l, x - m, y - m, x + win + m, y + win + m);
-      }
-    }
-  }
-
-  // The layout calcOpticalFlowPyrLK reads as "levels with derivatives": level, derivative, ...
-  std::vector<cv::Mat> with_derivatives() const
-  {
-    std::vector<cv::Mat> v;
-    v.reserve(2 * levels.size());
-    for (std::size_t l = 0; l < levels.size(); ++l) {
-      v.push_back(levels[l]);
-      v.push_back(deriv[l]);
-    }
-    return v;
-  }
-};
-
 // Derived to reach m_gray / m_prevGray / m_points / m_points_id (protected in vpKltOpencv).
 struct KltTracker::Impl : public vpKltOpencv {
   KltParams params{};
@@ -203,41 +77,42 @@ struct KltTracker::Impl : public vpKltOpencv {
     return out;
   }
 
-  // Pyramids of m_gray and m_prevGray, built lazily and at most once per image.
-  Pyramid pyr_gray, pyr_prev;
+  // Pyramids of m_gray and m_prevGray (levels with derivatives, as buildOpticalFlowPyramid lays
+  // them out), built lazily and at most once per image.
+  std::vector<cv::Mat> pyr_gray, pyr_prev;
+  bool pyr_gray_ok = false, pyr_prev_ok = false;
 
-  const Pyramid &gray_pyramid()
+  void build_pyramid(const cv::Mat &img, std::vector<cv::Mat> &pyr) const
   {
-    if (!pyr_gray.ok)
-      pyr_gray.build(m_gray, m_winSize, m_pyrMaxLevel);
+    cv::buildOpticalFlowPyramid(img, pyr, cv::Size(m_winSize, m_winSize), m_pyrMaxLevel, true, cv::BORDER_REFLECT_101,
+                                cv::BORDER_CONSTANT, false);
+  }
+  const std::vector<cv::Mat> &gray_pyramid()
+  {
+    if (!pyr_gray_ok) {
+      build_pyramid(m_gray, pyr_gray);
+      pyr_gray_ok = true;
+    }
     return pyr_gray;
   }
-  const Pyramid &prev_pyramid()
+  const std::vector<cv::Mat> &prev_pyramid()
   {
-    if (!pyr_prev.ok)
-      pyr_prev.build(m_prevGray, m_winSize, m_pyrMaxLevel);
+    if (!pyr_prev_ok) {
+      build_pyramid(m_prevGray, pyr_prev);
+      pyr_prev_ok = true;
+    }
     return pyr_prev;
   }
   // m_gray or m_prevGray changed outside lk_track (init*, new parameters).
-  void invalidate_pyramids() { pyr_gray.ok = pyr_prev.ok = false; }
-
-  // calcOpticalFlowPyrLK of `pts` from the image of pyramid `a` (its derivatives filled where
-  // LK reads them) to the image of pyramid `b`.
-  void lk(Pyramid &a, const Pyramid &b, const std::vector<cv::Point2f> &pts, std::vector<cv::Point2f> &out,
-          std::vector<uchar> &status, int flags)
-  {
-    std::vector<float> err;
-    a.derivatives_for(pts, m_winSize);
-    cv::calcOpticalFlowPyrLK(a.with_derivatives(), b.levels, pts, out, status, err, cv::Size(m_winSize, m_winSize),
-                             m_pyrMaxLevel, m_termcrit, flags, m_minEigThreshold);
-  }
+  void invalidate_pyramids() { pyr_gray_ok = pyr_prev_ok = false; }
 
   // The current image becomes the previous one, with its pyramid.
   void shift_images()
   {
     cv::swap(m_prevGray, m_gray);
     std::swap(pyr_prev, pyr_gray);
-    pyr_gray.ok = false;
+    std::swap(pyr_prev_ok, pyr_gray_ok);
+    pyr_gray_ok = false;
   }
 
   // Track without features: keep vpKltOpencv's image bookkeeping consistent.
@@ -267,12 +142,12 @@ struct KltTracker::Impl : public vpKltOpencv {
     I.copyTo(m_gray);
     if (!had_image) {
       m_gray.copyTo(m_prevGray);
-      pyr_prev.ok = false;
+      pyr_prev_ok = false;
     }
     std::vector<uchar> status;
-    prev_pyramid();
-    gray_pyramid();
-    lk(pyr_prev, pyr_gray, m_points[0], m_points[1], status, flags);
+    std::vector<float> err;
+    cv::calcOpticalFlowPyrLK(prev_pyramid(), gray_pyramid(), m_points[0], m_points[1], status, err,
+                             cv::Size(m_winSize, m_winSize), m_pyrMaxLevel, m_termcrit, flags, m_minEigThreshold);
     for (int i = static_cast<int>(status.size()) - 1; i >= 0; --i) {
       if (status[static_cast<std::size_t>(i)] == 0) {
         m_points[0].erase(m_points[0].begin() + i);
@@ -343,9 +218,9 @@ struct KltTracker::Impl : public vpKltOpencv {
       return;
     if (m_prevGray.empty() || m_gray.empty())
       throw std::runtime_error("backward tracking needs two frames (call track() first)");
-    gray_pyramid();
-    prev_pyramid();
-    lk(pyr_gray, pyr_prev, from, to, status, cv::OPTFLOW_USE_INITIAL_FLOW);
+    std::vector<float> err;
+    cv::calcOpticalFlowPyrLK(gray_pyramid(), prev_pyramid(), from, to, status, err, cv::Size(m_winSize, m_winSize),
+                             m_pyrMaxLevel, m_termcrit, cv::OPTFLOW_USE_INITIAL_FLOW, m_minEigThreshold);
   }
 };
 
