@@ -56,6 +56,21 @@ void apply(vpKltOpencv &klt, const KltParams &p)
   klt.setMinEigThreshold(p.min_eig_threshold);
 }
 
+// (id, u, v) points → OpenCV points and ViSP ids; non-finite coordinates are an error.
+void split_points(rust::Slice<const Keypoint> points, std::vector<cv::Point2f> &pts, std::vector<long> &ids)
+{
+  pts.clear();
+  ids.clear();
+  pts.reserve(points.size());
+  ids.reserve(points.size());
+  for (const Keypoint &k : points) {
+    if (!std::isfinite(k.u) || !std::isfinite(k.v))
+      throw std::invalid_argument("non-finite point coordinates (id " + std::to_string(k.id) + ")");
+    pts.emplace_back(static_cast<float>(k.u), static_cast<float>(k.v));
+    ids.push_back(static_cast<long>(k.id));
+  }
+}
+
 } // namespace
 
 // Derived to reach m_gray / m_prevGray / m_points / m_points_id (protected in vpKltOpencv).
@@ -280,14 +295,7 @@ void KltTracker::init_with_points(rust::Slice<const std::uint8_t> grey, std::uin
     const cv::Mat I = detail::to_cv_header(grey, width, height, stride);
     std::vector<cv::Point2f> pts;
     std::vector<long> ids;
-    pts.reserve(points.size());
-    ids.reserve(points.size());
-    for (const Keypoint &k : points) {
-      if (!std::isfinite(k.u) || !std::isfinite(k.v))
-        throw std::invalid_argument("non-finite point coordinates (id " + std::to_string(k.id) + ")");
-      pts.emplace_back(static_cast<float>(k.u), static_cast<float>(k.v));
-      ids.push_back(static_cast<long>(k.id));
-    }
+    split_points(points, pts, ids);
     // With ids.size() == pts.size() ViSP keeps our ids and sets the next free id to max + 1.
     impl_->initTracking(I, pts, ids);
     impl_->forget_previous();
@@ -315,14 +323,7 @@ void KltTracker::set_points(rust::Slice<const Keypoint> points)
       throw std::runtime_error("set_points() needs an initialised tracker (init_* or track first)");
     std::vector<cv::Point2f> pts;
     std::vector<long> ids;
-    pts.reserve(points.size());
-    ids.reserve(points.size());
-    for (const Keypoint &k : points) {
-      if (!std::isfinite(k.u) || !std::isfinite(k.v))
-        throw std::invalid_argument("non-finite point coordinates (id " + std::to_string(k.id) + ")");
-      pts.emplace_back(static_cast<float>(k.u), static_cast<float>(k.v));
-      ids.push_back(static_cast<long>(k.id));
-    }
+    split_points(points, pts, ids);
     impl_->replace_points(pts, ids);
   });
 }

@@ -217,7 +217,6 @@ pub fn execute(
         Ok(())
     };
     let res = run_vision(&cfg, &renderer, &world_from_des, &mut sink);
-    drop(sink);
     // The final zero twist, whatever happened in the loop.
     let robot_report = match robot.take() {
         Some(r) => {

@@ -306,7 +306,7 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     let vd = format!("{}", ctx.budget.vision_fig3);
     let mut va = start.to_vec();
     va.extend(["--duration", &vd, "--no-reacquire", "--keyframes", "3"]);
-    let (v, _) = vision_or_skip(ctx, fig, "fig3-vision", &va)?;
+    let (v, _) = vision_run(ctx, fig, "fig3-vision", &va)?;
     // The simulation "initialised with the same e(0)": the vision run's matched points.
     let vdir = ctx.out.join("runs/fig3-vision");
     write_points(&vdir.join("target_points.json"), &v.target_points)?;
@@ -473,7 +473,7 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn vision_or_skip(
+fn vision_run(
     ctx: &mut Ctx,
     fig: &str,
     name: &str,
@@ -814,7 +814,7 @@ fn fig6(ctx: &mut Ctx) -> anyhow::Result<()> {
     let d = format!("{}", ctx.budget.vision_122);
     let mut a = start.to_vec();
     a.extend(["--duration", &d, "--no-reacquire", "--keyframes", "2"]);
-    let (v, _) = vision_or_skip(ctx, fig, "fig6-vision-122", &a)?;
+    let (v, _) = vision_run(ctx, fig, "fig6-vision-122", &a)?;
     keep("122-vision", &v.samples, &v.summary.base.inflection_times);
     keep_pose("122-vision", &v.summary);
     let k = Intrinsics::d435i();
@@ -1039,10 +1039,10 @@ fn fig8(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
         "--keyframes",
         "2",
     ];
-    let (p, _) = vision_or_skip(ctx, fig, "fig8-vision-plain", &base)?;
+    let (p, _) = vision_run(ctx, fig, "fig8-vision-plain", &base)?;
     let mut ga = base.to_vec();
     ga.push("--fov-guard");
-    let (g, _) = vision_or_skip(ctx, fig, "fig8-vision-fov-guard", &ga)?;
+    let (g, _) = vision_run(ctx, fig, "fig8-vision-fov-guard", &ga)?;
     ctx.rows.push(row(
         "Fig. 8 (experiment): features leaving the image, vision loop",
         "3 features leave without the algorithm; none with it",
@@ -1202,7 +1202,7 @@ fn beyond_noise(ctx: &mut Ctx) -> anyhow::Result<()> {
     let fig = "Beyond: noise";
     let d = format!("{}", ctx.budget.vision_noise);
     let seed = ctx.seed.to_string();
-    let (n178, _) = vision_or_skip(
+    let (n178, _) = vision_run(
         ctx,
         fig,
         "beyond-178-d435i-noise",
@@ -1225,7 +1225,7 @@ fn beyond_noise(ctx: &mut Ctx) -> anyhow::Result<()> {
             "2",
         ],
     )?;
-    let (n122, _) = vision_or_skip(
+    let (n122, _) = vision_run(
         ctx,
         fig,
         "beyond-122-d435i-noise",
