@@ -396,19 +396,7 @@ fn simulate_streams_its_trajectory_to_a_udp_robot() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let cols: Vec<usize> = ["vx", "vy", "vz", "wx", "wy", "wz"]
-        .iter()
-        .map(|n| header.iter().position(|h| h == n).unwrap())
-        .collect();
-    let rows: Vec<Vec<f64>> = lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            cols.iter().map(|c| f[*c].parse().unwrap()).collect()
-        })
-        .collect();
+    let rows = common::csv_columns(&out.join("trajectory.csv"), &common::TWIST_COLUMNS);
     assert_eq!(
         msgs.len(),
         rows.len() + 1,

@@ -6,6 +6,8 @@
 //! `ros2/loopback.xml` (loopback only, no multicast); the tests check that file before anything
 //! starts and fail if it does not say so. Each receiver stops by itself (count, idle, timeout).
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -88,27 +90,6 @@ fn twist(m: &serde_json::Value) -> Vec<f64> {
         .collect()
 }
 
-/// `(t, [vx … wz])` of every row of trajectory.csv.
-fn trajectory(path: &Path) -> Vec<(f64, Vec<f64>)> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
-    let cols: Vec<usize> = ["vx", "vy", "vz", "wx", "wy", "wz"]
-        .iter()
-        .map(|n| col(n))
-        .collect();
-    lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                f[col("t")].parse().unwrap(),
-                cols.iter().map(|c| f[*c].parse().unwrap()).collect(),
-            )
-        })
-        .collect()
-}
-
 #[test]
 fn simulate_streams_each_trajectory_row_as_twist_stamped() {
     let dir = tempfile::tempdir().unwrap();
@@ -135,7 +116,10 @@ fn simulate_streams_each_trajectory_row_as_twist_stamped() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let msgs = messages(rx);
-    let rows = trajectory(&out.join("trajectory.csv"));
+    let traj = out.join("trajectory.csv");
+    let times = common::csv_columns(&traj, &["t"]);
+    let twists = common::csv_columns(&traj, &common::TWIST_COLUMNS);
+    let rows: Vec<(f64, Vec<f64>)> = times.iter().map(|t| t[0]).zip(twists).collect();
     // One message per row, in order, then the final zero twist.
     assert_eq!(
         msgs.len(),
@@ -209,7 +193,7 @@ fn live_servo_publishes_on_a_ros2_topic_with_a_zero_twist_last() {
     assert!(twist(last).iter().all(|x| *x == 0.0), "{last}");
     // What was received is what live.csv says was sent (the first frames may go out before
     // the DDS reader is matched: compare the tail, row by row).
-    let csv = trajectory_live(&out.join("live.csv"));
+    let csv = common::csv_columns(&out.join("live.csv"), &common::TWIST_COLUMNS);
     let sent = &msgs[..msgs.len() - 1];
     assert!(sent.len() <= csv.len());
     for (m, row) in sent.iter().rev().zip(csv.iter().rev()) {
@@ -217,28 +201,6 @@ fn live_servo_publishes_on_a_ros2_topic_with_a_zero_twist_last() {
             assert!((a - b).abs() <= 1e-9 * b.abs().max(1e-6), "{a} vs {b}");
         }
     }
-}
-
-/// The sent twist of every row of live.csv (`cmd_*` columns, as replay.csv).
-fn trajectory_live(path: &Path) -> Vec<Vec<f64>> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let cols: Vec<usize> = ["vx", "vy", "vz", "wx", "wy", "wz"]
-        .iter()
-        .map(|n| {
-            header
-                .iter()
-                .position(|h| h == n)
-                .unwrap_or_else(|| panic!("live.csv has no column {n}: {header:?}"))
-        })
-        .collect();
-    lines
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            cols.iter().map(|c| f[*c].parse().unwrap()).collect()
-        })
-        .collect()
 }
 
 #[test]

@@ -154,3 +154,29 @@ pub fn receive_all(rx: &std::net::UdpSocket, max: usize) -> Vec<serde_json::Valu
     }
     out
 }
+
+/// The named numeric columns of a CSV file with a header (trajectory.csv, replay.csv,
+/// live.csv), one `Vec` per row in the order of `names`.
+pub fn csv_columns(path: &std::path::Path, names: &[&str]) -> Vec<Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header line").split(',').collect();
+    let cols: Vec<usize> = names
+        .iter()
+        .map(|n| {
+            header
+                .iter()
+                .position(|h| h == n)
+                .unwrap_or_else(|| panic!("{} has no column {n}: {header:?}", path.display()))
+        })
+        .collect();
+    lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            cols.iter().map(|c| f[*c].parse().unwrap()).collect()
+        })
+        .collect()
+}
+
+/// The twist columns of trajectory.csv / replay.csv / live.csv.
+pub const TWIST_COLUMNS: [&str; 6] = ["vx", "vy", "vz", "wx", "wy", "wz"];
