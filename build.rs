@@ -238,7 +238,11 @@ mod ros2 {
     pub const BRIDGE: &str = "src/vision/dds.rs";
 
     /// The messages vs3d publishes and subscribes to (their dependencies come along).
-    const ROOTS: &[&str] = &["geometry_msgs/TwistStamped"];
+    const ROOTS: &[&str] = &[
+        "geometry_msgs/TwistStamped",
+        "sensor_msgs/Image",
+        "sensor_msgs/CameraInfo",
+    ];
 
     pub fn write_idl(msg_dir: &Path, out_dir: &Path) -> PathBuf {
         println!("cargo:rerun-if-changed={}", msg_dir.display());

@@ -49,7 +49,13 @@ impl Live {
 }
 
 /// Open `--source SPEC`.
-fn open_source(spec: &str) -> anyhow::Result<Box<dyn FrameSource>> {
+/// How long a ROS 2 source waits for camera_info, and then for each colour/depth pair.
+const ROS2_SOURCE_TIMEOUT: Duration = Duration::from_secs(10);
+
+fn open_source(spec: &str, ros_domain: Option<u32>) -> anyhow::Result<Box<dyn FrameSource>> {
+    if spec == "ros2" || spec.starts_with("ros2:") {
+        return open_ros2(spec, super::common::ros_domain(ros_domain)?);
+    }
     if let Some(dir) = spec.strip_prefix("dataset:") {
         let seq =
             Sequence::open(Path::new(dir), None).with_context(|| format!("--source {spec}"))?;
@@ -58,7 +64,24 @@ fn open_source(spec: &str) -> anyhow::Result<Box<dyn FrameSource>> {
     if spec == "realsense" || spec.starts_with("realsense:") || spec.starts_with("playback:") {
         return open_realsense(spec);
     }
-    bail!("--source {spec:?}: unknown source; use realsense[:SERIAL], playback:FILE or dataset:DIR")
+    bail!("--source {spec:?}: unknown source; use realsense[:SERIAL], playback:FILE, ros2[:PREFIX] or dataset:DIR")
+}
+
+#[cfg(feature = "ros2")]
+fn open_ros2(spec: &str, domain: u32) -> anyhow::Result<Box<dyn FrameSource>> {
+    let prefix = spec
+        .strip_prefix("ros2:")
+        .unwrap_or(vs3d::vision::dds::DEFAULT_PREFIX);
+    Ok(Box::new(
+        vs3d::vision::dds::Ros2Source::open(prefix, domain, ROS2_SOURCE_TIMEOUT)
+            .with_context(|| format!("--source {spec}"))?,
+    ))
+}
+
+#[cfg(not(feature = "ros2"))]
+fn open_ros2(spec: &str, _domain: u32) -> anyhow::Result<Box<dyn FrameSource>> {
+    let _ = ROS2_SOURCE_TIMEOUT;
+    bail!("--source {spec}: this vs3d was built without ROS 2; run `scripts/setup --ros2`, then `cargo build --release --features ros2`")
 }
 
 #[cfg(feature = "realsense")]
@@ -78,9 +101,12 @@ fn open_realsense(spec: &str) -> anyhow::Result<Box<dyn FrameSource>> {
 /// format: `DIR/sequence.json` with the view as its target (and as its one frame).
 #[derive(Debug, Args)]
 pub struct CaptureTarget {
-    /// realsense[:SERIAL] | playback:FILE | dataset:DIR
+    /// realsense[:SERIAL] | playback:FILE | ros2[:PREFIX] | dataset:DIR
     #[arg(long)]
     source: String,
+    /// ROS 2 domain id for ros2[:PREFIX] (default: $ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    ros_domain: Option<u32>,
     /// Skip the first N frames (auto-exposure settling on a camera, a chosen frame of a
     /// recording).
     #[arg(long, default_value = "0")]
@@ -92,7 +118,7 @@ pub struct CaptureTarget {
 
 impl CaptureTarget {
     fn run(self) -> anyhow::Result<i32> {
-        let mut src = open_source(&self.source)?;
+        let mut src = open_source(&self.source, self.ros_domain)?;
         let k = src.info().colour;
         let mut skipped = 0;
         let frame = loop {
@@ -166,7 +192,9 @@ impl CaptureTarget {
 /// SIGINT/SIGTERM.
 #[derive(Debug, Args)]
 pub struct Servo {
-    /// realsense[:SERIAL] | playback:FILE | dataset:DIR
+    /// realsense[:SERIAL] | playback:FILE | ros2[:PREFIX] (realsense2_camera's topics under
+    /// PREFIX, default /camera/camera: color/image_raw, aligned_depth_to_color/image_raw,
+    /// color/camera_info) | dataset:DIR
     #[arg(long)]
     source: String,
     /// The target view: a dataset directory (as written by capture-target).
@@ -176,7 +204,7 @@ pub struct Servo {
     /// through Cyclone DDS; a build with --features ros2).
     #[arg(long, default_value = "none")]
     robot: String,
-    /// ROS 2 domain id for ros2:TOPIC (default: $ROS_DOMAIN_ID, else 0).
+    /// ROS 2 domain id for ros2:TOPIC and --source ros2 (default: $ROS_DOMAIN_ID, else 0).
     #[arg(long)]
     ros_domain: Option<u32>,
     /// The 4×4 `ee_from_camera` transform (16 numbers, row-major, whitespace-separated): the
@@ -282,7 +310,7 @@ impl Servo {
                 ),
             },
         };
-        let mut source = open_source(&self.source)?;
+        let mut source = open_source(&self.source, self.ros_domain)?;
         let k = source.info().colour;
         let kt = tseq.colour;
         let same = |a: f64, b: f64| (a - b).abs() <= 1e-3 * a.abs().max(1.0);

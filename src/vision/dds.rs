@@ -11,6 +11,30 @@ use crate::robot::{FrameId, SinkError, TwistMessage, TwistSink};
 
 #[cxx::bridge(namespace = "vs3d")]
 mod ffi {
+    /// A `sensor_msgs/msg/Image` as received.
+    struct RosImage {
+        sec: i32,
+        nanosec: u32,
+        frame_id: String,
+        height: u32,
+        width: u32,
+        encoding: String,
+        is_bigendian: u8,
+        step: u32,
+        data: Vec<u8>,
+    }
+
+    /// The parts of a `sensor_msgs/msg/CameraInfo` vs3d reads.
+    struct RosCameraInfo {
+        sec: i32,
+        nanosec: u32,
+        height: u32,
+        width: u32,
+        distortion_model: String,
+        d: Vec<f64>,
+        k: [f64; 9],
+    }
+
     unsafe extern "C++" {
         include!("vs3d/dds.h");
 
@@ -25,11 +49,25 @@ mod ffi {
         ) -> Result<()>;
         fn wait_for_acks(self: &TwistPublisher, timeout_s: f64) -> Result<bool>;
         fn matched(self: &TwistPublisher) -> Result<u32>;
+
+        type CameraSubscriber;
+        fn new_camera_subscriber(
+            domain: u32,
+            colour_topic: &str,
+            depth_topic: &str,
+            info_topic: &str,
+        ) -> Result<UniquePtr<CameraSubscriber>>;
+        fn take_images(self: Pin<&mut CameraSubscriber>, which: u32) -> Result<Vec<RosImage>>;
+        fn take_infos(self: Pin<&mut CameraSubscriber>) -> Result<Vec<RosCameraInfo>>;
+        fn matched(self: &CameraSubscriber) -> Result<Vec<u32>>;
     }
 }
 
+pub use ffi::{RosCameraInfo, RosImage};
+
 // Cyclone DDS entities may be used from any thread.
 unsafe impl Send for ffi::TwistPublisher {}
+unsafe impl Send for ffi::CameraSubscriber {}
 
 /// Largest ROS 2 domain id with a valid port mapping (ROS 2's documented range is 0–232).
 pub const MAX_DOMAIN: u32 = 232;
@@ -178,9 +216,399 @@ impl Drop for Ros2TwistSink {
     }
 }
 
+// ---------------------------------------------------------------------------------------------
+// Images in: `--source ros2[:PREFIX]`
+
+/// The topics of `realsense2_camera` under a prefix (default `/camera/camera`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraTopics {
+    pub colour: String,
+    pub depth: String,
+    pub info: String,
+}
+
+/// The default prefix of `realsense2_camera` (namespace `camera`, node `camera`).
+pub const DEFAULT_PREFIX: &str = "/camera/camera";
+
+impl CameraTopics {
+    /// `PREFIX/color/image_raw`, `PREFIX/aligned_depth_to_color/image_raw`,
+    /// `PREFIX/color/camera_info`.
+    pub fn under(prefix: &str) -> CameraTopics {
+        let p = prefix.trim_end_matches('/');
+        CameraTopics {
+            colour: format!("{p}/color/image_raw"),
+            depth: format!("{p}/aligned_depth_to_color/image_raw"),
+            info: format!("{p}/color/camera_info"),
+        }
+    }
+}
+
+/// An 8-bit grey image from a colour `Image` (`rgb8`, `bgr8`, `mono8`), with the ITU-R BT.601
+/// weights OpenCV's `cvtColor` uses (rounded).
+pub fn grey_from_image(m: &RosImage) -> Result<Vec<u8>, String> {
+    let (w, h) = (m.width as usize, m.height as usize);
+    let bpp = match m.encoding.as_str() {
+        "rgb8" | "bgr8" => 3,
+        "mono8" => 1,
+        e => {
+            return Err(format!(
+                "colour encoding {e:?} is not supported (rgb8, bgr8 or mono8)"
+            ))
+        }
+    };
+    let step = m.step as usize;
+    if w == 0 || h == 0 || step < w * bpp || m.data.len() < step * (h - 1) + w * bpp {
+        return Err(format!(
+            "colour image {w}×{h} ({}) with step {step} has {} bytes: truncated or inconsistent",
+            m.encoding,
+            m.data.len()
+        ));
+    }
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        let row = &m.data[y * step..y * step + w * bpp];
+        match m.encoding.as_str() {
+            "mono8" => out.extend_from_slice(row),
+            enc => {
+                let (ri, bi) = if enc == "rgb8" { (0, 2) } else { (2, 0) };
+                out.extend(row.chunks_exact(3).map(|p| {
+                    let v = 0.299 * p[ri] as f64 + 0.587 * p[1] as f64 + 0.114 * p[bi] as f64;
+                    v.round().clamp(0.0, 255.0) as u8
+                }));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Depth in metres from a depth `Image`: `16UC1` (millimetres) or `32FC1` (metres); 0 = none.
+pub fn depth_from_image(m: &RosImage) -> Result<Vec<f32>, String> {
+    let (w, h) = (m.width as usize, m.height as usize);
+    let bpp = match m.encoding.as_str() {
+        "16UC1" | "mono16" => 2,
+        "32FC1" => 4,
+        e => {
+            return Err(format!(
+                "depth encoding {e:?} is not supported (16UC1 in mm, or 32FC1 in m)"
+            ))
+        }
+    };
+    let step = m.step as usize;
+    if w == 0 || h == 0 || step < w * bpp || m.data.len() < step * (h - 1) + w * bpp {
+        return Err(format!(
+            "depth image {w}×{h} ({}) with step {step} has {} bytes: truncated or inconsistent",
+            m.encoding,
+            m.data.len()
+        ));
+    }
+    let big = m.is_bigendian != 0;
+    let mut out = Vec::with_capacity(w * h);
+    for y in 0..h {
+        let row = &m.data[y * step..y * step + w * bpp];
+        if bpp == 2 {
+            out.extend(row.chunks_exact(2).map(|b| {
+                let v = if big {
+                    u16::from_be_bytes([b[0], b[1]])
+                } else {
+                    u16::from_le_bytes([b[0], b[1]])
+                };
+                v as f32 * 1e-3
+            }));
+        } else {
+            out.extend(row.chunks_exact(4).map(|b| {
+                let a = [b[0], b[1], b[2], b[3]];
+                let v = if big {
+                    f32::from_be_bytes(a)
+                } else {
+                    f32::from_le_bytes(a)
+                };
+                if v.is_finite() && v > 0.0 {
+                    v
+                } else {
+                    0.0
+                }
+            }));
+        }
+    }
+    Ok(out)
+}
+
+/// Colour intrinsics from a `CameraInfo`: `k` row-major `[fx 0 cx; 0 fy cy; 0 0 1]`, plumb_bob
+/// (or rational_polynomial / equidistant) with all-zero distortion only: vs3d does not undistort.
+pub fn intrinsics_from_info(ci: &RosCameraInfo) -> Result<crate::camera::Intrinsics, String> {
+    if ci.d.iter().any(|d| *d != 0.0) {
+        return Err(format!(
+            "camera_info has distortion {:?} ({}): vs3d needs undistorted images (RealSense colour streams report zero distortion; rectify first)",
+            ci.d, ci.distortion_model
+        ));
+    }
+    let k = &ci.k;
+    crate::camera::Intrinsics::new(k[0], k[4], k[2], k[5], ci.width, ci.height)
+        .map_err(|e| format!("camera_info k = {k:?}, {}×{}: {e}", ci.width, ci.height))
+}
+
+/// `--source ros2[:PREFIX]`: colour, aligned depth and camera_info from DDS topics (as
+/// `realsense2_camera` publishes them), colour and depth paired by their header stamps.
+pub struct Ros2Source {
+    sub: cxx::UniquePtr<ffi::CameraSubscriber>,
+    info: crate::source::SourceInfo,
+    topics: CameraTopics,
+    timeout: std::time::Duration,
+    colour: std::collections::BTreeMap<(i32, u32), RosImage>,
+    depth: std::collections::BTreeMap<(i32, u32), RosImage>,
+    number: u64,
+}
+
+/// Unpaired images kept per stream (a few frames of a 30 fps camera).
+const MAX_PENDING: usize = 30;
+
+impl Ros2Source {
+    /// Subscribe and wait up to `timeout` for the first camera_info.
+    pub fn open(
+        prefix: &str,
+        domain: u32,
+        timeout: std::time::Duration,
+    ) -> Result<Self, crate::source::SourceError> {
+        use crate::source::SourceError;
+        if domain > MAX_DOMAIN {
+            return Err(SourceError::Open(format!(
+                "--ros-domain {domain}: ROS 2 domains are 0–{MAX_DOMAIN}"
+            )));
+        }
+        let topics = CameraTopics::under(prefix);
+        let dds: Vec<String> = [&topics.colour, &topics.depth, &topics.info]
+            .iter()
+            .map(|t| dds_topic(t))
+            .collect::<Result<_, _>>()
+            .map_err(|e| SourceError::Open(format!("--source ros2:{prefix}: {e}")))?;
+        let mut sub = ffi::new_camera_subscriber(domain, &dds[0], &dds[1], &dds[2])
+            .map_err(|e| SourceError::Open(e.to_string()))?;
+        let start = std::time::Instant::now();
+        let ci = loop {
+            let infos = sub
+                .pin_mut()
+                .take_infos()
+                .map_err(|e| SourceError::Open(e.to_string()))?;
+            if let Some(ci) = infos.into_iter().last() {
+                break ci;
+            }
+            if start.elapsed() > timeout {
+                let m = sub.matched().unwrap_or_default();
+                return Err(SourceError::Timeout(format!(
+                    "no camera_info on {} within {:.1} s (publishers matched: colour {}, depth {}, camera_info {}): is the camera node running, on ROS domain {domain} and the same CYCLONEDDS_URI?",
+                    topics.info,
+                    timeout.as_secs_f64(),
+                    m.first().copied().unwrap_or(0),
+                    m.get(1).copied().unwrap_or(0),
+                    m.get(2).copied().unwrap_or(0),
+                )));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        };
+        let k = intrinsics_from_info(&ci)
+            .map_err(|e| SourceError::Open(format!("{}: {e}", topics.info)))?;
+        Ok(Ros2Source {
+            sub,
+            info: crate::source::SourceInfo {
+                colour: k,
+                depth_scale: 1e-3,
+                description: format!("ros2:{} (domain {domain})", prefix.trim_end_matches('/')),
+            },
+            topics,
+            timeout,
+            colour: Default::default(),
+            depth: Default::default(),
+            number: 0,
+        })
+    }
+
+    fn pull(&mut self) -> Result<(), crate::source::SourceError> {
+        use crate::source::SourceError;
+        for (which, map) in [(0u32, &mut self.colour), (1, &mut self.depth)] {
+            let got = self
+                .sub
+                .pin_mut()
+                .take_images(which)
+                .map_err(|e| SourceError::Frame(e.to_string()))?;
+            for m in got {
+                map.insert((m.sec, m.nanosec), m);
+            }
+            while map.len() > MAX_PENDING {
+                map.pop_first();
+            }
+        }
+        // camera_info is read once; later ones must agree with it.
+        for ci in self
+            .sub
+            .pin_mut()
+            .take_infos()
+            .map_err(|e| SourceError::Frame(e.to_string()))?
+        {
+            let k = intrinsics_from_info(&ci).map_err(SourceError::Frame)?;
+            if k != self.info.colour {
+                return Err(SourceError::Frame(format!(
+                    "{}: the intrinsics changed during the run ({:?} → {:?})",
+                    self.topics.info, self.info.colour, k
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The oldest colour/depth pair with the same stamp, converted.
+    fn pair(&mut self) -> Result<Option<crate::source::SourceFrame>, crate::source::SourceError> {
+        use crate::source::SourceError;
+        let Some(key) = self
+            .colour
+            .keys()
+            .find(|k| self.depth.contains_key(k))
+            .copied()
+        else {
+            return Ok(None);
+        };
+        // Older unpaired images will never pair now.
+        self.colour.retain(|k, _| *k > key);
+        let c = self.colour.remove(&key);
+        self.depth.retain(|k, _| *k >= key);
+        let d = self.depth.remove(&key);
+        let (Some(c), Some(d)) = (c, d) else {
+            return Ok(None);
+        };
+        let k = self.info.colour;
+        for (m, what) in [(&c, &self.topics.colour), (&d, &self.topics.depth)] {
+            if (m.width, m.height) != (k.width, k.height) {
+                return Err(SourceError::Frame(format!(
+                    "{what}: {}×{} image, camera_info says {}×{} (colour and depth must be registered at the colour resolution)",
+                    m.width, m.height, k.width, k.height
+                )));
+            }
+        }
+        let grey = grey_from_image(&c)
+            .map_err(|e| SourceError::Frame(format!("{}: {e}", self.topics.colour)))?;
+        let depth = depth_from_image(&d)
+            .map_err(|e| SourceError::Frame(format!("{}: {e}", self.topics.depth)))?;
+        let depth = crate::frontend::depth::DepthImage::new(k.width, k.height, depth)
+            .map_err(|e| SourceError::Frame(format!("{}: {e}", self.topics.depth)))?;
+        let frame = crate::source::SourceFrame {
+            number: self.number,
+            stamp: key.0 as f64 + key.1 as f64 * 1e-9,
+            grey,
+            depth,
+            world_from_cam: None,
+        };
+        self.number += 1;
+        Ok(Some(frame))
+    }
+}
+
+impl crate::source::FrameSource for Ros2Source {
+    fn info(&self) -> &crate::source::SourceInfo {
+        &self.info
+    }
+
+    /// Blocks until a colour/depth pair arrives; none within the timeout is
+    /// [`SourceError::Timeout`](crate::source::SourceError::Timeout) (a topic has no end).
+    fn next_frame(
+        &mut self,
+    ) -> Result<Option<crate::source::SourceFrame>, crate::source::SourceError> {
+        let start = std::time::Instant::now();
+        loop {
+            self.pull()?;
+            if let Some(f) = self.pair()? {
+                return Ok(Some(f));
+            }
+            if start.elapsed() > self.timeout {
+                return Err(crate::source::SourceError::Timeout(format!(
+                    "no colour/depth pair on {} and {} within {:.1} s",
+                    self.topics.colour,
+                    self.topics.depth,
+                    self.timeout.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn image(enc: &str, w: u32, h: u32, step: u32, data: Vec<u8>) -> RosImage {
+        RosImage {
+            sec: 1,
+            nanosec: 2,
+            frame_id: "camera_color_optical_frame".into(),
+            height: h,
+            width: w,
+            encoding: enc.into(),
+            is_bigendian: 0,
+            step,
+            data,
+        }
+    }
+
+    #[test]
+    fn colour_encodings_turn_grey() {
+        // One pure red, one pure blue pixel, in rgb8 and bgr8, with row padding.
+        let rgb = image("rgb8", 2, 1, 8, vec![255, 0, 0, 0, 0, 255, 9, 9]);
+        assert_eq!(grey_from_image(&rgb).unwrap(), vec![76, 29]);
+        let bgr = image("bgr8", 2, 1, 6, vec![0, 0, 255, 255, 0, 0]);
+        assert_eq!(grey_from_image(&bgr).unwrap(), vec![76, 29]);
+        let mono = image("mono8", 2, 2, 3, vec![1, 2, 0, 3, 4, 0]);
+        assert_eq!(grey_from_image(&mono).unwrap(), vec![1, 2, 3, 4]);
+        assert!(grey_from_image(&image("yuv422", 2, 1, 4, vec![0; 4]))
+            .unwrap_err()
+            .contains("not supported"));
+        assert!(grey_from_image(&image("rgb8", 2, 2, 6, vec![0; 7]))
+            .unwrap_err()
+            .contains("truncated"));
+    }
+
+    #[test]
+    fn depth_encodings_turn_metres() {
+        let mm = image("16UC1", 2, 1, 4, vec![0xe8, 0x03, 0, 0]); // 1000 mm, 0
+        assert_eq!(depth_from_image(&mm).unwrap(), vec![1.0, 0.0]);
+        let mut be = image("16UC1", 1, 1, 2, vec![0x03, 0xe8]);
+        be.is_bigendian = 1;
+        assert_eq!(depth_from_image(&be).unwrap(), vec![1.0]);
+        let mut f = 0.75f32.to_le_bytes().to_vec();
+        f.extend(f32::NAN.to_le_bytes());
+        assert_eq!(
+            depth_from_image(&image("32FC1", 2, 1, 8, f)).unwrap(),
+            vec![0.75, 0.0]
+        );
+        assert!(depth_from_image(&image("rgb8", 1, 1, 3, vec![0; 3])).is_err());
+    }
+
+    #[test]
+    fn camera_info_gives_intrinsics_without_distortion_only() {
+        let mut ci = RosCameraInfo {
+            sec: 0,
+            nanosec: 0,
+            height: 480,
+            width: 640,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: [611.74, 0.0, 314.7, 0.0, 611.76, 246.49, 0.0, 0.0, 1.0],
+        };
+        let k = intrinsics_from_info(&ci).unwrap();
+        assert_eq!((k.fx, k.fy, k.cx, k.cy, k.width), (611.74, 611.76, 314.7, 246.49, 640));
+        ci.d[0] = 0.1;
+        assert!(intrinsics_from_info(&ci).unwrap_err().contains("distortion"));
+        ci.d = vec![];
+        ci.k[0] = 0.0;
+        assert!(intrinsics_from_info(&ci).is_err());
+    }
+
+    #[test]
+    fn realsense_topics_under_a_prefix() {
+        let t = CameraTopics::under(DEFAULT_PREFIX);
+        assert_eq!(t.colour, "/camera/camera/color/image_raw");
+        assert_eq!(t.depth, "/camera/camera/aligned_depth_to_color/image_raw");
+        assert_eq!(t.info, "/camera/camera/color/camera_info");
+        assert_eq!(CameraTopics::under("/cam/").info, "/cam/color/camera_info");
+    }
 
     #[test]
     fn ros_names_map_to_dds_topics() {

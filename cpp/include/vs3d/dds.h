@@ -36,4 +36,34 @@ private:
 
 std::unique_ptr<TwistPublisher> new_twist_publisher(std::uint32_t domain, rust::Str dds_topic);
 
+struct RosImage;
+struct RosCameraInfo;
+
+// DDS readers of a RealSense-style camera: colour and aligned depth (sensor_msgs/msg/Image) and
+// the colour camera_info (sensor_msgs/msg/CameraInfo), in one participant. QoS best effort,
+// keep last 5, volatile: it matches reliable publishers and the sensor-data QoS of
+// realsense2_camera alike.
+class CameraSubscriber {
+public:
+  CameraSubscriber(std::uint32_t domain, rust::Str colour_topic, rust::Str depth_topic, rust::Str info_topic);
+  ~CameraSubscriber();
+  CameraSubscriber(const CameraSubscriber &) = delete;
+  CameraSubscriber &operator=(const CameraSubscriber &) = delete;
+
+  // Take every image waiting on the colour (which = 0) or depth (which = 1) reader, oldest first.
+  rust::Vec<RosImage> take_images(std::uint32_t which);
+  // Take the camera_info messages waiting, oldest first.
+  rust::Vec<RosCameraInfo> take_infos();
+  // Writers matched on the colour, depth and info readers.
+  rust::Vec<std::uint32_t> matched() const;
+
+  struct Impl;
+
+private:
+  std::unique_ptr<Impl> impl_;
+};
+
+std::unique_ptr<CameraSubscriber> new_camera_subscriber(std::uint32_t domain, rust::Str colour_topic,
+                                                        rust::Str depth_topic, rust::Str info_topic);
+
 } // namespace vs3d

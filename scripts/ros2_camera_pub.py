@@ -1,0 +1,162 @@
+#!/usr/bin/env python3
+"""An independent DDS publisher for vs3d's ROS 2 tests: plays a vs3d sequence (sequence.json,
+rgb/*.png, depth/*.png in depth units) as realsense2_camera would, on ROS 2 topics through
+the PyPI `cyclonedds` binding: PREFIX/color/image_raw (rgb8), PREFIX/aligned_depth_to_color/
+image_raw (16UC1, mm) and PREFIX/color/camera_info (plumb_bob, zero distortion), each pair with
+the same header stamp (the frame's time).
+
+The message types are declared here from the official ROS 2 definitions with ROS 2's DDS
+names (`pkg::msg::dds_::Name_`); the ROS topic `/a/b` is the DDS topic `rt/a/b`.
+
+Network rule: it refuses to run unless CYCLONEDDS_URI is set (the tests pass
+ros2/loopback.xml: loopback only, no multicast). It waits (bounded) for a subscriber on every
+topic, publishes the frames at --fps, and exits.
+
+Run with the venv of `scripts/setup --ros2`: .venv-ros2/bin/python scripts/ros2_camera_pub.py
+"""
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image as PILImage
+
+from cyclonedds.core import Policy, Qos
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+import cyclonedds.idl.annotations as annotate
+from cyclonedds.idl.types import array, float64, int32, sequence, uint8, uint32
+from cyclonedds.pub import DataWriter
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+
+@dataclass
+@annotate.final
+class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: int32
+    nanosec: uint32
+
+
+@dataclass
+@annotate.final
+class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time
+    frame_id: str
+
+
+@dataclass
+@annotate.final
+class Image(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
+    header: Header
+    height: uint32
+    width: uint32
+    encoding: str
+    is_bigendian: uint8
+    step: uint32
+    data: sequence[uint8]
+
+
+@dataclass
+@annotate.final
+class RegionOfInterest(IdlStruct, typename="sensor_msgs::msg::dds_::RegionOfInterest_"):
+    x_offset: uint32
+    y_offset: uint32
+    height: uint32
+    width: uint32
+    do_rectify: bool
+
+
+@dataclass
+@annotate.final
+class CameraInfo(IdlStruct, typename="sensor_msgs::msg::dds_::CameraInfo_"):
+    header: Header
+    height: uint32
+    width: uint32
+    distortion_model: str
+    d: sequence[float64]
+    k: array[float64, 9]
+    r: array[float64, 9]
+    p: array[float64, 12]
+    binning_x: uint32
+    binning_y: uint32
+    roi: RegionOfInterest
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("sequence", type=Path, help="a vs3d sequence directory")
+    ap.add_argument("--prefix", default="/camera/camera")
+    ap.add_argument("--domain", type=int, default=0)
+    ap.add_argument("--fps", type=float, default=15.0)
+    ap.add_argument("--wait", type=float, default=30.0, help="wait this long for subscribers (s)")
+    ap.add_argument("--encoding", default="rgb8", choices=["rgb8", "bgr8", "mono8"])
+    a = ap.parse_args()
+    if not os.environ.get("CYCLONEDDS_URI"):
+        print("ros2_camera_pub: CYCLONEDDS_URI is not set: pass the loopback configuration "
+              "(CYCLONEDDS_URI=file://$PWD/ros2/loopback.xml)", file=sys.stderr)
+        return 2
+    seq = json.loads((a.sequence / "sequence.json").read_text())
+    c = seq["colour"]
+    scale_mm = seq.get("depth_scale", 0.001) * 1000.0
+    prefix = a.prefix.rstrip("/").lstrip("/")
+    dp = DomainParticipant(a.domain)
+    qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10),
+              Policy.Durability.Volatile)
+    writers = {}
+    for key, name, ty in [("colour", "color/image_raw", Image),
+                          ("depth", "aligned_depth_to_color/image_raw", Image),
+                          ("info", "color/camera_info", CameraInfo)]:
+        writers[key] = DataWriter(dp, Topic(dp, f"rt/{prefix}/{name}", ty), qos=qos)
+    # Bounded wait for a subscriber on every topic.
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < a.wait:
+        if all(w.get_matched_subscriptions() for w in writers.values()):
+            break
+        time.sleep(0.02)
+    else:
+        print("ros2_camera_pub: no subscriber within --wait", file=sys.stderr)
+        return 3
+    time.sleep(0.2)
+    k = [c["fx"], 0.0, c["cx"], 0.0, c["fy"], c["cy"], 0.0, 0.0, 1.0]
+    frame_id = "camera_color_optical_frame"
+    for i, f in enumerate(seq["frames"]):
+        t = float(f["t"])
+        sec = int(np.floor(t))
+        stamp = Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+        hdr = Header(stamp=stamp, frame_id=frame_id)
+        rgb = np.asarray(PILImage.open(a.sequence / f["rgb"]).convert("RGB"), dtype=np.uint8)
+        if a.encoding == "bgr8":
+            pix = rgb[:, :, ::-1]
+        elif a.encoding == "mono8":
+            pix = np.asarray(PILImage.open(a.sequence / f["rgb"]).convert("L"), dtype=np.uint8)
+        else:
+            pix = rgb
+        pix = np.ascontiguousarray(pix)
+        depth = np.asarray(PILImage.open(a.sequence / f["depth"]), dtype=np.float64)
+        mm = np.clip(np.round(depth * scale_mm), 0, 65535).astype("<u2")
+        h, w = mm.shape
+        writers["info"].write(CameraInfo(
+            header=hdr, height=c["height"], width=c["width"], distortion_model="plumb_bob",
+            d=[0.0] * 5, k=k, r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
+            p=[c["fx"], 0, c["cx"], 0, 0, c["fy"], c["cy"], 0, 0, 0, 1.0, 0],
+            binning_x=0, binning_y=0,
+            roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)))
+        writers["colour"].write(Image(
+            header=hdr, height=pix.shape[0], width=pix.shape[1], encoding=a.encoding, is_bigendian=0,
+            step=pix.shape[1] * (1 if pix.ndim == 2 else 3), data=pix.tobytes()))
+        writers["depth"].write(Image(
+            header=hdr, height=h, width=w, encoding="16UC1", is_bigendian=0, step=w * 2,
+            data=mm.tobytes()))
+        time.sleep(1.0 / a.fps)
+    print(json.dumps({"published": len(seq["frames"])}), file=sys.stderr, flush=True)
+    time.sleep(0.5)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
