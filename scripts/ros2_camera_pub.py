@@ -29,7 +29,7 @@ from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
 import cyclonedds.idl.annotations as annotate
-from cyclonedds.idl.types import array, float64, int32, sequence, uint8, uint32
+from cyclonedds.idl.types import array, byte, float64, int32, sequence, uint32
 from cyclonedds.pub import DataWriter
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
@@ -56,9 +56,9 @@ class Image(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
     height: uint32
     width: uint32
     encoding: str
-    is_bigendian: uint8
+    is_bigendian: byte
     step: uint32
-    data: sequence[uint8]
+    data: sequence[byte]
 
 
 @dataclass
