@@ -12,6 +12,10 @@ Network rule: it refuses to run unless CYCLONEDDS_URI is set (the tests pass
 ros2/loopback.xml: loopback only, no multicast). It waits (bounded) for a subscriber on every
 topic, publishes the frames at --fps, and exits.
 
+--fault makes the stream bad on purpose, for vs3d's bad-input tests: `encoding` labels the
+colour image yuv422, `size` publishes depth at half the colour size, `no-info` never publishes
+camera_info, `distortion` publishes camera_info with a non-zero distortion.
+
 Run with the venv of `scripts/setup --ros2`: .venv-ros2/bin/python scripts/ros2_camera_pub.py
 """
 import argparse
@@ -95,6 +99,10 @@ def main() -> int:
     ap.add_argument("--fps", type=float, default=15.0)
     ap.add_argument("--wait", type=float, default=30.0, help="wait this long for subscribers (s)")
     ap.add_argument("--encoding", default="rgb8", choices=["rgb8", "bgr8", "mono8"])
+    ap.add_argument("--depth-encoding", default="16UC1", choices=["16UC1", "32FC1"])
+    ap.add_argument("--frames", type=int, default=0, help="publish only the first N frames")
+    ap.add_argument("--fault", default="none", choices=["none", "encoding", "size", "no-info",
+                                                        "distortion"])
     a = ap.parse_args()
     if not os.environ.get("CYCLONEDDS_URI"):
         print("ros2_camera_pub: CYCLONEDDS_URI is not set: pass the loopback configuration "
@@ -121,10 +129,12 @@ def main() -> int:
     else:
         print("ros2_camera_pub: no subscriber within --wait", file=sys.stderr)
         return 3
-    time.sleep(0.2)
+    # Discovery is symmetric only eventually: give the readers' side time to match the writers.
+    time.sleep(0.5)
     k = [c["fx"], 0.0, c["cx"], 0.0, c["fy"], c["cy"], 0.0, 0.0, 1.0]
     frame_id = "camera_color_optical_frame"
-    for i, f in enumerate(seq["frames"]):
+    frames = seq["frames"][: a.frames] if a.frames > 0 else seq["frames"]
+    for f in frames:
         t = float(f["t"])
         sec = int(np.floor(t))
         stamp = Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
@@ -137,23 +147,33 @@ def main() -> int:
         else:
             pix = rgb
         pix = np.ascontiguousarray(pix)
-        depth = np.asarray(PILImage.open(a.sequence / f["depth"]), dtype=np.float64)
-        mm = np.clip(np.round(depth * scale_mm), 0, 65535).astype("<u2")
-        h, w = mm.shape
-        writers["info"].write(CameraInfo(
-            header=hdr, height=c["height"], width=c["width"], distortion_model="plumb_bob",
-            d=[0.0] * 5, k=k, r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
-            p=[c["fx"], 0, c["cx"], 0, 0, c["fy"], c["cy"], 0, 0, 0, 1.0, 0],
-            binning_x=0, binning_y=0,
-            roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)))
+        raw = np.asarray(PILImage.open(a.sequence / f["depth"]), dtype=np.float64)
+        if a.depth_encoding == "32FC1":
+            # Metres as float32, the way vs3d reads a depth unit: (u16 * scale) rounded to f32.
+            dep = (raw * seq.get("depth_scale", 0.001)).astype("<f4")
+        else:
+            dep = np.clip(np.round(raw * scale_mm), 0, 65535).astype("<u2")
+        if a.fault == "size":
+            dep = np.ascontiguousarray(dep[::2, ::2])
+        h, w = dep.shape
+        if a.fault != "no-info":
+            d = [0.1 if a.fault == "distortion" else 0.0] + [0.0] * 4
+            writers["info"].write(CameraInfo(
+                header=hdr, height=c["height"], width=c["width"], distortion_model="plumb_bob",
+                d=d, k=k, r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
+                p=[c["fx"], 0, c["cx"], 0, 0, c["fy"], c["cy"], 0, 0, 0, 1.0, 0],
+                binning_x=0, binning_y=0,
+                roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0,
+                                     do_rectify=False)))
         writers["colour"].write(Image(
-            header=hdr, height=pix.shape[0], width=pix.shape[1], encoding=a.encoding, is_bigendian=0,
+            header=hdr, height=pix.shape[0], width=pix.shape[1],
+            encoding="yuv422" if a.fault == "encoding" else a.encoding, is_bigendian=0,
             step=pix.shape[1] * (1 if pix.ndim == 2 else 3), data=pix.tobytes()))
         writers["depth"].write(Image(
-            header=hdr, height=h, width=w, encoding="16UC1", is_bigendian=0, step=w * 2,
-            data=mm.tobytes()))
+            header=hdr, height=h, width=w, encoding=a.depth_encoding, is_bigendian=0,
+            step=w * dep.itemsize, data=dep.tobytes()))
         time.sleep(1.0 / a.fps)
-    print(json.dumps({"published": len(seq["frames"])}), file=sys.stderr, flush=True)
+    print(json.dumps({"published": len(frames)}), file=sys.stderr, flush=True)
     time.sleep(0.5)
     return 0
 

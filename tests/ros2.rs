@@ -235,3 +235,235 @@ fn bad_ros2_outputs_are_clear_errors() {
         assert!(!err.contains("panicked"), "{err}");
     }
 }
+
+// ---- Images in: `--source ros2[:PREFIX]`, published by the independent client ----------------
+
+/// The recorded sequence the camera publisher plays (10 frames at 15 fps, 640×480).
+fn camera_sequence() -> PathBuf {
+    root().join("datasets/sequences/vision-178deg")
+}
+
+/// Start `scripts/ros2_camera_pub.py` on `prefix` (domain `domain`) with extra arguments. It waits
+/// (bounded) for vs3d's readers, publishes, and exits by itself.
+fn camera_publisher(prefix: &str, domain: u32, extra: &[&str]) -> Child {
+    Command::new(python())
+        .arg(root().join("scripts/ros2_camera_pub.py"))
+        .arg(camera_sequence())
+        .args(["--prefix", prefix, "--domain", &domain.to_string()])
+        .args(["--fps", "15", "--wait", "30"])
+        .args(extra)
+        .env("CYCLONEDDS_URI", loopback_uri())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the Python DDS camera publisher")
+}
+
+/// Columns of live.csv that a ROS 2 stream must reproduce exactly: all but the ground truth
+/// (a camera topic carries no poses) and the latency.
+fn comparable(csv: &Path) -> Vec<Vec<String>> {
+    let mut r = csv::Reader::from_path(csv).unwrap();
+    let head: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    let keep: Vec<usize> = (0..head.len())
+        .filter(|i| {
+            !["gt_rot_err_deg", "gt_trans_err_m", "latency_ms"].contains(&head[*i].as_str())
+        })
+        .collect();
+    r.records()
+        .map(|rec| {
+            let rec = rec.unwrap();
+            keep.iter().map(|i| rec[*i].to_string()).collect()
+        })
+        .collect()
+}
+
+/// Issue #10 check (b): the independent client publishes colour, depth and camera_info from a
+/// recorded sequence, and `live servo --source ros2` tracks and servos on them — row for row
+/// the same as the same servo run reading the recording directly, in each colour and depth
+/// encoding.
+#[test]
+fn live_servo_on_ros2_images_equals_the_run_on_the_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = camera_sequence();
+    let servo = |source: &str, domain: u32, out: &Path| {
+        vs3d()
+            .args(["live", "servo", "--source", source])
+            .arg("--target")
+            .arg(&seq)
+            .args(["--target-frame", "9", "--frames", "10", "--robot", "stdout"])
+            .args(["--ros-domain", &domain.to_string(), "--watchdog-ms", "5000"])
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    let reference = dir.path().join("recording");
+    let o = servo(&format!("dataset:{}", seq.display()), 0, &reference);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let want = comparable(&reference.join("live.csv"));
+    assert_eq!(want.len(), 10);
+    for (domain, colour, depth) in [
+        (12, "rgb8", "16UC1"),
+        (13, "bgr8", "32FC1"),
+        (14, "mono8", "16UC1"),
+    ] {
+        let prefix = format!("/vs3d_test/cam{domain}");
+        let publisher = camera_publisher(
+            &prefix,
+            domain,
+            &["--encoding", colour, "--depth-encoding", depth],
+        );
+        let out = dir.path().join(format!("ros2-{colour}-{depth}"));
+        let o = servo(&format!("ros2:{prefix}"), domain, &out);
+        let p = publisher.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            p.status.success(),
+            "publisher: {}",
+            String::from_utf8_lossy(&p.stderr)
+        );
+        assert_eq!(o.status.code(), Some(0), "{colour}/{depth}: {err}");
+        assert_eq!(
+            comparable(&out.join("live.csv")),
+            want,
+            "{colour}/{depth}: the ROS 2 run differs from the run on the recording"
+        );
+        // The commands went out, finite, with a zero twist last.
+        let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(
+            lines.len(),
+            11,
+            "{colour}/{depth}: 10 commands and the zero twist"
+        );
+        assert!(lines.iter().all(|m| twist(m).iter().all(|x| x.is_finite())));
+        assert!(twist(lines.last().unwrap()).iter().all(|x| *x == 0.0));
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("live.json")).unwrap()).unwrap();
+        assert_eq!(summary["complete"], true);
+        assert!(summary["stop_reason"].is_null(), "{summary}");
+    }
+}
+
+/// `live capture-target --source ros2` saves the frame it was given, pixel for pixel.
+#[test]
+fn capture_target_from_ros2_is_the_published_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let publisher = camera_publisher("/vs3d_test/capture", 15, &["--frames", "6"]);
+    let out = dir.path().join("target");
+    let o = vs3d()
+        .args([
+            "live",
+            "capture-target",
+            "--source",
+            "ros2:/vs3d_test/capture",
+        ])
+        .args(["--ros-domain", "15", "--after-frames", "3", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let _ = publisher.wait_with_output();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("sequence.json")).unwrap()).unwrap();
+    let t = m["frames"][0]["t"].as_f64().unwrap();
+    let seq: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(camera_sequence().join("sequence.json")).unwrap())
+            .unwrap();
+    let f = seq["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| (f["t"].as_f64().unwrap() - t).abs() < 1e-6)
+        .unwrap_or_else(|| panic!("no recorded frame at t = {t}"));
+    for (ours, theirs) in [
+        (
+            out.join("target/rgb.png"),
+            camera_sequence().join(f["rgb"].as_str().unwrap()),
+        ),
+        (
+            out.join("target/depth.png"),
+            camera_sequence().join(f["depth"].as_str().unwrap()),
+        ),
+    ] {
+        let a = image::open(&ours).unwrap();
+        let b = image::open(&theirs).unwrap();
+        assert_eq!(
+            a.as_bytes(),
+            b.as_bytes(),
+            "{} vs {}",
+            ours.display(),
+            theirs.display()
+        );
+    }
+}
+
+/// Bad camera streams: each a clear error (exit 1), and the robot still gets a zero twist.
+#[test]
+fn bad_ros2_sources_are_clear_errors_with_a_zero_twist() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = camera_sequence();
+    for (domain, fault, want) in [
+        (
+            16,
+            Some("encoding"),
+            "colour encoding \"yuv422\" is not supported",
+        ),
+        (17, Some("size"), "320×240 image, camera_info says 640×480"),
+        (
+            18,
+            Some("no-info"),
+            "no camera_info on /vs3d_test/bad18/color/camera_info within 3.0 s",
+        ),
+        (19, Some("distortion"), "vs3d needs undistorted images"),
+        (
+            20,
+            None,
+            "publishers matched: colour 0, depth 0, camera_info 0",
+        ),
+    ] {
+        let prefix = format!("/vs3d_test/bad{domain}");
+        let publisher = fault.map(|f| camera_publisher(&prefix, domain, &["--fault", f]));
+        let o = vs3d()
+            .args(["live", "servo", "--source", &format!("ros2:{prefix}")])
+            .arg("--target")
+            .arg(&seq)
+            .args([
+                "--target-frame",
+                "9",
+                "--robot",
+                "stdout",
+                "--source-timeout",
+                "3",
+            ])
+            .args(["--ros-domain", &domain.to_string()])
+            .arg("--out")
+            .arg(dir.path().join(format!("bad{domain}")))
+            .output()
+            .unwrap();
+        if let Some(p) = publisher {
+            let _ = p.wait_with_output();
+        }
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{fault:?}: {err}");
+        assert!(err.contains(want), "{fault:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        let last: serde_json::Value =
+            serde_json::from_str(stdout.lines().last().expect("a zero twist on stdout")).unwrap();
+        assert!(twist(&last).iter().all(|x| *x == 0.0), "{fault:?}: {last}");
+        assert!(!dir.path().join(format!("bad{domain}/live.csv")).exists());
+    }
+}

@@ -1,6 +1,7 @@
 //! `vs3d live capture-target` and `vs3d live servo`: a frame source (a RealSense camera, a
-//! librealsense recording, or a recorded vs3d/ViSP sequence), the one runner, and the robot
-//! output behind its safety rules (finite, saturated, watchdog, zero twist last).
+//! librealsense recording, ROS 2 camera topics, or a recorded vs3d/ViSP sequence), the one
+//! runner, and the robot output behind its safety rules (finite, saturated, watchdog, zero
+//! twist last).
 
 use super::args::*;
 use super::replay::ReplayOpts;
@@ -24,9 +25,10 @@ use vs3d::source::{FrameSource, SourceError};
 ///
 /// Sources (`--source`): `realsense` or `realsense:SERIAL` (a RealSense camera, colour and depth
 /// aligned to colour by librealsense), `playback:FILE` (a librealsense recording, every frame,
-/// not real time) — both need a build with `--features realsense` — and `dataset:DIR` (a
-/// recorded vs3d or ViSP sequence, frame by frame: a dry run of the whole live path without a
-/// camera).
+/// not real time) — both need a build with `--features realsense` —, `ros2[:PREFIX]`
+/// (`realsense2_camera`'s topics through DDS; a build with `--features ros2`) and `dataset:DIR`
+/// (a recorded vs3d or ViSP sequence, frame by frame: a dry run of the whole live path without
+/// a camera).
 #[derive(Debug, Args)]
 pub struct Live {
     #[command(subcommand)]
@@ -48,39 +50,80 @@ impl Live {
     }
 }
 
-/// Open `--source SPEC`.
-/// How long a ROS 2 source waits for camera_info, and then for each colour/depth pair.
-const ROS2_SOURCE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Where frames come from: `--source` and the options of its ROS 2 form.
+#[derive(Debug, Args)]
+struct SourceArgs {
+    /// realsense[:SERIAL] | playback:FILE | ros2[:PREFIX] (realsense2_camera's topics under
+    /// PREFIX, default /camera/camera: color/image_raw, aligned_depth_to_color/image_raw,
+    /// color/camera_info; colour rgb8/bgr8/mono8, depth 16UC1 mm or 32FC1 m, paired by header
+    /// stamp) | dataset:DIR
+    #[arg(long)]
+    source: String,
+    /// ROS 2 domain id for ros2[:PREFIX] and --robot ros2:TOPIC (default: $ROS_DOMAIN_ID,
+    /// else 0).
+    #[arg(long)]
+    ros_domain: Option<u32>,
+    /// ros2: the colour image topic (relative to PREFIX unless it starts with `/`).
+    #[arg(long, value_name = "TOPIC", default_value = "color/image_raw")]
+    colour_topic: String,
+    /// ros2: the depth image topic, registered to colour (relative to PREFIX unless it starts
+    /// with `/`).
+    #[arg(
+        long,
+        value_name = "TOPIC",
+        default_value = "aligned_depth_to_color/image_raw"
+    )]
+    depth_topic: String,
+    /// ros2: the colour camera_info topic (relative to PREFIX unless it starts with `/`).
+    #[arg(long, value_name = "TOPIC", default_value = "color/camera_info")]
+    info_topic: String,
+    /// ros2: how long to wait for camera_info, and then for each colour/depth pair (s); no
+    /// frame within it stops the run (zero twist, exit 3) or, before the first frame, is an
+    /// error (exit 1).
+    #[arg(long, value_name = "S", default_value = "10", value_parser = parse_positive)]
+    source_timeout: f64,
+}
 
-fn open_source(spec: &str, ros_domain: Option<u32>) -> anyhow::Result<Box<dyn FrameSource>> {
-    if spec == "ros2" || spec.starts_with("ros2:") {
-        return open_ros2(spec, super::common::ros_domain(ros_domain)?);
+impl SourceArgs {
+    /// Open `--source SPEC`.
+    fn open(&self) -> anyhow::Result<Box<dyn FrameSource>> {
+        let spec = self.source.as_str();
+        if spec == "ros2" || spec.starts_with("ros2:") {
+            return open_ros2(self, super::common::ros_domain(self.ros_domain)?);
+        }
+        if let Some(dir) = spec.strip_prefix("dataset:") {
+            let seq =
+                Sequence::open(Path::new(dir), None).with_context(|| format!("--source {spec}"))?;
+            return Ok(Box::new(vs3d::dataset::source::DatasetSource::new(seq)));
+        }
+        if spec == "realsense" || spec.starts_with("realsense:") || spec.starts_with("playback:") {
+            return open_realsense(spec);
+        }
+        bail!("--source {spec:?}: unknown source; use realsense[:SERIAL], playback:FILE, ros2[:PREFIX] or dataset:DIR")
     }
-    if let Some(dir) = spec.strip_prefix("dataset:") {
-        let seq =
-            Sequence::open(Path::new(dir), None).with_context(|| format!("--source {spec}"))?;
-        return Ok(Box::new(vs3d::dataset::source::DatasetSource::new(seq)));
-    }
-    if spec == "realsense" || spec.starts_with("realsense:") || spec.starts_with("playback:") {
-        return open_realsense(spec);
-    }
-    bail!("--source {spec:?}: unknown source; use realsense[:SERIAL], playback:FILE, ros2[:PREFIX] or dataset:DIR")
 }
 
 #[cfg(feature = "ros2")]
-fn open_ros2(spec: &str, domain: u32) -> anyhow::Result<Box<dyn FrameSource>> {
-    let prefix = spec
-        .strip_prefix("ros2:")
-        .unwrap_or(vs3d::vision::dds::DEFAULT_PREFIX);
+fn open_ros2(a: &SourceArgs, domain: u32) -> anyhow::Result<Box<dyn FrameSource>> {
+    use vs3d::vision::dds::{CameraTopics, Ros2Source, DEFAULT_PREFIX};
+    let spec = a.source.as_str();
+    let prefix = spec.strip_prefix("ros2:").unwrap_or(DEFAULT_PREFIX);
+    let topics = CameraTopics::with(
+        prefix,
+        Some(&a.colour_topic),
+        Some(&a.depth_topic),
+        Some(&a.info_topic),
+    );
+    let timeout = Duration::try_from_secs_f64(a.source_timeout)
+        .map_err(|e| anyhow::anyhow!("--source-timeout {}: {e}", a.source_timeout))?;
     Ok(Box::new(
-        vs3d::vision::dds::Ros2Source::open(prefix, domain, ROS2_SOURCE_TIMEOUT)
-            .with_context(|| format!("--source {spec}"))?,
+        Ros2Source::open(topics, domain, timeout).with_context(|| format!("--source {spec}"))?,
     ))
 }
 
 #[cfg(not(feature = "ros2"))]
-fn open_ros2(spec: &str, _domain: u32) -> anyhow::Result<Box<dyn FrameSource>> {
-    let _ = ROS2_SOURCE_TIMEOUT;
+fn open_ros2(a: &SourceArgs, _domain: u32) -> anyhow::Result<Box<dyn FrameSource>> {
+    let spec = &a.source;
     bail!("--source {spec}: this vs3d was built without ROS 2; run `scripts/setup --ros2`, then `cargo build --release --features ros2`")
 }
 
@@ -101,12 +144,8 @@ fn open_realsense(spec: &str) -> anyhow::Result<Box<dyn FrameSource>> {
 /// format: `DIR/sequence.json` with the view as its target (and as its one frame).
 #[derive(Debug, Args)]
 pub struct CaptureTarget {
-    /// realsense[:SERIAL] | playback:FILE | ros2[:PREFIX] | dataset:DIR
-    #[arg(long)]
-    source: String,
-    /// ROS 2 domain id for ros2[:PREFIX] (default: $ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
-    ros_domain: Option<u32>,
+    #[command(flatten)]
+    src: SourceArgs,
     /// Skip the first N frames (auto-exposure settling on a camera, a chosen frame of a
     /// recording).
     #[arg(long, default_value = "0")]
@@ -118,11 +157,14 @@ pub struct CaptureTarget {
 
 impl CaptureTarget {
     fn run(self) -> anyhow::Result<i32> {
-        let mut src = open_source(&self.source, self.ros_domain)?;
+        let mut src = self.src.open()?;
         let k = src.info().colour;
         let mut skipped = 0;
         let frame = loop {
-            match src.next_frame().with_context(|| format!("--source {}", self.source))? {
+            match src
+                .next_frame()
+                .with_context(|| format!("--source {}", self.src.source))?
+            {
                 Some(f) if skipped < self.after_frames => {
                     skipped += 1;
                     drop(f);
@@ -130,7 +172,7 @@ impl CaptureTarget {
                 Some(f) => break f,
                 None => bail!(
                     "--source {}: the stream ended after {skipped} frames, before a target frame (--after-frames {})",
-                    self.source,
+                    self.src.source,
                     self.after_frames
                 ),
             }
@@ -192,11 +234,8 @@ impl CaptureTarget {
 /// SIGINT/SIGTERM.
 #[derive(Debug, Args)]
 pub struct Servo {
-    /// realsense[:SERIAL] | playback:FILE | ros2[:PREFIX] (realsense2_camera's topics under
-    /// PREFIX, default /camera/camera: color/image_raw, aligned_depth_to_color/image_raw,
-    /// color/camera_info) | dataset:DIR
-    #[arg(long)]
-    source: String,
+    #[command(flatten)]
+    src: SourceArgs,
     /// The target view: a dataset directory (as written by capture-target).
     #[arg(long)]
     target: PathBuf,
@@ -204,9 +243,9 @@ pub struct Servo {
     /// through Cyclone DDS; a build with --features ros2).
     #[arg(long, default_value = "none")]
     robot: String,
-    /// ROS 2 domain id for ros2:TOPIC and --source ros2 (default: $ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
-    ros_domain: Option<u32>,
+    /// Stop after N frames (exit 0): a camera stream has no end of its own.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    frames: Option<u64>,
     /// The 4×4 `ee_from_camera` transform (16 numbers, row-major, whitespace-separated): the
     /// twist then goes out in the end-effector frame.
     #[arg(long)]
@@ -274,7 +313,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 impl Servo {
     fn run(self) -> anyhow::Result<i32> {
         let interrupted = interrupted_flag()?;
-        // Everything is checked before the robot output opens.
+        // The arguments are checked before the robot output opens.
         let hand_eye = match &self.hand_eye {
             Some(p) => Some(
                 vs3d::dataset::visp::read_pose(p)
@@ -310,7 +349,15 @@ impl Servo {
                 ),
             },
         };
-        let mut source = open_source(&self.source, self.ros_domain)?;
+        // The robot output opens before the source: a camera that never delivers (no
+        // camera_info, no publisher) or bad frames still end in a zero twist (SafeOutput sends
+        // one when it is stopped or dropped, whatever path leaves this function).
+        let sink = super::common::open_robot(
+            &self.robot,
+            super::common::ros_domain(self.src.ros_domain)?,
+        )?;
+        let out = Arc::new(Mutex::new(SafeOutput::new(sink, saturation, hand_eye)));
+        let mut source = self.src.open()?;
         let k = source.info().colour;
         let kt = tseq.colour;
         let same = |a: f64, b: f64| (a - b).abs() <= 1e-3 * a.abs().max(1.0);
@@ -356,21 +403,17 @@ impl Servo {
             None => None,
         };
 
-        // The robot output opens last; from here on, every path ends in a zero twist.
-        let sink =
-            super::common::open_robot(&self.robot, super::common::ros_domain(self.ros_domain)?)?;
-        let out = Arc::new(Mutex::new(SafeOutput::new(sink, saturation, hand_eye)));
         let dog = Watchdog::start(out.clone(), Duration::from_millis(self.watchdog_ms));
         let t_start = Instant::now();
         let first = match source.next_frame() {
             Ok(Some(f)) => f,
             Ok(None) => {
                 out.lock().expect("output").stop(0.0, 0)?;
-                bail!("--source {}: no frames", self.source)
+                bail!("--source {}: no frames", self.src.source)
             }
             Err(e) => {
                 out.lock().expect("output").stop(0.0, 0)?;
-                return Err(anyhow::Error::new(e).context(format!("--source {}", self.source)));
+                return Err(anyhow::Error::new(e).context(format!("--source {}", self.src.source)));
             }
         };
         dog.feed();
@@ -414,6 +457,8 @@ impl Servo {
         let headless = !std::io::IsTerminal::is_terminal(&std::io::stderr());
         let mut last_status = Instant::now();
         let mut quit_from_view = false;
+        let frames_limit = self.frames;
+        let mut frames_done = false;
         let mut observe = |o: &Outcome| -> Result<(), String> {
             dog.feed();
             let state: OutputState = o.step.state.into();
@@ -479,6 +524,10 @@ impl Servo {
                     return Err(QUIT_FROM_VIEW.into());
                 }
             }
+            if frames_limit.is_some_and(|n| sent as u64 >= n) {
+                frames_done = true;
+                return Err(FRAMES_DONE.into());
+            }
             Ok(())
         };
         let end = {
@@ -509,7 +558,9 @@ impl Servo {
             eprintln!();
         }
         let was_interrupted = interrupted.load(Ordering::Acquire);
-        let complete = end.stop_reason.is_none();
+        // `--frames N` reached is a complete run, not a stop.
+        let stop_reason = end.stop_reason.clone().filter(|_| !frames_done);
+        let complete = stop_reason.is_none();
         if let Some(f) = csv {
             if complete {
                 f.commit()?;
@@ -522,10 +573,10 @@ impl Servo {
         }
         latencies.sort_by(|a, b| a.total_cmp(b));
         let summary = serde_json::json!({
-            "source": self.source, "target": self.target.display().to_string(), "robot": self.robot,
+            "source": self.src.source, "target": self.target.display().to_string(), "robot": self.robot,
             "frame_id": if self.hand_eye.is_some() { "ee" } else { "camera" },
             "frames": end.frames, "commands_sent": sent + 1, "complete": complete,
-            "stop_reason": end.stop_reason, "interrupted": was_interrupted,
+            "stop_reason": stop_reason, "interrupted": was_interrupted,
             "watchdog_fired": watchdog_fired, "watchdog_ms": self.watchdog_ms,
             "matching": matching, "initial_match_error": first_error,
             "drops": tracker.book.drops, "reacquisition": tracker.stats,
@@ -555,6 +606,9 @@ impl Servo {
         })
     }
 }
+
+/// How the runner is told that `--frames N` were served (not a stop: the run is complete).
+const FRAMES_DONE: &str = "--frames reached";
 
 /// The stop reason when the user quits from the `--view` window.
 const QUIT_FROM_VIEW: &str = "stopped from the view (q, Esc or window closed)";

@@ -26,6 +26,13 @@ pub enum SourceError {
     Timeout(String),
 }
 
+/// ITU-R BT.601 luma in OpenCV's fixed-point form (`cvtColor` RGB→GREY):
+/// `Y = (4899 R + 9617 G + 1868 B + 8192) >> 14` (0.299, 0.587, 0.114 times 2¹⁴, rounded).
+/// Every colour source (RealSense, ROS 2 images, bags) turns colour grey with this one rule.
+pub fn luma(r: u8, g: u8, b: u8) -> u8 {
+    ((4899 * r as u32 + 9617 * g as u32 + 1868 * b as u32 + 8192) >> 14) as u8
+}
+
 /// What a source is, fixed for its lifetime.
 #[derive(Debug, Clone)]
 pub struct SourceInfo {

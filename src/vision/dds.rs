@@ -234,17 +234,77 @@ impl CameraTopics {
     /// `PREFIX/color/image_raw`, `PREFIX/aligned_depth_to_color/image_raw`,
     /// `PREFIX/color/camera_info`.
     pub fn under(prefix: &str) -> CameraTopics {
+        CameraTopics::with(prefix, None, None, None)
+    }
+
+    /// The topics under `prefix`, each renamed when given: a name starting with `/` is
+    /// absolute, any other is taken under the prefix (`color/image_rect_raw`).
+    pub fn with(
+        prefix: &str,
+        colour: Option<&str>,
+        depth: Option<&str>,
+        info: Option<&str>,
+    ) -> CameraTopics {
         let p = prefix.trim_end_matches('/');
+        let name = |given: Option<&str>, default: &str| match given {
+            Some(n) if n.starts_with('/') => n.to_string(),
+            Some(n) => format!("{p}/{n}"),
+            None => format!("{p}/{default}"),
+        };
         CameraTopics {
-            colour: format!("{p}/color/image_raw"),
-            depth: format!("{p}/aligned_depth_to_color/image_raw"),
-            info: format!("{p}/color/camera_info"),
+            colour: name(colour, "color/image_raw"),
+            depth: name(depth, "aligned_depth_to_color/image_raw"),
+            info: name(info, "color/camera_info"),
         }
     }
 }
 
-/// An 8-bit grey image from a colour `Image` (`rgb8`, `bgr8`, `mono8`), with the ITU-R BT.601
-/// weights OpenCV's `cvtColor` uses (rounded).
+/// Colour and depth images waiting for their partner, paired by exact header stamp
+/// (realsense2_camera stamps an aligned depth image with its colour frame's stamp).
+#[derive(Default)]
+pub struct StampPairs {
+    colour: std::collections::BTreeMap<(i32, u32), RosImage>,
+    depth: std::collections::BTreeMap<(i32, u32), RosImage>,
+    /// Images dropped unpaired (older than a pair taken, or over [`MAX_PENDING`]).
+    pub unpaired: u64,
+}
+
+/// Unpaired images kept per stream (a second of a 30 fps camera).
+pub const MAX_PENDING: usize = 30;
+
+impl StampPairs {
+    /// Add a colour (`depth == false`) or depth image.
+    pub fn insert(&mut self, depth: bool, m: RosImage) {
+        let map = if depth {
+            &mut self.depth
+        } else {
+            &mut self.colour
+        };
+        if map.insert((m.sec, m.nanosec), m).is_some() {
+            self.unpaired += 1;
+        }
+        while map.len() > MAX_PENDING {
+            map.pop_first();
+            self.unpaired += 1;
+        }
+    }
+
+    /// The oldest colour/depth pair with one stamp; older unpaired images are dropped (they
+    /// can no longer pair, or the stream would go back in time).
+    pub fn pop(&mut self) -> Option<((i32, u32), RosImage, RosImage)> {
+        let key = *self.colour.keys().find(|k| self.depth.contains_key(k))?;
+        let before = self.colour.len() + self.depth.len();
+        self.colour.retain(|k, _| *k >= key);
+        self.depth.retain(|k, _| *k >= key);
+        self.unpaired += (before - self.colour.len() - self.depth.len()) as u64;
+        let c = self.colour.remove(&key)?;
+        let d = self.depth.remove(&key)?;
+        Some((key, c, d))
+    }
+}
+
+/// An 8-bit grey image from a colour `Image` (`rgb8`, `bgr8`, `mono8`), by the BT.601 luma of
+/// [`crate::source::luma`] (the RealSense source's rule).
 pub fn grey_from_image(m: &RosImage) -> Result<Vec<u8>, String> {
     let (w, h) = (m.width as usize, m.height as usize);
     let bpp = match m.encoding.as_str() {
@@ -271,10 +331,10 @@ pub fn grey_from_image(m: &RosImage) -> Result<Vec<u8>, String> {
             "mono8" => out.extend_from_slice(row),
             enc => {
                 let (ri, bi) = if enc == "rgb8" { (0, 2) } else { (2, 0) };
-                out.extend(row.chunks_exact(3).map(|p| {
-                    let v = 0.299 * p[ri] as f64 + 0.587 * p[1] as f64 + 0.114 * p[bi] as f64;
-                    v.round().clamp(0.0, 255.0) as u8
-                }));
+                out.extend(
+                    row.chunks_exact(3)
+                        .map(|p| crate::source::luma(p[ri], p[1], p[bi])),
+                );
             }
         }
     }
@@ -312,7 +372,9 @@ pub fn depth_from_image(m: &RosImage) -> Result<Vec<f32>, String> {
                 } else {
                     u16::from_le_bytes([b[0], b[1]])
                 };
-                v as f32 * 1e-3
+                // As `DepthImage::from_u16` converts, so a recording and its stream agree bit
+                // for bit.
+                (v as f64 * 1e-3) as f32
             }));
         } else {
             out.extend(row.chunks_exact(4).map(|b| {
@@ -354,18 +416,15 @@ pub struct Ros2Source {
     info: crate::source::SourceInfo,
     topics: CameraTopics,
     timeout: std::time::Duration,
-    colour: std::collections::BTreeMap<(i32, u32), RosImage>,
-    depth: std::collections::BTreeMap<(i32, u32), RosImage>,
+    pairs: StampPairs,
     number: u64,
 }
 
-/// Unpaired images kept per stream (a few frames of a 30 fps camera).
-const MAX_PENDING: usize = 30;
-
 impl Ros2Source {
-    /// Subscribe and wait up to `timeout` for the first camera_info.
+    /// Subscribe to `topics` and wait up to `timeout` for the first camera_info; later, each
+    /// colour/depth pair may take up to `timeout` too.
     pub fn open(
-        prefix: &str,
+        topics: CameraTopics,
         domain: u32,
         timeout: std::time::Duration,
     ) -> Result<Self, crate::source::SourceError> {
@@ -375,12 +434,10 @@ impl Ros2Source {
                 "--ros-domain {domain}: ROS 2 domains are 0–{MAX_DOMAIN}"
             )));
         }
-        let topics = CameraTopics::under(prefix);
         let dds: Vec<String> = [&topics.colour, &topics.depth, &topics.info]
             .iter()
-            .map(|t| dds_topic(t))
-            .collect::<Result<_, _>>()
-            .map_err(|e| SourceError::Open(format!("--source ros2:{prefix}: {e}")))?;
+            .map(|t| dds_topic(t).map_err(|e| SourceError::Open(format!("topic {t:?}: {e}"))))
+            .collect::<Result<_, _>>()?;
         let mut sub = ffi::new_camera_subscriber(domain, &dds[0], &dds[1], &dds[2])
             .map_err(|e| SourceError::Open(e.to_string()))?;
         let start = std::time::Instant::now();
@@ -412,29 +469,30 @@ impl Ros2Source {
             info: crate::source::SourceInfo {
                 colour: k,
                 depth_scale: 1e-3,
-                description: format!("ros2:{} (domain {domain})", prefix.trim_end_matches('/')),
+                description: format!("ros2:{} (domain {domain})", topics.colour),
             },
             topics,
             timeout,
-            colour: Default::default(),
-            depth: Default::default(),
+            pairs: StampPairs::default(),
             number: 0,
         })
     }
 
+    /// Images dropped without a partner so far.
+    pub fn unpaired(&self) -> u64 {
+        self.pairs.unpaired
+    }
+
     fn pull(&mut self) -> Result<(), crate::source::SourceError> {
         use crate::source::SourceError;
-        for (which, map) in [(0u32, &mut self.colour), (1, &mut self.depth)] {
+        for which in [0u32, 1] {
             let got = self
                 .sub
                 .pin_mut()
                 .take_images(which)
                 .map_err(|e| SourceError::Frame(e.to_string()))?;
             for m in got {
-                map.insert((m.sec, m.nanosec), m);
-            }
-            while map.len() > MAX_PENDING {
-                map.pop_first();
+                self.pairs.insert(which == 1, m);
             }
         }
         // camera_info is read once; later ones must agree with it.
@@ -458,27 +516,14 @@ impl Ros2Source {
     /// The oldest colour/depth pair with the same stamp, converted.
     fn pair(&mut self) -> Result<Option<crate::source::SourceFrame>, crate::source::SourceError> {
         use crate::source::SourceError;
-        let Some(key) = self
-            .colour
-            .keys()
-            .find(|k| self.depth.contains_key(k))
-            .copied()
-        else {
-            return Ok(None);
-        };
-        // Older unpaired images will never pair now.
-        self.colour.retain(|k, _| *k > key);
-        let c = self.colour.remove(&key);
-        self.depth.retain(|k, _| *k >= key);
-        let d = self.depth.remove(&key);
-        let (Some(c), Some(d)) = (c, d) else {
+        let Some((key, c, d)) = self.pairs.pop() else {
             return Ok(None);
         };
         let k = self.info.colour;
         for (m, what) in [(&c, &self.topics.colour), (&d, &self.topics.depth)] {
             if (m.width, m.height) != (k.width, k.height) {
                 return Err(SourceError::Frame(format!(
-                    "{what}: {}×{} image, camera_info says {}×{} (colour and depth must be registered at the colour resolution)",
+                    "{what}: {}×{} image, camera_info says {}×{} (colour and depth must be registered at the colour resolution: use aligned_depth_to_color)",
                     m.width, m.height, k.width, k.height
                 )));
             }
@@ -593,9 +638,14 @@ mod tests {
             k: [611.74, 0.0, 314.7, 0.0, 611.76, 246.49, 0.0, 0.0, 1.0],
         };
         let k = intrinsics_from_info(&ci).unwrap();
-        assert_eq!((k.fx, k.fy, k.cx, k.cy, k.width), (611.74, 611.76, 314.7, 246.49, 640));
+        assert_eq!(
+            (k.fx, k.fy, k.cx, k.cy, k.width),
+            (611.74, 611.76, 314.7, 246.49, 640)
+        );
         ci.d[0] = 0.1;
-        assert!(intrinsics_from_info(&ci).unwrap_err().contains("distortion"));
+        assert!(intrinsics_from_info(&ci)
+            .unwrap_err()
+            .contains("distortion"));
         ci.d = vec![];
         ci.k[0] = 0.0;
         assert!(intrinsics_from_info(&ci).is_err());
@@ -608,6 +658,57 @@ mod tests {
         assert_eq!(t.depth, "/camera/camera/aligned_depth_to_color/image_raw");
         assert_eq!(t.info, "/camera/camera/color/camera_info");
         assert_eq!(CameraTopics::under("/cam/").info, "/cam/color/camera_info");
+        let r = CameraTopics::with("/cam", Some("color/image_rect_raw"), Some("/d/image"), None);
+        assert_eq!(r.colour, "/cam/color/image_rect_raw");
+        assert_eq!(r.depth, "/d/image");
+        assert_eq!(r.info, "/cam/color/camera_info");
+    }
+
+    fn stamped(sec: i32, nanosec: u32) -> RosImage {
+        RosImage {
+            sec,
+            nanosec,
+            ..image("mono8", 1, 1, 1, vec![0])
+        }
+    }
+
+    /// The first version removed the colour image of the pair it had just found, so no pair
+    /// ever came out and the source timed out.
+    #[test]
+    fn pairs_come_out_whichever_stream_arrives_first() {
+        let mut p = StampPairs::default();
+        p.insert(false, stamped(0, 5));
+        assert!(p.pop().is_none());
+        p.insert(true, stamped(0, 5));
+        let (key, c, d) = p.pop().expect("a pair");
+        assert_eq!((key, c.nanosec, d.nanosec), ((0, 5), 5, 5));
+        p.insert(true, stamped(1, 0));
+        p.insert(false, stamped(1, 0));
+        assert_eq!(p.pop().map(|x| x.0), Some((1, 0)));
+        assert!(p.pop().is_none());
+        assert_eq!(p.unpaired, 0);
+    }
+
+    #[test]
+    fn older_unpaired_images_are_dropped_and_counted() {
+        let mut p = StampPairs::default();
+        p.insert(false, stamped(0, 1)); // its depth never comes
+        p.insert(true, stamped(0, 2)); // its colour never comes
+        p.insert(false, stamped(0, 3));
+        p.insert(true, stamped(0, 3));
+        assert_eq!(p.pop().map(|x| x.0), Some((0, 3)));
+        assert_eq!(p.unpaired, 2);
+        // A colour image whose depth arrives after a newer pair was taken is stale.
+        p.insert(false, stamped(0, 4));
+        p.insert(false, stamped(0, 5));
+        p.insert(true, stamped(0, 5));
+        assert_eq!(p.pop().map(|x| x.0), Some((0, 5)));
+        p.insert(true, stamped(0, 4));
+        assert!(p.pop().is_none());
+        for i in 0..(MAX_PENDING as u32 + 5) {
+            p.insert(false, stamped(9, i));
+        }
+        assert_eq!(p.unpaired, 3 + 5);
     }
 
     #[test]

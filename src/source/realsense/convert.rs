@@ -57,10 +57,7 @@ impl ColourFormat {
     }
 }
 
-/// BT.601 luma in OpenCV's fixed point (see the module doc).
-fn luma(r: u8, g: u8, b: u8) -> u8 {
-    ((4899 * r as u32 + 9617 * g as u32 + 1868 * b as u32 + 8192) >> 14) as u8
-}
+use crate::source::luma;
 
 /// Rows of `width` pixels of `bpp` bytes, `stride` bytes apart, checked against the buffer.
 fn rows(
