@@ -5,8 +5,8 @@ the PyPI `cyclonedds` binding: PREFIX/color/image_raw (rgb8), PREFIX/aligned_dep
 image_raw (16UC1, mm) and PREFIX/color/camera_info (plumb_bob, zero distortion), each pair with
 the same header stamp (the frame's time).
 
-The message types are declared here from the official ROS 2 definitions with ROS 2's DDS
-names (`pkg::msg::dds_::Name_`); the ROS topic `/a/b` is the DDS topic `rt/a/b`.
+The message types are declared in scripts/ros2_msgs.py from the official ROS 2 definitions
+with ROS 2's DDS names (`pkg::msg::dds_::Name_`); the ROS topic `/a/b` is the DDS topic `rt/a/b`.
 
 Network rule: it refuses to run unless CYCLONEDDS_URI is set (the tests pass
 ros2/loopback.xml: loopback only, no multicast). It waits (bounded) for a subscriber on every
@@ -20,75 +20,19 @@ Run with the venv of `scripts/setup --ros2`: .venv-ros2/bin/python scripts/ros2_
 """
 import argparse
 import json
-import os
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from PIL import Image as PILImage
-
 from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
-from cyclonedds.idl import IdlStruct
-import cyclonedds.idl.annotations as annotate
-from cyclonedds.idl.types import array, byte, float64, int32, sequence, uint32
 from cyclonedds.pub import DataWriter
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
-
-@dataclass
-@annotate.final
-class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
-    sec: int32
-    nanosec: uint32
-
-
-@dataclass
-@annotate.final
-class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
-    stamp: Time
-    frame_id: str
-
-
-@dataclass
-@annotate.final
-class Image(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
-    header: Header
-    height: uint32
-    width: uint32
-    encoding: str
-    is_bigendian: byte
-    step: uint32
-    data: sequence[byte]
-
-
-@dataclass
-@annotate.final
-class RegionOfInterest(IdlStruct, typename="sensor_msgs::msg::dds_::RegionOfInterest_"):
-    x_offset: uint32
-    y_offset: uint32
-    height: uint32
-    width: uint32
-    do_rectify: bool
-
-
-@dataclass
-@annotate.final
-class CameraInfo(IdlStruct, typename="sensor_msgs::msg::dds_::CameraInfo_"):
-    header: Header
-    height: uint32
-    width: uint32
-    distortion_model: str
-    d: sequence[float64]
-    k: array[float64, 9]
-    r: array[float64, 9]
-    p: array[float64, 12]
-    binning_x: uint32
-    binning_y: uint32
-    roi: RegionOfInterest
+from ros2_msgs import CameraInfo, Header, Image, RegionOfInterest, Time, require_loopback_config
 
 
 def main() -> int:
@@ -104,9 +48,7 @@ def main() -> int:
     ap.add_argument("--fault", default="none", choices=["none", "encoding", "size", "no-info",
                                                         "distortion"])
     a = ap.parse_args()
-    if not os.environ.get("CYCLONEDDS_URI"):
-        print("ros2_camera_pub: CYCLONEDDS_URI is not set: pass the loopback configuration "
-              "(CYCLONEDDS_URI=file://$PWD/ros2/loopback.xml)", file=sys.stderr)
+    if not require_loopback_config("ros2_camera_pub"):
         return 2
     seq = json.loads((a.sequence / "sequence.json").read_text())
     c = seq["colour"]
