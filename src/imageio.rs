@@ -85,6 +85,37 @@ pub fn read_grey(path: &Path) -> Result<(Vec<u8>, u32, u32), ImageError> {
     Ok((packed_bytes(&grey, &label)?, w, h))
 }
 
+/// The channel order of packed 8-bit colour pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChannelOrder {
+    Rgb,
+    Bgr,
+}
+
+/// Convert `w × h` packed 3-channel 8-bit pixels to grey with OpenCV's `cvtColor`, the same
+/// conversion (and so bit for bit the same grey) as [`read_grey`] applies to a colour file.
+pub fn grey_from_colour(
+    data: &[u8],
+    w: u32,
+    h: u32,
+    order: ChannelOrder,
+    label: &str,
+) -> Result<Vec<u8>, ImageError> {
+    let n = (w as usize)
+        .checked_mul(3)
+        .ok_or_else(|| format_err(label, "image size overflows"))?;
+    let (rows, _) = check_packed(data.len(), n as u32, h, label)?;
+    let m = Mat::new_rows_cols_with_data::<u8>(rows, n as i32, data).map_err(cv(label))?;
+    let m = m.reshape(3, rows).map_err(cv(label))?;
+    let code = match order {
+        ChannelOrder::Rgb => imgproc::COLOR_RGB2GRAY,
+        ChannelOrder::Bgr => imgproc::COLOR_BGR2GRAY,
+    };
+    let mut g = Mat::default();
+    imgproc::cvt_color(&m, &mut g, code, 0).map_err(cv(label))?;
+    packed_bytes(&g, label)
+}
+
 /// Read a 16-bit single-channel image (e.g. a depth PNG). Returns `(pixels, width, height)`.
 /// Any other format is an error.
 pub fn read_u16(path: &Path) -> Result<(Vec<u16>, u32, u32), ImageError> {

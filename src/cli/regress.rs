@@ -12,7 +12,9 @@ use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
 ///
 /// Replays each sequence found below the given directories (default: `datasets/`, relative to
 /// the current directory; a sequence is a directory with a `sequence.json` and an `expected/`,
-/// or any `sequence.json` directory with `--update`) and compares its rows with
+/// or any `sequence.json` directory with `--update`; a rosbag2 bag is a directory with a
+/// `metadata.yaml` and an `expected/`, or a directory holding one `.mcap` file and an
+/// `expected/`, the single-file bag's outputs) and compares its rows with
 /// `DIR/expected/replay.csv`, column by column, within the absolute tolerances of
 /// `DIR/expected/expected.json`; also the frame count and completeness. Prints a table and
 /// exits 1 on any regression. `--update` rewrites the expected outputs (keeping the stated
@@ -207,16 +209,16 @@ pub(super) fn finish_csv(
         .map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error()))
 }
 
-/// Every sequence below `root` (`root` itself included): a directory with a `sequence.json`
-/// that has `expected/` (or, with `update`, will get it). The search does not descend into a
-/// sequence, nor into hidden directories, nor follow symbolic links. Sorted.
+/// Every sequence below `root` (`root` itself included) that has `expected/` (or, with
+/// `update`, will get it): see [`sequence_in`]. The search does not descend into a sequence,
+/// nor into hidden directories, nor follow symbolic links. Sorted.
 fn discover(root: &Path, update: bool) -> anyhow::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     let mut stack = vec![root.to_path_buf()];
     while let Some(d) = stack.pop() {
-        if d.join(vs3d::dataset::MANIFEST).is_file() {
-            if update || d.join("expected").is_dir() {
-                out.push(d);
+        if let Some(seq) = sequence_in(&d)? {
+            if update || expected_dir(&seq).is_dir() {
+                out.push(seq);
             }
             continue;
         }
@@ -234,8 +236,42 @@ fn discover(root: &Path, update: bool) -> anyhow::Result<Vec<PathBuf>> {
     Ok(out)
 }
 
+/// The sequence directory `d` is, if any: a vs3d sequence (`sequence.json`) or a rosbag2 bag
+/// (`metadata.yaml`), both with `expected/` inside; or a directory holding `expected/` and
+/// exactly one `.mcap` file, whose sequence is that single-file bag (`DIR/x.mcap` with
+/// `DIR/expected/`).
+fn sequence_in(d: &Path) -> anyhow::Result<Option<PathBuf>> {
+    if d.join(vs3d::dataset::MANIFEST).is_file() || d.join(vs3d::dataset::bag::METADATA).is_file()
+    {
+        return Ok(Some(d.to_path_buf()));
+    }
+    if !d.join("expected").is_dir() {
+        return Ok(None);
+    }
+    let mut mcaps = Vec::new();
+    for e in std::fs::read_dir(d).with_context(|| format!("cannot list {}", d.display()))? {
+        let p = e.with_context(|| format!("cannot list {}", d.display()))?.path();
+        if p.is_file() && p.extension().is_some_and(|x| x == "mcap") {
+            mcaps.push(p);
+        }
+    }
+    Ok(match mcaps.len() {
+        1 => mcaps.pop(),
+        _ => None,
+    })
+}
+
+/// Where a sequence's expected outputs are: `SEQ/expected/`, or beside a single-file bag.
+fn expected_dir(seq: &Path) -> PathBuf {
+    if seq.is_file() {
+        seq.parent().unwrap_or(Path::new(".")).join("expected")
+    } else {
+        seq.join("expected")
+    }
+}
+
 fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
-    let exp_dir = dir.join("expected");
+    let exp_dir = expected_dir(dir);
     let exp_json = exp_dir.join("expected.json");
     let exp_csv = exp_dir.join("replay.csv");
     let name = dir.display().to_string();
@@ -370,20 +406,25 @@ impl Regress {
         };
         let mut dirs = Vec::new();
         for r in &roots {
-            if !r.is_dir() {
-                bail!("{} is not a directory", r.display());
-            }
-            // A sequence named explicitly is regressed even without expected/ (it then fails
-            // with a hint to create it).
-            if r.join(vs3d::dataset::MANIFEST).is_file() {
+            // A sequence named explicitly (a sequence or bag directory, or a bag's .mcap file)
+            // is regressed even without expected/ (it then fails with a hint to create it).
+            if r.is_file() && vs3d::dataset::bag::is_bag(r) {
                 dirs.push(r.clone());
+                continue;
+            }
+            if !r.is_dir() {
+                bail!("{} is not a directory (nor an MCAP bag file)", r.display());
+            }
+            if let Some(seq) = sequence_in(r)? {
+                dirs.push(seq);
                 continue;
             }
             let found = discover(r, self.update)?;
             if found.is_empty() {
                 bail!(
-                    "no sequence (a directory with {} and expected/) under {}",
+                    "no sequence (a directory with {} or {} and expected/, or one .mcap file and expected/) under {}",
                     vs3d::dataset::MANIFEST,
+                    vs3d::dataset::bag::METADATA,
                     r.display()
                 );
             }

@@ -7,6 +7,7 @@ use clap::{Args, Parser};
 use std::path::{Path, PathBuf};
 use vs3d::control::Saturation;
 use vs3d::dataset::replay::{replay, Decimator, ReplayConfig, ReplayRow, ReplaySummary};
+use vs3d::dataset::bag::BagTopics;
 use vs3d::dataset::{Sequence, SequenceFormat};
 use vs3d::frontend::ransac::RIGID_INLIER_M;
 use vs3d::frontend::tracker::TrackingConfig;
@@ -37,7 +38,9 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 /// `holding` or `reacquired` (features added on this frame), `features_added` their number.
 #[derive(Debug, Args)]
 pub struct Replay {
-    /// The sequence directory (vs3d `sequence.json`, or ViSP `mbt-depth/castel` / `Castle-simu`).
+    /// The sequence: a directory (vs3d `sequence.json`, or ViSP `mbt-depth/castel` /
+    /// `Castle-simu`), or a rosbag2 bag with MCAP storage (its directory with `metadata.yaml`,
+    /// or a single `.mcap` file; topics below).
     dir: PathBuf,
     /// Output directory.
     #[arg(long)]
@@ -55,8 +58,9 @@ pub struct Replay {
 /// Replay settings shared with `regress`.
 #[derive(Debug, Clone, Args)]
 pub struct ReplayOpts {
-    /// Use frame K (its manifest index) as the target. Default: the manifest's target; for
-    /// sequences without one (ViSP's), the last frame.
+    /// Use frame K (its manifest index; in a bag, colour/depth pair K counted from 0) as the
+    /// target. Default: the manifest's target; for sequences without one (ViSP's, bags), the
+    /// last frame.
     #[arg(long)]
     pub target_frame: Option<u64>,
     /// Replay only the frames with index ≤ K (a sub-sequence; `complete` then refers to it).
@@ -65,6 +69,21 @@ pub struct ReplayOpts {
     /// Input format (default: detected).
     #[arg(long, value_enum)]
     pub format: Option<SequenceFormat>,
+    /// Bag topics: realsense2_camera's prefix (namespace and node). The topics read are
+    /// PREFIX/color/image_raw (sensor_msgs/msg/Image: rgb8, bgr8 or mono8),
+    /// PREFIX/aligned_depth_to_color/image_raw (sensor_msgs/msg/Image: 16UC1 mm or 32FC1 m) and
+    /// PREFIX/color/camera_info (sensor_msgs/msg/CameraInfo, zero distortion).
+    #[arg(long, default_value = vs3d::dataset::bag::DEFAULT_PREFIX, value_name = "PREFIX")]
+    pub bag_prefix: String,
+    /// Bag colour topic, replacing PREFIX/color/image_raw.
+    #[arg(long, value_name = "TOPIC")]
+    pub colour_topic: Option<String>,
+    /// Bag depth topic (registered to colour), replacing PREFIX/aligned_depth_to_color/image_raw.
+    #[arg(long, value_name = "TOPIC")]
+    pub depth_topic: Option<String>,
+    /// Bag camera info topic of the colour camera, replacing PREFIX/color/camera_info.
+    #[arg(long, value_name = "TOPIC")]
+    pub info_topic: Option<String>,
     /// Gain λ of the law (default: the recording's, else 0.2).
     #[arg(long, value_parser = parse_positive)]
     pub lambda: Option<f64>,
@@ -119,9 +138,24 @@ impl ReplayOpts {
             .opts)
     }
 
+    /// The bag topics: the prefix's, each replaced by its own flag when given.
+    pub fn bag_topics(&self) -> BagTopics {
+        let mut t = BagTopics::with_prefix(&self.bag_prefix);
+        for (slot, flag) in [
+            (&mut t.colour, &self.colour_topic),
+            (&mut t.depth, &self.depth_topic),
+            (&mut t.info, &self.info_topic),
+        ] {
+            if let Some(v) = flag {
+                slot.clone_from(v);
+            }
+        }
+        t
+    }
+
     /// Open the sequence and build the replay configuration.
     pub fn prepare(&self, dir: &Path) -> anyhow::Result<(Sequence, ReplayConfig)> {
-        let mut seq = Sequence::open(dir, self.format)?;
+        let mut seq = Sequence::open_with(dir, self.format, &self.bag_topics())?;
         if let Some(last) = self.last_frame {
             seq.frames.retain(|f| f.index <= last);
             if seq.frames.is_empty() {
@@ -435,6 +469,12 @@ fn print_summary(s: &ReplaySummary) {
     );
     if let Some(g) = &s.ground_truth {
         println!("vs ground truth:  rotation max {:.3}° (mean {:.3}°), translation max {:.2} mm (mean {:.2} mm) over {} frames", g.max_rot_err_deg, g.mean_rot_err_deg, g.max_trans_err_m * 1e3, g.mean_trans_err_m * 1e3, g.frames);
+    }
+    if let Some(b) = &s.bag {
+        println!(
+            "bag:              {} colour ({}) and {} depth ({}) messages, {} pairs; skipped unpaired: {} colour, {} depth",
+            b.colour_messages, b.colour_encoding, b.depth_messages, b.depth_encoding, b.pairs, b.unpaired_colour, b.unpaired_depth
+        );
     }
     if let Some(r) = &s.stop_reason {
         println!("STOPPED:          {r}");

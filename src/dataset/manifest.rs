@@ -241,6 +241,7 @@ pub(super) fn open_native(dir: &Path) -> Result<Sequence, DatasetError> {
         target: Some(target),
         frames,
         recording: raw.recording,
+        bag: None,
     })
 }
 

@@ -25,6 +25,8 @@
 //! `depth_M_color`). Poses are `world_from_cam` 4×4 row-major (`X_world = T X_cam`), twists the
 //! commanded camera body twists (m/s, rad/s). Frame `index` values must strictly increase (a
 //! gap is a dropped frame, reported by replay), and so must `t`.
+pub mod bag;
+pub mod cdr;
 pub mod manifest;
 pub mod reader;
 pub mod register;

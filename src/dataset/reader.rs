@@ -1,5 +1,6 @@
 //! Opening a sequence (any format) and reading its frames, with validation.
 
+use super::bag::{Bag, BagTopics};
 use super::{frame_err, manifest, manifest_err, register, visp, DatasetError, MANIFEST};
 use crate::camera::Intrinsics;
 use crate::frontend::depth::DepthImage;
@@ -7,6 +8,7 @@ use crate::geometry::Rigid;
 use crate::imageio::{read_grey, read_u16};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// How a depth file is encoded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -16,6 +18,8 @@ pub enum DepthEncoding {
     Png,
     /// ViSP's raw dump: u32 LE height, u32 LE width, then height·width u16 LE, row-major.
     VispBin,
+    /// `sensor_msgs/msg/Image` messages in a rosbag2 bag (`16UC1` mm or `32FC1` m).
+    RosImage,
 }
 
 /// Which reader produced a sequence.
@@ -28,9 +32,13 @@ pub enum SequenceFormat {
     VispCastel,
     /// ViSP `mbt-depth/Castle-simu` (simulated, ground-truth poses).
     VispCastleSimu,
+    /// A rosbag2 recording with MCAP storage (a directory with `metadata.yaml`, or one `.mcap`
+    /// file) of realsense2_camera's colour, aligned depth and camera info topics.
+    Rosbag2,
 }
 
-/// One frame's files and metadata (no pixels).
+/// One frame's files and metadata (no pixels). In a bag, `rgb` and `depth` name the MCAP
+/// files holding the frame's messages, and `index` is the pair's number (see [`super::bag`]).
 #[derive(Debug, Clone)]
 pub struct FrameMeta {
     pub index: u64,
@@ -55,6 +63,8 @@ pub struct Sequence {
     pub target: Option<FrameMeta>,
     pub frames: Vec<FrameMeta>,
     pub recording: Option<serde_json::Value>,
+    /// A rosbag2 bag: its index, through which [`Sequence::load`] reads the frames.
+    pub bag: Option<Arc<Bag>>,
 }
 
 /// One frame's pixels: grey image (colour camera size) and depth in metres registered into
@@ -70,24 +80,50 @@ pub struct LoadedFrame {
 }
 
 impl Sequence {
-    /// Open `dir`: the given format, or detected (a `sequence.json`, or ViSP's file layout).
+    /// Open `dir`: the given format, or detected (a `sequence.json`, ViSP's file layout, or a
+    /// rosbag2 bag). A bag is read with realsense2_camera's default topics.
     pub fn open(dir: &Path, format: Option<SequenceFormat>) -> Result<Sequence, DatasetError> {
-        if !dir.is_dir() {
+        Sequence::open_with(dir, format, &BagTopics::default())
+    }
+
+    /// As [`Sequence::open`], with the topics to read from a bag.
+    pub fn open_with(
+        dir: &Path,
+        format: Option<SequenceFormat>,
+        topics: &BagTopics,
+    ) -> Result<Sequence, DatasetError> {
+        if !dir.exists() {
+            return Err(manifest_err(dir, "no such file or directory"));
+        }
+        if !dir.is_dir() && !matches!(format, None | Some(SequenceFormat::Rosbag2)) {
             return Err(manifest_err(dir, "not a directory"));
         }
         let format = match format {
             Some(f) => f,
-            None => detect(dir).ok_or_else(|| manifest_err(dir, format!("no {MANIFEST} and not a ViSP mbt-depth sequence (castel/ or Images/+Depth/+CameraPose/); pass --format")))?,
+            None => detect(dir).ok_or_else(|| manifest_err(dir, format!("no {MANIFEST}, not a ViSP mbt-depth sequence (castel/ or Images/+Depth/+CameraPose/) and not a rosbag2 bag ({} or an MCAP file); pass --format", super::bag::METADATA)))?,
         };
         match format {
             SequenceFormat::Vs3d => manifest::open_native(dir),
             SequenceFormat::VispCastel => visp::open_castel(dir),
             SequenceFormat::VispCastleSimu => visp::open_castle_simu(dir),
+            SequenceFormat::Rosbag2 => open_bag(dir, topics),
         }
     }
 
     /// Read one frame (`what` names it in errors).
     pub fn load(&self, meta: &FrameMeta, what: &str) -> Result<LoadedFrame, DatasetError> {
+        if let Some(bag) = &self.bag {
+            let k = usize::try_from(meta.index).unwrap_or(usize::MAX);
+            let (grey, depth) = bag.load(k, what)?;
+            return Ok(LoadedFrame {
+                index: meta.index,
+                t: meta.t,
+                grey,
+                depth,
+                world_from_cam: None,
+                twist: None,
+            });
+        }
         let k = &self.colour;
         let (grey, w, h) = read_grey(&meta.rgb)
             .map_err(|e| frame_err(what, &meta.rgb, format!("cannot read image: {e}")))?;
@@ -106,6 +142,9 @@ impl Sequence {
                 .map_err(|e| frame_err(what, &meta.depth, format!("cannot read depth: {e}")))?,
             DepthEncoding::VispBin => {
                 visp::read_depth_bin(&meta.depth).map_err(|e| frame_err(what, &meta.depth, e))?
+            }
+            DepthEncoding::RosImage => {
+                return Err(frame_err(what, &meta.depth, "a bag's frame without the bag"))
             }
         };
         let (ew, eh) = match &self.depth_sensor {
@@ -150,9 +189,11 @@ impl Sequence {
     }
 }
 
-/// Detect the format of a directory.
+/// Detect the format of a directory (or, for a bag, a file).
 pub fn detect(dir: &Path) -> Option<SequenceFormat> {
-    if dir.join(MANIFEST).is_file() {
+    if super::bag::is_bag(dir) {
+        Some(SequenceFormat::Rosbag2)
+    } else if dir.join(MANIFEST).is_file() {
         Some(SequenceFormat::Vs3d)
     } else if dir.join("castel").is_dir() && dir.join("depth_M_color.txt").is_file() {
         Some(SequenceFormat::VispCastel)
@@ -164,6 +205,43 @@ pub fn detect(dir: &Path) -> Option<SequenceFormat> {
     } else {
         None
     }
+}
+
+/// A rosbag2 bag as a sequence: frame K is colour/depth pair K, no target, no poses.
+fn open_bag(path: &Path, topics: &BagTopics) -> Result<Sequence, DatasetError> {
+    let bag = Bag::open(path, topics)?;
+    let frames: Vec<FrameMeta> = (0..bag.len())
+        .map(|k| {
+            let (rgb, depth) = bag.paths(k);
+            FrameMeta {
+                index: k as u64,
+                t: bag.t(k),
+                rgb: rgb.to_path_buf(),
+                depth: depth.to_path_buf(),
+                world_from_cam: None,
+                twist: None,
+            }
+        })
+        .collect();
+    validate_frames(path, &frames)?;
+    let span = frames.last().map_or(0.0, |f| f.t);
+    Ok(Sequence {
+        root: path.to_path_buf(),
+        format: SequenceFormat::Rosbag2,
+        colour: bag.colour,
+        depth_sensor: None,
+        depth_scale: bag.depth_scale,
+        depth_encoding: DepthEncoding::RosImage,
+        fps: if span > 0.0 {
+            (frames.len() - 1) as f64 / span
+        } else {
+            0.0
+        },
+        target: None,
+        frames,
+        recording: None,
+        bag: Some(Arc::new(bag)),
+    })
 }
 
 /// Check the per-frame metadata: strictly increasing indices and times, existing files.

@@ -198,6 +198,8 @@ pub struct ReplaySummary {
     pub final_error_norm: f64,
     pub ground_truth: Option<GroundTruth>,
     pub lambda: f64,
+    /// A rosbag2 bag: topics, encodings, messages and the unpaired ones skipped.
+    pub bag: Option<super::bag::BagInfo>,
 }
 
 /// Replay `seq` into `sink`. Errors before the first row (target, matching) are `Err`; a
@@ -288,6 +290,7 @@ pub fn replay(
         final_error_norm: f64::NAN,
         ground_truth: None,
         lambda: cfg.lambda,
+        bag: seq.bag.as_ref().map(|b| b.info.clone()),
     };
     let (mut rms_sum, mut rms_n) = (0.0, 0usize);
     let mut gt = GroundTruth::default();

@@ -214,6 +214,7 @@ pub fn open_castel(dir: &Path) -> Result<Sequence, DatasetError> {
         target: None,
         frames,
         recording: None,
+        bag: None,
     })
 }
 
@@ -257,6 +258,7 @@ pub fn open_castle_simu(dir: &Path) -> Result<Sequence, DatasetError> {
         target: None,
         frames,
         recording: None,
+        bag: None,
     })
 }
 

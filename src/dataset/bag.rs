@@ -1,0 +1,759 @@
+//! rosbag2 recordings (MCAP storage) of `realsense2_camera`'s topics as a sequence.
+//!
+//! # What is read
+//! A bag is a rosbag2 directory (`metadata.yaml`, whose `storage_identifier` must be `mcap`,
+//! and the files of `relative_file_paths`) or a single `.mcap` file. Three topics are used
+//! (`realsense2_camera`'s names under the prefix `/camera/camera` by default, each renamable):
+//! * colour, `PREFIX/color/image_raw`: `sensor_msgs/msg/Image`, `rgb8`, `bgr8` or `mono8`,
+//!   converted to grey by OpenCV's `cvtColor` exactly as a colour PNG of a vs3d sequence is
+//!   ([`crate::imageio::grey_from_colour`]);
+//! * depth, `PREFIX/aligned_depth_to_color/image_raw`: `sensor_msgs/msg/Image`, `16UC1`
+//!   (`mono16`) in millimetres or `32FC1` in metres (NaN, ±inf, 0 and negative = no depth),
+//!   registered to the colour camera (same size as the colour images);
+//! * camera info, `PREFIX/color/camera_info`: `sensor_msgs/msg/CameraInfo`, the first message
+//!   gives the intrinsics (`fx = k[0]`, `cx = k[2]`, `fy = k[4]`, `cy = k[5]`). vs3d needs
+//!   rectified images: the distortion model must be `plumb_bob` (or empty, `none`) with an
+//!   all-zero `d`.
+//!
+//! Messages must be CDR-encoded (`message_encoding` `cdr`; decoded by [`super::cdr`]) with the
+//! MCAP schema names above. Colour and depth are paired by header stamp (exact equality of `sec`
+//! and `nanosec`); the unpaired ones are skipped and counted ([`BagInfo`]). Pair `K` (counted
+//! from 0 in stamp order) is frame `K` of the sequence, at `t` = its stamp minus the first
+//! pair's. A bag has no target view and no poses.
+//!
+//! # Reading on demand
+//! Opening reads each file's MCAP summary (chunk indexes) and streams every message of the
+//! three topics once, chunk by chunk, to validate it (decodes, encodings, sizes) and to record
+//! where it is: its file, log time and rank among messages of its topic with that log time.
+//! Pixels are read when a frame is loaded, through the summary's index (only the chunks that
+//! hold that log time are read), so memory stays flat however long the bag. A file without a
+//! summary (an unfinished or truncated recording) is an error.
+
+use super::cdr::{CameraInfo, Image, Time};
+use super::{frame_err, manifest_err, DatasetError};
+use crate::camera::Intrinsics;
+use crate::frontend::depth::DepthImage;
+use crate::imageio::{grey_from_colour, ChannelOrder};
+use mcap::sans_io::{
+    IndexedReadEvent, IndexedReader, IndexedReaderOptions, SummaryReadEvent, SummaryReader,
+    SummaryReaderOptions,
+};
+use mcap::Summary;
+use serde::Serialize;
+use std::collections::HashMap;
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+
+/// rosbag2's metadata file of a bag directory.
+pub const METADATA: &str = "metadata.yaml";
+/// `realsense2_camera`'s default topic prefix (namespace `camera`, node `camera`).
+pub const DEFAULT_PREFIX: &str = "/camera/camera";
+/// Schema names the channels must have.
+pub const IMAGE_SCHEMA: &str = "sensor_msgs/msg/Image";
+pub const CAMERA_INFO_SCHEMA: &str = "sensor_msgs/msg/CameraInfo";
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
+/// Depth unit of `16UC1` images (ROS REP 118: millimetres).
+pub const DEPTH_16UC1_SCALE: f64 = 0.001;
+
+/// The three topics read from a bag.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct BagTopics {
+    pub colour: String,
+    pub depth: String,
+    pub info: String,
+}
+
+impl BagTopics {
+    /// `realsense2_camera`'s topics under `prefix` (e.g. `/camera/camera`).
+    pub fn with_prefix(prefix: &str) -> Self {
+        let p = prefix.trim_end_matches('/');
+        BagTopics {
+            colour: format!("{p}/color/image_raw"),
+            depth: format!("{p}/aligned_depth_to_color/image_raw"),
+            info: format!("{p}/color/camera_info"),
+        }
+    }
+}
+
+impl Default for BagTopics {
+    fn default() -> Self {
+        BagTopics::with_prefix(DEFAULT_PREFIX)
+    }
+}
+
+/// What the bag held, for the replay summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct BagInfo {
+    pub files: Vec<String>,
+    pub topics: BagTopics,
+    pub colour_encoding: String,
+    pub depth_encoding: String,
+    pub colour_messages: usize,
+    pub depth_messages: usize,
+    pub pairs: usize,
+    /// Colour messages without a depth message of the same stamp (skipped).
+    pub unpaired_colour: usize,
+    /// Depth messages without a colour message of the same stamp (skipped).
+    pub unpaired_depth: usize,
+    /// The camera info's `header.frame_id`.
+    pub camera_frame: String,
+}
+
+/// Where one message is: file, log time, and rank among its topic's messages with that time.
+#[derive(Debug, Clone, Copy)]
+struct MsgRef {
+    file: usize,
+    log_time: u64,
+    nth: usize,
+}
+
+struct BagFile {
+    path: PathBuf,
+    size: u64,
+    summary: Summary,
+}
+
+/// An opened bag: the pairs found and where their messages are.
+pub struct Bag {
+    files: Vec<BagFile>,
+    /// Pair K: colour and depth messages, stamp.
+    pairs: Vec<(MsgRef, MsgRef, Time)>,
+    pub colour: Intrinsics,
+    pub depth_scale: f64,
+    pub info: BagInfo,
+}
+
+impl std::fmt::Debug for Bag {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bag")
+            .field("info", &self.info)
+            .field("colour", &self.colour)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Is `path` a bag: a directory with `metadata.yaml`, or a file that starts with MCAP's magic.
+pub fn is_bag(path: &Path) -> bool {
+    if path.is_dir() {
+        return path.join(METADATA).is_file();
+    }
+    let mut head = [0u8; 8];
+    File::open(path)
+        .and_then(|mut f| f.read_exact(&mut head))
+        .is_ok_and(|()| head == MCAP_MAGIC)
+}
+
+/// The MCAP files of a bag (directory or single file).
+fn bag_files(path: &Path) -> Result<Vec<PathBuf>, DatasetError> {
+    if !path.is_dir() {
+        return Ok(vec![path.to_path_buf()]);
+    }
+    let meta = path.join(METADATA);
+    let text = std::fs::read_to_string(&meta)
+        .map_err(|e| manifest_err(&meta, format!("cannot read: {e}")))?;
+    #[derive(serde::Deserialize)]
+    struct Metadata {
+        rosbag2_bagfile_information: Information,
+    }
+    #[derive(serde::Deserialize)]
+    struct Information {
+        storage_identifier: String,
+        #[serde(default)]
+        relative_file_paths: Vec<String>,
+    }
+    let info = serde_norway::from_str::<Metadata>(&text)
+        .map_err(|e| manifest_err(&meta, format!("not a rosbag2 metadata file: {e}")))?
+        .rosbag2_bagfile_information;
+    match info.storage_identifier.as_str() {
+        "mcap" => {}
+        "sqlite3" => {
+            return Err(manifest_err(
+                &meta,
+                format!(
+                    "the bag's storage is sqlite3; vs3d reads only MCAP bags (the default since \
+                     ROS 2 Jazzy). Convert it with `ros2 bag convert -i {} -o out.yaml`, where \
+                     out.yaml holds `output_bags: [{{uri: {}_mcap, storage_id: mcap}}]`",
+                    path.display(),
+                    path.display()
+                ),
+            ))
+        }
+        other => {
+            return Err(manifest_err(
+                &meta,
+                format!("storage '{other}' is not supported: vs3d reads only MCAP bags"),
+            ))
+        }
+    }
+    if info.relative_file_paths.is_empty() {
+        return Err(manifest_err(&meta, "relative_file_paths lists no file"));
+    }
+    info.relative_file_paths
+        .iter()
+        .map(|rel| {
+            let p = path.join(rel);
+            // Older rosbag2 versions wrote the paths with the bag's directory name in front.
+            let alt = Path::new(rel).file_name().map(|n| path.join(n));
+            match alt {
+                Some(a) if !p.is_file() && a.is_file() => Ok(a),
+                _ if p.is_file() => Ok(p),
+                _ => Err(manifest_err(
+                    &meta,
+                    format!("file '{rel}' of relative_file_paths is missing"),
+                )),
+            }
+        })
+        .collect()
+}
+
+fn mcap_err(path: &Path, e: impl std::fmt::Display) -> DatasetError {
+    manifest_err(path, format!("corrupt MCAP file: {e}"))
+}
+
+fn io_err(path: &Path, e: std::io::Error) -> DatasetError {
+    manifest_err(path, format!("cannot read: {e}"))
+}
+
+/// Open a file, check its magic and read its summary section.
+fn open_file(path: &Path) -> Result<BagFile, DatasetError> {
+    let mut f = File::open(path).map_err(|e| io_err(path, e))?;
+    let size = f.metadata().map_err(|e| io_err(path, e))?.len();
+    let mut head = [0u8; 16];
+    let n = f.read(&mut head).map_err(|e| io_err(path, e))?;
+    if head[..n].starts_with(SQLITE_MAGIC) {
+        return Err(manifest_err(
+            path,
+            "a sqlite3 bag file: vs3d reads only MCAP bags; convert with `ros2 bag convert` \
+             (output storage_id: mcap)",
+        ));
+    }
+    if !head[..n].starts_with(MCAP_MAGIC) {
+        return Err(manifest_err(
+            path,
+            "not an MCAP file (no MCAP magic); vs3d reads rosbag2 bags with MCAP storage",
+        ));
+    }
+    let limit = usize::try_from(size).unwrap_or(usize::MAX);
+    let mut reader = SummaryReader::new_with_options(
+        SummaryReaderOptions::default()
+            .with_file_size(size)
+            .with_record_length_limit(limit),
+    );
+    while let Some(ev) = reader.next_event() {
+        match ev.map_err(|e| mcap_err(path, e))? {
+            SummaryReadEvent::SeekRequest(pos) => {
+                let p = f.seek(pos).map_err(|e| io_err(path, e))?;
+                reader.notify_seeked(p);
+            }
+            SummaryReadEvent::ReadRequest(n) => {
+                let got = f.read(reader.insert(n)).map_err(|e| io_err(path, e))?;
+                reader.notify_read(got);
+            }
+        }
+    }
+    let summary = reader.finish().ok_or_else(|| {
+        manifest_err(
+            path,
+            "the MCAP file has no summary section (an unfinished or truncated recording?); \
+             `mcap recover` can rebuild it",
+        )
+    })?;
+    Ok(BagFile {
+        path: path.to_path_buf(),
+        size,
+        summary,
+    })
+}
+
+/// Stream the messages of `topics` in `file` (log-time order) into `on_msg`, which returns
+/// `false` to stop.
+fn each_message(
+    file: &BagFile,
+    opts: IndexedReaderOptions,
+    on_msg: &mut dyn FnMut(u16, u64, &[u8]) -> Result<bool, DatasetError>,
+) -> Result<(), DatasetError> {
+    let path = &file.path;
+    let limit = usize::try_from(file.size).unwrap_or(usize::MAX);
+    let mut f = File::open(path).map_err(|e| io_err(path, e))?;
+    let mut reader =
+        IndexedReader::new_with_options(&file.summary, opts.with_record_length_limit(limit))
+            .map_err(|e| mcap_err(path, e))?;
+    let mut buf = Vec::new();
+    while let Some(ev) = reader.next_event() {
+        match ev.map_err(|e| mcap_err(path, e))? {
+            IndexedReadEvent::ReadChunkRequest { offset, length } => {
+                if offset.saturating_add(length as u64) > file.size {
+                    return Err(mcap_err(
+                        path,
+                        format!(
+                            "chunk at byte {offset} of {length} bytes ends past the end of the \
+                             file ({} bytes)",
+                            file.size
+                        ),
+                    ));
+                }
+                buf.resize(length, 0);
+                f.seek(SeekFrom::Start(offset))
+                    .and_then(|_| f.read_exact(&mut buf))
+                    .map_err(|e| io_err(path, e))?;
+                reader
+                    .insert_chunk_record_data(offset, &buf)
+                    .map_err(|e| mcap_err(path, e))?;
+            }
+            IndexedReadEvent::Message { header, data } => {
+                if !on_msg(header.channel_id, header.log_time, data)? {
+                    break;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Role {
+    Colour,
+    Depth,
+    Info,
+}
+
+/// Bytes per pixel of a supported colour or depth encoding.
+fn bytes_per_pixel(role: Role, encoding: &str) -> Option<usize> {
+    match (role, encoding) {
+        (Role::Colour, "mono8") => Some(1),
+        (Role::Colour, "rgb8" | "bgr8") => Some(3),
+        (Role::Depth, "16UC1" | "mono16") => Some(2),
+        (Role::Depth, "32FC1") => Some(4),
+        _ => None,
+    }
+}
+
+/// The pixel rows of `img` (packed, `bpp` bytes a pixel), checked against its step and data.
+fn packed_rows(img: &Image<'_>, bpp: usize) -> Result<Vec<u8>, String> {
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+    if w == 0 || h == 0 {
+        return Err(format!("empty image ({w}×{h})"));
+    }
+    let row = w.checked_mul(bpp).ok_or("image size overflows")?;
+    if step < row {
+        return Err(format!(
+            "step {step} is shorter than a row ({w} pixels of {bpp} bytes)"
+        ));
+    }
+    let need = step
+        .checked_mul(h - 1)
+        .and_then(|n| n.checked_add(row))
+        .ok_or("image size overflows")?;
+    if img.data.len() < need {
+        return Err(format!(
+            "{w}×{h} image with step {step} needs {need} bytes of data, the message has {}",
+            img.data.len()
+        ));
+    }
+    if step == row {
+        return Ok(img.data[..row * h].to_vec());
+    }
+    let mut out = Vec::with_capacity(row * h);
+    for r in 0..h {
+        out.extend_from_slice(&img.data[r * step..r * step + row]);
+    }
+    Ok(out)
+}
+
+/// One indexed image message.
+struct Entry {
+    stamp: Time,
+    at: MsgRef,
+}
+
+fn describe_topics(files: &[BagFile]) -> String {
+    let mut t: Vec<String> = files
+        .iter()
+        .flat_map(|f| f.summary.channels.values())
+        .map(|c| {
+            format!(
+                "{} ({})",
+                c.topic,
+                c.schema.as_ref().map_or("no schema", |s| s.name.as_str())
+            )
+        })
+        .collect();
+    t.sort();
+    t.dedup();
+    if t.is_empty() {
+        "none".into()
+    } else {
+        t.join(", ")
+    }
+}
+
+impl Bag {
+    /// Open and index the bag at `path` (see the module doc).
+    pub fn open(path: &Path, topics: &BagTopics) -> Result<Bag, DatasetError> {
+        let files = bag_files(path)?
+            .iter()
+            .map(|p| open_file(p))
+            .collect::<Result<Vec<_>, _>>()?;
+        let role_of = |topic: &str| {
+            if topic == topics.colour {
+                Some(Role::Colour)
+            } else if topic == topics.depth {
+                Some(Role::Depth)
+            } else if topic == topics.info {
+                Some(Role::Info)
+            } else {
+                None
+            }
+        };
+        let (mut colour, mut depth) = (Vec::<Entry>::new(), Vec::<Entry>::new());
+        let mut encodings: [Option<(String, u32, u32)>; 2] = [None, None];
+        let mut info: Option<(Intrinsics, String)> = None;
+        for (fi, file) in files.iter().enumerate() {
+            let path = &file.path;
+            // Channels of the three topics: CDR, and the expected schema.
+            let mut roles: HashMap<u16, (Role, String)> = HashMap::new();
+            for ch in file.summary.channels.values() {
+                let Some(role) = role_of(&ch.topic) else {
+                    continue;
+                };
+                let want = if role == Role::Info {
+                    CAMERA_INFO_SCHEMA
+                } else {
+                    IMAGE_SCHEMA
+                };
+                let got = ch.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("");
+                if got != want {
+                    return Err(manifest_err(
+                        path,
+                        format!(
+                            "topic {} has type '{got}', vs3d needs {want}",
+                            ch.topic
+                        ),
+                    ));
+                }
+                if ch.message_encoding != "cdr" {
+                    return Err(manifest_err(
+                        path,
+                        format!(
+                            "topic {} is encoded '{}', vs3d reads only 'cdr' (ROS 2) messages",
+                            ch.topic, ch.message_encoding
+                        ),
+                    ));
+                }
+                roles.insert(ch.id, (role, ch.topic.clone()));
+            }
+            if roles.is_empty() {
+                continue;
+            }
+            let opts = IndexedReaderOptions::new()
+                .include_topics([&topics.colour, &topics.depth, &topics.info]);
+            // Rank of a message among those of its channel with the same log time (they come
+            // consecutively in log-time order).
+            let mut last: HashMap<u16, (u64, usize)> = HashMap::new();
+            each_message(file, opts, &mut |ch, log_time, data| {
+                let Some((role, topic)) = roles.get(&ch) else {
+                    return Ok(true);
+                };
+                let slot = last.entry(ch).or_insert((log_time, 0));
+                if slot.0 == log_time {
+                    slot.1 += 1;
+                } else {
+                    *slot = (log_time, 1);
+                }
+                let at = MsgRef {
+                    file: fi,
+                    log_time,
+                    nth: slot.1 - 1,
+                };
+                let what = format!("{topic} message at log time {log_time} ns");
+                let bad = |msg: String| frame_err(&what, path, msg);
+                match role {
+                    Role::Info => {
+                        if info.is_none() {
+                            let ci = CameraInfo::decode(data).map_err(|e| bad(e.to_string()))?;
+                            info = Some((intrinsics(&ci).map_err(bad)?, ci.header.frame_id.into()));
+                        }
+                    }
+                    Role::Colour | Role::Depth => {
+                        let img = Image::decode(data).map_err(|e| bad(e.to_string()))?;
+                        let Some(bpp) = bytes_per_pixel(*role, img.encoding) else {
+                            return Err(bad(format!(
+                                "encoding '{}' is not supported for {} (vs3d reads {})",
+                                img.encoding,
+                                if *role == Role::Colour { "colour" } else { "depth" },
+                                if *role == Role::Colour {
+                                    "rgb8, bgr8, mono8"
+                                } else {
+                                    "16UC1 (mm), mono16 (mm), 32FC1 (m)"
+                                }
+                            )));
+                        };
+                        packed_rows(&img, bpp).map_err(bad)?;
+                        let slot = &mut encodings[(*role == Role::Depth) as usize];
+                        let this = (img.encoding.to_string(), img.width, img.height);
+                        match slot {
+                            None => *slot = Some(this),
+                            Some(first) if *first != this => {
+                                return Err(bad(format!(
+                                    "{} {}×{}, the topic's first image was {} {}×{}: the \
+                                     encoding and size must not change",
+                                    this.0, this.1, this.2, first.0, first.1, first.2
+                                )))
+                            }
+                            Some(_) => {}
+                        }
+                        let e = Entry {
+                            stamp: img.header.stamp,
+                            at,
+                        };
+                        if *role == Role::Colour {
+                            colour.push(e)
+                        } else {
+                            depth.push(e)
+                        }
+                    }
+                }
+                Ok(true)
+            })?;
+        }
+        let (colour_count, depth_count) = (colour.len(), depth.len());
+        let [Some(ce), Some(de)] = encodings else {
+            let missing = if colour.is_empty() {
+                &topics.colour
+            } else {
+                &topics.depth
+            };
+            return Err(manifest_err(
+                path,
+                format!(
+                    "no {IMAGE_SCHEMA} messages on {missing} (topics in the bag: {}); rename \
+                     the topics with --bag-prefix or --colour-topic/--depth-topic/--info-topic",
+                    describe_topics(&files)
+                ),
+            ));
+        };
+        let Some((colour_k, camera_frame)) = info else {
+            return Err(manifest_err(
+                path,
+                format!(
+                    "no {CAMERA_INFO_SCHEMA} message on {} (topics in the bag: {}): vs3d needs \
+                     the colour camera's intrinsics",
+                    topics.info,
+                    describe_topics(&files)
+                ),
+            ));
+        };
+        if (ce.1, ce.2) != (colour_k.width, colour_k.height) {
+            return Err(manifest_err(
+                path,
+                format!(
+                    "colour images are {}×{}, the camera info says {}×{}",
+                    ce.1, ce.2, colour_k.width, colour_k.height
+                ),
+            ));
+        }
+        if (de.1, de.2) != (ce.1, ce.2) {
+            return Err(manifest_err(
+                path,
+                format!(
+                    "depth images are {}×{}, colour images {}×{}: vs3d needs depth aligned to \
+                     the colour camera (realsense2_camera's aligned_depth_to_color topic, \
+                     align_depth.enable:=true)",
+                    de.1, de.2, ce.1, ce.2
+                ),
+            ));
+        }
+        // Pair by exact stamp; a stamp seen twice on one topic pairs once.
+        let mut depth_at: HashMap<Time, usize> = HashMap::new();
+        for (j, d) in depth.iter().enumerate() {
+            depth_at.entry(d.stamp).or_insert(j);
+        }
+        let mut used = vec![false; depth.len()];
+        let mut pairs = Vec::new();
+        for c in &colour {
+            if let Some(&j) = depth_at.get(&c.stamp) {
+                if !used[j] {
+                    used[j] = true;
+                    pairs.push((c.at, depth[j].at, c.stamp));
+                }
+            }
+        }
+        pairs.sort_by_key(|p| p.2);
+        if pairs.is_empty() {
+            return Err(manifest_err(
+                path,
+                format!(
+                    "no colour message on {} has a depth message on {} with the same header \
+                     stamp ({colour_count} colour, {depth_count} depth messages)",
+                    topics.colour, topics.depth
+                ),
+            ));
+        }
+        let info = BagInfo {
+            files: files.iter().map(|f| f.path.display().to_string()).collect(),
+            topics: topics.clone(),
+            depth_encoding: de.0.clone(),
+            colour_encoding: ce.0,
+            colour_messages: colour_count,
+            depth_messages: depth_count,
+            pairs: pairs.len(),
+            unpaired_colour: colour_count - pairs.len(),
+            unpaired_depth: depth_count - pairs.len(),
+            camera_frame,
+        };
+        Ok(Bag {
+            files,
+            pairs,
+            colour: colour_k,
+            depth_scale: if de.0 == "32FC1" {
+                1.0
+            } else {
+                DEPTH_16UC1_SCALE
+            },
+            info,
+        })
+    }
+
+    /// Number of colour/depth pairs (frames).
+    pub fn len(&self) -> usize {
+        self.pairs.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.pairs.is_empty()
+    }
+
+    /// Pair `k`'s time (s) since the first pair's stamp.
+    pub fn t(&self, k: usize) -> f64 {
+        (self.pairs[k].2.nanos() - self.pairs[0].2.nanos()) as f64 * 1e-9
+    }
+
+    /// The file holding pair `k`'s colour and depth messages.
+    pub fn paths(&self, k: usize) -> (&Path, &Path) {
+        let (c, d, _) = &self.pairs[k];
+        (&self.files[c.file].path, &self.files[d.file].path)
+    }
+
+    /// Read one message's bytes.
+    fn fetch(&self, at: &MsgRef, topic: &str, what: &str) -> Result<Vec<u8>, DatasetError> {
+        let file = &self.files[at.file];
+        let opts = IndexedReaderOptions::new()
+            .include_topics([topic])
+            .starting_at(at.log_time)
+            .ending_at(at.log_time);
+        let mut seen = 0;
+        let mut out = None;
+        each_message(file, opts, &mut |_, _, data| {
+            if seen == at.nth {
+                out = Some(data.to_vec());
+                return Ok(false);
+            }
+            seen += 1;
+            Ok(true)
+        })?;
+        out.ok_or_else(|| {
+            frame_err(
+                what,
+                &file.path,
+                format!("{topic} message at log time {} ns is gone", at.log_time),
+            )
+        })
+    }
+
+    /// Pair `k`: the grey image and the depth in metres (`what` names it in errors).
+    pub fn load(&self, k: usize, what: &str) -> Result<(Vec<u8>, DepthImage), DatasetError> {
+        let Some((c, d, _)) = self.pairs.get(k) else {
+            return Err(manifest_err(
+                &self.files[0].path,
+                format!("{what}: no pair {k} (the bag has {})", self.pairs.len()),
+            ));
+        };
+        let t = &self.info.topics;
+        let cbytes = self.fetch(c, &t.colour, what)?;
+        let cpath = &self.files[c.file].path;
+        let img = Image::decode(&cbytes).map_err(|e| frame_err(what, cpath, e.to_string()))?;
+        let (w, h) = (img.width, img.height);
+        let bad = |m: String| frame_err(what, cpath, format!("{}: {m}", t.colour));
+        let bpp = bytes_per_pixel(Role::Colour, img.encoding)
+            .ok_or_else(|| bad(format!("encoding '{}' is not supported", img.encoding)))?;
+        let rows = packed_rows(&img, bpp).map_err(bad)?;
+        let grey = match img.encoding {
+            "mono8" => rows,
+            enc => {
+                let order = if enc == "rgb8" {
+                    ChannelOrder::Rgb
+                } else {
+                    ChannelOrder::Bgr
+                };
+                grey_from_colour(&rows, w, h, order, &t.colour).map_err(|e| bad(e.to_string()))?
+            }
+        };
+        let dbytes = self.fetch(d, &t.depth, what)?;
+        let dpath = &self.files[d.file].path;
+        let img = Image::decode(&dbytes).map_err(|e| frame_err(what, dpath, e.to_string()))?;
+        let bad = |m: String| frame_err(what, dpath, format!("{}: {m}", t.depth));
+        if (img.width, img.height) != (w, h) {
+            return Err(bad(format!(
+                "depth is {}×{}, colour {w}×{h}",
+                img.width, img.height
+            )));
+        }
+        let bpp = bytes_per_pixel(Role::Depth, img.encoding)
+            .ok_or_else(|| bad(format!("encoding '{}' is not supported", img.encoding)))?;
+        let rows = packed_rows(&img, bpp).map_err(bad)?;
+        let big = img.is_bigendian != 0;
+        let depth = if bpp == 2 {
+            let raw: Vec<u16> = rows
+                .chunks_exact(2)
+                .map(|b| {
+                    let b = [b[0], b[1]];
+                    if big {
+                        u16::from_be_bytes(b)
+                    } else {
+                        u16::from_le_bytes(b)
+                    }
+                })
+                .collect();
+            DepthImage::from_u16(w, h, &raw, DEPTH_16UC1_SCALE)
+        } else {
+            let z: Vec<f32> = rows
+                .chunks_exact(4)
+                .map(|b| {
+                    let b = [b[0], b[1], b[2], b[3]];
+                    let z = if big {
+                        f32::from_be_bytes(b)
+                    } else {
+                        f32::from_le_bytes(b)
+                    };
+                    // NaN, ±inf, 0 and negative values are "no measurement".
+                    if z.is_finite() && z > 0.0 {
+                        z
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            DepthImage::new(w, h, z)
+        }
+        .map_err(|e| bad(e.to_string()))?;
+        Ok((grey, depth))
+    }
+}
+
+/// The intrinsics of a camera info, which must describe rectified images.
+fn intrinsics(ci: &CameraInfo<'_>) -> Result<Intrinsics, String> {
+    let rectified = matches!(ci.distortion_model, "plumb_bob" | "" | "none")
+        && ci.d.iter().all(|&d| d == 0.0);
+    if !rectified {
+        return Err(format!(
+            "distortion model '{}' with d = {:?}: vs3d needs rectified images (zero distortion; \
+             realsense2_camera's image_rect_raw topics, or plumb_bob with d all zero)",
+            ci.distortion_model, ci.d
+        ));
+    }
+    let k = &ci.k;
+    Intrinsics::new(k[0], k[4], k[2], k[5], ci.width, ci.height)
+        .map_err(|e| format!("camera info k = {k:?}, {}×{}: {e}", ci.width, ci.height))
+}
