@@ -1,0 +1,301 @@
+//! `vs3d replay BAG` on rosbag2 recordings written by an independent writer: the PyPI package
+//! `rosbags` (pinned in `scripts/setup --ros2`, venv `.venv-ros2`), through
+//! `scripts/sequence_to_bag.py`, from the bundled sequence `datasets/sequences/vision-178deg`.
+//!
+//! The equality checked: a bag made from a sequence replays to the same `replay.csv` as the
+//! sequence itself, every cell identical (same grey images bit for bit, same depth in metres,
+//! same intrinsics, same `t`), except the two ground-truth columns: the bag carries no poses,
+//! so they are empty on the bag's side. Colour as rgb8, bgr8 and mono8; depth as 16UC1 and
+//! 32FC1; the bag as a directory and as a single `.mcap`. Then the errors (exit 1 before the
+//! first frame, nothing written) and `vs3d regress` on bags.
+//!
+//! The venv is required: without it these tests fail (they do not skip).
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+const SEQUENCE: &str = "datasets/sequences/vision-178deg";
+/// The gain the sequence was recorded with (its `recording.lambda`, which a bag cannot carry).
+const LAMBDA: &str = "0.5";
+const GT_COLUMNS: &[&str] = &["gt_rot_err_deg", "gt_trans_err_m"];
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn vs3d() -> assert_cmd::Command {
+    let mut c = assert_cmd::Command::cargo_bin("vs3d").unwrap();
+    c.timeout(Duration::from_secs(300));
+    c
+}
+
+fn python() -> PathBuf {
+    let py = root().join(".venv-ros2/bin/python");
+    assert!(
+        py.is_file(),
+        "{} is missing: run scripts/setup --ros2 (it installs rosbags, numpy and pillow)",
+        py.display()
+    );
+    py
+}
+
+/// Write a bag from the bundled sequence with `scripts/sequence_to_bag.py ARGS`.
+fn write_bag(out: &Path, args: &[&str]) {
+    let st = std::process::Command::new(python())
+        .arg(root().join("scripts/sequence_to_bag.py"))
+        .arg(root().join(SEQUENCE))
+        .arg(out)
+        .args(args)
+        .output()
+        .expect("run sequence_to_bag.py");
+    assert!(
+        st.status.success(),
+        "sequence_to_bag.py {args:?} failed: {}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+}
+
+/// `vs3d replay INPUT --out OUT ARGS` (with the sequence's gain), which must succeed.
+fn replay(input: &Path, out: &Path, args: &[&str]) -> serde_json::Value {
+    vs3d()
+        .arg("replay")
+        .arg(input)
+        .arg("--out")
+        .arg(out)
+        .args(["--no-plots", "--lambda", LAMBDA])
+        .args(args)
+        .assert()
+        .success();
+    let text = std::fs::read_to_string(out.join("replay.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+/// The rows of a replay.csv as (header, rows of cells).
+fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    (header, rows)
+}
+
+/// Every cell equal except the ground truth, which the bag's side must leave empty.
+fn assert_same_but_ground_truth(bag_csv: &Path, seq_csv: &Path) {
+    let (hb, rb) = read_csv(bag_csv);
+    let (hs, rs) = read_csv(seq_csv);
+    assert_eq!(hb, hs);
+    assert_eq!(rb.len(), rs.len(), "row counts");
+    let mut gt_seen = 0;
+    for (i, (b, s)) in rb.iter().zip(&rs).enumerate() {
+        for ((name, x), y) in hb.iter().zip(b).zip(s) {
+            if GT_COLUMNS.contains(&name.as_str()) {
+                assert!(x.is_empty(), "row {i}: {name} = '{x}' from a bag");
+                gt_seen += !y.is_empty() as usize;
+            } else {
+                assert_eq!(x, y, "row {i}, column {name}");
+            }
+        }
+    }
+    assert!(gt_seen > 0, "the sequence's replay had no ground truth");
+}
+
+#[test]
+fn a_bag_replays_like_its_sequence() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq_out = dir.path().join("seq");
+    let k = "4";
+    replay(&root().join(SEQUENCE), &seq_out, &["--target-frame", k]);
+    // Directory + rgb8 + 16UC1; single .mcap + bgr8 + 32FC1; directory + mono8 + 32FC1.
+    for (name, args) in [
+        ("rgb8-16uc1", &["--colour", "rgb8", "--depth", "16UC1"][..]),
+        (
+            "bgr8-32fc1.mcap",
+            &["--single-mcap", "--colour", "bgr8", "--depth", "32FC1"][..],
+        ),
+        (
+            "mono8-32fc1",
+            &["--colour", "mono8", "--depth", "32FC1", "--distro", "jazzy"][..],
+        ),
+    ] {
+        let bag = dir.path().join(name);
+        write_bag(&bag, args);
+        assert_eq!(bag.is_file(), name.ends_with(".mcap"));
+        let out = dir.path().join(format!("out-{name}"));
+        let s = replay(&bag, &out, &["--target-frame", k]);
+        assert_eq!(s["format"], "rosbag2", "{name}");
+        assert_eq!(s["target"], format!("frame {k}"));
+        assert_eq!(s["complete"], true);
+        assert_eq!(s["frames"], 10);
+        let b = &s["bag"];
+        assert_eq!(b["pairs"], 10, "{name}: {b}");
+        assert_eq!((&b["unpaired_colour"], &b["unpaired_depth"]), (&0.into(), &0.into()));
+        assert_eq!(b["colour_encoding"], args[args.len() - 3]);
+        assert_eq!(b["topics"]["colour"], "/camera/camera/color/image_raw");
+        assert_same_but_ground_truth(&out.join("replay.csv"), &seq_out.join("replay.csv"));
+    }
+}
+
+#[test]
+fn topics_can_be_renamed_and_unpaired_frames_are_skipped() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bag");
+    write_bag(&bag, &["--prefix", "/cam", "--drop-depth", "3"]);
+    // The default prefix finds nothing, and says which topics there are.
+    let out = dir.path().join("out");
+    let a = vs3d()
+        .arg("replay")
+        .arg(&bag)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .code(1);
+    let err = String::from_utf8_lossy(&a.get_output().stderr).to_string();
+    assert!(
+        err.contains("/camera/camera/color/image_raw") && err.contains("/cam/color/image_raw"),
+        "{err}"
+    );
+    assert!(!out.join("replay.csv").exists());
+    let s = replay(&bag, &out, &["--bag-prefix", "/cam"]);
+    let b = &s["bag"];
+    assert_eq!((&b["pairs"], &b["unpaired_colour"]), (&9.into(), &1.into()));
+    // Without --target-frame, the last pair is the target.
+    assert_eq!(s["target"], "frame 8");
+    assert_eq!(s["frames"], 9);
+    // One topic renamed on its own: a wrong name is an error naming it.
+    vs3d()
+        .arg("replay")
+        .arg(&bag)
+        .arg("--out")
+        .arg(&out)
+        .args(["--bag-prefix", "/cam", "--info-topic", "/nope/camera_info"])
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains("/nope/camera_info"));
+}
+
+/// Each broken bag: exit 1, the message, and no replay.csv.
+#[test]
+fn broken_bags_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: Vec<(&str, Vec<&str>, &str)> = vec![
+        ("unknown-encoding", vec!["--colour", "yuv422"], "encoding 'yuv422' is not supported"),
+        ("size-mismatch", vec!["--half-depth"], "depth images are 320×240, colour images 640×480"),
+        ("no-info", vec!["--no-info"], "no sensor_msgs/msg/CameraInfo message on /camera/camera/color/camera_info"),
+        ("distorted", vec!["--d", "0.1,0,0,0,0"], "vs3d needs rectified images"),
+        ("fisheye", vec!["--distortion", "equidistant", "--d", "0,0,0,0"], "distortion model 'equidistant'"),
+        ("sqlite", vec!["--storage", "sqlite3"], "vs3d reads only MCAP bags"),
+    ];
+    for (name, args, msg) in &cases {
+        let bag = dir.path().join(name);
+        write_bag(&bag, args);
+        let out = dir.path().join(format!("out-{name}"));
+        vs3d()
+            .arg("replay")
+            .arg(&bag)
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .code(1)
+            .stderr(predicates::str::contains(*msg));
+        assert!(!out.join("replay.csv").exists(), "{name}");
+    }
+    let sqlite = std::fs::read_to_string(dir.path().join("sqlite/metadata.yaml")).unwrap();
+    assert!(sqlite.contains("storage_identifier: sqlite3"));
+    vs3d()
+        .arg("replay")
+        .arg(dir.path().join("sqlite"))
+        .arg("--out")
+        .arg(dir.path().join("o"))
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains("ros2 bag convert"));
+
+    // A truncated .mcap (no summary, a chunk cut short), a corrupt one, and not an MCAP file.
+    let good = dir.path().join("good.mcap");
+    write_bag(&good, &["--single-mcap"]);
+    let bytes = std::fs::read(&good).unwrap();
+    let mut bad: Vec<(&str, Vec<u8>)> = vec![
+        ("half.mcap", bytes[..bytes.len() / 2].to_vec()),
+        ("no-footer.mcap", bytes[..bytes.len() - 100].to_vec()),
+        ("magic-only.mcap", bytes[..8].to_vec()),
+    ];
+    let mut flipped = bytes.clone();
+    // Overwrite the summary section's start with garbage (the footer points into it).
+    let n = flipped.len();
+    for b in &mut flipped[n - 2000..n - 40] {
+        *b = 0xA5;
+    }
+    bad.push(("garbled-summary.mcap", flipped));
+    for (name, data) in &bad {
+        let p = dir.path().join(name);
+        std::fs::write(&p, data).unwrap();
+        let out = dir.path().join(format!("out-{name}"));
+        let a = vs3d()
+            .arg("replay")
+            .arg(&p)
+            .arg("--format")
+            .arg("rosbag2")
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .code(1);
+        let err = String::from_utf8_lossy(&a.get_output().stderr).to_string();
+        assert!(
+            err.contains(name) && (err.contains("MCAP") || err.contains("mcap")),
+            "{name}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!(!out.join("replay.csv").exists(), "{name}");
+    }
+    let text = dir.path().join("notes.mcap");
+    std::fs::write(&text, "not a bag").unwrap();
+    vs3d()
+        .arg("replay")
+        .arg(&text)
+        .arg("--format")
+        .arg("rosbag2")
+        .arg("--out")
+        .arg(dir.path().join("o2"))
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains("not an MCAP file"));
+}
+
+/// `vs3d regress` finds a bag directory with `expected/` inside and a directory holding one
+/// `.mcap` and `expected/`, and passes on both after `--update`.
+#[test]
+fn regress_discovers_bags() {
+    let dir = tempfile::tempdir().unwrap();
+    let tree = dir.path().join("datasets");
+    write_bag(&tree.join("bag-dir"), &["--colour", "mono8"]);
+    std::fs::create_dir_all(tree.join("single")).unwrap();
+    write_bag(&tree.join("single/take.mcap"), &["--single-mcap"]);
+    for seq in ["bag-dir", "single/take.mcap"] {
+        vs3d()
+            .arg("regress")
+            .arg("--update")
+            .arg(tree.join(seq))
+            .assert()
+            .success();
+    }
+    assert!(tree.join("bag-dir/expected/replay.csv").is_file());
+    assert!(tree.join("single/expected/replay.csv").is_file());
+    let a = vs3d()
+        .arg("regress")
+        .arg("--json")
+        .arg(&tree)
+        .assert()
+        .success();
+    let v: serde_json::Value = serde_json::from_slice(&a.get_output().stdout).unwrap();
+    let seqs: Vec<&str> = v
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["sequence"].as_str().unwrap())
+        .collect();
+    assert_eq!(seqs.len(), 2, "{v}");
+    assert!(seqs[0].ends_with("bag-dir") && seqs[1].ends_with("take.mcap"), "{seqs:?}");
+    assert!(v.as_array().unwrap().iter().all(|o| o["pass"] == true && o["frames"] == 10));
+}
