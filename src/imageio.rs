@@ -104,7 +104,8 @@ pub fn grey_from_colour(
     let n = (w as usize)
         .checked_mul(3)
         .ok_or_else(|| format_err(label, "image size overflows"))?;
-    let (rows, _) = check_packed(data.len(), n as u32, h, label)?;
+    let row = u32::try_from(n).map_err(|_| format_err(label, "image size overflows"))?;
+    let (rows, _) = check_packed(data.len(), row, h, label)?;
     let m = Mat::new_rows_cols_with_data::<u8>(rows, n as i32, data).map_err(cv(label))?;
     let m = m.reshape(3, rows).map_err(cv(label))?;
     let code = match order {
@@ -263,6 +264,32 @@ mod tests {
         // Wrong buffer sizes are errors.
         assert!(write_u16_png(&path, &data[1..], w, h).is_err());
         assert!(write_grey_png(&gpath, &[], 0, 0).is_err());
+    }
+
+    #[test]
+    fn colour_pixels_turn_grey_exactly_as_a_colour_file_does() {
+        // A colour PPM (RGB order in the file), read by read_grey, against the same pixels
+        // converted from memory in RGB and in BGR order: identical bytes.
+        let (w, h) = (37u32, 11u32);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 7919 % 251) as u8).collect();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.ppm");
+        let mut file = format!("P6\n{w} {h}\n255\n").into_bytes();
+        file.extend(&rgb);
+        std::fs::write(&path, file).unwrap();
+        let (from_file, fw, fh) = read_grey(&path).unwrap();
+        assert_eq!((fw, fh), (w, h));
+        assert_eq!(
+            grey_from_colour(&rgb, w, h, ChannelOrder::Rgb, "t").unwrap(),
+            from_file
+        );
+        let bgr: Vec<u8> = rgb.chunks(3).flat_map(|p| [p[2], p[1], p[0]]).collect();
+        assert_eq!(
+            grey_from_colour(&bgr, w, h, ChannelOrder::Bgr, "t").unwrap(),
+            from_file
+        );
+        assert!(grey_from_colour(&rgb[1..], w, h, ChannelOrder::Rgb, "t").is_err());
+        assert!(grey_from_colour(&[], 0, 0, ChannelOrder::Rgb, "t").is_err());
     }
 
     #[test]

@@ -107,20 +107,17 @@ fn a_bag_replays_like_its_sequence() {
     let seq_out = dir.path().join("seq");
     let k = "4";
     replay(&root().join(SEQUENCE), &seq_out, &["--target-frame", k]);
-    // Directory + rgb8 + 16UC1; single .mcap + bgr8 + 32FC1; directory + mono8 + 32FC1.
-    for (name, args) in [
-        ("rgb8-16uc1", &["--colour", "rgb8", "--depth", "16UC1"][..]),
-        (
-            "bgr8-32fc1.mcap",
-            &["--single-mcap", "--colour", "bgr8", "--depth", "32FC1"][..],
-        ),
-        (
-            "mono8-32fc1",
-            &["--colour", "mono8", "--depth", "32FC1", "--distro", "jazzy"][..],
-        ),
+    // Directory + rgb8 + 16UC1; single .mcap + bgr8 + 32FC1; directory + mono8 + 32FC1
+    // (Jazzy's type store).
+    for (name, colour, depth, extra) in [
+        ("rgb8-16uc1", "rgb8", "16UC1", &[][..]),
+        ("bgr8-32fc1.mcap", "bgr8", "32FC1", &["--single-mcap"][..]),
+        ("mono8-32fc1", "mono8", "32FC1", &["--distro", "jazzy"][..]),
     ] {
         let bag = dir.path().join(name);
-        write_bag(&bag, args);
+        let mut args = vec!["--colour", colour, "--depth", depth];
+        args.extend(extra);
+        write_bag(&bag, &args);
         assert_eq!(bag.is_file(), name.ends_with(".mcap"));
         let out = dir.path().join(format!("out-{name}"));
         let s = replay(&bag, &out, &["--target-frame", k]);
@@ -130,8 +127,14 @@ fn a_bag_replays_like_its_sequence() {
         assert_eq!(s["frames"], 10);
         let b = &s["bag"];
         assert_eq!(b["pairs"], 10, "{name}: {b}");
-        assert_eq!((&b["unpaired_colour"], &b["unpaired_depth"]), (&0.into(), &0.into()));
-        assert_eq!(b["colour_encoding"], args[args.len() - 3]);
+        assert_eq!(
+            (&b["unpaired_colour"], &b["unpaired_depth"]),
+            (&0.into(), &0.into())
+        );
+        assert_eq!(
+            (&b["colour_encoding"], &b["depth_encoding"]),
+            (&colour.into(), &depth.into())
+        );
         assert_eq!(b["topics"]["colour"], "/camera/camera/color/image_raw");
         assert_same_but_ground_truth(&out.join("replay.csv"), &seq_out.join("replay.csv"));
     }
@@ -180,12 +183,36 @@ fn topics_can_be_renamed_and_unpaired_frames_are_skipped() {
 fn broken_bags_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let cases: Vec<(&str, Vec<&str>, &str)> = vec![
-        ("unknown-encoding", vec!["--colour", "yuv422"], "encoding 'yuv422' is not supported"),
-        ("size-mismatch", vec!["--half-depth"], "depth images are 320×240, colour images 640×480"),
-        ("no-info", vec!["--no-info"], "no sensor_msgs/msg/CameraInfo message on /camera/camera/color/camera_info"),
-        ("distorted", vec!["--d", "0.1,0,0,0,0"], "vs3d needs rectified images"),
-        ("fisheye", vec!["--distortion", "equidistant", "--d", "0,0,0,0"], "distortion model 'equidistant'"),
-        ("sqlite", vec!["--storage", "sqlite3"], "vs3d reads only MCAP bags"),
+        (
+            "unknown-encoding",
+            vec!["--colour", "yuv422"],
+            "encoding 'yuv422' is not supported",
+        ),
+        (
+            "size-mismatch",
+            vec!["--half-depth"],
+            "depth images are 320×240, colour images 640×480",
+        ),
+        (
+            "no-info",
+            vec!["--no-info"],
+            "no sensor_msgs/msg/CameraInfo message on /camera/camera/color/camera_info",
+        ),
+        (
+            "distorted",
+            vec!["--d", "0.1,0,0,0,0"],
+            "vs3d needs rectified images",
+        ),
+        (
+            "fisheye",
+            vec!["--distortion", "equidistant", "--d", "0,0,0,0"],
+            "distortion model 'equidistant'",
+        ),
+        (
+            "sqlite",
+            vec!["--storage", "sqlite3"],
+            "vs3d reads only MCAP bags",
+        ),
     ];
     for (name, args, msg) in &cases {
         let bag = dir.path().join(name);
@@ -296,6 +323,13 @@ fn regress_discovers_bags() {
         .map(|o| o["sequence"].as_str().unwrap())
         .collect();
     assert_eq!(seqs.len(), 2, "{v}");
-    assert!(seqs[0].ends_with("bag-dir") && seqs[1].ends_with("take.mcap"), "{seqs:?}");
-    assert!(v.as_array().unwrap().iter().all(|o| o["pass"] == true && o["frames"] == 10));
+    assert!(
+        seqs[0].ends_with("bag-dir") && seqs[1].ends_with("take.mcap"),
+        "{seqs:?}"
+    );
+    assert!(v
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|o| o["pass"] == true && o["frames"] == 10));
 }

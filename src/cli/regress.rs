@@ -241,8 +241,7 @@ fn discover(root: &Path, update: bool) -> anyhow::Result<Vec<PathBuf>> {
 /// exactly one `.mcap` file, whose sequence is that single-file bag (`DIR/x.mcap` with
 /// `DIR/expected/`).
 fn sequence_in(d: &Path) -> anyhow::Result<Option<PathBuf>> {
-    if d.join(vs3d::dataset::MANIFEST).is_file() || d.join(vs3d::dataset::bag::METADATA).is_file()
-    {
+    if d.join(vs3d::dataset::MANIFEST).is_file() || d.join(vs3d::dataset::bag::METADATA).is_file() {
         return Ok(Some(d.to_path_buf()));
     }
     if !d.join("expected").is_dir() {
@@ -250,7 +249,9 @@ fn sequence_in(d: &Path) -> anyhow::Result<Option<PathBuf>> {
     }
     let mut mcaps = Vec::new();
     for e in std::fs::read_dir(d).with_context(|| format!("cannot list {}", d.display()))? {
-        let p = e.with_context(|| format!("cannot list {}", d.display()))?.path();
+        let p = e
+            .with_context(|| format!("cannot list {}", d.display()))?
+            .path();
         if p.is_file() && p.extension().is_some_and(|x| x == "mcap") {
             mcaps.push(p);
         }

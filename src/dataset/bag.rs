@@ -267,12 +267,15 @@ fn open_file(path: &Path) -> Result<BagFile, DatasetError> {
     })
 }
 
+/// A message callback: channel id, log time, the serialised message; `Ok(false)` stops.
+type OnMessage<'a> = dyn FnMut(u16, u64, &[u8]) -> Result<bool, DatasetError> + 'a;
+
 /// Stream the messages of `topics` in `file` (log-time order) into `on_msg`, which returns
 /// `false` to stop.
 fn each_message(
     file: &BagFile,
     opts: IndexedReaderOptions,
-    on_msg: &mut dyn FnMut(u16, u64, &[u8]) -> Result<bool, DatasetError>,
+    on_msg: &mut OnMessage<'_>,
 ) -> Result<(), DatasetError> {
     let path = &file.path;
     let limit = usize::try_from(file.size).unwrap_or(usize::MAX);
@@ -427,10 +430,7 @@ impl Bag {
                 if got != want {
                     return Err(manifest_err(
                         path,
-                        format!(
-                            "topic {} has type '{got}', vs3d needs {want}",
-                            ch.topic
-                        ),
+                        format!("topic {} has type '{got}', vs3d needs {want}", ch.topic),
                     ));
                 }
                 if ch.message_encoding != "cdr" {
@@ -447,8 +447,11 @@ impl Bag {
             if roles.is_empty() {
                 continue;
             }
-            let opts = IndexedReaderOptions::new()
-                .include_topics([&topics.colour, &topics.depth, &topics.info]);
+            let opts = IndexedReaderOptions::new().include_topics([
+                &topics.colour,
+                &topics.depth,
+                &topics.info,
+            ]);
             // Rank of a message among those of its channel with the same log time (they come
             // consecutively in log-time order).
             let mut last: HashMap<u16, (u64, usize)> = HashMap::new();
@@ -482,7 +485,11 @@ impl Bag {
                             return Err(bad(format!(
                                 "encoding '{}' is not supported for {} (vs3d reads {})",
                                 img.encoding,
-                                if *role == Role::Colour { "colour" } else { "depth" },
+                                if *role == Role::Colour {
+                                    "colour"
+                                } else {
+                                    "depth"
+                                },
                                 if *role == Role::Colour {
                                     "rgb8, bgr8, mono8"
                                 } else {
@@ -744,8 +751,8 @@ impl Bag {
 
 /// The intrinsics of a camera info, which must describe rectified images.
 fn intrinsics(ci: &CameraInfo<'_>) -> Result<Intrinsics, String> {
-    let rectified = matches!(ci.distortion_model, "plumb_bob" | "" | "none")
-        && ci.d.iter().all(|&d| d == 0.0);
+    let rectified =
+        matches!(ci.distortion_model, "plumb_bob" | "" | "none") && ci.d.iter().all(|&d| d == 0.0);
     if !rectified {
         return Err(format!(
             "distortion model '{}' with d = {:?}: vs3d needs rectified images (zero distortion; \
@@ -756,4 +763,84 @@ fn intrinsics(ci: &CameraInfo<'_>) -> Result<Intrinsics, String> {
     let k = &ci.k;
     Intrinsics::new(k[0], k[4], k[2], k[5], ci.width, ci.height)
         .map_err(|e| format!("camera info k = {k:?}, {}×{}: {e}", ci.width, ci.height))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn image(w: u32, h: u32, step: u32, data: &[u8]) -> Image<'_> {
+        Image {
+            header: super::super::cdr::Header {
+                stamp: Time { sec: 0, nanosec: 0 },
+                frame_id: "",
+            },
+            height: h,
+            width: w,
+            encoding: "mono8",
+            is_bigendian: 0,
+            step,
+            data,
+        }
+    }
+
+    #[test]
+    fn topics_follow_the_prefix() {
+        let t = BagTopics::with_prefix("/cam/");
+        assert_eq!(t.colour, "/cam/color/image_raw");
+        assert_eq!(t.depth, "/cam/aligned_depth_to_color/image_raw");
+        assert_eq!(t.info, "/cam/color/camera_info");
+        assert_eq!(
+            BagTopics::default().info,
+            "/camera/camera/color/camera_info"
+        );
+    }
+
+    #[test]
+    fn rows_honour_the_step_and_check_the_data() {
+        // 2×2 pixels of 1 byte with a step of 3 (one byte of padding a row).
+        let d = [1, 2, 0, 3, 4];
+        assert_eq!(
+            packed_rows(&image(2, 2, 3, &d), 1).unwrap(),
+            vec![1, 2, 3, 4]
+        );
+        assert!(packed_rows(&image(2, 2, 3, &d[..4]), 1).is_err());
+        assert!(packed_rows(&image(2, 2, 1, &d), 1).is_err());
+        assert!(packed_rows(&image(0, 2, 3, &d), 1).is_err());
+        // Sizes whose product overflows are errors, not allocations.
+        assert!(packed_rows(&image(u32::MAX, u32::MAX, u32::MAX, &d), 4).is_err());
+    }
+
+    #[test]
+    fn only_rectified_camera_infos_are_accepted() {
+        let mut ci = CameraInfo {
+            header: super::super::cdr::Header {
+                stamp: Time { sec: 0, nanosec: 0 },
+                frame_id: "",
+            },
+            height: 480,
+            width: 640,
+            distortion_model: "plumb_bob",
+            d: vec![0.0; 5],
+            k: [600.0, 0.0, 320.0, 0.0, 601.0, 240.0, 0.0, 0.0, 1.0],
+            r: [0.0; 9],
+            p: [0.0; 12],
+            binning_x: 0,
+            binning_y: 0,
+            roi: Default::default(),
+        };
+        let k = intrinsics(&ci).unwrap();
+        assert_eq!((k.fx, k.fy, k.cx, k.cy), (600.0, 601.0, 320.0, 240.0));
+        ci.distortion_model = "";
+        ci.d.clear();
+        assert!(intrinsics(&ci).is_ok());
+        ci.d = vec![0.1, 0.0, 0.0, 0.0, 0.0];
+        assert!(intrinsics(&ci).unwrap_err().contains("rectified"));
+        ci.d = vec![0.0; 8];
+        ci.distortion_model = "rational_polynomial";
+        assert!(intrinsics(&ci).unwrap_err().contains("rational_polynomial"));
+        ci.distortion_model = "plumb_bob";
+        ci.k[0] = 0.0;
+        assert!(intrinsics(&ci).is_err());
+    }
 }

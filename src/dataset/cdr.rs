@@ -303,12 +303,20 @@ mod tests {
         }
         fn u32(&mut self, v: u32) {
             self.pad(4);
-            let x = if self.le { v.to_le_bytes() } else { v.to_be_bytes() };
+            let x = if self.le {
+                v.to_le_bytes()
+            } else {
+                v.to_be_bytes()
+            };
             self.b.extend(x);
         }
         fn f64(&mut self, v: f64) {
             self.pad(8);
-            let x = if self.le { v.to_le_bytes() } else { v.to_be_bytes() };
+            let x = if self.le {
+                v.to_le_bytes()
+            } else {
+                v.to_be_bytes()
+            };
             self.b.extend(x);
         }
         fn string(&mut self, s: &str) {
@@ -392,7 +400,10 @@ mod tests {
             assert_eq!((c.width, c.height), (640, 480));
             assert_eq!(c.distortion_model, "plumb_bob");
             assert_eq!(c.d, vec![0.0; 5]);
-            assert_eq!((c.k[0], c.k[2], c.k[4], c.k[5]), (600.0, 320.5, 601.0, 240.25));
+            assert_eq!(
+                (c.k[0], c.k[2], c.k[4], c.k[5]),
+                (600.0, 320.5, 601.0, 240.25)
+            );
             assert_eq!(c.r[8], 8.0);
             assert_eq!(c.p[11], -11.0);
             assert_eq!((c.binning_x, c.binning_y), (1, 2));

@@ -144,7 +144,11 @@ impl Sequence {
                 visp::read_depth_bin(&meta.depth).map_err(|e| frame_err(what, &meta.depth, e))?
             }
             DepthEncoding::RosImage => {
-                return Err(frame_err(what, &meta.depth, "a bag's frame without the bag"))
+                return Err(frame_err(
+                    what,
+                    &meta.depth,
+                    "a bag's frame without the bag",
+                ))
             }
         };
         let (ew, eh) = match &self.depth_sensor {
