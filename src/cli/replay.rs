@@ -24,6 +24,11 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 /// `replay.csv.partial`, the summary says `"complete": false` and the exit code is 3 (1 for
 /// errors before the first frame, which leave OUT's files as they were).
 ///
+/// A rosbag2 bag (MCAP storage: its directory with `metadata.yaml`, or one `.mcap` file) is
+/// read like a sequence: frame K is the K-th colour/depth pair (paired by exact header stamp,
+/// from 0), `t` its stamp minus the first pair's, the intrinsics those of the camera info; it
+/// has no target (default: the last pair) and no poses. Topics: see `--bag-prefix`.
+///
 /// The front end re-acquires (matches the current image to the target again) when the tracked
 /// set thins out, and holds when fewer than 3 usable features remain: that frame's row has
 /// state `holding`, no error and a zero twist, and replay goes on to the next frame. A first
