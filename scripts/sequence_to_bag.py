@@ -82,6 +82,7 @@ def main() -> None:
     ap.add_argument("--distro", default="humble", choices=["humble", "jazzy"])
     # Faults, for the error tests.
     ap.add_argument("--no-info", action="store_true", help="omit the camera_info topic")
+    ap.add_argument("--info-as-image", action="store_true", help="camera_info topic of type Image")
     ap.add_argument("--half-depth", action="store_true", help="depth at half the colour size")
     ap.add_argument("--drop-depth", type=int, action="append", default=[], help="omit frame K's depth")
     ap.add_argument("--distortion", default="plumb_bob", help="distortion model of camera_info")
@@ -116,7 +117,9 @@ def main() -> None:
             f"{a.prefix}/aligned_depth_to_color/image_raw", ImageMsg.__msgtype__, typestore=store
         )
         c_info = None
-        if not a.no_info:
+        if a.info_as_image:
+            c_info = w.add_connection(f"{a.prefix}/color/camera_info", ImageMsg.__msgtype__, typestore=store)
+        elif not a.no_info:
             c_info = w.add_connection(f"{a.prefix}/color/camera_info", InfoMsg.__msgtype__, typestore=store)
         for f in manifest["frames"]:
             ns = a.stamp0 * 1_000_000_000 + round(float(f["t"]) * 1e9)
@@ -162,7 +165,9 @@ def main() -> None:
                 )
                 w.write(c_depth, ns, store.serialize_cdr(dimg, ImageMsg.__msgtype__))
 
-            if c_info is not None:
+            if a.info_as_image:
+                w.write(c_info, ns, store.serialize_cdr(img, ImageMsg.__msgtype__))
+            elif c_info is not None:
                 fx, fy, cx, cy = k["fx"], k["fy"], k["cx"], k["cy"]
                 info = InfoMsg(
                     header=header("camera_color_optical_frame"),

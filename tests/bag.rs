@@ -138,6 +138,52 @@ fn a_bag_replays_like_its_sequence() {
         assert_eq!(b["topics"]["colour"], "/camera/camera/color/image_raw");
         assert_same_but_ground_truth(&out.join("replay.csv"), &seq_out.join("replay.csv"));
     }
+    // As `ros2 bag record` writes them: chunks compressed (zstd, lz4) and the bag split over
+    // two files listed by metadata.yaml.
+    let split = dir.path().join("split");
+    split_and_compress(&dir.path().join("bgr8-32fc1.mcap"), &split);
+    let out = dir.path().join("out-split");
+    let s = replay(&split, &out, &["--target-frame", k]);
+    assert_eq!(s["bag"]["files"].as_array().unwrap().len(), 2, "{s}");
+    assert_eq!(s["bag"]["pairs"], 10);
+    assert_same_but_ground_truth(&out.join("replay.csv"), &seq_out.join("replay.csv"));
+}
+
+/// Re-write the messages of `src` (one `.mcap`) into a bag directory `dst` of two files: the
+/// first 5 colour/depth/info triples zstd-compressed, the rest lz4-compressed, with small
+/// chunks. The messages are copied byte for byte (rosbags' CDR), only the container changes.
+fn split_and_compress(src: &Path, dst: &Path) {
+    std::fs::create_dir_all(dst).unwrap();
+    let bytes = std::fs::read(src).unwrap();
+    let msgs: Vec<mcap::Message> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .collect();
+    let mut times: Vec<u64> = msgs.iter().map(|m| m.log_time).collect();
+    times.sort_unstable();
+    times.dedup();
+    let cut = times[5];
+    for (name, compression, keep) in [
+        ("a.mcap", mcap::Compression::Zstd, true),
+        ("b.mcap", mcap::Compression::Lz4, false),
+    ] {
+        let f = std::io::BufWriter::new(std::fs::File::create(dst.join(name)).unwrap());
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(compression))
+            .chunk_size(Some(256 * 1024))
+            .profile("ros2")
+            .create(f)
+            .unwrap();
+        for m in msgs.iter().filter(|m| (m.log_time < cut) == keep) {
+            w.write(m).unwrap();
+        }
+        w.finish().unwrap();
+    }
+    std::fs::write(
+        dst.join("metadata.yaml"),
+        "rosbag2_bagfile_information:\n  version: 9\n  storage_identifier: mcap\n  relative_file_paths:\n  - a.mcap\n  - b.mcap\n",
+    )
+    .unwrap();
 }
 
 #[test]
@@ -238,6 +284,15 @@ fn broken_bags_are_clear_errors() {
         .assert()
         .code(1)
         .stderr(predicates::str::contains("ros2 bag convert"));
+    // The sqlite3 file itself, named directly.
+    vs3d()
+        .arg("replay")
+        .arg(dir.path().join("sqlite/sqlite.db3"))
+        .arg("--out")
+        .arg(dir.path().join("o"))
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains("a sqlite3 bag file"));
 
     // A truncated .mcap (no summary, a chunk cut short), a corrupt one, and not an MCAP file.
     let good = dir.path().join("good.mcap");
@@ -255,6 +310,19 @@ fn broken_bags_are_clear_errors() {
         *b = 0xA5;
     }
     bad.push(("garbled-summary.mcap", flipped));
+    for (name, data) in &bad[..2] {
+        // Cut short: said so.
+        let p = dir.path().join(name);
+        std::fs::write(&p, data).unwrap();
+        vs3d()
+            .arg("replay")
+            .arg(&p)
+            .arg("--out")
+            .arg(dir.path().join("o3"))
+            .assert()
+            .code(1)
+            .stderr(predicates::str::contains("truncated MCAP file"));
+    }
     for (name, data) in &bad {
         let p = dir.path().join(name);
         std::fs::write(&p, data).unwrap();

@@ -134,15 +134,16 @@ impl std::fmt::Debug for Bag {
     }
 }
 
-/// Is `path` a bag: a directory with `metadata.yaml`, or a file that starts with MCAP's magic.
+/// Is `path` a bag: a directory with `metadata.yaml`, or a file that starts with MCAP's magic
+/// (or SQLite's: a rosbag2 `.db3` file, which [`Bag::open`] refuses with how to convert it).
 pub fn is_bag(path: &Path) -> bool {
     if path.is_dir() {
         return path.join(METADATA).is_file();
     }
-    let mut head = [0u8; 8];
+    let mut head = [0u8; 16];
     File::open(path)
         .and_then(|mut f| f.read_exact(&mut head))
-        .is_ok_and(|()| head == MCAP_MAGIC)
+        .is_ok_and(|()| head.starts_with(MCAP_MAGIC) || head.starts_with(SQLITE_MAGIC))
 }
 
 /// The MCAP files of a bag (directory or single file).
@@ -172,8 +173,8 @@ fn bag_files(path: &Path) -> Result<Vec<PathBuf>, DatasetError> {
             return Err(manifest_err(
                 &meta,
                 format!(
-                    "the bag's storage is sqlite3; vs3d reads only MCAP bags (the default since \
-                     ROS 2 Jazzy). Convert it with `ros2 bag convert -i {} -o out.yaml`, where \
+                    "the bag's storage is sqlite3; vs3d reads only MCAP bags (rosbag2's default \
+                     storage since ROS 2 Iron). Convert it with `ros2 bag convert -i {} -o out.yaml`, where \
                      out.yaml holds `output_bags: [{{uri: {}_mcap, storage_id: mcap}}]`",
                     path.display(),
                     path.display()
@@ -233,6 +234,21 @@ fn open_file(path: &Path) -> Result<BagFile, DatasetError> {
         return Err(manifest_err(
             path,
             "not an MCAP file (no MCAP magic); vs3d reads rosbag2 bags with MCAP storage",
+        ));
+    }
+    // A recording cut short (disk full, killed recorder, truncated copy) lacks the footer and
+    // the closing magic.
+    let mut tail = [0u8; 8];
+    let closed = size >= 2 * MCAP_MAGIC.len() as u64
+        && f.seek(SeekFrom::End(-(MCAP_MAGIC.len() as i64)))
+            .and_then(|_| f.read_exact(&mut tail))
+            .is_ok()
+        && tail == MCAP_MAGIC;
+    if !closed {
+        return Err(manifest_err(
+            path,
+            "truncated MCAP file: it does not end with MCAP's closing magic (an unfinished or \
+             cut recording?); `mcap recover` can rebuild a readable file from it",
         ));
     }
     let limit = usize::try_from(size).unwrap_or(usize::MAX);
