@@ -800,6 +800,187 @@ mod tests {
         }
     }
 
+    /// CDR (little endian) of an Image / CameraInfo, aligned relative to the body.
+    struct Cdr(Vec<u8>);
+    impl Cdr {
+        fn new() -> Self {
+            Cdr(vec![0, 1, 0, 0])
+        }
+        fn pad(&mut self, n: usize) {
+            while !(self.0.len() - 4).is_multiple_of(n) {
+                self.0.push(0);
+            }
+        }
+        fn u32(&mut self, v: u32) -> &mut Self {
+            self.pad(4);
+            self.0.extend(v.to_le_bytes());
+            self
+        }
+        fn f64(&mut self, v: f64) -> &mut Self {
+            self.pad(8);
+            self.0.extend(v.to_le_bytes());
+            self
+        }
+        fn string(&mut self, s: &str) -> &mut Self {
+            self.u32(s.len() as u32 + 1);
+            self.0.extend(s.as_bytes());
+            self.0.push(0);
+            self
+        }
+        fn header(&mut self, sec: u32) -> &mut Self {
+            self.u32(sec).u32(0).string("cam")
+        }
+    }
+
+    fn image_msg(sec: u32, enc: &str, big: bool, w: u32, h: u32, step: u32, px: &[u8]) -> Vec<u8> {
+        let mut c = Cdr::new();
+        c.header(sec).u32(h).u32(w).string(enc);
+        c.0.push(big as u8);
+        c.u32(step).u32(px.len() as u32);
+        c.0.extend(px);
+        c.0
+    }
+
+    fn info_msg(w: u32, h: u32) -> Vec<u8> {
+        let mut c = Cdr::new();
+        c.header(0).u32(h).u32(w).string("plumb_bob").u32(5);
+        for _ in 0..5 {
+            c.f64(0.0);
+        }
+        for v in [50.0, 0.0, 3.5, 0.0, 51.0, 2.5, 0.0, 0.0, 1.0] {
+            c.f64(v);
+        }
+        for _ in 0..21 {
+            c.f64(0.0);
+        }
+        c.u32(0).u32(0).u32(0).u32(0).u32(0).u32(0);
+        c.0.push(0);
+        c.0
+    }
+
+    /// A small bag file written by the `mcap` crate: 8×6 pixels, stamps 0, 1, 2 s; colour mono8
+    /// with 2 bytes of padding a row, depth big-endian 16UC1; stamp 2 has no depth (unpaired);
+    /// chunks of 300 bytes, so every message is in its own chunk.
+    fn small_bag(path: &Path, compression: Option<mcap::Compression>) {
+        let (w, h) = (8u32, 6u32);
+        let f = std::io::BufWriter::new(File::create(path).unwrap());
+        let mut wr = mcap::WriteOptions::new()
+            .compression(compression)
+            .chunk_size(Some(300))
+            .create(f)
+            .unwrap();
+        let img = wr.add_schema(IMAGE_SCHEMA, "ros2msg", b"").unwrap();
+        let inf = wr.add_schema(CAMERA_INFO_SCHEMA, "ros2msg", b"").unwrap();
+        let t = BagTopics::default();
+        let cc = wr
+            .add_channel(img, &t.colour, "cdr", &Default::default())
+            .unwrap();
+        let cd = wr
+            .add_channel(img, &t.depth, "cdr", &Default::default())
+            .unwrap();
+        let ci = wr
+            .add_channel(inf, &t.info, "cdr", &Default::default())
+            .unwrap();
+        let mut put = |ch: u16, sec: u32, data: &[u8]| {
+            let hdr = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: 0,
+                log_time: sec as u64 * 1_000_000_000,
+                publish_time: 0,
+            };
+            wr.write_to_known_channel(&hdr, data).unwrap();
+        };
+        put(ci, 0, &info_msg(w, h));
+        for sec in 0..3u32 {
+            let step = w + 2;
+            let grey: Vec<u8> = (0..step * h).map(|i| (i % step + 10 * sec) as u8).collect();
+            put(cc, sec, &image_msg(sec, "mono8", false, w, h, step, &grey));
+            if sec < 2 {
+                let d: Vec<u8> = (0..w * h)
+                    .flat_map(|i| (500 + i as u16 + sec as u16).to_be_bytes())
+                    .collect();
+                put(cd, sec, &image_msg(sec, "16UC1", true, w, h, 2 * w, &d));
+            }
+        }
+        wr.finish().unwrap();
+    }
+
+    #[test]
+    fn a_small_bag_is_indexed_and_read_on_demand() {
+        let dir = tempfile::tempdir().unwrap();
+        for (i, c) in [
+            None,
+            Some(mcap::Compression::Zstd),
+            Some(mcap::Compression::Lz4),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let p = dir.path().join(format!("b{i}.mcap"));
+            small_bag(&p, c);
+            assert!(is_bag(&p));
+            let bag = Bag::open(&p, &BagTopics::default()).unwrap();
+            assert_eq!(bag.len(), 2);
+            assert_eq!((bag.info.unpaired_colour, bag.info.unpaired_depth), (1, 0));
+            assert_eq!(
+                (bag.colour.fx, bag.colour.cy, bag.colour.width),
+                (50.0, 2.5, 8)
+            );
+            assert_eq!(bag.t(1), 1.0);
+            // Load out of order: pixels come from the right messages.
+            for k in [1usize, 0] {
+                let (grey, depth) = bag.load(k, "test").unwrap();
+                assert_eq!(grey.len(), 48);
+                // The step's 2 padding bytes a row are dropped: each row is 0..8 (+10 k).
+                let row: Vec<u8> = (0..8).map(|x| x + 10 * k as u8).collect();
+                assert!(grey.chunks(8).all(|r| r == row));
+                assert_eq!(depth.data[0], ((500 + k) as f64 * 0.001) as f32);
+                assert_eq!(depth.data[47], ((547 + k) as f64 * 0.001) as f32);
+            }
+            assert!(bag.load(2, "test").is_err());
+        }
+    }
+
+    #[test]
+    fn corrupt_bags_are_errors_never_panics() {
+        use proptest::prelude::*;
+        let dir = tempfile::tempdir().unwrap();
+        let good = dir.path().join("good.mcap");
+        small_bag(&good, Some(mcap::Compression::Zstd));
+        let bytes = std::fs::read(&good).unwrap();
+        let bad = dir.path().join("bad.mcap");
+        let n = bytes.len();
+        let opened = std::cell::Cell::new(0);
+        let mut runner = proptest::test_runner::TestRunner::new(ProptestConfig::with_cases(300));
+        runner
+            .run(
+                &(
+                    proptest::collection::vec((0..n, any::<u8>()), 1..4),
+                    proptest::option::weighted(0.2, 8..n),
+                ),
+                |(flips, keep)| {
+                    let mut b = bytes.clone();
+                    for (i, v) in flips {
+                        b[i] = v;
+                    }
+                    if let Some(k) = keep {
+                        b.truncate(k);
+                    }
+                    std::fs::write(&bad, &b).unwrap();
+                    if let Ok(bag) = Bag::open(&bad, &BagTopics::default()) {
+                        opened.set(opened.get() + 1);
+                        for k in 0..bag.len() {
+                            let _ = bag.load(k, "test");
+                        }
+                    }
+                    Ok(())
+                },
+            )
+            .unwrap();
+        // Some mutations leave a readable bag (a flipped pixel), so loading is exercised too.
+        assert!(opened.get() > 0);
+    }
+
     #[test]
     fn topics_follow_the_prefix() {
         let t = BagTopics::with_prefix("/cam/");
