@@ -284,6 +284,26 @@ fn broken_bags_are_clear_errors() {
         .assert()
         .code(1)
         .stderr(predicates::str::contains("ros2 bag convert"));
+    // rosbag2's own compression (not MCAP's chunk compression, which is read).
+    let meta = dir.path().join("sqlite/metadata.yaml");
+    std::fs::write(
+        &meta,
+        sqlite
+            .replace("storage_identifier: sqlite3", "storage_identifier: mcap")
+            .replace("compression_format: ''", "compression_format: zstd")
+            .replace("compression_mode: ''", "compression_mode: file"),
+    )
+    .unwrap();
+    vs3d()
+        .arg("replay")
+        .arg(dir.path().join("sqlite"))
+        .arg("--out")
+        .arg(dir.path().join("o"))
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains(
+            "rosbag2 compression (zstd per file) is not supported",
+        ));
     // The sqlite3 file itself, named directly.
     vs3d()
         .arg("replay")

@@ -163,6 +163,10 @@ fn bag_files(path: &Path) -> Result<Vec<PathBuf>, DatasetError> {
         storage_identifier: String,
         #[serde(default)]
         relative_file_paths: Vec<String>,
+        #[serde(default)]
+        compression_format: String,
+        #[serde(default)]
+        compression_mode: String,
     }
     let info = serde_norway::from_str::<Metadata>(&text)
         .map_err(|e| manifest_err(&meta, format!("not a rosbag2 metadata file: {e}")))?
@@ -187,6 +191,21 @@ fn bag_files(path: &Path) -> Result<Vec<PathBuf>, DatasetError> {
                 format!("storage '{other}' is not supported: vs3d reads only MCAP bags"),
             ))
         }
+    }
+    // rosbag2's own compression (whole files or each message's data, `ros2 bag record
+    // --compression-mode`) is not MCAP's chunk compression, which is read.
+    if !info.compression_format.is_empty()
+        || !matches!(info.compression_mode.as_str(), "" | "none" | "NONE")
+    {
+        return Err(manifest_err(
+            &meta,
+            format!(
+                "rosbag2 compression ({} per {}) is not supported: convert the bag with `ros2 bag \
+                 convert` to an uncompressed MCAP bag, or record with MCAP's own chunk \
+                 compression instead (`ros2 bag record --storage-preset-profile zstd_fast`)",
+                info.compression_format, info.compression_mode
+            ),
+        ));
     }
     if info.relative_file_paths.is_empty() {
         return Err(manifest_err(&meta, "relative_file_paths lists no file"));
