@@ -54,6 +54,11 @@ pub const IMAGE_SCHEMA: &str = "sensor_msgs/msg/Image";
 pub const CAMERA_INFO_SCHEMA: &str = "sensor_msgs/msg/CameraInfo";
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
+/// The longest record (an uncompressed chunk, a message) read from a bag: 1 GiB, 40 times a
+/// 4K RGB image (25 MB) and far above rosbag2's chunks (768 KiB by default), so a corrupt
+/// length allocates at most this much. Chunks can be longer decompressed than the whole file,
+/// so the file size is not the bound here.
+const MAX_RECORD_BYTES: usize = 1 << 30;
 /// Depth unit of `16UC1` images (ROS REP 118: millimetres).
 pub const DEPTH_16UC1_SCALE: f64 = 0.001;
 
@@ -313,11 +318,12 @@ fn each_message(
     on_msg: &mut OnMessage<'_>,
 ) -> Result<(), DatasetError> {
     let path = &file.path;
-    let limit = usize::try_from(file.size).unwrap_or(usize::MAX);
     let mut f = File::open(path).map_err(|e| io_err(path, e))?;
-    let mut reader =
-        IndexedReader::new_with_options(&file.summary, opts.with_record_length_limit(limit))
-            .map_err(|e| mcap_err(path, e))?;
+    let mut reader = IndexedReader::new_with_options(
+        &file.summary,
+        opts.with_record_length_limit(MAX_RECORD_BYTES),
+    )
+    .map_err(|e| mcap_err(path, e))?;
     let mut buf = Vec::new();
     while let Some(ev) = reader.next_event() {
         match ev.map_err(|e| mcap_err(path, e))? {
@@ -881,11 +887,14 @@ mod tests {
     /// with 2 bytes of padding a row, depth big-endian 16UC1; stamp 2 has no depth (unpaired);
     /// chunks of 300 bytes, so every message is in its own chunk.
     fn small_bag(path: &Path, compression: Option<mcap::Compression>) {
-        let (w, h) = (8u32, 6u32);
+        bag_of(path, compression, 8, 6, 300);
+    }
+
+    fn bag_of(path: &Path, compression: Option<mcap::Compression>, w: u32, h: u32, chunk: u64) {
         let f = std::io::BufWriter::new(File::create(path).unwrap());
         let mut wr = mcap::WriteOptions::new()
             .compression(compression)
-            .chunk_size(Some(300))
+            .chunk_size(Some(chunk))
             .create(f)
             .unwrap();
         let img = wr.add_schema(IMAGE_SCHEMA, "ros2msg", b"").unwrap();
@@ -916,7 +925,7 @@ mod tests {
             put(cc, sec, &image_msg(sec, "mono8", false, w, h, step, &grey));
             if sec < 2 {
                 let d: Vec<u8> = (0..w * h)
-                    .flat_map(|i| (500 + i as u16 + sec as u16).to_be_bytes())
+                    .flat_map(|i| (500 + (i % 1000) as u16 + sec as u16).to_be_bytes())
                     .collect();
                 put(cd, sec, &image_msg(sec, "16UC1", true, w, h, 2 * w, &d));
             }
@@ -958,6 +967,20 @@ mod tests {
             }
             assert!(bag.load(2, "test").is_err());
         }
+    }
+
+    #[test]
+    fn chunks_longer_decompressed_than_the_file_are_read() {
+        // 640×480 patterned frames in one zstd chunk: the file is far smaller than the chunk.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("big.mcap");
+        bag_of(&p, Some(mcap::Compression::Zstd), 640, 480, 1 << 24);
+        let size = std::fs::metadata(&p).unwrap().len();
+        assert!(size < 640 * 480, "{size} bytes");
+        let bag = Bag::open(&p, &BagTopics::default()).unwrap();
+        let (grey, depth) = bag.load(1, "test").unwrap();
+        assert_eq!((grey.len(), depth.data.len()), (640 * 480, 640 * 480));
+        assert_eq!(depth.data[999], (1500.0f64 * 0.001) as f32);
     }
 
     #[test]
