@@ -25,8 +25,8 @@ use vs3d::source::{FrameSource, SourceError};
 /// Sources (`--source`): `realsense` or `realsense:SERIAL` (a RealSense camera, colour and depth
 /// aligned to colour by librealsense), `playback:FILE` (a librealsense recording, every frame,
 /// not real time) — both need a build with `--features realsense` — and `dataset:DIR` (a
-/// recorded vs3d or ViSP sequence, frame by frame: a dry run of the whole live path without a
-/// camera).
+/// recorded vs3d or ViSP sequence, or a rosbag2/MCAP bag of realsense2_camera's default topics,
+/// frame by frame: a dry run of the whole live path without a camera).
 #[derive(Debug, Args)]
 pub struct Live {
     #[command(subcommand)]
