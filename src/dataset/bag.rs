@@ -374,8 +374,9 @@ fn bytes_per_pixel(role: Role, encoding: &str) -> Option<usize> {
     }
 }
 
-/// The pixel rows of `img` (packed, `bpp` bytes a pixel), checked against its step and data.
-fn packed_rows(img: &Image<'_>, bpp: usize) -> Result<Vec<u8>, String> {
+/// Check the layout of `img` (`bpp` bytes a pixel) against its step and data; returns the
+/// packed row length in bytes.
+fn check_layout(img: &Image<'_>, bpp: usize) -> Result<usize, String> {
     let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
     if w == 0 || h == 0 {
         return Err(format!("empty image ({w}×{h})"));
@@ -396,6 +397,13 @@ fn packed_rows(img: &Image<'_>, bpp: usize) -> Result<Vec<u8>, String> {
             img.data.len()
         ));
     }
+    Ok(row)
+}
+
+/// The pixel rows of `img` (packed, `bpp` bytes a pixel), checked by [`check_layout`].
+fn packed_rows(img: &Image<'_>, bpp: usize) -> Result<Vec<u8>, String> {
+    let row = check_layout(img, bpp)?;
+    let (h, step) = (img.height as usize, img.step as usize);
     if step == row {
         return Ok(img.data[..row * h].to_vec());
     }
@@ -538,7 +546,7 @@ impl Bag {
                                 }
                             )));
                         };
-                        packed_rows(&img, bpp).map_err(bad)?;
+                        check_layout(&img, bpp).map_err(bad)?;
                         let slot = &mut encodings[(*role == Role::Depth) as usize];
                         let this = (img.encoding.to_string(), img.width, img.height);
                         match slot {
