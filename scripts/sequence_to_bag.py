@@ -106,10 +106,10 @@ def main() -> None:
     Time = T["builtin_interfaces/msg/Time"]
     Roi = T["sensor_msgs/msg/RegionOfInterest"]
 
+    if a.out.exists():
+        sys.exit(f"{a.out} exists")
     tmp = Path(tempfile.mkdtemp(prefix="vs3d-bag-"))
     bag_dir = tmp / "bag" if a.single_mcap else a.out
-    if bag_dir.exists():
-        sys.exit(f"{bag_dir} exists")
     plugin = StoragePlugin.MCAP if a.storage == "mcap" else StoragePlugin.SQLITE3
     with Writer(bag_dir, version=9, storage_plugin=plugin) as w:
         c_colour = w.add_connection(f"{a.prefix}/color/image_raw", ImageMsg.__msgtype__, typestore=store)
