@@ -27,8 +27,8 @@ use vs3d::source::{FrameSource, SourceError};
 /// aligned to colour by librealsense), `playback:FILE` (a librealsense recording, every frame,
 /// not real time) — both need a build with `--features realsense` —, `ros2[:PREFIX]`
 /// (`realsense2_camera`'s topics through DDS; a build with `--features ros2`) and `dataset:DIR`
-/// (a recorded vs3d or ViSP sequence, frame by frame: a dry run of the whole live path without
-/// a camera).
+/// (a recorded vs3d or ViSP sequence, or a rosbag2/MCAP bag of realsense2_camera's default
+/// topics, frame by frame: a dry run of the whole live path without a camera).
 #[derive(Debug, Args)]
 pub struct Live {
     #[command(subcommand)]
