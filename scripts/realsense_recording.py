@@ -110,7 +110,8 @@ def read_png(path):
 
 
 def grey_of(img):
-    """8-bit grey as vs3d reads it: grey as is, colour by BT.601 (OpenCV's fixed-point form)."""
+    """8-bit grey as vs3d reads it: grey as is, colour by BT.601 in OpenCV 4.6's fixed-point form
+    (cvtColor RGB2GRAY, 15-bit coefficients; vs3d's source::luma)."""
     if img.dtype != np.uint8:
         raise ValueError("the rgb image is not 8-bit")
     if img.ndim == 2:
@@ -118,7 +119,7 @@ def grey_of(img):
     if img.shape[2] in (1, 2):  # grey (+ alpha)
         return img[..., 0]
     r, g, b = (img[..., i].astype(np.uint32) for i in range(3))
-    return ((4899 * r + 9617 * g + 1868 * b + 8192) >> 14).astype(np.uint8)
+    return ((9798 * r + 19235 * g + 3735 * b + (1 << 14)) >> 15).astype(np.uint8)
 
 
 def intrinsics(k, model, coeffs=(0.0, 0.0, 0.0, 0.0, 0.0)):

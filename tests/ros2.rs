@@ -419,7 +419,7 @@ fn bad_ros2_sources_are_clear_errors_with_a_zero_twist() {
         (
             16,
             Some("encoding"),
-            "colour encoding \"yuv422\" is not supported",
+            "colour encoding 'yuv422' is not supported",
         ),
         (17, Some("size"), "320×240 image, camera_info says 640×480"),
         (
@@ -427,7 +427,7 @@ fn bad_ros2_sources_are_clear_errors_with_a_zero_twist() {
             Some("no-info"),
             "no camera_info on /vs3d_test/bad18/color/camera_info within 3.0 s",
         ),
-        (19, Some("distortion"), "vs3d needs undistorted images"),
+        (19, Some("distortion"), "vs3d needs rectified images"),
         (
             20,
             None,

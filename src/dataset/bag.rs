@@ -30,10 +30,10 @@
 //! summary (an unfinished or truncated recording) is an error.
 
 use super::cdr::{CameraInfo, Image, Time};
+use super::ros_image::{self, ImageRef};
 use super::{frame_err, manifest_err, DatasetError};
 use crate::camera::Intrinsics;
 use crate::frontend::depth::DepthImage;
-use crate::imageio::{grey_from_colour, ChannelOrder};
 use mcap::sans_io::{
     IndexedReadEvent, IndexedReader, IndexedReaderOptions, SummaryReadEvent, SummaryReader,
     SummaryReaderOptions,
@@ -59,8 +59,6 @@ const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
 /// length allocates at most this much. Chunks can be longer decompressed than the whole file,
 /// so the file size is not the bound here.
 const MAX_RECORD_BYTES: usize = 1 << 30;
-/// Depth unit of `16UC1` images (ROS REP 118: millimetres).
-pub const DEPTH_16UC1_SCALE: f64 = 0.001;
 
 /// The three topics read from a bag.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -363,57 +361,6 @@ enum Role {
     Info,
 }
 
-/// Bytes per pixel of a supported colour or depth encoding.
-fn bytes_per_pixel(role: Role, encoding: &str) -> Option<usize> {
-    match (role, encoding) {
-        (Role::Colour, "mono8") => Some(1),
-        (Role::Colour, "rgb8" | "bgr8") => Some(3),
-        (Role::Depth, "16UC1" | "mono16") => Some(2),
-        (Role::Depth, "32FC1") => Some(4),
-        _ => None,
-    }
-}
-
-/// Check the layout of `img` (`bpp` bytes a pixel) against its step and data; returns the
-/// packed row length in bytes.
-fn check_layout(img: &Image<'_>, bpp: usize) -> Result<usize, String> {
-    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
-    if w == 0 || h == 0 {
-        return Err(format!("empty image ({w}×{h})"));
-    }
-    let row = w.checked_mul(bpp).ok_or("image size overflows")?;
-    if step < row {
-        return Err(format!(
-            "step {step} is shorter than a row ({w} pixels of {bpp} bytes)"
-        ));
-    }
-    let need = step
-        .checked_mul(h - 1)
-        .and_then(|n| n.checked_add(row))
-        .ok_or("image size overflows")?;
-    if img.data.len() < need {
-        return Err(format!(
-            "{w}×{h} image with step {step} needs {need} bytes of data, the message has {}",
-            img.data.len()
-        ));
-    }
-    Ok(row)
-}
-
-/// The pixel rows of `img` (packed, `bpp` bytes a pixel), checked by [`check_layout`].
-fn packed_rows(img: &Image<'_>, bpp: usize) -> Result<Vec<u8>, String> {
-    let row = check_layout(img, bpp)?;
-    let (h, step) = (img.height as usize, img.step as usize);
-    if step == row {
-        return Ok(img.data[..row * h].to_vec());
-    }
-    let mut out = Vec::with_capacity(row * h);
-    for r in 0..h {
-        out.extend_from_slice(&img.data[r * step..r * step + row]);
-    }
-    Ok(out)
-}
-
 /// One indexed image message.
 struct Entry {
     stamp: Time,
@@ -530,23 +477,11 @@ impl Bag {
                     }
                     Role::Colour | Role::Depth => {
                         let img = Image::decode(data).map_err(|e| bad(e.to_string()))?;
-                        let Some(bpp) = bytes_per_pixel(*role, img.encoding) else {
-                            return Err(bad(format!(
-                                "encoding '{}' is not supported for {} (vs3d reads {})",
-                                img.encoding,
-                                if *role == Role::Colour {
-                                    "colour"
-                                } else {
-                                    "depth"
-                                },
-                                if *role == Role::Colour {
-                                    "rgb8, bgr8, mono8"
-                                } else {
-                                    "16UC1 (mm), mono16 (mm), 32FC1 (m)"
-                                }
-                            )));
+                        let is_depth = *role == Role::Depth;
+                        let Some(bpp) = ros_image::bytes_per_pixel(is_depth, img.encoding) else {
+                            return Err(bad(ros_image::unsupported(is_depth, img.encoding)));
                         };
-                        check_layout(&img, bpp).map_err(bad)?;
+                        ros_image::check_layout(&pixels(&img), bpp).map_err(bad)?;
                         let slot = &mut encodings[(*role == Role::Depth) as usize];
                         let this = (img.encoding.to_string(), img.width, img.height);
                         match slot {
@@ -666,7 +601,7 @@ impl Bag {
             depth_scale: if de.0 == "32FC1" {
                 1.0
             } else {
-                DEPTH_16UC1_SCALE
+                ros_image::DEPTH_16UC1_SCALE
             },
             info,
         })
@@ -732,20 +667,7 @@ impl Bag {
         let img = Image::decode(&cbytes).map_err(|e| frame_err(what, cpath, e.to_string()))?;
         let (w, h) = (img.width, img.height);
         let bad = |m: String| frame_err(what, cpath, format!("{}: {m}", t.colour));
-        let bpp = bytes_per_pixel(Role::Colour, img.encoding)
-            .ok_or_else(|| bad(format!("encoding '{}' is not supported", img.encoding)))?;
-        let rows = packed_rows(&img, bpp).map_err(bad)?;
-        let grey = match img.encoding {
-            "mono8" => rows,
-            enc => {
-                let order = if enc == "rgb8" {
-                    ChannelOrder::Rgb
-                } else {
-                    ChannelOrder::Bgr
-                };
-                grey_from_colour(&rows, w, h, order, &t.colour).map_err(|e| bad(e.to_string()))?
-            }
-        };
+        let grey = ros_image::grey(&pixels(&img), &t.colour).map_err(bad)?;
         let dbytes = self.fetch(d, &t.depth, what)?;
         let dpath = &self.files[d.file].path;
         let img = Image::decode(&dbytes).map_err(|e| frame_err(what, dpath, e.to_string()))?;
@@ -756,82 +678,31 @@ impl Bag {
                 img.width, img.height
             )));
         }
-        let bpp = bytes_per_pixel(Role::Depth, img.encoding)
-            .ok_or_else(|| bad(format!("encoding '{}' is not supported", img.encoding)))?;
-        let rows = packed_rows(&img, bpp).map_err(bad)?;
-        let big = img.is_bigendian != 0;
-        let depth = if bpp == 2 {
-            let raw: Vec<u16> = rows
-                .chunks_exact(2)
-                .map(|b| {
-                    let b = [b[0], b[1]];
-                    if big {
-                        u16::from_be_bytes(b)
-                    } else {
-                        u16::from_le_bytes(b)
-                    }
-                })
-                .collect();
-            DepthImage::from_u16(w, h, &raw, DEPTH_16UC1_SCALE)
-        } else {
-            let z: Vec<f32> = rows
-                .chunks_exact(4)
-                .map(|b| {
-                    let b = [b[0], b[1], b[2], b[3]];
-                    let z = if big {
-                        f32::from_be_bytes(b)
-                    } else {
-                        f32::from_le_bytes(b)
-                    };
-                    // NaN, ±inf, 0 and negative values are "no measurement".
-                    if z.is_finite() && z > 0.0 {
-                        z
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
-            DepthImage::new(w, h, z)
-        }
-        .map_err(|e| bad(e.to_string()))?;
+        let depth = ros_image::depth(&pixels(&img)).map_err(bad)?;
         Ok((grey, depth))
     }
 }
 
-/// The intrinsics of a camera info, which must describe rectified images.
-fn intrinsics(ci: &CameraInfo<'_>) -> Result<Intrinsics, String> {
-    let rectified =
-        matches!(ci.distortion_model, "plumb_bob" | "" | "none") && ci.d.iter().all(|&d| d == 0.0);
-    if !rectified {
-        return Err(format!(
-            "distortion model '{}' with d = {:?}: vs3d needs rectified images (zero distortion; \
-             realsense2_camera's image_rect_raw topics, or plumb_bob with d all zero)",
-            ci.distortion_model, ci.d
-        ));
+/// The pixel fields of a decoded `Image`.
+fn pixels<'a>(img: &Image<'a>) -> ImageRef<'a> {
+    ImageRef {
+        width: img.width,
+        height: img.height,
+        encoding: img.encoding,
+        is_bigendian: img.is_bigendian != 0,
+        step: img.step,
+        data: img.data,
     }
-    let k = &ci.k;
-    Intrinsics::new(k[0], k[4], k[2], k[5], ci.width, ci.height)
-        .map_err(|e| format!("camera info k = {k:?}, {}×{}: {e}", ci.width, ci.height))
+}
+
+/// The intrinsics of a camera info ([`ros_image::intrinsics`]: rectified images only).
+fn intrinsics(ci: &CameraInfo<'_>) -> Result<Intrinsics, String> {
+    ros_image::intrinsics(ci.width, ci.height, ci.distortion_model, &ci.d, &ci.k)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn image(w: u32, h: u32, step: u32, data: &[u8]) -> Image<'_> {
-        Image {
-            header: super::super::cdr::Header {
-                stamp: Time { sec: 0, nanosec: 0 },
-                frame_id: "",
-            },
-            height: h,
-            width: w,
-            encoding: "mono8",
-            is_bigendian: 0,
-            step,
-            data,
-        }
-    }
 
     /// CDR (little endian) of an Image / CameraInfo, aligned relative to the body.
     struct Cdr(Vec<u8>);
@@ -1041,21 +912,6 @@ mod tests {
             BagTopics::default().info,
             "/camera/camera/color/camera_info"
         );
-    }
-
-    #[test]
-    fn rows_honour_the_step_and_check_the_data() {
-        // 2×2 pixels of 1 byte with a step of 3 (one byte of padding a row).
-        let d = [1, 2, 0, 3, 4];
-        assert_eq!(
-            packed_rows(&image(2, 2, 3, &d), 1).unwrap(),
-            vec![1, 2, 3, 4]
-        );
-        assert!(packed_rows(&image(2, 2, 3, &d[..4]), 1).is_err());
-        assert!(packed_rows(&image(2, 2, 1, &d), 1).is_err());
-        assert!(packed_rows(&image(0, 2, 3, &d), 1).is_err());
-        // Sizes whose product overflows are errors, not allocations.
-        assert!(packed_rows(&image(u32::MAX, u32::MAX, u32::MAX, &d), 4).is_err());
     }
 
     #[test]

@@ -31,6 +31,7 @@ pub mod manifest;
 pub mod reader;
 pub mod register;
 pub mod replay;
+pub mod ros_image;
 pub mod source;
 pub mod visp;
 pub mod writer;

@@ -26,11 +26,15 @@ pub enum SourceError {
     Timeout(String),
 }
 
-/// ITU-R BT.601 luma in OpenCV's fixed-point form (`cvtColor` RGB→GREY):
-/// `Y = (4899 R + 9617 G + 1868 B + 8192) >> 14` (0.299, 0.587, 0.114 times 2¹⁴, rounded).
-/// Every colour source (RealSense, ROS 2 images, bags) turns colour grey with this one rule.
+/// ITU-R BT.601 luma in the fixed-point form of OpenCV 4.6's `cvtColor` RGB→GREY for 8-bit
+/// images: `Y = (9798 R + 19235 G + 3735 B + 2¹⁴) >> 15` (0.299, 0.587, 0.114 times 2¹⁵, rounded
+/// so that they sum to 2¹⁵; the 14-bit form 4899/9617/1868 that OpenCV's docs suggest differs on
+/// some pixels, e.g. pure blue 250 → 29 instead of cvtColor's 28).
+/// The RealSense source converts with it; colour PNGs, bags and ROS 2 images go through
+/// `cvtColor` itself ([`crate::imageio::grey_from_colour`]), which gives the same grey bit for bit
+/// (tested below), so every source turns colour grey by one rule.
 pub fn luma(r: u8, g: u8, b: u8) -> u8 {
-    ((4899 * r as u32 + 9617 * g as u32 + 1868 * b as u32 + 8192) >> 14) as u8
+    ((9798 * r as u32 + 19235 * g as u32 + 3735 * b as u32 + (1 << 14)) >> 15) as u8
 }
 
 /// What a source is, fixed for its lifetime.
@@ -89,5 +93,39 @@ pub trait FrameSource {
     /// robot).
     fn command(&mut self, _twist: &[f64; 6]) -> Result<(), SourceError> {
         Ok(())
+    }
+}
+
+#[cfg(all(test, feature = "vision"))]
+mod tests {
+    use super::luma;
+    use crate::imageio::{grey_from_colour, ChannelOrder};
+    use proptest::prelude::*;
+
+    proptest! {
+        /// `luma` is OpenCV's `cvtColor` RGB→GREY, bit for bit.
+        #[test]
+        fn luma_is_opencvs_cvtcolor(px in proptest::collection::vec(any::<u8>(), 3..3 * 64)) {
+            let n = px.len() / 3;
+            let rgb = &px[..3 * n];
+            let cv = grey_from_colour(rgb, n as u32, 1, ChannelOrder::Rgb, "test").unwrap();
+            let ours: Vec<u8> = rgb.chunks_exact(3).map(|p| luma(p[0], p[1], p[2])).collect();
+            prop_assert_eq!(ours, cv);
+        }
+    }
+
+    /// Exhaustively: all 2²⁴ colours, as one 4096 × 4096 image.
+    #[test]
+    fn luma_is_cvtcolor_on_every_colour() {
+        let px: Vec<u8> = (0u32..1 << 24)
+            .flat_map(|c| [(c >> 16) as u8, (c >> 8) as u8, c as u8])
+            .collect();
+        let cv = grey_from_colour(&px, 4096, 4096, ChannelOrder::Rgb, "test").unwrap();
+        let bad = px
+            .chunks_exact(3)
+            .zip(&cv)
+            .filter(|(p, g)| luma(p[0], p[1], p[2]) != **g)
+            .count();
+        assert_eq!(bad, 0, "{bad} of 2^24 colours differ from cvtColor");
     }
 }

@@ -17,10 +17,12 @@
 //! and equal intrinsics (holes where they left; measured in `tests/realsense.rs`).
 //!
 //! Conversions into a [`SourceFrame`]:
-//! * grey: Y8 as is; RGB8, BGR8, RGBA8, BGRA8 by the ITU-R BT.601 luma in OpenCV's fixed-point
-//!   form, `Y = (4899 R + 9617 G + 1868 B + 8192) >> 14` (0.299, 0.587, 0.114 times 2¹⁴,
-//!   rounded: what `cv::cvtColor(…, COLOR_RGB2GRAY)` computes, so a colour frame becomes the grey
-//!   image vs3d's PNG reader would make of it); YUYV and UYVY by their Y bytes;
+//! * grey: Y8 as is; RGB8, BGR8, RGBA8, BGRA8 by the ITU-R BT.601 luma [`super::luma`],
+//!   `Y = (9798 R + 19235 G + 3735 B + 2¹⁴) >> 15`: what OpenCV 4.6's
+//!   `cv::cvtColor(…, COLOR_RGB2GRAY)` computes (checked on all 2²⁴ colours), so a colour frame
+//!   becomes the grey image vs3d's PNG reader would make of it; YUYV and UYVY by their Y bytes;
+//!   (before 2026-12-15 this was the 14-bit form 4899/9617/1868, which is one grey level off
+//!   on some colours);
 //! * depth: `z = d × depth_scale` metres (`f32`), `d = 0` (no measurement) stays 0, with the
 //!   depth sensor's scale (`rs2_get_depth_scale`);
 //! * `number`: the colour frame's librealsense frame number; `stamp`: its time stamp (ms) / 1000.

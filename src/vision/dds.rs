@@ -7,6 +7,7 @@
 //! Cyclone DDS takes its configuration from `CYCLONEDDS_URI`, as every ROS 2 node does; vs3d
 //! never sets or overrides it. Tests and examples pin it to loopback (`ros2/loopback.xml`).
 
+use crate::dataset::ros_image::{self, ImageRef};
 use crate::robot::{FrameId, SinkError, TwistMessage, TwistSink};
 
 #[cxx::bridge(namespace = "vs3d")]
@@ -303,110 +304,21 @@ impl StampPairs {
     }
 }
 
-/// An 8-bit grey image from a colour `Image` (`rgb8`, `bgr8`, `mono8`), by the BT.601 luma of
-/// [`crate::source::luma`] (the RealSense source's rule).
-pub fn grey_from_image(m: &RosImage) -> Result<Vec<u8>, String> {
-    let (w, h) = (m.width as usize, m.height as usize);
-    let bpp = match m.encoding.as_str() {
-        "rgb8" | "bgr8" => 3,
-        "mono8" => 1,
-        e => {
-            return Err(format!(
-                "colour encoding {e:?} is not supported (rgb8, bgr8 or mono8)"
-            ))
-        }
-    };
-    let step = m.step as usize;
-    if w == 0 || h == 0 || step < w * bpp || m.data.len() < step * (h - 1) + w * bpp {
-        return Err(format!(
-            "colour image {w}×{h} ({}) with step {step} has {} bytes: truncated or inconsistent",
-            m.encoding,
-            m.data.len()
-        ));
+/// The pixel fields of a received `Image`.
+fn pixels(m: &RosImage) -> ImageRef<'_> {
+    ImageRef {
+        width: m.width,
+        height: m.height,
+        encoding: &m.encoding,
+        is_bigendian: m.is_bigendian != 0,
+        step: m.step,
+        data: &m.data,
     }
-    let mut out = Vec::with_capacity(w * h);
-    for y in 0..h {
-        let row = &m.data[y * step..y * step + w * bpp];
-        match m.encoding.as_str() {
-            "mono8" => out.extend_from_slice(row),
-            enc => {
-                let (ri, bi) = if enc == "rgb8" { (0, 2) } else { (2, 0) };
-                out.extend(
-                    row.chunks_exact(3)
-                        .map(|p| crate::source::luma(p[ri], p[1], p[bi])),
-                );
-            }
-        }
-    }
-    Ok(out)
 }
 
-/// Depth in metres from a depth `Image`: `16UC1` (millimetres) or `32FC1` (metres); 0 = none.
-pub fn depth_from_image(m: &RosImage) -> Result<Vec<f32>, String> {
-    let (w, h) = (m.width as usize, m.height as usize);
-    let bpp = match m.encoding.as_str() {
-        "16UC1" | "mono16" => 2,
-        "32FC1" => 4,
-        e => {
-            return Err(format!(
-                "depth encoding {e:?} is not supported (16UC1 in mm, or 32FC1 in m)"
-            ))
-        }
-    };
-    let step = m.step as usize;
-    if w == 0 || h == 0 || step < w * bpp || m.data.len() < step * (h - 1) + w * bpp {
-        return Err(format!(
-            "depth image {w}×{h} ({}) with step {step} has {} bytes: truncated or inconsistent",
-            m.encoding,
-            m.data.len()
-        ));
-    }
-    let big = m.is_bigendian != 0;
-    let mut out = Vec::with_capacity(w * h);
-    for y in 0..h {
-        let row = &m.data[y * step..y * step + w * bpp];
-        if bpp == 2 {
-            out.extend(row.chunks_exact(2).map(|b| {
-                let v = if big {
-                    u16::from_be_bytes([b[0], b[1]])
-                } else {
-                    u16::from_le_bytes([b[0], b[1]])
-                };
-                // As `DepthImage::from_u16` converts, so a recording and its stream agree bit
-                // for bit.
-                (v as f64 * 1e-3) as f32
-            }));
-        } else {
-            out.extend(row.chunks_exact(4).map(|b| {
-                let a = [b[0], b[1], b[2], b[3]];
-                let v = if big {
-                    f32::from_be_bytes(a)
-                } else {
-                    f32::from_le_bytes(a)
-                };
-                if v.is_finite() && v > 0.0 {
-                    v
-                } else {
-                    0.0
-                }
-            }));
-        }
-    }
-    Ok(out)
-}
-
-/// Colour intrinsics from a `CameraInfo`: `k` row-major `[fx 0 cx; 0 fy cy; 0 0 1]`, plumb_bob
-/// (or rational_polynomial / equidistant) with all-zero distortion only: vs3d does not undistort.
+/// Colour intrinsics from a `CameraInfo` ([`ros_image::intrinsics`]: rectified images only).
 pub fn intrinsics_from_info(ci: &RosCameraInfo) -> Result<crate::camera::Intrinsics, String> {
-    if ci.d.iter().any(|d| *d != 0.0) {
-        return Err(format!(
-            "camera_info has distortion {:?} ({}): vs3d needs undistorted images (RealSense colour streams report zero distortion; rectify first)",
-            ci.d, ci.distortion_model
-        ));
-    }
-    let k = &ci.k;
-    crate::camera::Intrinsics::new(k[0], k[4], k[2], k[5], ci.width, ci.height)
-        .map_err(|e| format!("camera_info k = {k:?}, {}×{}: {e}", ci.width, ci.height))
+    ros_image::intrinsics(ci.width, ci.height, &ci.distortion_model, &ci.d, &ci.k)
 }
 
 /// `--source ros2[:PREFIX]`: colour, aligned depth and camera_info from DDS topics (as
@@ -528,11 +440,9 @@ impl Ros2Source {
                 )));
             }
         }
-        let grey = grey_from_image(&c)
+        let grey = ros_image::grey(&pixels(&c), &self.topics.colour)
             .map_err(|e| SourceError::Frame(format!("{}: {e}", self.topics.colour)))?;
-        let depth = depth_from_image(&d)
-            .map_err(|e| SourceError::Frame(format!("{}: {e}", self.topics.depth)))?;
-        let depth = crate::frontend::depth::DepthImage::new(k.width, k.height, depth)
+        let depth = ros_image::depth(&pixels(&d))
             .map_err(|e| SourceError::Frame(format!("{}: {e}", self.topics.depth)))?;
         let frame = crate::source::SourceFrame {
             number: self.number,
@@ -591,39 +501,6 @@ mod tests {
             step,
             data,
         }
-    }
-
-    #[test]
-    fn colour_encodings_turn_grey() {
-        // One pure red, one pure blue pixel, in rgb8 and bgr8, with row padding.
-        let rgb = image("rgb8", 2, 1, 8, vec![255, 0, 0, 0, 0, 255, 9, 9]);
-        assert_eq!(grey_from_image(&rgb).unwrap(), vec![76, 29]);
-        let bgr = image("bgr8", 2, 1, 6, vec![0, 0, 255, 255, 0, 0]);
-        assert_eq!(grey_from_image(&bgr).unwrap(), vec![76, 29]);
-        let mono = image("mono8", 2, 2, 3, vec![1, 2, 0, 3, 4, 0]);
-        assert_eq!(grey_from_image(&mono).unwrap(), vec![1, 2, 3, 4]);
-        assert!(grey_from_image(&image("yuv422", 2, 1, 4, vec![0; 4]))
-            .unwrap_err()
-            .contains("not supported"));
-        assert!(grey_from_image(&image("rgb8", 2, 2, 6, vec![0; 7]))
-            .unwrap_err()
-            .contains("truncated"));
-    }
-
-    #[test]
-    fn depth_encodings_turn_metres() {
-        let mm = image("16UC1", 2, 1, 4, vec![0xe8, 0x03, 0, 0]); // 1000 mm, 0
-        assert_eq!(depth_from_image(&mm).unwrap(), vec![1.0, 0.0]);
-        let mut be = image("16UC1", 1, 1, 2, vec![0x03, 0xe8]);
-        be.is_bigendian = 1;
-        assert_eq!(depth_from_image(&be).unwrap(), vec![1.0]);
-        let mut f = 0.75f32.to_le_bytes().to_vec();
-        f.extend(f32::NAN.to_le_bytes());
-        assert_eq!(
-            depth_from_image(&image("32FC1", 2, 1, 8, f)).unwrap(),
-            vec![0.75, 0.0]
-        );
-        assert!(depth_from_image(&image("rgb8", 1, 1, 3, vec![0; 3])).is_err());
     }
 
     #[test]
