@@ -56,7 +56,7 @@ struct SourceArgs {
     /// realsense[:SERIAL] | playback:FILE | ros2[:PREFIX] (realsense2_camera's topics under
     /// PREFIX, default /camera/camera: color/image_raw, aligned_depth_to_color/image_raw,
     /// color/camera_info; colour rgb8/bgr8/mono8, depth 16UC1 mm or 32FC1 m, paired by header
-    /// stamp) | dataset:DIR
+    /// stamp) | dataset:DIR (a vs3d or ViSP sequence, or a rosbag2/MCAP bag of those topics)
     #[arg(long)]
     source: String,
     /// ROS 2 domain id for ros2[:PREFIX] and --robot ros2:TOPIC (default: $ROS_DOMAIN_ID,
@@ -229,9 +229,10 @@ impl CaptureTarget {
 /// `{"version":1,"seq":N,"stamp":S,"frame":K,"frame_id":"camera"|"ee","state":"…",
 /// "twist":[vx,vy,vz,wx,wy,wz]}`, m/s and rad/s). Every command is finite and saturated; a
 /// zero twist goes out while holding, when no fresh frame came within --watchdog-ms, and last
-/// of all (end of stream, error, SIGINT/SIGTERM, exit). Exit 0 at the end of the stream (or when
-/// stopped from the `--view` window), 3 on a stop (timeout, source failure), 130 on
-/// SIGINT/SIGTERM.
+/// of all (end of stream, error, SIGINT/SIGTERM, exit). Exit 0 at the end of the stream, after
+/// `--frames N`, or when stopped from the `--view` window; 1 on an error before the first
+/// frame (bad arguments, a source that cannot open or never delivers), 3 on a stop (timeout,
+/// source failure), 130 on SIGINT/SIGTERM.
 #[derive(Debug, Args)]
 pub struct Servo {
     #[command(flatten)]
