@@ -70,6 +70,18 @@ fn replay(input: &Path, out: &Path, args: &[&str]) -> serde_json::Value {
     serde_json::from_str(&text).unwrap()
 }
 
+/// `vs3d replay BAG --out OUT` fails with exit 1 and `msg` in its standard error.
+fn replay_fails(bag: &Path, out: &Path, msg: &str) {
+    vs3d()
+        .arg("replay")
+        .arg(bag)
+        .arg("--out")
+        .arg(out)
+        .assert()
+        .code(1)
+        .stderr(predicates::str::contains(msg));
+}
+
 /// The rows of a replay.csv as (header, rows of cells).
 fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     let text = std::fs::read_to_string(path).unwrap();
@@ -264,26 +276,16 @@ fn broken_bags_are_clear_errors() {
         let bag = dir.path().join(name);
         write_bag(&bag, args);
         let out = dir.path().join(format!("out-{name}"));
-        vs3d()
-            .arg("replay")
-            .arg(&bag)
-            .arg("--out")
-            .arg(&out)
-            .assert()
-            .code(1)
-            .stderr(predicates::str::contains(*msg));
+        replay_fails(&bag, &out, *msg);
         assert!(!out.join("replay.csv").exists(), "{name}");
     }
     let sqlite = std::fs::read_to_string(dir.path().join("sqlite/metadata.yaml")).unwrap();
     assert!(sqlite.contains("storage_identifier: sqlite3"));
-    vs3d()
-        .arg("replay")
-        .arg(dir.path().join("sqlite"))
-        .arg("--out")
-        .arg(dir.path().join("o"))
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("ros2 bag convert"));
+    replay_fails(
+        &dir.path().join("sqlite"),
+        &dir.path().join("o"),
+        "ros2 bag convert",
+    );
     // rosbag2's own compression (not MCAP's chunk compression, which is read).
     let meta = dir.path().join("sqlite/metadata.yaml");
     std::fs::write(
@@ -294,25 +296,17 @@ fn broken_bags_are_clear_errors() {
             .replace("compression_mode: ''", "compression_mode: file"),
     )
     .unwrap();
-    vs3d()
-        .arg("replay")
-        .arg(dir.path().join("sqlite"))
-        .arg("--out")
-        .arg(dir.path().join("o"))
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains(
-            "rosbag2 compression (zstd per file) is not supported",
-        ));
+    replay_fails(
+        &dir.path().join("sqlite"),
+        &dir.path().join("o"),
+        "rosbag2 compression (zstd per file) is not supported",
+    );
     // The sqlite3 file itself, named directly.
-    vs3d()
-        .arg("replay")
-        .arg(dir.path().join("sqlite/sqlite.db3"))
-        .arg("--out")
-        .arg(dir.path().join("o"))
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("a sqlite3 bag file"));
+    replay_fails(
+        &dir.path().join("sqlite/sqlite.db3"),
+        &dir.path().join("o"),
+        "a sqlite3 bag file",
+    );
 
     // A truncated .mcap (no summary, a chunk cut short), a corrupt one, and not an MCAP file.
     let good = dir.path().join("good.mcap");
@@ -334,14 +328,7 @@ fn broken_bags_are_clear_errors() {
         // Cut short: said so.
         let p = dir.path().join(name);
         std::fs::write(&p, data).unwrap();
-        vs3d()
-            .arg("replay")
-            .arg(&p)
-            .arg("--out")
-            .arg(dir.path().join("o3"))
-            .assert()
-            .code(1)
-            .stderr(predicates::str::contains("truncated MCAP file"));
+        replay_fails(&p, &dir.path().join("o3"), "truncated MCAP file");
     }
     for (name, data) in &bad {
         let p = dir.path().join(name);
