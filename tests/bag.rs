@@ -276,7 +276,7 @@ fn broken_bags_are_clear_errors() {
         let bag = dir.path().join(name);
         write_bag(&bag, args);
         let out = dir.path().join(format!("out-{name}"));
-        replay_fails(&bag, &out, *msg);
+        replay_fails(&bag, &out, msg);
         assert!(!out.join("replay.csv").exists(), "{name}");
     }
     let sqlite = std::fs::read_to_string(dir.path().join("sqlite/metadata.yaml")).unwrap();
