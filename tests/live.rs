@@ -8,7 +8,7 @@
 mod common;
 
 use assert_cmd::Command;
-use common::receive_all;
+use common::{receive_all, twist};
 use serde_json::Value;
 use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
@@ -43,15 +43,6 @@ fn servo(seq: &Path, target: &Path) -> std::process::Command {
         .arg("--target")
         .arg(target);
     c
-}
-
-fn twist(v: &Value) -> Vec<f64> {
-    v["twist"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
 }
 
 #[test]

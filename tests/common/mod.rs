@@ -155,6 +155,16 @@ pub fn receive_all(rx: &std::net::UdpSocket, max: usize) -> Vec<serde_json::Valu
     out
 }
 
+/// The `twist` array of a robot-output message (UDP/stdout JSON, or the ROS 2 echo's line).
+pub fn twist(m: &serde_json::Value) -> Vec<f64> {
+    m["twist"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no twist in {m}"))
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
 /// The named numeric columns of a CSV file with a header (trajectory.csv, replay.csv,
 /// live.csv), one `Vec` per row in the order of `names`.
 pub fn csv_columns(path: &std::path::Path, names: &[&str]) -> Vec<Vec<f64>> {
