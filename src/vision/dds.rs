@@ -390,11 +390,6 @@ impl Ros2Source {
         })
     }
 
-    /// Images dropped without a partner so far.
-    pub fn unpaired(&self) -> u64 {
-        self.pairs.unpaired
-    }
-
     fn pull(&mut self) -> Result<(), crate::source::SourceError> {
         use crate::source::SourceError;
         for which in [0u32, 1] {
