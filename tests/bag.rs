@@ -70,13 +70,14 @@ fn replay(input: &Path, out: &Path, args: &[&str]) -> serde_json::Value {
     serde_json::from_str(&text).unwrap()
 }
 
-/// `vs3d replay BAG --out OUT` fails with exit 1 and `msg` in its standard error.
-fn replay_fails(bag: &Path, out: &Path, msg: &str) {
+/// `vs3d replay BAG --out OUT [EXTRA]` fails with exit 1 and `msg` in its standard error.
+fn replay_fails(bag: &Path, out: &Path, extra: &[&str], msg: &str) {
     vs3d()
         .arg("replay")
         .arg(bag)
         .arg("--out")
         .arg(out)
+        .args(extra)
         .assert()
         .code(1)
         .stderr(predicates::str::contains(msg));
@@ -225,15 +226,12 @@ fn topics_can_be_renamed_and_unpaired_frames_are_skipped() {
     assert_eq!(s["target"], "frame 8");
     assert_eq!(s["frames"], 9);
     // One topic renamed on its own: a wrong name is an error naming it.
-    vs3d()
-        .arg("replay")
-        .arg(&bag)
-        .arg("--out")
-        .arg(&out)
-        .args(["--bag-prefix", "/cam", "--info-topic", "/nope/camera_info"])
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("/nope/camera_info"));
+    replay_fails(
+        &bag,
+        &out,
+        &["--bag-prefix", "/cam", "--info-topic", "/nope/camera_info"],
+        "/nope/camera_info",
+    );
 }
 
 /// Each broken bag: exit 1, the message, and no replay.csv.
@@ -276,7 +274,7 @@ fn broken_bags_are_clear_errors() {
         let bag = dir.path().join(name);
         write_bag(&bag, args);
         let out = dir.path().join(format!("out-{name}"));
-        replay_fails(&bag, &out, msg);
+        replay_fails(&bag, &out, &[], msg);
         assert!(!out.join("replay.csv").exists(), "{name}");
     }
     let sqlite = std::fs::read_to_string(dir.path().join("sqlite/metadata.yaml")).unwrap();
@@ -284,6 +282,7 @@ fn broken_bags_are_clear_errors() {
     replay_fails(
         &dir.path().join("sqlite"),
         &dir.path().join("o"),
+        &[],
         "ros2 bag convert",
     );
     // rosbag2's own compression (not MCAP's chunk compression, which is read).
@@ -299,12 +298,14 @@ fn broken_bags_are_clear_errors() {
     replay_fails(
         &dir.path().join("sqlite"),
         &dir.path().join("o"),
+        &[],
         "rosbag2 compression (zstd per file) is not supported",
     );
     // The sqlite3 file itself, named directly.
     replay_fails(
         &dir.path().join("sqlite/sqlite.db3"),
         &dir.path().join("o"),
+        &[],
         "a sqlite3 bag file",
     );
 
@@ -328,7 +329,7 @@ fn broken_bags_are_clear_errors() {
         // Cut short: said so.
         let p = dir.path().join(name);
         std::fs::write(&p, data).unwrap();
-        replay_fails(&p, &dir.path().join("o3"), "truncated MCAP file");
+        replay_fails(&p, &dir.path().join("o3"), &[], "truncated MCAP file");
     }
     for (name, data) in &bad {
         let p = dir.path().join(name);
@@ -353,16 +354,12 @@ fn broken_bags_are_clear_errors() {
     }
     let text = dir.path().join("notes.mcap");
     std::fs::write(&text, "not a bag").unwrap();
-    vs3d()
-        .arg("replay")
-        .arg(&text)
-        .arg("--format")
-        .arg("rosbag2")
-        .arg("--out")
-        .arg(dir.path().join("o2"))
-        .assert()
-        .code(1)
-        .stderr(predicates::str::contains("not an MCAP file"));
+    replay_fails(
+        &text,
+        &dir.path().join("o2"),
+        &["--format", "rosbag2"],
+        "not an MCAP file",
+    );
 }
 
 /// `vs3d regress` finds a bag directory with `expected/` inside and a directory holding one
