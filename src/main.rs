@@ -10,7 +10,12 @@ fn main() {
         Ok(code) => std::process::exit(code),
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::exit(1);
+            // A run ended by a stop signal exits as the shell reports one (128 + its number).
+            let code = e
+                .chain()
+                .find_map(|c| c.downcast_ref::<vs3d::robot::signals::Interrupted>())
+                .map_or(1, |i| i.exit_code());
+            std::process::exit(code);
         }
     }
 }

@@ -225,6 +225,8 @@ impl RobotStream {
         if r.watchdog_ms == 0 {
             anyhow::bail!("--watchdog-ms must be > 0");
         }
+        // INT, TERM, HUP and QUIT from here on stop the stream with a zero twist.
+        vs3d::robot::signals::install().map_err(|e| anyhow::anyhow!("cannot install the signal handlers: {e}"))?;
         let sink = open_robot(&r.robot, ros_domain(r.ros_domain)?)?;
         wait_for_listener(sink.as_ref(), r.wait_subscriber)?;
         let describe = sink.describe();
@@ -245,7 +247,9 @@ impl RobotStream {
         }))
     }
 
-    /// Send the command of simulated time `t` (s) once the wall clock has reached it.
+    /// Send the command of simulated time `t` (s) once the wall clock has reached it. A stop
+    /// signal during the wait is an [`vs3d::robot::signals::Interrupted`] error (the watchdog
+    /// thread has sent the zero twist by then; [`RobotStream::finish`] makes sure).
     pub fn send(
         &mut self,
         t: f64,
@@ -257,8 +261,9 @@ impl RobotStream {
         let due = self.start + std::time::Duration::from_secs_f64((t - t0).max(0.0));
         let now = std::time::Instant::now();
         if due > now {
-            std::thread::sleep(due - now);
+            vs3d::robot::signals::sleep(due - now)?;
         }
+        vs3d::robot::signals::check()?;
         self.dog.feed();
         self.out
             .lock()
@@ -268,8 +273,9 @@ impl RobotStream {
         Ok(())
     }
 
-    /// The final zero twist; whether the watchdog had to step in.
-    pub fn finish(self) -> anyhow::Result<bool> {
+    /// The final zero twist; the stream's report for summary.json (`commands_sent` counts
+    /// every message the output accepted: commands, watchdog zeros and the final zero).
+    pub fn finish(self) -> anyhow::Result<serde_json::Value> {
         let (stamp, frame) = {
             let o = self
                 .out
@@ -279,11 +285,20 @@ impl RobotStream {
         };
         let fired = self.dog.fired();
         drop(self.dog);
-        self.out
+        let mut o = self
+            .out
             .lock()
-            .map_err(|_| anyhow::anyhow!("robot output lock poisoned"))?
-            .stop(stamp, frame)?;
-        Ok(fired)
+            .map_err(|_| anyhow::anyhow!("robot output lock poisoned"))?;
+        o.stop(stamp, frame)?;
+        Ok(serde_json::json!({
+            "output": self.describe,
+            "commands_sent": o.delivered(),
+            "commands_from_steps": self.sent,
+            "watchdog_zeros": o.watchdog_zeros(),
+            "watchdog_fired": fired,
+            "interrupted": vs3d::robot::signals::received()
+                .map(|i| vs3d::robot::signals::signal_name(i.signal)),
+        }))
     }
 }
 

@@ -9,7 +9,6 @@ use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use vs3d::control::Saturation;
@@ -17,6 +16,7 @@ use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
 use vs3d::dataset::{Sequence, SequenceWriter};
 use vs3d::fov::FovGuard;
 use vs3d::frontend::tracker::{MatchReport, VisualTracker};
+use vs3d::robot::watchdog::{auto_timeout, FramePeriod, WATCHDOG_AUTO_MS};
 use vs3d::robot::{OutputState, SafeOutput, Watchdog};
 use vs3d::runner::{run, Outcome, RunConfig};
 use vs3d::source::{FrameSource, SourceError};
@@ -39,6 +39,15 @@ pub struct Live {
 enum LiveCmd {
     CaptureTarget(CaptureTarget),
     Servo(Box<Servo>),
+    /// The `--view` window's own process (started by `live servo --view`; not for users).
+    #[command(hide = true)]
+    ViewWindow(ViewWindow),
+}
+
+#[derive(Debug, Args)]
+struct ViewWindow {
+    #[arg(long)]
+    title: String,
 }
 
 impl Live {
@@ -46,6 +55,7 @@ impl Live {
         match self.cmd {
             LiveCmd::CaptureTarget(c) => c.run(),
             LiveCmd::Servo(c) => c.run(),
+            LiveCmd::ViewWindow(c) => super::view::serve(&c.title),
         }
     }
 }
@@ -228,11 +238,14 @@ impl CaptureTarget {
 /// run), `stdout` (JSON lines), `udp:HOST:PORT` (one JSON datagram per frame:
 /// `{"version":1,"seq":N,"stamp":S,"frame":K,"frame_id":"camera"|"ee","state":"…",
 /// "twist":[vx,vy,vz,wx,wy,wz]}`, m/s and rad/s). Every command is finite and saturated; a
-/// zero twist goes out while holding, when no fresh frame came within --watchdog-ms, and last
-/// of all (end of stream, error, SIGINT/SIGTERM, exit). Exit 0 at the end of the stream, after
-/// `--frames N`, or when stopped from the `--view` window; 1 on an error before the first
-/// frame (bad arguments, a source that cannot open or never delivers), 3 on a stop (timeout,
-/// source failure), 130 on SIGINT/SIGTERM.
+/// zero twist goes out while holding, when no fresh frame came within the watchdog's timeout,
+/// and last of all (end of stream, error, a failed robot link, a dead `--view` display,
+/// SIGINT/SIGTERM/SIGHUP/SIGQUIT, exit). Every setting is checked before the first command.
+/// Exit 0 at the end of the stream, after `--frames N`, or when stopped from the `--view`
+/// window; 1 on an error before the first frame (bad arguments, a source that cannot open or
+/// never delivers, no display for `--view`), 3 on a stop (timeout, source failure, robot link
+/// failure, the `--view` display gone), 128 + the signal's number on a signal (130 SIGINT, 143
+/// SIGTERM, 129 SIGHUP, 131 SIGQUIT); `live.json` then says `complete: false` and why.
 #[derive(Debug, Args)]
 pub struct Servo {
     #[command(flatten)]
@@ -264,16 +277,25 @@ pub struct Servo {
     /// Angular speed limit (deg/s).
     #[arg(long, default_value = "30", value_parser = parse_positive)]
     max_angular: f64,
-    /// No fresh frame within this many ms → a zero twist is sent.
-    #[arg(long, default_value = "100")]
-    watchdog_ms: u64,
+    /// No fresh frame within this many ms → a zero twist (state `watchdog`) is sent, and the
+    /// next frame's command moves the robot again. Default: 3 × the measured frame period
+    /// (median of the last 31), at least 100 ms and at most 1000 ms (1000 ms until two frames
+    /// have arrived), so a robot on a healthy stream never sees zeros between frames. A value below the measured frame period is warned about (the robot
+    /// would see tracking, zero, tracking, zero) and reported in live.json.
+    #[arg(long, value_name = "MS", value_parser = clap::value_parser!(u64).range(1..))]
+    watchdog_ms: Option<u64>,
     /// Hold (zero twist, re-acquiring) at most this many seconds, then stop.
     #[arg(long, default_value_t = vs3d::sim::DEFAULT_REACQUIRE_TIMEOUT_S, value_parser = parse_non_negative)]
     reacquire_timeout: f64,
-    /// Write live.csv and live.json here.
+    /// Write live.csv and live.json here (an earlier run's live.csv/live.csv.partial are
+    /// removed first).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Save the stream in the dataset format here.
+    /// Print the summary as JSON (as in live.json) instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Save the stream in the dataset format here (not the source's or the target's
+    /// directory); a run that stops early is recorded with `complete: false`.
     #[arg(long)]
     record: Option<PathBuf>,
     /// Deliver the frames of a recorded source at the pace of their time stamps (as a camera
@@ -293,16 +315,6 @@ pub struct Servo {
     opts: ReplayOpts,
 }
 
-/// SIGINT/SIGTERM set this (registered once per process).
-fn interrupted_flag() -> anyhow::Result<Arc<AtomicBool>> {
-    let flag = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(sig, flag.clone())
-            .context("cannot install the SIGINT/SIGTERM handler")?;
-    }
-    Ok(flag)
-}
-
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return 0.0;
@@ -313,8 +325,12 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 
 impl Servo {
     fn run(self) -> anyhow::Result<i32> {
-        let interrupted = interrupted_flag()?;
-        // The arguments are checked before the robot output opens.
+        // INT, TERM, HUP and QUIT from here on stop the run with a zero twist.
+        vs3d::robot::signals::install().context("cannot install the signal handlers")?;
+        // Every setting is checked before the robot output opens (nothing is sent on a bad one).
+        if self.opts.last_frame.is_some() {
+            bail!("--last-frame is a replay setting; live servo takes the source's frames as they come: use --frames N to stop after N frames");
+        }
         let hand_eye = match &self.hand_eye {
             Some(p) => Some(
                 vs3d::dataset::visp::read_pose(p)
@@ -323,14 +339,17 @@ impl Servo {
             None => None,
         };
         let saturation = Saturation::new(self.max_linear, self.max_angular.to_radians())?;
-        if self.watchdog_ms == 0 {
-            bail!("--watchdog-ms must be > 0");
-        }
         let (tseq, mut cfg) = self.opts.prepare(&self.target)?;
         cfg.saturation = saturation;
         if let Some(r) = cfg.tracking.reacquire.as_mut() {
             // Live: a re-acquisition (~0.1 s) must not stall the frame loop.
             r.background = true;
+        }
+        if let Some(rec) = &self.record {
+            refuse_record_over(rec, "--target", &self.target)?;
+            if let Some(dir) = self.src.source.strip_prefix("dataset:") {
+                refuse_record_over(rec, "--source", Path::new(dir))?;
+            }
         }
         let target = match cfg.target_frame {
             Some(ix) => {
@@ -350,6 +369,13 @@ impl Servo {
                 ),
             },
         };
+        // The window opens before the robot output: no display (or a display nobody serves)
+        // is an error before anything is sent.
+        let window = if self.view {
+            Some(super::view::ViewProcess::open("vs3d live servo")?)
+        } else {
+            None
+        };
         // The robot output opens before the source: a camera that never delivers (no
         // camera_info, no publisher) or bad frames still end in a zero twist (SafeOutput sends
         // one when it is stopped or dropped, whatever path leaves this function).
@@ -359,6 +385,8 @@ impl Servo {
         )?;
         let out = Arc::new(Mutex::new(SafeOutput::new(sink, saturation, hand_eye)));
         let mut source = self.src.open()?;
+        // A signal while the source opened (a camera can take seconds).
+        vs3d::robot::signals::check()?;
         let k = source.info().colour;
         let kt = tseq.colour;
         let same = |a: f64, b: f64| (a - b).abs() <= 1e-3 * a.abs().max(1.0);
@@ -372,13 +400,13 @@ impl Servo {
         }
         let mut tracker =
             VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &target.grey, &target.depth)?;
-        let mut viewer = if self.view {
-            Some(LiveView::open(&k)?)
-        } else {
-            None
-        };
+        let mut viewer = window.map(|w| LiveView::new(w, &k));
         if let Some(d) = &self.out {
             ensure_dir(d)?;
+            // An earlier run's CSV must not sit beside this run's live.json.
+            for stale in ["live.csv", "live.csv.partial"] {
+                remove_if_file(&d.join(stale))?;
+            }
         }
         let mut csv = match &self.out {
             Some(d) => {
@@ -393,6 +421,7 @@ impl Servo {
             Some(d) => {
                 ensure_dir(d)?;
                 let rec = serde_json::json!({"by": format!("vs3d live servo {}", env!("CARGO_PKG_VERSION")), "source": source.info().description});
+                // The frame rate is measured from the stamps when the recording is finished.
                 let mut w = SequenceWriter::create(d, k, 30.0, Some(rec))?;
                 w.write_target(
                     &target.grey,
@@ -404,7 +433,14 @@ impl Servo {
             None => None,
         };
 
-        let dog = Watchdog::start(out.clone(), Duration::from_millis(self.watchdog_ms));
+        let dog = Watchdog::start(
+            out.clone(),
+            // Automatic: the longest automatic timeout until the frame period is measured (the
+            // first interval of a slow camera must not trip it).
+            Duration::from_millis(self.watchdog_ms.unwrap_or(WATCHDOG_AUTO_MS.1)),
+        );
+        let mut period = FramePeriod::default();
+        let mut watchdog_warning: Option<String> = None;
         let t_start = Instant::now();
         let first = match source.next_frame() {
             Ok(Some(f)) => f,
@@ -445,6 +481,7 @@ impl Servo {
                 return Err(e.into());
             }
         };
+        vs3d::robot::signals::check()?;
         let run_cfg = RunConfig {
             lambda: cfg.lambda,
             saturation,
@@ -455,20 +492,42 @@ impl Servo {
         let mut latencies: Vec<f64> = Vec::new();
         let mut prev: Option<u64> = None;
         let mut sent = 0usize;
+        let mut stamps: (f64, f64) = (first_stamp, first_stamp);
         let headless = !std::io::IsTerminal::is_terminal(&std::io::stderr());
         let mut last_status = Instant::now();
         let mut quit_from_view = false;
         let frames_limit = self.frames;
         let mut frames_done = false;
+        let explicit_watchdog = self.watchdog_ms;
         let mut observe = |o: &Outcome| -> Result<(), String> {
             dog.feed();
+            // A stop signal: nothing more goes out (the watchdog thread has sent the zero).
+            if let Some(i) = vs3d::robot::signals::received() {
+                return Err(format!("interrupted ({})", vs3d::robot::signals::signal_name(i.signal)));
+            }
+            // The watchdog follows the frame period (or warns when a given one is too short).
+            if let Some(p) = period.arrived(arrived.get()) {
+                match explicit_watchdog {
+                    None => dog.set_timeout(auto_timeout(p)),
+                    Some(ms) if watchdog_warning.is_none() && p > Duration::from_millis(ms) => {
+                        let w = format!(
+                            "frames arrive every {:.0} ms, longer than --watchdog-ms {ms}: the robot sees a zero twist between frames (tracking, zero, tracking, ...); leave --watchdog-ms unset (it follows the frame period) or raise it",
+                            p.as_secs_f64() * 1e3
+                        );
+                        eprintln!("\nwarning: {w}");
+                        watchdog_warning = Some(w);
+                    }
+                    Some(_) => {}
+                }
+            }
             let state: OutputState = o.step.state.into();
             let msg = out
                 .lock()
                 .map_err(|_| "robot output lock poisoned".to_string())?
                 .command(o.frame.stamp, o.frame.number, state, &o.twist)
-                .map_err(|e| e.to_string())?;
+                .map_err(|e| format!("the robot output failed ({e}); a zero twist was tried last"))?;
             sent += 1;
+            stamps.1 = o.frame.stamp;
             let latency = arrived.get().elapsed().as_secs_f64() * 1e3;
             latencies.push(latency);
             let row = ReplayRow::from_outcome(o, world_from_des.as_ref(), prev);
@@ -506,9 +565,6 @@ impl Servo {
                     eprint!("\r{line}");
                 }
             }
-            if interrupted.load(Ordering::Acquire) {
-                return Err("interrupted (SIGINT/SIGTERM)".into());
-            }
             if let Some(v) = viewer.as_mut() {
                 let caption = format!(
                     "frame {}  {}  n = {}  |e| = {}\n|v| = {:.4} m/s  |w| = {:.2} deg/s  latency {:.1} ms",
@@ -520,9 +576,20 @@ impl Servo {
                     o.twist.w.norm().to_degrees(),
                     latency
                 );
-                if v.show(o, &caption).map_err(|e| format!("--view: {e}"))? {
-                    quit_from_view = true;
-                    return Err(QUIT_FROM_VIEW.into());
+                match v.show(o, &caption) {
+                    Ok(true) => {
+                        quit_from_view = true;
+                        return Err(QUIT_FROM_VIEW.into());
+                    }
+                    Ok(false) => {}
+                    Err(e) => {
+                        // A dead display: the robot stops now, not at the end of the run.
+                        if let Ok(mut o) = out.lock() {
+                            let (stamp, frame) = o.last().map_or((0.0, 0), |m| (m.stamp, m.frame));
+                            let _ = o.stop(stamp, frame);
+                        }
+                        return Err(format!("{e:#}"));
+                    }
                 }
             }
             if frames_limit.is_some_and(|n| sent as u64 >= n) {
@@ -554,13 +621,21 @@ impl Servo {
             .unwrap_or((0.0, 0));
         let stop_result = out.lock().expect("output").stop(last_stamp, last_frame);
         let watchdog_fired = dog.fired();
+        let watchdog_final_ms = dog.timeout().as_secs_f64() * 1e3;
         drop(dog);
+        let (delivered, watchdog_zeros, send_failures) = out
+            .lock()
+            .map(|o| (o.delivered(), o.watchdog_zeros(), o.failed()))
+            .unwrap_or((0, 0, 0));
         if !headless {
             eprintln!();
         }
-        let was_interrupted = interrupted.load(Ordering::Acquire);
+        let interrupted = vs3d::robot::signals::received();
         // `--frames N` reached is a complete run, not a stop.
-        let stop_reason = end.stop_reason.clone().filter(|_| !frames_done);
+        let stop_reason = match interrupted {
+            Some(i) => Some(format!("interrupted ({})", vs3d::robot::signals::signal_name(i.signal))),
+            None => end.stop_reason.clone().filter(|_| !frames_done),
+        };
         let complete = stop_reason.is_none();
         if let Some(f) = csv {
             if complete {
@@ -569,43 +644,170 @@ impl Servo {
                 f.commit_as(&d.join("live.csv.partial"))?;
             }
         }
-        if let Some(w) = recorder {
-            w.finish()?;
-        }
+        let recording = match recorder {
+            Some(mut w) => {
+                // The source's frame rate, from the stamps (a 15 fps camera is recorded as 15).
+                if let Some(fps) = measured_fps(w.frames_written(), stamps) {
+                    w.set_fps(fps);
+                }
+                let m = match &stop_reason {
+                    None => w.finish()?,
+                    Some(r) => w.finish_incomplete(r)?,
+                };
+                Some(m.display().to_string())
+            }
+            None => None,
+        };
         latencies.sort_by(|a, b| a.total_cmp(b));
         let summary = serde_json::json!({
             "source": self.src.source, "target": self.target.display().to_string(), "robot": self.robot,
             "frame_id": if self.hand_eye.is_some() { "ee" } else { "camera" },
-            "frames": end.frames, "commands_sent": sent + 1, "complete": complete,
-            "stop_reason": stop_reason, "interrupted": was_interrupted,
-            "watchdog_fired": watchdog_fired, "watchdog_ms": self.watchdog_ms,
+            "frames": end.frames, "commands_sent": delivered, "commands_from_frames": sent,
+            "watchdog_zeros": watchdog_zeros, "send_failures": send_failures,
+            "complete": complete, "stop_reason": stop_reason,
+            "interrupted": interrupted.map(|i| vs3d::robot::signals::signal_name(i.signal)),
+            "watchdog_fired": watchdog_fired,
+            "watchdog_ms": watchdog_final_ms, "watchdog_auto": self.watchdog_ms.is_none(),
+            "watchdog_warning": watchdog_warning,
+            "frame_period_ms": period.median().map(|p| p.as_secs_f64() * 1e3),
             "matching": matching, "initial_match_error": first_error,
             "drops": tracker.book.drops, "reacquisition": tracker.stats,
             "holding_frames": end.holding_frames, "holding_time_s": end.holding_time,
             "latency_ms": {"p50": percentile(&latencies, 0.5), "p99": percentile(&latencies, 0.99), "max": latencies.last().copied().unwrap_or(0.0)},
             "wall_time_s": t_start.elapsed().as_secs_f64(),
-            "max_linear": saturation.max_linear, "max_angular": saturation.max_angular, "lambda": cfg.lambda,
+            "max_linear_m_s": saturation.max_linear, "max_angular_deg_s": self.max_angular,
+            "lambda": cfg.lambda,
+            "recording": recording,
         });
         if let Some(d) = &self.out {
             vs3d::report::write_json(&d.join("live.json"), &summary)?;
         }
         // With `--robot stdout` standard output is the command stream: the summary goes to
-        // standard error there. A closed stream is not worth a panic.
-        let text = serde_json::to_string_pretty(&summary)?;
-        if self.robot == "stdout" {
-            let _ = writeln!(std::io::stderr(), "{text}");
+        // standard error there.
+        let text = if self.json {
+            serde_json::to_string_pretty(&summary)?
         } else {
-            let _ = writeln!(std::io::stdout(), "{text}");
-        }
-        stop_result?;
-        Ok(if was_interrupted {
-            130
-        } else if complete || quit_from_view {
-            0
+            summary_text(&summary)
+        };
+        let printed = if self.robot == "stdout" {
+            writeln!(std::io::stderr(), "{text}")
         } else {
-            3
+            writeln!(std::io::stdout(), "{text}")
+        };
+        stop_result.context("the final zero twist could not be sent")?;
+        printed.context("cannot print the summary")?;
+        Ok(match interrupted {
+            Some(i) => i.exit_code(),
+            None if complete || quit_from_view => 0,
+            None => 3,
         })
     }
+}
+
+/// Frames per second from the first and last stamps of `n` frames.
+fn measured_fps(n: usize, (first, last): (f64, f64)) -> Option<f64> {
+    let span = last - first;
+    (n >= 2 && span.is_finite() && span > 0.0).then(|| (n - 1) as f64 / span)
+}
+
+/// `--record DIR` must not write into the sequence the run reads (`what` is its flag).
+fn refuse_record_over(record: &Path, what: &str, read: &Path) -> anyhow::Result<()> {
+    let canon = |p: &Path| std::fs::canonicalize(p).ok();
+    if let (Some(r), Some(d)) = (canon(record), canon(read)) {
+        if r == d || d.starts_with(&r) {
+            bail!(
+                "--record {} is the directory of {what} {}: recording there would overwrite what the run reads; record into a new directory",
+                record.display(),
+                read.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn remove_if_file(p: &Path) -> anyhow::Result<()> {
+    match std::fs::remove_file(p) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(anyhow::Error::new(e).context(format!(
+            "cannot remove the earlier run's {}",
+            p.display()
+        ))),
+    }
+}
+
+/// The summary as text, as `simulate` and `replay` print theirs.
+fn summary_text(s: &serde_json::Value) -> String {
+    let f = |k: &str| s[k].as_f64().unwrap_or(0.0);
+    let u = |k: &str| s[k].as_u64().unwrap_or(0);
+    let mut t = String::new();
+    let outcome = if s["complete"].as_bool() == Some(true) {
+        "complete".to_string()
+    } else {
+        format!("stopped: {}", s["stop_reason"].as_str().unwrap_or("unknown"))
+    };
+    t.push_str(&format!("run:              {outcome}\n"));
+    t.push_str(&format!(
+        "frames:           {} from {}, {:.1} s wall time\n",
+        u("frames"),
+        s["source"].as_str().unwrap_or(""),
+        f("wall_time_s")
+    ));
+    t.push_str(&format!(
+        "robot:            {} ({} frame): {} commands sent ({} from frames, {} watchdog zeros, the final zero){}\n",
+        s["robot"].as_str().unwrap_or(""),
+        s["frame_id"].as_str().unwrap_or(""),
+        u("commands_sent"),
+        u("commands_from_frames"),
+        u("watchdog_zeros"),
+        match u("send_failures") {
+            0 => String::new(),
+            n => format!(", {n} sends failed"),
+        }
+    ));
+    t.push_str(&format!(
+        "limits:           {:.3} m/s, {:.1} deg/s, lambda {}\n",
+        f("max_linear_m_s"),
+        f("max_angular_deg_s"),
+        f("lambda")
+    ));
+    t.push_str(&format!(
+        "watchdog:         {:.0} ms{}{}\n",
+        f("watchdog_ms"),
+        if s["watchdog_auto"].as_bool() == Some(true) {
+            match s["frame_period_ms"].as_f64() {
+                Some(p) => format!(" (automatic: frame period {p:.1} ms)"),
+                None => " (automatic)".into(),
+            }
+        } else {
+            String::new()
+        },
+        if s["watchdog_fired"].as_bool() == Some(true) {
+            ", fired"
+        } else {
+            ""
+        }
+    ));
+    if let Some(w) = s["watchdog_warning"].as_str() {
+        t.push_str(&format!("warning:          {w}\n"));
+    }
+    t.push_str(&format!(
+        "holding:          {} frames, {:.2} s\n",
+        u("holding_frames"),
+        f("holding_time_s")
+    ));
+    let l = &s["latency_ms"];
+    t.push_str(&format!(
+        "latency:          p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms (frame in → command out)\n",
+        l["p50"].as_f64().unwrap_or(0.0),
+        l["p99"].as_f64().unwrap_or(0.0),
+        l["max"].as_f64().unwrap_or(0.0)
+    ));
+    if let Some(r) = s["recording"].as_str() {
+        t.push_str(&format!("recording:        {r}\n"));
+    }
+    t.truncate(t.trim_end().len());
+    t
 }
 
 /// How the runner is told that `--frames N` were served (not a stop: the run is complete).
@@ -618,18 +820,18 @@ const QUIT_FROM_VIEW: &str = "stopped from the view (q, Esc or window closed)";
 /// target sets (with the larger wrapping radius of the two, as in the key frames) and the ids
 /// that came from a re-acquisition.
 struct LiveView {
-    window: vs3d::vision::view::Viewer,
+    window: super::view::ViewProcess,
     k: vs3d::camera::Intrinsics,
     reacquired: Vec<u64>,
 }
 
 impl LiveView {
-    fn open(k: &vs3d::camera::Intrinsics) -> anyhow::Result<Self> {
-        Ok(LiveView {
-            window: vs3d::vision::view::Viewer::open("vs3d live servo")?,
+    fn new(window: super::view::ViewProcess, k: &vs3d::camera::Intrinsics) -> Self {
+        LiveView {
+            window,
             k: *k,
             reacquired: Vec::new(),
-        })
+        }
     }
 
     /// Draw and show one frame; `true` when the user asked to quit.
@@ -719,7 +921,8 @@ impl FrameSource for TimedSource<'_> {
         if let (Some((t0, s0)), Ok(Some(fr))) = (self.pace, &f) {
             let due = Duration::from_secs_f64((fr.stamp - s0).max(0.0));
             if let Some(wait) = due.checked_sub(t0.elapsed()) {
-                std::thread::sleep(wait);
+                // A stop signal cuts the wait short; the runner's next check ends the run.
+                let _ = vs3d::robot::signals::sleep(wait);
             }
         }
         self.arrived.set(Instant::now());

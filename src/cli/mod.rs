@@ -18,6 +18,8 @@ mod replay;
 mod simulate;
 #[cfg(feature = "vision")]
 mod simulate_vision;
+#[cfg(feature = "vision")]
+mod view;
 #[cfg(not(feature = "vision"))]
 mod without_vision;
 #[cfg(not(feature = "vision"))]

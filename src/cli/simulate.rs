@@ -102,12 +102,18 @@ pub fn run_geometry(a: &SimArgs) -> anyhow::Result<GeometryRun> {
     // one per trajectory.csv row at the pace of --dt.
     let mut summary = serde_json::to_value(&result.summary)?;
     if let Some(mut r) = robot.take() {
+        let mut streamed = Ok(());
         for (i, sm) in result.samples.iter().enumerate() {
-            r.send(sm.t, i as u64, sm.state.into(), &sm.twist)?;
+            streamed = r.send(sm.t, i as u64, sm.state.into(), &sm.twist);
+            if streamed.is_err() {
+                break;
+            }
         }
-        let (sent, describe) = (r.sent, r.describe.clone());
-        let fired = r.finish()?;
-        summary["robot"] = serde_json::json!({"output": describe, "commands_sent": sent + 1, "watchdog_fired": fired});
+        // The final zero twist, whatever ended the stream; a signal or a failed link is then
+        // the run's error (no summary passed off as a complete stream).
+        let report = r.finish();
+        streamed?;
+        summary["robot"] = report?;
     }
     let summary = finish_run(
         a,

@@ -219,16 +219,30 @@ pub fn execute(
     let res = run_vision(&cfg, &renderer, &world_from_des, &mut sink);
     // The final zero twist, whatever happened in the loop.
     let robot_report = match robot.take() {
-        Some(r) => {
-            let (sent, describe) = (r.sent, r.describe.clone());
-            let fired = r.finish()?;
-            Some(
-                serde_json::json!({"output": describe, "commands_sent": sent + 1, "watchdog_fired": fired}),
-            )
-        }
+        Some(r) => Some(r.finish()?),
         None => None,
     };
-    let res = res?;
+    // A stop signal ended the loop: that is the run's error (exit 128 + the signal), and OUT
+    // keeps nothing that looks like a finished run.
+    if let Some(i) = vs3d::robot::signals::received() {
+        pb.finish_and_clear();
+        if let Some(d) = &frames_dir {
+            remove_empty_dir(d);
+        }
+        return Err(anyhow::Error::new(i).context(format!(
+            "simulate --robot {}: the run did not finish",
+            s.robot.robot
+        )));
+    }
+    let res = match res {
+        Ok(r) => r,
+        Err(e) => {
+            if let Some(d) = &frames_dir {
+                remove_empty_dir(d);
+            }
+            return Err(e.into());
+        }
+    };
     pb.finish_and_clear();
     if let Some(vs) = video {
         vs.finish()?;
@@ -256,4 +270,11 @@ pub fn execute(
         &res.initial_points,
     )?;
     Ok((res, summary))
+}
+
+/// Remove `d` if it is an empty directory (key frames that were never written).
+fn remove_empty_dir(d: &std::path::Path) {
+    if std::fs::read_dir(d).is_ok_and(|mut it| it.next().is_none()) {
+        let _ = std::fs::remove_dir(d);
+    }
 }

@@ -145,6 +145,27 @@ impl SequenceWriter {
         Ok(p)
     }
 
+    /// The frame rate written to the manifest (e.g. measured from the stamps at the end).
+    pub fn set_fps(&mut self, fps: f64) {
+        if fps.is_finite() && fps > 0.0 {
+            self.manifest.fps = fps;
+        }
+    }
+
+    /// As [`SequenceWriter::finish`], for a recording that stopped early (TEMPORARY: replaced
+    /// by the manifest's own `complete` field).
+    pub fn finish_incomplete(mut self, reason: &str) -> Result<PathBuf, DatasetError> {
+        let rec = self
+            .manifest
+            .recording
+            .get_or_insert_with(|| serde_json::json!({}));
+        if let Some(o) = rec.as_object_mut() {
+            o.insert("complete".into(), false.into());
+            o.insert("stop_reason".into(), reason.into());
+        }
+        self.finish()
+    }
+
     pub fn frames_written(&self) -> usize {
         self.manifest.frames.len()
     }

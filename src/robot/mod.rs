@@ -16,6 +16,7 @@
 //! hand-eye transform, [`crate::geometry::twist_in_frame`]), `state` one of [`OutputState`].
 //! Pure Rust over `std::net`; ROS 2 sinks plug in through the same trait.
 
+pub mod signals;
 pub mod sinks;
 pub mod watchdog;
 
@@ -125,6 +126,11 @@ pub struct SafeOutput {
     next_seq: u64,
     last: Option<TwistMessage>,
     stopped: bool,
+    /// Messages the sink accepted, and how many of them the watchdog sent.
+    delivered: u64,
+    watchdog_zeros: u64,
+    /// Sends the sink refused.
+    failed: u64,
 }
 
 impl SafeOutput {
@@ -140,6 +146,9 @@ impl SafeOutput {
             next_seq: 0,
             last: None,
             stopped: false,
+            delivered: 0,
+            watchdog_zeros: 0,
+            failed: 0,
         }
     }
 
@@ -157,6 +166,43 @@ impl SafeOutput {
     /// The last message sent, if any.
     pub fn last(&self) -> Option<&TwistMessage> {
         self.last.as_ref()
+    }
+
+    /// Messages the sink accepted: every command, holding and watchdog zero, and the final
+    /// zero once [`SafeOutput::stop`] ran.
+    pub fn delivered(&self) -> u64 {
+        self.delivered
+    }
+
+    /// Of [`SafeOutput::delivered`], the zero twists the watchdog sent.
+    pub fn watchdog_zeros(&self) -> u64 {
+        self.watchdog_zeros
+    }
+
+    /// Sends the sink refused (a closed pipe, a network error).
+    pub fn failed(&self) -> u64 {
+        self.failed
+    }
+
+    /// Whether the final zero twist was sent (or at least attempted).
+    pub fn is_stopped(&self) -> bool {
+        self.stopped
+    }
+
+    /// Send `msg`, counting it; remembered as the last message either way.
+    fn deliver(&mut self, msg: TwistMessage) -> Result<(), SinkError> {
+        let r = self.sink.send(&msg);
+        self.last = Some(msg);
+        match &r {
+            Ok(()) => {
+                self.delivered += 1;
+                if msg.state == OutputState::Watchdog {
+                    self.watchdog_zeros += 1;
+                }
+            }
+            Err(_) => self.failed += 1,
+        }
+        r
     }
 
     /// Send the camera-frame twist `twist` computed from frame `frame` (stamp `stamp`): turned
@@ -191,8 +237,13 @@ impl SafeOutput {
         // turns anything non-finite into zero.
         let arr = self.saturation.apply(&out).twist.to_array();
         let msg = self.message(stamp, frame, state, arr);
-        self.sink.send(&msg)?;
-        self.last = Some(msg);
+        if let Err(e) = self.deliver(msg) {
+            // The link failed on a command: the robot may still be moving on an earlier one, so
+            // the final zero is tried at once (it may get through a transient failure), and the
+            // output is stopped.
+            let _ = self.stop(stamp, frame);
+            return Err(e);
+        }
         if !finite {
             return Err(SinkError::Spec {
                 spec: self.sink.describe(),
@@ -210,9 +261,7 @@ impl SafeOutput {
             return Ok(());
         }
         let msg = self.message(stamp, frame, state, [0.0; 6]);
-        self.sink.send(&msg)?;
-        self.last = Some(msg);
-        Ok(())
+        self.deliver(msg)
     }
 
     /// The final zero twist (state `stopped`); later commands are refused. Idempotent.
@@ -222,9 +271,7 @@ impl SafeOutput {
         }
         self.stopped = true;
         let msg = self.message(stamp, frame, OutputState::Stopped, [0.0; 6]);
-        let r = self.sink.send(&msg);
-        self.last = Some(msg);
-        r
+        self.deliver(msg)
     }
 
     fn message(

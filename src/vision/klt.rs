@@ -24,6 +24,15 @@ impl Default for KltParams {
     }
 }
 
+/// The smallest KLT window: `cv::calcOpticalFlowPyrLK` asserts `winSize > 2`.
+pub const MIN_WINDOW: i32 = 3;
+/// The largest KLT window accepted (px): larger than any useful patch, and small enough that
+/// OpenCV's per-point buffers stay bounded.
+pub const MAX_WINDOW: i32 = 255;
+/// The most pyramid levels accepted: each halves the image, so level 8 of 640 px is 2.5 px; a
+/// larger value only risks OpenCV's allocation (2³¹ − 1 levels failed inside it).
+pub const MAX_PYRAMID_LEVELS: i32 = 8;
+
 impl KltParams {
     /// Ranges accepted by OpenCV's `goodFeaturesToTrack` / `calcOpticalFlowPyrLK`.
     pub fn validate(&self) -> Result<(), VisionError> {
@@ -34,9 +43,9 @@ impl KltParams {
                 self.max_features
             ));
         }
-        if self.window_size < 1 {
+        if !(MIN_WINDOW..=MAX_WINDOW).contains(&self.window_size) {
             return bad(format!(
-                "window_size must be >= 1, got {}",
+                "the KLT window (--klt-window) must be in [{MIN_WINDOW}, {MAX_WINDOW}] px (OpenCV's pyramidal Lucas–Kanade needs more than 2), got {}",
                 self.window_size
             ));
         }
@@ -55,9 +64,9 @@ impl KltParams {
         if self.block_size < 1 {
             return bad(format!("block_size must be >= 1, got {}", self.block_size));
         }
-        if self.pyramid_levels < 0 {
+        if !(0..=MAX_PYRAMID_LEVELS).contains(&self.pyramid_levels) {
             return bad(format!(
-                "pyramid_levels must be >= 0, got {}",
+                "the KLT pyramid levels (--klt-levels) must be in [0, {MAX_PYRAMID_LEVELS}] (level {MAX_PYRAMID_LEVELS} of a 640-px image is 2.5 px wide), got {}",
                 self.pyramid_levels
             ));
         }
