@@ -227,3 +227,127 @@ fn view_without_a_display_is_a_clear_error() {
     );
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// A loopback robot: its socket and `--robot` spec.
+fn udp_robot() -> (std::net::UdpSocket, String) {
+    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let spec = format!("udp:127.0.0.1:{}", rx.local_addr().unwrap().port());
+    (rx, spec)
+}
+
+fn datagram(rx: &std::net::UdpSocket, timeout: Duration) -> Option<serde_json::Value> {
+    rx.set_read_timeout(Some(timeout)).unwrap();
+    let mut buf = [0u8; 4096];
+    let (n, _) = rx.recv_from(&mut buf).ok()?;
+    Some(serde_json::from_slice(&buf[..n]).unwrap())
+}
+
+fn is_zero(m: &serde_json::Value) -> bool {
+    m["twist"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|v| v.as_f64() == Some(0.0))
+}
+
+/// The X server dies mid-run (the window's process goes with it): the robot's last command is
+/// a zero twist, the run is a stop (exit 3) that says why, and live.json/live.csv.partial are
+/// written, with no temporary files left.
+#[test]
+fn view_display_killed_mid_run_ends_with_a_zero_twist() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = recording(dir.path());
+    let mut xvfb = Xvfb::start();
+    let (rx, spec) = udp_robot();
+    let out = dir.path().join("out");
+    let mut child = Command::new(bin())
+        .args(["live", "servo", "--source"])
+        .arg(format!("dataset:{}", rec.display()))
+        .arg("--target")
+        .arg(&rec)
+        .args(["--view", "--realtime", "--robot", &spec, "--watchdog-ms", "5000", "--out"])
+        .arg(&out)
+        .env("DISPLAY", &xvfb.display)
+        .env_remove("WAYLAND_DISPLAY")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut msgs = Vec::new();
+    loop {
+        let m = datagram(&rx, Duration::from_secs(60)).expect("a command");
+        let moving = !is_zero(&m);
+        msgs.push(m);
+        if moving && msgs.len() >= 5 {
+            break;
+        }
+    }
+    // Kill the X server.
+    let _ = xvfb.child.kill();
+    let _ = xvfb.child.wait();
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "no exit after the display died");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    while let Some(m) = datagram(&rx, Duration::from_millis(500)) {
+        msgs.push(m);
+        assert!(msgs.len() < 1000);
+    }
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(status.code(), Some(3), "{err}");
+    let last = msgs.last().unwrap();
+    assert_eq!(last["state"], "stopped", "{last}");
+    assert!(is_zero(last));
+    assert!(msgs.len() < 92, "{} messages: the run went on", msgs.len());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap()).unwrap();
+    assert_eq!(summary["complete"], false);
+    let reason = summary["stop_reason"].as_str().unwrap();
+    assert!(reason.contains("viewer process") && reason.contains("went away"), "{reason}");
+    assert!(out.join("live.csv.partial").is_file());
+    let hidden: Vec<_> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+        .collect();
+    assert!(hidden.is_empty(), "temporary files left: {hidden:?}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+/// `DISPLAY` names a display nobody serves (Qt would abort the process): a clear error before
+/// anything is sent, exit 1.
+#[test]
+fn view_on_a_display_nobody_serves_is_an_error_before_any_command() {
+    let s = Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/sequences/vision-178deg");
+    let display = (90..200)
+        .map(|n| format!(":{n}"))
+        .find(|d| !Path::new(&format!("/tmp/.X11-unix/X{}", &d[1..])).exists())
+        .unwrap();
+    let (rx, spec) = udp_robot();
+    let o = Command::new(bin())
+        .args(["live", "servo", "--source"])
+        .arg(format!("dataset:{}", s.display()))
+        .arg("--target")
+        .arg(&s)
+        .args(["--target-frame", "9", "--view", "--robot", &spec])
+        .env("DISPLAY", &display)
+        .env_remove("WAYLAND_DISPLAY")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("cannot open a window") && err.contains(&format!("DISPLAY={display}")),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(
+        datagram(&rx, Duration::from_millis(300)).is_none(),
+        "a command went out"
+    );
+}
