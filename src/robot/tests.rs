@@ -258,3 +258,60 @@ fn watchdog_sends_a_zero_twist_when_frames_stop() {
         1
     );
 }
+
+/// Fails exactly one send (the `fail_at`-th, from 0), like a transient network error.
+#[derive(Clone, Default)]
+struct FlakySink {
+    messages: std::sync::Arc<std::sync::Mutex<Vec<TwistMessage>>>,
+    calls: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    fail_at: usize,
+}
+
+impl TwistSink for FlakySink {
+    fn send(&mut self, msg: &TwistMessage) -> Result<(), SinkError> {
+        let n = self.calls.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        if n == self.fail_at {
+            return Err(SinkError::Io {
+                sink: "flaky".into(),
+                source: std::io::Error::other("transient failure"),
+            });
+        }
+        self.messages.lock().unwrap().push(*msg);
+        Ok(())
+    }
+    fn describe(&self) -> String {
+        "flaky".into()
+    }
+}
+
+/// A command the link refuses: the final zero twist is tried at once (and gets through a
+/// transient failure), the output stops, and every message is counted.
+#[test]
+fn a_failed_command_is_followed_by_the_final_zero_at_once() {
+    let sink = FlakySink {
+        fail_at: 2,
+        ..FlakySink::default()
+    };
+    let mut out = SafeOutput::new(
+        Box::new(sink.clone()),
+        Saturation::new(0.1, 0.5).unwrap(),
+        None,
+    );
+    let go = twist([0.01, 0.0, 0.0], [0.0; 3]);
+    out.command(0.0, 0, OutputState::Tracking, &go).unwrap();
+    out.zero(0.01, 0, OutputState::Watchdog).unwrap();
+    assert!(out.command(0.033, 1, OutputState::Tracking, &go).is_err());
+    assert!(out.is_stopped());
+    let got = sink.messages.lock().unwrap().clone();
+    assert_eq!(got.len(), 3, "{got:?}");
+    let last = got.last().unwrap();
+    assert!(last.is_zero() && last.state == OutputState::Stopped, "{last:?}");
+    // Refused afterwards; the counters say what happened.
+    assert!(out.command(0.066, 2, OutputState::Tracking, &go).is_err());
+    assert_eq!(
+        (out.delivered(), out.watchdog_zeros(), out.failed()),
+        (3, 1, 1)
+    );
+    drop(out);
+    assert_eq!(sink.messages.lock().unwrap().len(), 3, "no second final zero");
+}
