@@ -126,9 +126,7 @@ fn interrupt(mut cmd: Command, rx: &UdpSocket, sig: i32) -> Interrupted {
 }
 
 fn assert_ends_with_zero(msgs: &[Value], what: &str) {
-    let last = msgs
-        .last()
-        .unwrap_or_else(|| panic!("{what}: no datagram"));
+    let last = msgs.last().unwrap_or_else(|| panic!("{what}: no datagram"));
     assert_eq!(last["state"], "stopped", "{what}: last {last}");
     assert!(
         twist(last).iter().all(|x| *x == 0.0),
@@ -177,12 +175,15 @@ fn live_servo_stops_with_a_zero_twist_on_int_term_hup_and_quit() {
         // Stopped early (the recording has 181 frames), and live.json says why.
         assert!(r.msgs.len() < 150, "{name}: {} messages", r.msgs.len());
         let s: Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap())
-                .unwrap();
+            serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap()).unwrap();
         assert_eq!(s["complete"], false, "{name}");
         assert_eq!(s["interrupted"], name);
         assert_eq!(s["stop_reason"], format!("interrupted ({name})"));
-        assert_eq!(s["commands_sent"].as_u64(), Some(r.msgs.len() as u64), "{s}");
+        assert_eq!(
+            s["commands_sent"].as_u64(),
+            Some(r.msgs.len() as u64),
+            "{s}"
+        );
         assert!(out.join("live.csv.partial").is_file());
         assert!(!out.join("live.csv").exists());
         assert!(!r.stderr.contains("panicked"), "{}", r.stderr);
@@ -234,7 +235,10 @@ fn simulate_vision_mode_stops_with_a_zero_twist_on_sigterm() {
     // No empty key-frame folder left behind as if the run had written one.
     assert!(
         !out.join("frames").exists()
-            || std::fs::read_dir(out.join("frames")).unwrap().next().is_some()
+            || std::fs::read_dir(out.join("frames"))
+                .unwrap()
+                .next()
+                .is_some()
     );
 }
 
@@ -399,8 +403,7 @@ fn the_watchdog_follows_a_slow_camera() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let m: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("sequence.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.join("sequence.json")).unwrap()).unwrap();
     let fps = m["fps"].as_f64().unwrap();
     assert!((fps - 8.0).abs() < 1e-6, "fps {fps}");
 }
@@ -421,7 +424,10 @@ fn live_outputs_refuse_what_would_mislead() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("--record") && err.contains("overwrite"), "{err}");
+    assert!(
+        err.contains("--record") && err.contains("overwrite"),
+        "{err}"
+    );
     assert!(recv(&rx, Duration::from_millis(300)).is_none());
     assert_eq!(std::fs::read(src.join("sequence.json")).unwrap(), before);
 
@@ -431,7 +437,10 @@ fn live_outputs_refuse_what_would_mislead() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("--last-frame") && err.contains("--frames"), "{err}");
+    assert!(
+        err.contains("--last-frame") && err.contains("--frames"),
+        "{err}"
+    );
 
     // A reused --out: the new run's live.csv replaces the old one, and an earlier run's
     // live.csv.partial does not stay beside it (a stopped run's case is covered above).
@@ -446,7 +455,10 @@ fn live_outputs_refuse_what_would_mislead() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(!out.join("live.csv.partial").exists());
-    assert_ne!(std::fs::read_to_string(out.join("live.csv")).unwrap(), "stale\n");
+    assert_ne!(
+        std::fs::read_to_string(out.join("live.csv")).unwrap(),
+        "stale\n"
+    );
     // The summary's units are the flags' (deg/s for the angular limit).
     let s: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap()).unwrap();

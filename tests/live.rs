@@ -140,7 +140,14 @@ fn watchdog_zeroes_the_robot_in_a_gap_of_the_stream() {
     let target = dir.path().join("target");
     capture(&s, 13, &target);
     let o = assert_cmd::Command::from_std(servo(&s, &target))
-        .args(["--robot", "stdout", "--realtime", "--watchdog-ms", "100", "--json"])
+        .args([
+            "--robot",
+            "stdout",
+            "--realtime",
+            "--watchdog-ms",
+            "100",
+            "--json",
+        ])
         .timeout(Duration::from_secs(300))
         .output()
         .unwrap();

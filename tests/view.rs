@@ -265,7 +265,15 @@ fn view_display_killed_mid_run_ends_with_a_zero_twist() {
         .arg(format!("dataset:{}", rec.display()))
         .arg("--target")
         .arg(&rec)
-        .args(["--view", "--realtime", "--robot", &spec, "--watchdog-ms", "5000", "--out"])
+        .args([
+            "--view",
+            "--realtime",
+            "--robot",
+            &spec,
+            "--watchdog-ms",
+            "5000",
+            "--out",
+        ])
         .arg(&out)
         .env("DISPLAY", &xvfb.display)
         .env_remove("WAYLAND_DISPLAY")
@@ -290,7 +298,10 @@ fn view_display_killed_mid_run_ends_with_a_zero_twist() {
         if let Some(s) = child.try_wait().unwrap() {
             break s;
         }
-        assert!(t0.elapsed() < Duration::from_secs(60), "no exit after the display died");
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no exit after the display died"
+        );
         std::thread::sleep(Duration::from_millis(20));
     };
     while let Some(m) = datagram(&rx, Duration::from_millis(500)) {
@@ -308,7 +319,10 @@ fn view_display_killed_mid_run_ends_with_a_zero_twist() {
         serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap()).unwrap();
     assert_eq!(summary["complete"], false);
     let reason = summary["stop_reason"].as_str().unwrap();
-    assert!(reason.contains("viewer process") && reason.contains("went away"), "{reason}");
+    assert!(
+        reason.contains("viewer process") && reason.contains("went away"),
+        "{reason}"
+    );
     assert!(out.join("live.csv.partial").is_file());
     let hidden: Vec<_> = std::fs::read_dir(&out)
         .unwrap()

@@ -28,6 +28,7 @@
 //! from all three; the tests in `sim` check what is claimed here.
 
 pub mod paper;
+pub mod variants;
 
 use crate::control::{law, LawError};
 use crate::features::{validate_points, FeatureError};

@@ -226,7 +226,8 @@ impl RobotStream {
             anyhow::bail!("--watchdog-ms must be > 0");
         }
         // INT, TERM, HUP and QUIT from here on stop the stream with a zero twist.
-        vs3d::robot::signals::install().map_err(|e| anyhow::anyhow!("cannot install the signal handlers: {e}"))?;
+        vs3d::robot::signals::install()
+            .map_err(|e| anyhow::anyhow!("cannot install the signal handlers: {e}"))?;
         let sink = open_robot(&r.robot, ros_domain(r.ros_domain)?)?;
         wait_for_listener(sink.as_ref(), r.wait_subscriber)?;
         let describe = sink.describe();

@@ -503,7 +503,10 @@ impl Servo {
             dog.feed();
             // A stop signal: nothing more goes out (the watchdog thread has sent the zero).
             if let Some(i) = vs3d::robot::signals::received() {
-                return Err(format!("interrupted ({})", vs3d::robot::signals::signal_name(i.signal)));
+                return Err(format!(
+                    "interrupted ({})",
+                    vs3d::robot::signals::signal_name(i.signal)
+                ));
             }
             // The watchdog follows the frame period (or warns when a given one is too short).
             if let Some(p) = period.arrived(arrived.get()) {
@@ -525,7 +528,9 @@ impl Servo {
                 .lock()
                 .map_err(|_| "robot output lock poisoned".to_string())?
                 .command(o.frame.stamp, o.frame.number, state, &o.twist)
-                .map_err(|e| format!("the robot output failed ({e}); a zero twist was tried last"))?;
+                .map_err(|e| {
+                    format!("the robot output failed ({e}); a zero twist was tried last")
+                })?;
             sent += 1;
             stamps.1 = o.frame.stamp;
             let latency = arrived.get().elapsed().as_secs_f64() * 1e3;
@@ -633,7 +638,10 @@ impl Servo {
         let interrupted = vs3d::robot::signals::received();
         // `--frames N` reached is a complete run, not a stop.
         let stop_reason = match interrupted {
-            Some(i) => Some(format!("interrupted ({})", vs3d::robot::signals::signal_name(i.signal))),
+            Some(i) => Some(format!(
+                "interrupted ({})",
+                vs3d::robot::signals::signal_name(i.signal)
+            )),
             None => end.stop_reason.clone().filter(|_| !frames_done),
         };
         let complete = stop_reason.is_none();
@@ -729,10 +737,8 @@ fn remove_if_file(p: &Path) -> anyhow::Result<()> {
     match std::fs::remove_file(p) {
         Ok(()) => Ok(()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-        Err(e) => Err(anyhow::Error::new(e).context(format!(
-            "cannot remove the earlier run's {}",
-            p.display()
-        ))),
+        Err(e) => Err(anyhow::Error::new(e)
+            .context(format!("cannot remove the earlier run's {}", p.display()))),
     }
 }
 
@@ -744,7 +750,10 @@ fn summary_text(s: &serde_json::Value) -> String {
     let outcome = if s["complete"].as_bool() == Some(true) {
         "complete".to_string()
     } else {
-        format!("stopped: {}", s["stop_reason"].as_str().unwrap_or("unknown"))
+        format!(
+            "stopped: {}",
+            s["stop_reason"].as_str().unwrap_or("unknown")
+        )
     };
     t.push_str(&format!("run:              {outcome}\n"));
     t.push_str(&format!(

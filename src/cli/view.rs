@@ -110,11 +110,12 @@ impl ViewProcess {
         };
         match v.replies.recv_timeout(READY_TIMEOUT) {
             Ok(b'R') => Ok(v),
-            Ok(b) => Err(v.gone(&format!("it answered {b:#04x} instead of opening its window"))),
-            Err(RecvTimeoutError::Timeout) => Err(v.gone(&format!(
-                "no window within {} s",
-                READY_TIMEOUT.as_secs()
+            Ok(b) => Err(v.gone(&format!(
+                "it answered {b:#04x} instead of opening its window"
             ))),
+            Err(RecvTimeoutError::Timeout) => {
+                Err(v.gone(&format!("no window within {} s", READY_TIMEOUT.as_secs())))
+            }
             Err(RecvTimeoutError::Disconnected) => Err(v.gone("it ended before opening a window")),
         }
         .map_err(|e| {
@@ -133,11 +134,13 @@ impl ViewProcess {
         let status = self
             .child
             .wait()
-            .map(|s| match (s.code(), std::os::unix::process::ExitStatusExt::signal(&s)) {
-                (Some(c), _) => format!("exit code {c}"),
-                (None, Some(sig)) => format!("killed by signal {sig}"),
-                _ => s.to_string(),
-            })
+            .map(
+                |s| match (s.code(), std::os::unix::process::ExitStatusExt::signal(&s)) {
+                    (Some(c), _) => format!("exit code {c}"),
+                    (None, Some(sig)) => format!("killed by signal {sig}"),
+                    _ => s.to_string(),
+                },
+            )
             .unwrap_or_else(|e| format!("unknown status: {e}"));
         // The reader thread may still be copying the last words.
         std::thread::sleep(Duration::from_millis(50));
@@ -265,7 +268,11 @@ pub fn serve(title: &str) -> anyhow::Result<i32> {
             ViewEvent::Quit => b"q",
             ViewEvent::None => b".",
         };
-        if output.write_all(reply).and_then(|_| output.flush()).is_err() {
+        if output
+            .write_all(reply)
+            .and_then(|_| output.flush())
+            .is_err()
+        {
             return Ok(0);
         }
     }

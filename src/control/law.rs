@@ -36,6 +36,12 @@ pub const RANK_TOL: f64 = 1e-12;
 pub enum LawError {
     #[error("invalid gain λ = {0}: the law (9) needs a finite λ > 0")]
     InvalidGain(f64),
+    #[error("invalid adaptive gain λ(0) = {at_zero}, λ(∞) = {at_infinity}, λ'(0) = {slope_at_zero}: ViSP's vpAdaptiveGain needs finite λ(0) ≥ λ(∞) > 0 and λ'(0) > 0")]
+    InvalidAdaptiveGain {
+        at_zero: f64,
+        at_infinity: f64,
+        slope_at_zero: f64,
+    },
     #[error(transparent)]
     Features(#[from] FeatureError),
     #[error("current and target sets differ in size: {0} vs {1}")]
@@ -156,7 +162,7 @@ pub fn law_svd(
 /// First and second moments of the points and the error, accumulated in one pass about the
 /// first point `o` (shifting keeps the raw-moment formulas free of cancellation when the points
 /// are far from the camera relative to their spread).
-struct Moments {
+pub(super) struct Moments {
     n: f64,
     /// Centroid `c`.
     c: Vector3<f64>,
@@ -170,14 +176,25 @@ struct Moments {
 }
 
 fn moments(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Moments {
-    let o = current.first().copied().unwrap_or_else(Vector3::zeros);
+    moments_of(current.len(), |i| current[i], |i| current[i] - target[i])
+}
+
+/// The moments of the points `point(i)` that build the interaction matrix, with the error
+/// `err(i)`, `i < n` (the current points for eq. (9); the target's or the midpoints for ViSP's
+/// other choices, see [`super::variants`]).
+pub(super) fn moments_of(
+    n: usize,
+    point: impl Fn(usize) -> Vector3<f64>,
+    err: impl Fn(usize) -> Vector3<f64>,
+) -> Moments {
+    let o = if n > 0 { point(0) } else { Vector3::zeros() };
     let mut sd = Vector3::zeros(); // Σ d_i, d_i = s_i − o
     let mut se = Vector3::zeros(); // Σ e_i
     let mut sdd = [0.0f64; 6]; // Σ d dᵀ (xx, yy, zz, xy, xz, yz)
     let mut sde = Vector3::zeros(); // Σ d_i × e_i
-    for (s, t) in current.iter().zip(target) {
-        let d = s - o;
-        let e = s - t;
+    for i in 0..n {
+        let d = point(i) - o;
+        let e = err(i);
         sd += d;
         se += e;
         sdd[0] += d.x * d.x;
@@ -188,7 +205,7 @@ fn moments(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Moments {
         sdd[5] += d.y * d.z;
         sde += d.cross(&e);
     }
-    let n = current.len() as f64;
+    let n = n as f64;
     let md = sd / n;
     let raw = Matrix3::new(
         sdd[0], sdd[3], sdd[4], sdd[3], sdd[1], sdd[5], sdd[4], sdd[5], sdd[2],
@@ -213,7 +230,7 @@ fn moments(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Moments {
 
 /// `x = L⁺ e` in closed form (see the module doc). The law is `−λ x`.
 /// With `G = tr(C) I − C = Σ(‖q‖² I − q qᵀ)`: `ω_x = −G⁻¹ Σ q_i × e_i`, `v_x = −ē + c × ω_x`.
-fn pinv_from_moments(m: &Moments) -> Result<Twist, LawError> {
+pub(super) fn pinv_from_moments(m: &Moments) -> Result<Twist, LawError> {
     if !m.finite {
         return Err(LawError::NonFinite);
     }
@@ -231,6 +248,15 @@ fn pinv_from_moments(m: &Moments) -> Result<Twist, LawError> {
 /// Rank check from the moments: the same rule as [`validate_points`] (count, spread,
 /// collinearity), without another pass over the points.
 fn check_moments(m: &Moments, len: usize) -> Result<(), LawError> {
+    check_moments_of(m, len, "current")
+}
+
+/// [`check_moments`] for the points named `which` (`current`, `target`, `midpoint`).
+pub(super) fn check_moments_of(
+    m: &Moments,
+    len: usize,
+    which: &'static str,
+) -> Result<(), LawError> {
     use crate::features::{sym3_max_eigenvalue, COLLINEAR_THICKNESS, MIN_FEATURES, MIN_SPREAD};
     if len < MIN_FEATURES {
         return Err(FeatureError::TooFew(len).into());
@@ -241,16 +267,12 @@ fn check_moments(m: &Moments, len: usize) -> Result<(), LawError> {
     let tr = m.scatter.trace();
     let spread = (tr.max(0.0) / m.n).sqrt();
     if spread < MIN_SPREAD {
-        return Err(FeatureError::Coincident {
-            which: "current",
-            spread,
-        }
-        .into());
+        return Err(FeatureError::Coincident { which, spread }.into());
     }
     let thick = ((tr - sym3_max_eigenvalue(&m.scatter).min(tr)).max(0.0) / tr).sqrt();
     if thick < COLLINEAR_THICKNESS {
         return Err(FeatureError::Collinear {
-            which: "current",
+            which,
             thickness: thick,
         }
         .into());
@@ -262,15 +284,11 @@ fn pinv_times_error(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> Result
     pinv_from_moments(&moments(current, target))
 }
 
-/// Eq. (9) in the exact O(n) closed form: `ω = λ G⁻¹ Σ q_i × e_i`, `v = λ ē + s_Σ × ω`.
-/// One pass over the points; rejects invalid gains, mismatched sizes, non-finite values and
-/// sets that cannot drive 6 DoF (see `features`).
-pub fn law(
+/// Same sizes, and every coordinate finite.
+pub(super) fn check_finite_sets(
     current: &[Vector3<f64>],
     target: &[Vector3<f64>],
-    lambda: f64,
-) -> Result<Twist, LawError> {
-    check_gain(lambda)?;
+) -> Result<(), LawError> {
     if current.len() != target.len() {
         return Err(LawError::SizeMismatch(current.len(), target.len()));
     }
@@ -298,6 +316,19 @@ pub fn law(
         }
         .into());
     }
+    Ok(())
+}
+
+/// Eq. (9) in the exact O(n) closed form: `ω = λ G⁻¹ Σ q_i × e_i`, `v = λ ē + s_Σ × ω`.
+/// One pass over the points; rejects invalid gains, mismatched sizes, non-finite values and
+/// sets that cannot drive 6 DoF (see `features`).
+pub fn law(
+    current: &[Vector3<f64>],
+    target: &[Vector3<f64>],
+    lambda: f64,
+) -> Result<Twist, LawError> {
+    check_gain(lambda)?;
+    check_finite_sets(current, target)?;
     let m = moments(current, target);
     check_moments(&m, current.len())?;
     Ok(pinv_from_moments(&m)?.scale(-lambda))

@@ -2,6 +2,8 @@
 
 mod law;
 mod saturation;
+pub mod variants;
 
 pub use law::*;
 pub use saturation::*;
+pub use variants::{AdaptiveGain, Gain, Interaction, Law};

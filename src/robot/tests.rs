@@ -305,7 +305,10 @@ fn a_failed_command_is_followed_by_the_final_zero_at_once() {
     let got = sink.messages.lock().unwrap().clone();
     assert_eq!(got.len(), 3, "{got:?}");
     let last = got.last().unwrap();
-    assert!(last.is_zero() && last.state == OutputState::Stopped, "{last:?}");
+    assert!(
+        last.is_zero() && last.state == OutputState::Stopped,
+        "{last:?}"
+    );
     // Refused afterwards; the counters say what happened.
     assert!(out.command(0.066, 2, OutputState::Tracking, &go).is_err());
     assert_eq!(
@@ -313,5 +316,9 @@ fn a_failed_command_is_followed_by_the_final_zero_at_once() {
         (3, 1, 1)
     );
     drop(out);
-    assert_eq!(sink.messages.lock().unwrap().len(), 3, "no second final zero");
+    assert_eq!(
+        sink.messages.lock().unwrap().len(),
+        3,
+        "no second final zero"
+    );
 }

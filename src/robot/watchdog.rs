@@ -164,7 +164,6 @@ impl FramePeriod {
     }
 }
 
-
 impl Drop for Watchdog {
     fn drop(&mut self) {
         self.quit.store(true, Ordering::Release);

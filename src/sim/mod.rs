@@ -583,4 +583,4 @@ pub fn inflection_times(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
