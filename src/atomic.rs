@@ -6,6 +6,10 @@
 //! file under the final name, and a temporary dropped unfinished is removed. The temporary
 //! keeps the target's extension (`.NAME.XXXXXX.EXT`) because some writers pick the format from
 //! it (plotters' PNG backend, OpenCV's `VideoWriter`).
+//!
+//! The file is created with mode `0o666` masked by the process umask, as `File::create` would
+//! (0644 under the usual umask 022), not `tempfile`'s private 0600: outputs (reports, CSVs,
+//! recorded datasets) are meant to be shared.
 
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
@@ -34,10 +38,16 @@ impl AtomicFile {
             .extension()
             .map(|e| format!(".{}", e.to_string_lossy()))
             .unwrap_or_default();
-        let tmp = tempfile::Builder::new()
-            .prefix(&format!(".{name}."))
-            .suffix(&suffix)
-            .tempfile_in(dir)?;
+        let prefix = format!(".{name}.");
+        let mut builder = tempfile::Builder::new();
+        builder.prefix(&prefix).suffix(&suffix);
+        // The kernel masks the mode given to open(2) with the umask.
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            builder.permissions(std::fs::Permissions::from_mode(0o666));
+        }
+        let tmp = builder.tempfile_in(dir)?;
         Ok(AtomicFile {
             tmp,
             path: path.to_path_buf(),
@@ -173,6 +183,43 @@ mod tests {
             "rows"
         );
         assert_eq!(names(d.path()), vec!["r.csv", "r.csv.partial"]);
+    }
+
+    /// Regression (issue #20): every output had mode 0600 whatever the umask. The test process's
+    /// umask is read (and restored) by setting it; the file must get `0o666 & !umask`.
+    #[cfg(unix)]
+    #[test]
+    fn files_get_the_umask_mode_not_0600() {
+        use std::os::unix::fs::PermissionsExt;
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("shared.json");
+        write(&p, b"{}").unwrap();
+        let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
+        let umask = current_umask();
+        assert_eq!(mode, 0o666 & !umask, "mode {mode:o} with umask {umask:o}");
+        // A temporary committed under another name gets the same mode.
+        let mut f = AtomicFile::create(&p).unwrap();
+        f.write_all(b"x").unwrap();
+        let q = d.path().join("shared.json.partial");
+        f.commit_as(&q).unwrap();
+        let mode = std::fs::metadata(&q).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o666 & !umask);
+    }
+
+    /// The umask, read without changing it for good: a file is created with 0o777 in a fresh
+    /// folder and its mode shows which bits were masked.
+    #[cfg(unix)]
+    fn current_umask() -> u32 {
+        use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("probe");
+        std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o777)
+            .open(&p)
+            .unwrap();
+        0o777 & !(std::fs::metadata(&p).unwrap().permissions().mode() & 0o777)
     }
 
     #[test]
