@@ -27,9 +27,21 @@ pub const CASTLE_SIMU_DEPTH_SCALE: f64 = 0.000030518;
 /// Frame rate assumed for both sequences (they carry no timestamps).
 pub const VISP_FPS: f64 = 30.0;
 
+/// Largest width or height accepted in a ViSP depth file (16384 px: far beyond any depth sensor;
+/// a larger header is corruption, and would ask for gigabytes).
+pub const MAX_VISP_DEPTH_SIDE: u32 = 1 << 14;
+
 /// Read ViSP's raw depth dump: u32 LE height, u32 LE width, then u16 LE row-major.
 pub fn read_depth_bin(path: &Path) -> Result<(Vec<u16>, u32, u32), String> {
     let bytes = std::fs::read(path).map_err(|e| format!("cannot read depth: {e}"))?;
+    parse_depth_bin(&bytes)
+}
+
+/// Parse ViSP's raw depth dump (see [`read_depth_bin`]). The header's size is checked before
+/// any arithmetic that could wrap: both sides in 1..=[`MAX_VISP_DEPTH_SIDE`], and the payload
+/// size `8 + 2·w·h` computed with checked arithmetic (a header of 0xFFFFFFFF × 0xFFFFFFFF
+/// wrapped it).
+pub fn parse_depth_bin(bytes: &[u8]) -> Result<(Vec<u16>, u32, u32), String> {
     if bytes.len() < 8 {
         return Err(format!(
             "truncated ViSP depth file: {} bytes, no header",
@@ -38,12 +50,24 @@ pub fn read_depth_bin(path: &Path) -> Result<(Vec<u16>, u32, u32), String> {
     }
     let h = u32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]);
     let w = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]);
-    let n = w as usize * h as usize;
-    if w == 0 || h == 0 || w > 1 << 14 || h > 1 << 14 || bytes.len() != 8 + 2 * n {
+    if w == 0 || h == 0 || w > MAX_VISP_DEPTH_SIDE || h > MAX_VISP_DEPTH_SIDE {
+        return Err(format!(
+            "corrupt ViSP depth file: header says {w}×{h} pixels (width and height must be 1 to {MAX_VISP_DEPTH_SIDE}); the file has {} bytes",
+            bytes.len()
+        ));
+    }
+    let expected = (w as usize)
+        .checked_mul(h as usize)
+        .and_then(|n| n.checked_mul(2))
+        .and_then(|n| n.checked_add(8));
+    if expected != Some(bytes.len()) {
         return Err(format!(
             "corrupt ViSP depth file: header says {w}×{h}, file has {} bytes (expected {})",
             bytes.len(),
-            8 + 2 * n
+            expected.map_or_else(
+                || "more than this machine can address".to_string(),
+                |n| n.to_string()
+            )
         ));
     }
     let data = bytes[8..]
@@ -329,6 +353,54 @@ mod tests {
         // Negative focal length, zero size: rejected by the intrinsics.
         assert!(parse_camera_xml(&XML.replace("615.1674804688", "-615"), 640, 480).is_err());
         assert!(parse_camera_xml(XML, 0, 480).is_err());
+    }
+
+    fn depth_header(h: u32, w: u32) -> Vec<u8> {
+        let mut b = h.to_le_bytes().to_vec();
+        b.extend(w.to_le_bytes());
+        b
+    }
+
+    /// Regression (issue #20): a header of 0xFFFFFFFF × 0xFFFFFFFF wrapped `8 + 2·w·h`.
+    #[test]
+    fn depth_header_of_huge_sides_is_a_clear_error() {
+        let e = parse_depth_bin(&depth_header(u32::MAX, u32::MAX)).unwrap_err();
+        assert_eq!(
+            e,
+            "corrupt ViSP depth file: header says 4294967295×4294967295 pixels (width and height must be 1 to 16384); the file has 8 bytes"
+        );
+        let e = parse_depth_bin(&depth_header(0, 4)).unwrap_err();
+        assert!(e.contains("header says 4×0 pixels"), "{e}");
+        // In range but the wrong payload size.
+        let mut b = depth_header(2, 3);
+        b.extend([0u8; 10]);
+        assert_eq!(
+            parse_depth_bin(&b).unwrap_err(),
+            "corrupt ViSP depth file: header says 3×2, file has 18 bytes (expected 20)"
+        );
+        b.extend([1u8, 0]);
+        assert_eq!(parse_depth_bin(&b).unwrap(), (vec![0, 0, 0, 0, 0, 1], 3, 2));
+    }
+
+    proptest::proptest! {
+        /// Any header over any payload: an error or an image of exactly the header's size,
+        /// never a panic (overflow checks are on in the test build).
+        #[test]
+        fn depth_headers_never_panic(
+            h in proptest::prop_oneof![proptest::prelude::any::<u32>(), 0u32..20, proptest::strategy::Just(u32::MAX)],
+            w in proptest::prop_oneof![proptest::prelude::any::<u32>(), 0u32..20, proptest::strategy::Just(u32::MAX)],
+            payload in 0usize..1000,
+        ) {
+            let mut b = depth_header(h, w);
+            b.extend(std::iter::repeat_n(7u8, payload));
+            match parse_depth_bin(&b) {
+                Ok((d, ww, hh)) => {
+                    proptest::prop_assert_eq!((ww, hh), (w, h));
+                    proptest::prop_assert_eq!(d.len() as u64, w as u64 * h as u64);
+                }
+                Err(e) => proptest::prop_assert!(e.starts_with("corrupt ViSP depth file") || e.starts_with("truncated"), "{}", e),
+            }
+        }
     }
 
     const POSE: &str = "0 -1 0 0.1\n1 0 0 -0.2\n0 0 1 0.5\n0 0 0 1\n";
