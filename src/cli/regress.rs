@@ -164,9 +164,21 @@ fn compare(
     Ok(worst)
 }
 
-/// Check the tolerances of an expected file: finite and ≥ 0 (a NaN or negative tolerance would
-/// let any deviation pass).
+/// Check the tolerances of an expected file: each names a column of replay.csv (a misspelt
+/// column would silently fall back to `default_tolerance`), and each is finite and ≥ 0 (a NaN
+/// or negative tolerance would let any deviation pass).
 fn check_tolerances(exp: &Expected, path: &Path) -> anyhow::Result<()> {
+    if let Some(col) = exp
+        .tolerances
+        .keys()
+        .find(|c| !CSV_HEADER.split(',').any(|h| h == c.as_str()))
+    {
+        bail!(
+            "{}: tolerances: unknown column '{col}'; the columns of replay.csv are {}",
+            path.display(),
+            CSV_HEADER.replace(',', ", ")
+        );
+    }
     for (col, t) in exp
         .tolerances
         .iter()
@@ -287,6 +299,9 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         None
     };
     if update {
+        if let Some(e) = &existing {
+            check_tolerances(e, &exp_json)?;
+        }
         let mut exp = existing.unwrap_or_else(|| Expected::defaults(Vec::new()));
         let opts = ReplayOpts::from_args(&exp.replay_args)?;
         std::fs::create_dir_all(&exp_dir)
@@ -544,6 +559,27 @@ mod tests {
         let mut exp = Expected::defaults(Vec::new());
         exp.default_tolerance = f64::NAN;
         assert!(check_tolerances(&exp, Path::new("e.json")).is_err());
+    }
+
+    /// Regression (issue #20): a tolerance for a column replay.csv does not have (a typo) was
+    /// ignored, so the column silently used the default tolerance.
+    #[test]
+    fn unknown_tolerance_column_is_an_error() {
+        let mut exp = Expected::defaults(Vec::new());
+        exp.tolerances.insert("rigid_angel_deg".into(), 1.0);
+        let e = check_tolerances(&exp, Path::new("e.json"))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            format!(
+                "e.json: tolerances: unknown column 'rigid_angel_deg'; the columns of replay.csv are {}",
+                CSV_HEADER.replace(',', ", ")
+            )
+        );
+        assert!(e.contains("rigid_angle_deg, rigid_axis_x"), "{e}");
+        // Every default column is a real one.
+        assert!(check_tolerances(&Expected::defaults(Vec::new()), Path::new("e.json")).is_ok());
     }
 
     #[test]
