@@ -63,8 +63,20 @@ impl<W: Write + Send> TwistSink for StdoutSink<W> {
     }
 }
 
-/// One JSON datagram per message to `HOST:PORT`, from an ephemeral local port. Multicast and
-/// broadcast destinations are refused: a velocity stream goes to one robot.
+/// Why `ip` cannot be one robot's address: the unspecified address (`0.0.0.0`, `::`: "any
+/// interface", which Linux delivers to this machine and other systems refuse), the limited
+/// broadcast address, or a multicast group; `None` for a unicast address.
+fn not_one_robot(ip: std::net::IpAddr) -> Option<&'static str> {
+    match ip {
+        _ if ip.is_unspecified() => Some("the unspecified address (any interface)"),
+        _ if ip.is_multicast() => Some("a multicast address"),
+        std::net::IpAddr::V4(v4) if v4.is_broadcast() => Some("the broadcast address"),
+        _ => None,
+    }
+}
+
+/// One JSON datagram per message to `HOST:PORT`, from an ephemeral local port. Unspecified,
+/// multicast and broadcast destinations are refused: a velocity stream goes to one robot.
 pub struct UdpSink {
     socket: UdpSocket,
     dest: SocketAddr,
@@ -82,13 +94,16 @@ impl UdpSink {
             .map_err(|e| bad(format!("cannot resolve {addr:?} as HOST:PORT: {e}")))?
             .next()
             .ok_or_else(|| bad(format!("{addr:?} resolves to no address")))?;
-        let refused = match dest.ip() {
-            std::net::IpAddr::V4(ip) => ip.is_multicast() || ip.is_broadcast(),
-            std::net::IpAddr::V6(ip) => ip.is_multicast(),
-        };
-        if refused || dest.port() == 0 {
+        // The check is on the address as the kernel would use it (an IPv4-mapped IPv6 address
+        // is its IPv4 address). Nothing has been sent anywhere yet.
+        if let Some(why) = not_one_robot(dest.ip().to_canonical()) {
             return Err(bad(format!(
-                "{dest} is not a single robot's address (multicast, broadcast or port 0)"
+                "{dest} is {why}, not a single robot's address: give the robot's own address (e.g. udp:192.168.1.10:9000, or udp:127.0.0.1:9000 for a driver on this machine)"
+            )));
+        }
+        if dest.port() == 0 {
+            return Err(bad(format!(
+                "{dest}: port 0 is not a port a robot listens on: give the robot driver's port (e.g. udp:127.0.0.1:9000)"
             )));
         }
         let local: SocketAddr = if dest.is_ipv4() {
@@ -141,5 +156,43 @@ impl TwistSink for MemorySink {
     }
     fn describe(&self) -> String {
         "memory".into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression (issue #20): `udp:0.0.0.0:PORT` was accepted as one robot's address. Only
+    /// parsed: the refusal comes before any socket exists, nothing is sent.
+    #[test]
+    fn unspecified_broadcast_and_multicast_are_refused() {
+        let msg = |spec: &str| match open_sink(spec) {
+            Ok(_) => panic!("{spec} accepted"),
+            Err(e) => e.to_string(),
+        };
+        assert_eq!(
+            msg("udp:0.0.0.0:9000"),
+            "robot output \"udp:0.0.0.0:9000\": 0.0.0.0:9000 is the unspecified address (any interface), not a single robot's address: give the robot's own address (e.g. udp:192.168.1.10:9000, or udp:127.0.0.1:9000 for a driver on this machine)"
+        );
+        for (spec, why) in [
+            ("udp:[::]:9000", "the unspecified address"),
+            ("udp:[::ffff:0.0.0.0]:9000", "the unspecified address"),
+            ("udp:255.255.255.255:9000", "the broadcast address"),
+            ("udp:[::ffff:255.255.255.255]:9000", "the broadcast address"),
+            ("udp:239.1.2.3:9000", "a multicast address"),
+            ("udp:224.0.0.1:9000", "a multicast address"),
+            ("udp:[ff02::1]:9000", "a multicast address"),
+            ("udp:[::ffff:239.1.2.3]:9000", "a multicast address"),
+        ] {
+            let m = msg(spec);
+            assert!(
+                m.contains(why) && m.contains("not a single robot's address"),
+                "{spec}: {m}"
+            );
+        }
+        assert!(msg("udp:127.0.0.1:0").contains("port 0 is not a port a robot listens on"));
+        assert_eq!(not_one_robot("192.168.1.10".parse().unwrap()), None);
+        assert_eq!(not_one_robot("::1".parse().unwrap()), None);
     }
 }
