@@ -6,11 +6,13 @@ use clap::Parser;
 
 fn main() {
     let args = cli::Cli::parse();
-    match args.run() {
-        Ok(code) => std::process::exit(code),
+    // Printing never panics (a closed pipe, a full disk): see `cli::out`.
+    let code = match args.run() {
+        Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
-            std::process::exit(1);
+            cli::out::stderr(format_args!("error: {e:#}\n"));
+            1
         }
-    }
+    };
+    std::process::exit(cli::out::exit_code(code));
 }

@@ -72,72 +72,77 @@ impl Diagnose {
             "fov": f,
         });
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&out)?);
+            outln!("{}", serde_json::to_string_pretty(&out)?);
             return Ok(0);
         }
         let t = tw.to_array();
-        println!(
+        outln!(
             "vs3d diagnose — {} matched features, λ = {}",
             fs.len(),
             self.lambda
         );
-        println!();
-        println!(
+        outln!();
+        outln!(
             "twist (9)       v = [{:+.5}, {:+.5}, {:+.5}] m/s   ω = [{:+.5}, {:+.5}, {:+.5}] rad/s",
-            t[0], t[1], t[2], t[3], t[4], t[5]
+            t[0],
+            t[1],
+            t[2],
+            t[3],
+            t[4],
+            t[5]
         );
-        println!(
+        outln!(
             "                ‖v‖ = {:.2} cm/s, ‖ω‖ = {:.3} °/s",
             tw.v.norm() * 100.0,
             tw.w.norm().to_degrees()
         );
-        println!("error           ‖e‖ = {en:.6} m   ‖e_I‖ = {ei:.6} m   ‖e_N‖ = {enn:.6} m");
-        println!(
+        outln!("error           ‖e‖ = {en:.6} m   ‖e_I‖ = {ei:.6} m   ‖e_N‖ = {enn:.6} m");
+        outln!(
             "rigid fit (11)  θ = {:.3}°  r = [{:+.4}, {:+.4}, {:+.4}]  p = [{:+.4}, {:+.4}, {:+.4}] m  RMS residual = {:.3} mm",
             fit.angle.to_degrees(), fit.axis.x, fit.axis.y, fit.axis.z,
             fit.cur_from_des.trans().x, fit.cur_from_des.trans().y, fit.cur_from_des.trans().z, fit.rms_residual * 1e3
         );
-        println!();
-        println!("undesired equilibria (13)–(16), θ̂ = π, r̂ eigenvector of M̂:");
+        outln!();
+        outln!("undesired equilibria (13)–(16), θ̂ = π, r̂ eigenvector of M̂:");
         for e in &eqs {
             println!(
                 "  {}  μ = {:.6e} m²  r̂ = [{:+.4}, {:+.4}, {:+.4}]  ‖ê‖ = {:.6} m  ({:?})",
                 e.name, e.eigenvalue, e.axis[0], e.axis[1], e.axis[2], e.error_norm, e.kind
             );
         }
-        println!();
-        println!(
+        outln!();
+        outln!(
             "{}{}",
             if slow.warning { "WARNING: " } else { "" },
             slow.message
         );
-        println!();
+        outln!();
         let yn = |b: bool| if b { "yes" } else { "NO" };
         let mm = |m: Option<f64>| {
             m.map(|m| format!("{m:+.1} px"))
                 .unwrap_or_else(|| "sphere reaches the camera plane".into())
         };
-        println!("FoV (Section III-A, margin {} px):", self.margin);
-        println!(
+        outln!("FoV (Section III-A, margin {} px):", self.margin);
+        outln!(
             "  every current feature in the image:  {}  (min margin {})",
             yn(f.features_in_image),
             mm(f.features_margin_px)
         );
-        println!(
+        outln!(
             "  initial ellipse (42) inside:         {}  ({})",
             yn(f.initial_inside),
             mm(f.initial_margin_px)
         );
-        println!(
+        outln!(
             "  target ellipse (42) inside:          {}  ({})",
             yn(f.target_inside),
             mm(f.target_margin_px)
         );
-        println!(
+        outln!(
             "  sufficient condition holds:          {}",
             yn(f.guaranteed)
         );
-        println!(
+        outln!(
             "  whole swept region inside:           {}",
             yn(f.swept_inside)
         );

@@ -10,19 +10,20 @@ use vs3d::report::{self, plots};
 use vs3d::sim;
 
 pub fn print_summary(s: &sim::Summary, out: Option<&PathBuf>) {
-    println!("converged:        {}", s.converged);
-    println!(
+    outln!("converged:        {}", s.converged);
+    outln!(
         "time to 1% ‖e0‖:  {}",
         s.time_to_1pct
             .map(|t| format!("{t:.2} s"))
             .unwrap_or_else(|| "never".into())
     );
-    println!(
+    outln!(
         "‖e‖:              {:.6} m → {:.3e} m",
-        s.initial_error_norm, s.final_error_norm
+        s.initial_error_norm,
+        s.final_error_norm
     );
     let t = s.initial_twist;
-    println!(
+    outln!(
         "initial twist:    v = [{:+.4}, {:+.4}, {:+.4}] m/s, ω = [{:+.4}, {:+.4}, {:+.4}] °/s",
         t[0],
         t[1],
@@ -40,7 +41,7 @@ pub fn print_summary(s: &sim::Summary, out: Option<&PathBuf>) {
             .collect::<Vec<_>>()
     );
     if let Some(p) = &s.recovery {
-        println!(
+        outln!(
             "FoV recovery:     γ' = {:.3}, phase 2 from t = {}",
             p.gamma,
             s.phase2_start
@@ -49,10 +50,10 @@ pub fn print_summary(s: &sim::Summary, out: Option<&PathBuf>) {
         );
     }
     if let Some(r) = &s.stop_reason {
-        println!("STOPPED:          {r}");
+        outln!("STOPPED:          {r}");
     }
     if let Some(d) = out {
-        println!("outputs in:       {}", d.display());
+        outln!("outputs in:       {}", d.display());
     }
 }
 
@@ -141,7 +142,7 @@ pub fn finish_run(
         .map(|(_, s)| s);
     summary["slow_start"] = serde_json::to_value(&slow)?;
     if let Some(sl) = slow.as_ref().filter(|sl| sl.warning && !s.quiet) {
-        eprintln!("warning: {}", sl.message);
+        errln!("warning: {}", sl.message);
     }
     summary["equilibria"] = eqs
         .iter()
@@ -173,7 +174,7 @@ pub fn finish_run(
         report::write_json(&dir.join("summary.json"), &summary)?;
     }
     if s.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     }
     Ok(summary)
 }

@@ -1,5 +1,8 @@
 //! Subcommands, one file each.
 
+// First: the printing macros (`outln!`, `errln!`, …) are visible in the modules below.
+#[macro_use]
+pub mod out;
 mod args;
 mod basin;
 mod common;

@@ -90,11 +90,11 @@ impl Record {
         let sm = &res.summary;
         let n = writer.frames_written();
         let manifest = writer.finish()?;
-        println!("recorded:         {n} frames into {}", out.display());
-        println!("manifest:         {}", manifest.display());
-        println!("closed loop:      ‖e‖ {:.6} m → {:.3e} m, final pose error {:.3}° / {:.2} mm (ground truth)", sm.base.initial_error_norm, sm.base.final_error_norm, sm.final_pose_error_deg, sm.final_pose_error_m * 1e3);
+        outln!("recorded:         {n} frames into {}", out.display());
+        outln!("manifest:         {}", manifest.display());
+        outln!("closed loop:      ‖e‖ {:.6} m → {:.3e} m, final pose error {:.3}° / {:.2} mm (ground truth)", sm.base.initial_error_norm, sm.base.final_error_norm, sm.final_pose_error_deg, sm.final_pose_error_m * 1e3);
         if let Some(r) = &sm.base.stop_reason {
-            println!("STOPPED:          {r}");
+            outln!("STOPPED:          {r}");
         }
         Ok(if sm.base.completed { 0 } else { 3 })
     }

@@ -465,11 +465,13 @@ impl Regress {
             outcomes.push(o);
         }
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&outcomes)?);
+            outln!("{}", serde_json::to_string_pretty(&outcomes)?);
         } else {
-            println!(
+            outln!(
                 "{:<52} {:>6}  {:>12}  verdict",
-                "sequence", "frames", "worst |Δ|/tol"
+                "sequence",
+                "frames",
+                "worst |Δ|/tol"
             );
             for o in &outcomes {
                 let verdict = if self.update {
@@ -479,20 +481,25 @@ impl Regress {
                 } else {
                     format!("FAIL: {}", o.reason.as_deref().unwrap_or(""))
                 };
-                println!(
+                outln!(
                     "{:<52} {:>6}  {:>12.3}  {verdict}",
-                    o.sequence, o.frames, o.worst
+                    o.sequence,
+                    o.frames,
+                    o.worst
                 );
                 if !o.worst_at.is_empty() && !self.update && o.worst > 0.0 {
-                    println!(
+                    outln!(
                         "{:<52} {:>6}  {:>12}  (worst at {})",
-                        "", "", "", o.worst_at
+                        "",
+                        "",
+                        "",
+                        o.worst_at
                     );
                 }
             }
             if !self.update {
                 let passed = outcomes.iter().filter(|o| o.pass).count();
-                println!(
+                outln!(
                     "regress: {} passed, {} failed",
                     passed,
                     outcomes.len() - passed

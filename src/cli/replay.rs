@@ -426,12 +426,12 @@ impl Replay {
         }
         vs3d::report::write_json(&self.out.join("replay.json"), &json)?;
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&json)?);
+            outln!("{}", serde_json::to_string_pretty(&json)?);
         } else {
             print_summary(&summary);
         }
         if !summary.complete {
-            eprintln!(
+            errln!(
                 "error: replay INCOMPLETE after {} of {} frames: {}; partial output {}",
                 summary.frames,
                 summary.frames_total,
@@ -446,25 +446,25 @@ impl Replay {
 
 fn print_summary(s: &ReplaySummary) {
     let m = &s.matching;
-    println!(
+    outln!(
         "sequence:         {} ({:?}, target: {})",
         s.sequence, s.format, s.target
     );
-    println!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
-    println!(
+    outln!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
+    outln!(
         "frames:           {} of {} replayed ({} dropped in the recording), complete: {}",
         s.frames, s.frames_total, s.dropped_frames, s.complete
     );
     if let Some(e) = &s.initial_match_error {
-        println!("first frame:      did not match ({e}); held until a re-acquisition succeeded");
+        outln!("first frame:      did not match ({e}); held until a re-acquisition succeeded");
     }
-    println!("features:         min {}, median {}; dropped: {} lost, {} left the image, {} invalid depth, {} inconsistent", s.min_features, s.median_features, s.drops.lost, s.drops.outside, s.drops.depth, s.drops.inconsistent);
+    outln!("features:         min {}, median {}; dropped: {} lost, {} left the image, {} invalid depth, {} inconsistent", s.min_features, s.median_features, s.drops.lost, s.drops.outside, s.drops.depth, s.drops.inconsistent);
     let r = &s.reacquisition;
-    println!(
+    outln!(
         "re-acquisition:   {} attempts, {} of them added features ({} added in all); held on {} frames ({:.2} s, zero twist)",
         r.attempts, r.successes, r.added, s.holding_frames, s.holding_time_s
     );
-    println!(
+    outln!(
         "rigid residual:   mean {:.3} mm, worst {:.3} mm (frame {})",
         s.mean_rigid_rms_m * 1e3,
         s.worst_rigid_rms_m * 1e3,
@@ -473,15 +473,15 @@ fn print_summary(s: &ReplaySummary) {
             .unwrap_or_else(|| "-".into())
     );
     if let Some(g) = &s.ground_truth {
-        println!("vs ground truth:  rotation max {:.3}° (mean {:.3}°), translation max {:.2} mm (mean {:.2} mm) over {} frames", g.max_rot_err_deg, g.mean_rot_err_deg, g.max_trans_err_m * 1e3, g.mean_trans_err_m * 1e3, g.frames);
+        outln!("vs ground truth:  rotation max {:.3}° (mean {:.3}°), translation max {:.2} mm (mean {:.2} mm) over {} frames", g.max_rot_err_deg, g.mean_rot_err_deg, g.max_trans_err_m * 1e3, g.mean_trans_err_m * 1e3, g.frames);
     }
     if let Some(b) = &s.bag {
-        println!(
+        outln!(
             "bag:              {} colour ({}) and {} depth ({}) messages, {} pairs; skipped unpaired: {} colour, {} depth",
             b.colour_messages, b.colour_encoding, b.depth_messages, b.depth_encoding, b.pairs, b.unpaired_colour, b.unpaired_depth
         );
     }
     if let Some(r) = &s.stop_reason {
-        println!("STOPPED:          {r}");
+        outln!("STOPPED:          {r}");
     }
 }

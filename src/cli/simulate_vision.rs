@@ -80,17 +80,17 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
     let sm = &res.summary;
     if !s.json {
         let m = &sm.matching;
-        println!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
+        outln!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
         print_summary(&sm.base, s.out.as_ref());
-        println!(
+        outln!(
             "final pose error: {:.3}° / {:.2} mm (ground truth)",
             sm.final_pose_error_deg,
             sm.final_pose_error_m * 1e3
         );
         let d = &sm.drops;
-        println!("features dropped: {} lost by KLT, {} left the image, {} invalid depth, {} inconsistent", d.lost, d.outside, d.depth, d.inconsistent);
+        outln!("features dropped: {} lost by KLT, {} left the image, {} invalid depth, {} inconsistent", d.lost, d.outside, d.depth, d.inconsistent);
         let r = &sm.reacquisition;
-        println!(
+        outln!(
             "re-acquisition:   {} attempts, {} of them added features ({} added in all); held {:.2} s ({} steps)",
             r.attempts, r.successes, r.added, sm.holding_time_s, sm.holding_steps
         );

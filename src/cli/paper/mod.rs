@@ -240,7 +240,7 @@ impl Paper {
         let total = t0.elapsed().as_secs_f64();
         let md = text::assemble(&ctx, &body, total);
         write_report(&self.out, &md)?;
-        println!(
+        outln!(
             "report: {} and {} ({} rows, {:.1} s)",
             self.out.join("report.md").display(),
             self.out.join("report.html").display(),

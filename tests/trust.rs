@@ -1,0 +1,168 @@
+//! Outputs a user can trust (issue #20), through the binary: file modes follow the umask,
+//! printing to a closed pipe or a full disk is one clear error (no panic), and messages carry
+//! no Rust `Debug` text or 300-digit numbers.
+
+use assert_cmd::Command;
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+
+const REPO_SEQ: &str = "datasets/sequences/vision-178deg";
+const PAPER_TARGET: &str = "datasets/paper_target_37.json";
+
+fn bin() -> PathBuf {
+    assert_cmd::cargo::cargo_bin("vs3d")
+}
+
+fn vs3d() -> Command {
+    Command::cargo_bin("vs3d").unwrap()
+}
+
+/// The subcommands that print, each with the arguments of a quick run (`OUT` is replaced by a
+/// fresh output directory).
+fn printing_commands() -> Vec<Vec<String>> {
+    let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    vec![
+        v(&[
+            "diagnose",
+            "--target",
+            PAPER_TARGET,
+            "--current",
+            PAPER_TARGET,
+        ]),
+        v(&[
+            "diagnose",
+            "--target",
+            PAPER_TARGET,
+            "--current",
+            PAPER_TARGET,
+            "--json",
+        ]),
+        v(&[
+            "simulate",
+            "--geometry",
+            "--duration",
+            "0.2",
+            "--keyframes",
+            "0",
+            "--json",
+            "--out",
+            "OUT",
+        ]),
+        v(&["replay", REPO_SEQ, "--no-plots", "--out", "OUT"]),
+        v(&["replay", REPO_SEQ, "--no-plots", "--json", "--out", "OUT"]),
+        v(&["regress", REPO_SEQ]),
+        v(&["regress", REPO_SEQ, "--json"]),
+    ]
+}
+
+fn spawn(args: &[String], out: &Path, stdout: Stdio, stderr: Stdio) -> std::process::Child {
+    let args: Vec<String> = args
+        .iter()
+        .map(|a| {
+            if a == "OUT" {
+                out.display().to_string()
+            } else {
+                a.clone()
+            }
+        })
+        .collect();
+    std::process::Command::new(bin())
+        .args(&args)
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(stderr)
+        .spawn()
+        .unwrap()
+}
+
+/// Regression: `vs3d replay … --json | true` and `> /dev/full` panicked (exit 101, a
+/// backtrace hint, the message twice). Now: a closed standard output (a real pipe whose reading
+/// end is closed before vs3d writes) exits quietly with 141 (128 + SIGPIPE, as a shell reports a
+/// program killed by it); a full disk prints one line and exits 1.
+#[test]
+fn closed_pipe_and_full_disk_are_one_clean_error() {
+    for args in printing_commands() {
+        let tmp = tempfile::tempdir().unwrap();
+        // A pipe whose reader is gone before anything is written.
+        let mut c = spawn(
+            &args,
+            &tmp.path().join("o1"),
+            Stdio::piped(),
+            Stdio::piped(),
+        );
+        drop(c.stdout.take());
+        let o = c.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(141), "{args:?} | closed: {err}");
+        // Quiet: nothing but the run's own warnings (simulate's slow start).
+        assert!(
+            !err.contains("error:")
+                && !err.contains("panicked")
+                && !err.contains("standard output"),
+            "{args:?} | closed: {err}"
+        );
+        // A full disk.
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap();
+        let o = spawn(
+            &args,
+            &tmp.path().join("o2"),
+            Stdio::from(full),
+            Stdio::piped(),
+        )
+        .wait_with_output()
+        .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?} > /dev/full: {err}");
+        // The simulate run warns first (a slow start): only the last line is about stdout.
+        let last: Vec<&str> = err
+            .lines()
+            .filter(|l| l.contains("standard output"))
+            .collect();
+        assert_eq!(
+            last,
+            ["error: cannot write to standard output: No space left on device (os error 28)"],
+            "{args:?} > /dev/full: {err}"
+        );
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+/// Standard error on a full disk: what vs3d prints there (simulate's slow-start warning) cannot
+/// be read, so the run fails (exit 1) instead of panicking.
+#[test]
+fn full_stderr_is_a_failure_not_a_panic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    let args: Vec<String> = [
+        "simulate",
+        "--geometry",
+        "--duration",
+        "0.2",
+        "--keyframes",
+        "0",
+        "--out",
+        "OUT",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let o = spawn(
+        &args,
+        &tmp.path().join("o"),
+        Stdio::null(),
+        Stdio::from(full),
+    )
+    .wait_with_output()
+    .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    // Its files were written all the same.
+    assert!(tmp.path().join("o/summary.json").is_file());
+}
+
