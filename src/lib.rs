@@ -20,6 +20,7 @@ pub mod frontend;
 pub mod geometry;
 #[cfg(feature = "vision")]
 pub mod imageio;
+pub mod inputs;
 pub mod linalg;
 pub mod report;
 pub mod robot;

@@ -535,3 +535,87 @@ fn castel_with_an_occlusion_holds_and_recovers() {
         "{s}"
     );
 }
+
+// ---- Outputs a user can trust (issue #20) ----
+
+/// The stderr of a `vs3d replay DIR --out OUT` that must exit with `code`.
+fn replay_err(dir: &Path, out: &Path, code: i32) -> String {
+    stderr_of(
+        &vs3d()
+            .arg("replay")
+            .arg(dir)
+            .arg("--out")
+            .arg(out)
+            .assert()
+            .code(code),
+    )
+}
+
+/// Regression: a symbolic link loop, a directory, a FIFO or an unreadable file in place of a
+/// frame file were all "missing file". Each has its own words now, and the FIFO is never
+/// opened (nothing blocks: the command has a timeout). Permission bits do not stop root, so the
+/// unreadable case is checked only when the test does not run as root.
+#[test]
+fn frame_files_that_are_not_regular_files_are_named_as_such() {
+    type Case = (&'static str, fn(&Path), &'static str);
+    let cases: [Case; 4] = [
+        (
+            "loop",
+            |p| {
+                let l2 = p.with_extension("png2");
+                std::os::unix::fs::symlink(&l2, p).unwrap();
+                std::os::unix::fs::symlink(p, &l2).unwrap();
+            },
+            "a symbolic link loop (it points to",
+        ),
+        (
+            "dir",
+            |p| std::fs::create_dir(p).unwrap(),
+            "a directory, not a file",
+        ),
+        (
+            "fifo",
+            |p| {
+                let st = std::process::Command::new("mkfifo")
+                    .arg(p)
+                    .status()
+                    .unwrap();
+                assert!(st.success());
+            },
+            "a FIFO (named pipe), not a regular file",
+        ),
+        (
+            "unreadable",
+            |p| {
+                use std::os::unix::fs::PermissionsExt;
+                std::fs::write(p, b"x").unwrap();
+                std::fs::set_permissions(p, std::fs::Permissions::from_mode(0o000)).unwrap();
+            },
+            "not readable (permission denied)",
+        ),
+    ];
+    for (name, make, want) in cases {
+        let (tmp, ds) = broken_copy();
+        let f = ds.join("rgb/000003.png");
+        std::fs::remove_file(&f).unwrap();
+        make(&f);
+        if name == "unreadable" && std::fs::File::open(&f).is_ok() {
+            // Root: mode 000 does not stop reading; nothing to check.
+            continue;
+        }
+        let a = vs3d()
+            .arg("replay")
+            .arg(&ds)
+            .arg("--out")
+            .arg(tmp.path().join("o"))
+            .timeout(std::time::Duration::from_secs(60))
+            .assert()
+            .code(1);
+        let e = stderr_of(&a);
+        assert!(
+            e.starts_with(&format!("error: frame 3: {}: {want}", f.display())),
+            "{name}: {e}"
+        );
+        assert!(!e.contains("missing"), "{name}: {e}");
+    }
+}

@@ -219,13 +219,15 @@ fn bag_files(path: &Path) -> Result<Vec<PathBuf>, DatasetError> {
             let p = path.join(rel);
             // Older rosbag2 versions wrote the paths with the bag's directory name in front.
             let alt = Path::new(rel).file_name().map(|n| path.join(n));
+            let ok = |q: &Path| crate::inputs::check(q, crate::inputs::Expect::File);
             match alt {
-                Some(a) if !p.is_file() && a.is_file() => Ok(a),
-                _ if p.is_file() => Ok(p),
-                _ => Err(manifest_err(
-                    &meta,
-                    format!("file '{rel}' of relative_file_paths is missing"),
-                )),
+                Some(a) if ok(&p).is_err() && ok(&a).is_ok() => Ok(a),
+                _ => ok(&p).map(|()| p.clone()).map_err(|e| {
+                    manifest_err(
+                        &meta,
+                        format!("file '{rel}' of relative_file_paths ({}): {e}", p.display()),
+                    )
+                }),
             }
         })
         .collect()

@@ -225,9 +225,8 @@ pub(super) fn open_native(dir: &Path) -> Result<Sequence, DatasetError> {
         twist: None,
     };
     for p in [&target.rgb, &target.depth] {
-        if !p.is_file() {
-            return Err(frame_err("target", p, "missing file"));
-        }
+        crate::inputs::check(p, crate::inputs::Expect::File)
+            .map_err(|e| frame_err("target", p, e))?;
     }
     validate_frames(&mpath, &frames)?;
     Ok(Sequence {

@@ -92,11 +92,13 @@ impl Sequence {
         format: Option<SequenceFormat>,
         topics: &BagTopics,
     ) -> Result<Sequence, DatasetError> {
-        if !dir.exists() {
-            return Err(manifest_err(dir, "no such file or directory"));
-        }
-        if !dir.is_dir() && !matches!(format, None | Some(SequenceFormat::Rosbag2)) {
-            return Err(manifest_err(dir, "not a directory"));
+        // A directory, or (a single-file bag) a regular file; each other case in its own words.
+        let as_dir = crate::inputs::check(dir, crate::inputs::Expect::Dir);
+        if let Err(e) = &as_dir {
+            let bag_file = matches!(format, None | Some(SequenceFormat::Rosbag2));
+            if !bag_file || crate::inputs::check(dir, crate::inputs::Expect::File).is_err() {
+                return Err(manifest_err(dir, e.clone()));
+            }
         }
         let format = match format {
             Some(f) => f,
@@ -274,9 +276,8 @@ pub(crate) fn validate_frames(root: &Path, frames: &[FrameMeta]) -> Result<(), D
             }
         }
         for p in [&f.rgb, &f.depth] {
-            if !p.is_file() {
-                return Err(frame_err(&what, p, "missing file"));
-            }
+            crate::inputs::check(p, crate::inputs::Expect::File)
+                .map_err(|e| frame_err(&what, p, e))?;
         }
     }
     Ok(())
