@@ -551,6 +551,73 @@ fn replay_err(dir: &Path, out: &Path, code: i32) -> String {
     )
 }
 
+/// Regression: `record --out` over an older sequence left its frames and `expected/` behind
+/// (the new manifest listed fewer frames than the folder held). Now refused, before anything
+/// is written, with the old recording untouched.
+#[test]
+fn record_over_an_older_sequence_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("seq");
+    copy_dir(Path::new(REPO_SEQ), &ds);
+    let before = std::fs::read(ds.join("sequence.json")).unwrap();
+    let a = vs3d()
+        .args([
+            "record",
+            "--duration",
+            "0.1",
+            "--dt",
+            "0.0666666666667",
+            "--out",
+        ])
+        .arg(&ds)
+        .assert()
+        .code(1);
+    let e = stderr_of(&a);
+    assert_eq!(
+        e.trim_end(),
+        format!(
+            "error: cannot write {}: it holds a sequence (depth/, expected/, rgb/, sequence.json, target/); a recording goes into a new or empty directory so that nothing of another recording or dataset is mixed into it: choose another directory, or remove this one first",
+            ds.display()
+        )
+    );
+    assert_eq!(std::fs::read(ds.join("sequence.json")).unwrap(), before);
+    assert!(ds.join("rgb/000009.png").is_file() && ds.join("expected/replay.csv").is_file());
+}
+
+/// Regression: a recording of a run that stopped early replayed as `complete: true`. A manifest
+/// marked `"complete": false` (as `SequenceWriter::finish_incomplete` writes it) replays with a
+/// warning, `recording_complete: false` and `complete: false` in replay.json, replay.csv.partial
+/// and exit 3; regress says so too. A manifest without the field (older) is complete.
+#[test]
+fn incomplete_recording_replays_as_incomplete() {
+    let (tmp, ds) = broken_copy();
+    edit_manifest(&ds, |m| {
+        m["complete"] = false.into();
+        m["stop_reason"] = "tracking lost at frame 9".into();
+    });
+    let out = tmp.path().join("o");
+    let e = replay_err(&ds, &out, 3);
+    assert!(
+        e.contains(&format!("warning: {} is an incomplete recording (the recorded run stopped early: tracking lost at frame 9)", ds.display())),
+        "{e}"
+    );
+    assert!(e.contains("error: replay INCOMPLETE after 10 of 10 frames: the recording is incomplete (the recorded run stopped early: tracking lost at frame 9)"), "{e}");
+    let s = json(&out.join("replay.json"));
+    assert_eq!(s["complete"], false);
+    assert_eq!(s["recording_complete"], false);
+    assert_eq!(s["recording_stop_reason"], "tracking lost at frame 9");
+    assert!(out.join("replay.csv.partial").is_file() && !out.join("replay.csv").exists());
+    // regress: the expected output says complete, the replay is not.
+    let a = vs3d().arg("regress").arg(&ds).assert().code(1);
+    let o = String::from_utf8_lossy(&a.get_output().stdout).to_string();
+    assert!(o.contains("complete = false, expected true"), "{o}");
+    assert!(stderr_of(&a).contains("is an incomplete recording"));
+    // The repo's manifests have no `complete` field: complete.
+    let s = json(&Path::new(REPO_SEQ).join("sequence.json"));
+    assert!(s.get("complete").is_none());
+    vs3d().arg("regress").arg(REPO_SEQ).assert().success();
+}
+
 /// Regression: a symbolic link loop, a directory, a FIFO or an unreadable file in place of a
 /// frame file were all "missing file". Each has its own words now, and the FIFO is never
 /// opened (nothing blocks: the command has a timeout). Permission bits do not stop root, so the

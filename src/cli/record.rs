@@ -10,13 +10,16 @@ use vs3d::sim::vision::{run_vision, FrameView, VisionConfig};
 
 /// Record the closed-loop vision simulation as a dataset (sequence.json, rgb/, depth/).
 ///
-/// Records into a dataset directory (`--out DIR`, required):
+/// Records into a dataset directory (`--out DIR`, required, new or empty: a recording is never
+/// written over another one or over any other files):
 /// `sequence.json`, `rgb/NNNNNN.png` (8-bit grey), `depth/NNNNNN.png` (16-bit, 1 mm),
 /// `target/`, with the ground-truth `world_from_cam` and the commanded twist of every frame.
 /// Takes the flags of `vs3d simulate` (vision mode; `--no-plots`, `--json`, `--keyframes` and
 /// `--video` are ignored). Faults: the `--fault-*` flags of `simulate` damage what the loop
 /// sees, and the recording holds exactly that; `--fault-drop` steps reach neither the loop nor
-/// the files (gaps in the frame indices).
+/// the files (gaps in the frame indices). A run that stops early (exit 3) is recorded with
+/// `"complete": false` and its `stop_reason` in sequence.json; its replay is then incomplete
+/// too.
 #[derive(Debug, Args)]
 pub struct Record {
     #[command(flatten)]
@@ -45,6 +48,7 @@ impl Record {
             bail!("record writes a dataset and drives no robot: drop --robot (simulate and live servo stream commands)");
         }
         // Every argument is checked (and the scene loaded) before anything is created.
+        vs3d::dataset::writer::check_new_recording_dir(&out)?;
         let cfg = vision_config(s)?;
         let k = cfg.base.camera;
         let v = &s.vision;
@@ -89,7 +93,17 @@ impl Record {
         let res = res?;
         let sm = &res.summary;
         let n = writer.frames_written();
-        let manifest = writer.finish()?;
+        // A run that stopped early is recorded as incomplete (replay then says so).
+        let manifest = if sm.base.completed {
+            writer.finish()?
+        } else {
+            writer.finish_incomplete(
+                sm.base
+                    .stop_reason
+                    .as_deref()
+                    .unwrap_or("the run stopped early"),
+            )?
+        };
         outln!("recorded:         {n} frames into {}", out.display());
         outln!("manifest:         {}", manifest.display());
         outln!("closed loop:      ‖e‖ {:.6} m → {:.3e} m, final pose error {:.3}° / {:.2} mm (ground truth)", sm.base.initial_error_norm, sm.base.final_error_norm, sm.final_pose_error_deg, sm.final_pose_error_m * 1e3);

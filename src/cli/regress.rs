@@ -274,6 +274,14 @@ fn sequence_in(d: &Path) -> anyhow::Result<Option<PathBuf>> {
     })
 }
 
+/// A recording marked incomplete replays as an incomplete run: say so (its `complete` is then
+/// false, compared with the expected output's like any other).
+fn warn_incomplete_recording(name: &str, s: &vs3d::dataset::replay::ReplaySummary) {
+    if let Some(r) = &s.recording_stop_reason {
+        errln!("warning: {name} is an incomplete recording (the recorded run stopped early: {r}); its replay is incomplete (complete: false)");
+    }
+}
+
 /// Where a sequence's expected outputs are: `SEQ/expected/`, or beside a single-file bag.
 fn expected_dir(seq: &Path) -> PathBuf {
     if seq.is_file() {
@@ -309,6 +317,7 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         let mut w = csv_writer(&exp_csv)?;
         let mut on_row = |r: &ReplayRow| w.write_record(r.fields()).map_err(|e| e.to_string());
         let s = run_streaming(dir, &opts, &mut on_row)?;
+        warn_incomplete_recording(&name, &s);
         // The expected output of a sequence is what its replay gives, complete or not (the
         // completeness is part of what is compared).
         finish_csv(w, &exp_csv)?
@@ -382,6 +391,7 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         Ok(())
     };
     let s = run_streaming(dir, &opts, &mut on_row)?;
+    warn_incomplete_recording(&name, &s);
     let extra = records.count();
     if extra > 0 {
         reason.get_or_insert(format!("{extra} expected rows were not produced"));

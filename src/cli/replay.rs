@@ -22,7 +22,11 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 /// anything in OUT is touched. The CSV is streamed to a temporary file and appears as
 /// `replay.csv` only when every frame was replayed; otherwise the rows replayed are kept as
 /// `replay.csv.partial`, the summary says `"complete": false` and the exit code is 3 (1 for
-/// errors before the first frame, which leave OUT's files as they were).
+/// errors before the first frame, which leave OUT's files as they were). A recording marked
+/// incomplete (`"complete": false` in its sequence.json: the recorded run stopped early, e.g.
+/// `live servo --record` of a run that failed) replays the same way: a warning,
+/// `"recording_complete": false` and `"complete": false` in replay.json, `replay.csv.partial`
+/// and exit 3, even when every recorded frame was replayed.
 ///
 /// A rosbag2 bag (MCAP storage: its directory with `metadata.yaml`, or one `.mcap` file) is
 /// read like a sequence: frame K is the K-th colour/depth pair (paired by exact header stamp,
@@ -375,6 +379,9 @@ impl Replay {
     pub fn run(self) -> anyhow::Result<i32> {
         // Open the sequence and check every setting before touching anything in --out.
         let (seq, cfg) = self.opts.prepare(&self.dir)?;
+        if let Some(r) = &seq.incomplete {
+            errln!("warning: {} is an incomplete recording (the recorded run stopped early: {r}); its replay is incomplete too (complete: false, replay.csv.partial, exit 3)", self.dir.display());
+        }
         ensure_dir(&self.out)?;
         let csv = self.out.join("replay.csv");
         let partial = self.out.join("replay.csv.partial");

@@ -60,6 +60,13 @@ pub struct Manifest {
     pub frames: Vec<FrameEntry>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<serde_json::Value>,
+    /// False for a recording that stopped early (the run it recorded failed or was
+    /// interrupted): its frames end where the run ended. Manifests written before this field
+    /// existed have none and are complete.
+    pub complete: bool,
+    /// Why an incomplete recording stopped.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stop_reason: Option<String>,
 }
 
 /// The manifest as read: frames and target kept raw so that their errors name the frame.
@@ -76,6 +83,10 @@ struct RawManifest {
     frames: Vec<serde_json::Value>,
     #[serde(default)]
     recording: Option<serde_json::Value>,
+    #[serde(default)]
+    complete: Option<bool>,
+    #[serde(default)]
+    stop_reason: Option<String>,
 }
 
 /// `world_from_cam`-style 4×4 row-major → rigid transform, checking the last row and that the
@@ -241,6 +252,14 @@ pub(super) fn open_native(dir: &Path) -> Result<Sequence, DatasetError> {
         frames,
         recording: raw.recording,
         bag: None,
+        // No `complete` (older manifests): complete.
+        incomplete: match raw.complete {
+            Some(false) => Some(
+                raw.stop_reason
+                    .unwrap_or_else(|| "no reason recorded".to_string()),
+            ),
+            _ => None,
+        },
     })
 }
 

@@ -65,6 +65,9 @@ pub struct Sequence {
     pub recording: Option<serde_json::Value>,
     /// A rosbag2 bag: its index, through which [`Sequence::load`] reads the frames.
     pub bag: Option<Arc<Bag>>,
+    /// `Some(why it stopped)` for a vs3d recording marked incomplete (`"complete": false` in
+    /// its manifest: the recorded run stopped early); `None` for a complete one.
+    pub incomplete: Option<String>,
 }
 
 /// One frame's pixels: grey image (colour camera size) and depth in metres registered into
@@ -247,6 +250,7 @@ fn open_bag(path: &Path, topics: &BagTopics) -> Result<Sequence, DatasetError> {
         frames,
         recording: None,
         bag: Some(Arc::new(bag)),
+        incomplete: None,
     })
 }
 

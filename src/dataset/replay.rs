@@ -177,9 +177,14 @@ pub struct ReplaySummary {
     pub frames: usize,
     /// Gaps in the frame indices (dropped frames in the recording).
     pub dropped_frames: u64,
-    /// True only when every frame was replayed.
+    /// True only when every frame was replayed, and the recording itself is complete.
     pub complete: bool,
     pub stop_reason: Option<String>,
+    /// False for a recording marked incomplete (its recorded run stopped early): its replay is
+    /// then incomplete too, whatever the frames gave.
+    pub recording_complete: bool,
+    /// Why the recorded run stopped, for an incomplete recording.
+    pub recording_stop_reason: Option<String>,
     pub matching: MatchReport,
     /// Why the first frame did not match (replay then held until a re-acquisition succeeded).
     pub initial_match_error: Option<String>,
@@ -276,6 +281,8 @@ pub fn replay(
             .sum(),
         complete: false,
         stop_reason: None,
+        recording_complete: seq.incomplete.is_none(),
+        recording_stop_reason: seq.incomplete.clone(),
         matching,
         initial_match_error,
         drops: Drops::default(),
@@ -358,8 +365,13 @@ pub fn replay(
         n if n % 2 == 1 => counts[n / 2] as f64,
         n => 0.5 * (counts[n / 2 - 1] + counts[n / 2]) as f64,
     };
-    summary.complete = end.stop_reason.is_none() && summary.frames == seq.frames.len();
-    summary.stop_reason = end.stop_reason;
+    summary.complete =
+        end.stop_reason.is_none() && summary.frames == seq.frames.len() && seq.incomplete.is_none();
+    summary.stop_reason = end.stop_reason.or_else(|| {
+        seq.incomplete
+            .as_ref()
+            .map(|r| format!("the recording is incomplete (the recorded run stopped early: {r})"))
+    });
     Ok(summary)
 }
 

@@ -239,6 +239,7 @@ pub fn open_castel(dir: &Path) -> Result<Sequence, DatasetError> {
         frames,
         recording: None,
         bag: None,
+        incomplete: None,
     })
 }
 
@@ -283,6 +284,7 @@ pub fn open_castle_simu(dir: &Path) -> Result<Sequence, DatasetError> {
         frames,
         recording: None,
         bag: None,
+        incomplete: None,
     })
 }
 
