@@ -618,6 +618,85 @@ fn incomplete_recording_replays_as_incomplete() {
     vs3d().arg("regress").arg(REPO_SEQ).assert().success();
 }
 
+/// Regression: deleting the last image of a ViSP sequence moved the default target (the last
+/// frame) silently. A frame missing one of its files, or a gap in the numbering, is refused
+/// with the file named; deleting a whole last frame leaves a complete sequence, and the summary
+/// says which frame is the target and why.
+#[test]
+fn visp_incomplete_frames_are_refused_and_the_target_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = visp("castel");
+    let fresh = |name: &str| {
+        let d = tmp.path().join(name);
+        copy_dir(&src, &d);
+        d
+    };
+    // The last image deleted, its depth file left.
+    let d = fresh("no_last_image");
+    std::fs::remove_file(d.join("castel/image_0029.pgm")).unwrap();
+    let e = replay_err(&d, &tmp.path().join("o1"), 1);
+    assert_eq!(
+        e.trim_end(),
+        format!(
+            "error: frame 29: {}: missing: frame 29 has its depth file ({}) but no image; restore the image (or remove the depth file too)",
+            d.join("castel/image_0029.pgm").display(),
+            d.join("castel/depth_image_0029.bin").display()
+        )
+    );
+    // A depth file deleted.
+    let d = fresh("no_depth");
+    std::fs::remove_file(d.join("castel/depth_image_0007.bin")).unwrap();
+    let e = replay_err(&d, &tmp.path().join("o2"), 1);
+    assert_eq!(
+        e.trim_end(),
+        format!(
+            "error: frame 7: {}: missing (no such file or directory) (the depth file of {})",
+            d.join("castel/depth_image_0007.bin").display(),
+            d.join("castel/image_0007.pgm").display()
+        )
+    );
+    // A whole frame deleted in the middle: a gap.
+    let d = fresh("gap");
+    std::fs::remove_file(d.join("castel/image_0012.pgm")).unwrap();
+    std::fs::remove_file(d.join("castel/depth_image_0012.bin")).unwrap();
+    let e = replay_err(&d, &tmp.path().join("o3"), 1);
+    assert!(
+        e.contains(&format!(
+            "error: frame 12: {}: missing: the images go from 0 to 29 with frame 12 missing",
+            d.join("castel/image_0012.pgm").display()
+        )),
+        "{e}"
+    );
+    // The whole last frame deleted: a complete 29-frame sequence, the target named.
+    let d = fresh("short");
+    std::fs::remove_file(d.join("castel/image_0029.pgm")).unwrap();
+    std::fs::remove_file(d.join("castel/depth_image_0029.bin")).unwrap();
+    let a = vs3d()
+        .arg("replay")
+        .arg(&d)
+        .arg("--out")
+        .arg(tmp.path().join("o4"))
+        .assert()
+        .success();
+    let o = String::from_utf8_lossy(&a.get_output().stdout).to_string();
+    assert!(o.contains("(visp-castel, target: frame 28, the last frame: the sequence has no target view (--target-frame K picks another))"), "{o}");
+    let s = json(&tmp.path().join("o4/replay.json"));
+    assert_eq!(s["target_is_default_last_frame"], true);
+    // Castle-simu: a ground-truth pose deleted.
+    let d = tmp.path().join("simu");
+    copy_dir(&visp("Castle-simu"), &d);
+    std::fs::remove_file(d.join("CameraPose/Camera_005.txt")).unwrap();
+    let e = replay_err(&d, &tmp.path().join("o5"), 1);
+    assert_eq!(
+        e.trim_end(),
+        format!(
+            "error: frame 5: {}: missing (no such file or directory) (the ground-truth pose of {})",
+            d.join("CameraPose/Camera_005.txt").display(),
+            d.join("Images/Image_0005.pgm").display()
+        )
+    );
+}
+
 /// Regression: a symbolic link loop, a directory, a FIFO or an unreadable file in place of a
 /// frame file were all "missing file". Each has its own words now, and the FIFO is never
 /// opened (nothing blocks: the command has a timeout). Permission bits do not stop root, so the

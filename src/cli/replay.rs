@@ -379,6 +379,9 @@ impl Replay {
     pub fn run(self) -> anyhow::Result<i32> {
         // Open the sequence and check every setting before touching anything in --out.
         let (seq, cfg) = self.opts.prepare(&self.dir)?;
+        // The target is the last frame because the sequence has none (ViSP's, bags): say so
+        // (deleting that frame moves the target).
+        let default_target = self.opts.target_frame.is_none() && seq.target.is_none();
         if let Some(r) = &seq.incomplete {
             errln!("warning: {} is an incomplete recording (the recorded run stopped early: {r}); its replay is incomplete too (complete: false, replay.csv.partial, exit 3)", self.dir.display());
         }
@@ -397,6 +400,7 @@ impl Replay {
         let file = super::regress::finish_csv(w, &csv)?;
         let mut json = serde_json::to_value(&summary)?;
         json["settings"] = settings(&cfg);
+        json["target_is_default_last_frame"] = default_target.into();
         // Complete: replay.csv (and no stale partial). Incomplete: the rows replayed go to
         // replay.csv.partial and an older replay.csv is removed, so replay.csv is never from
         // another run than replay.json.

@@ -204,10 +204,117 @@ fn depth_size(path: &Path) -> Result<(u32, u32), DatasetError> {
         })
 }
 
+/// The numbered files of one kind in a ViSP sequence: `dir/{prefix}N{suffix}`, N written with
+/// `digits` digits (0 = as many as the image's number has).
+struct Numbered<'a> {
+    dir: &'a Path,
+    prefix: &'a str,
+    suffix: &'a str,
+    digits: usize,
+    what: &'a str,
+}
+
+impl Numbered<'_> {
+    fn path(&self, n: u64, image_digits: &str) -> PathBuf {
+        let num = if self.digits == 0 {
+            image_digits.to_string()
+        } else {
+            format!("{n:0w$}", w = self.digits)
+        };
+        self.dir
+            .join(format!("{}{num}{}", self.prefix, self.suffix))
+    }
+}
+
+/// Check that a ViSP sequence's frames are complete: the images are numbered without gaps
+/// (ViSP's sequences have no dropped frames, so a gap is a deleted or renamed file), every image
+/// has each of its companion files (depth, pose), and no companion file is left without its
+/// image (a deleted image, e.g. the last one, would otherwise move the default target silently).
+/// Errors name the frame and the file.
+fn check_complete(
+    images: &[(u64, String)],
+    image: &Numbered,
+    companions: &[Numbered],
+) -> Result<(), DatasetError> {
+    let frame = |n: u64, p: &Path, msg: String| DatasetError::Frame {
+        what: format!("frame {n}"),
+        path: p.display().to_string(),
+        msg,
+    };
+    for w in images.windows(2) {
+        if w[1].0 != w[0].0 + 1 {
+            let n = w[0].0 + 1;
+            return Err(frame(
+                n,
+                &image.path(n, &format!("{n:0w$}", w = w[0].1.len())),
+                format!(
+                    "missing: the {}s go from {} to {} with frame {n} missing (a ViSP sequence has no gaps: restore the file, or replay a copy without the frames after the gap)",
+                    image.what, images[0].0, images[images.len() - 1].0
+                ),
+            ));
+        }
+    }
+    for c in companions {
+        for (n, digits) in images {
+            let p = c.path(*n, digits);
+            crate::inputs::check(&p, crate::inputs::Expect::File).map_err(|e| {
+                frame(
+                    *n,
+                    &p,
+                    format!(
+                        "{e} (the {} of {})",
+                        c.what,
+                        image.path(*n, digits).display()
+                    ),
+                )
+            })?;
+        }
+        if let Ok(found) = numbered(c.dir, c.prefix, c.suffix) {
+            if let Some((n, _)) = found
+                .iter()
+                .find(|(n, _)| !images.iter().any(|(m, _)| m == n))
+            {
+                let digits = images.first().map_or(4, |(_, d)| d.len());
+                let img = image.path(*n, &format!("{n:0digits$}"));
+                return Err(frame(
+                    *n,
+                    &img,
+                    format!(
+                        "missing: frame {n} has its {} ({}) but no {}; restore the {} (or remove the {} too)",
+                        c.what,
+                        c.path(*n, &format!("{n:0digits$}")).display(),
+                        image.what,
+                        image.what,
+                        c.what
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Open `mbt-depth/castel`.
 pub fn open_castel(dir: &Path) -> Result<Sequence, DatasetError> {
     let seq_dir = dir.join("castel");
     let imgs = numbered(&seq_dir, "image_", ".pgm")?;
+    check_complete(
+        &imgs,
+        &Numbered {
+            dir: &seq_dir,
+            prefix: "image_",
+            suffix: ".pgm",
+            digits: 0,
+            what: "image",
+        },
+        &[Numbered {
+            dir: &seq_dir,
+            prefix: "depth_image_",
+            suffix: ".bin",
+            digits: 0,
+            what: "depth file",
+        }],
+    )?;
     let frames: Vec<FrameMeta> = imgs
         .iter()
         .enumerate()
@@ -245,17 +352,41 @@ pub fn open_castel(dir: &Path) -> Result<Sequence, DatasetError> {
 
 /// Open `mbt-depth/Castle-simu`.
 pub fn open_castle_simu(dir: &Path) -> Result<Sequence, DatasetError> {
-    let imgs = numbered(&dir.join("Images"), "Image_", ".pgm")?;
+    let (images, depth, poses) = (
+        dir.join("Images"),
+        dir.join("Depth"),
+        dir.join("CameraPose"),
+    );
+    let imgs = numbered(&images, "Image_", ".pgm")?;
+    check_complete(
+        &imgs,
+        &Numbered {
+            dir: &images,
+            prefix: "Image_",
+            suffix: ".pgm",
+            digits: 0,
+            what: "image",
+        },
+        &[
+            Numbered {
+                dir: &depth,
+                prefix: "Depth_",
+                suffix: ".bin",
+                digits: 0,
+                what: "depth file",
+            },
+            Numbered {
+                dir: &poses,
+                prefix: "Camera_",
+                suffix: ".txt",
+                digits: 3,
+                what: "ground-truth pose",
+            },
+        ],
+    )?;
     let mut frames = Vec::with_capacity(imgs.len());
     for (i, (n, digits)) in imgs.iter().enumerate() {
-        let pose_path: PathBuf = dir.join("CameraPose").join(format!("Camera_{n:03}.txt"));
-        if !pose_path.is_file() {
-            return Err(DatasetError::Frame {
-                what: format!("frame {n}"),
-                path: pose_path.display().to_string(),
-                msg: "missing file (ground-truth pose)".into(),
-            });
-        }
+        let pose_path: PathBuf = poses.join(format!("Camera_{n:03}.txt"));
         let c_m_o = read_pose(&pose_path)?;
         frames.push(FrameMeta {
             index: *n,
