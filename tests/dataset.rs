@@ -618,6 +618,102 @@ fn incomplete_recording_replays_as_incomplete() {
     vs3d().arg("regress").arg(REPO_SEQ).assert().success();
 }
 
+/// Noise frames that match nothing: a copy of the repo sequence whose every frame image is
+/// replaced by seeded random pixels (its depth kept), so the target never matches.
+fn never_matching_copy() -> (tempfile::TempDir, PathBuf) {
+    let (tmp, ds) = broken_copy();
+    let mut x: u64 = 0x9E3779B97F4A7C15;
+    for e in std::fs::read_dir(ds.join("rgb")).unwrap() {
+        let px: Vec<u8> = (0..640 * 480)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x >> 56) as u8
+            })
+            .collect();
+        vs3d::imageio::write_grey_png(&e.unwrap().path(), &px, 640, 480).unwrap();
+    }
+    (tmp, ds)
+}
+
+/// Regression: a replay that never matched exited 0 and printed "0 matches" beside a match
+/// error counting other matches, "held until a re-acquisition succeeded" when none did, and
+/// "rigid residual 0.000 mm" of no fit at all. Now each line says what happened, and the exit
+/// code is 4 (not a success).
+#[test]
+fn replay_that_never_matched_says_so_and_fails() {
+    let (tmp, ds) = never_matching_copy();
+    let out = tmp.path().join("o");
+    let a = vs3d()
+        .arg("replay")
+        .arg(&ds)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .code(4);
+    let o = String::from_utf8_lossy(&a.get_output().stdout).to_string();
+    assert!(
+        o.contains("matching:         the first frame did not match the target"),
+        "{o}"
+    );
+    assert!(!o.contains(" 0 matches"), "{o}");
+    assert!(
+        o.contains(
+            "NEVER MATCHED:    no frame matched the target: every frame held with a zero twist"
+        ),
+        "{o}"
+    );
+    assert!(!o.contains("held until"), "{o}");
+    assert!(
+        o.contains("rigid residual:   none (no frame had a rigid fit)"),
+        "{o}"
+    );
+    assert!(!o.contains("features:"), "{o}");
+    assert!(
+        stderr_of(&a).contains("error: replay NEVER MATCHED the target: all 10 frames held"),
+        "{}",
+        stderr_of(&a)
+    );
+    let s = json(&out.join("replay.json"));
+    assert_eq!(s["tracked_frames"], 0);
+    assert_eq!(s["first_tracked_frame"], serde_json::Value::Null);
+    assert_eq!(s["mean_rigid_rms_m"], serde_json::Value::Null);
+    assert_eq!(s["rigid_fits"], 0);
+}
+
+/// A first frame that does not match, then a re-acquisition that does: the summary names the
+/// frame where tracking began (castel with its first 3 frames fully covered).
+#[test]
+fn replay_held_until_a_reacquisition_names_the_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("castel");
+    copy_dir(&visp("castel"), &dir);
+    for n in 0..3 {
+        cover_castel_frame(&dir, n, 1.0);
+    }
+    let out = tmp.path().join("out");
+    let a = vs3d()
+        .arg("replay")
+        .arg(&dir)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let o = String::from_utf8_lossy(&a.get_output().stdout).to_string();
+    let s = json(&out.join("replay.json"));
+    let k = s["first_tracked_frame"].as_u64().unwrap();
+    assert!(k >= 3, "{s}");
+    assert!(
+        o.contains(&format!(
+            "first frame:      held (zero twist) until frame {k}, where a re-acquisition matched"
+        )),
+        "{o}"
+    );
+    assert!(o.contains("rigid residual:   mean"), "{o}");
+    assert!(!o.contains(" 0 matches"), "{o}");
+}
+
 /// Regression: deleting the last image of a ViSP sequence moved the default target (the last
 /// frame) silently. A frame missing one of its files, or a gap in the numbering, is refused
 /// with the file named; deleting a whole last frame leaves a complete sequence, and the summary

@@ -36,7 +36,12 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 /// The front end re-acquires (matches the current image to the target again) when the tracked
 /// set thins out, and holds when fewer than 3 usable features remain: that frame's row has
 /// state `holding`, no error and a zero twist, and replay goes on to the next frame. A first
-/// frame that does not match is held the same way.
+/// frame that does not match is held the same way. A replay in which no frame ever matched the
+/// target (every row holding) is not a success: exit code 4 (its outputs are written).
+///
+/// Exit codes: 0 every frame replayed and tracked; 1 an error before the first frame (OUT's
+/// files left as they were); 3 incomplete (a frame failed, or the recording is incomplete);
+/// 4 complete but never matched.
 ///
 /// Columns: frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,
 /// rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,
@@ -439,7 +444,9 @@ impl Replay {
         if self.json {
             outln!("{}", serde_json::to_string_pretty(&json)?);
         } else {
-            print_summary(&summary);
+            for line in summary_lines(&summary, default_target) {
+                outln!("{line}");
+            }
         }
         if !summary.complete {
             errln!(
@@ -451,48 +458,95 @@ impl Replay {
             );
             return Ok(3);
         }
+        if summary.first_tracked_frame.is_none() {
+            errln!(
+                "error: replay NEVER MATCHED the target: all {} frames held with a zero twist ({} re-acquisition attempts); the outputs in {} describe no tracking (check --target-frame, the target view and the detector settings)",
+                summary.frames,
+                summary.reacquisition.attempts,
+                self.out.display()
+            );
+            return Ok(4);
+        }
         Ok(0)
     }
 }
 
-fn print_summary(s: &ReplaySummary) {
+/// The text summary, one line per item; every line says only what happened (no "0 matches"
+/// beside the match error that says how many there were, no residual of fits that never were).
+/// `default_target`: the target is the last frame because the sequence has none.
+fn summary_lines(s: &ReplaySummary, default_target: bool) -> Vec<String> {
+    let mut l = Vec::new();
     let m = &s.matching;
-    outln!(
-        "sequence:         {} ({:?}, target: {})",
-        s.sequence, s.format, s.target
-    );
-    outln!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
-    outln!(
+    let format = serde_json::to_value(s.format)
+        .ok()
+        .and_then(|v| v.as_str().map(String::from))
+        .unwrap_or_default();
+    let target = if default_target {
+        format!(
+            "{}, the last frame: the sequence has no target view (--target-frame K picks another)",
+            s.target
+        )
+    } else {
+        s.target.clone()
+    };
+    l.push(format!(
+        "sequence:         {} ({format}, target: {target})",
+        s.sequence
+    ));
+    match &s.initial_match_error {
+        None => l.push(format!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3)),
+        Some(e) => l.push(format!("matching:         the first frame did not match the target ({} reference keypoints): {}", m.reference_keypoints, e.strip_prefix("matching: ").unwrap_or(e))),
+    }
+    l.push(format!(
         "frames:           {} of {} replayed ({} dropped in the recording), complete: {}",
         s.frames, s.frames_total, s.dropped_frames, s.complete
-    );
-    if let Some(e) = &s.initial_match_error {
-        outln!("first frame:      did not match ({e}); held until a re-acquisition succeeded");
+    ));
+    if let Some(r) = &s.recording_stop_reason {
+        l.push(format!(
+            "recording:        INCOMPLETE: the recorded run stopped early ({r})"
+        ));
     }
-    outln!("features:         min {}, median {}; dropped: {} lost, {} left the image, {} invalid depth, {} inconsistent", s.min_features, s.median_features, s.drops.lost, s.drops.outside, s.drops.depth, s.drops.inconsistent);
     let r = &s.reacquisition;
-    outln!(
+    match (&s.initial_match_error, s.first_tracked_frame) {
+        (_, None) => l.push(format!(
+            "NEVER MATCHED:    no frame matched the target: every frame held with a zero twist ({} re-acquisition attempts, none succeeded)",
+            r.attempts
+        )),
+        (Some(_), Some(k)) => l.push(format!(
+            "first frame:      held (zero twist) until frame {k}, where a re-acquisition matched"
+        )),
+        (None, Some(_)) => {}
+    }
+    if s.tracked_frames > 0 {
+        l.push(format!("features:         min {}, median {} over {} tracked frames; dropped: {} lost, {} left the image, {} invalid depth, {} inconsistent", s.min_features, s.median_features, s.tracked_frames, s.drops.lost, s.drops.outside, s.drops.depth, s.drops.inconsistent));
+    }
+    l.push(format!(
         "re-acquisition:   {} attempts, {} of them added features ({} added in all); held on {} frames ({:.2} s, zero twist)",
         r.attempts, r.successes, r.added, s.holding_frames, s.holding_time_s
-    );
-    outln!(
-        "rigid residual:   mean {:.3} mm, worst {:.3} mm (frame {})",
-        s.mean_rigid_rms_m * 1e3,
-        s.worst_rigid_rms_m * 1e3,
-        s.worst_rigid_rms_frame
-            .map(|f| f.to_string())
-            .unwrap_or_else(|| "-".into())
-    );
+    ));
+    match (s.mean_rigid_rms_m, s.worst_rigid_rms_m) {
+        (Some(mean), Some(worst)) => l.push(format!(
+            "rigid residual:   mean {:.3} mm, worst {:.3} mm (frame {}) over {} fits",
+            mean * 1e3,
+            worst * 1e3,
+            s.worst_rigid_rms_frame
+                .map(|f| f.to_string())
+                .unwrap_or_else(|| "-".into()),
+            s.rigid_fits
+        )),
+        _ => l.push("rigid residual:   none (no frame had a rigid fit)".into()),
+    }
     if let Some(g) = &s.ground_truth {
-        outln!("vs ground truth:  rotation max {:.3}° (mean {:.3}°), translation max {:.2} mm (mean {:.2} mm) over {} frames", g.max_rot_err_deg, g.mean_rot_err_deg, g.max_trans_err_m * 1e3, g.mean_trans_err_m * 1e3, g.frames);
+        l.push(format!("vs ground truth:  rotation max {:.3}° (mean {:.3}°), translation max {:.2} mm (mean {:.2} mm) over {} frames", g.max_rot_err_deg, g.mean_rot_err_deg, g.max_trans_err_m * 1e3, g.mean_trans_err_m * 1e3, g.frames));
     }
     if let Some(b) = &s.bag {
-        outln!(
+        l.push(format!(
             "bag:              {} colour ({}) and {} depth ({}) messages, {} pairs; skipped unpaired: {} colour, {} depth",
             b.colour_messages, b.colour_encoding, b.depth_messages, b.depth_encoding, b.pairs, b.unpaired_colour, b.unpaired_depth
-        );
+        ));
     }
     if let Some(r) = &s.stop_reason {
-        outln!("STOPPED:          {r}");
+        l.push(format!("STOPPED:          {r}"));
     }
+    l
 }

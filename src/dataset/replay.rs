@@ -186,8 +186,13 @@ pub struct ReplaySummary {
     /// Why the recorded run stopped, for an incomplete recording.
     pub recording_stop_reason: Option<String>,
     pub matching: MatchReport,
-    /// Why the first frame did not match (replay then held until a re-acquisition succeeded).
+    /// Why the first frame did not match (replay then held until a re-acquisition succeeded,
+    /// if one did: see `first_tracked_frame`).
     pub initial_match_error: Option<String>,
+    /// Frames with tracked features (not holding), and the first of them; 0 and `None` for a
+    /// replay that never matched the target.
+    pub tracked_frames: usize,
+    pub first_tracked_frame: Option<u64>,
     pub drops: Drops,
     /// Re-acquisition attempts, successes and features added.
     pub reacquisition: ReacquireStats,
@@ -197,9 +202,12 @@ pub struct ReplaySummary {
     /// Fewest features on a frame that was not holding.
     pub min_features: usize,
     pub median_features: f64,
-    pub worst_rigid_rms_m: f64,
+    /// Worst and mean RMS residual of the per-frame rigid fits; `None` when no frame had one.
+    pub worst_rigid_rms_m: Option<f64>,
     pub worst_rigid_rms_frame: Option<u64>,
-    pub mean_rigid_rms_m: f64,
+    pub mean_rigid_rms_m: Option<f64>,
+    /// Frames with a rigid fit.
+    pub rigid_fits: usize,
     pub final_error_norm: f64,
     pub ground_truth: Option<GroundTruth>,
     pub lambda: f64,
@@ -285,15 +293,18 @@ pub fn replay(
         recording_stop_reason: seq.incomplete.clone(),
         matching,
         initial_match_error,
+        tracked_frames: 0,
+        first_tracked_frame: None,
         drops: Drops::default(),
         reacquisition: ReacquireStats::default(),
         holding_frames: 0,
         holding_time_s: 0.0,
         min_features: usize::MAX,
         median_features: 0.0,
-        worst_rigid_rms_m: 0.0,
+        worst_rigid_rms_m: None,
         worst_rigid_rms_frame: None,
-        mean_rigid_rms_m: 0.0,
+        mean_rigid_rms_m: None,
+        rigid_fits: 0,
         final_error_norm: f64::NAN,
         ground_truth: None,
         lambda: cfg.lambda,
@@ -317,6 +328,8 @@ pub fn replay(
         sink(&row)?;
         summary.frames += 1;
         if let Some((en, _, _)) = row.norms {
+            summary.tracked_frames += 1;
+            summary.first_tracked_frame.get_or_insert(frame.number);
             summary.min_features = summary.min_features.min(row.n_features);
             counts.push(row.n_features);
             summary.final_error_norm = en;
@@ -324,8 +337,8 @@ pub fn replay(
         if let Some(r) = &rigid {
             rms_sum += r.rms_residual;
             rms_n += 1;
-            if r.rms_residual > summary.worst_rigid_rms_m {
-                summary.worst_rigid_rms_m = r.rms_residual;
+            if summary.worst_rigid_rms_m.is_none_or(|w| r.rms_residual > w) {
+                summary.worst_rigid_rms_m = Some(r.rms_residual);
                 summary.worst_rigid_rms_frame = Some(frame.number);
             }
         }
@@ -351,7 +364,8 @@ pub fn replay(
         gt.mean_trans_err_m /= gt.frames as f64;
         summary.ground_truth = Some(gt);
     }
-    summary.mean_rigid_rms_m = rms_sum / rms_n.max(1) as f64;
+    summary.rigid_fits = rms_n;
+    summary.mean_rigid_rms_m = (rms_n > 0).then(|| rms_sum / rms_n as f64);
     if summary.min_features == usize::MAX {
         summary.min_features = 0;
     }
