@@ -1,6 +1,7 @@
 //! Pinhole camera model: the calibration matrix of eq. (1), back-projection eq. (2), projection,
 //! and the Intel RealSense D435i preset of Table I.
 
+use crate::numfmt::Num;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -9,7 +10,7 @@ use thiserror::Error;
 pub enum CameraError {
     #[error("invalid camera intrinsics: {0}")]
     Invalid(String),
-    #[error("depth must be positive and finite to back-project, got z = {0}")]
+    #[error("depth must be positive and finite to back-project, got z = {}", crate::numfmt::Num(*.0))]
     BadDepth(f64),
     #[error("unknown camera preset '{0}' (known: d435i)")]
     UnknownPreset(String),
@@ -62,7 +63,10 @@ impl Intrinsics {
     ) -> Result<Self, CameraError> {
         if !(f > 0.0 && lx > 0.0 && ly > 0.0) {
             return Err(CameraError::Invalid(format!(
-                "f, l_x, l_y must be positive (got {f}, {lx}, {ly})"
+                "f, l_x, l_y must be positive (got {}, {}, {})",
+                Num(f),
+                Num(lx),
+                Num(ly)
             )));
         }
         Self::new(f / lx, f / ly, cx, cy, u_max, v_max)
@@ -97,7 +101,8 @@ impl Intrinsics {
         if self.fx <= 0.0 || self.fy <= 0.0 {
             return Err(CameraError::Invalid(format!(
                 "focal lengths must be positive (fx={}, fy={})",
-                self.fx, self.fy
+                Num(self.fx),
+                Num(self.fy)
             )));
         }
         if self.width == 0 || self.height == 0 {

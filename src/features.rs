@@ -31,7 +31,7 @@ pub enum FeatureError {
     TooFew(usize),
     #[error("current and target sets differ in size: {current} vs {target} points (points are matched by order)")]
     SizeMismatch { current: usize, target: usize },
-    #[error("{which} point {index} is not finite: {value:?}")]
+    #[error("{which} point {index} is not finite: {}", crate::numfmt::Num3(*value))]
     NonFinite {
         which: &'static str,
         index: usize,

@@ -22,6 +22,7 @@ pub mod geometry;
 pub mod imageio;
 pub mod inputs;
 pub mod linalg;
+pub mod numfmt;
 pub mod report;
 pub mod robot;
 #[cfg(feature = "vision")]

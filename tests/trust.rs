@@ -166,3 +166,81 @@ fn full_stderr_is_a_failure_not_a_panic() {
     assert!(tmp.path().join("o/summary.json").is_file());
 }
 
+fn stderr_of(a: &assert_cmd::assert::Assert) -> String {
+    String::from_utf8_lossy(&a.get_output().stderr).to_string()
+}
+
+/// No `Some(…)`/`None`, no run of 30 digits.
+fn readable(msg: &str) -> bool {
+    let mut run = 0;
+    for c in msg.chars() {
+        run = if c.is_ascii_digit() { run + 1 } else { 0 };
+        if run >= 30 {
+            return false;
+        }
+    }
+    !msg.contains("Some(") && !msg.contains("None")
+}
+
+/// Regression: `simulate --fov-guard` on the built-in scene said `min margin
+/// Some(-125.7621701793123) px`; now the distance in words, to 0.1 px.
+#[test]
+fn fov_margin_is_said_in_words() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = vs3d()
+        .args([
+            "simulate",
+            "--fov-guard",
+            "--duration",
+            "0.3",
+            "--keyframes",
+            "0",
+            "--out",
+        ])
+        .arg(tmp.path())
+        .assert()
+        .code(1);
+    let e = stderr_of(&a);
+    assert_eq!(
+        e.trim_end(),
+        "error: the target features' FoV ellipse does not lie inside the image (it reaches 125.8 px beyond the image border): no FoV guarantee is possible; choose a target view with the object farther from the image border"
+    );
+    assert!(readable(&e), "{e}");
+}
+
+/// Regression: numbers out of range were echoed with every digit (`-1e300` as 301 characters).
+#[test]
+fn huge_numbers_are_printed_in_scientific_notation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let e = stderr_of(
+        &vs3d()
+            .args(["simulate", "--geometry", "--lambda=-1e300", "--out"])
+            .arg(tmp.path())
+            .assert()
+            .code(1),
+    );
+    assert_eq!(
+        e.trim_end(),
+        "error: invalid gain λ = -1e300: the law (9) needs a finite λ > 0"
+    );
+    let e = stderr_of(
+        &vs3d()
+            .args(["replay", REPO_SEQ, "--lambda=-1e300", "--out"])
+            .arg(tmp.path())
+            .assert()
+            .code(2),
+    );
+    assert!(
+        e.contains("invalid value '-1e300' for '--lambda <LAMBDA>': must be > 0, got -1e300"),
+        "{e}"
+    );
+    assert!(readable(&e), "{e}");
+    let e = stderr_of(
+        &vs3d()
+            .args(["simulate", "--geometry", "--margin=-1e300", "--out"])
+            .arg(tmp.path())
+            .assert()
+            .code(2),
+    );
+    assert!(e.contains("must be ≥ 0, got -1e300") && readable(&e), "{e}");
+}

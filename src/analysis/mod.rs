@@ -63,6 +63,17 @@ pub enum EquilibriumKind {
     AxisUnstable,
 }
 
+impl EquilibriumKind {
+    /// In words, for messages (the JSON uses the snake_case names).
+    pub fn describe(self) -> &'static str {
+        match self {
+            EquilibriumKind::AxisStable => "axis-stable: axis errors decay",
+            EquilibriumKind::Saddle => "saddle in the axis",
+            EquilibriumKind::AxisUnstable => "axis-unstable: axis errors grow",
+        }
+    }
+}
+
 /// One undesired equilibrium (13): θ̂ = π, r̂ an eigenvector of M̂, p̂ = (I − R̂) s*_Σ.
 #[derive(Debug, Clone, Serialize)]
 pub struct Equilibrium {

@@ -5,6 +5,7 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use vs3d::camera::Intrinsics;
+use vs3d::numfmt::Num;
 
 /// The bundled 37-feature table-top target (like the paper's Fig. 2).
 pub const PAPER_TARGET: &str = include_str!("../../datasets/paper_target_37.json");
@@ -56,7 +57,7 @@ pub fn parse_finite(s: &str) -> Result<f64, String> {
 pub fn parse_positive(s: &str) -> Result<f64, String> {
     let v = parse_finite(s)?;
     if v <= 0.0 {
-        return Err(format!("must be > 0, got {v}"));
+        return Err(format!("must be > 0, got {}", Num(v)));
     }
     Ok(v)
 }
@@ -65,7 +66,7 @@ pub fn parse_positive(s: &str) -> Result<f64, String> {
 pub fn parse_non_negative(s: &str) -> Result<f64, String> {
     let v = parse_finite(s)?;
     if v < 0.0 {
-        return Err(format!("must be ≥ 0, got {v}"));
+        return Err(format!("must be ≥ 0, got {}", Num(v)));
     }
     Ok(v)
 }

@@ -414,7 +414,7 @@ impl ReacquireArgs {
         if !(0.0..=1.0).contains(&self.reacquire_fraction) {
             anyhow::bail!(
                 "--reacquire-fraction must be in [0, 1], got {}",
-                self.reacquire_fraction
+                vs3d::numfmt::Num(self.reacquire_fraction)
             );
         }
         Ok(

@@ -105,9 +105,15 @@ impl Diagnose {
         outln!();
         outln!("undesired equilibria (13)–(16), θ̂ = π, r̂ eigenvector of M̂:");
         for e in &eqs {
-            println!(
-                "  {}  μ = {:.6e} m²  r̂ = [{:+.4}, {:+.4}, {:+.4}]  ‖ê‖ = {:.6} m  ({:?})",
-                e.name, e.eigenvalue, e.axis[0], e.axis[1], e.axis[2], e.error_norm, e.kind
+            outln!(
+                "  {}  μ = {:.6e} m²  r̂ = [{:+.4}, {:+.4}, {:+.4}]  ‖ê‖ = {:.6} m  ({})",
+                e.name,
+                e.eigenvalue,
+                e.axis[0],
+                e.axis[1],
+                e.axis[2],
+                e.error_norm,
+                e.kind.describe()
             );
         }
         outln!();

@@ -32,13 +32,19 @@ pub fn print_summary(s: &sim::Summary, out: Option<&PathBuf>) {
         t[4].to_degrees(),
         t[5].to_degrees()
     );
-    println!("min visible:      {}", s.min_visible);
-    println!(
-        "inflections at:   {:?} s",
-        s.inflection_times
-            .iter()
-            .map(|t| (t * 100.0).round() / 100.0)
-            .collect::<Vec<_>>()
+    outln!("min visible:      {}", s.min_visible);
+    outln!(
+        "inflections at:   {}",
+        if s.inflection_times.is_empty() {
+            "none".to_string()
+        } else {
+            s.inflection_times
+                .iter()
+                .map(|t| format!("{t:.2}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+                + " s"
+        }
     );
     if let Some(p) = &s.recovery {
         outln!(

@@ -187,8 +187,9 @@ fn check_tolerances(exp: &Expected, path: &Path) -> anyhow::Result<()> {
     {
         if !(t.is_finite() && t >= 0.0) {
             bail!(
-                "{}: tolerance of {col} must be finite and ≥ 0, got {t}",
-                path.display()
+                "{}: tolerance of {col} must be finite and ≥ 0, got {}",
+                path.display(),
+                vs3d::numfmt::Num(t)
             );
         }
     }

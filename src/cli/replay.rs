@@ -11,6 +11,7 @@ use vs3d::dataset::replay::{replay, Decimator, ReplayConfig, ReplayRow, ReplaySu
 use vs3d::dataset::{Sequence, SequenceFormat};
 use vs3d::frontend::ransac::RIGID_INLIER_M;
 use vs3d::frontend::tracker::TrackingConfig;
+use vs3d::numfmt::Num;
 use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 
 /// Replay a recorded sequence offline (open loop) into replay.csv, replay.json and a plot.
@@ -210,7 +211,7 @@ impl ReplayOpts {
                 .unwrap_or(DEFAULT_RATIO),
         };
         if matcher.ratio > 1.0 {
-            bail!("--ratio must be in ]0, 1], got {}", matcher.ratio);
+            bail!("--ratio must be in ]0, 1], got {}", Num(matcher.ratio));
         }
         matcher.max_features = match self.max_keypoints {
             Some(m) => m,
@@ -312,7 +313,7 @@ impl RecordingSettings<'_> {
             Range::UnitRatio => (x > 0.0 && x <= 1.0, "in ]0, 1]"),
         };
         if !ok {
-            bail!("recording setting '{key}' must be {what}, got {x}");
+            bail!("recording setting '{key}' must be {what}, got {}", Num(x));
         }
         Ok(Some(x))
     }

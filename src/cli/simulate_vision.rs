@@ -18,7 +18,10 @@ pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
     let v = &s.vision;
     let mut matcher = v.detector.matcher();
     if v.ratio > 1.0 {
-        bail!("--ratio must be in ]0, 1], got {}", v.ratio);
+        bail!(
+            "--ratio must be in ]0, 1], got {}",
+            vs3d::numfmt::Num(v.ratio)
+        );
     }
     matcher.ratio = v.ratio;
     matcher.max_features = v.max_keypoints;

@@ -34,7 +34,7 @@ pub const RANK_TOL: f64 = 1e-12;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum LawError {
-    #[error("invalid gain λ = {0}: the law (9) needs a finite λ > 0")]
+    #[error("invalid gain λ = {}: the law (9) needs a finite λ > 0", crate::numfmt::Num(*.0))]
     InvalidGain(f64),
     #[error(transparent)]
     Features(#[from] FeatureError),

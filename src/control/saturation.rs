@@ -5,7 +5,7 @@ use thiserror::Error;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum SaturationError {
-    #[error("velocity limits must be positive and finite (got linear {linear} m/s, angular {angular} rad/s)")]
+    #[error("velocity limits must be positive and finite (got linear {} m/s, angular {} rad/s)", crate::numfmt::Num(*linear), crate::numfmt::Num(*angular))]
     InvalidLimits { linear: f64, angular: f64 },
 }
 

@@ -7,6 +7,7 @@ use super::{
 };
 use crate::camera::Intrinsics;
 use crate::geometry::Rigid;
+use crate::numfmt::Num;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::path::{Component, Path, PathBuf};
@@ -97,8 +98,11 @@ pub fn rigid_from_mat4(m: &Mat4) -> Result<Rigid, String> {
     }
     if m[3] != [0.0, 0.0, 0.0, 1.0] {
         return Err(format!(
-            "pose last row is {:?}, expected [0, 0, 0, 1]",
-            m[3]
+            "pose last row is [{}, {}, {}, {}], expected [0, 0, 0, 1]",
+            Num(m[3][0]),
+            Num(m[3][1]),
+            Num(m[3][2]),
+            Num(m[3][3])
         ));
     }
     let rot = Matrix3::new(
@@ -180,14 +184,14 @@ pub(super) fn open_native(dir: &Path) -> Result<Sequence, DatasetError> {
             &mpath,
             format!(
                 "depth_scale must be in [{MIN_DEPTH_SCALE:e}, {MAX_DEPTH_SCALE}] m per unit, got {}",
-                raw.depth_scale
+                Num(raw.depth_scale)
             ),
         ));
     }
     if !(raw.fps.is_finite() && raw.fps > 0.0) {
         return Err(manifest_err(
             &mpath,
-            format!("fps must be > 0, got {}", raw.fps),
+            format!("fps must be > 0, got {}", Num(raw.fps)),
         ));
     }
     let depth_sensor = match &raw.depth {

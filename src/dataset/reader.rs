@@ -6,6 +6,7 @@ use crate::camera::Intrinsics;
 use crate::frontend::depth::DepthImage;
 use crate::geometry::Rigid;
 use crate::imageio::{read_grey, read_u16};
+use crate::numfmt::Num;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -264,7 +265,7 @@ pub(crate) fn validate_frames(root: &Path, frames: &[FrameMeta]) -> Result<(), D
         if !f.t.is_finite() {
             return Err(manifest_err(
                 root,
-                format!("{what}: timestamp {} is not finite", f.t),
+                format!("{what}: timestamp {} is not finite", Num(f.t)),
             ));
         }
         if i > 0 {
@@ -276,7 +277,7 @@ pub(crate) fn validate_frames(root: &Path, frames: &[FrameMeta]) -> Result<(), D
                 ));
             }
             if f.t <= p.t {
-                return Err(manifest_err(root, format!("{what}: timestamp {} s is not after frame {}'s {} s (timestamps must increase)", f.t, p.index, p.t)));
+                return Err(manifest_err(root, format!("{what}: timestamp {} s is not after frame {}'s {} s (timestamps must increase)", Num(f.t), p.index, Num(p.t))));
             }
         }
         for p in [&f.rgb, &f.depth] {

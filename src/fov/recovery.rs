@@ -17,6 +17,7 @@ use super::{project_sphere, PixelEllipse, Sphere};
 use crate::camera::Intrinsics;
 use crate::control::Twist;
 use crate::geometry::centroid;
+use crate::numfmt::{Num, Num3};
 use nalgebra::Vector3;
 use serde::Serialize;
 use thiserror::Error;
@@ -30,16 +31,32 @@ const GAMMA_STEPS: usize = 1000;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum FovError {
-    #[error("the target features' FoV ellipse does not lie inside the image (min margin {0:?} px): no FoV guarantee is possible; choose a target view with the object farther from the image border")]
+    #[error("the target features' FoV ellipse does not lie inside the image ({}): no FoV guarantee is possible; choose a target view with the object farther from the image border", margin_text(*.0))]
     TargetOutside(Option<f64>),
     #[error("no waypoint on the centroid segment at the initial depth brings the FoV ellipse inside the image (the object is too close to the camera at z = {z:.3} m for its radius {radius:.3} m); start farther away or run without --fov-guard")]
     NoWaypoint { z: f64, radius: f64 },
-    #[error("the FoV recovery (phase 1) twist is not finite (feature centroid {centroid:?}, waypoint {waypoint:?}, λ = {lambda})")]
+    #[error("the FoV recovery (phase 1) twist is not finite (feature centroid {} m, waypoint {} m, λ = {})", Num3(*centroid), Num3(*waypoint), Num(*lambda))]
     NonFiniteTwist {
         centroid: [f64; 3],
         waypoint: [f64; 3],
         lambda: f64,
     },
+}
+
+/// The margin of [`FovError::TargetOutside`] in words: how far (px) the ellipse comes to the
+/// image border (negative: beyond it), or that there is no ellipse.
+fn margin_text(min_margin: Option<f64>) -> String {
+    match min_margin {
+        Some(m) if m.is_finite() && m < 0.0 => {
+            format!("it reaches {:.1} px beyond the image border", -m)
+        }
+        Some(m) if m.is_finite() => format!(
+            "its closest point is only {m:.1} px inside the image border, less than the margin"
+        ),
+        Some(_) => "its margin to the image border is not finite".to_string(),
+        None => "there is no ellipse: the features' bounding sphere is not in front of the camera"
+            .to_string(),
+    }
 }
 
 /// The phase-1 waypoint.

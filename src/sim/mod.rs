@@ -118,12 +118,14 @@ pub const MAX_STEPS: u64 = 10_000_000;
 pub fn checked_steps(dt: f64, duration: f64) -> Result<usize, SimError> {
     if !(dt.is_finite() && dt > 0.0) {
         return Err(SimError::Invalid(format!(
-            "dt must be a positive number of seconds, got {dt}"
+            "dt must be a positive number of seconds, got {}",
+            crate::numfmt::Num(dt)
         )));
     }
     if !(duration.is_finite() && duration > 0.0) {
         return Err(SimError::Invalid(format!(
-            "duration must be positive, got {duration}"
+            "duration must be positive, got {}",
+            crate::numfmt::Num(duration)
         )));
     }
     let steps = (duration / dt).round().max(1.0);
@@ -149,7 +151,7 @@ impl SimConfig {
         if !(self.margin_px.is_finite() && self.margin_px >= 0.0) {
             return Err(SimError::Invalid(format!(
                 "margin must be ≥ 0 px, got {}",
-                self.margin_px
+                crate::numfmt::Num(self.margin_px)
             )));
         }
         if let Some(n) = self.noise {

@@ -239,7 +239,7 @@ pub fn run_vision(
     if !(cfg.reacquire_timeout.is_finite() && cfg.reacquire_timeout >= 0.0) {
         return Err(SimError::Invalid(format!(
             "re-acquisition timeout must be a finite number of seconds >= 0, got {}",
-            cfg.reacquire_timeout
+            crate::numfmt::Num(cfg.reacquire_timeout)
         )));
     }
     let mut tracker = VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &grey_t, &depth_t)

@@ -227,14 +227,14 @@ impl VisualTracker {
         if !(cfg.ransac_threshold.is_finite() && cfg.ransac_threshold > 0.0) {
             return Err(FrontendError::Invalid(format!(
                 "RANSAC threshold must be > 0 m, got {}",
-                cfg.ransac_threshold
+                crate::numfmt::Num(cfg.ransac_threshold)
             )));
         }
         if let Some(r) = &cfg.reacquire {
             if !(r.below_fraction.is_finite() && (0.0..=1.0).contains(&r.below_fraction)) {
                 return Err(FrontendError::Invalid(format!(
                     "re-acquisition fraction must be in [0, 1], got {}",
-                    r.below_fraction
+                    crate::numfmt::Num(r.below_fraction)
                 )));
             }
         }
