@@ -18,6 +18,88 @@ fn vs3d() -> Command {
     Command::cargo_bin("vs3d").unwrap()
 }
 
+fn mode(p: &Path) -> u32 {
+    std::fs::metadata(p)
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        .permissions()
+        .mode()
+        & 0o777
+}
+
+/// Run `vs3d ARGS` under `sh -c 'umask U; exec vs3d "$@"'`.
+fn run_with_umask(umask: u32, args: &[&str]) {
+    let st = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!("umask {umask:03o}; exec \"$0\" \"$@\""))
+        .arg(bin())
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success(), "vs3d {args:?} under umask {umask:03o}: {st}");
+}
+
+/// Regression: every file vs3d wrote had mode 0600 (the atomic writer's temporary), whatever
+/// the umask, so reports, CSVs and recorded datasets could not be shared. Now `0o666 & !umask`:
+/// 0644 under umask 022, 0600 under 077 — for simulate's CSV/JSON/PNGs, replay's outputs and a
+/// recorded dataset's manifest and images.
+#[test]
+fn output_files_honour_the_umask() {
+    for umask in [0o022, 0o077] {
+        let tmp = tempfile::tempdir().unwrap();
+        let d = |n: &str| tmp.path().join(n);
+        let s = |p: PathBuf| p.to_str().unwrap().to_string();
+        run_with_umask(
+            umask,
+            &[
+                "simulate",
+                "--geometry",
+                "--duration",
+                "0.2",
+                "--keyframes",
+                "0",
+                "--out",
+                &s(d("sim")),
+            ],
+        );
+        run_with_umask(umask, &["replay", REPO_SEQ, "--out", &s(d("rep"))]);
+        run_with_umask(
+            umask,
+            &[
+                "record",
+                "--duration",
+                "0.4",
+                "--dt",
+                "0.0666666666667",
+                "--out",
+                &s(d("rec")),
+            ],
+        );
+        let files = [
+            "sim/trajectory.csv",
+            "sim/summary.json",
+            "sim/error_twist.png",
+            "rep/replay.csv",
+            "rep/replay.json",
+            "rep/error_twist.png",
+            "rec/sequence.json",
+            "rec/rgb/000000.png",
+            "rec/depth/000000.png",
+            "rec/target/rgb.png",
+            "rec/target/depth.png",
+        ];
+        for f in files {
+            assert_eq!(
+                mode(&d(f)),
+                0o666 & !umask,
+                "{f} under umask {umask:03o}: {:o}",
+                mode(&d(f))
+            );
+        }
+    }
+}
+
 /// The subcommands that print, each with the arguments of a quick run (`OUT` is replaced by a
 /// fresh output directory).
 fn printing_commands() -> Vec<Vec<String>> {
