@@ -20,7 +20,9 @@ pub mod frontend;
 pub mod geometry;
 #[cfg(feature = "vision")]
 pub mod imageio;
+pub mod inputs;
 pub mod linalg;
+pub mod numfmt;
 pub mod report;
 pub mod robot;
 #[cfg(feature = "vision")]

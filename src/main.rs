@@ -6,16 +6,16 @@ use clap::Parser;
 
 fn main() {
     let args = cli::Cli::parse();
-    match args.run() {
-        Ok(code) => std::process::exit(code),
+    // Printing never panics (a closed pipe, a full disk): see `cli::out`.
+    let code = match args.run() {
+        Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            cli::out::stderr(format_args!("error: {e:#}\n"));
             // A run ended by a stop signal exits as the shell reports one (128 + its number).
-            let code = e
-                .chain()
+            e.chain()
                 .find_map(|c| c.downcast_ref::<vs3d::robot::signals::Interrupted>())
-                .map_or(1, |i| i.exit_code());
-            std::process::exit(code);
+                .map_or(1, |i| i.exit_code())
         }
-    }
+    };
+    std::process::exit(cli::out::exit_code(code));
 }

@@ -535,3 +535,329 @@ fn castel_with_an_occlusion_holds_and_recovers() {
         "{s}"
     );
 }
+
+// ---- Outputs a user can trust (issue #20) ----
+
+/// The stderr of a `vs3d replay DIR --out OUT` that must exit with `code`.
+fn replay_err(dir: &Path, out: &Path, code: i32) -> String {
+    stderr_of(
+        &vs3d()
+            .arg("replay")
+            .arg(dir)
+            .arg("--out")
+            .arg(out)
+            .assert()
+            .code(code),
+    )
+}
+
+/// Regression: `record --out` over an older sequence left its frames and `expected/` behind
+/// (the new manifest listed fewer frames than the folder held). Now refused, before anything
+/// is written, with the old recording untouched.
+#[test]
+fn record_over_an_older_sequence_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let ds = tmp.path().join("seq");
+    copy_dir(Path::new(REPO_SEQ), &ds);
+    let before = std::fs::read(ds.join("sequence.json")).unwrap();
+    let a = vs3d()
+        .args([
+            "record",
+            "--duration",
+            "0.1",
+            "--dt",
+            "0.0666666666667",
+            "--out",
+        ])
+        .arg(&ds)
+        .assert()
+        .code(1);
+    let e = stderr_of(&a);
+    assert_eq!(
+        e.trim_end(),
+        format!(
+            "error: cannot write {}: it holds a sequence (depth/, expected/, rgb/, sequence.json, target/); a recording goes into a new or empty directory so that nothing of another recording or dataset is mixed into it: choose another directory, or remove this one first",
+            ds.display()
+        )
+    );
+    assert_eq!(std::fs::read(ds.join("sequence.json")).unwrap(), before);
+    assert!(ds.join("rgb/000009.png").is_file() && ds.join("expected/replay.csv").is_file());
+}
+
+/// Regression: a recording of a run that stopped early replayed as `complete: true`. A manifest
+/// marked `"complete": false` (as `SequenceWriter::finish_incomplete` writes it) replays with a
+/// warning, `recording_complete: false` and `complete: false` in replay.json, replay.csv.partial
+/// and exit 3; regress says so too. A manifest without the field (older) is complete.
+#[test]
+fn incomplete_recording_replays_as_incomplete() {
+    let (tmp, ds) = broken_copy();
+    edit_manifest(&ds, |m| {
+        m["complete"] = false.into();
+        m["stop_reason"] = "tracking lost at frame 9".into();
+    });
+    let out = tmp.path().join("o");
+    let e = replay_err(&ds, &out, 3);
+    assert!(
+        e.contains(&format!("warning: {} is an incomplete recording (the recorded run stopped early: tracking lost at frame 9)", ds.display())),
+        "{e}"
+    );
+    assert!(e.contains("error: replay INCOMPLETE after 10 of 10 frames: the recording is incomplete (the recorded run stopped early: tracking lost at frame 9)"), "{e}");
+    let s = json(&out.join("replay.json"));
+    assert_eq!(s["complete"], false);
+    assert_eq!(s["recording_complete"], false);
+    assert_eq!(s["recording_stop_reason"], "tracking lost at frame 9");
+    assert!(out.join("replay.csv.partial").is_file() && !out.join("replay.csv").exists());
+    // regress: the expected output says complete, the replay is not.
+    let a = vs3d().arg("regress").arg(&ds).assert().code(1);
+    let o = String::from_utf8_lossy(&a.get_output().stdout).to_string();
+    assert!(o.contains("complete = false, expected true"), "{o}");
+    assert!(stderr_of(&a).contains("is an incomplete recording"));
+    // The repo's manifests have no `complete` field: complete.
+    let s = json(&Path::new(REPO_SEQ).join("sequence.json"));
+    assert!(s.get("complete").is_none());
+    vs3d().arg("regress").arg(REPO_SEQ).assert().success();
+}
+
+/// Noise frames that match nothing: a copy of the repo sequence whose every frame image is
+/// replaced by seeded random pixels (its depth kept), so the target never matches.
+fn never_matching_copy() -> (tempfile::TempDir, PathBuf) {
+    let (tmp, ds) = broken_copy();
+    let mut x: u64 = 0x9E3779B97F4A7C15;
+    for e in std::fs::read_dir(ds.join("rgb")).unwrap() {
+        let px: Vec<u8> = (0..640 * 480)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x >> 56) as u8
+            })
+            .collect();
+        vs3d::imageio::write_grey_png(&e.unwrap().path(), &px, 640, 480).unwrap();
+    }
+    (tmp, ds)
+}
+
+/// Regression: a replay that never matched exited 0 and printed "0 matches" beside a match
+/// error counting other matches, "held until a re-acquisition succeeded" when none did, and
+/// "rigid residual 0.000 mm" of no fit at all. Now each line says what happened, and the exit
+/// code is 4 (not a success).
+#[test]
+fn replay_that_never_matched_says_so_and_fails() {
+    let (tmp, ds) = never_matching_copy();
+    let out = tmp.path().join("o");
+    let a = vs3d()
+        .arg("replay")
+        .arg(&ds)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .code(4);
+    let o = String::from_utf8_lossy(&a.get_output().stdout).to_string();
+    assert!(
+        o.contains("matching:         the first frame did not match the target"),
+        "{o}"
+    );
+    assert!(!o.contains(" 0 matches"), "{o}");
+    assert!(
+        o.contains(
+            "NEVER MATCHED:    no frame matched the target: every frame held with a zero twist"
+        ),
+        "{o}"
+    );
+    assert!(!o.contains("held until"), "{o}");
+    assert!(
+        o.contains("rigid residual:   none (no frame had a rigid fit)"),
+        "{o}"
+    );
+    assert!(!o.contains("features:"), "{o}");
+    assert!(
+        stderr_of(&a).contains("error: replay NEVER MATCHED the target: all 10 frames held"),
+        "{}",
+        stderr_of(&a)
+    );
+    let s = json(&out.join("replay.json"));
+    assert_eq!(s["tracked_frames"], 0);
+    assert_eq!(s["first_tracked_frame"], serde_json::Value::Null);
+    assert_eq!(s["mean_rigid_rms_m"], serde_json::Value::Null);
+    assert_eq!(s["rigid_fits"], 0);
+}
+
+/// A first frame that does not match, then a re-acquisition that does: the summary names the
+/// frame where tracking began (castel with its first 3 frames fully covered).
+#[test]
+fn replay_held_until_a_reacquisition_names_the_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("castel");
+    copy_dir(&visp("castel"), &dir);
+    for n in 0..3 {
+        cover_castel_frame(&dir, n, 1.0);
+    }
+    let out = tmp.path().join("out");
+    let a = vs3d()
+        .arg("replay")
+        .arg(&dir)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let o = String::from_utf8_lossy(&a.get_output().stdout).to_string();
+    let s = json(&out.join("replay.json"));
+    let k = s["first_tracked_frame"].as_u64().unwrap();
+    assert!(k >= 3, "{s}");
+    assert!(
+        o.contains(&format!(
+            "first frame:      held (zero twist) until frame {k}, where a re-acquisition matched"
+        )),
+        "{o}"
+    );
+    assert!(o.contains("rigid residual:   mean"), "{o}");
+    assert!(!o.contains(" 0 matches"), "{o}");
+}
+
+/// Regression: deleting the last image of a ViSP sequence moved the default target (the last
+/// frame) silently. A frame missing one of its files, or a gap in the numbering, is refused
+/// with the file named; deleting a whole last frame leaves a complete sequence, and the summary
+/// says which frame is the target and why.
+#[test]
+fn visp_incomplete_frames_are_refused_and_the_target_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = visp("castel");
+    let fresh = |name: &str| {
+        let d = tmp.path().join(name);
+        copy_dir(&src, &d);
+        d
+    };
+    // The last image deleted, its depth file left.
+    let d = fresh("no_last_image");
+    std::fs::remove_file(d.join("castel/image_0029.pgm")).unwrap();
+    let e = replay_err(&d, &tmp.path().join("o1"), 1);
+    assert_eq!(
+        e.trim_end(),
+        format!(
+            "error: frame 29: {}: missing: frame 29 has its depth file ({}) but no image; restore the image (or remove the depth file too)",
+            d.join("castel/image_0029.pgm").display(),
+            d.join("castel/depth_image_0029.bin").display()
+        )
+    );
+    // A depth file deleted.
+    let d = fresh("no_depth");
+    std::fs::remove_file(d.join("castel/depth_image_0007.bin")).unwrap();
+    let e = replay_err(&d, &tmp.path().join("o2"), 1);
+    assert_eq!(
+        e.trim_end(),
+        format!(
+            "error: frame 7: {}: missing (no such file or directory) (the depth file of {})",
+            d.join("castel/depth_image_0007.bin").display(),
+            d.join("castel/image_0007.pgm").display()
+        )
+    );
+    // A whole frame deleted in the middle: a gap.
+    let d = fresh("gap");
+    std::fs::remove_file(d.join("castel/image_0012.pgm")).unwrap();
+    std::fs::remove_file(d.join("castel/depth_image_0012.bin")).unwrap();
+    let e = replay_err(&d, &tmp.path().join("o3"), 1);
+    assert!(
+        e.contains(&format!(
+            "error: frame 12: {}: missing: the images go from 0 to 29 with frame 12 missing",
+            d.join("castel/image_0012.pgm").display()
+        )),
+        "{e}"
+    );
+    // The whole last frame deleted: a complete 29-frame sequence, the target named.
+    let d = fresh("short");
+    std::fs::remove_file(d.join("castel/image_0029.pgm")).unwrap();
+    std::fs::remove_file(d.join("castel/depth_image_0029.bin")).unwrap();
+    let a = vs3d()
+        .arg("replay")
+        .arg(&d)
+        .arg("--out")
+        .arg(tmp.path().join("o4"))
+        .assert()
+        .success();
+    let o = String::from_utf8_lossy(&a.get_output().stdout).to_string();
+    assert!(o.contains("(visp-castel, target: frame 28, the last frame: the sequence has no target view (--target-frame K picks another))"), "{o}");
+    let s = json(&tmp.path().join("o4/replay.json"));
+    assert_eq!(s["target_is_default_last_frame"], true);
+    // Castle-simu: a ground-truth pose deleted.
+    let d = tmp.path().join("simu");
+    copy_dir(&visp("Castle-simu"), &d);
+    std::fs::remove_file(d.join("CameraPose/Camera_005.txt")).unwrap();
+    let e = replay_err(&d, &tmp.path().join("o5"), 1);
+    assert_eq!(
+        e.trim_end(),
+        format!(
+            "error: frame 5: {}: missing (no such file or directory) (the ground-truth pose of {})",
+            d.join("CameraPose/Camera_005.txt").display(),
+            d.join("Images/Image_0005.pgm").display()
+        )
+    );
+}
+
+/// Regression: a symbolic link loop, a directory, a FIFO or an unreadable file in place of a
+/// frame file were all "missing file". Each has its own words now, and the FIFO is never
+/// opened (nothing blocks: the command has a timeout). Permission bits do not stop root, so the
+/// unreadable case is checked only when the test does not run as root.
+#[test]
+fn frame_files_that_are_not_regular_files_are_named_as_such() {
+    type Case = (&'static str, fn(&Path), &'static str);
+    let cases: [Case; 4] = [
+        (
+            "loop",
+            |p| {
+                let l2 = p.with_extension("png2");
+                std::os::unix::fs::symlink(&l2, p).unwrap();
+                std::os::unix::fs::symlink(p, &l2).unwrap();
+            },
+            "a symbolic link loop (it points to",
+        ),
+        (
+            "dir",
+            |p| std::fs::create_dir(p).unwrap(),
+            "a directory, not a file",
+        ),
+        (
+            "fifo",
+            |p| {
+                let st = std::process::Command::new("mkfifo")
+                    .arg(p)
+                    .status()
+                    .unwrap();
+                assert!(st.success());
+            },
+            "a FIFO (named pipe), not a regular file",
+        ),
+        (
+            "unreadable",
+            |p| {
+                use std::os::unix::fs::PermissionsExt;
+                std::fs::write(p, b"x").unwrap();
+                std::fs::set_permissions(p, std::fs::Permissions::from_mode(0o000)).unwrap();
+            },
+            "not readable (permission denied)",
+        ),
+    ];
+    for (name, make, want) in cases {
+        let (tmp, ds) = broken_copy();
+        let f = ds.join("rgb/000003.png");
+        std::fs::remove_file(&f).unwrap();
+        make(&f);
+        if name == "unreadable" && std::fs::File::open(&f).is_ok() {
+            // Root: mode 000 does not stop reading; nothing to check.
+            continue;
+        }
+        let a = vs3d()
+            .arg("replay")
+            .arg(&ds)
+            .arg("--out")
+            .arg(tmp.path().join("o"))
+            .timeout(std::time::Duration::from_secs(60))
+            .assert()
+            .code(1);
+        let e = stderr_of(&a);
+        assert!(
+            e.starts_with(&format!("error: frame 3: {}: {want}", f.display())),
+            "{name}: {e}"
+        );
+        assert!(!e.contains("missing"), "{name}: {e}");
+    }
+}

@@ -116,25 +116,25 @@ impl Basin {
             vs3d::report::write_json(&dir.join("basin.json"), &v)?;
         }
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&v)?);
+            outln!("{}", serde_json::to_string_pretty(&v)?);
         } else {
             let f = |x: Option<f64>| x.map(|t| format!("{t:.2} s")).unwrap_or_else(|| "-".into());
-            println!(
+            outln!(
                 "{} / {} starts converged to 1% of ‖e(0)‖ ({:.2}%) in {:.1} s wall time",
                 res.converged,
                 res.trials,
                 100.0 * res.converged_fraction,
                 t0.elapsed().as_secs_f64()
             );
-            println!(
+            outln!(
                 "time to 1%: median {}, p95 {}, max {}",
                 f(res.time_to_1pct.median),
                 f(res.time_to_1pct.p95),
                 f(res.time_to_1pct.max)
             );
-            println!("slowest starts:");
+            outln!("slowest starts:");
             for t in &res.worst {
-                println!("  #{:<6} θ = {:7.2}°  r = [{:+.3}, {:+.3}, {:+.3}]  p = [{:+.3}, {:+.3}, {:+.3}]  t1% = {}", t.index, t.angle_deg, t.axis[0], t.axis[1], t.axis[2], t.translation[0], t.translation[1], t.translation[2], f(t.time_to_1pct));
+                outln!("  #{:<6} θ = {:7.2}°  r = [{:+.3}, {:+.3}, {:+.3}]  p = [{:+.3}, {:+.3}, {:+.3}]  t1% = {}", t.index, t.angle_deg, t.axis[0], t.axis[1], t.axis[2], t.translation[0], t.translation[1], t.translation[2], f(t.time_to_1pct));
             }
         }
         Ok(0)

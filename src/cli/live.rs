@@ -217,7 +217,7 @@ impl CaptureTarget {
             None,
         )?;
         let m = w.finish()?;
-        println!(
+        outln!(
             "target:           frame {} of {} ({}×{}, {:.0} % with depth) → {}",
             frame.number,
             src.info().description,
@@ -350,6 +350,13 @@ impl Servo {
             if let Some(dir) = self.src.source.strip_prefix("dataset:") {
                 refuse_record_over(rec, "--source", Path::new(dir))?;
             }
+            if let Some(out) = &self.out {
+                if rec == out || (rec.exists() && std::fs::canonicalize(rec).ok() == std::fs::canonicalize(out).ok()) {
+                    bail!("--record and --out are the same directory ({}): a recording goes into a directory of its own; pass another --record", rec.display());
+                }
+            }
+            // A new or empty directory, checked before anything is sent.
+            vs3d::dataset::writer::check_new_recording_dir(rec)?;
         }
         let target = match cfg.target_frame {
             Some(ix) => {
@@ -517,7 +524,7 @@ impl Servo {
                             "frames arrive every {:.0} ms, longer than --watchdog-ms {ms}: the robot sees a zero twist between frames (tracking, zero, tracking, ...); leave --watchdog-ms unset (it follows the frame period) or raise it",
                             p.as_secs_f64() * 1e3
                         );
-                        eprintln!("\nwarning: {w}");
+                        errln!("\nwarning: {w}");
                         watchdog_warning = Some(w);
                     }
                     Some(_) => {}
@@ -565,9 +572,9 @@ impl Servo {
                     latency
                 );
                 if headless {
-                    eprintln!("{line}");
+                    errln!("{line}");
                 } else {
-                    eprint!("\r{line}");
+                    err!("\r{line}");
                 }
             }
             if let Some(v) = viewer.as_mut() {
@@ -633,7 +640,7 @@ impl Servo {
             .map(|o| (o.delivered(), o.watchdog_zeros(), o.failed()))
             .unwrap_or((0, 0, 0));
         if !headless {
-            eprintln!();
+            errln!();
         }
         let interrupted = vs3d::robot::signals::received();
         // `--frames N` reached is a complete run, not a stop.
@@ -697,13 +704,13 @@ impl Servo {
         } else {
             summary_text(&summary)
         };
-        let printed = if self.robot == "stdout" {
-            writeln!(std::io::stderr(), "{text}")
+        // (A closed stream is reported once at exit, see `cli::out`.)
+        if self.robot == "stdout" {
+            errln!("{text}");
         } else {
-            writeln!(std::io::stdout(), "{text}")
-        };
+            outln!("{text}");
+        }
         stop_result.context("the final zero twist could not be sent")?;
-        printed.context("cannot print the summary")?;
         Ok(match interrupted {
             Some(i) => i.exit_code(),
             None if complete || quit_from_view => 0,

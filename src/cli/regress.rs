@@ -164,9 +164,21 @@ fn compare(
     Ok(worst)
 }
 
-/// Check the tolerances of an expected file: finite and ≥ 0 (a NaN or negative tolerance would
-/// let any deviation pass).
+/// Check the tolerances of an expected file: each names a column of replay.csv (a misspelt
+/// column would silently fall back to `default_tolerance`), and each is finite and ≥ 0 (a NaN
+/// or negative tolerance would let any deviation pass).
 fn check_tolerances(exp: &Expected, path: &Path) -> anyhow::Result<()> {
+    if let Some(col) = exp
+        .tolerances
+        .keys()
+        .find(|c| !CSV_HEADER.split(',').any(|h| h == c.as_str()))
+    {
+        bail!(
+            "{}: tolerances: unknown column '{col}'; the columns of replay.csv are {}",
+            path.display(),
+            CSV_HEADER.replace(',', ", ")
+        );
+    }
     for (col, t) in exp
         .tolerances
         .iter()
@@ -175,8 +187,9 @@ fn check_tolerances(exp: &Expected, path: &Path) -> anyhow::Result<()> {
     {
         if !(t.is_finite() && t >= 0.0) {
             bail!(
-                "{}: tolerance of {col} must be finite and ≥ 0, got {t}",
-                path.display()
+                "{}: tolerance of {col} must be finite and ≥ 0, got {}",
+                path.display(),
+                vs3d::numfmt::Num(t)
             );
         }
     }
@@ -262,6 +275,14 @@ fn sequence_in(d: &Path) -> anyhow::Result<Option<PathBuf>> {
     })
 }
 
+/// A recording marked incomplete replays as an incomplete run: say so (its `complete` is then
+/// false, compared with the expected output's like any other).
+fn warn_incomplete_recording(name: &str, s: &vs3d::dataset::replay::ReplaySummary) {
+    if let Some(r) = &s.recording_stop_reason {
+        errln!("warning: {name} is an incomplete recording (the recorded run stopped early: {r}); its replay is incomplete (complete: false)");
+    }
+}
+
 /// Where a sequence's expected outputs are: `SEQ/expected/`, or beside a single-file bag.
 fn expected_dir(seq: &Path) -> PathBuf {
     if seq.is_file() {
@@ -287,6 +308,9 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         None
     };
     if update {
+        if let Some(e) = &existing {
+            check_tolerances(e, &exp_json)?;
+        }
         let mut exp = existing.unwrap_or_else(|| Expected::defaults(Vec::new()));
         let opts = ReplayOpts::from_args(&exp.replay_args)?;
         std::fs::create_dir_all(&exp_dir)
@@ -294,6 +318,7 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         let mut w = csv_writer(&exp_csv)?;
         let mut on_row = |r: &ReplayRow| w.write_record(r.fields()).map_err(|e| e.to_string());
         let s = run_streaming(dir, &opts, &mut on_row)?;
+        warn_incomplete_recording(&name, &s);
         // The expected output of a sequence is what its replay gives, complete or not (the
         // completeness is part of what is compared).
         finish_csv(w, &exp_csv)?
@@ -367,6 +392,7 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         Ok(())
     };
     let s = run_streaming(dir, &opts, &mut on_row)?;
+    warn_incomplete_recording(&name, &s);
     let extra = records.count();
     if extra > 0 {
         reason.get_or_insert(format!("{extra} expected rows were not produced"));
@@ -450,11 +476,13 @@ impl Regress {
             outcomes.push(o);
         }
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&outcomes)?);
+            outln!("{}", serde_json::to_string_pretty(&outcomes)?);
         } else {
-            println!(
+            outln!(
                 "{:<52} {:>6}  {:>12}  verdict",
-                "sequence", "frames", "worst |Δ|/tol"
+                "sequence",
+                "frames",
+                "worst |Δ|/tol"
             );
             for o in &outcomes {
                 let verdict = if self.update {
@@ -464,20 +492,25 @@ impl Regress {
                 } else {
                     format!("FAIL: {}", o.reason.as_deref().unwrap_or(""))
                 };
-                println!(
+                outln!(
                     "{:<52} {:>6}  {:>12.3}  {verdict}",
-                    o.sequence, o.frames, o.worst
+                    o.sequence,
+                    o.frames,
+                    o.worst
                 );
                 if !o.worst_at.is_empty() && !self.update && o.worst > 0.0 {
-                    println!(
+                    outln!(
                         "{:<52} {:>6}  {:>12}  (worst at {})",
-                        "", "", "", o.worst_at
+                        "",
+                        "",
+                        "",
+                        o.worst_at
                     );
                 }
             }
             if !self.update {
                 let passed = outcomes.iter().filter(|o| o.pass).count();
-                println!(
+                outln!(
                     "regress: {} passed, {} failed",
                     passed,
                     outcomes.len() - passed
@@ -544,6 +577,27 @@ mod tests {
         let mut exp = Expected::defaults(Vec::new());
         exp.default_tolerance = f64::NAN;
         assert!(check_tolerances(&exp, Path::new("e.json")).is_err());
+    }
+
+    /// Regression (issue #20): a tolerance for a column replay.csv does not have (a typo) was
+    /// ignored, so the column silently used the default tolerance.
+    #[test]
+    fn unknown_tolerance_column_is_an_error() {
+        let mut exp = Expected::defaults(Vec::new());
+        exp.tolerances.insert("rigid_angel_deg".into(), 1.0);
+        let e = check_tolerances(&exp, Path::new("e.json"))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            format!(
+                "e.json: tolerances: unknown column 'rigid_angel_deg'; the columns of replay.csv are {}",
+                CSV_HEADER.replace(',', ", ")
+            )
+        );
+        assert!(e.contains("rigid_angle_deg, rigid_axis_x"), "{e}");
+        // Every default column is a real one.
+        assert!(check_tolerances(&Expected::defaults(Vec::new()), Path::new("e.json")).is_ok());
     }
 
     #[test]

@@ -11,6 +11,7 @@ use vs3d::dataset::replay::{replay, Decimator, ReplayConfig, ReplayRow, ReplaySu
 use vs3d::dataset::{Sequence, SequenceFormat};
 use vs3d::frontend::ransac::RIGID_INLIER_M;
 use vs3d::frontend::tracker::TrackingConfig;
+use vs3d::numfmt::Num;
 use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 
 /// Replay a recorded sequence offline (open loop) into replay.csv, replay.json and a plot.
@@ -22,7 +23,11 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 /// anything in OUT is touched. The CSV is streamed to a temporary file and appears as
 /// `replay.csv` only when every frame was replayed; otherwise the rows replayed are kept as
 /// `replay.csv.partial`, the summary says `"complete": false` and the exit code is 3 (1 for
-/// errors before the first frame, which leave OUT's files as they were).
+/// errors before the first frame, which leave OUT's files as they were). A recording marked
+/// incomplete (`"complete": false` in its sequence.json: the recorded run stopped early, e.g.
+/// `live servo --record` of a run that failed) replays the same way: a warning,
+/// `"recording_complete": false` and `"complete": false` in replay.json, `replay.csv.partial`
+/// and exit 3, even when every recorded frame was replayed.
 ///
 /// A rosbag2 bag (MCAP storage: its directory with `metadata.yaml`, or one `.mcap` file) is
 /// read like a sequence: frame K is the K-th colour/depth pair (paired by exact header stamp,
@@ -32,7 +37,12 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 /// The front end re-acquires (matches the current image to the target again) when the tracked
 /// set thins out, and holds when fewer than 3 usable features remain: that frame's row has
 /// state `holding`, no error and a zero twist, and replay goes on to the next frame. A first
-/// frame that does not match is held the same way.
+/// frame that does not match is held the same way. A replay in which no frame ever matched the
+/// target (every row holding) is not a success: exit code 4 (its outputs are written).
+///
+/// Exit codes: 0 every frame replayed and tracked; 1 an error before the first frame (OUT's
+/// files left as they were); 3 incomplete (a frame failed, or the recording is incomplete);
+/// 4 complete but never matched.
 ///
 /// Columns: frame,t,n_features,error_norm,e_I_norm,e_N_norm,rigid_angle_deg,rigid_axis_x,
 /// rigid_axis_y,rigid_axis_z,rigid_px,rigid_py,rigid_pz,rigid_rms,vx,vy,vz,wx,wy,wz,
@@ -201,7 +211,7 @@ impl ReplayOpts {
                 .unwrap_or(DEFAULT_RATIO),
         };
         if matcher.ratio > 1.0 {
-            bail!("--ratio must be in ]0, 1], got {}", matcher.ratio);
+            bail!("--ratio must be in ]0, 1], got {}", Num(matcher.ratio));
         }
         matcher.max_features = match self.max_keypoints {
             Some(m) => m,
@@ -303,7 +313,7 @@ impl RecordingSettings<'_> {
             Range::UnitRatio => (x > 0.0 && x <= 1.0, "in ]0, 1]"),
         };
         if !ok {
-            bail!("recording setting '{key}' must be {what}, got {x}");
+            bail!("recording setting '{key}' must be {what}, got {}", Num(x));
         }
         Ok(Some(x))
     }
@@ -375,6 +385,12 @@ impl Replay {
     pub fn run(self) -> anyhow::Result<i32> {
         // Open the sequence and check every setting before touching anything in --out.
         let (seq, cfg) = self.opts.prepare(&self.dir)?;
+        // The target is the last frame because the sequence has none (ViSP's, bags): say so
+        // (deleting that frame moves the target).
+        let default_target = self.opts.target_frame.is_none() && seq.target.is_none();
+        if let Some(r) = &seq.incomplete {
+            errln!("warning: {} is an incomplete recording (the recorded run stopped early: {r}); its replay is incomplete too (complete: false, replay.csv.partial, exit 3)", self.dir.display());
+        }
         ensure_dir(&self.out)?;
         let csv = self.out.join("replay.csv");
         let partial = self.out.join("replay.csv.partial");
@@ -390,6 +406,7 @@ impl Replay {
         let file = super::regress::finish_csv(w, &csv)?;
         let mut json = serde_json::to_value(&summary)?;
         json["settings"] = settings(&cfg);
+        json["target_is_default_last_frame"] = default_target.into();
         // Complete: replay.csv (and no stale partial). Incomplete: the rows replayed go to
         // replay.csv.partial and an older replay.csv is removed, so replay.csv is never from
         // another run than replay.json.
@@ -426,12 +443,14 @@ impl Replay {
         }
         vs3d::report::write_json(&self.out.join("replay.json"), &json)?;
         if self.json {
-            println!("{}", serde_json::to_string_pretty(&json)?);
+            outln!("{}", serde_json::to_string_pretty(&json)?);
         } else {
-            print_summary(&summary);
+            for line in summary_lines(&summary, default_target) {
+                outln!("{line}");
+            }
         }
         if !summary.complete {
-            eprintln!(
+            errln!(
                 "error: replay INCOMPLETE after {} of {} frames: {}; partial output {}",
                 summary.frames,
                 summary.frames_total,
@@ -440,48 +459,95 @@ impl Replay {
             );
             return Ok(3);
         }
+        if summary.first_tracked_frame.is_none() {
+            errln!(
+                "error: replay NEVER MATCHED the target: all {} frames held with a zero twist ({} re-acquisition attempts); the outputs in {} describe no tracking (check --target-frame, the target view and the detector settings)",
+                summary.frames,
+                summary.reacquisition.attempts,
+                self.out.display()
+            );
+            return Ok(4);
+        }
         Ok(0)
     }
 }
 
-fn print_summary(s: &ReplaySummary) {
+/// The text summary, one line per item; every line says only what happened (no "0 matches"
+/// beside the match error that says how many there were, no residual of fits that never were).
+/// `default_target`: the target is the last frame because the sequence has none.
+fn summary_lines(s: &ReplaySummary, default_target: bool) -> Vec<String> {
+    let mut l = Vec::new();
     let m = &s.matching;
-    println!(
-        "sequence:         {} ({:?}, target: {})",
-        s.sequence, s.format, s.target
-    );
-    println!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
-    println!(
+    let format = serde_json::to_value(s.format)
+        .ok()
+        .and_then(|v| v.as_str().map(String::from))
+        .unwrap_or_default();
+    let target = if default_target {
+        format!(
+            "{}, the last frame: the sequence has no target view (--target-frame K picks another)",
+            s.target
+        )
+    } else {
+        s.target.clone()
+    };
+    l.push(format!(
+        "sequence:         {} ({format}, target: {target})",
+        s.sequence
+    ));
+    match &s.initial_match_error {
+        None => l.push(format!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3)),
+        Some(e) => l.push(format!("matching:         the first frame did not match the target ({} reference keypoints): {}", m.reference_keypoints, e.strip_prefix("matching: ").unwrap_or(e))),
+    }
+    l.push(format!(
         "frames:           {} of {} replayed ({} dropped in the recording), complete: {}",
         s.frames, s.frames_total, s.dropped_frames, s.complete
-    );
-    if let Some(e) = &s.initial_match_error {
-        println!("first frame:      did not match ({e}); held until a re-acquisition succeeded");
+    ));
+    if let Some(r) = &s.recording_stop_reason {
+        l.push(format!(
+            "recording:        INCOMPLETE: the recorded run stopped early ({r})"
+        ));
     }
-    println!("features:         min {}, median {}; dropped: {} lost, {} left the image, {} invalid depth, {} inconsistent", s.min_features, s.median_features, s.drops.lost, s.drops.outside, s.drops.depth, s.drops.inconsistent);
     let r = &s.reacquisition;
-    println!(
+    match (&s.initial_match_error, s.first_tracked_frame) {
+        (_, None) => l.push(format!(
+            "NEVER MATCHED:    no frame matched the target: every frame held with a zero twist ({} re-acquisition attempts, none succeeded)",
+            r.attempts
+        )),
+        (Some(_), Some(k)) => l.push(format!(
+            "first frame:      held (zero twist) until frame {k}, where a re-acquisition matched"
+        )),
+        (None, Some(_)) => {}
+    }
+    if s.tracked_frames > 0 {
+        l.push(format!("features:         min {}, median {} over {} tracked frames; dropped: {} lost, {} left the image, {} invalid depth, {} inconsistent", s.min_features, s.median_features, s.tracked_frames, s.drops.lost, s.drops.outside, s.drops.depth, s.drops.inconsistent));
+    }
+    l.push(format!(
         "re-acquisition:   {} attempts, {} of them added features ({} added in all); held on {} frames ({:.2} s, zero twist)",
         r.attempts, r.successes, r.added, s.holding_frames, s.holding_time_s
-    );
-    println!(
-        "rigid residual:   mean {:.3} mm, worst {:.3} mm (frame {})",
-        s.mean_rigid_rms_m * 1e3,
-        s.worst_rigid_rms_m * 1e3,
-        s.worst_rigid_rms_frame
-            .map(|f| f.to_string())
-            .unwrap_or_else(|| "-".into())
-    );
+    ));
+    match (s.mean_rigid_rms_m, s.worst_rigid_rms_m) {
+        (Some(mean), Some(worst)) => l.push(format!(
+            "rigid residual:   mean {:.3} mm, worst {:.3} mm (frame {}) over {} fits",
+            mean * 1e3,
+            worst * 1e3,
+            s.worst_rigid_rms_frame
+                .map(|f| f.to_string())
+                .unwrap_or_else(|| "-".into()),
+            s.rigid_fits
+        )),
+        _ => l.push("rigid residual:   none (no frame had a rigid fit)".into()),
+    }
     if let Some(g) = &s.ground_truth {
-        println!("vs ground truth:  rotation max {:.3}° (mean {:.3}°), translation max {:.2} mm (mean {:.2} mm) over {} frames", g.max_rot_err_deg, g.mean_rot_err_deg, g.max_trans_err_m * 1e3, g.mean_trans_err_m * 1e3, g.frames);
+        l.push(format!("vs ground truth:  rotation max {:.3}° (mean {:.3}°), translation max {:.2} mm (mean {:.2} mm) over {} frames", g.max_rot_err_deg, g.mean_rot_err_deg, g.max_trans_err_m * 1e3, g.mean_trans_err_m * 1e3, g.frames));
     }
     if let Some(b) = &s.bag {
-        println!(
+        l.push(format!(
             "bag:              {} colour ({}) and {} depth ({}) messages, {} pairs; skipped unpaired: {} colour, {} depth",
             b.colour_messages, b.colour_encoding, b.depth_messages, b.depth_encoding, b.pairs, b.unpaired_colour, b.unpaired_depth
-        );
+        ));
     }
     if let Some(r) = &s.stop_reason {
-        println!("STOPPED:          {r}");
+        l.push(format!("STOPPED:          {r}"));
     }
+    l
 }

@@ -34,7 +34,7 @@ pub const RANK_TOL: f64 = 1e-12;
 
 #[derive(Debug, Error, PartialEq)]
 pub enum LawError {
-    #[error("invalid gain λ = {0}: the law (9) needs a finite λ > 0")]
+    #[error("invalid gain λ = {}: the law (9) needs a finite λ > 0", crate::numfmt::Num(*.0))]
     InvalidGain(f64),
     #[error("invalid adaptive gain λ(0) = {at_zero}, λ(∞) = {at_infinity}, λ'(0) = {slope_at_zero}: ViSP's vpAdaptiveGain needs finite λ(0) ≥ λ(∞) > 0 and λ'(0) > 0")]
     InvalidAdaptiveGain {

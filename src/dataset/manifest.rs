@@ -7,6 +7,7 @@ use super::{
 };
 use crate::camera::Intrinsics;
 use crate::geometry::Rigid;
+use crate::numfmt::Num;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::path::{Component, Path, PathBuf};
@@ -60,6 +61,13 @@ pub struct Manifest {
     pub frames: Vec<FrameEntry>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recording: Option<serde_json::Value>,
+    /// False for a recording that stopped early (the run it recorded failed or was
+    /// interrupted): its frames end where the run ended. Manifests written before this field
+    /// existed have none and are complete.
+    pub complete: bool,
+    /// Why an incomplete recording stopped.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stop_reason: Option<String>,
 }
 
 /// The manifest as read: frames and target kept raw so that their errors name the frame.
@@ -76,6 +84,10 @@ struct RawManifest {
     frames: Vec<serde_json::Value>,
     #[serde(default)]
     recording: Option<serde_json::Value>,
+    #[serde(default)]
+    complete: Option<bool>,
+    #[serde(default)]
+    stop_reason: Option<String>,
 }
 
 /// `world_from_cam`-style 4×4 row-major → rigid transform, checking the last row and that the
@@ -86,8 +98,11 @@ pub fn rigid_from_mat4(m: &Mat4) -> Result<Rigid, String> {
     }
     if m[3] != [0.0, 0.0, 0.0, 1.0] {
         return Err(format!(
-            "pose last row is {:?}, expected [0, 0, 0, 1]",
-            m[3]
+            "pose last row is [{}, {}, {}, {}], expected [0, 0, 0, 1]",
+            Num(m[3][0]),
+            Num(m[3][1]),
+            Num(m[3][2]),
+            Num(m[3][3])
         ));
     }
     let rot = Matrix3::new(
@@ -169,14 +184,14 @@ pub(super) fn open_native(dir: &Path) -> Result<Sequence, DatasetError> {
             &mpath,
             format!(
                 "depth_scale must be in [{MIN_DEPTH_SCALE:e}, {MAX_DEPTH_SCALE}] m per unit, got {}",
-                raw.depth_scale
+                Num(raw.depth_scale)
             ),
         ));
     }
     if !(raw.fps.is_finite() && raw.fps > 0.0) {
         return Err(manifest_err(
             &mpath,
-            format!("fps must be > 0, got {}", raw.fps),
+            format!("fps must be > 0, got {}", Num(raw.fps)),
         ));
     }
     let depth_sensor = match &raw.depth {
@@ -225,9 +240,8 @@ pub(super) fn open_native(dir: &Path) -> Result<Sequence, DatasetError> {
         twist: None,
     };
     for p in [&target.rgb, &target.depth] {
-        if !p.is_file() {
-            return Err(frame_err("target", p, "missing file"));
-        }
+        crate::inputs::check(p, crate::inputs::Expect::File)
+            .map_err(|e| frame_err("target", p, e))?;
     }
     validate_frames(&mpath, &frames)?;
     Ok(Sequence {
@@ -242,6 +256,14 @@ pub(super) fn open_native(dir: &Path) -> Result<Sequence, DatasetError> {
         frames,
         recording: raw.recording,
         bag: None,
+        // No `complete` (older manifests): complete.
+        incomplete: match raw.complete {
+            Some(false) => Some(
+                raw.stop_reason
+                    .unwrap_or_else(|| "no reason recorded".to_string()),
+            ),
+            _ => None,
+        },
     })
 }
 

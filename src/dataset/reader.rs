@@ -6,6 +6,7 @@ use crate::camera::Intrinsics;
 use crate::frontend::depth::DepthImage;
 use crate::geometry::Rigid;
 use crate::imageio::{read_grey, read_u16};
+use crate::numfmt::Num;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -65,6 +66,9 @@ pub struct Sequence {
     pub recording: Option<serde_json::Value>,
     /// A rosbag2 bag: its index, through which [`Sequence::load`] reads the frames.
     pub bag: Option<Arc<Bag>>,
+    /// `Some(why it stopped)` for a vs3d recording marked incomplete (`"complete": false` in
+    /// its manifest: the recorded run stopped early); `None` for a complete one.
+    pub incomplete: Option<String>,
 }
 
 /// One frame's pixels: grey image (colour camera size) and depth in metres registered into
@@ -92,11 +96,13 @@ impl Sequence {
         format: Option<SequenceFormat>,
         topics: &BagTopics,
     ) -> Result<Sequence, DatasetError> {
-        if !dir.exists() {
-            return Err(manifest_err(dir, "no such file or directory"));
-        }
-        if !dir.is_dir() && !matches!(format, None | Some(SequenceFormat::Rosbag2)) {
-            return Err(manifest_err(dir, "not a directory"));
+        // A directory, or (a single-file bag) a regular file; each other case in its own words.
+        let as_dir = crate::inputs::check(dir, crate::inputs::Expect::Dir);
+        if let Err(e) = &as_dir {
+            let bag_file = matches!(format, None | Some(SequenceFormat::Rosbag2));
+            if !bag_file || crate::inputs::check(dir, crate::inputs::Expect::File).is_err() {
+                return Err(manifest_err(dir, e.clone()));
+            }
         }
         let format = match format {
             Some(f) => f,
@@ -245,6 +251,7 @@ fn open_bag(path: &Path, topics: &BagTopics) -> Result<Sequence, DatasetError> {
         frames,
         recording: None,
         bag: Some(Arc::new(bag)),
+        incomplete: None,
     })
 }
 
@@ -258,7 +265,7 @@ pub(crate) fn validate_frames(root: &Path, frames: &[FrameMeta]) -> Result<(), D
         if !f.t.is_finite() {
             return Err(manifest_err(
                 root,
-                format!("{what}: timestamp {} is not finite", f.t),
+                format!("{what}: timestamp {} is not finite", Num(f.t)),
             ));
         }
         if i > 0 {
@@ -270,13 +277,12 @@ pub(crate) fn validate_frames(root: &Path, frames: &[FrameMeta]) -> Result<(), D
                 ));
             }
             if f.t <= p.t {
-                return Err(manifest_err(root, format!("{what}: timestamp {} s is not after frame {}'s {} s (timestamps must increase)", f.t, p.index, p.t)));
+                return Err(manifest_err(root, format!("{what}: timestamp {} s is not after frame {}'s {} s (timestamps must increase)", Num(f.t), p.index, Num(p.t))));
             }
         }
         for p in [&f.rgb, &f.depth] {
-            if !p.is_file() {
-                return Err(frame_err(&what, p, "missing file"));
-            }
+            crate::inputs::check(p, crate::inputs::Expect::File)
+                .map_err(|e| frame_err(&what, p, e))?;
         }
     }
     Ok(())
