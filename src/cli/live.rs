@@ -234,6 +234,13 @@ impl CaptureTarget {
 /// frame (bad arguments, a source that cannot open or never delivers), 3 on a stop (timeout,
 /// source failure), 130 on SIGINT/SIGTERM.
 #[derive(Debug, Args)]
+#[command(
+    // The replay options' bag topics apply here only to a bag given as --target; the plain
+    // names are this command's ROS 2 source topics.
+    mut_arg("bag_colour_topic", |a| a.long("bag-colour-topic")),
+    mut_arg("bag_depth_topic", |a| a.long("bag-depth-topic")),
+    mut_arg("bag_info_topic", |a| a.long("bag-info-topic"))
+)]
 pub struct Servo {
     #[command(flatten)]
     src: SourceArgs,

@@ -78,3 +78,79 @@ impl Cli {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    /// Every subcommand's path below `cmd` (`["live", "servo"]`, ...), leaves and inner nodes.
+    fn paths(cmd: &clap::Command, prefix: &[String], out: &mut Vec<Vec<String>>) {
+        for sc in cmd.get_subcommands() {
+            let mut p = prefix.to_vec();
+            p.push(sc.get_name().to_string());
+            out.push(p.clone());
+            paths(sc, &p, out);
+        }
+    }
+
+    /// Regression test for issue #17's "A bug": `live servo` panicked in a debug build because
+    /// `--colour-topic`/`--depth-topic`/`--info-topic` were defined twice (its ROS 2 source and
+    /// the flattened replay options). clap checks its definitions (unique ids and flags, valid
+    /// defaults, groups, conflicts) only in `debug_assertions` builds of clap_builder, which
+    /// Cargo.toml enables in the release profile too, so that this test checks them under
+    /// `cargo test --release` (scripts/test).
+    #[test]
+    fn clap_debug_asserts_pass_for_every_subcommand() {
+        // First prove the checks are compiled in: a command with one flag defined twice must
+        // panic in `debug_assert`. Without debug assertions in clap_builder it would not, and
+        // the check of vs3d's own CLI below would pass vacuously.
+        let broken = std::panic::catch_unwind(|| {
+            clap::Command::new("broken")
+                .arg(clap::Arg::new("a").long("same"))
+                .arg(clap::Arg::new("b").long("same"))
+                .debug_assert();
+        });
+        assert!(
+            broken.is_err(),
+            "clap_builder was built without debug assertions: see [profile.release.package.clap_builder] in Cargo.toml"
+        );
+        // The whole tree: `debug_assert` builds (and checks) every subcommand recursively.
+        super::Cli::command().debug_assert();
+        // And each subcommand once more on its own, parsed up to `--help`, so that a
+        // definition error names the subcommand it is in.
+        let mut all = Vec::new();
+        paths(&super::Cli::command(), &[], &mut all);
+        for want in [
+            &["diagnose"][..],
+            &["simulate"],
+            &["basin"],
+            &["record"],
+            &["replay"],
+            &["regress"],
+            &["live", "capture-target"],
+            &["live", "servo"],
+            &["paper"],
+        ] {
+            assert!(
+                all.iter().any(|p| p == want),
+                "subcommand {want:?} not found in {all:?}"
+            );
+        }
+        for p in &all {
+            let argv = std::iter::once("vs3d".to_string())
+                .chain(p.iter().cloned())
+                .chain(["--help".to_string()]);
+            let r = std::panic::catch_unwind(|| super::Cli::command().try_get_matches_from(argv));
+            match r {
+                Ok(Err(e)) => assert_eq!(
+                    e.kind(),
+                    clap::error::ErrorKind::DisplayHelp,
+                    "vs3d {}: {e}",
+                    p.join(" ")
+                ),
+                Ok(Ok(_)) => panic!("vs3d {} --help parsed as a run", p.join(" ")),
+                Err(_) => panic!("vs3d {}: clap's definition check panicked", p.join(" ")),
+            }
+        }
+    }
+}

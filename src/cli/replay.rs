@@ -81,13 +81,13 @@ pub struct ReplayOpts {
     #[arg(long, default_value = vs3d::dataset::bag::DEFAULT_PREFIX, value_name = "PREFIX")]
     pub bag_prefix: String,
     /// Bag colour topic, replacing PREFIX/color/image_raw.
-    #[arg(long, value_name = "TOPIC")]
+    #[arg(id = "bag_colour_topic", long = "colour-topic", value_name = "TOPIC")]
     pub colour_topic: Option<String>,
     /// Bag depth topic (registered to colour), replacing PREFIX/aligned_depth_to_color/image_raw.
-    #[arg(long, value_name = "TOPIC")]
+    #[arg(id = "bag_depth_topic", long = "depth-topic", value_name = "TOPIC")]
     pub depth_topic: Option<String>,
     /// Bag camera info topic of the colour camera, replacing PREFIX/color/camera_info.
-    #[arg(long, value_name = "TOPIC")]
+    #[arg(id = "bag_info_topic", long = "info-topic", value_name = "TOPIC")]
     pub info_topic: Option<String>,
     /// Gain λ of the law (default: the recording's, else 0.2).
     #[arg(long, value_parser = parse_positive)]
