@@ -382,6 +382,41 @@ fn help_lists_subcommands() {
     }
 }
 
+/// `simulate --geometry --duration 0.1` runs: the default `--keyframes 6` (more than its 4
+/// frames) is a vision-mode setting, and geometry mode writes no key frames (issue #20). In
+/// vision mode the same run length with 6 key frames is still refused before anything runs.
+#[test]
+fn short_geometry_run_is_not_refused_for_key_frames() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("g");
+    let v = run_json(
+        vs3d()
+            .args(["simulate", "--geometry", "--duration", "0.1", "--no-plots", "--json"])
+            .arg("--out")
+            .arg(&out),
+    );
+    assert_eq!(v["completed"], true, "{v}");
+    assert_eq!(
+        common_rows(&out.join("trajectory.csv")),
+        4,
+        "0.1 s at dt = 1/30 s: 3 steps, 4 rows"
+    );
+    let vout = d.path().join("v");
+    let mut cmd = vs3d();
+    cmd.args(["simulate", "--duration", "0.1"]).arg("--out").arg(&vout);
+    assert_clean_failure(&mut cmd, "--keyframes 6 is more than the 4 frames");
+    assert!(!vout.exists());
+}
+
+fn common_rows(csv: &Path) -> usize {
+    std::fs::read_to_string(csv)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .filter(|l| !l.is_empty())
+        .count()
+}
+
 /// Run lengths that would overflow or exhaust memory: a clear error up front, in both simulate
 /// modes and in record (issue #7).
 #[test]
@@ -401,6 +436,9 @@ fn run_length_is_checked_before_anything_runs() {
             (&["--keyframes", huge], "keyframes"),
         ];
         for (extra, needle) in cases {
+            if mode[1..] == ["--geometry"] && needle == "keyframes" {
+                continue; // geometry mode writes no key frames: the flag is not checked there
+            }
             let mut cmd = vs3d();
             cmd.args(mode).args(extra).arg("--out").arg(&out);
             assert_clean_failure(&mut cmd, needle);

@@ -21,12 +21,13 @@ pub fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
 
 /// The run-length checks of `simulate` (both modes) and `record`, made before anything is
 /// allocated or created: `dt > 0`, `duration > 0`, `duration / dt ≤ MAX_STEPS`
-/// ([`vs3d::sim::checked_steps`]) and `--keyframes ≤ steps + 1` (a key frame is one of the
-/// `steps + 1` frames). Returns the number of control steps.
+/// ([`vs3d::sim::checked_steps`]) and, in vision mode (the only one that writes key frames),
+/// `--keyframes ≤ steps + 1` (a key frame is one of the `steps + 1` frames). Returns the number
+/// of control steps.
 pub fn checked_steps(s: &SimArgs) -> anyhow::Result<usize> {
     let steps = vs3d::sim::checked_steps(s.dt, s.duration)?;
     let frames = steps.saturating_add(1);
-    if s.vision.keyframes > frames {
+    if !s.geometry && s.vision.keyframes > frames {
         anyhow::bail!(
             "--keyframes {} is more than the {frames} frames of this run (--duration {} / --dt {})",
             s.vision.keyframes,
