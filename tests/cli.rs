@@ -372,6 +372,68 @@ fn basin_json_contract() {
     assert_clean_failure(vs3d().args(["basin", "--trials", "0"]), "trials");
 }
 
+/// `basin` defaults to `simulate`'s λ = 0.2, and basin.json records every setting: its
+/// `command` run again gives the same result. `--trials` is capped with a clear error, checked
+/// before anything is allocated (2⁶⁴−1 used to grow memory at 75 MB/s; issue #20).
+#[test]
+fn basin_records_its_settings_and_caps_trials() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("b");
+    let v = run_json(
+        vs3d()
+            .args(["basin", "--trials", "50", "--seed", "4", "--angle-min", "10"])
+            .args(["--angle-max", "120", "--translation-box", "0.05,0.02,0.01", "--json"])
+            .arg("--out")
+            .arg(&out),
+    );
+    let file: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("basin.json")).unwrap()).unwrap();
+    let s = &file["settings"];
+    assert_eq!(s["lambda"], 0.2, "{s}");
+    assert_eq!(s["trials"], 50);
+    assert_eq!(s["seed"], 4);
+    assert_eq!(s["angle_min_deg"], 10.0);
+    assert_eq!(s["angle_max_deg"], 120.0);
+    assert_eq!(s["translation_box_m"], serde_json::json!([0.05, 0.02, 0.01]));
+    assert_eq!(s["pivot"], "camera");
+    assert_eq!(s["respect_fov"], false);
+    assert_eq!(s["dt"], 0.0333333333333);
+    assert_eq!(s["duration_s"], 60.0);
+    assert_eq!(&v["settings"], s, "--json prints the same settings");
+    // Every sampled start lies in the recorded ranges.
+    for t in v["worst"].as_array().unwrap() {
+        let a = t["angle_deg"].as_f64().unwrap();
+        assert!((10.0..=120.0).contains(&a), "{t}");
+        let p = t["translation"].as_array().unwrap();
+        for (x, h) in p.iter().zip([0.05, 0.02, 0.01]) {
+            assert!(x.as_f64().unwrap().abs() <= h, "{t}");
+        }
+    }
+    // The recorded command reproduces the run.
+    let cmd = s["command"].as_str().unwrap();
+    let args: Vec<&str> = cmd.split_whitespace().collect();
+    assert_eq!(args[..2], ["vs3d", "basin"], "{cmd}");
+    let again = run_json(vs3d().args(&args[1..]).arg("--json"));
+    for k in ["trials", "converged", "time_to_1pct", "histogram", "worst"] {
+        assert_eq!(again[k], v[k], "{k} differs on re-running {cmd}");
+    }
+    // λ = 1 is not the default any more: the times differ.
+    let i = args.iter().position(|a| *a == "--lambda").unwrap();
+    assert_eq!(args[i + 1], "0.2", "{cmd}");
+    let mut fast_args = args[1..].to_vec();
+    fast_args[i] = "1"; // args[i + 1], the value of --lambda
+    let fast = run_json(vs3d().args(&fast_args).arg("--json"));
+    assert_ne!(fast["time_to_1pct"], v["time_to_1pct"]);
+    for n in ["1000001", "18446744073709551615"] {
+        let t0 = std::time::Instant::now();
+        assert_clean_failure(
+            vs3d().args(["basin", "--trials", n]),
+            &format!("--trials {n} is more than 1000000"),
+        );
+        assert!(t0.elapsed().as_secs() < 5, "--trials {n} ran before failing");
+    }
+}
+
 #[test]
 fn help_lists_subcommands() {
     let out = vs3d().arg("--help").output().unwrap();

@@ -18,7 +18,7 @@ pub struct Basin {
     /// Target features s* (JSON points file); default: the bundled 37-point target.
     #[arg(long)]
     target: Option<PathBuf>,
-    /// Number of random starts.
+    /// Number of random starts (at most 1000000: every start's record is kept in memory).
     #[arg(long, default_value = "1000")]
     trials: usize,
     /// Seed; trial i uses a generator derived from (seed, i), so results do not depend on threads.
@@ -36,8 +36,8 @@ pub struct Basin {
     /// Rotation about the camera centre (eq. 11) or the target centroid.
     #[arg(long, value_enum, default_value_t = super::common::PivotArg::Camera)]
     pivot: super::common::PivotArg,
-    /// Gain λ (1/s).
-    #[arg(long, default_value = "1.0", value_parser = parse_finite, allow_hyphen_values = true)]
+    /// Gain λ (1/s); the default is `simulate`'s.
+    #[arg(long, default_value = "0.2", value_parser = parse_finite, allow_hyphen_values = true)]
     lambda: f64,
     /// Control period (s).
     #[arg(long, default_value = "0.0333333333333", value_parser = parse_finite, allow_hyphen_values = true)]
@@ -64,6 +64,9 @@ impl Basin {
     /// `paper`, which runs the same configuration in-process).
     pub fn config(&self) -> anyhow::Result<(BasinConfig, Vec<nalgebra::Vector3<f64>>)> {
         vs3d::control::check_gain(self.lambda)?;
+        if self.trials > vs3d::sim::basin::MAX_TRIALS {
+            anyhow::bail!("{}", vs3d::sim::basin::too_many_trials(self.trials));
+        }
         if self.angle_max > 180.0 {
             anyhow::bail!("--angle-max must be ≤ 180°, got {}", self.angle_max);
         }
@@ -95,6 +98,54 @@ impl Basin {
         Ok((cfg, target))
     }
 
+    fn pivot_name(&self) -> &'static str {
+        match self.pivot {
+            super::common::PivotArg::Camera => "camera",
+            super::common::PivotArg::Centroid => "centroid",
+        }
+    }
+
+    /// Every setting of this run, for `basin.json` and `--json`: with the same vs3d, `command`
+    /// reproduces the result exactly (trial i's start depends only on the seed and i).
+    fn settings(&self, cfg: &BasinConfig) -> serde_json::Value {
+        let target = match &self.target {
+            Some(p) => p.display().to_string(),
+            None => "datasets/paper_target_37.json (bundled)".to_string(),
+        };
+        let b = cfg.translation_box;
+        let pivot = self.pivot_name();
+        let mut command = format!(
+            "vs3d basin --trials {} --seed {} --angle-min {} --angle-max {} --translation-box {},{},{} --pivot {pivot} --lambda {} --dt {} --duration {}",
+            self.trials, self.seed, self.angle_min, self.angle_max, b[0], b[1], b[2], self.lambda, self.dt, self.duration
+        );
+        if let Some(p) = &self.target {
+            command.push_str(&format!(" --target {}", p.display()));
+        }
+        if self.respect_fov {
+            command.push_str(" --respect-fov");
+        }
+        serde_json::json!({
+            "command": command,
+            "vs3d_version": env!("CARGO_PKG_VERSION"),
+            "target": target,
+            "trials": self.trials,
+            "seed": self.seed,
+            "lambda": self.lambda,
+            "dt": self.dt,
+            "duration_s": self.duration,
+            "angle_min_deg": self.angle_min,
+            "angle_max_deg": self.angle_max,
+            "translation_box_m": b,
+            "pivot": pivot,
+            "respect_fov": self.respect_fov,
+            "camera": "d435i",
+            "max_linear": cfg.sim.saturation.max_linear,
+            "max_angular_deg": cfg.sim.saturation.max_angular.to_degrees(),
+            "converged_when": "‖e‖ ≤ 1 % ‖e(0)‖ within duration_s",
+            "sampling": "axis uniform on the sphere, angle uniform in [angle_min_deg, angle_max_deg], translation uniform in [−box, box] per axis; start i from a generator seeded by (seed, i)",
+        })
+    }
+
     pub fn run(self) -> anyhow::Result<i32> {
         let (cfg, target) = self.config()?;
         let pb = ProgressBar::new(self.trials as u64);
@@ -111,6 +162,7 @@ impl Basin {
         pb.finish_and_clear();
         let mut v = serde_json::to_value(&res)?;
         v["wall_time_s"] = t0.elapsed().as_secs_f64().into();
+        v["settings"] = self.settings(&cfg);
         if let Some(dir) = &self.out {
             ensure_dir(dir)?;
             vs3d::report::write_json(&dir.join("basin.json"), &v)?;
@@ -125,6 +177,19 @@ impl Basin {
                 res.trials,
                 100.0 * res.converged_fraction,
                 t0.elapsed().as_secs_f64()
+            );
+            println!(
+                "λ = {} 1/s, dt = {} s, at most {} s per start; θ ∈ [{}°, {}°], p ∈ ±[{}, {}, {}] m, pivot {}, seed {}",
+                self.lambda,
+                self.dt,
+                self.duration,
+                self.angle_min,
+                self.angle_max,
+                cfg.translation_box[0],
+                cfg.translation_box[1],
+                cfg.translation_box[2],
+                self.pivot_name(),
+                self.seed
             );
             println!(
                 "time to 1%: median {}, p95 {}, max {}",

@@ -9,6 +9,11 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
+/// The most starts one `run_basin` takes: every start's record is kept for the statistics
+/// (≈ 130 B each, twice while the worst are sorted), so 10⁶ starts hold ≈ 260 MB and take
+/// ≈ 10 min on 2 cores at λ = 0.2; more is split over seeds.
+pub const MAX_TRIALS: usize = 1_000_000;
+
 #[derive(Debug, Clone)]
 pub struct BasinConfig {
     pub trials: usize,
@@ -94,6 +99,13 @@ fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
     Some(sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64))
 }
 
+/// The error for more than [`MAX_TRIALS`] starts.
+pub fn too_many_trials(trials: usize) -> String {
+    format!(
+        "--trials {trials} is more than {MAX_TRIALS}, the most one run keeps in memory (each start's record is kept for the statistics); run several seeds (--seed) of at most {MAX_TRIALS} trials instead"
+    )
+}
+
 /// Run the Monte-Carlo in parallel on all cores; `tick` is called once per finished trial.
 pub fn run_basin(
     cfg: &BasinConfig,
@@ -102,6 +114,9 @@ pub fn run_basin(
 ) -> Result<BasinResult, SimError> {
     if cfg.trials == 0 {
         return Err(SimError::Invalid("--trials must be at least 1".into()));
+    }
+    if cfg.trials > MAX_TRIALS {
+        return Err(SimError::Invalid(too_many_trials(cfg.trials)));
     }
     if !(cfg.angle_min.is_finite()
         && cfg.angle_max.is_finite()

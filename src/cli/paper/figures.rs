@@ -1070,7 +1070,10 @@ fn prop3(ctx: &mut Ctx) -> anyhow::Result<()> {
     let fig = "Proposition 3";
     let trials = ctx.budget.basin_trials.to_string();
     let seed = ctx.seed.to_string();
-    let r = ctx.basin(fig, &["--trials", &trials, "--seed", &seed])?;
+    let r = ctx.basin(
+        fig,
+        &["--trials", &trials, "--seed", &seed, "--lambda", "1"],
+    )?;
     let w = if r.histogram.len() >= 2 {
         r.histogram[1].0 - r.histogram[0].0
     } else {
