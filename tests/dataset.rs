@@ -232,9 +232,34 @@ fn regress_fails_when_expected_output_is_perturbed() {
     cells[3] = format!("{:.9e}", e + 1e-4); // error_norm + 0.1 mm; tolerance 1 µm
     lines[3] = cells.join(",");
     std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
-    let a = vs3d().arg("regress").arg(&ds).assert().code(1);
+    let keep = tmp.path().join("kept");
+    let a = vs3d()
+        .arg("regress")
+        .arg(&ds)
+        .arg("--keep")
+        .arg(&keep)
+        .assert()
+        .code(1);
     let out = String::from_utf8_lossy(&a.get_output().stdout).to_string();
-    assert!(out.contains("FAIL") && out.contains("error_norm"), "{out}");
+    // The failing row says which value is the replayed one and which the expected one.
+    let replayed = text.lines().nth(3).unwrap().split(',').nth(3).unwrap().to_string();
+    assert!(
+        out.contains("FAIL")
+            && out.contains(&format!(
+                "error_norm: replayed {replayed}, expected {} (tolerance 0.000001)",
+                cells[3]
+            )),
+        "{out}"
+    );
+    // --keep kept the replayed rows (the unperturbed ones) and the summary, for a diff.
+    let kept = common::keep_path(&keep, &ds).join("replay.csv");
+    assert_eq!(std::fs::read_to_string(&kept).unwrap(), text, "{}", kept.display());
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(kept.with_file_name("replay.json")).unwrap())
+            .unwrap();
+    assert_eq!(j["complete"], true);
+    assert!(j["settings"]["lambda"].is_number(), "{j}");
+    assert!(out.contains(&format!("(kept: {})", kept.display())), "{out}");
     // A missing row fails too.
     lines.truncate(lines.len() - 1);
     std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
@@ -246,6 +271,34 @@ fn regress_fails_when_expected_output_is_perturbed() {
         .assert()
         .success();
     vs3d().arg("regress").arg(&ds).assert().success();
+}
+
+/// `regress` outside the repository says where it looked and what to pass; a missing DIR too.
+#[test]
+fn regress_outside_the_repo_says_where_it_looked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = vs3d().arg("regress").current_dir(tmp.path()).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    let cwd = tmp.path().canonicalize().unwrap();
+    assert!(
+        err.contains(&format!("no datasets/ directory in {}", cwd.display()))
+            && err.contains("vs3d regress DIR"),
+        "{err}"
+    );
+    let o = vs3d()
+        .args(["regress", "nope/seq"])
+        .current_dir(tmp.path())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("nope/seq does not exist")
+            && err.contains(&cwd.join("nope/seq").display().to_string())
+            && err.contains("pass a sequence directory"),
+        "{err}"
+    );
 }
 
 fn broken_copy() -> (tempfile::TempDir, PathBuf) {

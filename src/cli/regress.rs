@@ -1,6 +1,6 @@
 //! `vs3d regress`: replay recorded sequences and compare with their stored expected outputs.
 
-use super::replay::{run_streaming, ReplayOpts};
+use super::replay::{run_prepared, run_streaming, ReplayOpts};
 use anyhow::{bail, Context};
 use clap::Args;
 use serde::{Deserialize, Serialize};
@@ -18,7 +18,9 @@ use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
 /// `DIR/expected/replay.csv`, column by column, within the absolute tolerances of
 /// `DIR/expected/expected.json`; also the frame count and completeness. Prints a table and
 /// exits 1 on any regression. `--update` rewrites the expected outputs (keeping the stated
-/// tolerances and replay arguments) and is never implied.
+/// tolerances and replay arguments) and is never implied. A failing row names the column, the
+/// replayed and the expected value; `--keep DIR` keeps each sequence's replayed `replay.csv` and
+/// `replay.json` for a diff against `expected/`.
 #[derive(Debug, Args)]
 pub struct Regress {
     /// Sequence directories, or directories searched recursively for sequences
@@ -30,6 +32,11 @@ pub struct Regress {
     /// Print the results as JSON.
     #[arg(long)]
     json: bool,
+    /// Keep what each sequence replayed to: `DIR/<sequence path>/replay.csv` (rows as replayed,
+    /// complete or not) and `replay.json` (summary and settings), to diff against the
+    /// sequence's `expected/replay.csv`.
+    #[arg(long, value_name = "DIR", conflicts_with = "update")]
+    keep: Option<PathBuf>,
 }
 
 /// Where `vs3d regress` looks for sequences when given no directory.
@@ -92,6 +99,9 @@ struct Outcome {
     worst_at: String,
     pass: bool,
     reason: Option<String>,
+    /// Where `--keep` put this sequence's replay.csv.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    kept: Option<String>,
 }
 
 /// Columns of replay.csv that hold words, compared exactly.
@@ -158,7 +168,7 @@ fn compare(
             }
         };
         if dev > worst.0 || (dev.is_infinite() && worst.1.is_empty()) {
-            worst = (dev, format!("{col} ({a} vs {b})"));
+            worst = (dev, format!("{col}: replayed {a}, expected {b} (tolerance {tol})"));
         }
     }
     Ok(worst)
@@ -271,7 +281,22 @@ fn expected_dir(seq: &Path) -> PathBuf {
     }
 }
 
-fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
+/// Where `--keep ROOT` puts the replay of `seq`: ROOT joined with the sequence's path (its
+/// root and `.` left out, `..` spelled `_parent`), so that sequences of the same name in
+/// different places do not collide.
+fn keep_dir(root: &Path, seq: &Path) -> PathBuf {
+    let mut d = root.to_path_buf();
+    for c in seq.components() {
+        match c {
+            std::path::Component::Normal(n) => d.push(n),
+            std::path::Component::ParentDir => d.push("_parent"),
+            _ => {}
+        }
+    }
+    d
+}
+
+fn run_one(dir: &Path, update: bool, keep: Option<&Path>) -> anyhow::Result<Outcome> {
     let exp_dir = expected_dir(dir);
     let exp_json = exp_dir.join("expected.json");
     let exp_csv = exp_dir.join("replay.csv");
@@ -309,6 +334,7 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
             worst_at: "updated".into(),
             pass: true,
             reason: None,
+            kept: None,
         });
     }
     let Some(exp) = existing else {
@@ -322,6 +348,7 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
                 "no {} (create it with --update)",
                 exp_json.display()
             )),
+            kept: None,
         });
     };
     check_tolerances(&exp, &exp_json)?;
@@ -343,8 +370,22 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
     let mut records = reader.into_records();
     let mut worst = (0.0f64, String::new());
     let mut reason: Option<String> = None;
+    let (seq, cfg) = opts.prepare(dir)?;
+    let kept = keep.map(|k| keep_dir(k, dir));
+    let mut kept_csv = match &kept {
+        Some(k) => {
+            std::fs::create_dir_all(k).with_context(|| format!("--keep: cannot create {}", k.display()))?;
+            let p = k.join("replay.csv");
+            Some((csv_writer(&p)?, p))
+        }
+        None => None,
+    };
     let mut on_row = |r: &ReplayRow| -> Result<(), String> {
         let got = r.fields();
+        if let Some((w, p)) = kept_csv.as_mut() {
+            w.write_record(&got)
+                .map_err(|e| format!("--keep: cannot write {}: {e}", p.display()))?;
+        }
         match records.next() {
             Some(Ok(want)) => match compare(&got, &want, &header, &exp) {
                 Ok((d, col)) => {
@@ -366,7 +407,16 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         }
         Ok(())
     };
-    let s = run_streaming(dir, &opts, &mut on_row)?;
+    let s = run_prepared(&seq, &cfg, &mut on_row)?;
+    if let (Some((w, p)), Some(k)) = (kept_csv, &kept) {
+        finish_csv(w, &p)?
+            .commit()
+            .with_context(|| format!("--keep: cannot write {}", p.display()))?;
+        let mut json = serde_json::to_value(&s)?;
+        json["settings"] = super::replay::settings(&cfg);
+        json["replay_args"] = serde_json::json!(exp.replay_args);
+        vs3d::report::write_json(&k.join("replay.json"), &json)?;
+    }
     let extra = records.count();
     if extra > 0 {
         reason.get_or_insert(format!("{extra} expected rows were not produced"));
@@ -395,13 +445,23 @@ fn run_one(dir: &Path, update: bool) -> anyhow::Result<Outcome> {
         worst_at: worst.1,
         pass: reason.is_none(),
         reason,
+        kept: kept.map(|k| k.join("replay.csv").display().to_string()),
     })
 }
 
 impl Regress {
     pub fn run(self) -> anyhow::Result<i32> {
         let roots = if self.dirs.is_empty() {
-            vec![PathBuf::from(DEFAULT_ROOT)]
+            let root = PathBuf::from(DEFAULT_ROOT);
+            if !root.is_dir() {
+                let cwd = std::env::current_dir()
+                    .map(|d| d.display().to_string())
+                    .unwrap_or_else(|_| "the current directory".into());
+                bail!(
+                    "no {DEFAULT_ROOT}/ directory in {cwd}: without arguments regress replays the sequences below ./{DEFAULT_ROOT}/ (run it from the vs3d repository), or pass them: vs3d regress DIR [DIR ...] (sequence or bag directories, or directories to search)"
+                );
+            }
+            vec![root]
         } else {
             self.dirs.clone()
         };
@@ -414,7 +474,19 @@ impl Regress {
                 continue;
             }
             if !r.is_dir() {
-                bail!("{} is not a directory (nor an MCAP bag file)", r.display());
+                let what = if r.exists() {
+                    "is not a directory (nor an MCAP bag file)"
+                } else {
+                    "does not exist"
+                };
+                let abs = std::path::absolute(r).unwrap_or_else(|_| r.clone());
+                bail!(
+                    "{} {what} (looked for {}): pass a sequence directory (with {}), a bag (a directory with {} or a .mcap file), or a directory to search",
+                    r.display(),
+                    abs.display(),
+                    vs3d::dataset::MANIFEST,
+                    vs3d::dataset::bag::METADATA
+                );
             }
             if let Some(seq) = sequence_in(r)? {
                 dirs.push(seq);
@@ -436,7 +508,7 @@ impl Regress {
         }
         let mut outcomes = Vec::new();
         for d in &dirs {
-            let o = match run_one(d, self.update) {
+            let o = match run_one(d, self.update, self.keep.as_deref()) {
                 Ok(o) => o,
                 Err(e) => Outcome {
                     sequence: d.display().to_string(),
@@ -445,6 +517,7 @@ impl Regress {
                     worst_at: String::new(),
                     pass: false,
                     reason: Some(format!("{e:#}")),
+                    kept: None,
                 },
             };
             outcomes.push(o);
@@ -473,6 +546,9 @@ impl Regress {
                         "{:<52} {:>6}  {:>12}  (worst at {})",
                         "", "", "", o.worst_at
                     );
+                }
+                if let Some(k) = &o.kept {
+                    println!("{:<52} {:>6}  {:>12}  (kept: {k})", "", "", "");
                 }
             }
             if !self.update {
@@ -533,6 +609,29 @@ mod tests {
                 "{g:?} vs {w:?} must fail"
             );
         }
+    }
+
+    /// Issue #20: a failing row said only `n_features (215 vs 217)`.
+    #[test]
+    fn a_deviation_names_the_replayed_and_the_expected_value() {
+        let exp = Expected::defaults(Vec::new());
+        let (d, at) = compare(&got(&["215"]), &rec(&["217"]), &["n_features"], &exp).unwrap();
+        assert!(d.is_infinite(), "tolerance 0: any difference fails");
+        assert_eq!(at, "n_features: replayed 215, expected 217 (tolerance 0)");
+    }
+
+    #[test]
+    fn kept_replays_mirror_the_sequence_path() {
+        let k = Path::new("/k");
+        assert_eq!(
+            keep_dir(k, Path::new("datasets/sequences/a")),
+            Path::new("/k/datasets/sequences/a")
+        );
+        assert_eq!(keep_dir(k, Path::new("/tmp/x/a")), Path::new("/k/tmp/x/a"));
+        assert_eq!(
+            keep_dir(k, Path::new("../b/./take.mcap")),
+            Path::new("/k/_parent/b/take.mcap")
+        );
     }
 
     #[test]

@@ -190,3 +190,17 @@ pub fn csv_columns(path: &std::path::Path, names: &[&str]) -> Vec<Vec<f64>> {
 
 /// The twist columns of trajectory.csv / replay.csv / live.csv.
 pub const TWIST_COLUMNS: [&str; 6] = ["vx", "vy", "vz", "wx", "wy", "wz"];
+
+/// Where `vs3d regress --keep ROOT` keeps the replay of `seq` (as `keep_dir` in
+/// src/cli/regress.rs: ROOT joined with the sequence's path, its root left out).
+pub fn keep_path(root: &std::path::Path, seq: &std::path::Path) -> std::path::PathBuf {
+    let mut d = root.to_path_buf();
+    for c in seq.components() {
+        match c {
+            std::path::Component::Normal(n) => d.push(n),
+            std::path::Component::ParentDir => d.push("_parent"),
+            _ => {}
+        }
+    }
+    d
+}
