@@ -434,6 +434,37 @@ fn basin_records_its_settings_and_caps_trials() {
     }
 }
 
+/// The sample files of the README's `diagnose` example are the displacements their
+/// descriptions state (exact rigid fit, the stated angle, axis and translation).
+#[test]
+fn diagnose_sample_files_are_the_stated_displacements() {
+    for (file, angle, axis, p, slow) in [
+        ("current_178deg.json", 178.0, [0.0, 0.0, 1.0], [0.0, 0.0, -0.12], true),
+        ("current_30deg.json", 30.0, [0.3, -0.2, 0.93], [0.02, -0.01, 0.05], false),
+    ] {
+        let v = run_json(vs3d().current_dir(env!("CARGO_MANIFEST_DIR")).args([
+            "diagnose",
+            "--target",
+            "datasets/paper_target_37.json",
+            "--current",
+            &format!("datasets/examples/{file}"),
+            "--json",
+        ]));
+        assert_eq!(v["n"], 37, "{file}");
+        let r = &v["rigid"];
+        assert!((r["rotation_angle_deg"].as_f64().unwrap() - angle).abs() < 1e-3, "{file}: {r}");
+        let n: f64 = axis.iter().map(|a: &f64| a * a).sum::<f64>().sqrt();
+        for i in 0..3 {
+            let a = r["rotation_axis"][i].as_f64().unwrap();
+            assert!((a - axis[i] / n).abs() < 1e-4, "{file}: {r}");
+            let t = r["translation"][i].as_f64().unwrap();
+            assert!((t - p[i]).abs() < 1e-5, "{file}: {r}");
+        }
+        assert!(r["rms_residual"].as_f64().unwrap() < 1e-5, "{file}: {r}");
+        assert_eq!(v["slow_start"]["warning"], slow, "{file}: {}", v["slow_start"]);
+    }
+}
+
 #[test]
 fn help_lists_subcommands() {
     let out = vs3d().arg("--help").output().unwrap();
