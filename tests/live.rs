@@ -407,8 +407,14 @@ fn simulate_streams_its_trajectory_to_a_udp_robot() {
     let last = msgs.last().unwrap();
     assert_eq!(last["state"], "stopped");
     assert!(twist(last).iter().all(|x| *x == 0.0));
-    // Stamped with the simulated time: 31 frames at dt = 1/30 s span one second.
+    // Stamped with the wall clock (seconds since 1970, not from 0), at the simulated steps:
+    // 31 frames at dt = 1/30 s span one second.
     let t0 = msgs[0]["stamp"].as_f64().unwrap();
     let t1 = msgs[rows.len() - 1]["stamp"].as_f64().unwrap();
     assert!((t1 - t0 - 1.0).abs() < 1e-6, "stamps {t0} … {t1}");
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    assert!(now - t0 > 0.0 && now - t0 < 120.0, "first stamp {t0}, now {now}");
 }

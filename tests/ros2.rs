@@ -87,6 +87,13 @@ fn simulate_streams_each_trajectory_row_as_twist_stamped() {
     let dir = tempfile::tempdir().unwrap();
     let rx = receiver("/vs3d/test_sim_twist", 0, 3.0);
     let out = dir.path().join("sim");
+    let unix = || {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_secs_f64()
+    };
+    let started = unix();
     let o = vs3d()
         .args([
             "simulate",
@@ -106,6 +113,7 @@ fn simulate_streams_each_trajectory_row_as_twist_stamped() {
         .arg(&out)
         .output()
         .unwrap();
+    let finished = unix();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let msgs = messages(rx);
     let traj = out.join("trajectory.csv");
@@ -120,10 +128,28 @@ fn simulate_streams_each_trajectory_row_as_twist_stamped() {
         msgs.len(),
         rows.len()
     );
+    // Stamped with the wall clock (issue #20: it was the simulated time, `sec: 0` first, which
+    // a ROS node may drop as stale): the first stamp is the time the stream started, the
+    // others follow at the simulated steps.
+    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let origin = summary["robot"]["stamp_origin"].as_f64().unwrap();
+    let stamp_of = |m: &serde_json::Value| {
+        m["sec"].as_f64().unwrap() + m["nanosec"].as_f64().unwrap() * 1e-9
+    };
+    assert!(
+        origin > started && origin < finished,
+        "stamp origin {origin} outside the run [{started}, {finished}]"
+    );
+    let (s0, t0) = (stamp_of(&msgs[0]), rows[0].0);
+    assert!((s0 - origin).abs() < 1e-6, "first stamp {s0} vs origin {origin}");
     for (m, (t, tw)) in msgs.iter().zip(&rows) {
         assert_eq!(m["frame_id"], "camera");
-        let stamp = m["sec"].as_f64().unwrap() + m["nanosec"].as_f64().unwrap() * 1e-9;
-        assert!((stamp - t).abs() < 1e-6, "stamp {stamp} vs t {t}");
+        let stamp = stamp_of(m);
+        // f64 seconds since 1970 carry ~0.24 µs; the wire's nanoseconds are exact.
+        assert!(
+            ((stamp - s0) - (t - t0)).abs() < 2e-6,
+            "stamp {stamp} − {s0} vs t {t} − {t0}"
+        );
         for (a, b) in twist(m).iter().zip(tw) {
             // trajectory.csv keeps 10 significant digits.
             assert!(
@@ -134,7 +160,6 @@ fn simulate_streams_each_trajectory_row_as_twist_stamped() {
     }
     let last = msgs.last().unwrap();
     assert!(twist(last).iter().all(|x| *x == 0.0), "{last}");
-    let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(
         summary["robot"]["commands_sent"].as_u64(),
         Some(msgs.len() as u64)

@@ -124,11 +124,15 @@ pub struct SimArgs {
 }
 
 /// Where `simulate` streams its commands (one message per trajectory.csv row, paced to the wall
-/// clock at --dt), behind the same rules as `live servo`: saturated, a watchdog, zero twist last.
+/// clock at --dt, stamped with the wall clock), behind the same rules as `live servo`:
+/// saturated, a watchdog, zero twist last.
 #[derive(Debug, Args)]
 pub struct RobotArgs {
     /// Robot output: none | udp:HOST:PORT | ros2:TOPIC (geometry_msgs/msg/TwistStamped; a build
-    /// with --features ros2). With anything but none the run is paced to the wall clock.
+    /// with --features ros2). With anything but none the run is paced to the wall clock, and
+    /// each command is stamped with the wall-clock time it is sent at (Unix epoch; `stamp` of
+    /// the JSON message, `header.stamp` of the TwistStamped): the first at the start of the
+    /// stream, then the row's t later (summary → robot.stamp_origin).
     #[arg(long, default_value = "none", help_heading = "Robot output")]
     pub robot: String,
     /// ROS 2 domain id for ros2:TOPIC (default: $ROS_DOMAIN_ID, else 0).
@@ -201,10 +205,18 @@ pub fn open_robot(spec: &str, ros_domain: u32) -> anyhow::Result<Box<dyn vs3d::r
 }
 
 /// Streams a simulation's commands to a robot output at the pace of the simulated clock.
+///
+/// Each command is stamped with the wall clock (seconds since the Unix epoch) at which it is
+/// due: [`RobotStream::stamp_origin`] plus its simulated time since the first command, so a
+/// ROS 2 node sees current stamps (not `sec: 0`, which it may drop as stale) while stamp
+/// differences stay the simulated ones.
 pub struct RobotStream {
     out: std::sync::Arc<std::sync::Mutex<vs3d::robot::SafeOutput>>,
     dog: vs3d::robot::Watchdog,
     start: std::time::Instant,
+    /// Wall-clock time of the first command (s since the Unix epoch): the stamp of the
+    /// command of simulated time `t` is `stamp_origin + (t − t_first)`.
+    pub stamp_origin: f64,
     /// Simulated time of the first command.
     t0: Option<f64>,
     pub sent: usize,
@@ -236,17 +248,23 @@ impl RobotStream {
             out.clone(),
             std::time::Duration::from_millis(r.watchdog_ms),
         );
+        let stamp_origin = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_err(|e| anyhow::anyhow!("the system clock is before 1970: {e}"))?
+            .as_secs_f64();
         Ok(Some(RobotStream {
             out,
             dog,
             start: std::time::Instant::now(),
+            stamp_origin,
             t0: None,
             sent: 0,
             describe,
         }))
     }
 
-    /// Send the command of simulated time `t` (s) once the wall clock has reached it.
+    /// Send the command of simulated time `t` (s) once the wall clock has reached it, stamped
+    /// with that wall-clock time.
     pub fn send(
         &mut self,
         t: f64,
@@ -264,7 +282,12 @@ impl RobotStream {
         self.out
             .lock()
             .map_err(|_| anyhow::anyhow!("robot output lock poisoned"))?
-            .command(t, frame, state, &vs3d::control::Twist::from_array(*twist))?;
+            .command(
+                self.stamp_origin + (t - t0),
+                frame,
+                state,
+                &vs3d::control::Twist::from_array(*twist),
+            )?;
         self.sent += 1;
         Ok(())
     }

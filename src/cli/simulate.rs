@@ -105,9 +105,9 @@ pub fn run_geometry(a: &SimArgs) -> anyhow::Result<GeometryRun> {
         for (i, sm) in result.samples.iter().enumerate() {
             r.send(sm.t, i as u64, sm.state.into(), &sm.twist)?;
         }
-        let (sent, describe) = (r.sent, r.describe.clone());
+        let (sent, describe, origin) = (r.sent, r.describe.clone(), r.stamp_origin);
         let fired = r.finish()?;
-        summary["robot"] = serde_json::json!({"output": describe, "commands_sent": sent + 1, "watchdog_fired": fired});
+        summary["robot"] = serde_json::json!({"output": describe, "commands_sent": sent + 1, "watchdog_fired": fired, "stamp_origin": origin});
     }
     let summary = finish_run(
         a,

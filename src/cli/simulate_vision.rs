@@ -220,10 +220,10 @@ pub fn execute(
     // The final zero twist, whatever happened in the loop.
     let robot_report = match robot.take() {
         Some(r) => {
-            let (sent, describe) = (r.sent, r.describe.clone());
+            let (sent, describe, origin) = (r.sent, r.describe.clone(), r.stamp_origin);
             let fired = r.finish()?;
             Some(
-                serde_json::json!({"output": describe, "commands_sent": sent + 1, "watchdog_fired": fired}),
+                serde_json::json!({"output": describe, "commands_sent": sent + 1, "watchdog_fired": fired, "stamp_origin": origin}),
             )
         }
         None => None,
