@@ -266,6 +266,53 @@ fn hand_eye_twists_go_out_in_the_end_effector_frame() {
     assert!(twist(&ee[0]).iter().any(|x| x.abs() > 1e-4));
 }
 
+/// `live servo --config FILE.toml`: the file's keys are the long flags, the command line wins,
+/// an unknown key is an error naming it (exit 1, nothing run).
+#[test]
+fn servo_reads_a_config_file_and_flags_override_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = seq("vision-178deg");
+    let target = dir.path().join("target");
+    capture(&s, 9, &target);
+    let cfg = dir.path().join("robot.toml");
+    std::fs::write(
+        &cfg,
+        "# a robot set-up\nrobot = \"none\"\nmax_linear = 0.05\nmax-angular = 20\nwatchdog_ms = 5000\nlambda = 0.3\nframes = 5\n",
+    )
+    .unwrap();
+    let out = dir.path().join("run");
+    let o = assert_cmd::Command::from_std(servo(&s, &target))
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--max-linear", "0.02"])
+        .arg("--out")
+        .arg(&out)
+        .timeout(Duration::from_secs(300))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap()).unwrap();
+    assert_eq!(j["max_linear"], 0.02, "the command line wins: {j}");
+    assert!((j["max_angular"].as_f64().unwrap() - 20f64.to_radians()).abs() < 1e-12, "{j}");
+    assert_eq!(j["watchdog_ms"], 5000);
+    assert_eq!(j["lambda"], 0.3);
+    assert_eq!(j["frames"], 5);
+    assert_eq!(j["robot"], "none");
+    std::fs::write(&cfg, "max_linear = 0.05\nwatchdogms = 100\n").unwrap();
+    let o = assert_cmd::Command::from_std(servo(&s, &target))
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("unknown key 'watchdogms': `vs3d live servo` has no option --watchdogms"),
+        "{e}"
+    );
+}
+
 #[test]
 fn bad_live_input_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();

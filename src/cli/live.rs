@@ -57,30 +57,31 @@ struct SourceArgs {
     /// PREFIX, default /camera/camera: color/image_raw, aligned_depth_to_color/image_raw,
     /// color/camera_info; colour rgb8/bgr8/mono8, depth 16UC1 mm or 32FC1 m, paired by header
     /// stamp) | dataset:DIR (a vs3d or ViSP sequence, or a rosbag2/MCAP bag of those topics)
-    #[arg(long)]
+    #[arg(long, help_heading = "Source")]
     source: String,
     /// ROS 2 domain id for ros2[:PREFIX] and --robot ros2:TOPIC (default: $ROS_DOMAIN_ID,
     /// else 0).
-    #[arg(long)]
+    #[arg(long, help_heading = "Source")]
     ros_domain: Option<u32>,
     /// ros2: the colour image topic (relative to PREFIX unless it starts with `/`).
-    #[arg(long, value_name = "TOPIC", default_value = "color/image_raw")]
+    #[arg(long, value_name = "TOPIC", default_value = "color/image_raw", help_heading = "Source")]
     colour_topic: String,
     /// ros2: the depth image topic, registered to colour (relative to PREFIX unless it starts
     /// with `/`).
     #[arg(
         long,
         value_name = "TOPIC",
-        default_value = "aligned_depth_to_color/image_raw"
+        default_value = "aligned_depth_to_color/image_raw",
+        help_heading = "Source"
     )]
     depth_topic: String,
     /// ros2: the colour camera_info topic (relative to PREFIX unless it starts with `/`).
-    #[arg(long, value_name = "TOPIC", default_value = "color/camera_info")]
+    #[arg(long, value_name = "TOPIC", default_value = "color/camera_info", help_heading = "Source")]
     info_topic: String,
     /// ros2: how long to wait for camera_info, and then for each colour/depth pair (s); no
     /// frame within it stops the run (zero twist, exit 3) or, before the first frame, is an
     /// error (exit 1).
-    #[arg(long, value_name = "S", default_value = "10", value_parser = parse_positive)]
+    #[arg(long, value_name = "S", default_value = "10", value_parser = parse_positive, help_heading = "Source")]
     source_timeout: f64,
 }
 
@@ -239,53 +240,59 @@ impl CaptureTarget {
     // names are this command's ROS 2 source topics.
     mut_arg("bag_colour_topic", |a| a.long("bag-colour-topic")),
     mut_arg("bag_depth_topic", |a| a.long("bag-depth-topic")),
-    mut_arg("bag_info_topic", |a| a.long("bag-info-topic"))
+    mut_arg("bag_info_topic", |a| a.long("bag-info-topic")),
+    // replay's sequence options apply here to the target only.
+    mut_args(|a| if a.get_help_heading() == Some("Sequence") {
+        a.help_heading("Target recording (a bag or ViSP sequence as --target)")
+    } else {
+        a
+    })
 )]
 pub struct Servo {
     #[command(flatten)]
     src: SourceArgs,
     /// The target view: a dataset directory (as written by capture-target).
-    #[arg(long)]
+    #[arg(long, help_heading = "Target and robot")]
     target: PathBuf,
     /// Robot output: none | stdout | udp:HOST:PORT | ros2:TOPIC (geometry_msgs/msg/TwistStamped
     /// through Cyclone DDS; a build with --features ros2).
-    #[arg(long, default_value = "none")]
+    #[arg(long, default_value = "none", help_heading = "Target and robot")]
     robot: String,
     /// Stop after N frames (exit 0): a camera stream has no end of its own.
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..), help_heading = "Source")]
     frames: Option<u64>,
     /// The 4×4 `ee_from_camera` transform (16 numbers, row-major, whitespace-separated): the
     /// twist then goes out in the end-effector frame.
-    #[arg(long)]
+    #[arg(long, help_heading = "Target and robot")]
     hand_eye: Option<PathBuf>,
     /// FoV guard (Section III): plan the two-phase recovery when the start violates the
     /// sufficient condition.
-    #[arg(long)]
+    #[arg(long, help_heading = "Law")]
     fov_guard: bool,
     /// FoV guard margin (px).
-    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Law")]
     margin: f64,
     /// Linear speed limit (m/s), in the frame the twist is sent in.
-    #[arg(long, default_value = "0.1", value_parser = parse_positive)]
+    #[arg(long, default_value = "0.1", value_parser = parse_positive, help_heading = "Safety")]
     max_linear: f64,
     /// Angular speed limit (deg/s).
-    #[arg(long, default_value = "30", value_parser = parse_positive)]
+    #[arg(long, default_value = "30", value_parser = parse_positive, help_heading = "Safety")]
     max_angular: f64,
     /// No fresh frame within this many ms → a zero twist is sent.
-    #[arg(long, default_value = "100")]
+    #[arg(long, default_value = "100", help_heading = "Safety")]
     watchdog_ms: u64,
     /// Hold (zero twist, re-acquiring) at most this many seconds, then stop.
-    #[arg(long, default_value_t = vs3d::sim::DEFAULT_REACQUIRE_TIMEOUT_S, value_parser = parse_non_negative)]
+    #[arg(long, default_value_t = vs3d::sim::DEFAULT_REACQUIRE_TIMEOUT_S, value_parser = parse_non_negative, help_heading = "Safety")]
     reacquire_timeout: f64,
     /// Write live.csv and live.json here.
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     out: Option<PathBuf>,
     /// Save the stream in the dataset format here.
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     record: Option<PathBuf>,
     /// Deliver the frames of a recorded source at the pace of their time stamps (as a camera
     /// would), instead of as fast as they are processed.
-    #[arg(long)]
+    #[arg(long, help_heading = "Source")]
     realtime: bool,
     /// Show a window (OpenCV highgui) with the live image, the tracked features (cyan;
     /// re-acquired magenta), their targets (green squares, joined by yellow segments), the
@@ -293,11 +300,18 @@ pub struct Servo {
     /// target sets, and the state. `q` or Esc, or
     /// closing the window, stops the run (zero twist; exit 0). Needs a display; without
     /// `--view`, the one-line status goes to standard error.
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     view: bool,
     /// Front-end and law settings, as for replay (defaults from the target's recording).
     #[command(flatten)]
     opts: ReplayOpts,
+    /// Read options from a TOML file: `key = value` per option, the keys the long flags
+    /// without `--` (`max_linear = 0.05`, `robot = "udp:127.0.0.1:9000"`, `fov_guard = true`;
+    /// `-` or `_` alike). Flags on the command line override the file; an unknown key is an
+    /// error. Relative paths are relative to the current directory, as on the command line.
+    #[arg(long, value_name = "FILE.toml", help_heading = "Config file")]
+    #[allow(dead_code)] // read before parsing, by cli::config::expand
+    config: Option<PathBuf>,
 }
 
 /// SIGINT/SIGTERM set this (registered once per process).

@@ -3,6 +3,7 @@
 mod args;
 mod basin;
 mod common;
+mod config;
 mod diagnose;
 mod finish;
 #[cfg(feature = "vision")]
@@ -37,6 +38,8 @@ use without_vision as paper;
 const NO_VISION: &str = "`vs3d CMD` needs the vision bridge (ViSP and OpenCV), and this vs3d was built without it (cargo --no-default-features). Install ViSP and OpenCV (scripts/setup) and rebuild with the default features: cargo build --release";
 
 use clap::{Parser, Subcommand};
+
+pub use config::expand as expand_config;
 
 /// vs3d — visual servoing with 3D point features from an RGB-D camera
 /// (Costanzo, De Maria, Natale, Russo, "Stability and Convergence Analysis of 3D Feature-Based

@@ -66,65 +66,65 @@ pub struct ReplayOpts {
     /// Use frame K (its manifest index; in a bag, colour/depth pair K counted from 0) as the
     /// target. Default: the manifest's target; for sequences without one (ViSP's, bags), the
     /// last frame.
-    #[arg(long)]
+    #[arg(long, help_heading = "Sequence")]
     pub target_frame: Option<u64>,
     /// Replay only the frames with index ≤ K (a sub-sequence; `complete` then refers to it).
-    #[arg(long)]
+    #[arg(long, help_heading = "Sequence")]
     pub last_frame: Option<u64>,
     /// Input format (default: detected).
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Sequence")]
     pub format: Option<SequenceFormat>,
     /// Bag topics: realsense2_camera's prefix (namespace and node). The topics read are
     /// PREFIX/color/image_raw (sensor_msgs/msg/Image: rgb8, bgr8 or mono8),
     /// PREFIX/aligned_depth_to_color/image_raw (sensor_msgs/msg/Image: 16UC1 mm or 32FC1 m) and
     /// PREFIX/color/camera_info (sensor_msgs/msg/CameraInfo, zero distortion).
-    #[arg(long, default_value = vs3d::dataset::bag::DEFAULT_PREFIX, value_name = "PREFIX")]
+    #[arg(long, default_value = vs3d::dataset::bag::DEFAULT_PREFIX, value_name = "PREFIX", help_heading = "Sequence")]
     pub bag_prefix: String,
     /// Bag colour topic, replacing PREFIX/color/image_raw.
-    #[arg(id = "bag_colour_topic", long = "colour-topic", value_name = "TOPIC")]
+    #[arg(id = "bag_colour_topic", long = "colour-topic", value_name = "TOPIC", help_heading = "Sequence")]
     pub colour_topic: Option<String>,
     /// Bag depth topic (registered to colour), replacing PREFIX/aligned_depth_to_color/image_raw.
-    #[arg(id = "bag_depth_topic", long = "depth-topic", value_name = "TOPIC")]
+    #[arg(id = "bag_depth_topic", long = "depth-topic", value_name = "TOPIC", help_heading = "Sequence")]
     pub depth_topic: Option<String>,
     /// Bag camera info topic of the colour camera, replacing PREFIX/color/camera_info.
-    #[arg(id = "bag_info_topic", long = "info-topic", value_name = "TOPIC")]
+    #[arg(id = "bag_info_topic", long = "info-topic", value_name = "TOPIC", help_heading = "Sequence")]
     pub info_topic: Option<String>,
     /// Gain λ of the law (default: the recording's, else 0.2).
-    #[arg(long, value_parser = parse_positive)]
+    #[arg(long, value_parser = parse_positive, help_heading = "Law")]
     pub lambda: Option<f64>,
     /// Keypoint detector/extractor (default: the recording's, else sift).
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Front end")]
     pub detector: Option<Detector>,
     /// Lowe ratio of the matcher, in ]0, 1] (default: the recording's, else 0.85).
-    #[arg(long, value_parser = parse_positive)]
+    #[arg(long, value_parser = parse_positive, help_heading = "Front end")]
     pub ratio: Option<f64>,
     /// Keypoints kept per image (default: the recording's, else 500).
-    #[arg(long)]
+    #[arg(long, help_heading = "Front end")]
     pub max_keypoints: Option<u32>,
     /// RANSAC inlier threshold on the matched 3D pairs, mm (default: the recording's, else 5).
-    #[arg(long, value_parser = parse_positive)]
+    #[arg(long, value_parser = parse_positive, help_heading = "Front end")]
     pub ransac_mm: Option<f64>,
     /// Per-frame rigid-consistency threshold, mm; 0 disables it (default: the recording's,
     /// else 5).
-    #[arg(long, value_parser = parse_non_negative)]
+    #[arg(long, value_parser = parse_non_negative, help_heading = "Front end")]
     pub consistency_mm: Option<f64>,
     /// KLT forward–backward gate, px; 0 disables it (default: the recording's, else 1).
-    #[arg(long, value_parser = parse_non_negative)]
+    #[arg(long, value_parser = parse_non_negative, help_heading = "Front end")]
     pub fb_gate: Option<f64>,
     /// KLT window size, px (default: the recording's, else 15).
-    #[arg(long)]
+    #[arg(long, help_heading = "Front end")]
     pub klt_window: Option<i32>,
     /// KLT pyramid levels (default: the recording's, else 3).
-    #[arg(long)]
+    #[arg(long, help_heading = "Front end")]
     pub klt_levels: Option<i32>,
     /// Border (px) inside which a feature counts as lost (default: the recording's, else 8).
-    #[arg(long, value_parser = parse_non_negative)]
+    #[arg(long, value_parser = parse_non_negative, help_heading = "Front end")]
     pub border: Option<f64>,
     #[command(flatten)]
     pub reacquire: ReacquireArgs,
     /// Re-align each KLT track against its reference window every N frames (round robin by
     /// id); 1 = every frame.
-    #[arg(long, default_value = "1", value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, default_value = "1", value_parser = clap::value_parser!(u64).range(1..), help_heading = "Front end")]
     pub anchor_every: u64,
 }
 
