@@ -381,8 +381,22 @@ fn basin_records_its_settings_and_caps_trials() {
     let out = d.path().join("b");
     let v = run_json(
         vs3d()
-            .args(["basin", "--trials", "50", "--seed", "4", "--angle-min", "10"])
-            .args(["--angle-max", "120", "--translation-box", "0.05,0.02,0.01", "--json"])
+            .args([
+                "basin",
+                "--trials",
+                "50",
+                "--seed",
+                "4",
+                "--angle-min",
+                "10",
+            ])
+            .args([
+                "--angle-max",
+                "120",
+                "--translation-box",
+                "0.05,0.02,0.01",
+                "--json",
+            ])
             .arg("--out")
             .arg(&out),
     );
@@ -394,7 +408,10 @@ fn basin_records_its_settings_and_caps_trials() {
     assert_eq!(s["seed"], 4);
     assert_eq!(s["angle_min_deg"], 10.0);
     assert_eq!(s["angle_max_deg"], 120.0);
-    assert_eq!(s["translation_box_m"], serde_json::json!([0.05, 0.02, 0.01]));
+    assert_eq!(
+        s["translation_box_m"],
+        serde_json::json!([0.05, 0.02, 0.01])
+    );
     assert_eq!(s["pivot"], "camera");
     assert_eq!(s["respect_fov"], false);
     assert_eq!(s["dt"], 0.0333333333333);
@@ -430,7 +447,10 @@ fn basin_records_its_settings_and_caps_trials() {
             vs3d().args(["basin", "--trials", n]),
             &format!("--trials {n} is more than 1000000"),
         );
-        assert!(t0.elapsed().as_secs() < 5, "--trials {n} ran before failing");
+        assert!(
+            t0.elapsed().as_secs() < 5,
+            "--trials {n} ran before failing"
+        );
     }
 }
 
@@ -439,8 +459,20 @@ fn basin_records_its_settings_and_caps_trials() {
 #[test]
 fn diagnose_sample_files_are_the_stated_displacements() {
     for (file, angle, axis, p, slow) in [
-        ("current_178deg.json", 178.0, [0.0, 0.0, 1.0], [0.0, 0.0, -0.12], true),
-        ("current_30deg.json", 30.0, [0.3, -0.2, 0.93], [0.02, -0.01, 0.05], false),
+        (
+            "current_178deg.json",
+            178.0,
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, -0.12],
+            true,
+        ),
+        (
+            "current_30deg.json",
+            30.0,
+            [0.3, -0.2, 0.93],
+            [0.02, -0.01, 0.05],
+            false,
+        ),
     ] {
         let v = run_json(vs3d().current_dir(env!("CARGO_MANIFEST_DIR")).args([
             "diagnose",
@@ -452,7 +484,10 @@ fn diagnose_sample_files_are_the_stated_displacements() {
         ]));
         assert_eq!(v["n"], 37, "{file}");
         let r = &v["rigid"];
-        assert!((r["rotation_angle_deg"].as_f64().unwrap() - angle).abs() < 1e-3, "{file}: {r}");
+        assert!(
+            (r["rotation_angle_deg"].as_f64().unwrap() - angle).abs() < 1e-3,
+            "{file}: {r}"
+        );
         let n: f64 = axis.iter().map(|a: &f64| a * a).sum::<f64>().sqrt();
         for i in 0..3 {
             let a = r["rotation_axis"][i].as_f64().unwrap();
@@ -461,7 +496,11 @@ fn diagnose_sample_files_are_the_stated_displacements() {
             assert!((t - p[i]).abs() < 1e-5, "{file}: {r}");
         }
         assert!(r["rms_residual"].as_f64().unwrap() < 1e-5, "{file}: {r}");
-        assert_eq!(v["slow_start"]["warning"], slow, "{file}: {}", v["slow_start"]);
+        assert_eq!(
+            v["slow_start"]["warning"], slow,
+            "{file}: {}",
+            v["slow_start"]
+        );
     }
 }
 
@@ -484,7 +523,14 @@ fn short_geometry_run_is_not_refused_for_key_frames() {
     let out = d.path().join("g");
     let v = run_json(
         vs3d()
-            .args(["simulate", "--geometry", "--duration", "0.1", "--no-plots", "--json"])
+            .args([
+                "simulate",
+                "--geometry",
+                "--duration",
+                "0.1",
+                "--no-plots",
+                "--json",
+            ])
             .arg("--out")
             .arg(&out),
     );
@@ -496,7 +542,9 @@ fn short_geometry_run_is_not_refused_for_key_frames() {
     );
     let vout = d.path().join("v");
     let mut cmd = vs3d();
-    cmd.args(["simulate", "--duration", "0.1"]).arg("--out").arg(&vout);
+    cmd.args(["simulate", "--duration", "0.1"])
+        .arg("--out")
+        .arg(&vout);
     assert_clean_failure(&mut cmd, "--keyframes 6 is more than the 4 frames");
     assert!(!vout.exists());
 }

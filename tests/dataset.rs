@@ -242,7 +242,14 @@ fn regress_fails_when_expected_output_is_perturbed() {
         .code(1);
     let out = String::from_utf8_lossy(&a.get_output().stdout).to_string();
     // The failing row says which value is the replayed one and which the expected one.
-    let replayed = text.lines().nth(3).unwrap().split(',').nth(3).unwrap().to_string();
+    let replayed = text
+        .lines()
+        .nth(3)
+        .unwrap()
+        .split(',')
+        .nth(3)
+        .unwrap()
+        .to_string();
     assert!(
         out.contains("FAIL")
             && out.contains(&format!(
@@ -253,13 +260,21 @@ fn regress_fails_when_expected_output_is_perturbed() {
     );
     // --keep kept the replayed rows (the unperturbed ones) and the summary, for a diff.
     let kept = common::keep_path(&keep, &ds).join("replay.csv");
-    assert_eq!(std::fs::read_to_string(&kept).unwrap(), text, "{}", kept.display());
+    assert_eq!(
+        std::fs::read_to_string(&kept).unwrap(),
+        text,
+        "{}",
+        kept.display()
+    );
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(kept.with_file_name("replay.json")).unwrap())
             .unwrap();
     assert_eq!(j["complete"], true);
     assert!(j["settings"]["lambda"].is_number(), "{j}");
-    assert!(out.contains(&format!("(kept: {})", kept.display())), "{out}");
+    assert!(
+        out.contains(&format!("(kept: {})", kept.display())),
+        "{out}"
+    );
     // A missing row fails too.
     lines.truncate(lines.len() - 1);
     std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
@@ -277,7 +292,11 @@ fn regress_fails_when_expected_output_is_perturbed() {
 #[test]
 fn regress_outside_the_repo_says_where_it_looked() {
     let tmp = tempfile::tempdir().unwrap();
-    let o = vs3d().arg("regress").current_dir(tmp.path()).output().unwrap();
+    let o = vs3d()
+        .arg("regress")
+        .current_dir(tmp.path())
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     let cwd = tmp.path().canonicalize().unwrap();

@@ -290,11 +290,19 @@ fn servo_reads_a_config_file_and_flags_override_it() {
         .timeout(Duration::from_secs(300))
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let j: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap()).unwrap();
     assert_eq!(j["max_linear"], 0.02, "the command line wins: {j}");
-    assert!((j["max_angular"].as_f64().unwrap() - 20f64.to_radians()).abs() < 1e-12, "{j}");
+    assert!(
+        (j["max_angular"].as_f64().unwrap() - 20f64.to_radians()).abs() < 1e-12,
+        "{j}"
+    );
     assert_eq!(j["watchdog_ms"], 5000);
     assert_eq!(j["lambda"], 0.3);
     assert_eq!(j["frames"], 5);
@@ -463,5 +471,8 @@ fn simulate_streams_its_trajectory_to_a_udp_robot() {
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
         .as_secs_f64();
-    assert!(now - t0 > 0.0 && now - t0 < 120.0, "first stamp {t0}, now {now}");
+    assert!(
+        now - t0 > 0.0 && now - t0 < 120.0,
+        "first stamp {t0}, now {now}"
+    );
 }

@@ -133,15 +133,17 @@ fn simulate_streams_each_trajectory_row_as_twist_stamped() {
     // others follow at the simulated steps.
     let summary: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let origin = summary["robot"]["stamp_origin"].as_f64().unwrap();
-    let stamp_of = |m: &serde_json::Value| {
-        m["sec"].as_f64().unwrap() + m["nanosec"].as_f64().unwrap() * 1e-9
-    };
+    let stamp_of =
+        |m: &serde_json::Value| m["sec"].as_f64().unwrap() + m["nanosec"].as_f64().unwrap() * 1e-9;
     assert!(
         origin > started && origin < finished,
         "stamp origin {origin} outside the run [{started}, {finished}]"
     );
     let (s0, t0) = (stamp_of(&msgs[0]), rows[0].0);
-    assert!((s0 - origin).abs() < 1e-6, "first stamp {s0} vs origin {origin}");
+    assert!(
+        (s0 - origin).abs() < 1e-6,
+        "first stamp {s0} vs origin {origin}"
+    );
     for (m, (t, tw)) in msgs.iter().zip(&rows) {
         assert_eq!(m["frame_id"], "camera");
         let stamp = stamp_of(m);

@@ -111,9 +111,7 @@ fn flags_from_file(
             continue; // the command line wins
         }
         let takes_value = arg.get_action().takes_values();
-        let bad = |what: &str| {
-            anyhow::anyhow!("--config {shown}: key '{key}' (--{long}) {what}")
-        };
+        let bad = |what: &str| anyhow::anyhow!("--config {shown}: key '{key}' (--{long}) {what}");
         match value {
             toml::Value::Boolean(b) if !takes_value => {
                 if *b {
@@ -126,15 +124,16 @@ fn flags_from_file(
                     value.type_str()
                 )))
             }
-            toml::Value::Boolean(_) => {
-                return Err(bad("takes a value, not true/false"))
-            }
+            toml::Value::Boolean(_) => return Err(bad("takes a value, not true/false")),
             toml::Value::Table(_) => {
                 return Err(bad(
                     "is a table: the file is flat, one `key = value` per option",
                 ))
             }
-            v => flags.push(format!("--{long}={}", scalar_or_list(v).map_err(|e| bad(&e))?)),
+            v => flags.push(format!(
+                "--{long}={}",
+                scalar_or_list(v).map_err(|e| bad(&e))?
+            )),
         }
     }
     Ok(flags)
@@ -217,8 +216,15 @@ mod tests {
                 "--source",
             ]
         );
-        assert!(!out.iter().any(|t| t == "--view" || t == "--max-linear=0.05"), "{out:?}");
-        assert_eq!(out.iter().filter(|t| t.starts_with("--max-linear")).count(), 1);
+        assert!(
+            !out.iter()
+                .any(|t| t == "--view" || t == "--max-linear=0.05"),
+            "{out:?}"
+        );
+        assert_eq!(
+            out.iter().filter(|t| t.starts_with("--max-linear")).count(),
+            1
+        );
         // What it expands to parses as the command line would.
         super::super::Cli::try_parse_from(&out).unwrap();
         // `--config=FILE` is the same.
@@ -241,13 +247,25 @@ mod tests {
     #[test]
     fn bad_files_are_errors_naming_the_key() {
         for (text, needle) in [
-            ("max_lienar = 0.05\n", "unknown key 'max_lienar': `vs3d live servo` has no option --max-lienar"),
+            (
+                "max_lienar = 0.05\n",
+                "unknown key 'max_lienar': `vs3d live servo` has no option --max-lienar",
+            ),
             ("config = \"other.toml\"\n", "unknown key 'config'"),
             ("help = true\n", "unknown key 'help'"),
-            ("fov_guard = 1\n", "key 'fov_guard' (--fov-guard) is a switch: write `fov_guard = true`"),
-            ("max_linear = true\n", "key 'max_linear' (--max-linear) takes a value, not true/false"),
+            (
+                "fov_guard = 1\n",
+                "key 'fov_guard' (--fov-guard) is a switch: write `fov_guard = true`",
+            ),
+            (
+                "max_linear = true\n",
+                "key 'max_linear' (--max-linear) takes a value, not true/false",
+            ),
             ("[robot]\nport = 1\n", "key 'robot' (--robot) is a table"),
-            ("max_linear = [[1]]\n", "key 'max_linear' (--max-linear) is an array of arrays"),
+            (
+                "max_linear = [[1]]\n",
+                "key 'max_linear' (--max-linear) is an array of arrays",
+            ),
             ("max_linear = \n", "not a valid TOML file"),
         ] {
             let f = file(text);
@@ -259,7 +277,10 @@ mod tests {
         let mut a = SERVO.to_vec();
         a.extend(["--config", "/nonexistent/robot.toml"]);
         let e = format!("{:#}", expand(argv(&a)).unwrap_err());
-        assert!(e.contains("--config /nonexistent/robot.toml: cannot read the file"), "{e}");
+        assert!(
+            e.contains("--config /nonexistent/robot.toml: cannot read the file"),
+            "{e}"
+        );
         let f = file("");
         let p = f.path().to_str().unwrap();
         let mut a = SERVO.to_vec();
@@ -275,7 +296,9 @@ mod tests {
         let mut a = SERVO.to_vec();
         a.extend(["--config", f.path().to_str().unwrap()]);
         let out = expand(argv(&a)).unwrap();
-        let e = super::super::Cli::try_parse_from(out).unwrap_err().to_string();
+        let e = super::super::Cli::try_parse_from(out)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("--max-linear"), "{e}");
     }
 }

@@ -64,7 +64,12 @@ struct SourceArgs {
     #[arg(long, help_heading = "Source")]
     ros_domain: Option<u32>,
     /// ros2: the colour image topic (relative to PREFIX unless it starts with `/`).
-    #[arg(long, value_name = "TOPIC", default_value = "color/image_raw", help_heading = "Source")]
+    #[arg(
+        long,
+        value_name = "TOPIC",
+        default_value = "color/image_raw",
+        help_heading = "Source"
+    )]
     colour_topic: String,
     /// ros2: the depth image topic, registered to colour (relative to PREFIX unless it starts
     /// with `/`).
@@ -76,7 +81,12 @@ struct SourceArgs {
     )]
     depth_topic: String,
     /// ros2: the colour camera_info topic (relative to PREFIX unless it starts with `/`).
-    #[arg(long, value_name = "TOPIC", default_value = "color/camera_info", help_heading = "Source")]
+    #[arg(
+        long,
+        value_name = "TOPIC",
+        default_value = "color/camera_info",
+        help_heading = "Source"
+    )]
     info_topic: String,
     /// ros2: how long to wait for camera_info, and then for each colour/depth pair (s); no
     /// frame within it stops the run (zero twist, exit 3) or, before the first frame, is an

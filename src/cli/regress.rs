@@ -168,7 +168,10 @@ fn compare(
             }
         };
         if dev > worst.0 || (dev.is_infinite() && worst.1.is_empty()) {
-            worst = (dev, format!("{col}: replayed {a}, expected {b} (tolerance {tol})"));
+            worst = (
+                dev,
+                format!("{col}: replayed {a}, expected {b} (tolerance {tol})"),
+            );
         }
     }
     Ok(worst)
@@ -374,7 +377,8 @@ fn run_one(dir: &Path, update: bool, keep: Option<&Path>) -> anyhow::Result<Outc
     let kept = keep.map(|k| keep_dir(k, dir));
     let mut kept_csv = match &kept {
         Some(k) => {
-            std::fs::create_dir_all(k).with_context(|| format!("--keep: cannot create {}", k.display()))?;
+            std::fs::create_dir_all(k)
+                .with_context(|| format!("--keep: cannot create {}", k.display()))?;
             let p = k.join("replay.csv");
             Some((csv_writer(&p)?, p))
         }

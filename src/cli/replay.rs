@@ -81,13 +81,28 @@ pub struct ReplayOpts {
     #[arg(long, default_value = vs3d::dataset::bag::DEFAULT_PREFIX, value_name = "PREFIX", help_heading = "Sequence")]
     pub bag_prefix: String,
     /// Bag colour topic, replacing PREFIX/color/image_raw.
-    #[arg(id = "bag_colour_topic", long = "colour-topic", value_name = "TOPIC", help_heading = "Sequence")]
+    #[arg(
+        id = "bag_colour_topic",
+        long = "colour-topic",
+        value_name = "TOPIC",
+        help_heading = "Sequence"
+    )]
     pub colour_topic: Option<String>,
     /// Bag depth topic (registered to colour), replacing PREFIX/aligned_depth_to_color/image_raw.
-    #[arg(id = "bag_depth_topic", long = "depth-topic", value_name = "TOPIC", help_heading = "Sequence")]
+    #[arg(
+        id = "bag_depth_topic",
+        long = "depth-topic",
+        value_name = "TOPIC",
+        help_heading = "Sequence"
+    )]
     pub depth_topic: Option<String>,
     /// Bag camera info topic of the colour camera, replacing PREFIX/color/camera_info.
-    #[arg(id = "bag_info_topic", long = "info-topic", value_name = "TOPIC", help_heading = "Sequence")]
+    #[arg(
+        id = "bag_info_topic",
+        long = "info-topic",
+        value_name = "TOPIC",
+        help_heading = "Sequence"
+    )]
     pub info_topic: Option<String>,
     /// Gain λ of the law (default: the recording's, else 0.2).
     #[arg(long, value_parser = parse_positive, help_heading = "Law")]
