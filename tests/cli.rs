@@ -372,6 +372,138 @@ fn basin_json_contract() {
     assert_clean_failure(vs3d().args(["basin", "--trials", "0"]), "trials");
 }
 
+/// `basin` defaults to `simulate`'s λ = 0.2, and basin.json records every setting: its
+/// `command` run again gives the same result. `--trials` is capped with a clear error, checked
+/// before anything is allocated (2⁶⁴−1 used to grow memory at 75 MB/s; issue #20).
+#[test]
+fn basin_records_its_settings_and_caps_trials() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("b");
+    let v = run_json(
+        vs3d()
+            .args([
+                "basin",
+                "--trials",
+                "50",
+                "--seed",
+                "4",
+                "--angle-min",
+                "10",
+            ])
+            .args([
+                "--angle-max",
+                "120",
+                "--translation-box",
+                "0.05,0.02,0.01",
+                "--json",
+            ])
+            .arg("--out")
+            .arg(&out),
+    );
+    let file: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("basin.json")).unwrap()).unwrap();
+    let s = &file["settings"];
+    assert_eq!(s["lambda"], 0.2, "{s}");
+    assert_eq!(s["trials"], 50);
+    assert_eq!(s["seed"], 4);
+    assert_eq!(s["angle_min_deg"], 10.0);
+    assert_eq!(s["angle_max_deg"], 120.0);
+    assert_eq!(
+        s["translation_box_m"],
+        serde_json::json!([0.05, 0.02, 0.01])
+    );
+    assert_eq!(s["pivot"], "camera");
+    assert_eq!(s["respect_fov"], false);
+    assert_eq!(s["dt"], 0.0333333333333);
+    assert_eq!(s["duration_s"], 60.0);
+    assert_eq!(&v["settings"], s, "--json prints the same settings");
+    // Every sampled start lies in the recorded ranges.
+    for t in v["worst"].as_array().unwrap() {
+        let a = t["angle_deg"].as_f64().unwrap();
+        assert!((10.0..=120.0).contains(&a), "{t}");
+        let p = t["translation"].as_array().unwrap();
+        for (x, h) in p.iter().zip([0.05, 0.02, 0.01]) {
+            assert!(x.as_f64().unwrap().abs() <= h, "{t}");
+        }
+    }
+    // The recorded command reproduces the run.
+    let cmd = s["command"].as_str().unwrap();
+    let args: Vec<&str> = cmd.split_whitespace().collect();
+    assert_eq!(args[..2], ["vs3d", "basin"], "{cmd}");
+    let again = run_json(vs3d().args(&args[1..]).arg("--json"));
+    for k in ["trials", "converged", "time_to_1pct", "histogram", "worst"] {
+        assert_eq!(again[k], v[k], "{k} differs on re-running {cmd}");
+    }
+    // λ = 1 is not the default any more: the times differ.
+    let i = args.iter().position(|a| *a == "--lambda").unwrap();
+    assert_eq!(args[i + 1], "0.2", "{cmd}");
+    let mut fast_args = args[1..].to_vec();
+    fast_args[i] = "1"; // args[i + 1], the value of --lambda
+    let fast = run_json(vs3d().args(&fast_args).arg("--json"));
+    assert_ne!(fast["time_to_1pct"], v["time_to_1pct"]);
+    for n in ["1000001", "18446744073709551615"] {
+        let t0 = std::time::Instant::now();
+        assert_clean_failure(
+            vs3d().args(["basin", "--trials", n]),
+            &format!("--trials {n} is more than 1000000"),
+        );
+        assert!(
+            t0.elapsed().as_secs() < 5,
+            "--trials {n} ran before failing"
+        );
+    }
+}
+
+/// The sample files of the README's `diagnose` example are the displacements their
+/// descriptions state (exact rigid fit, the stated angle, axis and translation).
+#[test]
+fn diagnose_sample_files_are_the_stated_displacements() {
+    for (file, angle, axis, p, slow) in [
+        (
+            "current_178deg.json",
+            178.0,
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, -0.12],
+            true,
+        ),
+        (
+            "current_30deg.json",
+            30.0,
+            [0.3, -0.2, 0.93],
+            [0.02, -0.01, 0.05],
+            false,
+        ),
+    ] {
+        let v = run_json(vs3d().current_dir(env!("CARGO_MANIFEST_DIR")).args([
+            "diagnose",
+            "--target",
+            "datasets/paper_target_37.json",
+            "--current",
+            &format!("datasets/examples/{file}"),
+            "--json",
+        ]));
+        assert_eq!(v["n"], 37, "{file}");
+        let r = &v["rigid"];
+        assert!(
+            (r["rotation_angle_deg"].as_f64().unwrap() - angle).abs() < 1e-3,
+            "{file}: {r}"
+        );
+        let n: f64 = axis.iter().map(|a: &f64| a * a).sum::<f64>().sqrt();
+        for i in 0..3 {
+            let a = r["rotation_axis"][i].as_f64().unwrap();
+            assert!((a - axis[i] / n).abs() < 1e-4, "{file}: {r}");
+            let t = r["translation"][i].as_f64().unwrap();
+            assert!((t - p[i]).abs() < 1e-5, "{file}: {r}");
+        }
+        assert!(r["rms_residual"].as_f64().unwrap() < 1e-5, "{file}: {r}");
+        assert_eq!(
+            v["slow_start"]["warning"], slow,
+            "{file}: {}",
+            v["slow_start"]
+        );
+    }
+}
+
 #[test]
 fn help_lists_subcommands() {
     let out = vs3d().arg("--help").output().unwrap();
@@ -380,6 +512,50 @@ fn help_lists_subcommands() {
     for c in ["diagnose", "simulate", "basin"] {
         assert!(s.contains(c));
     }
+}
+
+/// `simulate --geometry --duration 0.1` runs: the default `--keyframes 6` (more than its 4
+/// frames) is a vision-mode setting, and geometry mode writes no key frames (issue #20). In
+/// vision mode the same run length with 6 key frames is still refused before anything runs.
+#[test]
+fn short_geometry_run_is_not_refused_for_key_frames() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("g");
+    let v = run_json(
+        vs3d()
+            .args([
+                "simulate",
+                "--geometry",
+                "--duration",
+                "0.1",
+                "--no-plots",
+                "--json",
+            ])
+            .arg("--out")
+            .arg(&out),
+    );
+    assert_eq!(v["completed"], true, "{v}");
+    assert_eq!(
+        common_rows(&out.join("trajectory.csv")),
+        4,
+        "0.1 s at dt = 1/30 s: 3 steps, 4 rows"
+    );
+    let vout = d.path().join("v");
+    let mut cmd = vs3d();
+    cmd.args(["simulate", "--duration", "0.1"])
+        .arg("--out")
+        .arg(&vout);
+    assert_clean_failure(&mut cmd, "--keyframes 6 is more than the 4 frames");
+    assert!(!vout.exists());
+}
+
+fn common_rows(csv: &Path) -> usize {
+    std::fs::read_to_string(csv)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .filter(|l| !l.is_empty())
+        .count()
 }
 
 /// Run lengths that would overflow or exhaust memory: a clear error up front, in both simulate
@@ -401,6 +577,9 @@ fn run_length_is_checked_before_anything_runs() {
             (&["--keyframes", huge], "keyframes"),
         ];
         for (extra, needle) in cases {
+            if mode[1..] == ["--geometry"] && needle == "keyframes" {
+                continue; // geometry mode writes no key frames: the flag is not checked there
+            }
             let mut cmd = vs3d();
             cmd.args(mode).args(extra).arg("--out").arg(&out);
             assert_clean_failure(&mut cmd, needle);

@@ -273,6 +273,61 @@ fn hand_eye_twists_go_out_in_the_end_effector_frame() {
     assert!(twist(&ee[0]).iter().any(|x| x.abs() > 1e-4));
 }
 
+/// `live servo --config FILE.toml`: the file's keys are the long flags, the command line wins,
+/// an unknown key is an error naming it (exit 1, nothing run).
+#[test]
+fn servo_reads_a_config_file_and_flags_override_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = seq("vision-178deg");
+    let target = dir.path().join("target");
+    capture(&s, 9, &target);
+    let cfg = dir.path().join("robot.toml");
+    std::fs::write(
+        &cfg,
+        "# a robot set-up\nrobot = \"none\"\nmax_linear = 0.05\nmax-angular = 20\nwatchdog_ms = 5000\nlambda = 0.3\nframes = 5\n",
+    )
+    .unwrap();
+    let out = dir.path().join("run");
+    let o = assert_cmd::Command::from_std(servo(&s, &target))
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--max-linear", "0.02"])
+        .arg("--out")
+        .arg(&out)
+        .timeout(Duration::from_secs(300))
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let j: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap()).unwrap();
+    assert_eq!(j["max_linear"], 0.02, "the command line wins: {j}");
+    assert!(
+        (j["max_angular"].as_f64().unwrap() - 20f64.to_radians()).abs() < 1e-12,
+        "{j}"
+    );
+    assert_eq!(j["watchdog_ms"], 5000);
+    assert_eq!(j["lambda"], 0.3);
+    assert_eq!(j["frames"], 5);
+    assert_eq!(j["robot"], "none");
+    std::fs::write(&cfg, "max_linear = 0.05\nwatchdogms = 100\n").unwrap();
+    let o = assert_cmd::Command::from_std(servo(&s, &target))
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("unknown key 'watchdogms': `vs3d live servo` has no option --watchdogms"),
+        "{e}"
+    );
+}
+
 #[test]
 fn bad_live_input_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
@@ -414,8 +469,17 @@ fn simulate_streams_its_trajectory_to_a_udp_robot() {
     let last = msgs.last().unwrap();
     assert_eq!(last["state"], "stopped");
     assert!(twist(last).iter().all(|x| *x == 0.0));
-    // Stamped with the simulated time: 31 frames at dt = 1/30 s span one second.
+    // Stamped with the wall clock (seconds since 1970, not from 0), at the simulated steps:
+    // 31 frames at dt = 1/30 s span one second.
     let t0 = msgs[0]["stamp"].as_f64().unwrap();
     let t1 = msgs[rows.len() - 1]["stamp"].as_f64().unwrap();
     assert!((t1 - t0 - 1.0).abs() < 1e-6, "stamps {t0} … {t1}");
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    assert!(
+        now - t0 > 0.0 && now - t0 < 120.0,
+        "first stamp {t0}, now {now}"
+    );
 }

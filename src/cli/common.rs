@@ -21,12 +21,13 @@ pub fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
 
 /// The run-length checks of `simulate` (both modes) and `record`, made before anything is
 /// allocated or created: `dt > 0`, `duration > 0`, `duration / dt ≤ MAX_STEPS`
-/// ([`vs3d::sim::checked_steps`]) and `--keyframes ≤ steps + 1` (a key frame is one of the
-/// `steps + 1` frames). Returns the number of control steps.
+/// ([`vs3d::sim::checked_steps`]) and, in vision mode (the only one that writes key frames),
+/// `--keyframes ≤ steps + 1` (a key frame is one of the `steps + 1` frames). Returns the number
+/// of control steps.
 pub fn checked_steps(s: &SimArgs) -> anyhow::Result<usize> {
     let steps = vs3d::sim::checked_steps(s.dt, s.duration)?;
     let frames = steps.saturating_add(1);
-    if s.vision.keyframes > frames {
+    if !s.geometry && s.vision.keyframes > frames {
         anyhow::bail!(
             "--keyframes {} is more than the {frames} frames of this run (--duration {} / --dt {})",
             s.vision.keyframes,
@@ -123,11 +124,15 @@ pub struct SimArgs {
 }
 
 /// Where `simulate` streams its commands (one message per trajectory.csv row, paced to the wall
-/// clock at --dt), behind the same rules as `live servo`: saturated, a watchdog, zero twist last.
+/// clock at --dt, stamped with the wall clock), behind the same rules as `live servo`:
+/// saturated, a watchdog, zero twist last.
 #[derive(Debug, Args)]
 pub struct RobotArgs {
     /// Robot output: none | udp:HOST:PORT | ros2:TOPIC (geometry_msgs/msg/TwistStamped; a build
-    /// with --features ros2). With anything but none the run is paced to the wall clock.
+    /// with --features ros2). With anything but none the run is paced to the wall clock, and
+    /// each command is stamped with the wall-clock time it is sent at (Unix epoch; `stamp` of
+    /// the JSON message, `header.stamp` of the TwistStamped): the first at the start of the
+    /// stream, then the row's t later (summary → robot.stamp_origin).
     #[arg(long, default_value = "none", help_heading = "Robot output")]
     pub robot: String,
     /// ROS 2 domain id for ros2:TOPIC (default: $ROS_DOMAIN_ID, else 0).
@@ -200,10 +205,18 @@ pub fn open_robot(spec: &str, ros_domain: u32) -> anyhow::Result<Box<dyn vs3d::r
 }
 
 /// Streams a simulation's commands to a robot output at the pace of the simulated clock.
+///
+/// Each command is stamped with the wall clock (seconds since the Unix epoch) at which it is
+/// due: [`RobotStream::stamp_origin`] plus its simulated time since the first command, so a
+/// ROS 2 node sees current stamps (not `sec: 0`, which it may drop as stale) while stamp
+/// differences stay the simulated ones.
 pub struct RobotStream {
     out: std::sync::Arc<std::sync::Mutex<vs3d::robot::SafeOutput>>,
     dog: vs3d::robot::Watchdog,
     start: std::time::Instant,
+    /// Wall-clock time of the first command (s since the Unix epoch): the stamp of the
+    /// command of simulated time `t` is `stamp_origin + (t − t_first)`.
+    pub stamp_origin: f64,
     /// Simulated time of the first command.
     t0: Option<f64>,
     pub sent: usize,
@@ -238,19 +251,25 @@ impl RobotStream {
             out.clone(),
             std::time::Duration::from_millis(r.watchdog_ms),
         );
+        let stamp_origin = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_err(|e| anyhow::anyhow!("the system clock is before 1970: {e}"))?
+            .as_secs_f64();
         Ok(Some(RobotStream {
             out,
             dog,
             start: std::time::Instant::now(),
+            stamp_origin,
             t0: None,
             sent: 0,
             describe,
         }))
     }
 
-    /// Send the command of simulated time `t` (s) once the wall clock has reached it. A stop
-    /// signal during the wait is an [`vs3d::robot::signals::Interrupted`] error (the watchdog
-    /// thread has sent the zero twist by then; [`RobotStream::finish`] makes sure).
+    /// Send the command of simulated time `t` (s) once the wall clock has reached it, stamped
+    /// with that wall-clock time. A stop signal during the wait is an
+    /// [`vs3d::robot::signals::Interrupted`] error (the watchdog thread has sent the zero twist
+    /// by then; [`RobotStream::finish`] makes sure).
     pub fn send(
         &mut self,
         t: f64,
@@ -269,7 +288,12 @@ impl RobotStream {
         self.out
             .lock()
             .map_err(|_| anyhow::anyhow!("robot output lock poisoned"))?
-            .command(t, frame, state, &vs3d::control::Twist::from_array(*twist))?;
+            .command(
+                self.stamp_origin + (t - t0),
+                frame,
+                state,
+                &vs3d::control::Twist::from_array(*twist),
+            )?;
         self.sent += 1;
         Ok(())
     }
@@ -297,6 +321,7 @@ impl RobotStream {
             "commands_from_steps": self.sent,
             "watchdog_zeros": o.watchdog_zeros(),
             "watchdog_fired": fired,
+            "stamp_origin": self.stamp_origin,
             "interrupted": vs3d::robot::signals::received()
                 .map(|i| vs3d::robot::signals::signal_name(i.signal)),
         }))
