@@ -20,7 +20,7 @@ use crate::trace::TrackState;
 /// How a run behaves.
 #[derive(Debug, Clone)]
 pub struct RunConfig {
-    pub lambda: f64,
+    pub law: crate::control::Law,
     pub saturation: Saturation,
     /// Stop after holding this long (s, on the source's clock); `None` holds to the end of the
     /// stream (replay: every frame gets a row).
@@ -133,7 +133,7 @@ pub fn run(
                     Err(e) => stop = Some(format!("{what}: {e}")),
                 }
                 if stop.is_none() {
-                    match crate::sim::command(guard.as_deref_mut(), &k, cur, tgt, cfg.lambda) {
+                    match crate::sim::command(guard.as_deref_mut(), &k, cur, tgt, &cfg.law) {
                         Ok(crate::sim::Command::Move { raw: r, phase: p }) => {
                             raw = r;
                             phase = p;

@@ -28,7 +28,7 @@ fn paper_config(noise: Option<u64>) -> VisionConfig {
     VisionConfig {
         base: SimConfig {
             camera: Intrinsics::d435i(),
-            lambda: 0.2,
+            law: vs3d::control::Law::paper(0.2),
             dt: 0.0333333333333,
             duration: 60.0,
             ignore_fov: false,

@@ -305,12 +305,10 @@ fn servo_reads_a_config_file_and_flags_override_it() {
     );
     let j: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap()).unwrap();
-    assert_eq!(j["max_linear"], 0.02, "the command line wins: {j}");
-    assert!(
-        (j["max_angular"].as_f64().unwrap() - 20f64.to_radians()).abs() < 1e-12,
-        "{j}"
-    );
-    assert_eq!(j["watchdog_ms"], 5000);
+    assert_eq!(j["max_linear_m_s"], 0.02, "the command line wins: {j}");
+    assert_eq!(j["max_angular_deg_s"], 20.0, "{j}");
+    assert_eq!(j["watchdog_ms"], 5000.0);
+    assert_eq!(j["watchdog_auto"], false);
     assert_eq!(j["lambda"], 0.3);
     assert_eq!(j["frames"], 5);
     assert_eq!(j["robot"], "none");

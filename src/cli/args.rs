@@ -62,6 +62,61 @@ pub fn parse_positive(s: &str) -> Result<f64, String> {
     Ok(v)
 }
 
+/// `--interaction`: which interaction matrix the law inverts (ViSP's `vpServo` choices).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum InteractionArg {
+    /// L(s), the paper's law (9).
+    Current,
+    /// L(s*), constant (vpServo::DESIRED, ViSP's default).
+    Desired,
+    /// (L(s) + L(s*))/2 (vpServo::MEAN).
+    Mean,
+}
+
+impl From<InteractionArg> for vs3d::control::Interaction {
+    fn from(a: InteractionArg) -> Self {
+        match a {
+            InteractionArg::Current => vs3d::control::Interaction::Current,
+            InteractionArg::Desired => vs3d::control::Interaction::Desired,
+            InteractionArg::Mean => vs3d::control::Interaction::Mean,
+        }
+    }
+}
+
+/// Parse `--adaptive-gain L0,LINF,SLOPE0` (ViSP's `vpAdaptiveGain(λ0, λ∞, λ'0)`).
+pub fn parse_adaptive_gain(s: &str) -> Result<vs3d::control::AdaptiveGain, String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 {
+        return Err(format!(
+            "expected L0,LINF,SLOPE0 (three numbers, e.g. 4,0.4,30), got {s:?}"
+        ));
+    }
+    let mut v = [0.0; 3];
+    for (x, p) in v.iter_mut().zip(&parts) {
+        *x = parse_finite(p)?;
+    }
+    vs3d::control::AdaptiveGain::new(v[0], v[1], v[2]).map_err(|e| e.to_string())
+}
+
+/// The law from the gain flags: `--adaptive-gain` if given, else the constant `--lambda`.
+pub fn law_from(
+    interaction: InteractionArg,
+    lambda: f64,
+    adaptive: Option<vs3d::control::AdaptiveGain>,
+) -> anyhow::Result<vs3d::control::Law> {
+    let gain = match adaptive {
+        Some(a) => vs3d::control::Gain::Adaptive(a),
+        None => {
+            vs3d::control::check_gain(lambda)?;
+            vs3d::control::Gain::Constant { lambda }
+        }
+    };
+    Ok(vs3d::control::Law {
+        interaction: interaction.into(),
+        gain,
+    })
+}
+
 /// Parse a finite number ≥ 0.
 pub fn parse_non_negative(s: &str) -> Result<f64, String> {
     let v = parse_finite(s)?;

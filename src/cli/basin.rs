@@ -39,6 +39,12 @@ pub struct Basin {
     /// Gain λ (1/s); the default is `simulate`'s.
     #[arg(long, default_value = "0.2", value_parser = parse_finite, allow_hyphen_values = true)]
     lambda: f64,
+    /// The interaction matrix: current L(s) (the paper's), desired L(s*) or mean.
+    #[arg(long, value_enum, default_value_t = InteractionArg::Current)]
+    interaction: InteractionArg,
+    /// ViSP's adaptive gain L0,LINF,SLOPE0 (e.g. 4,0.4,30) instead of --lambda.
+    #[arg(long, value_name = "L0,LINF,SLOPE0", value_parser = parse_adaptive_gain, conflicts_with = "lambda")]
+    adaptive_gain: Option<vs3d::control::AdaptiveGain>,
     /// Control period (s).
     #[arg(long, default_value = "0.0333333333333", value_parser = parse_finite, allow_hyphen_values = true)]
     dt: f64,
@@ -63,7 +69,7 @@ impl Basin {
     /// The validated Monte-Carlo configuration and target of these flags (shared with
     /// `paper`, which runs the same configuration in-process).
     pub fn config(&self) -> anyhow::Result<(BasinConfig, Vec<nalgebra::Vector3<f64>>)> {
-        vs3d::control::check_gain(self.lambda)?;
+        let law = law_from(self.interaction, self.lambda, self.adaptive_gain)?;
         if self.trials > vs3d::sim::basin::MAX_TRIALS {
             anyhow::bail!("{}", vs3d::sim::basin::too_many_trials(self.trials));
         }
@@ -74,7 +80,7 @@ impl Basin {
         vs3d::features::validate_points("target", &target, true)?;
         let sim = SimConfig {
             camera: vs3d::camera::Intrinsics::d435i(),
-            lambda: self.lambda,
+            law,
             dt: self.dt,
             duration: self.duration,
             ignore_fov: !self.respect_fov,
@@ -124,6 +130,20 @@ impl Basin {
         if self.respect_fov {
             command.push_str(" --respect-fov");
         }
+        if self.interaction != InteractionArg::Current {
+            command.push_str(&format!(
+                " --interaction {}",
+                vs3d::control::Interaction::from(self.interaction).name()
+            ));
+        }
+        if let Some(g) = self.adaptive_gain {
+            // --adaptive-gain replaces --lambda.
+            command = command.replace(&format!(" --lambda {}", self.lambda), "");
+            command.push_str(&format!(
+                " --adaptive-gain {},{},{}",
+                g.at_zero, g.at_infinity, g.slope_at_zero
+            ));
+        }
         serde_json::json!({
             "command": command,
             "vs3d_version": env!("CARGO_PKG_VERSION"),
@@ -131,6 +151,7 @@ impl Basin {
             "trials": self.trials,
             "seed": self.seed,
             "lambda": self.lambda,
+            "law": cfg.sim.law,
             "dt": self.dt,
             "duration_s": self.duration,
             "angle_min_deg": self.angle_min,

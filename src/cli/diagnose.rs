@@ -6,7 +6,7 @@ use clap::Args;
 use serde_json::json;
 use std::path::PathBuf;
 use vs3d::analysis::{equilibria, slow_start};
-use vs3d::control::{law, projection_norms};
+use vs3d::control::projection_norms;
 use vs3d::features::FeatureSet;
 use vs3d::fov;
 
@@ -24,6 +24,13 @@ pub struct Diagnose {
     /// Gain λ > 0 of the law v = −λ L⁺ e.
     #[arg(long, default_value = "0.2", value_parser = parse_finite)]
     lambda: f64,
+    /// The interaction matrix of the law: current L(s) (the paper's), desired L(s*) or mean
+    /// (L(s) + L(s*))/2. The equilibria are reported for all three.
+    #[arg(long, value_enum, default_value_t = InteractionArg::Current)]
+    interaction: InteractionArg,
+    /// ViSP's adaptive gain L0,LINF,SLOPE0 (e.g. 4,0.4,30) instead of --lambda.
+    #[arg(long, value_name = "L0,LINF,SLOPE0", value_parser = parse_adaptive_gain, conflicts_with = "lambda")]
+    adaptive_gain: Option<vs3d::control::AdaptiveGain>,
     /// Camera preset for the FoV analysis.
     #[arg(long, default_value = "d435i")]
     camera: String,
@@ -37,19 +44,36 @@ pub struct Diagnose {
 
 impl Diagnose {
     pub fn run(self) -> anyhow::Result<i32> {
-        vs3d::control::check_gain(self.lambda)?;
+        let law = law_from(self.interaction, self.lambda, self.adaptive_gain)?;
         let k = camera(&self.camera)?;
         let target = load_points(&self.target)?;
         let current = load_points(&self.current)?;
         let fs = FeatureSet::from_matched(current, target).context("invalid feature pair")?;
-        let tw = law(&fs.current, &fs.target, self.lambda)?;
+        let tw = law.twist(&fs.current, &fs.target)?;
         let (en, ei, enn) = projection_norms(&fs.current, &fs.target)?;
         let eqs = equilibria(&fs.target)?;
-        let (fit, slow) = slow_start(&fs.current, &fs.target, self.lambda, &eqs)?;
+        // The slow start of Section II-C (its λ is the gain near the equilibrium, λ(0)); it
+        // does not apply to the mean matrix (analysis::variants).
+        let (fit, mut slow) = slow_start(&fs.current, &fs.target, law.gain.at(0.0), &eqs)?;
+        if law.interaction == vs3d::control::Interaction::Mean {
+            slow.warning = false;
+            slow.message = "no slow-start warning for the mean interaction matrix: near θ = π it turns at ‖ω‖ = 2λ tan(θ/2), fastest there (Section II-C does not apply)".into();
+        }
+        let per_choice = vs3d::control::Interaction::ALL
+            .iter()
+            .map(|&k| {
+                let l = vs3d::control::Law {
+                    interaction: k,
+                    gain: law.gain,
+                };
+                vs3d::analysis::variants::equilibria_for(&l, &fs.target).map(|e| (k, e))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let f = fov::analyse(&k, &fs.current, &fs.target, self.margin);
         let out = json!({
             "n": fs.len(),
             "lambda": self.lambda,
+            "law": law,
             "twist": tw.to_array(),
             "error_norm": en,
             "e_I_norm": ei,
@@ -69,6 +93,9 @@ impl Diagnose {
                 "kind": e.kind,
             })).collect::<Vec<_>>(),
             "slow_start": slow,
+            "equilibria_per_interaction": per_choice.iter().map(|(k, e)| json!({
+                "interaction": k.name(), "equilibria": e,
+            })).collect::<Vec<_>>(),
             "fov": f,
         });
         if self.json {
@@ -77,13 +104,13 @@ impl Diagnose {
         }
         let t = tw.to_array();
         outln!(
-            "vs3d diagnose — {} matched features, λ = {}",
+            "vs3d diagnose — {} matched features, law: {}",
             fs.len(),
-            self.lambda
+            law.describe()
         );
         outln!();
         outln!(
-            "twist (9)       v = [{:+.5}, {:+.5}, {:+.5}] m/s   ω = [{:+.5}, {:+.5}, {:+.5}] rad/s",
+            "twist           v = [{:+.5}, {:+.5}, {:+.5}] m/s   ω = [{:+.5}, {:+.5}, {:+.5}] rad/s",
             t[0],
             t[1],
             t[2],
@@ -115,6 +142,23 @@ impl Diagnose {
                 e.error_norm,
                 e.kind.describe()
             );
+        }
+        outln!();
+        outln!(
+            "the same equilibria under each interaction matrix (kinds from the linearised loop):"
+        );
+        for (k, es) in &per_choice {
+            let mark = if *k == law.interaction { "*" } else { " " };
+            let kinds: Vec<String> = es
+                .iter()
+                .map(|e| format!("{}: {}", e.name, e.kind))
+                .collect();
+            let slow_txt = if es.iter().all(|e| e.slow_start) {
+                "slow start near them"
+            } else {
+                "no slow start"
+            };
+            outln!("  {mark}{:<8} {}; {slow_txt}", k.name(), kinds.join(", "));
         }
         outln!();
         outln!(

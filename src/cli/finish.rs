@@ -140,12 +140,19 @@ pub fn finish_run(
     let fov0 = fov::analyse(k, initial, target, s.margin);
     summary["mode"] = mode.into();
     summary["pivot"] = format!("{:?}", s.pivot).to_lowercase().into();
+    let law = s.law()?;
     summary["lambda"] = s.lambda.into();
+    summary["law"] = serde_json::to_value(law)?;
     summary["dt"] = s.dt.into();
     summary["fov"] = serde_json::to_value(&fov0)?;
-    let slow = vs3d::analysis::slow_start(initial, target, s.lambda, &eqs)
-        .ok()
-        .map(|(_, s)| s);
+    // Section II-C's slow start holds for the current and the desired matrix (the same ω on an
+    // eigen-axis); the mean law turns fastest near θ = π (analysis::variants).
+    let slow = match law.interaction {
+        vs3d::control::Interaction::Mean => None,
+        _ => vs3d::analysis::slow_start(initial, target, law.gain.at(0.0), &eqs)
+            .ok()
+            .map(|(_, s)| s),
+    };
     summary["slow_start"] = serde_json::to_value(&slow)?;
     if let Some(sl) = slow.as_ref().filter(|sl| sl.warning && !s.quiet) {
         errln!("warning: {}", sl.message);
@@ -161,8 +168,16 @@ pub fn finish_run(
         if !s.no_plots {
             let prefix = if mode == "vision" { "vision: " } else { "" };
             let title = format!(
-                "{prefix}θ0 = {}°, r = [{}, {}, {}], λ = {}",
-                s.angle, s.axis[0], s.axis[1], s.axis[2], s.lambda
+                "{prefix}θ0 = {}°, r = [{}, {}, {}], {}",
+                s.angle,
+                s.axis[0],
+                s.axis[1],
+                s.axis[2],
+                if law.is_paper() {
+                    format!("λ = {}", s.lambda)
+                } else {
+                    law.describe()
+                }
             );
             write_plots(
                 dir,

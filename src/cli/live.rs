@@ -382,7 +382,10 @@ impl Servo {
                 refuse_record_over(rec, "--source", Path::new(dir))?;
             }
             if let Some(out) = &self.out {
-                if rec == out || (rec.exists() && std::fs::canonicalize(rec).ok() == std::fs::canonicalize(out).ok()) {
+                if rec == out
+                    || (rec.exists()
+                        && std::fs::canonicalize(rec).ok() == std::fs::canonicalize(out).ok())
+                {
                     bail!("--record and --out are the same directory ({}): a recording goes into a directory of its own; pass another --record", rec.display());
                 }
             }
@@ -521,7 +524,7 @@ impl Servo {
         };
         vs3d::robot::signals::check()?;
         let run_cfg = RunConfig {
-            lambda: cfg.lambda,
+            law: cfg.law,
             saturation,
             hold_timeout: Some(self.reacquire_timeout),
             reacquire: cfg.tracking.reacquire.is_some(),
@@ -722,7 +725,7 @@ impl Servo {
             "latency_ms": {"p50": percentile(&latencies, 0.5), "p99": percentile(&latencies, 0.99), "max": latencies.last().copied().unwrap_or(0.0)},
             "wall_time_s": t_start.elapsed().as_secs_f64(),
             "max_linear_m_s": saturation.max_linear, "max_angular_deg_s": self.max_angular,
-            "lambda": cfg.lambda,
+            "lambda": cfg.law.gain.max(), "law": cfg.law,
             "recording": recording,
         });
         if let Some(d) = &self.out {

@@ -59,6 +59,8 @@ impl Record {
             "angle_deg": s.angle, "axis": s.axis, "translation": s.translation,
             "pivot": format!("{:?}", s.pivot).to_lowercase(),
             "lambda": s.lambda, "dt": s.dt, "duration": s.duration,
+            "interaction": vs3d::control::Interaction::from(s.interaction).name(),
+            "adaptive_gain": s.adaptive_gain.map(|g| [g.at_zero, g.at_infinity, g.slope_at_zero]),
             "fov_guard": s.fov_guard, "margin_px": s.margin,
             "max_linear": s.max_linear, "max_angular_deg": s.max_angular,
             "detector": format!("{:?}", v.detector).to_lowercase(), "ratio": v.ratio, "max_keypoints": v.max_keypoints,

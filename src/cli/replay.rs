@@ -117,6 +117,14 @@ pub struct ReplayOpts {
     /// Gain λ of the law (default: the recording's, else 0.2).
     #[arg(long, value_parser = parse_positive, help_heading = "Law")]
     pub lambda: Option<f64>,
+    /// The interaction matrix: current L(s) (the paper's), desired L(s*) or mean (default: the
+    /// recording's, else current).
+    #[arg(long, value_enum, help_heading = "Law")]
+    pub interaction: Option<InteractionArg>,
+    /// ViSP's adaptive gain L0,LINF,SLOPE0 (e.g. 4,0.4,30) instead of --lambda (default: the
+    /// recording's, else a constant gain).
+    #[arg(long, value_name = "L0,LINF,SLOPE0", value_parser = parse_adaptive_gain, conflicts_with = "lambda", help_heading = "Law")]
+    pub adaptive_gain: Option<vs3d::control::AdaptiveGain>,
     /// Keypoint detector/extractor (default: the recording's, else sift).
     #[arg(long, value_enum, help_heading = "Front end")]
     pub detector: Option<Detector>,
@@ -197,6 +205,38 @@ impl ReplayOpts {
             Some(l) => l,
             None => rec.number("lambda", Range::Positive)?.unwrap_or(0.2),
         };
+        let interaction = match self.interaction {
+            Some(i) => i,
+            None => match rec.get("interaction") {
+                Some(v) => {
+                    let name = v.as_str().with_context(|| {
+                        format!("recording setting 'interaction' must be a string, got {v}")
+                    })?;
+                    <InteractionArg as clap::ValueEnum>::from_str(name, true)
+                        .map_err(|e| anyhow::anyhow!("recording.interaction '{name}': {e}"))?
+                }
+                None => InteractionArg::Current,
+            },
+        };
+        // An explicit --lambda replaces the recording's adaptive gain too.
+        let adaptive = match (self.adaptive_gain, self.lambda) {
+            (Some(g), _) => Some(g),
+            (None, Some(_)) => None,
+            (None, None) => match rec.get("adaptive_gain") {
+                Some(v) => {
+                    let a: Option<[f64; 3]> = serde_json::from_value(v.clone()).ok();
+                    let a = a.with_context(|| {
+                        format!("recording setting 'adaptive_gain' must be [λ0, λ∞, λ'0], got {v}")
+                    })?;
+                    Some(
+                        vs3d::control::AdaptiveGain::new(a[0], a[1], a[2])
+                            .map_err(|e| anyhow::anyhow!("recording.adaptive_gain: {e}"))?,
+                    )
+                }
+                None => None,
+            },
+        };
+        let law = law_from(interaction, lambda, adaptive)?;
         let saturation = Saturation::new(
             rec.number("max_linear", Range::Positive)?.unwrap_or(1.0),
             rec.number("max_angular_deg", Range::Positive)?
@@ -287,7 +327,7 @@ impl ReplayOpts {
             ReplayConfig {
                 tracking,
                 matcher,
-                lambda,
+                law,
                 saturation,
                 target_frame,
             },
@@ -391,7 +431,7 @@ pub(super) fn settings(cfg: &ReplayConfig) -> serde_json::Value {
         "detector": cfg.matcher.detector, "extractor": cfg.matcher.extractor, "ratio": cfg.matcher.ratio,
         "max_keypoints": cfg.matcher.max_features, "klt_window": t.klt.window_size, "klt_levels": t.klt.pyramid_levels,
         "fb_gate_px": t.fb_gate_px, "ransac_threshold_m": t.ransac_threshold, "consistency_m": t.consistency,
-        "border_px": t.border_px, "lambda": cfg.lambda, "target_frame": cfg.target_frame,
+        "border_px": t.border_px, "lambda": cfg.law.gain.max(), "law": cfg.law, "target_frame": cfg.target_frame,
         "max_linear": cfg.saturation.max_linear, "max_angular": cfg.saturation.max_angular,
     })
 }

@@ -49,7 +49,7 @@ pub struct GeometryRun {
 /// [`finish_run`] into `--out`. Used by `simulate` and, in-process, by `paper`.
 pub fn run_geometry(a: &SimArgs) -> anyhow::Result<GeometryRun> {
     super::common::checked_steps(a)?;
-    vs3d::control::check_gain(a.lambda)?;
+    let law = a.law()?;
     let k = camera(&a.camera)?;
     let target = load_target(&a.target)?;
     vs3d::features::validate_points("target", &target, true).context("invalid target")?;
@@ -80,7 +80,7 @@ pub fn run_geometry(a: &SimArgs) -> anyhow::Result<GeometryRun> {
     });
     let cfg = SimConfig {
         camera: k,
-        lambda: a.lambda,
+        law,
         dt: a.dt,
         duration: a.duration,
         ignore_fov: a.ignore_fov,

@@ -14,7 +14,7 @@ use vs3d::vision::{KltParams, SceneRenderer};
 /// The vision-loop configuration from the simulate flags (shared with `record`).
 pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
     super::common::checked_steps(s)?;
-    vs3d::control::check_gain(s.lambda)?;
+    let law = s.law()?;
     let v = &s.vision;
     let mut matcher = v.detector.matcher();
     if v.ratio > 1.0 {
@@ -33,7 +33,7 @@ pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
     klt.validate()?;
     let base = SimConfig {
         camera: camera(&s.camera)?,
-        lambda: s.lambda,
+        law,
         dt: s.dt,
         duration: s.duration,
         ignore_fov: false,
@@ -107,7 +107,7 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
 pub fn execute(
     s: &SimArgs,
 ) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
-    vs3d::control::check_gain(s.lambda)?;
+    s.law()?;
     if s.initial.is_some() {
         bail!("--initial is a points file for --geometry; vision mode starts from the displacement of its scene's target view");
     }

@@ -30,7 +30,7 @@ pub enum ReplayError {
 pub struct ReplayConfig {
     pub tracking: TrackingConfig,
     pub matcher: MatcherConfig,
-    pub lambda: f64,
+    pub law: crate::control::Law,
     pub saturation: Saturation,
     /// Use frame `K` (manifest index) as the target instead of the manifest's target.
     pub target_frame: Option<u64>,
@@ -210,7 +210,9 @@ pub struct ReplaySummary {
     pub rigid_fits: usize,
     pub final_error_norm: f64,
     pub ground_truth: Option<GroundTruth>,
+    /// λ, or λ(0) of an adaptive gain (the whole choice is in `law`).
     pub lambda: f64,
+    pub law: crate::control::Law,
     /// A rosbag2 bag: topics, encodings, messages and the unpaired ones skipped.
     pub bag: Option<super::bag::BagInfo>,
 }
@@ -223,7 +225,10 @@ pub fn replay(
     cfg: &ReplayConfig,
     sink: &mut dyn FnMut(&ReplayRow) -> Result<(), String>,
 ) -> Result<ReplaySummary, ReplayError> {
-    crate::control::check_gain(cfg.lambda).map_err(|e| ReplayError::Setup(e.to_string()))?;
+    cfg.law
+        .gain
+        .check()
+        .map_err(|e| ReplayError::Setup(e.to_string()))?;
     let k = seq.colour;
     let (target, target_label) = match cfg.target_frame {
         Some(ix) => {
@@ -307,7 +312,8 @@ pub fn replay(
         rigid_fits: 0,
         final_error_norm: f64::NAN,
         ground_truth: None,
-        lambda: cfg.lambda,
+        lambda: cfg.law.gain.max(),
+        law: cfg.law,
         bag: seq.bag.as_ref().map(|b| b.info.clone()),
     };
     let (mut rms_sum, mut rms_n) = (0.0, 0usize);
@@ -315,7 +321,7 @@ pub fn replay(
     let mut counts: Vec<usize> = Vec::new();
     let mut prev_number: Option<u64> = None;
     let run_cfg = RunConfig {
-        lambda: cfg.lambda,
+        law: cfg.law,
         saturation: cfg.saturation,
         // Replay holds to the end of the sequence: every frame gets a row.
         hold_timeout: None,

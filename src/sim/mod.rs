@@ -12,7 +12,7 @@ pub mod scene_file;
 pub mod vision;
 
 use crate::camera::Intrinsics;
-use crate::control::{law_unchecked, projection_norms, Saturation, Twist};
+use crate::control::{projection_norms, Gain, Law, Saturation, Twist};
 use crate::features::{validate_points, FeatureError};
 use crate::fov::{FovError, FovGuard, RecoveryPlan};
 use crate::geometry::{centroid, rotation_from_axis_angle, se3_exp, GeometryError};
@@ -84,7 +84,8 @@ pub struct Noise {
 #[derive(Debug, Clone)]
 pub struct SimConfig {
     pub camera: Intrinsics,
-    pub lambda: f64,
+    /// The law: the paper's `Law::paper(λ)`, or ViSP's other interaction matrices and gains.
+    pub law: Law,
     pub dt: f64,
     pub duration: f64,
     /// No image bounds, no feature is ever lost (Section II's setting).
@@ -146,7 +147,7 @@ impl SimConfig {
     }
 
     pub fn validate(&self) -> Result<(), SimError> {
-        crate::control::check_gain(self.lambda)?;
+        self.law.gain.check()?;
         self.steps()?;
         if !(self.margin_px.is_finite() && self.margin_px >= 0.0) {
             return Err(SimError::Invalid(format!(
@@ -380,7 +381,7 @@ pub fn run(
         let (en, ein, enn) = projection_norms(&cur, &tgt)?;
         let converged_now = en <= CONVERGED_FRACTION * *e0.get_or_insert(en);
         // Control.
-        let (raw, phase) = match command(guard.as_mut(), k, &cur, &tgt, cfg.lambda)? {
+        let (raw, phase) = match command(guard.as_mut(), k, &cur, &tgt, &cfg.law)? {
             Command::Move { raw, phase } => (raw, phase),
             Command::Stop { reason, phase } => {
                 stop_reason = Some(format!(
@@ -459,9 +460,15 @@ pub(crate) fn command(
     k: &Intrinsics,
     cur: &[Vector3<f64>],
     tgt: &[Vector3<f64>],
-    lambda: f64,
+    law: &Law,
 ) -> Result<Command, SimError> {
     if let Some(g) = guard {
+        // Phase 1 runs far from the goal by construction (the features do not fit the view):
+        // an adaptive gain applies its far-away value λ∞ there.
+        let lambda = match law.gain {
+            Gain::Constant { lambda } => lambda,
+            Gain::Adaptive(a) => a.at_infinity,
+        };
         match g.step(k, cur, lambda) {
             Ok(Some(raw)) => return Ok(Command::Move { raw, phase: 1 }),
             Ok(None) => {}
@@ -474,7 +481,7 @@ pub(crate) fn command(
             Err(e) => return Err(e.into()),
         }
     }
-    match law_unchecked(cur, tgt, lambda) {
+    match law.twist_unchecked(cur, tgt) {
         Ok(raw) => Ok(Command::Move { raw, phase: 2 }),
         Err(e @ crate::control::LawError::NonFinite) => Ok(Command::Stop {
             reason: e.to_string(),

@@ -1,6 +1,6 @@
 use super::*;
 use crate::analysis::equilibria;
-use crate::control::law;
+use crate::control::{law, Law};
 
 pub(crate) fn paper_target() -> Vec<Vector3<f64>> {
     let s = include_str!("../../datasets/paper_target_37.json");
@@ -22,7 +22,7 @@ pub(crate) fn paper_target() -> Vec<Vector3<f64>> {
 fn cfg(lambda: f64, duration: f64) -> SimConfig {
     SimConfig {
         camera: Intrinsics::d435i(),
-        lambda,
+        law: Law::paper(lambda),
         dt: 1.0 / 30.0,
         duration,
         ignore_fov: true,
@@ -384,12 +384,12 @@ fn non_finite_twist_stops_instead_of_commanding() {
     .unwrap();
     let mut g = FovGuard::new(&k, &init, &t, 0.0).unwrap();
     assert!(matches!(
-        command(Some(&mut g), &k, &init, &t, 0.5).unwrap(),
+        command(Some(&mut g), &k, &init, &t, &Law::paper(0.5)).unwrap(),
         Command::Move { phase: 1, .. }
     ));
     // A corrupted plan: the phase-1 twist is NaN.
     g.plan.as_mut().unwrap().waypoint[1] = f64::NAN;
-    match command(Some(&mut g), &k, &init, &t, 0.5).unwrap() {
+    match command(Some(&mut g), &k, &init, &t, &Law::paper(0.5)).unwrap() {
         Command::Stop { reason, phase } => {
             assert_eq!(phase, 1);
             assert!(reason.contains("recovery"), "{reason}");
@@ -398,11 +398,11 @@ fn non_finite_twist_stops_instead_of_commanding() {
     }
     // Without a guard the law is used; features 10¹⁶⁰ m away overflow its twist.
     assert!(matches!(
-        command(None, &k, &init, &t, 0.5).unwrap(),
+        command(None, &k, &init, &t, &Law::paper(0.5)).unwrap(),
         Command::Move { phase: 2, .. }
     ));
     let far: Vec<_> = init.iter().map(|p| p * 1e160).collect();
-    match command(None, &k, &far, &t, 0.5).unwrap() {
+    match command(None, &k, &far, &t, &Law::paper(0.5)).unwrap() {
         Command::Stop { reason, phase } => {
             assert_eq!(phase, 2);
             assert!(reason.contains("non-finite"), "{reason}");

@@ -361,7 +361,7 @@ pub fn run_vision(
     let n_initial = ids.len() as u64;
     let mut saturated_steps = 0;
     let run_cfg = crate::runner::RunConfig {
-        lambda: base.lambda,
+        law: base.law,
         saturation: base.saturation,
         // Without re-acquisition there is nothing to wait for: stop at once.
         hold_timeout: Some(match cfg.tracking.reacquire {
