@@ -123,3 +123,74 @@ fn servo_reference_errors_are_results_not_aborts() {
     // Still usable afterwards.
     assert!(servo.compute(&target, &target, 0.5).is_ok());
 }
+
+/// vs3d's `--interaction current|desired|mean`, with a constant gain and with ViSP's
+/// `vpAdaptiveGain`, against `vpServo` with the same interaction-matrix type and gain: both are
+/// least-squares solutions of the same system (closed form vs SVD) times the same gain evaluated
+/// at ‖L̂⁺e‖∞, so they agree to rounding (1e-9 relative; ViSP's pseudo-inverse threshold 1e-6 is
+/// far below these sets' conditioning).
+#[test]
+fn every_interaction_kind_and_adaptive_gain_matches_vpservo() {
+    use vs3d::control::{AdaptiveGain, Gain, Interaction, Law};
+    let mut rng = ChaCha8Rng::seed_from_u64(0xada9);
+    let kinds = [
+        (Interaction::Current, InteractionMatrixKind::Current),
+        (Interaction::Desired, InteractionMatrixKind::Desired),
+        (Interaction::Mean, InteractionMatrixKind::Mean),
+    ];
+    for (ours_kind, visp_kind) in kinds {
+        for adaptive in [false, true] {
+            let mut servo = ServoReference::new(visp_kind).expect("vpServo");
+            let g = AdaptiveGain::new(4.0, 0.4, 30.0).unwrap();
+            if adaptive {
+                servo.set_adaptive_gain(4.0, 0.4, 30.0).expect("vpAdaptiveGain");
+            }
+            let mut worst = 0.0f64;
+            for trial in 0..150 {
+                let n = rng.gen_range(4..40);
+                let target = random_points(&mut rng, n);
+                let r = random_rotation(&mut rng, 2.5);
+                let p = Vector3::new(
+                    rng.gen_range(-0.1..0.1),
+                    rng.gen_range(-0.1..0.1),
+                    rng.gen_range(-0.1..0.1),
+                );
+                let noise = if trial % 2 == 0 { 0.0 } else { 0.01 };
+                let current: Vec<Vector3<f64>> = target
+                    .iter()
+                    .map(|s| {
+                        let mut c =
+                            r * s + p + random_unit(&mut rng) * noise * rng.gen_range(0.0..1.0);
+                        c.z = c.z.max(0.05);
+                        c
+                    })
+                    .collect();
+                let lambda = rng.gen_range(0.05..3.0);
+                let law = Law {
+                    interaction: ours_kind,
+                    gain: if adaptive {
+                        Gain::Adaptive(g)
+                    } else {
+                        Gain::Constant { lambda }
+                    },
+                };
+                let Ok(ours) = law.twist(&current, &target) else {
+                    // Only a (near-)collinear midpoint set, which random rotations close to π
+                    // can make: vpServo then cuts a singular value and the two legitimately
+                    // differ.
+                    assert_eq!(ours_kind, Interaction::Mean, "trial {trial}");
+                    continue;
+                };
+                let visp = servo.compute(&current, &target, lambda).expect("compute");
+                let rel = max_abs_diff(&ours.to_array(), &visp) / inf_norm(&visp).max(1e-300);
+                worst = worst.max(rel);
+                assert!(
+                    rel < 1e-9,
+                    "{ours_kind:?} adaptive={adaptive} trial {trial}: {rel:e}\n vs3d {:?}\n ViSP {visp:?}",
+                    ours.to_array()
+                );
+            }
+            eprintln!("{ours_kind:?} adaptive={adaptive}: worst relative difference {worst:e}");
+        }
+    }
+}

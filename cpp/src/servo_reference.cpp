@@ -17,12 +17,15 @@
 #include <cmath>
 
 #include <visp3/visual_features/vpFeaturePoint3D.h>
+#include <visp3/vs/vpAdaptiveGain.h>
 #include <visp3/vs/vpServo.h>
 
 namespace vs3d {
 
 struct ServoReference::Impl {
   InteractionMatrixKind kind;
+  bool adaptive = false;
+  vpAdaptiveGain gain;
   // Declared before `task` so that they outlive it: ~vpServo() (kill()) still reads the features.
   std::vector<std::unique_ptr<vpFeaturePoint3D>> s, s_star;
   std::unique_ptr<vpServo> task;
@@ -95,7 +98,10 @@ CameraTwist ServoReference::compute(rust::Slice<const double> current, rust::Sli
       impl_->s[i]->buildFrom(current[3 * i], current[3 * i + 1], current[3 * i + 2]);
       impl_->s_star[i]->buildFrom(target[3 * i], target[3 * i + 1], target[3 * i + 2]);
     }
-    impl_->task->setLambda(lambda);
+    if (impl_->adaptive)
+      impl_->task->setLambda(impl_->gain);
+    else
+      impl_->task->setLambda(lambda);
     const vpColVector v = impl_->task->computeControlLaw();
     if (v.size() != 6)
       throw std::runtime_error("vpServo returned a velocity of size " + std::to_string(v.size()));
@@ -103,6 +109,18 @@ CameraTwist ServoReference::compute(rust::Slice<const double> current, rust::Sli
     for (unsigned int i = 0; i < 6; ++i)
       t.v[i] = v[i];
     return t;
+  });
+}
+
+void ServoReference::set_adaptive_gain(double at_zero, double at_infinity, double slope_at_zero)
+{
+  detail::guarded("ServoReference::set_adaptive_gain", [&] {
+    if (!(std::isfinite(at_zero) && std::isfinite(at_infinity) && std::isfinite(slope_at_zero) &&
+          at_infinity > 0.0 && at_zero >= at_infinity && slope_at_zero > 0.0))
+      throw std::invalid_argument("adaptive gain needs finite lambda(0) >= lambda(inf) > 0 and slope > 0");
+    impl_->gain.initStandard(at_zero, at_infinity, slope_at_zero);
+    impl_->adaptive = true;
+    return 0;
   });
 }
 

@@ -277,6 +277,12 @@ pub(crate) mod bridge {
             target: &[f64],
             lambda: f64,
         ) -> Result<CameraTwist>;
+        fn set_adaptive_gain(
+            self: Pin<&mut ServoReference>,
+            at_zero: f64,
+            at_infinity: f64,
+            slope_at_zero: f64,
+        ) -> Result<()>;
         fn interaction_matrix(self: &ServoReference) -> Result<Vec<f64>>;
         fn error(self: &ServoReference) -> Result<Vec<f64>>;
 

@@ -72,6 +72,20 @@ impl ServoReference {
         self.compute_flat(&flat(current), &flat(target), lambda)
     }
 
+    /// Use ViSP's `vpAdaptiveGain(λ₀, λ∞, λ'₀)` (`initStandard`) from now on; the `lambda`
+    /// argument of [`compute`](Self::compute) is then ignored.
+    pub fn set_adaptive_gain(
+        &mut self,
+        at_zero: f64,
+        at_infinity: f64,
+        slope_at_zero: f64,
+    ) -> Result<(), VisionError> {
+        Ok(self
+            .inner
+            .pin_mut()
+            .set_adaptive_gain(at_zero, at_infinity, slope_at_zero)?)
+    }
+
     /// The `3n × 6` interaction matrix used by the last [`compute`](Self::compute) (empty before).
     pub fn interaction_matrix(&self) -> Result<DMatrix<f64>, VisionError> {
         let l = self.inner.interaction_matrix()?;

@@ -148,6 +148,9 @@ public:
   ServoReference &operator=(const ServoReference &) = delete;
 
   CameraTwist compute(rust::Slice<const double> current, rust::Slice<const double> target, double lambda);
+  // From now on compute() uses vpAdaptiveGain(at_zero, at_infinity, slope_at_zero) and ignores
+  // its lambda argument.
+  void set_adaptive_gain(double at_zero, double at_infinity, double slope_at_zero);
   rust::Vec<double> interaction_matrix() const;
   rust::Vec<double> error() const;
 
