@@ -122,6 +122,52 @@ fn bench_law_vs_vpservo(c: &mut Criterion) {
     g.finish();
 }
 
+/// `law_kinds/<kind>/n37`: vs3d's law for each interaction matrix (and ViSP's adaptive gain)
+/// beside `vpServo` with the same type and gain, on the same 37 points.
+fn bench_law_kinds(c: &mut Criterion) {
+    use vs3d::control::{AdaptiveGain, Gain, Interaction, Law};
+    use vs3d::vision::InteractionMatrixKind;
+    let (cur, tgt) = points(N_FEATURES);
+    let flat = |p: &[Vector3<f64>]| p.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();
+    let (cur_flat, tgt_flat) = (flat(&cur), flat(&tgt));
+    let adaptive = AdaptiveGain::new(4.0, 0.4, 30.0).expect("gain");
+    for (kind, vk) in [
+        (Interaction::Current, InteractionMatrixKind::Current),
+        (Interaction::Desired, InteractionMatrixKind::Desired),
+        (Interaction::Mean, InteractionMatrixKind::Mean),
+    ] {
+        for (gain_name, gain) in [
+            ("constant", Gain::Constant { lambda: LAMBDA }),
+            ("adaptive", Gain::Adaptive(adaptive)),
+        ] {
+            let law = Law { interaction: kind, gain };
+            let mut servo = ServoReference::new(vk).expect("vpServo");
+            if let Gain::Adaptive(a) = gain {
+                servo
+                    .set_adaptive_gain(a.at_zero, a.at_infinity, a.slope_at_zero)
+                    .expect("vpAdaptiveGain");
+            }
+            let ours = law.twist(&cur, &tgt).expect("law").to_array();
+            let visp = servo.compute_flat(&cur_flat, &tgt_flat, LAMBDA).expect("vpServo");
+            assert!(rel_diff(&ours, &visp) < 1e-9, "{kind:?} {gain_name}");
+            let mut g = c.benchmark_group(format!("law_kinds/{}_{gain_name}/n{N_FEATURES}", kind.name()));
+            g.measurement_time(Duration::from_secs(1))
+                .warm_up_time(Duration::from_millis(300));
+            g.bench_function("vs3d", |b| {
+                b.iter(|| law.twist(black_box(&cur), black_box(&tgt)).expect("law"))
+            });
+            g.bench_function("vpServo", |b| {
+                b.iter(|| {
+                    servo
+                        .compute_flat(black_box(&cur_flat), black_box(&tgt_flat), LAMBDA)
+                        .expect("vpServo")
+                })
+            });
+            g.finish();
+        }
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // b. frame pipeline
 // ---------------------------------------------------------------------------------------------
@@ -753,6 +799,7 @@ fn bench_front_end(c: &mut Criterion) {
 criterion_group!(
     benches,
     bench_law_vs_vpservo,
+    bench_law_kinds,
     bench_frame_pipeline,
     bench_front_end
 );
