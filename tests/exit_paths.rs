@@ -414,7 +414,7 @@ fn the_watchdog_follows_a_slow_camera() {
 fn live_outputs_refuse_what_would_mislead() {
     let dir = tempfile::tempdir().unwrap();
     let src = dir.path().join("src");
-    copy_dir(&seq("vision-178deg"), &src);
+    common::copy_dir(&seq("vision-178deg"), &src);
     let before = std::fs::read(src.join("sequence.json")).unwrap();
     let (rx, spec) = robot();
     let o = live_servo(&src, &spec)
@@ -464,17 +464,4 @@ fn live_outputs_refuse_what_would_mislead() {
         serde_json::from_str(&std::fs::read_to_string(out.join("live.json")).unwrap()).unwrap();
     assert_eq!(s["max_angular_deg_s"].as_f64(), Some(30.0));
     assert_eq!(s["max_linear_m_s"].as_f64(), Some(0.1));
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let t = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_dir(&e.path(), &t);
-        } else {
-            std::fs::copy(e.path(), &t).unwrap();
-        }
-    }
 }
