@@ -14,7 +14,8 @@ use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
 /// the current directory; a sequence is a directory with a `sequence.json` and an `expected/`,
 /// or any `sequence.json` directory with `--update`; a rosbag2 bag is a directory with a
 /// `metadata.yaml` and an `expected/`, or a directory holding one `.mcap` file and an
-/// `expected/`, the single-file bag's outputs) and compares its rows with
+/// `expected/`, the single-file bag's outputs; a TUM RGB-D sequence is a directory with
+/// `rgb.txt`, `depth.txt` and an `expected/`) and compares its rows with
 /// `DIR/expected/replay.csv`, column by column, within the absolute tolerances of
 /// `DIR/expected/expected.json`; also the frame count and completeness. Prints a table and
 /// exits 1 on any regression. `--update` rewrites the expected outputs (keeping the stated
@@ -262,12 +263,15 @@ fn discover(root: &Path, update: bool) -> anyhow::Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// The sequence directory `d` is, if any: a vs3d sequence (`sequence.json`) or a rosbag2 bag
-/// (`metadata.yaml`), both with `expected/` inside; or a directory holding `expected/` and
+/// The sequence directory `d` is, if any: a vs3d sequence (`sequence.json`), a rosbag2 bag
+/// (`metadata.yaml`) or a TUM RGB-D sequence (`rgb.txt` and `depth.txt`), with `expected/` inside; or a directory holding `expected/` and
 /// exactly one `.mcap` file, whose sequence is that single-file bag (`DIR/x.mcap` with
 /// `DIR/expected/`).
 fn sequence_in(d: &Path) -> anyhow::Result<Option<PathBuf>> {
-    if d.join(vs3d::dataset::MANIFEST).is_file() || d.join(vs3d::dataset::bag::METADATA).is_file() {
+    if d.join(vs3d::dataset::MANIFEST).is_file()
+        || d.join(vs3d::dataset::bag::METADATA).is_file()
+        || vs3d::dataset::tum::is_tum(d)
+    {
         return Ok(Some(d.to_path_buf()));
     }
     if !d.join("expected").is_dir() {
@@ -525,7 +529,7 @@ impl Regress {
             let found = discover(r, self.update)?;
             if found.is_empty() {
                 bail!(
-                    "no sequence (a directory with {} or {} and expected/, or one .mcap file and expected/) under {}",
+                    "no sequence (a directory with {}, {} or TUM's rgb.txt and depth.txt, and expected/; or one .mcap file and expected/) under {}",
                     vs3d::dataset::MANIFEST,
                     vs3d::dataset::bag::METADATA,
                     r.display()

@@ -34,6 +34,13 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 /// from 0), `t` its stamp minus the first pair's, the intrinsics those of the camera info; it
 /// has no target (default: the last pair) and no poses. Topics: see `--bag-prefix`.
 ///
+/// A TUM RGB-D sequence is read as TUM's tools read it: frame K is the K-th image of `rgb.txt`
+/// (from 0) paired with a depth image of `depth.txt` as `associate.py` pairs them (nearest
+/// stamps within 0.02 s, greedily, each image once; a colour image left without depth is a
+/// dropped frame), `t` its stamp minus the first frame's, depth = PNG value / depth_factor,
+/// ground truth from `groundtruth.txt` interpolated to the colour stamps (none outside its
+/// span); no target (default: the last frame).
+///
 /// The front end re-acquires (matches the current image to the target again) when the tracked
 /// set thins out, and holds when fewer than 3 usable features remain: that frame's row has
 /// state `holding`, no error and a zero twist, and replay goes on to the next frame. A first
@@ -53,9 +60,11 @@ use vs3d::vision::{KltParams, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
 /// `holding` or `reacquired` (features added on this frame), `features_added` their number.
 #[derive(Debug, Args)]
 pub struct Replay {
-    /// The sequence: a directory (vs3d `sequence.json`, or ViSP `mbt-depth/castel` /
-    /// `Castle-simu`), or a rosbag2 bag with MCAP storage (its directory with `metadata.yaml`,
-    /// or a single `.mcap` file; topics below).
+    /// The sequence: a directory (vs3d `sequence.json`, ViSP `mbt-depth/castel` /
+    /// `Castle-simu`, or TUM RGB-D: `rgb.txt`, `depth.txt`, optional `groundtruth.txt` and
+    /// `camera.yaml` with fx, fy, cx, cy, width, height[, depth_factor (default 5000)]), or a
+    /// rosbag2 bag with MCAP storage (its directory with `metadata.yaml`, or a single `.mcap`
+    /// file; topics below).
     dir: PathBuf,
     /// Output directory.
     #[arg(long)]

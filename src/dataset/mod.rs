@@ -1,5 +1,6 @@
 //! Recorded RGB-D sequences: the on-disk format, a writer, a streaming reader with validation,
-//! depth registration into the colour frame, and readers for ViSP's `mbt-depth` sequences.
+//! depth registration into the colour frame, and readers for ViSP's `mbt-depth` sequences and
+//! the TUM RGB-D benchmark format ([`tum`]).
 //!
 //! # The vs3d format
 //! A dataset is a directory:
@@ -33,6 +34,7 @@ pub mod register;
 pub mod replay;
 pub mod ros_image;
 pub mod source;
+pub mod tum;
 pub mod visp;
 pub mod writer;
 

@@ -1,7 +1,7 @@
 //! Opening a sequence (any format) and reading its frames, with validation.
 
 use super::bag::{Bag, BagTopics};
-use super::{frame_err, manifest, manifest_err, register, visp, DatasetError, MANIFEST};
+use super::{frame_err, manifest, manifest_err, register, tum, visp, DatasetError, MANIFEST};
 use crate::camera::Intrinsics;
 use crate::frontend::depth::DepthImage;
 use crate::geometry::Rigid;
@@ -36,6 +36,9 @@ pub enum SequenceFormat {
     /// A rosbag2 recording with MCAP storage (a directory with `metadata.yaml`, or one `.mcap`
     /// file) of realsense2_camera's colour, aligned depth and camera info topics.
     Rosbag2,
+    /// The TUM RGB-D benchmark format: `rgb.txt`, `depth.txt`, optional `groundtruth.txt`,
+    /// and the intrinsics in `camera.yaml` (fx, fy, cx, cy, width, height[, depth_factor]).
+    Tum,
 }
 
 /// One frame's files and metadata (no pixels). In a bag, `rgb` and `depth` name the MCAP
@@ -84,8 +87,8 @@ pub struct LoadedFrame {
 }
 
 impl Sequence {
-    /// Open `dir`: the given format, or detected (a `sequence.json`, ViSP's file layout, or a
-    /// rosbag2 bag). A bag is read with realsense2_camera's default topics.
+    /// Open `dir`: the given format, or detected (a `sequence.json`, ViSP's file layout, a
+    /// rosbag2 bag, or a TUM RGB-D sequence's `rgb.txt` and `depth.txt`). A bag is read with realsense2_camera's default topics.
     pub fn open(dir: &Path, format: Option<SequenceFormat>) -> Result<Sequence, DatasetError> {
         Sequence::open_with(dir, format, &BagTopics::default())
     }
@@ -106,13 +109,14 @@ impl Sequence {
         }
         let format = match format {
             Some(f) => f,
-            None => detect(dir).ok_or_else(|| manifest_err(dir, format!("no {MANIFEST}, not a ViSP mbt-depth sequence (castel/ or Images/+Depth/+CameraPose/) and not a rosbag2 bag ({} or an MCAP file); pass --format", super::bag::METADATA)))?,
+            None => detect(dir).ok_or_else(|| manifest_err(dir, format!("no {MANIFEST}, not a ViSP mbt-depth sequence (castel/ or Images/+Depth/+CameraPose/) and not a rosbag2 bag ({} or an MCAP file) and not a TUM RGB-D sequence (rgb.txt and depth.txt); pass --format", super::bag::METADATA)))?,
         };
         match format {
             SequenceFormat::Vs3d => manifest::open_native(dir),
             SequenceFormat::VispCastel => visp::open_castel(dir),
             SequenceFormat::VispCastleSimu => visp::open_castle_simu(dir),
             SequenceFormat::Rosbag2 => open_bag(dir, topics),
+            SequenceFormat::Tum => tum::open_tum(dir),
         }
     }
 
@@ -212,6 +216,8 @@ pub fn detect(dir: &Path) -> Option<SequenceFormat> {
         && dir.join("CameraPose").is_dir()
     {
         Some(SequenceFormat::VispCastleSimu)
+    } else if tum::is_tum(dir) {
+        Some(SequenceFormat::Tum)
     } else {
         None
     }
