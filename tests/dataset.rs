@@ -5,20 +5,13 @@
 mod common;
 
 use assert_cmd::Command;
-use common::copy_dir;
+use common::{copy_dir, visp};
 use std::path::{Path, PathBuf};
 
-const VISP_MBT: &str = "/usr/share/visp-images-data/ViSP-images/mbt-depth";
 const REPO_SEQ: &str = "datasets/sequences/vision-178deg";
 
 fn vs3d() -> Command {
     Command::cargo_bin("vs3d").unwrap()
-}
-
-fn visp(name: &str) -> PathBuf {
-    let p = Path::new(VISP_MBT).join(name);
-    assert!(p.is_dir(), "ViSP sequence {} is missing: install the Debian package visp-images-data (scripts/setup does)", p.display());
-    p
 }
 
 /// CSV rows as name → value maps (empty fields are NaN).

@@ -110,7 +110,7 @@ pub fn parse_list(text: &str, n_fields: usize, what: &str) -> Result<Vec<ListLin
                 return Err(format!(
                     "line {line}: timestamp {ts} is not after line {}'s {} (the lines must be sorted by time, each stamp once)",
                     p.line,
-                    Num(p.stamp)
+                    stamp_text(p.stamp)
                 ));
             }
         }
@@ -121,6 +121,14 @@ pub fn parse_list(text: &str, n_fields: usize, what: &str) -> Result<Vec<ListLin
         });
     }
     Ok(out)
+}
+
+/// A timestamp for a message: up to 6 decimals (TUM's precision), no trailing zeros, never
+/// in scientific notation (TUM's stamps are Unix times, ~1.3e9 s).
+pub fn stamp_text(t: f64) -> String {
+    let s = format!("{t:.6}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    s.to_string()
 }
 
 /// At most 60 characters of `s` for a message.
@@ -369,11 +377,11 @@ pub fn open_tum(dir: &Path) -> Result<Sequence, DatasetError> {
             format!(
                 "no colour image has a depth image within {MAX_TIME_DIFFERENCE} s: {RGB_LIST} has {} stamps from {} to {} s, {DEPTH_LIST} {} from {} to {} s",
                 ta.len(),
-                Num(ta[0]),
-                Num(ta[ta.len() - 1]),
+                stamp_text(ta[0]),
+                stamp_text(ta[ta.len() - 1]),
                 tb.len(),
-                Num(tb[0]),
-                Num(tb[tb.len() - 1])
+                stamp_text(tb[0]),
+                stamp_text(tb[tb.len() - 1])
             ),
         ));
     };

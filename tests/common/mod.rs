@@ -10,6 +10,18 @@ use vs3d::camera::Intrinsics;
 use vs3d::geometry::Rigid;
 use vs3d::vision::{Pose, RenderedFrame, SceneRenderer};
 
+pub mod tum;
+
+/// ViSP's RGB-D tracking sequences (Debian's visp-images-data).
+pub const VISP_MBT: &str = "/usr/share/visp-images-data/ViSP-images/mbt-depth";
+
+/// A ViSP `mbt-depth` sequence (`castel`, `Castle-simu`), asserted present.
+pub fn visp(name: &str) -> std::path::PathBuf {
+    let p = std::path::Path::new(VISP_MBT).join(name);
+    assert!(p.is_dir(), "ViSP sequence {} is missing: install the Debian package visp-images-data (scripts/setup does)", p.display());
+    p
+}
+
 /// D435i colour intrinsics (paper, Table I).
 pub fn d435i() -> Intrinsics {
     Intrinsics::new(611.7402, 611.7601, 314.7, 246.49, 640, 480).expect("valid intrinsics")
