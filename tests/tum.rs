@@ -67,7 +67,11 @@ type Table = (Vec<String>, Vec<Vec<String>>);
 fn table(csv: &str) -> Table {
     let mut l = csv.lines();
     let h = l.next().unwrap().split(',').map(String::from).collect();
-    (h, l.map(|r| r.split(',').map(String::from).collect()).collect())
+    (
+        h,
+        l.map(|r| r.split(',').map(String::from).collect())
+            .collect(),
+    )
 }
 
 /// The cells where `a` and `b` differ, as (frame, column, a, b), and per column the largest
@@ -106,7 +110,10 @@ fn castle_simu_tum_copy_replays_like_the_original() {
     let c = write_tum_copy(&src, &tum, exact_factor(CASTLE_SIMU_DEPTH_SCALE), 1);
     assert_eq!((c.frames, c.inexact), (40, 0));
 
-    let (a, b) = (Sequence::open(&src, None).unwrap(), Sequence::open(&tum, None).unwrap());
+    let (a, b) = (
+        Sequence::open(&src, None).unwrap(),
+        Sequence::open(&tum, None).unwrap(),
+    );
     assert_eq!(b.format, vs3d::dataset::SequenceFormat::Tum);
     assert_eq!(a.colour, b.colour);
     assert_eq!(a.depth_scale, b.depth_scale);
@@ -116,10 +123,20 @@ fn castle_simu_tum_copy_replays_like_the_original() {
         // Stamps are written with 6 decimals as TUM's are (and read back at ~1.3e9 s): t
         // agrees within 1 µs, and replay.csv prints it with 6 decimals.
         assert_eq!(fa.index, fb.index);
-        assert!((fa.t - fb.t).abs() < 1e-6, "frame {}: t {} vs {}", fa.index, fa.t, fb.t);
+        assert!(
+            (fa.t - fb.t).abs() < 1e-6,
+            "frame {}: t {} vs {}",
+            fa.index,
+            fa.t,
+            fb.t
+        );
         let (la, lb) = (a.load(fa, "a").unwrap(), b.load(fb, "b").unwrap());
         assert!(la.grey == lb.grey, "frame {}: grey differs", fa.index);
-        assert!(la.depth.data == lb.depth.data, "frame {}: depth differs", fa.index);
+        assert!(
+            la.depth.data == lb.depth.data,
+            "frame {}: depth differs",
+            fa.index
+        );
         let (pa, pb) = (fa.world_from_cam.unwrap(), fb.world_from_cam.unwrap());
         worst_rot = worst_rot.max((pa.rot() - pb.rot()).abs().max());
         assert!((pa.trans() - pb.trans()).norm() < 1e-15);
@@ -133,12 +150,22 @@ fn castle_simu_tum_copy_replays_like_the_original() {
         let (ca, cb) = (replay(&src, &oa, args), replay(&tum, &ob, args));
         assert_eq!(json(&ob.join("replay.json"))["format"], "tum");
         let (cells, worst) = diff(&ca, &cb);
-        eprintln!("{args:?}: {} cells differ; largest per column {worst:?}", cells.len());
+        eprintln!(
+            "{args:?}: {} cells differ; largest per column {worst:?}",
+            cells.len()
+        );
         for (frame, col, x, y) in &cells {
-            assert!(GT_COLS.contains(&col.as_str()), "frame {frame}: {col}: ViSP {x}, TUM {y}");
+            assert!(
+                GT_COLS.contains(&col.as_str()),
+                "frame {frame}: {col}: ViSP {x}, TUM {y}"
+            );
         }
         for (col, d) in &worst {
-            let tol = if col == GT_COLS[0] { GT_DEG_TOL } else { GT_M_TOL };
+            let tol = if col == GT_COLS[0] {
+                GT_DEG_TOL
+            } else {
+                GT_M_TOL
+            };
             assert!(*d <= tol, "{col}: {d} > {tol}");
         }
         std::fs::remove_dir_all(&oa).unwrap();
@@ -172,14 +199,24 @@ fn castel_tum_copy_replays_like_the_original() {
         c.inexact, c.max_depth_err_m
     );
     assert_eq!(c.frames, 30);
-    assert!(c.max_depth_err_m <= 0.5 / 5000.0 + 1e-7, "{}", c.max_depth_err_m);
+    assert!(
+        c.max_depth_err_m <= 0.5 / 5000.0 + 1e-7,
+        "{}",
+        c.max_depth_err_m
+    );
     let (oa, ob) = (tmp.path().join("visp"), tmp.path().join("tumout"));
     let (ca, cb) = (replay(&src, &oa, &[]), replay(&tum, &ob, &[]));
     assert_eq!(json(&ob.join("replay.json"))["format"], "tum");
     let (cells, worst) = diff(&ca, &cb);
-    eprintln!("castel: {} cells differ; largest per column {worst:?}", cells.len());
+    eprintln!(
+        "castel: {} cells differ; largest per column {worst:?}",
+        cells.len()
+    );
     for (frame, col, x, y) in &cells {
-        assert!(!DISCRETE.contains(&col.as_str()), "frame {frame}: {col}: ViSP {x}, TUM {y}");
+        assert!(
+            !DISCRETE.contains(&col.as_str()),
+            "frame {frame}: {col}: ViSP {x}, TUM {y}"
+        );
     }
     // The continuous columns, within about twice what 0.1 mm of depth requantisation moved
     // them (measured: error norms 1.1e-4, rigid angle 0.013°, rigid p 0.08 mm, rigid RMS
@@ -200,11 +237,19 @@ fn castel_tum_copy_replays_like_the_original() {
     }
     let (rows_a, rows_b) = (table(&ca).1, table(&cb).1);
     let h = table(&ca).0;
-    let at = |r: &[String], c: &str| r[h.iter().position(|x| x == c).unwrap()].parse::<f64>().unwrap_or(0.0);
+    let at = |r: &[String], c: &str| {
+        r[h.iter().position(|x| x == c).unwrap()]
+            .parse::<f64>()
+            .unwrap_or(0.0)
+    };
     for (x, y) in rows_a.iter().zip(&rows_b) {
         let rv = |r: &[String]| {
             let a = at(r, "rigid_angle_deg");
-            nalgebra::Vector3::new(at(r, "rigid_axis_x"), at(r, "rigid_axis_y"), at(r, "rigid_axis_z")) * a
+            nalgebra::Vector3::new(
+                at(r, "rigid_axis_x"),
+                at(r, "rigid_axis_y"),
+                at(r, "rigid_axis_z"),
+            ) * a
         };
         let d = (rv(x) - rv(y)).norm();
         assert!(d <= 0.03, "frame {}: rotation vectors differ by {d}°", x[0]);
@@ -224,9 +269,15 @@ fn castle_simu_at_tums_factor_5000() {
         c.inexact, c.max_depth_err_m
     );
     let (oa, ob) = (tmp.path().join("visp"), tmp.path().join("tumout"));
-    let (ca, cb) = (replay(&src, &oa, &["--target-frame", "1"]), replay(&tum, &ob, &["--target-frame", "1"]));
+    let (ca, cb) = (
+        replay(&src, &oa, &["--target-frame", "1"]),
+        replay(&tum, &ob, &["--target-frame", "1"]),
+    );
     let (cells, worst) = diff(&ca, &cb);
-    eprintln!("Castle-simu at 5000: {} cells differ; largest per column {worst:?}", cells.len());
+    eprintln!(
+        "Castle-simu at 5000: {} cells differ; largest per column {worst:?}",
+        cells.len()
+    );
     // Measured: ≤ 1 feature more or less on a frame (a depth-validity decision flips),
     // ground-truth errors moved by ≤ 0.14° and ≤ 1.7 mm (SIFT's fit on a few features of the
     // logo, with depth 6.6× coarser); bounds at about 1.5× that.
@@ -255,17 +306,30 @@ fn tiny(dir: &Path) -> PathBuf {
     let grey: Vec<u8> = (0..64 * 48).map(|i| (i % 251) as u8).collect();
     for n in 0..2 {
         write_grey_png(&dir.join(format!("rgb/{n}.png")), &grey, 64, 48).unwrap();
-        write_u16_png(&dir.join(format!("depth/{n}.png")), &[2500; 64 * 48], 64, 48).unwrap();
+        write_u16_png(
+            &dir.join(format!("depth/{n}.png")),
+            &[2500; 64 * 48],
+            64,
+            48,
+        )
+        .unwrap();
     }
     let s0 = BASE_STAMP;
     std::fs::write(
         dir.join("rgb.txt"),
-        format!("# color images\n# timestamp filename\n{s0:.6} rgb/0.png\n{:.6} rgb/1.png\n", s0 + 0.033),
+        format!(
+            "# color images\n# timestamp filename\n{s0:.6} rgb/0.png\n{:.6} rgb/1.png\n",
+            s0 + 0.033
+        ),
     )
     .unwrap();
     std::fs::write(
         dir.join("depth.txt"),
-        format!("# depth maps\n{:.6} depth/0.png\n{:.6} depth/1.png\n", s0 + 0.004, s0 + 0.037),
+        format!(
+            "# depth maps\n{:.6} depth/0.png\n{:.6} depth/1.png\n",
+            s0 + 0.004,
+            s0 + 0.037
+        ),
     )
     .unwrap();
     std::fs::write(
@@ -300,7 +364,10 @@ fn bad_tum_inputs_are_clear_errors() {
     // It opens (frame 0 and 1 associated) before being broken.
     let ok = fresh("ok");
     let s = Sequence::open(&ok, None).unwrap();
-    assert_eq!(s.frames.iter().map(|f| f.index).collect::<Vec<_>>(), vec![0, 1]);
+    assert_eq!(
+        s.frames.iter().map(|f| f.index).collect::<Vec<_>>(),
+        vec![0, 1]
+    );
     assert!(s.frames.iter().all(|f| f.world_from_cam.is_none()));
     assert_eq!(s.depth_scale, 1.0 / 5000.0);
 
@@ -310,7 +377,11 @@ fn bad_tum_inputs_are_clear_errors() {
     assert!(e.contains("camera.yaml: missing: a TUM sequence needs its intrinsics; write camera.yaml in the sequence directory with the colour camera's fx, fy, cx, cy"), "{e}");
 
     let d = fresh("camera-field");
-    std::fs::write(d.join("camera.yaml"), "fx: 60\nfy: 60\ncx: 31.5\nwidth: 64\nheight: 48\n").unwrap();
+    std::fs::write(
+        d.join("camera.yaml"),
+        "fx: 60\nfy: 60\ncx: 31.5\nwidth: 64\nheight: 48\n",
+    )
+    .unwrap();
     let e = replay_err(&d, &[]);
     assert!(e.contains("camera.yaml: missing field `cy`"), "{e}");
 
@@ -318,18 +389,31 @@ fn bad_tum_inputs_are_clear_errors() {
     let t = std::fs::read_to_string(d.join("rgb.txt")).unwrap();
     std::fs::write(d.join("rgb.txt"), t.replace(" rgb/1.png", "")).unwrap();
     let e = replay_err(&d, &[]);
-    assert!(e.contains("rgb.txt: line 4: expected 'timestamp filename' (2 fields), found 1"), "{e}");
+    assert!(
+        e.contains("rgb.txt: line 4: expected 'timestamp filename' (2 fields), found 1"),
+        "{e}"
+    );
 
     let d = fresh("bad-stamp");
     let t = std::fs::read_to_string(d.join("depth.txt")).unwrap();
-    std::fs::write(d.join("depth.txt"), t.replacen("1305031102.004000", "13050311O2.004", 1)).unwrap();
+    std::fs::write(
+        d.join("depth.txt"),
+        t.replacen("1305031102.004000", "13050311O2.004", 1),
+    )
+    .unwrap();
     let e = replay_err(&d, &[]);
-    assert!(e.contains("depth.txt: line 2: timestamp '13050311O2.004' is not a number"), "{e}");
+    assert!(
+        e.contains("depth.txt: line 2: timestamp '13050311O2.004' is not a number"),
+        "{e}"
+    );
 
     let d = fresh("unsorted");
     std::fs::write(d.join("rgb.txt"), "2.0 rgb/0.png\n1.0 rgb/1.png\n").unwrap();
     let e = replay_err(&d, &[]);
-    assert!(e.contains("rgb.txt: line 2: timestamp 1.0 is not after line 1's 2"), "{e}");
+    assert!(
+        e.contains("rgb.txt: line 2: timestamp 1.0 is not after line 1's 2"),
+        "{e}"
+    );
 
     let d = fresh("no-association");
     std::fs::write(d.join("depth.txt"), "1305031103.5 depth/0.png\n").unwrap();
@@ -339,7 +423,12 @@ fn bad_tum_inputs_are_clear_errors() {
     let d = fresh("eight-bit-depth");
     vs3d::imageio::write_grey_png(&d.join("depth/0.png"), &[9; 64 * 48], 64, 48).unwrap();
     let e = replay_err(&d, &[]);
-    assert!(e.contains("frame 0:") && e.contains("depth/0.png: cannot read depth (TUM depth is a 16-bit PNG)") && e.contains("expected 16-bit single channel"), "{e}");
+    assert!(
+        e.contains("frame 0:")
+            && e.contains("depth/0.png: cannot read depth (TUM depth is a 16-bit PNG)")
+            && e.contains("expected 16-bit single channel"),
+        "{e}"
+    );
 
     let d = fresh("depth-size");
     vs3d::imageio::write_u16_png(&d.join("depth/0.png"), &[9; 32 * 24], 32, 24).unwrap();
@@ -347,9 +436,16 @@ fn bad_tum_inputs_are_clear_errors() {
     assert!(e.contains("depth image is 32×24, its colour image 64×48 (TUM depth is registered to the colour camera: same size)"), "{e}");
 
     let d = fresh("camera-size");
-    std::fs::write(d.join("camera.yaml"), "fx: 600\nfy: 600\ncx: 319.5\ncy: 239.5\nwidth: 640\nheight: 480\n").unwrap();
+    std::fs::write(
+        d.join("camera.yaml"),
+        "fx: 600\nfy: 600\ncx: 319.5\ncy: 239.5\nwidth: 640\nheight: 480\n",
+    )
+    .unwrap();
     let e = replay_err(&d, &[]);
-    assert!(e.contains("rgb/0.png: image is 64×48, camera.yaml says 640×480 (width, height)"), "{e}");
+    assert!(
+        e.contains("rgb/0.png: image is 64×48, camera.yaml says 640×480 (width, height)"),
+        "{e}"
+    );
 
     let d = fresh("missing-image");
     std::fs::remove_file(d.join("rgb/1.png")).unwrap();
@@ -359,16 +455,27 @@ fn bad_tum_inputs_are_clear_errors() {
     let d = fresh("outside");
     std::fs::write(d.join("rgb.txt"), "1305031102.0 ../ok/rgb/0.png\n").unwrap();
     let e = replay_err(&d, &[]);
-    assert!(e.contains("line 1: file path '../ok/rgb/0.png' leaves the dataset directory"), "{e}");
+    assert!(
+        e.contains("line 1: file path '../ok/rgb/0.png' leaves the dataset directory"),
+        "{e}"
+    );
 
     let d = fresh("bad-groundtruth");
-    std::fs::write(d.join("groundtruth.txt"), "# gt\n1305031102.0 0 0 0 0 0 0 1\n1305031102.1 0 0 0 0 0 1\n").unwrap();
+    std::fs::write(
+        d.join("groundtruth.txt"),
+        "# gt\n1305031102.0 0 0 0 0 0 0 1\n1305031102.1 0 0 0 0 0 1\n",
+    )
+    .unwrap();
     let e = replay_err(&d, &[]);
     assert!(e.contains("groundtruth.txt: line 3: expected 'timestamp tx ty tz qx qy qz qw' (8 fields), found 7"), "{e}");
 
     // --format tum on a directory that is not one.
     let e = replay_err(&visp("castel"), &["--format", "tum"]);
-    assert!(e.contains("rgb.txt") && e.contains("a TUM sequence lists its images in rgb.txt and depth.txt"), "{e}");
+    assert!(
+        e.contains("rgb.txt")
+            && e.contains("a TUM sequence lists its images in rgb.txt and depth.txt"),
+        "{e}"
+    );
 }
 
 /// Ground truth only over part of the frames: those outside its span have none (empty gt
@@ -381,13 +488,21 @@ fn ground_truth_span_and_interpolation_through_open() {
     // frame 1 is 23/40 of the way from (0,0,0) to (0.4,0,0).
     std::fs::write(
         d.join("groundtruth.txt"),
-        format!("{:.4} 0 0 0 0 0 0 1\n{:.4} 0.4 0 0 0 0 0 1\n", BASE_STAMP + 0.01, BASE_STAMP + 0.05),
+        format!(
+            "{:.4} 0 0 0 0 0 0 1\n{:.4} 0.4 0 0 0 0 0 1\n",
+            BASE_STAMP + 0.01,
+            BASE_STAMP + 0.05
+        ),
     )
     .unwrap();
     let s = Sequence::open(&d, None).unwrap();
     assert!(s.frames[0].world_from_cam.is_none());
     let p = s.frames[1].world_from_cam.unwrap();
-    assert!((p.trans().x - 0.4 * 23.0 / 40.0).abs() < 1e-6, "{}", p.trans().x);
+    assert!(
+        (p.trans().x - 0.4 * 23.0 / 40.0).abs() < 1e-6,
+        "{}",
+        p.trans().x
+    );
 }
 
 /// `regress` finds a TUM sequence (rgb.txt + depth.txt + expected/) by itself: `--update`
@@ -396,8 +511,18 @@ fn ground_truth_span_and_interpolation_through_open() {
 fn regress_detects_a_tum_sequence() {
     let tmp = tempfile::tempdir().unwrap();
     let tum = tmp.path().join("castel-tum");
-    write_tum_copy(&visp("castel"), &tum, vs3d::dataset::tum::TUM_DEPTH_FACTOR, 0);
-    vs3d().arg("regress").arg(&tum).arg("--update").assert().success();
+    write_tum_copy(
+        &visp("castel"),
+        &tum,
+        vs3d::dataset::tum::TUM_DEPTH_FACTOR,
+        0,
+    );
+    vs3d()
+        .arg("regress")
+        .arg(&tum)
+        .arg("--update")
+        .assert()
+        .success();
     let exp = tum.join("expected/replay.csv");
     assert!(exp.is_file());
     // Found when searching the parent too.
@@ -421,18 +546,41 @@ fn regress_detects_a_tum_sequence() {
 fn live_reads_a_tum_sequence_as_a_dataset_source() {
     let tmp = tempfile::tempdir().unwrap();
     let tum = tmp.path().join("castel-tum");
-    write_tum_copy(&visp("castel"), &tum, vs3d::dataset::tum::TUM_DEPTH_FACTOR, 0);
+    write_tum_copy(
+        &visp("castel"),
+        &tum,
+        vs3d::dataset::tum::TUM_DEPTH_FACTOR,
+        0,
+    );
     let src = format!("dataset:{}", tum.display());
     let target = tmp.path().join("target");
     vs3d()
-        .args(["live", "capture-target", "--source", &src, "--after-frames", "29", "--out"])
+        .args([
+            "live",
+            "capture-target",
+            "--source",
+            &src,
+            "--after-frames",
+            "29",
+            "--out",
+        ])
         .arg(&target)
         .timeout(std::time::Duration::from_secs(120))
         .assert()
         .success();
     let out = tmp.path().join("out");
     let a = vs3d()
-        .args(["live", "servo", "--source", &src, "--robot", "stdout", "--watchdog-ms", "5000", "--target"])
+        .args([
+            "live",
+            "servo",
+            "--source",
+            &src,
+            "--robot",
+            "stdout",
+            "--watchdog-ms",
+            "5000",
+            "--target",
+        ])
         .arg(&target)
         .arg("--out")
         .arg(&out)

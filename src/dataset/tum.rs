@@ -103,7 +103,10 @@ pub fn parse_list(text: &str, n_fields: usize, what: &str) -> Result<Vec<ListLin
             .parse::<f64>()
             .map_err(|_| format!("line {line}: timestamp '{}' is not a number", short(ts)))?;
         if !stamp.is_finite() {
-            return Err(format!("line {line}: timestamp '{}' is not finite", short(ts)));
+            return Err(format!(
+                "line {line}: timestamp '{}' is not finite",
+                short(ts)
+            ));
         }
         if let Some(p) = out.last() {
             if stamp <= p.stamp {
@@ -164,11 +167,7 @@ pub fn associate(a: &[f64], b: &[f64], max_dt: f64) -> Vec<(usize, usize)> {
     }
     // associate.py sorts (diff, a, b) tuples: ties by the first stamp, then the second; the
     // indices order as the stamps do.
-    cand.sort_by(|x, y| {
-        x.0.total_cmp(&y.0)
-            .then(x.1.cmp(&y.1))
-            .then(x.2.cmp(&y.2))
-    });
+    cand.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
     let (mut used_a, mut used_b) = (vec![false; a.len()], vec![false; b.len()]);
     let mut out = Vec::new();
     for (_, i, j) in cand {
@@ -205,7 +204,12 @@ impl GroundTruth {
             let mut v = [0.0; 7];
             for (k, s) in l.fields.iter().enumerate() {
                 let x = s.parse::<f64>().map_err(|_| {
-                    format!("line {}: {} '{}' is not a number", l.line, NAMES[k], short(s))
+                    format!(
+                        "line {}: {} '{}' is not a number",
+                        l.line,
+                        NAMES[k],
+                        short(s)
+                    )
                 })?;
                 if !x.is_finite() {
                     return Err(format!(
@@ -307,9 +311,11 @@ const CAMERA_HELP: &str = "write camera.yaml in the sequence directory with the 
 
 /// Parse `camera.yaml` into the intrinsics and the depth factor (units per metre).
 pub fn parse_camera_yaml(text: &str) -> Result<(Intrinsics, f64), String> {
-    let c: CameraYaml = serde_norway::from_str(text)
-        .map_err(|e| format!("{e}; expected fx, fy, cx, cy, width, height (and optionally depth_factor)"))?;
-    let k = Intrinsics::new(c.fx, c.fy, c.cx, c.cy, c.width, c.height).map_err(|e| e.to_string())?;
+    let c: CameraYaml = serde_norway::from_str(text).map_err(|e| {
+        format!("{e}; expected fx, fy, cx, cy, width, height (and optionally depth_factor)")
+    })?;
+    let k =
+        Intrinsics::new(c.fx, c.fy, c.cx, c.cy, c.width, c.height).map_err(|e| e.to_string())?;
     let f = c.depth_factor.unwrap_or(TUM_DEPTH_FACTOR);
     let ok = f.is_finite() && f > 0.0 && (MIN_DEPTH_SCALE..=MAX_DEPTH_SCALE).contains(&(1.0 / f));
     if !ok {
@@ -332,17 +338,25 @@ fn read_text(path: &Path, why: &str) -> Result<String, DatasetError> {
 /// A list's lines as (stamp, path inside `dir`).
 fn read_image_list(dir: &Path, name: &str) -> Result<Vec<(f64, PathBuf)>, DatasetError> {
     let path = dir.join(name);
-    let text = read_text(&path, "a TUM sequence lists its images in rgb.txt and depth.txt")?;
-    let lines =
-        parse_list(&text, 1, "timestamp filename").map_err(|e| manifest_err(&path, e))?;
+    let text = read_text(
+        &path,
+        "a TUM sequence lists its images in rgb.txt and depth.txt",
+    )?;
+    let lines = parse_list(&text, 1, "timestamp filename").map_err(|e| manifest_err(&path, e))?;
     if lines.is_empty() {
-        return Err(manifest_err(&path, "lists no images (only comments or blank lines)"));
+        return Err(manifest_err(
+            &path,
+            "lists no images (only comments or blank lines)",
+        ));
     }
     lines
         .iter()
         .map(|l| {
             let what = format!("line {}", l.line);
-            Ok((l.stamp, entry_path(dir, &path, &what, "file", &l.fields[0])?))
+            Ok((
+                l.stamp,
+                entry_path(dir, &path, &what, "file", &l.fields[0])?,
+            ))
         })
         .collect()
 }
@@ -476,7 +490,10 @@ mod tests {
             "line 2: expected 'timestamp filename' (2 fields), found 1: '2.0'"
         );
         let e = parse_list("1.0 a.png b\n", 1, "timestamp filename").unwrap_err();
-        assert!(e.starts_with("line 1: expected 'timestamp filename' (2 fields), found 3"), "{e}");
+        assert!(
+            e.starts_with("line 1: expected 'timestamp filename' (2 fields), found 3"),
+            "{e}"
+        );
         let e = parse_list("x1.0 a.png\n", 1, "t f").unwrap_err();
         assert_eq!(e, "line 1: timestamp 'x1.0' is not a number");
         let e = parse_list("inf a.png\n", 1, "t f").unwrap_err();
@@ -484,7 +501,10 @@ mod tests {
         let e = parse_list("2.0 a.png\n# c\n2.0 b.png\n", 1, "t f").unwrap_err();
         assert_eq!(e, "line 3: timestamp 2.0 is not after line 1's 2 (the lines must be sorted by time, each stamp once)");
         let e = parse_list("2.0 a.png\n1.5 b.png\n", 1, "t f").unwrap_err();
-        assert!(e.starts_with("line 2: timestamp 1.5 is not after line 1's 2"), "{e}");
+        assert!(
+            e.starts_with("line 2: timestamp 1.5 is not after line 1's 2"),
+            "{e}"
+        );
     }
 
     /// associate.py, written out for the comparison: all pairs within max_dt, sorted by
@@ -582,18 +602,108 @@ mod tests {
         }
     }
 
+    /// A two-frame 8×6 TUM directory: its index files, as (name, text).
+    fn tiny_dir(dir: &Path) -> [(&'static str, String); 4] {
+        for d in ["rgb", "depth"] {
+            std::fs::create_dir_all(dir.join(d)).unwrap();
+        }
+        for n in 0..2 {
+            crate::imageio::write_grey_png(&dir.join(format!("rgb/{n}.png")), &[7; 48], 8, 6)
+                .unwrap();
+            crate::imageio::write_u16_png(&dir.join(format!("depth/{n}.png")), &[2500; 48], 8, 6)
+                .unwrap();
+        }
+        [
+            (
+                RGB_LIST,
+                "# rgb\n1305031102.000000 rgb/0.png\n1305031102.033333 rgb/1.png\n".into(),
+            ),
+            (
+                DEPTH_LIST,
+                "# depth\n1305031102.004000,depth/0.png\n1305031102.038000\tdepth/1.png\n".into(),
+            ),
+            (
+                GROUND_TRUTH,
+                "# gt\n1305031101.9 0 0 0 0 0 0 1\n1305031102.1 0.1 0 0 0 0 0.7071 0.7071\n".into(),
+            ),
+            (
+                CAMERA_YAML,
+                "fx: 6\nfy: 6\ncx: 3.5\ncy: 2.5\nwidth: 8\nheight: 6\n".into(),
+            ),
+        ]
+    }
+
+    #[test]
+    fn tiny_directory_opens() {
+        let d = tempfile::tempdir().unwrap();
+        for (name, text) in tiny_dir(d.path()) {
+            std::fs::write(d.path().join(name), text).unwrap();
+        }
+        let s = open_tum(d.path()).unwrap();
+        assert_eq!(s.frames.len(), 2);
+        assert_eq!(
+            (s.frames[1].index, s.frames[1].t),
+            (1, 1305031102.033333 - 1305031102.0)
+        );
+        assert!(s.frames.iter().all(|f| f.world_from_cam.is_some()));
+        let f = s.load(&s.frames[1], "frame 1").unwrap();
+        assert_eq!(f.depth.data[0], (2500.0f64 / 5000.0) as f32);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+        /// One of the four index files mutated (bytes replaced, inserted, deleted) in a real
+        /// directory: opening (and reading its frames) is Ok or an error, never a panic.
+        #[test]
+        fn mutated_index_files_never_panic(
+            which in 0usize..4,
+            edits in proptest::collection::vec((0usize..120, proptest::prelude::any::<u8>()), 1..6),
+        ) {
+            let d = tempfile::tempdir().unwrap();
+            let files = tiny_dir(d.path());
+            for (k, (name, text)) in files.iter().enumerate() {
+                let mut bytes = text.as_bytes().to_vec();
+                if k == which {
+                    for &(pos, byte) in &edits {
+                        let p = pos % (bytes.len() + 1);
+                        match byte % 3 {
+                            0 if p < bytes.len() => bytes[p] = byte,
+                            1 => bytes.insert(p, byte),
+                            _ if p < bytes.len() => { bytes.remove(p); }
+                            _ => {}
+                        }
+                    }
+                }
+                std::fs::write(d.path().join(name), bytes).unwrap();
+            }
+            if let Ok(s) = open_tum(d.path()) {
+                for f in &s.frames {
+                    let _ = s.load(f, "frame");
+                }
+            }
+        }
+    }
+
     #[test]
     fn ground_truth_parse_and_errors() {
-        let gt = GroundTruth::parse("# ground truth\n1.0 0 0 0 0 0 0 1\n2.0 1 2 3 0 0 0.7071 0.7071\n").unwrap();
+        let gt =
+            GroundTruth::parse("# ground truth\n1.0 0 0 0 0 0 0 1\n2.0 1 2 3 0 0 0.7071 0.7071\n")
+                .unwrap();
         assert_eq!(gt.len(), 2);
         let e = GroundTruth::parse("1.0 0 0 0 0 0 0\n").unwrap_err();
-        assert!(e.starts_with("line 1: expected 'timestamp tx ty tz qx qy qz qw' (8 fields), found 7"), "{e}");
+        assert!(
+            e.starts_with("line 1: expected 'timestamp tx ty tz qx qy qz qw' (8 fields), found 7"),
+            "{e}"
+        );
         let e = GroundTruth::parse("1.0 0 0 x 0 0 0 1\n").unwrap_err();
         assert_eq!(e, "line 1: tz 'x' is not a number");
         let e = GroundTruth::parse("1.0 0 0 0 0 0 0 NaN\n").unwrap_err();
         assert_eq!(e, "line 1: qw 'NaN' is not finite");
         let e = GroundTruth::parse("1.0 0 0 0 0 0 0 0\n").unwrap_err();
-        assert!(e.starts_with("line 1: quaternion (qx qy qz qw) = (0 0 0 0) has norm 0, not 1"), "{e}");
+        assert!(
+            e.starts_with("line 1: quaternion (qx qy qz qw) = (0 0 0 0) has norm 0, not 1"),
+            "{e}"
+        );
         let e = GroundTruth::parse("1.0 0 0 0 0 0 0 2\n").unwrap_err();
         assert!(e.contains("has norm 2"), "{e}");
     }
@@ -609,15 +719,24 @@ mod tests {
         let m = gt.at(2.0).unwrap();
         assert!((m.trans() - Vector3::new(1.0, 2.0, 3.0)).norm() < 1e-15);
         let (axis, angle) = crate::geometry::axis_angle(m.rot());
-        assert!((angle - std::f64::consts::FRAC_PI_4).abs() < 1e-12, "{angle}");
+        assert!(
+            (angle - std::f64::consts::FRAC_PI_4).abs() < 1e-12,
+            "{angle}"
+        );
         assert!((axis - Vector3::z()).norm() < 1e-12);
         // A quarter of the way: 22.5°.
         let (_, angle) = crate::geometry::axis_angle(gt.at(1.5).unwrap().rot());
-        assert!((angle - std::f64::consts::PI / 8.0).abs() < 1e-12, "{angle}");
+        assert!(
+            (angle - std::f64::consts::PI / 8.0).abs() < 1e-12,
+            "{angle}"
+        );
         // q and −q: the short way (45° at the midpoint, not 135°).
         let gt = GroundTruth::parse(&format!("1 0 0 0 0 0 0 1\n3 0 0 0 0 0 -{h} -{h}\n")).unwrap();
         let (_, angle) = crate::geometry::axis_angle(gt.at(2.0).unwrap().rot());
-        assert!((angle - std::f64::consts::FRAC_PI_4).abs() < 1e-12, "{angle}");
+        assert!(
+            (angle - std::f64::consts::FRAC_PI_4).abs() < 1e-12,
+            "{angle}"
+        );
         // Equal quaternions (sin θ = 0): no NaN.
         let gt = GroundTruth::parse("1 0 0 0 0 0 0 1\n3 0 0 0 0 0 0 1\n").unwrap();
         assert_eq!(*gt.at(2.0).unwrap().rot(), nalgebra::Matrix3::identity());
@@ -627,7 +746,10 @@ mod tests {
     fn camera_yaml() {
         let y = "fx: 535.4\nfy: 539.2\ncx: 320.1\ncy: 247.6\nwidth: 640\nheight: 480\n";
         let (k, f) = parse_camera_yaml(y).unwrap();
-        assert_eq!((k.fx, k.fy, k.cx, k.cy, k.width, k.height), (535.4, 539.2, 320.1, 247.6, 640, 480));
+        assert_eq!(
+            (k.fx, k.fy, k.cx, k.cy, k.width, k.height),
+            (535.4, 539.2, 320.1, 247.6, 640, 480)
+        );
         assert_eq!(f, 5000.0);
         let (_, f) = parse_camera_yaml(&format!("{y}depth_factor: 1000\n")).unwrap();
         assert_eq!(f, 1000.0);

@@ -90,7 +90,10 @@ pub fn write_tum_copy(src: &Path, out: &Path, depth_factor: f64, leading: usize)
             .iter()
             .map(|&z| {
                 let n = (z as f64 * depth_factor).round();
-                assert!((0.0..=65535.0).contains(&n), "depth {z} m does not fit 16 bits at factor {depth_factor}");
+                assert!(
+                    (0.0..=65535.0).contains(&n),
+                    "depth {z} m does not fit 16 bits at factor {depth_factor}"
+                );
                 let back = (n * scale) as f32;
                 if back != z {
                     c.inexact += 1;
