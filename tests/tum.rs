@@ -74,9 +74,12 @@ fn table(csv: &str) -> Table {
     )
 }
 
-/// The cells where `a` and `b` differ, as (frame, column, a, b), and per column the largest
-/// numeric difference. Same header and row count asserted.
-fn diff(a: &str, b: &str) -> (Vec<(String, String, String, String)>, Vec<(String, f64)>) {
+/// A differing cell: (frame, column, value in a, value in b).
+type Cell = (String, String, String, String);
+
+/// The cells where `a` and `b` differ, and per column the largest numeric difference. Same
+/// header and row count asserted.
+fn diff(a: &str, b: &str) -> (Vec<Cell>, Vec<(String, f64)>) {
     let ((ha, ra), (hb, rb)) = (table(a), table(b));
     assert_eq!(ha, hb);
     assert_eq!(ra.len(), rb.len(), "row counts");

@@ -382,10 +382,7 @@ impl Servo {
                 refuse_record_over(rec, "--source", Path::new(dir))?;
             }
             if let Some(out) = &self.out {
-                if rec == out
-                    || (rec.exists()
-                        && std::fs::canonicalize(rec).ok() == std::fs::canonicalize(out).ok())
-                {
+                if rec == out || (rec.exists() && std::fs::canonicalize(rec).ok() == std::fs::canonicalize(out).ok()) {
                     bail!("--record and --out are the same directory ({}): a recording goes into a directory of its own; pass another --record", rec.display());
                 }
             }

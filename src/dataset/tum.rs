@@ -223,7 +223,8 @@ impl GroundTruth {
             }
             let q = Quaternion::new(v[6], v[3], v[4], v[5]);
             let n = q.norm();
-            if !((n - 1.0).abs() <= MAX_QUATERNION_NORM_ERROR) {
+            // NaN cannot reach here (finite entries), but a NaN norm would be refused too.
+            if (n - 1.0).abs() > MAX_QUATERNION_NORM_ERROR || n.is_nan() {
                 return Err(format!(
                     "line {}: quaternion (qx qy qz qw) = ({} {} {} {}) has norm {}, not 1 (a rotation's quaternion is a unit one; the order is qx qy qz qw, w last)",
                     l.line,
