@@ -27,7 +27,7 @@ use vs3d::source::{FrameSource, SourceError};
 /// aligned to colour by librealsense), `playback:FILE` (a librealsense recording, every frame,
 /// not real time) — both need a build with `--features realsense` —, `ros2[:PREFIX]`
 /// (`realsense2_camera`'s topics through DDS; a build with `--features ros2`) and `dataset:DIR`
-/// (a recorded vs3d or ViSP sequence, or a rosbag2/MCAP bag of realsense2_camera's default
+/// (a recorded vs3d, ViSP or TUM RGB-D sequence, or a rosbag2/MCAP bag of realsense2_camera's default
 /// topics, frame by frame: a dry run of the whole live path without a camera).
 #[derive(Debug, Args)]
 pub struct Live {
@@ -66,7 +66,7 @@ struct SourceArgs {
     /// realsense[:SERIAL] | playback:FILE | ros2[:PREFIX] (realsense2_camera's topics under
     /// PREFIX, default /camera/camera: color/image_raw, aligned_depth_to_color/image_raw,
     /// color/camera_info; colour rgb8/bgr8/mono8, depth 16UC1 mm or 32FC1 m, paired by header
-    /// stamp) | dataset:DIR (a vs3d or ViSP sequence, or a rosbag2/MCAP bag of those topics)
+    /// stamp) | dataset:DIR (a vs3d, ViSP or TUM RGB-D sequence, or a rosbag2/MCAP bag of those topics)
     #[arg(long, help_heading = "Source")]
     source: String,
     /// ROS 2 domain id for ros2[:PREFIX] and --robot ros2:TOPIC (default: $ROS_DOMAIN_ID,
@@ -323,7 +323,9 @@ pub struct Servo {
     #[arg(long, help_heading = "Output")]
     record: Option<PathBuf>,
     /// Deliver the frames of a recorded source at the pace of their time stamps (as a camera
-    /// would), instead of as fast as they are processed.
+    /// would), instead of as fast as they are processed. A loop that falls behind catches up
+    /// without shortening a gap of the recording (a dropped frame stays a gap the watchdog
+    /// sees).
     #[arg(long, help_heading = "Source")]
     realtime: bool,
     /// Show a window (OpenCV highgui) with the live image, the tracked features (cyan;
@@ -649,6 +651,7 @@ impl Servo {
                 inner: source.as_mut(),
                 arrived: arrived.clone(),
                 pace: self.realtime.then_some((Instant::now(), first_stamp)),
+                last: None,
             };
             run(
                 &mut src,
@@ -960,6 +963,8 @@ struct TimedSource<'a> {
     arrived: std::rc::Rc<std::cell::Cell<Instant>>,
     /// `--realtime`: the wall time and stamp of the first frame.
     pace: Option<(Instant, f64)>,
+    /// `--realtime`: when the previous frame was delivered, and its stamp.
+    last: Option<(Instant, f64)>,
 }
 
 impl FrameSource for TimedSource<'_> {
@@ -969,11 +974,17 @@ impl FrameSource for TimedSource<'_> {
     fn next_frame(&mut self) -> Result<Option<vs3d::source::SourceFrame>, SourceError> {
         let f = self.inner.next_frame();
         if let (Some((t0, s0)), Ok(Some(fr))) = (self.pace, &f) {
-            let due = Duration::from_secs_f64((fr.stamp - s0).max(0.0));
-            if let Some(wait) = due.checked_sub(t0.elapsed()) {
+            // On the recording's clock from the first frame, and never sooner after the
+            // previous delivery than the stamps are apart.
+            let mut due = t0 + Duration::from_secs_f64((fr.stamp - s0).max(0.0));
+            if let Some((w, s)) = self.last {
+                due = due.max(w + Duration::from_secs_f64((fr.stamp - s).max(0.0)));
+            }
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
                 // A stop signal cuts the wait short; the runner's next check ends the run.
                 let _ = vs3d::robot::signals::sleep(wait);
             }
+            self.last = Some((Instant::now(), fr.stamp));
         }
         self.arrived.set(Instant::now());
         f
