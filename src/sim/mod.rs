@@ -492,9 +492,63 @@ pub(crate) fn command(
 /// Measured data (`smooth = true`: noise, or the vision loop): ‖e‖ is smoothed by a centred
 /// moving average over ±0.5 s and differenced at that stride; samples within ±1 s of a change
 /// in the number of features are skipped (a lost feature makes ‖e‖ jump: that is not
-/// curvature), second differences below `10⁻⁶ ‖e(0)‖` are ignored, a new sign must hold for
-/// 0.5 s before it counts, and the analysis stops at the noise floor (‖e‖ < 1 % ‖e(0)‖). The time reported is where the new sign first appears.
+/// curvature), second differences below `10⁻⁶ ‖e(0)‖` or below 3 robust standard deviations
+/// of the noise's own second difference (the residual of the smoothing, smoothed and
+/// differenced the same way) are ignored, a new sign must hold for
+/// 0.5 s before it counts, and the analysis stops at the noise floor (‖e‖ < 1 % ‖e(0)‖). The
+/// time reported is where the new sign first appears. Finally sign changes closer than
+/// [`INFLECTION_MERGE_S`] are merged ([`merge_inflections`]): tracking noise makes the
+/// curvature flip and flip back (pairs such as 7.13/7.17 s), which is no change of concavity.
 pub fn inflection_times(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
+    let raw = inflection_candidates(samples, smooth, dt);
+    if smooth {
+        merge_inflections(&raw, INFLECTION_MERGE_S)
+    } else {
+        raw
+    }
+}
+
+/// Window (s) within which the sign changes of measured (smoothed) data are merged.
+pub const INFLECTION_MERGE_S: f64 = 1.0;
+
+/// Merge sign changes closer than `window`: consecutive times less than `window` apart form
+/// a cluster; a cluster of an even number of sign changes (flip and flip back) is no net
+/// change of concavity and is dropped, an odd one is one inflection, reported at its first
+/// time. `times` must be sorted.
+pub fn merge_inflections(times: &[f64], window: f64) -> Vec<f64> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < times.len() {
+        let mut j = i + 1;
+        while j < times.len() && times[j] - times[j - 1] < window {
+            j += 1;
+        }
+        if (j - i) % 2 == 1 {
+            out.push(times[i]);
+        }
+        i = j;
+    }
+    out
+}
+
+/// Centred moving average over ±`w` samples (truncated at the ends).
+fn moving_average(x: &[f64], w: usize) -> Vec<f64> {
+    let n = x.len();
+    let mut prefix = vec![0.0; n + 1];
+    for i in 0..n {
+        prefix[i + 1] = prefix[i] + x[i];
+    }
+    (0..n)
+        .map(|i| {
+            let a = i.saturating_sub(w);
+            let b = (i + w).min(n - 1);
+            (prefix[b + 1] - prefix[a]) / (b - a + 1) as f64
+        })
+        .collect()
+}
+
+/// The sign changes of [`inflection_times`] before merging.
+fn inflection_candidates(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
     let n = samples.len();
     if n < 3 {
         return Vec::new();
@@ -510,18 +564,24 @@ pub fn inflection_times(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
     } else {
         (1, 1e-13 * e0, 1)
     };
+    let mut eps = eps;
     let e: Vec<f64> = if smooth {
-        let mut prefix = vec![0.0; n + 1];
-        for i in 0..n {
-            prefix[i + 1] = prefix[i] + raw[i];
+        let e = moving_average(&raw, w);
+        // The noise's own curvature: the residual raw − e, smoothed and differenced the same
+        // way; a second difference must exceed 3 of its robust standard deviations
+        // (1.4826 · median absolute value) to have a sign.
+        let resid: Vec<f64> = raw.iter().zip(&e).map(|(r, s)| r - s).collect();
+        let rs = moving_average(&resid, w);
+        let mut d2: Vec<f64> = (w..n.saturating_sub(w))
+            .map(|i| (rs[i + w] - 2.0 * rs[i] + rs[i - w]).abs())
+            .filter(|x| x.is_finite())
+            .collect();
+        if !d2.is_empty() {
+            let mid = d2.len() / 2;
+            d2.select_nth_unstable_by(mid, f64::total_cmp);
+            eps = eps.max(3.0 * 1.4826 * d2[mid]);
         }
-        (0..n)
-            .map(|i| {
-                let a = i.saturating_sub(w);
-                let b = (i + w).min(n - 1);
-                (prefix[b + 1] - prefix[a]) / (b - a + 1) as f64
-            })
-            .collect()
+        e
     } else {
         raw
     };

@@ -488,3 +488,49 @@ fn inflection_times_on_noisy_signals() {
         assert!(got.is_empty(), "seed {seed}: {got:?}");
     }
 }
+
+/// `merge_inflections`: a flip and flip back within the window cancel, an odd cluster is one
+/// inflection at its first time, isolated ones are kept.
+#[test]
+fn merge_inflections_cancels_flip_pairs() {
+    let w = INFLECTION_MERGE_S;
+    assert_eq!(
+        merge_inflections(&[7.13, 7.17, 9.33, 9.37], w),
+        Vec::<f64>::new()
+    );
+    assert_eq!(
+        merge_inflections(&[3.0, 7.13, 7.17, 12.0], w),
+        vec![3.0, 12.0]
+    );
+    assert_eq!(merge_inflections(&[5.0, 5.4, 5.8], w), vec![5.0]);
+    // A chain of gaps each below the window is one cluster (here even: none).
+    assert_eq!(
+        merge_inflections(&[1.0, 1.9, 2.8, 3.7], w),
+        Vec::<f64>::new()
+    );
+    assert_eq!(merge_inflections(&[1.0, 2.5], w), vec![1.0, 2.5]);
+    assert!(merge_inflections(&[], w).is_empty());
+}
+
+/// Tracking-like noise (AR(1), correlation time 0.3 s, σ = 0.2 % of ‖e(0)‖) on the logistic:
+/// exactly one inflection, near t0, on every seed (the noise's own curvature sets the
+/// threshold: without it, flat stretches flip sign on noise).
+#[test]
+fn inflection_times_on_correlated_noise() {
+    let dt = 1.0 / 30.0;
+    let (k, t0) = (1.5, 6.0);
+    let a = (-dt / 0.3f64).exp();
+    for seed in 0..20u64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let white = Normal::new(0.0, 2e-3 * (1.0 - a * a).sqrt()).unwrap();
+        let mut x = 0.0;
+        let mut s = signal(dt, 20.0, |t| 1.0 / (1.0 + (k * (t - t0)).exp()));
+        for smp in s.iter_mut() {
+            x = a * x + white.sample(&mut rng);
+            smp.error_norm += x;
+        }
+        let got = inflection_times(&s, true, dt);
+        assert_eq!(got.len(), 1, "seed {seed}: {got:?}");
+        assert!((got[0] - t0).abs() <= 0.25, "seed {seed}: {got:?}");
+    }
+}
