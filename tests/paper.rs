@@ -1,7 +1,94 @@
-//! `vs3d paper --quick`: the report's files exist and are filled from real runs (issue #11).
+//! `vs3d paper --quick`: the report's files exist and are filled from real runs (issue #11),
+//! its verdicts follow their printed rules and every command it prints runs as printed
+//! (issue #21). The report is generated once and shared by the tests.
 
 use assert_cmd::Command;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::time::Duration;
+
+/// The quick report: its directory (kept for the whole test binary), report.md and the wall
+/// time of `vs3d paper --quick`.
+struct Quick {
+    _dir: tempfile::TempDir,
+    out: PathBuf,
+    md: String,
+    wall: f64,
+}
+
+fn quick() -> &'static Quick {
+    static Q: OnceLock<Quick> = OnceLock::new();
+    Q.get_or_init(|| {
+        let d = tempfile::tempdir().unwrap();
+        let out = d.path().join("paper");
+        let t0 = std::time::Instant::now();
+        let o = Command::cargo_bin("vs3d")
+            .unwrap()
+            .args(["paper", "--quick", "--out", out.to_str().unwrap()])
+            .timeout(Duration::from_secs(300))
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "vs3d paper failed: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let wall = t0.elapsed().as_secs_f64();
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+        Quick {
+            _dir: d,
+            out,
+            md,
+            wall,
+        }
+    })
+}
+
+/// The table rows as cells: `[#, quantity, paper, vs3d, verdict, rule, evidence]`.
+fn table(md: &str) -> Vec<Vec<String>> {
+    md.lines()
+        .skip_while(|l| !l.starts_with("| # | quantity | paper | vs3d | verdict | rule | evidence"))
+        .skip(2)
+        .take_while(|l| l.starts_with('|'))
+        .map(|r| {
+            let c: Vec<String> = r.split('|').map(|x| x.trim().to_string()).collect();
+            c[1..c.len() - 1].to_vec()
+        })
+        .collect()
+}
+
+/// Split a printed command line into words (the report quotes with '…' only, as
+/// `text::shell_line` does).
+fn words(line: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut cur = String::new();
+    let mut in_q = false;
+    let mut any = false;
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match c {
+            '\'' => {
+                in_q = !in_q;
+                any = true;
+            }
+            '\\' if !in_q && chars.peek() == Some(&'\'') => {
+                cur.push('\'');
+                chars.next();
+            }
+            c if c.is_whitespace() && !in_q => {
+                if any || !cur.is_empty() {
+                    out.push(std::mem::take(&mut cur));
+                    any = false;
+                }
+            }
+            c => cur.push(c),
+        }
+    }
+    if any || !cur.is_empty() {
+        out.push(cur);
+    }
+    out
+}
 
 /// Every PNG the report links, relative to its directory.
 fn linked_images(md: &str) -> Vec<String> {
@@ -22,21 +109,10 @@ fn png_size(path: &Path) -> (u32, u32) {
 
 #[test]
 fn quick_report_is_complete_and_filled() {
-    let d = tempfile::tempdir().unwrap();
-    let out = d.path().join("paper");
-    let t0 = std::time::Instant::now();
-    let o = Command::cargo_bin("vs3d")
-        .unwrap()
-        .args(["paper", "--quick", "--out", out.to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "vs3d paper failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let wall = t0.elapsed().as_secs_f64();
-    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let q = quick();
+    let (out, md, wall) = (&q.out, &q.md, q.wall);
+    // The quick report stays under 90 s on the 2-core machine.
+    assert!(wall < 90.0, "vs3d paper --quick took {wall:.1} s");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
 
     // No placeholder, no NaN, no unfinished value anywhere.
@@ -45,31 +121,29 @@ fn quick_report_is_complete_and_filled() {
     }
     // The table: header and at least the rows the issue asks for, each with a verdict and a
     // number in the vs3d column.
-    let rows: Vec<&str> = md
-        .lines()
-        .skip_while(|l| !l.starts_with("| # | quantity | paper | vs3d | verdict"))
-        .skip(2)
-        .take_while(|l| l.starts_with('|'))
-        .collect();
-    assert!(rows.len() >= 15, "only {} table rows", rows.len());
+    let rows = table(md);
+    assert!(rows.len() >= 28, "only {} table rows", rows.len());
     for r in &rows {
-        let cells: Vec<&str> = r.split('|').map(str::trim).collect();
-        assert!(cells.len() >= 7, "{r}");
+        assert_eq!(r.len(), 7, "{r:?}");
         assert!(
-            cells[4].chars().any(|c| c.is_ascii_digit()),
-            "no number in the vs3d column: {r}"
+            r[3].chars().any(|c| c.is_ascii_digit()),
+            "no number in the vs3d column: {r:?}"
         );
         assert!(
             [
                 "**agrees**",
                 "**agrees qualitatively**",
                 "**differs**",
-                "**paper inconsistent**"
+                "**paper inconsistent**",
+                "**not computed in quick mode**"
             ]
-            .contains(&cells[5]),
-            "verdict: {r}"
+            .contains(&r[4].as_str()),
+            "verdict: {r:?}"
         );
+        // Every verdict states the rule it follows from.
+        assert!(r[5].len() > 20 && r[5] != "—", "no rule: {r:?}");
     }
+    let rows: Vec<String> = rows.iter().map(|r| r.join(" | ")).collect();
     for q in [
         "initial linear speed",
         "initial angular speed",
@@ -120,4 +194,208 @@ fn quick_report_is_complete_and_filled() {
     );
     assert!(html.contains("<table>") && html.ends_with("</body></html>\n"));
     assert!(!html.contains("src=\"fig"), "an image was not inlined");
+}
+
+/// The verdicts the runs decide, pinned (quick mode, seed 1): the rows the issue re-judged, the
+/// new claim rows and the paper's slips. A change in a run or a rule that flips one fails here.
+#[test]
+fn quick_report_verdicts_are_pinned() {
+    let q = quick();
+    let rows = table(&q.md);
+    let verdict = |quantity: &str| -> String {
+        let r = rows
+            .iter()
+            .find(|r| r[1].starts_with(quantity))
+            .unwrap_or_else(|| panic!("no row {quantity:?}"));
+        r[4].trim_matches('*').to_string()
+    };
+    for (quantity, want) in [
+        ("Fig. 3: initial linear speed", "differs"),
+        ("Fig. 3: initial angular speed", "differs"),
+        ("Fig. 3: interval of very small camera velocity", "differs"),
+        ("Fig. 3: simulation from the experiment's e(0)", "agrees"),
+        (
+            "Fig. 3: the experiment (vision run) does not reach 0",
+            "not computed in quick mode",
+        ),
+        ("Fig. 3/4: which starts show an inflection", "differs"),
+        ("Fig. 4: 122° start", "agrees"),
+        ("Fig. 4: θ0 = 180°", "agrees"),
+        ("Fig. 6: the sufficient condition at 122°", "differs"),
+        ("Fig. 7 (simulation)", "agrees"),
+        ("Fig. 9: velocity spike", "differs"),
+        ("Prop. 3", "agrees"),
+        ("Eq. (28)", "agrees"),
+        ("Eq. (29)", "paper inconsistent"),
+        ("Eq. (27)", "paper inconsistent"),
+        ("Eq. (30)", "paper inconsistent"),
+        ("Eq. (33)", "paper inconsistent"),
+        ("Eq. (13b)", "paper inconsistent"),
+        ("Lemma 1, eq. (17)", "agrees"),
+        ("Prop. 1:", "agrees"),
+        ("Prop. 2, eq. (26)", "agrees"),
+        ("Prop. 2, eq. (22)", "agrees"),
+        ("Section III-A, (36)", "agrees"),
+        ("Section III-A: the sufficient condition holds", "agrees"),
+        ("Section II-B: ker(L_e) = ker(L_eᵀ)", "paper inconsistent"),
+        ("Fig. 2 caption vs the text", "paper inconsistent"),
+    ] {
+        assert_eq!(verdict(quantity), want, "row {quantity:?}");
+    }
+    let row = |quantity: &str| -> String {
+        rows.iter()
+            .find(|r| r[1].starts_with(quantity))
+            .map(|r| r.join(" | "))
+            .unwrap()
+    };
+    // Exact numbers the verdicts read.
+    let r = row("Fig. 3: initial linear speed");
+    assert!(
+        r.contains("2.66 cm/s geometric") && r.contains("max ‖v‖ is 4.13 cm/s"),
+        "{r}"
+    );
+    let r = row("Fig. 3: initial angular speed");
+    assert!(
+        r.contains("1.64 °/s with r = z") && r.contains("0.400 °/s with r = r̂_c"),
+        "{r}"
+    );
+    let r = row("Fig. 3/4: which starts show an inflection");
+    assert!(
+        r.contains("160°: 3.97, 10.27 s") && r.contains("122°: none"),
+        "{r}"
+    );
+    let r = row("Section II-B");
+    assert!(
+        r.contains("dim ker L_e = 0") && r.contains("dim ker L_eᵀ = 105"),
+        "{r}"
+    );
+    let r = row("Fig. 9: velocity spike");
+    assert!(r.contains("‖Δω‖ 14.97 °/s at t = 7.43 s"), "{r}");
+    // Ranges where the value is a measurement of a run.
+    let num_after = |r: &str, key: &str| -> f64 {
+        let i = r.find(key).unwrap_or_else(|| panic!("{key:?} not in {r}")) + key.len();
+        r[i..]
+            .trim_start()
+            .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == 'e' || c == '-'))
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap_or_else(|_| panic!("no number after {key:?} in {r}"))
+    };
+    let r = row("Prop. 1:");
+    assert!(num_after(&r, "ŝ_c:") < 1e-9, "{r}");
+    let r = row("Section III-A, (36)");
+    assert!(num_after(&r, "perturbed 180° runs:") < 1e-9, "{r}");
+    let r = row("Prop. 2, eq. (26)");
+    let t_bar = num_after(&r, "t̄ =");
+    assert!((5.0..45.0).contains(&t_bar), "{r}");
+    // The English of the generated text.
+    for bad in [
+        "feature(s)",
+        "at not within",
+        "at never",
+        "converges at not",
+    ] {
+        assert!(!q.md.contains(bad), "report.md contains {bad:?}");
+    }
+}
+
+/// Every `vs3d …` command the quick report prints runs as printed, from the repository root
+/// (the printed paths of bundled files are relative to it), each within 180 s. Only the output
+/// paths are substituted: `REPORT/runs/` becomes a fresh directory's `runs/` in every
+/// argument, so the commands that read an earlier run's outputs (the Fig. 3 simulation from
+/// the vision run's `target_points.json`/`initial_points.json`) read the ones this test's
+/// run of that command wrote. Each exits as the report's own run did (0, or 3 for the runs
+/// that stop early, per the report's `summary.json`), and ends at the same ‖e‖.
+#[test]
+fn every_printed_command_runs_as_printed() {
+    let q = quick();
+    let block =
+        q.md.split("## Every command")
+            .nth(1)
+            .and_then(|r| r.split("```sh\n").nth(1))
+            .and_then(|r| r.split("```").next())
+            .expect("the Every command block");
+    let lines: Vec<&str> = block.lines().filter(|l| l.starts_with("vs3d ")).collect();
+    assert!(lines.len() >= 30, "{} commands", lines.len());
+    let fresh = tempfile::tempdir().unwrap();
+    let from = format!("{}/runs/", q.out.display());
+    let to = format!("{}/runs/", fresh.path().display());
+    let root = env!("CARGO_MANIFEST_DIR");
+    let mut ran = 0;
+    for line in lines {
+        let w = words(line);
+        assert_eq!(w[0], "vs3d", "{line}");
+        let args: Vec<String> = w[1..].iter().map(|a| a.replace(&from, &to)).collect();
+        let o = Command::cargo_bin("vs3d")
+            .unwrap()
+            .current_dir(root)
+            .args(&args)
+            .timeout(Duration::from_secs(180))
+            .output()
+            .unwrap();
+        let code = o.status.code();
+        // The report's own run of this command, if it has an --out.
+        let out_arg = w
+            .iter()
+            .position(|a| a == "--out")
+            .map(|i| PathBuf::from(&w[i + 1]));
+        match out_arg {
+            Some(dir) => {
+                let mine: serde_json::Value = serde_json::from_str(
+                    &std::fs::read_to_string(dir.join("summary.json")).unwrap(),
+                )
+                .unwrap();
+                let want = if mine["completed"].as_bool() == Some(true) {
+                    0
+                } else {
+                    3
+                };
+                assert_eq!(
+                    code,
+                    Some(want),
+                    "{line}\nstderr: {}",
+                    String::from_utf8_lossy(&o.stderr)
+                );
+                let new_dir = PathBuf::from(dir.display().to_string().replace(&from, &to));
+                let theirs: serde_json::Value = serde_json::from_str(
+                    &std::fs::read_to_string(new_dir.join("summary.json"))
+                        .unwrap_or_else(|e| panic!("{line}: no summary.json ({e})")),
+                )
+                .unwrap();
+                let (a, b) = (
+                    mine["final_error_norm"].as_f64().unwrap(),
+                    theirs["final_error_norm"].as_f64().unwrap(),
+                );
+                assert!(
+                    (a - b).abs() <= 1e-9 * a.abs().max(1e-12),
+                    "{line}: ‖e‖ ends at {b}, the report's run at {a}"
+                );
+            }
+            None => assert_eq!(
+                code,
+                Some(0),
+                "{line}\nstderr: {}",
+                String::from_utf8_lossy(&o.stderr)
+            ),
+        }
+        ran += 1;
+    }
+    assert!(ran >= 30);
+}
+
+#[test]
+fn printed_command_lines_split_into_words() {
+    assert_eq!(
+        words("vs3d simulate --axis=0,0,1 --out 'a b' --x 'it'\\''s'"),
+        [
+            "vs3d",
+            "simulate",
+            "--axis=0,0,1",
+            "--out",
+            "a b",
+            "--x",
+            "it's"
+        ]
+    );
 }

@@ -220,10 +220,17 @@ pub fn interval_iou(a: (f64, f64), b: (f64, f64)) -> f64 {
 /// The largest step-to-step jump of the commanded linear velocity, `(t, ‖Δv‖ m/s)`, and the
 /// median jump: a feature loss makes `e` jump, so the twist spikes (Fig. 9).
 pub fn largest_velocity_jump(samples: &[Sample]) -> Option<((f64, f64), f64)> {
+    largest_twist_jump(samples, false)
+}
+
+/// [`largest_velocity_jump`] of the linear (`angular = false`, m/s) or the angular
+/// (`angular = true`, rad/s) part of the twist.
+pub fn largest_twist_jump(samples: &[Sample], angular: bool) -> Option<((f64, f64), f64)> {
+    let k0 = if angular { 3 } else { 0 };
     let mut jumps: Vec<(f64, f64)> = samples
         .windows(2)
         .map(|w| {
-            let d: f64 = (0..3)
+            let d: f64 = (k0..k0 + 3)
                 .map(|k| (w[1].twist[k] - w[0].twist[k]).powi(2))
                 .sum::<f64>()
                 .sqrt();
@@ -234,6 +241,171 @@ pub fn largest_velocity_jump(samples: &[Sample]) -> Option<((f64, f64), f64)> {
     let best = *jumps.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
     jumps.sort_by(|a, b| a.1.total_cmp(&b.1));
     Some((best, jumps[jumps.len() / 2].1))
+}
+
+/// The paper's "very small camera velocity [...] followed by an increase in the angular
+/// velocity", measured on the twist itself: the first stretch, before ‖ω‖ reaches its peak,
+/// where ‖v‖ < `frac`·max‖v‖ and ‖ω‖ < `frac`·max‖ω‖ (both speeds small). It ends at the first
+/// later sample where either is back above its threshold, or at the ‖ω‖ peak. `None` if there
+/// is no such stretch (e.g. ‖v‖ stays near its peak while ‖e‖ plateaus).
+pub fn slow_twist_interval(samples: &[Sample], frac: f64) -> Option<(f64, f64)> {
+    let sp: Vec<(f64, f64, f64)> = samples
+        .iter()
+        .map(|s| {
+            let (v, w) = speeds(s);
+            (s.t, v, w)
+        })
+        .filter(|x| x.1.is_finite() && x.2.is_finite())
+        .collect();
+    let vmax = sp.iter().map(|x| x.1).fold(0.0, f64::max);
+    let (t_wpk, wmax) =
+        sp.iter()
+            .map(|x| (x.0, x.2))
+            .fold((f64::NAN, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+    if !(vmax > 0.0 && wmax > 0.0) {
+        return None;
+    }
+    let slow = |x: &(f64, f64, f64)| x.1 < frac * vmax && x.2 < frac * wmax;
+    let start = sp.iter().position(|x| x.0 < t_wpk && slow(x))?;
+    let end = sp[start..]
+        .iter()
+        .position(|x| x.0 >= t_wpk || !slow(x))
+        .map(|k| sp[start + k].0)
+        .unwrap_or(t_wpk);
+    Some((sp[start].0, end))
+}
+
+/// `(min‖v‖, max‖v‖, ‖ω‖ at the start, ‖ω‖ at the end)` over the samples with `a ≤ t ≤ b`
+/// (m/s, rad/s); `None` if there are none.
+pub fn speeds_over(samples: &[Sample], a: f64, b: f64) -> Option<(f64, f64, f64, f64)> {
+    let sel: Vec<(f64, f64)> = samples
+        .iter()
+        .filter(|s| s.t >= a - 1e-9 && s.t <= b + 1e-9)
+        .map(speeds)
+        .collect();
+    let first = sel.first()?;
+    let last = sel.last()?;
+    let vmin = sel.iter().map(|x| x.0).fold(f64::INFINITY, f64::min);
+    let vmax = sel.iter().map(|x| x.0).fold(0.0, f64::max);
+    Some((vmin, vmax, first.1, last.1))
+}
+
+/// The largest ‖v‖ and ‖ω‖ of a run with their times: `((t, ‖v‖), (t, ‖ω‖))`.
+pub fn peak_speeds(samples: &[Sample]) -> Option<((f64, f64), (f64, f64))> {
+    let mut best: Option<((f64, f64), (f64, f64))> = None;
+    for s in samples {
+        let (v, w) = speeds(s);
+        if !(v.is_finite() && w.is_finite()) {
+            continue;
+        }
+        let b = best.get_or_insert(((s.t, v), (s.t, w)));
+        if v > b.0 .1 {
+            b.0 = (s.t, v);
+        }
+        if w > b.1 .1 {
+            b.1 = (s.t, w);
+        }
+    }
+    best
+}
+
+/// The true feature positions of a geometric run at every sample, replayed from its initial
+/// points and its recorded (saturated) twists exactly as the loop applies them (each twist
+/// held for `dt`, the SE(3) exponential). With measurement noise the twists came from noisy
+/// features; the replayed points are the true ones.
+pub fn replay_points(
+    initial: &[Vector3<f64>],
+    samples: &[Sample],
+    dt: f64,
+) -> Vec<Vec<Vector3<f64>>> {
+    let mut pts = initial.to_vec();
+    let mut out = Vec::with_capacity(samples.len());
+    for s in samples {
+        out.push(pts.clone());
+        let t = s.twist;
+        let m = crate::geometry::se3_exp(
+            &Vector3::new(t[0], t[1], t[2]),
+            &Vector3::new(t[3], t[4], t[5]),
+            dt,
+        )
+        .inverse();
+        for p in pts.iter_mut() {
+            *p = m.apply(p);
+        }
+    }
+    out
+}
+
+/// ρ_s of (36): `max_i ‖s_i − s_Σ‖`.
+pub fn sphere_radius(points: &[Vector3<f64>]) -> f64 {
+    let c = centroid(points);
+    points.iter().map(|p| (p - c).norm()).fold(0.0, f64::max)
+}
+
+/// `‖a − b‖` over stacked feature vectors.
+pub fn stacked_distance(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).norm_squared())
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Proposition 1 beyond one run: `count` random translations `Δp` uniform in `[−h, h]³` of
+/// each undesired equilibrium `ŝ_x`; returns the largest `‖ẽ_N − ê_x‖ / ‖ê_x‖` over all of them.
+pub fn proposition1_deviation(
+    target: &[Vector3<f64>],
+    eqs: &[crate::analysis::Equilibrium],
+    count: usize,
+    h: f64,
+    seed: u64,
+) -> Result<f64, LawError> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut worst: f64 = 0.0;
+    for q in eqs {
+        let ehat: Vec<Vector3<f64>> = q.features.iter().zip(target).map(|(s, t)| s - t).collect();
+        let nhat = ehat.iter().map(|x| x.norm_squared()).sum::<f64>().sqrt();
+        for _ in 0..count {
+            let dp = Vector3::new(
+                rng.gen_range(-h..h),
+                rng.gen_range(-h..h),
+                rng.gen_range(-h..h),
+            );
+            let cur: Vec<Vector3<f64>> = q.features.iter().map(|s| s + dp).collect();
+            let (_, en) = crate::control::projections(&cur, target)?;
+            let d = stacked_distance(&en, &ehat) / nhat.max(f64::MIN_POSITIVE);
+            worst = worst.max(d);
+        }
+    }
+    Ok(worst)
+}
+
+/// `(dim ker L, dim ker Lᵀ)` of the interaction matrix (6) at `points` (3n×6), from its
+/// singular values (a singular value below `1e-9 σ_max` counts as zero).
+pub fn kernel_dims(points: &[Vector3<f64>]) -> (usize, usize) {
+    let l = interaction_matrix(points);
+    let sv = l.clone().svd(false, false).singular_values;
+    let smax = sv.iter().copied().fold(0.0, f64::max);
+    let rank = sv.iter().filter(|&&x| x > 1e-9 * smax).count();
+    (l.ncols() - rank, l.nrows() - rank)
+}
+
+/// Whether ‖e‖ has settled: over the last `window` s of the run it changed by less than `tol`
+/// (relative to its final value). `None` if the run is shorter than the window.
+pub fn settled(samples: &[Sample], window: f64, tol: f64) -> Option<bool> {
+    let last = samples.last()?;
+    if last.t < window {
+        return None;
+    }
+    let sel: Vec<f64> = samples
+        .iter()
+        .filter(|s| s.t >= last.t - window)
+        .map(|s| s.error_norm)
+        .collect();
+    let hi = sel.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let lo = sel.iter().copied().fold(f64::INFINITY, f64::min);
+    Some((hi - lo) <= tol * last.error_norm.abs().max(f64::MIN_POSITIVE))
 }
 
 /// How a vs3d value compares with the paper's.
@@ -247,6 +419,8 @@ pub enum Verdict {
     Differs,
     /// The paper's text or equation is inconsistent (with itself or with exact computation).
     PaperInconsistent,
+    /// The `--quick` report's run is too short to decide (the full report decides).
+    NotComputed,
 }
 
 impl Verdict {
@@ -256,6 +430,7 @@ impl Verdict {
             Verdict::Qualitative => "agrees qualitatively",
             Verdict::Differs => "differs",
             Verdict::PaperInconsistent => "paper inconsistent",
+            Verdict::NotComputed => "not computed in quick mode",
         }
     }
 }

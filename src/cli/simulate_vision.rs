@@ -261,6 +261,22 @@ pub fn execute(
         .map(|p| p.display().to_string())
         .collect::<Vec<_>>()
         .into();
+    // The matched 3D points (the target view's and the initial view's, in the order of the
+    // feature ids): `simulate --geometry --target DIR/target_points.json --initial
+    // DIR/initial_points.json` re-runs the geometric loop from this run's e(0).
+    if let Some(d) = &s.out {
+        ensure_dir(d)?;
+        write_points(
+            &d.join("target_points.json"),
+            "matched features, target view (camera frame, m)",
+            &res.target_points,
+        )?;
+        write_points(
+            &d.join("initial_points.json"),
+            "matched features, initial view (camera frame, m)",
+            &res.initial_points,
+        )?;
+    }
     // `summary.json` is written last, so add everything before handing it over.
     let summary = finish_run(
         s,
@@ -273,6 +289,20 @@ pub fn execute(
         &res.initial_points,
     )?;
     Ok((res, summary))
+}
+
+/// A points file (`{"description", "points"}`, as `--target`/`--initial` read it).
+fn write_points(
+    path: &std::path::Path,
+    description: &str,
+    pts: &[nalgebra::Vector3<f64>],
+) -> anyhow::Result<()> {
+    let v: Vec<[f64; 3]> = pts.iter().map(|p| [p.x, p.y, p.z]).collect();
+    report::write_json(
+        path,
+        &serde_json::json!({ "description": description, "points": v }),
+    )?;
+    Ok(())
 }
 
 /// Remove `d` if it is an empty directory (key frames that were never written).

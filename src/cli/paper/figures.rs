@@ -1,13 +1,15 @@
 //! The report's stages, one per figure or claim: each runs its commands (through [`Ctx`]),
 //! draws its figures, appends its section and its table rows.
 
-use super::text::{num, opt, row, times};
+use super::text::{converges, count, num, one_percent_at, opt, row, times};
 use super::{Ctx, Stage};
 use anyhow::Context;
 use nalgebra::Vector3;
 use std::collections::BTreeMap;
 use vs3d::analysis::paper::{
-    compare, interval_iou, largest_velocity_jump, section_ii_c, slow_interval, speeds, Verdict,
+    compare, interval_iou, kernel_dims, largest_twist_jump, peak_speeds, proposition1_deviation,
+    replay_points, section_ii_c, settled, slow_interval, slow_twist_interval, speeds, speeds_over,
+    sphere_radius, stacked_distance, Verdict,
 };
 use vs3d::analysis::{equilibria, rigid_cloud, Equilibrium};
 use vs3d::camera::Intrinsics;
@@ -29,6 +31,10 @@ pub(super) fn stages() -> Vec<Stage> {
         ("Figs. 7–9: FoV violation and recovery", fig7),
         ("Proposition 3: basin Monte-Carlo", prop3),
         ("Eqs. (13), (27)–(33)", equations),
+        (
+            "Claims: Lemma 1, Props. 1–2, Section III-A, two slips",
+            claims,
+        ),
         ("Beyond: D435i noise, re-acquisition", beyond_noise),
         ("Beyond: λ·dt sweep", lambda_sweep),
     ]
@@ -216,6 +222,45 @@ fn fig1(ctx: &mut Ctx) -> anyhow::Result<()> {
         ctx.seed
     ));
     ctx.figure("fig1_projection_plane.png", "Fig. 1: the (‖e_N‖, ‖e_I‖) plane, random rigid displacements (grey) and the equilibrium lines ρ_a, ρ_b, ρ_c");
+    // The region near ‖e_I‖ = 0, where the boundaries touch the axes: small translations
+    // (|p_k| ≤ 2 cm), the same rotations, the plane clipped to ‖e_I‖ ≤ 1.2 m.
+    let (h_near, ei_cap) = (0.02, 1.2);
+    let n_near = 3 * ctx.budget.cloud;
+    let near: Vec<(f64, f64)> = rigid_cloud(&t, n_near, h_near, ctx.seed)
+        .into_iter()
+        .filter(|c| c.1 <= ei_cap)
+        .collect();
+    plots::projection_plane_multi(
+        &ctx.out.join("fig1_near_axis.png"),
+        &[],
+        &eq_lines(&eqs),
+        &near,
+        &format!(
+            "Fig. 1 near ‖e_I‖ = 0: {} displacements with |p_k| ≤ {} m, ‖e_I‖ ≤ {ei_cap} m",
+            near.len(),
+            h_near
+        ),
+    )?;
+    let near_min = near.iter().map(|c| c.1).fold(f64::INFINITY, f64::min);
+    // Closest approach of the cloud to the horizontal axis away from e = 0 and from the ρ lines.
+    let gap = near
+        .iter()
+        .filter(|c| c.0 > 0.1 && eqs.iter().all(|e| (c.0 - e.error_norm).abs() > 0.05))
+        .map(|c| c.1)
+        .fold(f64::INFINITY, f64::min);
+    let near_rho = near
+        .iter()
+        .filter(|c| eqs.iter().any(|e| (c.0 - e.error_norm).abs() <= 0.05))
+        .map(|c| c.1)
+        .fold(f64::INFINITY, f64::min);
+    ctx.push(&format!(
+        "\nThe plane above is dominated by the translations (‖e_I‖ ≥ {} m): the region near ‖e_I‖ = 0, where the paper's tangency claims live, is empty there. The second plot uses translations |p_k| ≤ {h_near} m ({} of {} displacements have ‖e_I‖ ≤ {ei_cap} m, smallest {} m). Near the origin the boundary of the reachable region is tangent to the ‖e_I‖ axis (‖e_N‖ is second order in the displacement, Lemma 1). Away from the origin and the ρ lines (‖e_N‖ > 0.1 m, more than 0.05 m from every line) the smallest ‖e_I‖ is {} m; within 0.05 m of a ρ line it is {} m — only θ ≈ π about an eigen-axis gets there, so random sampling reaches the lines only sparsely. In-process: `vs3d::analysis::rigid_cloud(target, {}, {h_near}, {})`.\n",
+        num(min_ei, 3), near.len(), n_near, num(near_min, 4), num(gap, 3), num(near_rho, 3), n_near, ctx.seed
+    ));
+    ctx.figure(
+        "fig1_near_axis.png",
+        "Fig. 1, the region near ‖e_I‖ = 0: small translations; the boundary is tangent to the ‖e_I‖ axis at the origin",
+    );
     Ok(())
 }
 
@@ -241,6 +286,40 @@ fn keep(name: &str, samples: &[Sample], inflections: &[f64]) {
     });
 }
 
+/// A geometric run kept for the claims checked after the figures: initial and target points,
+/// samples, dt.
+#[derive(Clone)]
+struct Geom {
+    initial: Vec<Vector3<f64>>,
+    samples: Vec<Sample>,
+    dt: f64,
+    summary: vs3d::sim::Summary,
+}
+
+thread_local! {
+    static GEOM: std::cell::RefCell<BTreeMap<String, Geom>> = const { std::cell::RefCell::new(BTreeMap::new()) };
+}
+
+fn keep_geom(name: &str, r: &super::super::simulate::GeometryRun) {
+    let dt = r.summary["dt"].as_f64().unwrap_or(1.0 / 30.0);
+    GEOM.with(|g| {
+        g.borrow_mut().insert(
+            name.into(),
+            Geom {
+                initial: r.initial.clone(),
+                samples: r.result.samples.clone(),
+                dt,
+                summary: r.result.summary.clone(),
+            },
+        )
+    });
+}
+
+fn kept_geom(name: &str) -> anyhow::Result<Geom> {
+    GEOM.with(|g| g.borrow().get(name).cloned())
+        .with_context(|| format!("internal: run {name} was not kept"))
+}
+
 thread_local! {
     static POSE: std::cell::RefCell<BTreeMap<String, (f64, f64)>> = const { std::cell::RefCell::new(BTreeMap::new()) };
 }
@@ -251,6 +330,24 @@ fn keep_pose(name: &str, s: &vs3d::sim::vision::VisionSummary) {
         p.borrow_mut()
             .insert(name.into(), (s.final_pose_error_deg, s.final_pose_error_m))
     });
+}
+
+thread_local! {
+    static POINTS: std::cell::RefCell<BTreeMap<String, (Vec<Vector3<f64>>, Vec<Vector3<f64>>)>> = const { std::cell::RefCell::new(BTreeMap::new()) };
+}
+
+/// Keep a vision run's matched (initial, target) points.
+fn keep_points(name: &str, initial: &[Vector3<f64>], target: &[Vector3<f64>]) {
+    POINTS.with(|p| {
+        p.borrow_mut()
+            .insert(name.into(), (initial.to_vec(), target.to_vec()))
+    });
+}
+
+fn kept_points(name: &str) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+    POINTS
+        .with(|p| p.borrow().get(name).cloned())
+        .unwrap_or_default()
 }
 
 fn kept_pose(name: &str) -> (f64, f64) {
@@ -302,15 +399,14 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     )?;
     let gs = &g.result.summary;
     keep("178", &g.result.samples, &gs.inflection_times);
+    keep_geom("178", &g);
 
     let vd = format!("{}", ctx.budget.vision_fig3);
     let mut va = start.to_vec();
     va.extend(["--duration", &vd, "--no-reacquire", "--keyframes", "3"]);
     let (v, _) = vision_run(ctx, fig, "fig3-vision", &va)?;
-    // The simulation "initialised with the same e(0)": the vision run's matched points.
-    let vdir = ctx.out.join("runs/fig3-vision");
-    write_points(&vdir.join("target_points.json"), &v.target_points)?;
-    write_points(&vdir.join("initial_points.json"), &v.initial_points)?;
+    // The simulation "initialised with the same e(0)": the vision run's matched points, which
+    // `simulate` (vision mode) writes into its --out.
     let tp = ctx.path("runs/fig3-vision/target_points.json");
     let ip = ctx.path("runs/fig3-vision/initial_points.json");
     let gv = ctx.geometry(
@@ -330,6 +426,7 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     let vs = &v.summary.base;
     keep("178-vision", &v.samples, &vs.inflection_times);
     keep_pose("178-vision", &v.summary);
+    keep_points("178-vision", &v.initial_points, &v.target_points);
 
     // Figures.
     let veqs = equilibria(&v.target_points)?;
@@ -392,36 +489,63 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     // Rows 1–5.
     let (v_g, w_g) = speed0(&g.result.samples);
     let (v_v, w_v) = speed0(&v.samples);
-    let (_, w_e) = speed0(&ge.result.samples);
+    let (v_e, w_e) = speed0(&ge.result.samples);
     let z_off = angle_deg(&Vector3::z(), &rc);
+    let lam: f64 = LAMBDA.parse().unwrap_or(0.2);
+    let pk = |s: &[Sample]| peak_speeds(s).unwrap_or(((f64::NAN, f64::NAN), (f64::NAN, f64::NAN)));
+    let (pk_g, pk_v) = (pk(&g.result.samples), pk(&v.samples));
+    let off1 = (100.0 * v_g - 2.0) / 2.0;
+    let v0_is_max = v_g >= 0.95 * pk_g.0 .1;
     ctx.rows.push(row(
         "Fig. 3: initial linear speed ‖v(0)‖",
-        "2 cm/s (the maximum)",
-        format!("{} cm/s geometric; {} cm/s vision", num(100.0 * v_g, 2), num(100.0 * v_v, 2)),
-        compare(2.0, 100.0 * v_g, 0.3),
-        format!("λ = {LAMBDA} s⁻¹ (the paper does not give λ): λ‖p‖ = {} cm/s plus the s_Σ × ω term of the exact v (see eq. (29) below)", num(0.2 * 12.0, 1)),
-    ));
+        "2 cm/s, \"the maximum\"",
+        format!("{} cm/s geometric (r = z), the run's max ‖v‖ is {} cm/s at t = {} s; vision {} cm/s (max {} cm/s at t = {} s{})", num(100.0 * v_g, 2), num(100.0 * pk_g.0 .1, 2), num(pk_g.0 .0, 1), num(100.0 * v_v, 2), num(100.0 * pk_v.0 .1, 2), num(pk_v.0 .0, 1), if ctx.quick { format!(", over its {} s", ctx.budget.vision_fig3) } else { String::new() }),
+        if off1.abs() <= 0.10 && v0_is_max { Verdict::Agrees } else { Verdict::Differs },
+        format!("‖v(0)‖ is {:+.0} % off 2 cm/s and {} the maximum; λ‖p‖ = {} cm/s alone (λ = {LAMBDA} s⁻¹; the paper gives no λ) already exceeds 2 cm/s; ‖v(0)‖ ∝ λ, so 2 cm/s needs λ = {} s⁻¹ on this start", 100.0 * off1, if v0_is_max { "is" } else { "is not" }, num(100.0 * lam * 0.12, 1), num(lam * 2.0 / (100.0 * v_g), 3)),
+    ).rule("agrees iff ∣‖v(0)‖ − 2 cm/s∣ ≤ 10 % of 2 cm/s on the paper's start (geometric, r = z, λ = 0.2) and ‖v(0)‖ ≥ 95 % of the run's max ‖v‖; else differs"));
+    let lam_w = lam * 0.5 / w_e.to_degrees();
+    let lam_v = lam * 2.0 / (100.0 * v_e);
     ctx.rows.push(row(
         "Fig. 3: initial angular speed ‖ω(0)‖",
         "0.5 °/s, r = z \"satisfying (13c)\"",
-        format!("{} °/s with r = z; {} °/s with r = r̂_c exactly; vision {} °/s", num(w_g.to_degrees(), 2), num(w_e.to_degrees(), 3), num(w_v.to_degrees(), 2)),
-        compare(0.5, w_e.to_degrees(), 0.3),
-        format!("eq. (33) predicts λ·2° = {} °/s on an eigen-axis. z is {}° from r̂_c of the bundled target (not an eigenvector of M̂ here), so the r = z start rotates faster; on r̂_c vs3d gives λ sin 2°", num(0.2 * 2.0, 2), num(z_off, 1)),
-    ));
+        format!("{} °/s with r = z (the paper's start); {} °/s with r = r̂_c exactly; vision {} °/s", num(w_g.to_degrees(), 2), num(w_e.to_degrees(), 3), num(w_v.to_degrees(), 2)),
+        if ((w_g.to_degrees() - 0.5) / 0.5).abs() <= 0.2 { Verdict::Agrees } else { Verdict::Differs },
+        format!("z is {}° from r̂_c of the bundled target (not an eigenvector of M̂), so the r = z start rotates {}× faster than 0.5 °/s; eq. (33) gives λ·2° = {} °/s on an eigen-axis and vs3d gives λ sin 2° there. On r̂_c no single λ fits both paper speeds: 0.5 °/s needs λ = {} s⁻¹, ‖v(0)‖ = 2 cm/s needs λ = {} s⁻¹", num(z_off, 1), num(w_g.to_degrees() / 0.5, 1), num(lam * 2.0, 2), num(lam_w, 3), num(lam_v, 3)),
+    ).rule("agrees iff ∣‖ω(0)‖ − 0.5 °/s∣ ≤ 20 % of 0.5 °/s on the paper's start (r = z, λ = 0.2); else differs"));
     let sl = slow_interval(&g.result.samples, SLOW_FRAC);
-    let sle = slow_interval(&ge.result.samples, SLOW_FRAC);
-    let iou = sl.map(|s| interval_iou(s, (8.8, 20.0))).unwrap_or(0.0);
+    let st = slow_twist_interval(&g.result.samples, SLOW_FRAC);
+    let iou = st.map(|s| interval_iou(s, (8.8, 20.0))).unwrap_or(0.0);
     let fmt_iv = |x: Option<(f64, f64)>| {
         x.map(|(a, b)| format!("[{a:.1}, {b:.1}] s"))
             .unwrap_or_else(|| "none".into())
     };
+    let over = |a: f64, b: f64| {
+        speeds_over(&g.result.samples, a, b)
+            .map(|(v0, v1, w0, w1)| {
+                format!(
+                    "‖v‖ {}–{} cm/s, ‖ω‖ {} → {} °/s",
+                    num(100.0 * v0, 1),
+                    num(100.0 * v1, 1),
+                    num(w0.to_degrees(), 1),
+                    num(w1.to_degrees(), 1)
+                )
+            })
+            .unwrap_or_else(|| "no samples".into())
+    };
+    let plateau = sl
+        .map(|(a, b)| format!("over the ‖e‖ plateau [{a:.1}, {b:.1}] s: {}", over(a, b)))
+        .unwrap_or_else(|| "‖e‖ has no plateau".into());
     ctx.rows.push(row(
         "Fig. 3: interval of very small camera velocity",
         "[8.8, 20] s, then the angular velocity increases",
-        format!("{} geometric (r = z); {} (r = r̂_c); inflections at {}", fmt_iv(sl), fmt_iv(sle), times(&gs.inflection_times)),
-        if iou >= 0.5 { Verdict::Agrees } else if iou > 0.0 { Verdict::Qualitative } else { Verdict::Differs },
-        format!("the plateau of ‖e‖: from the first t with |d‖e‖/dt| < {SLOW_FRAC}·max until it exceeds that again; overlap (IoU) with [8.8, 20] s = {}; vs3d's plateau starts earlier: its ‖e‖ falls fastest at t = 0, the paper's starts flat", num(iou, 2)),
-    ));
+        format!("small-twist stretch: {} (geometric, r = z); {plateau}; over [8.8, 20] s: {}", fmt_iv(st), over(8.8, 20.0)),
+        match st {
+            Some(_) if iou >= 0.5 => Verdict::Agrees,
+            Some(_) if iou > 0.0 => Verdict::Qualitative,
+            _ => Verdict::Differs,
+        },
+        format!("measured on the velocity, as the paper states it: max ‖v‖ = {} cm/s, max ‖ω‖ = {} °/s (at {} s); only ‖e‖ plateaus (|d‖e‖/dt| < {SLOW_FRAC}·max over {}), while the camera keeps translating at 2–3 cm/s; IoU with [8.8, 20] s = {}", num(100.0 * pk_g.0 .1, 2), num(pk_g.1 .1.to_degrees(), 1), num(pk_g.1 .0, 1), fmt_iv(sl), num(iou, 2)),
+    ).rule(format!("the first stretch before the ‖ω‖ peak with ‖v‖ < {SLOW_FRAC}·max‖v‖ and ‖ω‖ < {SLOW_FRAC}·max‖ω‖: agrees iff it overlaps [8.8, 20] s with IoU ≥ 0.5, qualitatively iff IoU > 0, differs iff there is none")));
     let m = &v.summary.matching;
     ctx.rows.push(row(
         "Fig. 2: number of matched features",
@@ -429,17 +553,31 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
         format!("37 geometric (bundled target); vision: {} matches, {} RANSAC inliers used", m.matches, v.target_points.len()),
         Verdict::Agrees,
         "the geometric target is built to the paper's count; the rendered scene gives more SIFT matches".into(),
-    ));
+    ).rule("agrees iff the geometric target has 37 features (by construction; the vision count depends on the scene)"));
     let fit = vs3d::geometry::rigid_fit(&v.initial_points, &v.target_points)?;
     let floor = fit.rms_residual * (v.target_points.len() as f64).sqrt();
     let gvs = &gv.result.summary;
     ctx.rows.push(row(
         "Fig. 3: simulation from the experiment's e(0) does not reach 0",
-        "both curves end in the red area (matching errors in e(0))",
-        format!("simulation from the vision e(0) ends at ‖e‖ = {} mm; vision run at {} mm", num(1e3 * gvs.final_error_norm, 2), num(1e3 * vs.final_error_norm, 2)),
-        if gvs.final_error_norm > 0.5 * floor && gvs.final_error_norm < 2.0 * floor { Verdict::Agrees } else { Verdict::Qualitative },
+        "the simulation ends in the red area (matching errors in e(0))",
+        format!("the geometric simulation from the vision e(0) ends at ‖e‖ = {} mm = {}× the floor", num(1e3 * gvs.final_error_norm, 2), num(gvs.final_error_norm / floor, 3)),
+        if gvs.final_error_norm > 0.5 * floor && gvs.final_error_norm < 2.0 * floor { Verdict::Agrees } else { Verdict::Differs },
         format!("the floor is the rigid residual of the matched e(0): √n·RMS = {} mm (RMS {} mm over {} pairs); rigid motions cannot remove it", num(1e3 * floor, 2), num(1e3 * fit.rms_residual, 3), v.target_points.len()),
-    ));
+    ).rule("agrees iff the 60 s simulation ends between 0.5× and 2× the floor √n·RMS of the rigid fit of the matched e(0); else differs"));
+    let vset = settled(&v.samples, 5.0, 0.01);
+    let v_final = vs.final_error_norm;
+    ctx.rows.push(row(
+        "Fig. 3: the experiment (vision run) does not reach 0 either",
+        "the experiment ends in the red area (matching and tracking errors)",
+        format!("vision run ({} s) ends at ‖e‖ = {} mm ({} of ‖e(0)‖), {} over its last 5 s", ctx.budget.vision_fig3, num(1e3 * v_final, 2), format!("{} %", num(100.0 * v_final / vs.initial_error_norm.max(f64::MIN_POSITIVE), 3)), match vset { Some(true) => "settled (changes < 1 %)", Some(false) => "still changing (≥ 1 %)", None => "too short to tell" }),
+        match vset {
+            Some(true) if v_final >= 0.5 * floor => Verdict::Agrees,
+            Some(true) => Verdict::Differs,
+            _ if ctx.quick => Verdict::NotComputed,
+            _ => Verdict::Differs,
+        },
+        format!("floor of the matched e(0): {} mm; the vision run also accumulates tracking error (final pose error {}° / {} mm)", num(1e3 * floor, 2), num(v.summary.final_pose_error_deg, 3), num(1e3 * v.summary.final_pose_error_m, 2)),
+    ).rule("agrees iff the vision run's ‖e‖ has settled (changes < 1 % over its last 5 s) at ≥ 0.5× the floor of its matched e(0); if it has not settled: not computed in quick mode (its run is too short), differs in the full report"));
 
     // Section.
     ctx.push("## Fig. 3 — θ0 = 178° about r = [0, 0, 1], p(0) = [0, 0, −0.12] m\n");
@@ -564,6 +702,16 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
         ],
     )?;
     let (s178, i178) = kept("178").context("Fig. 3 runs first")?;
+    for (name, r) in [
+        ("170", &runs[0].1),
+        ("160", &runs[1].1),
+        ("180-z", &runs[2].1),
+        ("122", &runs[3].1),
+    ] {
+        keep_geom(name, r);
+    }
+    keep_geom("180-exact", &exact);
+    keep_geom("180-perturbed", &noisy);
 
     let mut chart: Vec<(String, &[Sample], &[f64])> = vec![("178°, r = z".into(), &s178, &i178)];
     for (l, r) in &runs {
@@ -687,29 +835,45 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
     let d178 = depth(&s178, &i178);
     let d170 = depth(&runs[0].1.result.samples, inf(0));
     let d160 = depth(&runs[1].1.result.samples, inf(1));
+    let has = |v: &[f64]| !v.is_empty();
+    let mut broken = Vec::new();
+    if !has(&i178) {
+        broken.push("178° has none");
+    }
+    if !has(inf(0)) {
+        broken.push("170° has none");
+    }
+    if has(inf(1)) {
+        broken.push("160° has one (the paper: \"not visible anymore\")");
+    }
+    if has(inf(3)) {
+        broken.push("122° has one");
+    }
     ctx.rows.push(row(
         "Fig. 3/4: which starts show an inflection (point of flex)",
         "178°: yes; 170°: yes, less evident; 160°: \"not visible anymore\"; 122°: no",
         format!("178°: {}; 170°: {}; 160°: {}; 122°: {}", times(&i178), times(inf(0)), times(inf(1)), times(inf(3))),
-        if !i178.is_empty() && !inf(0).is_empty() && inf(3).is_empty() { Verdict::Qualitative } else { Verdict::Differs },
-        format!("plateau depth |ė(t_flex)|/max|ė|: 178° {}, 170° {}, 160° {} — the flex weakens with the distance from 180° as the paper says; at 160° a sign change of d²‖e‖/dt² remains, shallow", num(d178, 2), num(d170, 2), num(d160, 2)),
-    ));
+        if broken.is_empty() { Verdict::Agrees } else { Verdict::Differs },
+        format!("{}plateau depth ∣ė(t_flex)∣/max∣ė∣: 178° {}, 170° {}, 160° {} — the flex weakens away from 180° as the paper says, but at 160° it is still there", if broken.is_empty() { String::new() } else { format!("{}; ", broken.join(", ")) }, num(d178, 2), num(d170, 2), num(d160, 2)),
+    ).rule("an inflection = a sign change of d²‖e‖/dt² (geometric runs, r = z): agrees iff 178° and 170° have one and 160° and 122° none; else differs"));
     let r122 = &runs[3].1.result.summary;
+    let t178 = kept_t1(&s178);
+    let faster = matches!((r122.time_to_1pct, t178), (Some(a), Some(b)) if a < b);
     ctx.rows.push(row(
         "Fig. 4: 122° start",
         "starts far from N_e, converges rapidly, no flex",
         format!(
-            "no inflection ({}); ‖e‖ ≤ 1 % at {}",
+            "inflections: {}; {}",
             times(&r122.inflection_times),
-            opt(r122.time_to_1pct, 1, " s")
+            one_percent_at(r122.time_to_1pct, 60.0)
         ),
-        if r122.inflection_times.is_empty() {
+        if r122.inflection_times.is_empty() && faster {
             Verdict::Agrees
         } else {
             Verdict::Differs
         },
-        format!("178° needs {}", opt(kept_t1(&s178), 1, " s")),
-    ));
+        format!("the 178° start: {}", one_percent_at(t178, 60.0)),
+    ).rule("agrees iff the 122° run has no inflection and reaches ‖e‖ ≤ 1 % sooner than the 178° run; else differs"));
     let es = &exact.result.summary;
     let ns = &noisy.result.summary;
     let rot_start = noisy
@@ -718,25 +882,27 @@ fn fig4(ctx: &mut Ctx) -> anyhow::Result<()> {
         .iter()
         .find(|s| speeds(s).1 > 1f64.to_radians())
         .map(|s| s.t);
+    let on_ne = wmax < 1e-9 && (es.final_error_norm - ehat).abs() <= 1e-6 * ehat;
+    let late_rot = rot_start.is_some_and(|t| t > 1.0 / lam);
     ctx.rows.push(row(
         "Fig. 4: θ0 = 180° (on N_e)",
         "with camera noise the trajectory stays close to N_e: translation first, then the rotation",
-        format!("exactly on N_e: max‖ω‖ = {:.1e} °/s, ends at ‖e‖ = {} m = ‖ê_c‖ (never converges); with noise: rotation > 1 °/s from {}, ‖e‖ ≤ 1 % at {}", wmax.to_degrees(), num(es.final_error_norm, 4), opt(rot_start, 1, " s"), opt(ns.time_to_1pct, 1, " s").replace("never", "not within 60 s")),
-        Verdict::Agrees,
-        format!("‖ê_c‖ = {} m; noise 0.1 px, 0.5 mm (seed {}); 180° about r = z (not an eigen-axis here) converges at {}", num(ehat, 4), ctx.seed, opt(runs[2].1.result.summary.time_to_1pct, 1, " s")),
-    ));
+        format!("exactly on N_e: max‖ω‖ = {:.1e} °/s, ends at ‖e‖ = {} m = ‖ê_c‖ (never converges); with noise: rotation > 1 °/s from {}, {}", wmax.to_degrees(), num(es.final_error_norm, 4), opt(rot_start, 1, " s"), one_percent_at(ns.time_to_1pct, 60.0)),
+        if on_ne && late_rot { Verdict::Agrees } else { Verdict::Differs },
+        format!("‖ê_c‖ = {} m; noise 0.1 px, 0.5 mm (seed {}); 180° about r = z (not an eigen-axis here) {}", num(ehat, 4), ctx.seed, converges(runs[2].1.result.summary.time_to_1pct, 60.0)),
+    ).rule("agrees iff on N_e max‖ω‖ < 1e-9 rad/s and ‖e‖ ends within 1e-6 of ‖ê_c‖, and with noise ‖ω‖ first exceeds 1 °/s after 1/λ = 5 s (translation first); else differs"));
     ctx.rows.push(row(
         "Prop. 2, eq. (22): on N_e, e_N = ê and e_I = e^(−λt) Δp̄",
         "exact (invariant manifold)",
         format!("max |‖e_I‖/(e^(−λt)‖e_I(0)‖) − 1| = {}; against the sampled loop's (1 − λ dt)^k: {:.1e}; max |‖e_N‖ − ‖ê‖|/‖ê‖ = {:.1e}", num(dev_c, 3), dev_d, dev_n),
         if dev_d < 1e-6 && dev_n < 1e-6 { Verdict::Agrees } else { Verdict::Differs },
         "the 60 s run at dt = 1/30 s decays by (1 − λdt) per step, which is e^(−λt) up to e^(−kλ²dt²/2)".into(),
-    ));
+    ).rule("agrees iff both relative deviations (from the sampled-loop solution (1 − λdt)^k and of ‖e_N‖ from ‖ê‖) are < 1e-6; else differs"));
 
     ctx.push("## Fig. 4 — 170°, 160°, 180° (on N_e and perturbed), 122°\n");
     ctx.push(&format!(
-        "Geometric runs on the 37-feature target, λ = {LAMBDA}. The paper's 180° run is about r = z; here z is not an eigen-axis of M̂ (the eigen-axes are r̂_a = {:?}, r̂_b = {:?}, r̂_c = {:?}), so 180° about z is *not* on N_e and converges ({}). The run exactly on N_e uses r̂_c: it translates only (max ‖ω‖ = {:.1e} °/s), e_I decays as eq. (22) says and the error stays at ‖ê_c‖ — Proposition 2's invariant manifold. With 0.1 px / 0.5 mm measurement noise the same start leaves N_e (the paper's \"due to the camera noise\"): the rotation starts at {} and it converges at {} (the paper's run was stopped at 25 s by a collision).\n",
-        round3(&eqs[0].axis), round3(&eqs[1].axis), round3(&eqs[2].axis), opt(runs[2].1.result.summary.time_to_1pct, 1, " s"), wmax.to_degrees(), opt(rot_start, 1, " s"), opt(ns.time_to_1pct, 1, " s").replace("never", "not within the 60 s")
+        "Geometric runs on the 37-feature target, λ = {LAMBDA}. The paper's 180° run is about r = z; here z is not an eigen-axis of M̂ (the eigen-axes are r̂_a = {:?}, r̂_b = {:?}, r̂_c = {:?}), so 180° about z is *not* on N_e: it {}. The run exactly on N_e uses r̂_c: it translates only (max ‖ω‖ = {:.1e} °/s), e_I decays as eq. (22) says and the error stays at ‖ê_c‖ — Proposition 2's invariant manifold. With 0.1 px / 0.5 mm measurement noise the same start leaves N_e (the paper's \"due to the camera noise\"): the rotation starts at {} and it {} (the paper's run was stopped at 25 s by a collision).\n",
+        round3(&eqs[0].axis), round3(&eqs[1].axis), round3(&eqs[2].axis), converges(runs[2].1.result.summary.time_to_1pct, 60.0), wmax.to_degrees(), opt(rot_start, 1, " s"), converges(ns.time_to_1pct, 60.0)
     ));
     ctx.figure(
         "fig4_error_norm.png",
@@ -782,6 +948,36 @@ fn inside_swept(tracks: &[FeatureTrack], swept: &[PixelEllipse]) -> f64 {
     } else {
         inside as f64 / n as f64
     }
+}
+
+/// Fraction of the image (pixel centres on a 4 px grid) inside the union of the ellipses.
+fn coverage(k: &Intrinsics, swept: &[PixelEllipse]) -> f64 {
+    let (mut n, mut inside) = (0usize, 0usize);
+    for j in (0..k.height).step_by(4) {
+        for i in (0..k.width).step_by(4) {
+            let (u, v) = (i as f64 + 0.5, j as f64 + 0.5);
+            n += 1;
+            if swept
+                .iter()
+                .any(|e| ((u - e.u) / e.ru).powi(2) + ((v - e.v) / e.rv).powi(2) <= 1.0)
+            {
+                inside += 1;
+            }
+        }
+    }
+    if n == 0 {
+        f64::NAN
+    } else {
+        inside as f64 / n as f64
+    }
+}
+
+/// Tracks with a point within `px` of the image border or outside it.
+fn reaching_border(k: &Intrinsics, tracks: &[FeatureTrack], px: f64) -> usize {
+    tracks
+        .iter()
+        .filter(|t| t.points.iter().any(|&(u, v, _)| !k.in_image(u, v, px)))
+        .count()
 }
 
 fn swept_of(
@@ -842,13 +1038,22 @@ fn fig6(ctx: &mut Ctx) -> anyhow::Result<()> {
     let g = ctx.geometry(fig, "fig6-geometry-122", &ga)?;
     let (grep, gswept) = swept_of(&g.camera, &g.initial, &g.target);
     let frac_g = inside_swept(&g.result.tracks, &gswept);
+    let cover_v = coverage(&k, &swept);
+    let cover_g = coverage(&g.camera, &gswept);
+    let border_v = reaching_border(&k, &v.tracks, 2.0);
+    let border_g = reaching_border(&g.camera, &g.result.tracks, 2.0);
+    let radius = |r: &fov::FovReport| {
+        r.initial_ellipse
+            .map(|e| format!("{}×{} px", num(e.ru, 0), num(e.rv, 0)))
+            .unwrap_or_else(|| "—".into())
+    };
     ctx.rows.push(row(
-        "Fig. 6: feature trajectories inside the swept region (orange)",
-        "all inside; the sufficient condition is not violated at 122°",
-        format!("{} % of the track points inside (geometric, 37 features); {} % (vision, {} tracks); condition (both end ellipses inside V): {} geometric, {} vision", num(100.0 * frac_g, 1), num(100.0 * frac_v, 1), v.tracks.len(), grep.guaranteed, rep.guaranteed),
-        if frac_g > 0.999 { if grep.guaranteed { Verdict::Agrees } else { Verdict::Qualitative } } else { Verdict::Differs },
-        format!("initial ellipse margin {} px, target {} px (negative = crosses the border of V): the swept region still contains every trajectory, the condition is sufficient, not necessary", opt(grep.initial_margin_px, 1, ""), opt(grep.target_margin_px, 1, "")),
-    ));
+        "Fig. 6: the sufficient condition at 122°, trajectories inside the swept region (orange)",
+        "the condition is not violated at 122°; all trajectories inside",
+        format!("condition (initial and target ellipses inside V): {} geometric, {} vision; track points inside the swept region: {} % geometric (37 features), {} % vision ({} tracks{})", grep.guaranteed, rep.guaranteed, num(100.0 * frac_g, 1), num(100.0 * frac_v, 1), v.tracks.len(), if ctx.quick { format!(", {} s of the run", ctx.budget.vision_122) } else { String::new() }),
+        if grep.guaranteed && rep.guaranteed && frac_g > 0.999 && frac_v > 0.999 { Verdict::Agrees } else { Verdict::Differs },
+        format!("the condition fails: initial ellipse margin {} px geometric, {} px vision (negative = crosses the border of V; target {} px). The initial ellipse is {} geometric, {} vision: the swept region covers {} % (geometric) and {} % (vision) of the image, so \"inside\" says little; {} (geometric) and {} (vision) come within 2 px of the border or leave ({} left the image in the vision run)", opt(grep.initial_margin_px, 1, ""), opt(rep.initial_margin_px, 1, ""), opt(grep.target_margin_px, 1, ""), radius(&grep), radius(&rep), num(100.0 * cover_g, 1), num(100.0 * cover_v, 1), count(border_g, "feature", "features"), count(border_v, "feature", "features"), count(v.summary.drops.outside, "feature", "features")),
+    ).rule("agrees iff the condition holds for both runs (initial and target ellipses (42) inside V) and ≥ 99.9 % of the track points lie in the swept region; else differs"));
     ctx.push("## Fig. 6 — image plane and the region swept by the projected sphere\n");
     ctx.push(&format!(
         "θ0 = 122° about r = [0.2, −0.05, −0.98] (rotation about the target centroid). The orange region is the union of the circles (42) of the sphere (36) along the centroid segment (38), γ ∈ [0, 1]; crosses are the initial features, squares the targets. {} % of the geometric run's track points and {} % of the vision run's ({} s) lie inside it.\n",
@@ -883,15 +1088,24 @@ fn corner_sweep_target(k: &Intrinsics) -> Vec<Vector3<f64>> {
     ]
 }
 
+/// The corner-sweep target as bundled (the same points as [`corner_sweep_target`]).
+const CORNER_TARGET: &str = "datasets/examples/corner_sweep_6.json";
+
 fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
     let fig = "Figs. 7–9";
     let k = Intrinsics::d435i();
-    super::super::args::ensure_dir(&ctx.out.join("inputs"))?;
-    write_points(
-        &ctx.out.join("inputs/corner_sweep_target.json"),
-        &corner_sweep_target(&k),
-    )?;
-    let tp = ctx.path("inputs/corner_sweep_target.json");
+    // The bundled target file when run from the repository (the printed command then runs
+    // anywhere in it), else a copy written into DIR/inputs.
+    let tp = if std::path::Path::new(CORNER_TARGET).exists() {
+        CORNER_TARGET.to_string()
+    } else {
+        super::super::args::ensure_dir(&ctx.out.join("inputs"))?;
+        write_points(
+            &ctx.out.join("inputs/corner_sweep_6.json"),
+            &corner_sweep_target(&k),
+        )?;
+        ctx.path("inputs/corner_sweep_6.json")
+    };
     let tr = format!("--translation=0,{},0", -200.0 / k.fy);
     let base = [
         "--target",
@@ -934,39 +1148,46 @@ fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
             )
         })
         .collect();
-    let jp = largest_velocity_jump(&plain.result.samples);
-    let jg = largest_velocity_jump(&guard.result.samples);
-    let fmt_j = |j: Option<((f64, f64), f64)>| {
-        j.map(|((t, d), m)| {
-            format!(
-                "{} cm/s at t = {t:.2} s (median step {} cm/s)",
-                num(100.0 * d, 2),
-                num(100.0 * m, 3)
-            )
+    let jp = largest_twist_jump(&plain.result.samples, false);
+    let jg = largest_twist_jump(&guard.result.samples, false);
+    let wp = largest_twist_jump(&plain.result.samples, true);
+    let wg = largest_twist_jump(&guard.result.samples, true);
+    let fmt_j = |j: Option<((f64, f64), f64)>, angular: bool| {
+        j.map(|((t, d), _)| {
+            if angular {
+                format!("‖Δω‖ {} °/s at t = {t:.2} s", num(d.to_degrees(), 2))
+            } else {
+                format!("‖Δv‖ {} cm/s at t = {t:.2} s", num(100.0 * d, 2))
+            }
         })
         .unwrap_or_else(|| "—".into())
     };
+    let lost = n - ps.min_visible;
     ctx.rows.push(row(
         "Fig. 7 (simulation): features leaving the image without / with the algorithm",
         "1 feature leaves; none with the two-phase algorithm",
-        format!("{} of {} leave (first at {}): {}; with the FoV guard: {}", n - ps.min_visible, n, opt(first_loss, 2, " s"), if left.is_empty() { "—".to_string() } else { left.join(", ") }, n - gs.min_visible),
+        format!("{lost} of {n} leave (first at {}): {}; with the FoV guard: {} of {n}", opt(first_loss, 2, " s"), if left.is_empty() { "—".to_string() } else { left.join(", ") }, n - gs.min_visible),
         if ps.min_visible < n && gs.min_visible == n { Verdict::Agrees } else { Verdict::Differs },
         format!("initial ellipse outside V (condition violated: guaranteed = {}); both runs converge: {} / {}", plain.summary["fov"]["guaranteed"], ps.converged, gs.converged),
-    ));
+    ).rule("agrees iff the plain run loses ≥ 1 feature and the guarded run none; else differs"));
+    let dv = |j: Option<((f64, f64), f64)>| j.map(|((_, d), _)| d).unwrap_or(f64::NAN);
+    let dt_of = |j: Option<((f64, f64), f64)>| j.map(|((t, _), _)| t).unwrap_or(f64::NAN);
+    let at_loss =
+        first_loss.is_some_and(|tl| (dt_of(jp) - tl).abs() <= 0.1 && (dt_of(wp) - tl).abs() <= 0.1);
+    let smooth_guard = dv(jg) < dv(jp) / 3.0 && dv(wg) < dv(wp) / 3.0;
     ctx.rows.push(row(
         "Fig. 9: velocity spike at the feature loss",
         "spike at t = 0.8 s without the algorithm, none with it",
         format!(
-            "largest step change of v: {} plain; {} guarded",
-            fmt_j(jp),
-            fmt_j(jg)
+            "plain: {}, {}; guarded: {}, {}",
+            fmt_j(jp, false),
+            fmt_j(wp, true),
+            fmt_j(jg, false),
+            fmt_j(wg, true)
         ),
-        match (jp, jg) {
-            (Some(((_, a), _)), Some(((_, b), _))) if a > 3.0 * b => Verdict::Agrees,
-            _ => Verdict::Qualitative,
-        },
-        "a lost feature removes a row pair of e: the twist jumps in one control period".into(),
-    ));
+        if at_loss && smooth_guard { Verdict::Agrees } else { Verdict::Differs },
+        format!("the plain run's largest steps are {} the loss; the guarded run has no loss, but at its phase switch ({}) ω jumps from 0 to the law's value in one period: its largest ‖Δω‖ is {}× the plain run's", if at_loss { "at" } else { "not at" }, opt(gs.phase2_start, 2, " s"), num(dv(wg) / dv(wp), 2)),
+    ).rule("largest one-period change of v and of ω: agrees iff the plain run's are at the feature loss (±0.1 s) and the guarded run's are both < 1/3 of the plain run's; else differs"));
     ctx.rows.push(row(
         "Fig. 9 right: duration of the corrective phase (v = λ(s_Σ − s′_Σ), ω = 0)",
         "up to t = 2 s",
@@ -977,11 +1198,11 @@ fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
             _ => Verdict::Differs,
         },
         "two phases as in the paper, ending when the ellipse is inside V; the duration depends on the scene, the start and λ (here 0.5), none of which the paper gives for Fig. 9".into(),
-    ));
+    ).rule("agrees iff phase 1 ends within 50 % of 2 s; qualitatively iff both phases run; differs iff phase 2 never starts"));
     ctx.push("## Figs. 7–9 — a start that violates the sufficient condition\n");
     ctx.push(&format!(
-        "A planar 6-feature target at 1 m (written to `inputs/corner_sweep_target.json`: two features 215 px from the image centre, four at 40 px; its sphere's ellipse lies in V), started shifted 200 px up and turned 148.5° about its centroid and the optical axis: every feature is visible but the initial ellipse pokes out of the top of the image. λ = 0.5. Plain servoing: {} feature(s) leave the image, the first at {}, and the twist jumps ({}). Two-phase recovery (Section III-B): γ′ = {}, phase 1 (pure translation) until {}, then the law; no feature leaves and the twist is smooth.\n",
-        n - ps.min_visible, opt(first_loss, 2, " s"), fmt_j(jp), gs.recovery.map(|r| num(r.gamma, 3)).unwrap_or_else(|| "—".into()), opt(gs.phases.phase1_until, 2, " s")
+        "A planar 6-feature target at 1 m (`{tp}`: two features 215 px from the image centre, four at 40 px; its sphere's ellipse lies in V), started shifted 200 px up and turned 148.5° about its centroid and the optical axis: every feature is visible but the initial ellipse pokes out of the top of the image. λ = 0.5. Plain servoing: {} {} the image, the first at {}, and the twist jumps there ({}, {}). Two-phase recovery (Section III-B): γ′ = {}, phase 1 (pure translation, ω = 0) until {}, then the law; no feature leaves, but the switch itself is a step of the twist ({}, {}).\n",
+        count(lost, "feature", "features"), if lost == 1 { "leaves" } else { "leave" }, opt(first_loss, 2, " s"), fmt_j(jp, false), fmt_j(wp, true), gs.recovery.map(|r| num(r.gamma, 3)).unwrap_or_else(|| "—".into()), opt(gs.phases.phase1_until, 2, " s"), fmt_j(jg, false), fmt_j(wg, true)
     ));
     ctx.figure(
         "runs/fig7-plain/image_plane.png",
@@ -1053,7 +1274,7 @@ fn fig8(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
         } else {
             "vs3d's central-object scene, its initial ellipse crossing the border of V".into()
         },
-    ));
+    ).rule("features that left the image (not lost by KLT): agrees iff ≥ 1 plain and 0 guarded; else differs"));
     ctx.push(&format!("Fig. 8 analogue (vision loop, `datasets/scenes/central_object.json`, {} s): plain run {} features left the image; with the guard {} (phase 1 until {}).\n", ctx.budget.vision_fig8, p.summary.drops.outside, g.summary.drops.outside, opt(g.summary.base.phases.phase1_until, 2, " s")));
     ctx.figure(
         "runs/fig8-vision-plain/image_plane.png",
@@ -1087,7 +1308,7 @@ fn prop3(ctx: &mut Ctx) -> anyhow::Result<()> {
                 r.trials
             ),
             x_desc: "time to 1 % (s)".into(),
-            y_desc: "starts".into(),
+            y_desc: "starts (log scale: the tail near θ = π has few)".into(),
             series: vec![Series {
                 label: format!(
                     "{} of {} converged (λ = 1, θ ∈ [0°, 180°], p ∈ [−0.1, 0.1]³ m)",
@@ -1097,7 +1318,7 @@ fn prop3(ctx: &mut Ctx) -> anyhow::Result<()> {
                 style: SeriesStyle::Bars { width: w },
                 colour: 0,
             }],
-            log_y: false,
+            log_y: true,
             vlines: r
                 .time_to_1pct
                 .median
@@ -1113,7 +1334,7 @@ fn prop3(ctx: &mut Ctx) -> anyhow::Result<()> {
         format!("{} / {} converged ({} %); time to 1 %: median {}, p95 {}, max {}", r.converged, r.trials, num(100.0 * r.converged_fraction, 2), opt(r.time_to_1pct.median, 2, " s"), opt(r.time_to_1pct.p95, 2, " s"), opt(r.time_to_1pct.max, 2, " s")),
         if r.converged == r.trials { Verdict::Agrees } else if r.converged_fraction > 0.999 { Verdict::Qualitative } else { Verdict::Differs },
         worst.map(|t| format!("slowest start: θ = {:.2}°, r = [{:.3}, {:.3}, {:.3}] (near θ = π, as Section II-C predicts)", t.angle_deg, t.axis[0], t.axis[1], t.axis[2])).unwrap_or_default(),
-    ));
+    ).rule("agrees iff every trial reaches ‖e‖ ≤ 1 % within 60 s; qualitatively iff > 99.9 % do; else differs"));
     ctx.push("## Proposition 3 — the basin, numerically\n");
     ctx.push(&format!(
         "{} random starts (axis uniform on the sphere, θ uniform in [0°, 180°], p uniform in [−0.1, 0.1]³ m, rotation about the camera centre, image bounds ignored as in Section II), λ = 1 s⁻¹, dt = 1/30 s, each run until ‖e‖ ≤ 1 % ‖e(0)‖ or 60 s. {} converged. The slow tail of the distribution is the starts near θ = π (Section II-C).\n",
@@ -1147,41 +1368,52 @@ fn equations(ctx: &mut Ctx) -> anyhow::Result<()> {
             e(at_z.eq28.rel_error),
             e(at_c.eq28.rel_error)
         ),
-        if at_z.eq28.rel_error < 1e-9 {
+        if at_z.eq28.rel_error < 1e-9 && at_c.eq28.rel_error < 1e-9 {
             Verdict::Agrees
         } else {
             Verdict::Differs
         },
         "exact under the rigid constraint (11), with G = Σ S²(q*_i) as printed".into(),
-    ));
+    ).rule("agrees iff the printed form is within 1e-9 (relative) of the law at both starts; else differs"));
+    // A printed form is inconsistent when it is off at the paper's start and a stated
+    // correction is exact.
+    let judge = |printed: f64, corrected: f64, off: f64, exact: f64| {
+        if printed <= exact {
+            Verdict::Agrees
+        } else if printed > off && corrected <= exact {
+            Verdict::PaperInconsistent
+        } else {
+            Verdict::Differs
+        }
+    };
     ctx.rows.push(row(
         "Eq. (29): linear velocity",
         "v = λ p + S(p) ω",
         format!("relative error vs the law: {} at the Fig. 3 start; {} for the same target centred (s*_Σ = 0)", num(at_z.eq29.rel_error, 3), e(cen.eq29.rel_error)),
-        Verdict::PaperInconsistent,
+        judge(at_z.eq29.rel_error, cen.eq29.rel_error, 1e-3, 1e-9),
         format!("exactly v = λ(p + (R − I) s*_Σ) + s_Σ × ω: (29) drops the s*_Σ terms, wrong unless s*_Σ = 0 (here ‖s*_Σ‖ = {} m)", num(c.norm(), 3)),
-    ));
+    ).rule("paper inconsistent iff the printed form is > 1e-3 off the law at the Fig. 3 start while exact (< 1e-9) for the centred target; agrees iff < 1e-9 at the start"));
     ctx.rows.push(row(
         "Eq. (27): the pseudo-inverse L_e⁺ in closed form",
         "blocks [−I/n + S(p) R G⁻¹ S(q*_i) Rᵀ ; R G⁻¹ S(q*_i) Rᵀ]",
         format!("relative (Frobenius) error vs (LᵀL)⁻¹Lᵀ: {} at the Fig. 3 start; {} centred", num(at_z.eq27.rel_error, 3), e(cen.eq27.rel_error)),
-        Verdict::PaperInconsistent,
+        judge(at_z.eq27.rel_error, cen.eq27.rel_error, 1e-3, 1e-9),
         "the top blocks hold only for s*_Σ = 0 (the origin of (29)'s error); the bottom blocks give (28) exactly".into(),
-    ));
+    ).rule("as (29): > 1e-3 off (LᵀL)⁻¹Lᵀ at the Fig. 3 start, < 1e-9 for the centred target ⇒ paper inconsistent"));
     ctx.rows.push(row(
         "Eq. (30): R near θ = π",
         "R̃ = (π − θ) S(r̂) + r̂ r̂ᵀ",
         format!("‖R(r̂, 178°) − R̃‖_F = {}; with 2 r̂ r̂ᵀ − I + (π − θ) S(r̂): {}", num(at_c.eq30_abs_error, 3), e(at_c.first_order_abs_error)),
-        Verdict::PaperInconsistent,
+        judge(at_c.eq30_abs_error, at_c.first_order_abs_error, 0.1, 1e-2),
         "at θ = π, R̃ = r̂ r̂ᵀ is a projector, not a rotation (R(r̂, π) = 2 r̂ r̂ᵀ − I); Euler–Rodrigues gives R ≈ 2 r̂ r̂ᵀ − I + (π − θ) S(r̂)".into(),
-    ));
+    ).rule("a first-order form at 2° from π must be within 1e-2 (Frobenius; (π − θ)²/2 ≈ 6e-4): paper inconsistent iff (30) is > 0.1 off and the corrected form within 1e-2"));
     ctx.rows.push(row(
         "Eq. (33): ω near θ = π on an eigen-axis",
         "ω = λ δθ r̂ with θ = π + δθ",
         format!("relative error of (33) vs the law at 178° about r̂_c: {}; of λ(π − θ) r̂ (the first term of (32)): {}", num(at_c.eq33.rel_error, 3), e(at_c.eq33_sign_of_32.rel_error)),
-        Verdict::PaperInconsistent,
+        judge(at_c.eq33.rel_error, at_c.eq33_sign_of_32.rel_error, 1.0, 1e-2),
         "magnitude right (|ω| = λ|δθ|, the slow start), sign wrong: (32) gives λ(π − θ) r̂ = −λ δθ r̂, and the law agrees with (32); exactly ω = λ sin θ r̂ on an eigen-axis".into(),
-    ));
+    ).rule("first order in δθ = −2°: paper inconsistent iff (33) is > 100 % off the law while −(33) is within 1e-2; agrees iff (33) within 1e-2"));
     let eq_twist = eqs
         .iter()
         .map(|q| vs3d::control::law(&q.features, &t, 0.2).map(|tw| tw.v.norm() + tw.w.norm()))
@@ -1190,14 +1422,220 @@ fn equations(ctx: &mut Ctx) -> anyhow::Result<()> {
         "Eq. (13b): translation of the undesired equilibria",
         "p̂ = (I₃ − R̂) s*",
         format!("with s*_Σ in place of s*: ‖v‖ + ‖ω‖ at ŝ_a, ŝ_b, ŝ_c = {}", eq_twist.iter().map(|x| format!("{x:.1e}")).collect::<Vec<_>>().join(", ")),
-        Verdict::PaperInconsistent,
+        if eq_twist.iter().all(|x| *x < 1e-12) { Verdict::PaperInconsistent } else { Verdict::Differs },
         "s* ∈ ℝ³ⁿ cannot multiply a 3×3 matrix; the equilibria are rotations by π about the target centroid, p̂ = (I₃ − R̂) s*_Σ (notation slip; vs3d's equilibria are exact zeros of the law)".into(),
-    ));
+    ).rule("dimensional: (I₃ − R̂) s* is undefined for s* ∈ ℝ³ⁿ; paper inconsistent iff the corrected p̂ = (I₃ − R̂) s*_Σ gives a zero twist (‖v‖ + ‖ω‖ < 1e-12) at all three"));
     ctx.push("## Eqs. (13), (27)–(33) against the exact law\n");
     ctx.push(&format!(
         "vs3d implements the law (9) in an exact closed form (`src/control/law.rs`: ω = λ G*⁻¹ Σ q_i × e_i, v = λ ē + s_Σ × ω), tested against an SVD pseudo-inverse. The printed equations were evaluated literally (`src/analysis/paper.rs`) on the 37-feature target (‖s*_Σ‖ = {} m) at the Fig. 3 start and at the same angle about r̂_c; rows above. Summary: (28) is exact; (27) and (29) hold only for a target centred on the camera (s*_Σ = 0), which no camera sees; (30) is not a first-order expansion of R at π; (33) has the right magnitude and the wrong sign; (13b) writes s* for s*_Σ. The conclusion the paper draws from them, a slow rotation near θ = π at |ω| ≈ λ|δθ|, does hold (the rows on ‖ω(0)‖ and eq. (33)).\n",
         num(c.norm(), 3)
     ));
+    Ok(())
+}
+
+fn sci(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:.1e}")
+    } else {
+        "—".into()
+    }
+}
+
+/// The claims of Sections II–III the figures do not show, each checked on runs.
+fn claims(ctx: &mut Ctx) -> anyhow::Result<()> {
+    let fig = "Claims";
+    let t = target37()?;
+    let eqs = equilibria(&t)?;
+    ctx.push("## Claims the figures do not show\n");
+
+    // Lemma 1 / eq. (17).
+    let mut parts = Vec::new();
+    let mut worst: f64 = 0.0;
+    let mut all_converged = true;
+    for (name, label) in [
+        ("178", "178°"),
+        ("170", "170°"),
+        ("160", "160°"),
+        ("180-z", "180° (r = z)"),
+        ("122", "122°"),
+    ] {
+        let g = kept_geom(name)?;
+        let last = g.samples.last().context("empty run")?;
+        let dev = (last.error_norm / last.e_i_norm - 1.0).abs();
+        if g.summary.converged {
+            worst = worst.max(dev);
+            parts.push(format!("{label} {}", sci(dev)));
+        } else {
+            all_converged = false;
+            parts.push(format!("{label}: did not converge"));
+        }
+    }
+    let ex = kept_geom("180-exact")?;
+    let ex_last = ex.samples.last().context("empty run")?;
+    let vis_ratio = kept("178-vision")
+        .and_then(|(s, _)| s.last().map(|x| x.error_norm / x.e_i_norm))
+        .unwrap_or(f64::NAN);
+    ctx.rows.push(row(
+        "Lemma 1, eq. (17): ‖e‖/‖e_I‖ → 1",
+        "for every trajectory starting in a neighbourhood of e = 0 without the points (13)",
+        format!("|‖e‖/‖e_I‖ − 1| at the end of the geometric runs: {}", parts.join("; ")),
+        if all_converged && worst <= 1e-3 { Verdict::Agrees } else { Verdict::Differs },
+        format!("on N_e (180° about r̂_c, excluded by the lemma) the ratio ends at {}; the vision run (178°, {} s) ends at {} (its e_N keeps the residual of the non-rigid matched e(0): the red area)", sci(ex_last.error_norm / ex_last.e_i_norm), ctx.budget.vision_fig3, num(vis_ratio, 3)),
+    ).rule("agrees iff every listed run converged and ends with |‖e‖/‖e_I‖ − 1| ≤ 1e-3; else differs"));
+
+    // Proposition 1 over random translations.
+    let count_p1 = if ctx.quick { 200 } else { 2000 };
+    let dev1 = proposition1_deviation(&t, &eqs, count_p1, 0.5, ctx.seed)?;
+    ctx.rows.push(row(
+        "Prop. 1: a translation of ŝ keeps e_N = ê",
+        "for any translation Δp̄ = 1_n ⊗ Δp of ŝ_a, ŝ_b, ŝ_c",
+        format!("max ‖ẽ_N − ê‖/‖ê‖ over {count_p1} random Δp ∈ [−0.5, 0.5]³ m for each of ŝ_a, ŝ_b, ŝ_c: {}", sci(dev1)),
+        if dev1 <= 1e-9 { Verdict::Agrees } else { Verdict::Differs },
+        format!("seed {}; e_N from vs3d's closed-form projections (`control::projections`)", ctx.seed),
+    ).rule("agrees iff the largest relative deviation is ≤ 1e-9; else differs"));
+
+    // Proposition 2, second half (eq. 26).
+    let pe = kept_geom("180-perturbed")?;
+    let hat = &eqs[2].features;
+    let dist = |g: &Geom| -> Vec<(f64, f64)> {
+        replay_points(&g.initial, &g.samples, g.dt)
+            .iter()
+            .zip(&g.samples)
+            .map(|(p, s)| (s.t, stacked_distance(p, hat)))
+            .collect()
+    };
+    let d_ex = dist(&ex);
+    let d_pe = dist(&pe);
+    let ehat = eqs[2].error_norm;
+    let ex0 = d_ex.first().map(|x| x.1).unwrap_or(f64::NAN);
+    let ex_end = d_ex.last().map(|x| x.1).unwrap_or(f64::NAN);
+    let ex_mono = d_ex.windows(2).all(|w| w[1].1 <= w[0].1 + 1e-12);
+    let pe0 = d_pe.first().map(|x| x.1).unwrap_or(f64::NAN);
+    let (t_bar, pe_min) =
+        d_pe.iter().copied().fold(
+            (f64::NAN, f64::INFINITY),
+            |a, b| if b.1 < a.1 { b } else { a },
+        );
+    let pe_end = d_pe.last().map(|x| x.1).unwrap_or(f64::NAN);
+    let ok26 = ex_mono && ex_end < 0.01 * ex0 && pe_min < 0.5 * pe0 && pe_end >= 2.0 * pe_min;
+    ctx.rows.push(row(
+        "Prop. 2, eq. (26): off N_e, ‖e − ê‖ eventually grows",
+        "V = ½‖e − ê‖² decreases, then V̇ > 0 for t > t̄: the trajectory leaves ê",
+        format!("180° about r̂_c with 0.1 px / 0.5 mm noise: ‖e − ê‖ {} → min {} m at t̄ = {} s → {} m at 60 s; exactly on N_e: {} → {} m, never increasing", num(pe0, 4), num(pe_min, 4), num(t_bar, 1), num(pe_end, 4), num(ex0, 4), sci(ex_end)),
+        if ok26 { Verdict::Agrees } else { Verdict::Differs },
+        format!("‖e − ê‖ from the true features (replayed from the recorded twists), ‖ê_c‖ = {} m; on e = 0 it would be ‖ê_c‖", num(ehat, 4)),
+    ).rule("agrees iff on N_e ‖e − ê‖ never increases and ends < 1 % of its start, and off N_e it falls below 50 % of its start and then grows to ≥ 2× its minimum; else differs"));
+    plots::xy_chart(
+        &ctx.out.join("prop2_lyapunov.png"),
+        &Chart {
+            title: "Proposition 2, eq. (26): ‖e − ê_c‖ on N_e and off it (noise)".into(),
+            x_desc: "t (s)".into(),
+            y_desc: "‖e − ê_c‖ (m, log)".into(),
+            series: vec![
+                Series {
+                    label: "180° about r̂_c, exactly on N_e".into(),
+                    points: d_ex.clone(),
+                    style: SeriesStyle::Line(2),
+                    colour: 0,
+                },
+                Series {
+                    label: "the same start with 0.1 px / 0.5 mm noise".into(),
+                    points: d_pe.clone(),
+                    style: SeriesStyle::Line(2),
+                    colour: 1,
+                },
+            ],
+            log_y: true,
+            vlines: if t_bar.is_finite() {
+                vec![(format!("t̄ = {t_bar:.1} s"), t_bar)]
+            } else {
+                Vec::new()
+            },
+            size: (1100, 700),
+        },
+    )?;
+
+    // Radius invariance (36).
+    let rho_star = sphere_radius(&t);
+    let mut rho_dev: f64 = 0.0;
+    for name in ["178", "122", "180-perturbed"] {
+        let g = kept_geom(name)?;
+        for p in replay_points(&g.initial, &g.samples, g.dt) {
+            rho_dev = rho_dev.max((sphere_radius(&p) - rho_star).abs() / rho_star);
+        }
+    }
+    let vis_rho = {
+        let (a, b) = kept_points("178-vision");
+        (sphere_radius(&a) - sphere_radius(&b)).abs() / sphere_radius(&b).max(f64::MIN_POSITIVE)
+    };
+    ctx.rows.push(row(
+        "Section III-A, (36): ρ_s is the same for s and s*",
+        "ρ_s remains constant by the rigid motion constraint",
+        format!("max |ρ_s(t) − ρ*_s|/ρ*_s over every step of the 178°, 122° and perturbed 180° runs: {} (ρ*_s = {} m)", sci(rho_dev), num(rho_star, 4)),
+        if rho_dev <= 1e-9 { Verdict::Agrees } else { Verdict::Differs },
+        format!("true features; on the vision run's matched points ρ_s(0) and ρ*_s differ by {} (matching errors: the sphere of (36) is then only approximately the same)", format!("{} %", num(100.0 * vis_rho, 2))),
+    ).rule("agrees iff the relative change of ρ_s along the runs is ≤ 1e-9; else differs"));
+
+    // A start where the FoV condition holds.
+    let g = ctx.geometry(
+        fig,
+        "fov-condition-holds",
+        &[
+            "--axis=0.2,-0.1,0.97",
+            "--angle",
+            "90",
+            "--translation=0.02,-0.01,0.05",
+            "--pivot",
+            "centroid",
+            "--lambda",
+            LAMBDA,
+            "--duration",
+            "60",
+        ],
+    )?;
+    let (rep, swept) = swept_of(&g.camera, &g.initial, &g.target);
+    let frac = inside_swept(&g.result.tracks, &swept);
+    let n = g.target.len();
+    let gsum = &g.result.summary;
+    ctx.rows.push(row(
+        "Section III-A: the sufficient condition holds ⇒ the features stay in view",
+        "if the initial and the target ellipses lie in V, every feature stays in V for the whole task",
+        format!("a start where it holds (initial margin {} px, target {} px): fewest features in view {} of {n}; {} % of the track points in the swept region; {}", opt(rep.initial_margin_px, 1, ""), opt(rep.target_margin_px, 1, ""), gsum.min_visible, num(100.0 * frac, 1), converges(gsum.time_to_1pct, 60.0)),
+        if !rep.guaranteed { Verdict::Differs } else if gsum.min_visible == n && frac > 0.999 { Verdict::Agrees } else { Verdict::Differs },
+        "37-feature target turned 90° about [0.2, −0.1, 0.97] through its centroid and moved 5 cm away: the condition holds (the other starts of this report all violate it)".into(),
+    ).rule("differs if the condition does not hold at this start; agrees iff it holds, no feature leaves the image and ≥ 99.9 % of the track points lie in the swept region"));
+
+    // The two slips.
+    let g178 = kept_geom("178")?;
+    let (k_l, k_lt) = kernel_dims(&g178.initial);
+    ctx.rows.push(row(
+        "Section II-B: ker(L_e) = ker(L_eᵀ)",
+        "e ∈ ker(L_e) = ker(L_eᵀ) at the undesired equilibria",
+        format!("at the Fig. 3 start (n = {}): dim ker L_e = {k_l} (a subspace of ℝ⁶), dim ker L_eᵀ = {k_lt} (of ℝ^{})", g178.initial.len(), 3 * g178.initial.len()),
+        if k_l != k_lt { Verdict::PaperInconsistent } else { Verdict::Agrees },
+        "L_e is 3n×6 of rank 6: ker L_e = {0} ⊂ ℝ⁶ while ker L_eᵀ ⊂ ℝ³ⁿ has dimension 3n − 6; an e ∈ ℝ³ⁿ can only be in ker L_eᵀ (what the rest of the paper uses)".into(),
+    ).rule("kernel dimensions from the singular values of L (zero below 1e-9 σ_max): paper inconsistent iff they differ"));
+    ctx.rows.push(row(
+        "Fig. 2 caption vs the text: θ(0) of the second start",
+        "caption: θ(0) = 120°; text (Secs. II-C, III-A, Fig. 4): 122°",
+        "vs3d runs θ(0) = 122° (the text's value) in Figs. 4 and 6".into(),
+        Verdict::PaperInconsistent,
+        "the caption of Fig. 2 says \"θ(0) = 120°\", the text of Section II-C, the caption of Fig. 4 and Section III-A say 122°".into(),
+    ).rule("textual: the caption's θ(0) must equal the text's; paper inconsistent iff they differ (120 ≠ 122)"));
+
+    ctx.push(&format!(
+        "Lemma 1 is checked at the end of the converging geometric runs, Proposition 1 on {count_p1} random translations of each undesired equilibrium, the second half of Proposition 2 on the perturbed 180° run (its ‖e − ê‖ falls while the camera translates and grows from t̄ = {} s, when the rotation the noise started takes over), the radius invariance (36) on the true features of three runs, and the sufficient condition of Section III-A on a start where it holds (so \"condition satisfied ⇒ features stay in view\" is exercised, not only its violation). Rows above.\n",
+        num(t_bar, 1)
+    ));
+    ctx.figure(
+        "prop2_lyapunov.png",
+        "Proposition 2, eq. (26): ‖e − ê‖ decreases monotonically on N_e and grows after t̄ off it",
+    );
+    ctx.figure(
+        "runs/fov-condition-holds/image_plane.png",
+        "Section III-A: a start where the sufficient condition holds; the trajectories stay in the swept region",
+    );
+    ctx.commands_of(fig);
     Ok(())
 }
 

@@ -11,6 +11,8 @@ pub struct Row {
     pub paper: String,
     pub ours: String,
     pub verdict: Verdict,
+    /// The numeric rule the verdict was decided by.
+    pub rule: String,
     pub evidence: String,
 }
 
@@ -20,7 +22,41 @@ pub fn row(quantity: &str, paper: &str, ours: String, verdict: Verdict, evidence
         paper: paper.into(),
         ours,
         verdict,
+        rule: String::new(),
         evidence,
+    }
+}
+
+impl Row {
+    /// The rule the verdict follows from (printed in its own column).
+    pub fn rule(mut self, rule: impl Into<String>) -> Row {
+        self.rule = rule.into();
+        self
+    }
+}
+
+/// `1 feature`, `2 features`, `0 features`.
+pub fn count(n: usize, one: &str, many: &str) -> String {
+    if n == 1 {
+        format!("1 {one}")
+    } else {
+        format!("{n} {many}")
+    }
+}
+
+/// "converges (‖e‖ ≤ 1 % of ‖e(0)‖) at 51.4 s" or "does not converge within 60 s".
+pub fn converges(t: Option<f64>, horizon_s: f64) -> String {
+    match t {
+        Some(v) if v.is_finite() => format!("converges (‖e‖ ≤ 1 % of ‖e(0)‖) at {v:.1} s"),
+        _ => format!("does not converge within {} s", num(horizon_s, 0)),
+    }
+}
+
+/// "‖e‖ ≤ 1 % at 25.6 s" or "‖e‖ > 1 % for the whole 60 s".
+pub fn one_percent_at(t: Option<f64>, horizon_s: f64) -> String {
+    match t {
+        Some(v) if v.is_finite() => format!("‖e‖ ≤ 1 % at {v:.1} s"),
+        _ => format!("‖e‖ > 1 % for the whole {} s", num(horizon_s, 0)),
     }
 }
 
@@ -80,16 +116,17 @@ fn cell(s: &str) -> String {
 /// The table as Markdown.
 pub fn table(rows: &[Row]) -> String {
     let mut t = String::from(
-        "| # | quantity | paper | vs3d | verdict | evidence |\n|---|---|---|---|---|---|\n",
+        "| # | quantity | paper | vs3d | verdict | rule | evidence |\n|---|---|---|---|---|---|---|\n",
     );
     for (i, r) in rows.iter().enumerate() {
         t.push_str(&format!(
-            "| {} | {} | {} | {} | **{}** | {} |\n",
+            "| {} | {} | {} | {} | **{}** | {} | {} |\n",
             i + 1,
             cell(&r.quantity),
             cell(&r.paper),
             cell(&r.ours),
             r.verdict.label(),
+            cell(if r.rule.is_empty() { "—" } else { &r.rule }),
             cell(&r.evidence)
         ));
     }
@@ -108,14 +145,14 @@ pub fn assemble(ctx: &Ctx, body: &str, total_s: f64) -> String {
     );
     md.push_str("## Set-up\n\n");
     md.push_str("- **Camera**: the D435i of Table I (f = 1.88 mm, l_x = 3.0732 µm, l_y = 3.0731 µm, c = (314.7, 246.49) px, 640×480 px), control period dt = 1/30 s (a 30 fps camera), twist held for dt and applied by the exact SE(3) exponential; saturation 1 m/s, 90 °/s unless stated.\n");
-    md.push_str("- **Geometric runs**: the bundled 37-feature table-top target `datasets/paper_target_37.json` (the paper's Fig. 2 has 37 matched features), gain λ = 0.2 s⁻¹ (the paper does not state λ; 0.2 reproduces its initial speeds, see rows 1–2). Features leaving the image are lost unless stated.\n");
+    md.push_str("- **Geometric runs**: the bundled 37-feature table-top target `datasets/paper_target_37.json` (the paper's Fig. 2 has 37 matched features), gain λ = 0.2 s⁻¹ (the paper does not state λ; no single λ reproduces both of its initial speeds, 2 cm/s and 0.5 °/s: see rows 1–2). Features leaving the image are lost unless stated.\n");
     md.push_str("- **Vision-in-the-loop runs**: a rendered table-top scene (five textured planes, ViSP `vpImageSimulator` with a z-buffer depth image), SIFT matching once at t = 0 with RANSAC, KLT tracking with anchoring; the paper's match-once-then-track with `--no-reacquire`, re-acquisition (vs3d's default) in the \"beyond\" runs.\n");
     md.push_str("- **eq. (11)**: `--pivot camera` is s_i(0) = R s*_i + p literally (the paper's r = z starts); `--pivot centroid` rotates about the target centroid (the 122° start, whose literal reading takes the object out of view).\n");
     md.push_str(&format!(
         "- **Seeds**: {} for the Fig. 1 cloud, the basin and the D435i noise.\n\n",
         ctx.seed
     ));
-    md.push_str("## Paper vs vs3d\n\nVerdicts: **agrees** (within the stated tolerance), **agrees qualitatively** (same behaviour, numbers differ because the scene/gain differ), **differs**, **paper inconsistent** (the printed text or equation contradicts itself or exact computation; the evidence column says how).\n\n");
+    md.push_str("## Paper vs vs3d\n\nVerdicts: **agrees**, **agrees qualitatively**, **differs**, **paper inconsistent** (the printed text or equation contradicts itself or exact computation), **not computed in quick mode** (the `--quick` run is too short to decide; the full report decides). Each verdict follows from the numeric rule printed in the *rule* column, applied to the run named in the row; the evidence column gives the numbers the rule reads.\n\n");
     md.push_str(&table(&ctx.rows));
     md.push('\n');
     md.push_str(body);
@@ -159,7 +196,44 @@ mod tests {
 
     #[test]
     fn table_escapes_pipes() {
-        let t = table(&[row("a|b", "1", "2".into(), Verdict::Agrees, "e".into())]);
-        assert!(t.contains("| 1 | a∣b | 1 | 2 | **agrees** | e |"), "{t}");
+        let t = table(&[row("a|b", "1", "2".into(), Verdict::Agrees, "e".into()).rule("x < 1")]);
+        assert!(
+            t.contains("| 1 | a∣b | 1 | 2 | **agrees** | x < 1 | e |"),
+            "{t}"
+        );
+        let t = table(&[row("q", "1", "2".into(), Verdict::NotComputed, "e".into())]);
+        assert!(
+            t.contains("| 1 | q | 1 | 2 | **not computed in quick mode** | — | e |"),
+            "{t}"
+        );
+    }
+
+    #[test]
+    fn phrases_read_as_english() {
+        assert_eq!(count(1, "feature", "features"), "1 feature");
+        assert_eq!(count(0, "feature", "features"), "0 features");
+        assert_eq!(count(13, "feature", "features"), "13 features");
+        assert_eq!(
+            converges(Some(51.43), 60.0),
+            "converges (‖e‖ ≤ 1 % of ‖e(0)‖) at 51.4 s"
+        );
+        assert_eq!(converges(None, 60.0), "does not converge within 60 s");
+        assert_eq!(
+            converges(Some(f64::NAN), 60.0),
+            "does not converge within 60 s"
+        );
+        assert_eq!(one_percent_at(Some(25.6), 60.0), "‖e‖ ≤ 1 % at 25.6 s");
+        assert_eq!(one_percent_at(None, 60.0), "‖e‖ > 1 % for the whole 60 s");
+        // No builder produces the old broken forms.
+        for s in [
+            converges(None, 60.0),
+            one_percent_at(None, 60.0),
+            count(1, "feature", "features"),
+        ] {
+            assert!(
+                !s.contains("at not") && !s.contains("(s)") && !s.contains("never"),
+                "{s}"
+            );
+        }
     }
 }

@@ -106,7 +106,14 @@ fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
     };
     let (x0, x1) = pad_range(xl, xh, 0.03, 0.5);
     let (y0, y1) = if chart.log_y {
-        (yl.floor().min(yh - 1.0), yh.ceil().max(yl + 1.0))
+        // Bars on a log axis start one decade below the smallest, so a bar of the smallest
+        // value still has a height.
+        let lo = if has_bars {
+            yl.floor() - 1.0
+        } else {
+            yl.floor()
+        };
+        (lo.min(yh - 1.0), yh.ceil().max(yl + 1.0))
     } else {
         let (a, b) = pad_range(yl, yh, 0.06, 0.5);
         (if yl >= 0.0 { a.max(0.0) } else { a }, b)
