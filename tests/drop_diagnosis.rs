@@ -33,6 +33,7 @@ fn paper_config(noise: Option<u64>) -> VisionConfig {
             duration: 60.0,
             ignore_fov: false,
             fov_guard: false,
+            fov_blend_s: 0.0,
             margin_px: 0.0,
             saturation: Saturation::new(1.0, 90f64.to_radians()).unwrap(),
             noise: None,

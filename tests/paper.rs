@@ -122,7 +122,7 @@ fn quick_report_is_complete_and_filled() {
     // The table: header and at least the rows the issue asks for, each with a verdict and a
     // number in the vs3d column.
     let rows = table(md);
-    assert!(rows.len() >= 28, "only {} table rows", rows.len());
+    assert!(rows.len() >= 29, "only {} table rows", rows.len());
     for r in &rows {
         assert_eq!(r.len(), 7, "{r:?}");
         assert!(
@@ -239,6 +239,7 @@ fn quick_report_verdicts_are_pinned() {
         ("Section III-A: the sufficient condition holds", "agrees"),
         ("Section II-B: ker(L_e) = ker(L_eᵀ)", "paper inconsistent"),
         ("Fig. 2 caption vs the text", "paper inconsistent"),
+        ("Beyond the paper: a smooth FoV guard", "agrees"),
     ] {
         assert_eq!(verdict(quantity), want, "row {quantity:?}");
     }
@@ -271,6 +272,9 @@ fn quick_report_verdicts_are_pinned() {
     );
     let r = row("Fig. 9: velocity spike");
     assert!(r.contains("‖Δω‖ 14.97 °/s at t = 7.43 s"), "{r}");
+    let r = row("Beyond the paper: a smooth FoV guard");
+    assert!(r.contains("features in view: 6 of 6"), "{r}");
+    assert!(r.contains("‖Δω‖ 14.97 →"), "{r}");
     // Ranges where the value is a measurement of a run.
     let num_after = |r: &str, key: &str| -> f64 {
         let i = r.find(key).unwrap_or_else(|| panic!("{key:?} not in {r}")) + key.len();

@@ -591,4 +591,92 @@ mod tests {
         assert_eq!(compare(2.0, 40.0, 0.2), Verdict::Differs);
         assert_eq!(compare(2.0, f64::NAN, 0.2), Verdict::Differs);
     }
+
+    #[test]
+    fn slow_twist_interval_needs_both_speeds_small_before_the_rotation_peak() {
+        // ‖v‖ 1 until t = 2, 0.1 until t = 6, then 1; ‖ω‖ small until t = 6, peaks at t = 7.
+        let mut s: Vec<Sample> = (0..100)
+            .map(|i| {
+                let t = i as f64 * 0.1;
+                let v = if (2.0..6.0).contains(&t) { 0.1 } else { 1.0 };
+                let w = if t < 6.0 {
+                    0.05
+                } else {
+                    1.0 - (t - 7.0).abs() * 0.1
+                };
+                sample(t, v, w)
+            })
+            .collect();
+        let (a, b) = slow_twist_interval(&s, 0.25).unwrap();
+        assert!((a - 2.0).abs() < 1e-9 && (b - 6.0).abs() < 1e-9, "{a} {b}");
+        // ‖v‖ never small: none, even though ‖ω‖ is.
+        for x in s.iter_mut() {
+            x.twist[0] = 0.8 + 0.2 * (x.t).sin();
+        }
+        assert_eq!(slow_twist_interval(&s, 0.25), None);
+        let (v0, v1, w0, w1) = speeds_over(&s, 1.0, 2.0).unwrap();
+        assert!(v0 >= 0.6 && v1 <= 1.0 && (w0 - 0.05).abs() < 1e-12 && (w1 - 0.05).abs() < 1e-12);
+        assert_eq!(speeds_over(&s, 20.0, 30.0), None);
+        let ((_, vmax), (tw, wmax)) = peak_speeds(&s).unwrap();
+        assert!(vmax <= 1.0 && (tw - 7.0).abs() < 1e-9 && (wmax - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn angular_jumps_and_settling() {
+        let mut s: Vec<Sample> = (0..10).map(|i| sample(i as f64, 0.1, 0.0)).collect();
+        for x in s.iter_mut().skip(4) {
+            x.twist[5] = 0.3;
+        }
+        let ((t, j), _) = largest_twist_jump(&s, true).unwrap();
+        assert_eq!(t, 4.0);
+        assert!((j - 0.3).abs() < 1e-12);
+        // ‖e‖ constant: settled over the last 5 s; a run shorter than the window: unknown.
+        assert_eq!(settled(&s, 5.0, 0.01), Some(true));
+        s[9].error_norm = 0.5;
+        assert_eq!(settled(&s, 5.0, 0.01), Some(false));
+        assert_eq!(settled(&s[..3], 5.0, 0.01), None);
+    }
+
+    #[test]
+    fn proposition1_and_kernels_and_replay() {
+        let t = target();
+        let eq = crate::analysis::equilibria(&t).unwrap();
+        let d = proposition1_deviation(&t, &eq, 50, 0.5, 3).unwrap();
+        assert!(d < 1e-9, "{d}");
+        // L is 3n×6 of rank 6: ker L = {0}, ker Lᵀ has dimension 3n − 6.
+        assert_eq!(kernel_dims(&t), (0, 3 * t.len() - 6));
+        // Replaying a geometric run's twists gives its final points and keeps ρ_s.
+        let init: Vec<Vector3<f64>> = {
+            let rot = crate::geometry::rotation_from_axis_angle(&Vector3::new(0.1, 0.2, 1.0), 0.7)
+                .unwrap();
+            t.iter()
+                .map(|s| rot * s + Vector3::new(0.01, -0.02, 0.03))
+                .collect()
+        };
+        let cfg = crate::sim::SimConfig {
+            camera: crate::camera::Intrinsics::d435i(),
+            lambda: 0.5,
+            dt: 1.0 / 30.0,
+            duration: 5.0,
+            ignore_fov: true,
+            fov_guard: false,
+            fov_blend_s: 0.0,
+            margin_px: 0.0,
+            saturation: crate::control::Saturation::new(1.0, 1.5).unwrap(),
+            noise: None,
+            stop_when_converged: false,
+            record_tracks: false,
+        };
+        let r = crate::sim::run(&cfg, &t, &init).unwrap();
+        let pts = replay_points(&init, &r.samples, cfg.dt);
+        assert_eq!(pts.len(), r.samples.len());
+        // The loop does not move after its last sample: its final points are the replayed
+        // points at the last sample.
+        let last = pts.last().unwrap();
+        assert!(stacked_distance(last, &r.final_points) < 1e-12);
+        let rho = sphere_radius(&t);
+        for p in &pts {
+            assert!((sphere_radius(p) - rho).abs() < 1e-12 * rho.max(1.0));
+        }
+    }
 }

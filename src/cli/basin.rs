@@ -79,6 +79,7 @@ impl Basin {
             duration: self.duration,
             ignore_fov: !self.respect_fov,
             fov_guard: false,
+            fov_blend_s: 0.0,
             margin_px: 0.0,
             saturation: Saturation::default(),
             noise: None,

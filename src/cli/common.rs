@@ -26,6 +26,12 @@ pub fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
 /// of control steps.
 pub fn checked_steps(s: &SimArgs) -> anyhow::Result<usize> {
     let steps = vs3d::sim::checked_steps(s.dt, s.duration)?;
+    if s.fov_blend < 0.0 {
+        anyhow::bail!(
+            "--fov-blend must be ≥ 0 s (0 = the paper's switch in one period), got {}",
+            vs3d::numfmt::Num(s.fov_blend)
+        );
+    }
     let frames = steps.saturating_add(1);
     if !s.geometry && s.vision.keyframes > frames {
         anyhow::bail!(
@@ -77,9 +83,15 @@ pub struct SimArgs {
     /// Simulated time (s).
     #[arg(long, default_value = "60", value_parser = parse_finite, allow_hyphen_values = true)]
     pub duration: f64,
-    /// Two-phase FoV recovery of Section III-B.
+    /// Two-phase FoV recovery of Section III-B (phase 1 switches to the law in one control
+    /// period, as in the paper).
     #[arg(long, conflicts_with = "ignore_fov")]
     pub fov_guard: bool,
+    /// With --fov-guard: blend phase 1 into the law with this time constant (s) instead of
+    /// switching in one period (continuous sequencing: the twist is continuous at the switch,
+    /// the difference to the law decays as e^(−t/T)). 0 = the paper's switch.
+    #[arg(long, value_name = "T", default_value = "0", value_parser = parse_finite, requires = "fov_guard", allow_hyphen_values = true)]
+    pub fov_blend: f64,
     /// Ignore image bounds: no feature is ever lost (Section II's idealised setting).
     #[arg(long)]
     pub ignore_fov: bool,

@@ -85,6 +85,7 @@ pub fn run_geometry(a: &SimArgs) -> anyhow::Result<GeometryRun> {
         duration: a.duration,
         ignore_fov: a.ignore_fov,
         fov_guard: a.fov_guard,
+        fov_blend_s: a.fov_blend,
         margin_px: a.margin,
         saturation: Saturation::new(a.max_linear, a.max_angular.to_radians())?,
         noise,

@@ -38,6 +38,7 @@ pub fn vision_config(s: &SimArgs) -> anyhow::Result<VisionConfig> {
         duration: s.duration,
         ignore_fov: false,
         fov_guard: s.fov_guard,
+        fov_blend_s: s.fov_blend,
         margin_px: s.margin,
         saturation: Saturation::new(s.max_linear, s.max_angular.to_radians())?,
         noise: None,

@@ -104,6 +104,14 @@ pub struct FovGuard {
     pub phase: Phase,
     pub margin: f64,
     pub radius: f64,
+    /// Time constant (s) of the blend from phase 1 into the law; 0 = the paper's switch.
+    pub blend_s: f64,
+    /// Control period (s) the blend decays by.
+    pub dt: f64,
+    /// The last phase-1 twist (until the first phase-2 step uses it).
+    last_recovery: Option<Twist>,
+    /// The twist offset being blended out in phase 2.
+    offset: Option<Twist>,
 }
 
 impl FovGuard {
@@ -141,6 +149,10 @@ impl FovGuard {
                 phase: Phase::Servo,
                 margin,
                 radius,
+                blend_s: 0.0,
+                dt: 0.0,
+                last_recovery: None,
+                offset: None,
             });
         }
         let plan = plan_recovery(
@@ -159,7 +171,57 @@ impl FovGuard {
             phase: Phase::Recovery,
             margin,
             radius,
+            blend_s: 0.0,
+            dt: 0.0,
+            last_recovery: None,
+            offset: None,
         })
+    }
+
+    /// Blend phase 1 into the law with time constant `blend_s` seconds instead of switching
+    /// in one period (continuous sequencing, as ViSP's `computeControlLaw(t)`): at the first
+    /// phase-2 step the twist repeats the last phase-1 twist, and the difference to the law
+    /// decays as `e^(−t/blend_s)`, `t` counted in control periods of `dt` seconds. `0` (or a
+    /// non-finite or non-positive `blend_s` or `dt`) keeps the paper's switch.
+    pub fn with_blend(mut self, blend_s: f64, dt: f64) -> FovGuard {
+        let ok = |x: f64| x.is_finite() && x > 0.0;
+        if ok(blend_s) && ok(dt) {
+            self.blend_s = blend_s;
+            self.dt = dt;
+        } else {
+            self.blend_s = 0.0;
+        }
+        self
+    }
+
+    /// The phase-2 twist after the blend: `law` itself with the paper's switch (or once the
+    /// offset has decayed below 10⁻¹² of the law), else `law + offset`, the offset starting at
+    /// `last phase-1 twist − law` on the first phase-2 step and shrinking by `e^(−dt/blend_s)`
+    /// per step.
+    pub fn blend(&mut self, law: Twist) -> Twist {
+        if self.blend_s <= 0.0 {
+            return law;
+        }
+        if let Some(last) = self.last_recovery.take() {
+            self.offset = Some(Twist {
+                v: last.v - law.v,
+                w: last.w - law.w,
+            });
+        } else if let Some(o) = self.offset.as_mut() {
+            let k = (-self.dt / self.blend_s).exp();
+            o.v *= k;
+            o.w *= k;
+        }
+        match self.offset {
+            Some(o) if o.v.norm() + o.w.norm() > 1e-12 * (law.v.norm() + law.w.norm()) => Twist {
+                v: law.v + o.v,
+                w: law.w + o.w,
+            },
+            _ => {
+                self.offset = None;
+                law
+            }
+        }
     }
 
     /// In phase 1, the recovery twist `v = λ (s_Σ − s'_Σ)`, `ω = 0`; `None` once in phase 2
@@ -202,6 +264,7 @@ impl FovGuard {
                 lambda,
             });
         }
+        self.last_recovery = Some(tw);
         Ok(Some(tw))
     }
 }

@@ -91,6 +91,9 @@ pub struct SimConfig {
     pub ignore_fov: bool,
     /// Two-phase FoV recovery (Section III-B).
     pub fov_guard: bool,
+    /// With `fov_guard`: time constant (s) of the blend from phase 1 into the law
+    /// ([`FovGuard::with_blend`]); 0 = the paper's switch in one period.
+    pub fov_blend_s: f64,
     /// Margin (px) used by the FoV guard and condition.
     pub margin_px: f64,
     pub saturation: Saturation,
@@ -148,6 +151,12 @@ impl SimConfig {
     pub fn validate(&self) -> Result<(), SimError> {
         crate::control::check_gain(self.lambda)?;
         self.steps()?;
+        if !(self.fov_blend_s.is_finite() && self.fov_blend_s >= 0.0) {
+            return Err(SimError::Invalid(format!(
+                "the FoV blend time constant must be ≥ 0 s, got {}",
+                crate::numfmt::Num(self.fov_blend_s)
+            )));
+        }
         if !(self.margin_px.is_finite() && self.margin_px >= 0.0) {
             return Err(SimError::Invalid(format!(
                 "margin must be ≥ 0 px, got {}",
@@ -290,7 +299,7 @@ pub fn run(
     let mut pts: Vec<Vector3<f64>> = initial.to_vec();
     let mut active = vec![true; n];
     let mut guard = if cfg.fov_guard {
-        Some(FovGuard::new(k, initial, target, cfg.margin_px)?)
+        Some(FovGuard::new(k, initial, target, cfg.margin_px)?.with_blend(cfg.fov_blend_s, cfg.dt))
     } else {
         None
     };
@@ -461,7 +470,8 @@ pub(crate) fn command(
     tgt: &[Vector3<f64>],
     lambda: f64,
 ) -> Result<Command, SimError> {
-    if let Some(g) = guard {
+    let mut guard = guard;
+    if let Some(g) = guard.as_deref_mut() {
         match g.step(k, cur, lambda) {
             Ok(Some(raw)) => return Ok(Command::Move { raw, phase: 1 }),
             Ok(None) => {}
@@ -475,7 +485,13 @@ pub(crate) fn command(
         }
     }
     match law_unchecked(cur, tgt, lambda) {
-        Ok(raw) => Ok(Command::Move { raw, phase: 2 }),
+        Ok(raw) => Ok(Command::Move {
+            raw: match guard {
+                Some(g) => g.blend(raw),
+                None => raw,
+            },
+            phase: 2,
+        }),
         Err(e @ crate::control::LawError::NonFinite) => Ok(Command::Stop {
             reason: e.to_string(),
             phase: 2,

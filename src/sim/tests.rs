@@ -27,6 +27,7 @@ fn cfg(lambda: f64, duration: f64) -> SimConfig {
         duration,
         ignore_fov: true,
         fov_guard: false,
+        fov_blend_s: 0.0,
         margin_px: 0.0,
         saturation: Saturation::default(),
         noise: None,
@@ -533,4 +534,81 @@ fn inflection_times_on_correlated_noise() {
         assert_eq!(got.len(), 1, "seed {seed}: {got:?}");
         assert!((got[0] - t0).abs() <= 0.25, "seed {seed}: {got:?}");
     }
+}
+
+/// The largest one-period change of the twist (linear m/s, angular rad/s) over the steps from
+/// `from` on.
+fn max_steps(s: &[Sample], from: usize) -> (f64, f64) {
+    let d = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    s[from..].windows(2).fold((0.0, 0.0), |m, w| {
+        (
+            f64::max(m.0, d(&w[1].twist[..3], &w[0].twist[..3])),
+            f64::max(m.1, d(&w[1].twist[3..], &w[0].twist[3..])),
+        )
+    })
+}
+
+/// The smooth FoV guard (`fov_blend_s` > 0) on the corner-sweep start: the twist step at the
+/// phase switch is at least 5× smaller than with the paper's switch (linear and angular), no
+/// feature is lost, the sufficient condition's ellipse of the current features stays inside
+/// the image at every phase-2 step, and the run converges.
+#[test]
+fn blended_guard_smooths_the_switch_and_keeps_every_feature() {
+    let (t, init) = corner_sweep_start();
+    let mut c = cfg(0.5, 30.0);
+    c.ignore_fov = false;
+    c.fov_guard = true;
+    let k = c.camera;
+    let switch = run(&c, &t, &init).unwrap();
+    c.fov_blend_s = 1.0;
+    let blended = run(&c, &t, &init).unwrap();
+    let i_sw = switch.samples.iter().position(|s| s.phase == 2).unwrap();
+    let i_bl = blended.samples.iter().position(|s| s.phase == 2).unwrap();
+    // Phase 1 is the same in both (the blend acts after the switch).
+    assert_eq!(i_sw, i_bl);
+    // Steps from the last phase-1 step on (the switch and after).
+    let (sv, sw) = max_steps(&switch.samples, i_sw - 1);
+    let (bv, bw) = max_steps(&blended.samples, i_bl - 1);
+    assert!(sw > 0.2, "the paper's switch should jump in ω: {sw}");
+    assert!(
+        bv * 5.0 <= sv && bw * 5.0 <= sw,
+        "switch {sv} / {sw}, blended {bv} / {bw}"
+    );
+    assert_eq!(blended.summary.min_visible, t.len());
+    assert!(blended.summary.converged);
+    // The condition of Section III-A holds along the blended phase 2 (replayed true points).
+    let pts = crate::analysis::paper::replay_points(&init, &blended.samples, c.dt);
+    let radius = crate::fov::Sphere::wrapping(&t)
+        .radius
+        .max(crate::fov::Sphere::wrapping(&init).radius);
+    for (p, s) in pts.iter().zip(&blended.samples).skip(i_bl) {
+        let e = crate::fov::project_sphere(
+            &k,
+            &crate::fov::Sphere {
+                centre: centroid(p),
+                radius,
+            },
+        )
+        .unwrap();
+        assert!(
+            e.inside(&k, 0.0),
+            "t = {}: ellipse {e:?} leaves the image",
+            s.t
+        );
+    }
+    // 0 is the paper's switch exactly.
+    c.fov_blend_s = 0.0;
+    let again = run(&c, &t, &init).unwrap();
+    assert_eq!(again.samples.len(), switch.samples.len());
+    assert!(again
+        .samples
+        .iter()
+        .zip(&switch.samples)
+        .all(|(a, b)| a.twist == b.twist));
 }

@@ -311,7 +311,10 @@ pub fn run_vision(
         ..
     } = matched;
     let mut guard = if base.fov_guard {
-        Some(FovGuard::new(&k, &init_pts, &targets, base.margin_px)?)
+        Some(
+            FovGuard::new(&k, &init_pts, &targets, base.margin_px)?
+                .with_blend(base.fov_blend_s, base.dt),
+        )
     } else {
         None
     };

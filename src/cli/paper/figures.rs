@@ -1126,6 +1126,9 @@ fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
     let mut ga = base.to_vec();
     ga.push("--fov-guard");
     let guard = ctx.geometry(fig, "fig7-fov-guard", &ga)?;
+    let mut ba = ga.clone();
+    ba.extend(["--fov-blend", "1"]);
+    let blend = ctx.geometry(fig, "fig7-fov-guard-blend", &ba)?;
     let n = plain.target.len();
     let ps = &plain.result.summary;
     let gs = &guard.result.summary;
@@ -1188,6 +1191,32 @@ fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
         if at_loss && smooth_guard { Verdict::Agrees } else { Verdict::Differs },
         format!("the plain run's largest steps are {} the loss; the guarded run has no loss, but at its phase switch ({}) ω jumps from 0 to the law's value in one period: its largest ‖Δω‖ is {}× the plain run's", if at_loss { "at" } else { "not at" }, opt(gs.phase2_start, 2, " s"), num(dv(wg) / dv(wp), 2)),
     ).rule("largest one-period change of v and of ω: agrees iff the plain run's are at the feature loss (±0.1 s) and the guarded run's are both < 1/3 of the plain run's; else differs"));
+    // Beyond the paper: the blended guard, steps from the last phase-1 step on.
+    let from_switch = |r: &super::super::simulate::GeometryRun| {
+        let i = r
+            .result
+            .samples
+            .iter()
+            .position(|s| s.phase == 2)
+            .unwrap_or(0)
+            .saturating_sub(1);
+        let s = &r.result.samples[i..];
+        (
+            dv(largest_twist_jump(s, false)),
+            dv(largest_twist_jump(s, true)),
+        )
+    };
+    let (sw_v, sw_w) = from_switch(&guard);
+    let (bl_v, bl_w) = from_switch(&blend);
+    let bs = &blend.result.summary;
+    let blend_ok = bl_v * 5.0 <= sw_v && bl_w * 5.0 <= sw_w && bs.min_visible == n;
+    ctx.rows.push(row(
+        "Beyond the paper: a smooth FoV guard (phase 1 blended into the law, T = 1 s)",
+        "the paper switches in one period (Section III-B)",
+        format!("largest one-period twist change from the switch on: ‖Δv‖ {} → {} cm/s, ‖Δω‖ {} → {} °/s (paper's switch → blended); features in view: {} of {n}; {}", num(100.0 * sw_v, 2), num(100.0 * bl_v, 3), num(sw_w.to_degrees(), 2), num(bl_w.to_degrees(), 3), bs.min_visible, converges(bs.time_to_1pct, 30.0)),
+        if blend_ok { Verdict::Agrees } else { Verdict::Differs },
+        format!("`--fov-guard --fov-blend 1`: at the first phase-2 step the twist repeats the last phase-1 twist and its difference to the law decays as e^(−t/1 s) (continuous sequencing, as ViSP's computeControlLaw(t)); step reduced {}× in v and {}× in ω; `--fov-guard` alone keeps the paper's switch", num(sw_v / bl_v, 1), num(sw_w / bl_w, 1)),
+    ).rule("agrees iff the blended run's largest ‖Δv‖ and ‖Δω‖ from the switch on are both ≤ 1/5 of the paper's switch and no feature leaves the image; else differs"));
     ctx.rows.push(row(
         "Fig. 9 right: duration of the corrective phase (v = λ(s_Σ − s′_Σ), ω = 0)",
         "up to t = 2 s",
@@ -1204,6 +1233,10 @@ fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
         "A planar 6-feature target at 1 m (`{tp}`: two features 215 px from the image centre, four at 40 px; its sphere's ellipse lies in V), started shifted 200 px up and turned 148.5° about its centroid and the optical axis: every feature is visible but the initial ellipse pokes out of the top of the image. λ = 0.5. Plain servoing: {} {} the image, the first at {}, and the twist jumps there ({}, {}). Two-phase recovery (Section III-B): γ′ = {}, phase 1 (pure translation, ω = 0) until {}, then the law; no feature leaves, but the switch itself is a step of the twist ({}, {}).\n",
         count(lost, "feature", "features"), if lost == 1 { "leaves" } else { "leave" }, opt(first_loss, 2, " s"), fmt_j(jp, false), fmt_j(wp, true), gs.recovery.map(|r| num(r.gamma, 3)).unwrap_or_else(|| "—".into()), opt(gs.phases.phase1_until, 2, " s"), fmt_j(jg, false), fmt_j(wg, true)
     ));
+    ctx.push(&format!(
+        "Beyond the paper, the blended guard (`--fov-guard --fov-blend 1`): the same phase 1, then at the switch the twist continues from the last phase-1 twist and approaches the law as e^(−t/1 s); the largest one-period change from the switch on falls from {} to {} cm/s in v and from {} to {} °/s in ω, with {} of {n} features in view throughout.\n",
+        num(100.0 * sw_v, 2), num(100.0 * bl_v, 3), num(sw_w.to_degrees(), 2), num(bl_w.to_degrees(), 3), bs.min_visible
+    ));
     ctx.figure(
         "runs/fig7-plain/image_plane.png",
         "Fig. 7 left: plain servoing, a feature leaves the image",
@@ -1219,6 +1252,10 @@ fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
     ctx.figure(
         "runs/fig7-fov-guard/error_twist.png",
         "Fig. 9 right: twist with the algorithm (phase 1 shaded)",
+    );
+    ctx.figure(
+        "runs/fig7-fov-guard-blend/error_twist.png",
+        "Beyond the paper: twist with the blended guard (`--fov-blend 1`): no step at the switch",
     );
     fig8(ctx, fig)?;
     ctx.commands_of(fig);
