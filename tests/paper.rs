@@ -182,7 +182,7 @@ fn quick_report_is_complete_and_filled() {
     assert!(stated > 0.0 && stated <= wall + 1.0, "{stated} vs {wall}");
 
     // Every linked image exists, is a real PNG and is inlined in the HTML.
-    let imgs = linked_images(&md);
+    let imgs = linked_images(md);
     assert!(imgs.len() >= 15, "{} images", imgs.len());
     for i in &imgs {
         let (w, h) = png_size(&out.join(i));

@@ -332,8 +332,11 @@ fn keep_pose(name: &str, s: &vs3d::sim::vision::VisionSummary) {
     });
 }
 
+/// A vision run's matched (initial, target) points.
+type PointPair = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+
 thread_local! {
-    static POINTS: std::cell::RefCell<BTreeMap<String, (Vec<Vector3<f64>>, Vec<Vector3<f64>>)>> = const { std::cell::RefCell::new(BTreeMap::new()) };
+    static POINTS: std::cell::RefCell<BTreeMap<String, PointPair>> = const { std::cell::RefCell::new(BTreeMap::new()) };
 }
 
 /// Keep a vision run's matched (initial, target) points.
@@ -344,7 +347,7 @@ fn keep_points(name: &str, initial: &[Vector3<f64>], target: &[Vector3<f64>]) {
     });
 }
 
-fn kept_points(name: &str) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+fn kept_points(name: &str) -> PointPair {
     POINTS
         .with(|p| p.borrow().get(name).cloned())
         .unwrap_or_default()
@@ -569,7 +572,7 @@ fn fig3(ctx: &mut Ctx) -> anyhow::Result<()> {
     ctx.rows.push(row(
         "Fig. 3: the experiment (vision run) does not reach 0 either",
         "the experiment ends in the red area (matching and tracking errors)",
-        format!("vision run ({} s) ends at ‖e‖ = {} mm ({} of ‖e(0)‖), {} over its last 5 s", ctx.budget.vision_fig3, num(1e3 * v_final, 2), format!("{} %", num(100.0 * v_final / vs.initial_error_norm.max(f64::MIN_POSITIVE), 3)), match vset { Some(true) => "settled (changes < 1 %)", Some(false) => "still changing (≥ 1 %)", None => "too short to tell" }),
+        format!("vision run ({} s) ends at ‖e‖ = {} mm ({} % of ‖e(0)‖), {} over its last 5 s", ctx.budget.vision_fig3, num(1e3 * v_final, 2), num(100.0 * v_final / vs.initial_error_norm.max(f64::MIN_POSITIVE), 3), match vset { Some(true) => "settled (changes < 1 %)", Some(false) => "still changing (≥ 1 %)", None => "too short to tell" }),
         match vset {
             Some(true) if v_final >= 0.5 * floor => Verdict::Agrees,
             Some(true) => Verdict::Differs,
@@ -1610,7 +1613,7 @@ fn claims(ctx: &mut Ctx) -> anyhow::Result<()> {
         "ρ_s remains constant by the rigid motion constraint",
         format!("max |ρ_s(t) − ρ*_s|/ρ*_s over every step of the 178°, 122° and perturbed 180° runs: {} (ρ*_s = {} m)", sci(rho_dev), num(rho_star, 4)),
         if rho_dev <= 1e-9 { Verdict::Agrees } else { Verdict::Differs },
-        format!("true features; on the vision run's matched points ρ_s(0) and ρ*_s differ by {} (matching errors: the sphere of (36) is then only approximately the same)", format!("{} %", num(100.0 * vis_rho, 2))),
+        format!("true features; on the vision run's matched points ρ_s(0) and ρ*_s differ by {} % (matching errors: the sphere of (36) is then only approximately the same)", num(100.0 * vis_rho, 2)),
     ).rule("agrees iff the relative change of ρ_s along the runs is ≤ 1e-9; else differs"));
 
     // A start where the FoV condition holds.
