@@ -1043,7 +1043,6 @@ fn fig6(ctx: &mut Ctx) -> anyhow::Result<()> {
     let frac_g = inside_swept(&g.result.tracks, &gswept);
     let cover_v = coverage(&k, &swept);
     let cover_g = coverage(&g.camera, &gswept);
-    let border_v = reaching_border(&k, &v.tracks, 2.0);
     let border_g = reaching_border(&g.camera, &g.result.tracks, 2.0);
     let radius = |r: &fov::FovReport| {
         r.initial_ellipse
@@ -1055,7 +1054,7 @@ fn fig6(ctx: &mut Ctx) -> anyhow::Result<()> {
         "the condition is not violated at 122°; all trajectories inside",
         format!("condition (initial and target ellipses inside V): {} geometric, {} vision; track points inside the swept region: {} % geometric (37 features), {} % vision ({} tracks{})", grep.guaranteed, rep.guaranteed, num(100.0 * frac_g, 1), num(100.0 * frac_v, 1), v.tracks.len(), if ctx.quick { format!(", {} s of the run", ctx.budget.vision_122) } else { String::new() }),
         if grep.guaranteed && rep.guaranteed && frac_g > 0.999 && frac_v > 0.999 { Verdict::Agrees } else { Verdict::Differs },
-        format!("the condition fails: initial ellipse margin {} px geometric, {} px vision (negative = crosses the border of V; target {} px). The initial ellipse is {} geometric, {} vision: the swept region covers {} % (geometric) and {} % (vision) of the image, so \"inside\" says little; {} (geometric) and {} (vision) come within 2 px of the border or leave ({} left the image in the vision run)", opt(grep.initial_margin_px, 1, ""), opt(rep.initial_margin_px, 1, ""), opt(grep.target_margin_px, 1, ""), radius(&grep), radius(&rep), num(100.0 * cover_g, 1), num(100.0 * cover_v, 1), count(border_g, "feature", "features"), count(border_v, "feature", "features"), count(v.summary.drops.outside, "feature", "features")),
+        format!("the condition fails: initial ellipse margin {} px geometric, {} px vision (negative = crosses the border of V; target {} px). The initial ellipse is {} geometric, {} vision: the swept region covers {} % (geometric) and {} % (vision) of the image, so \"inside\" says little; {} of the geometric run come within 2 px of the border or leave it; in the vision run {} reached the border (dropped by the tracker)", opt(grep.initial_margin_px, 1, ""), opt(rep.initial_margin_px, 1, ""), opt(grep.target_margin_px, 1, ""), radius(&grep), radius(&rep), num(100.0 * cover_g, 1), num(100.0 * cover_v, 1), count(border_g, "feature", "features"), count(v.summary.drops.outside, "feature", "features")),
     ).rule("agrees iff the condition holds for both runs (initial and target ellipses (42) inside V) and ≥ 99.9 % of the track points lie in the swept region; else differs"));
     ctx.push("## Fig. 6 — image plane and the region swept by the projected sphere\n");
     ctx.push(&format!(
