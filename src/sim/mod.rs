@@ -92,6 +92,9 @@ pub struct SimConfig {
     pub ignore_fov: bool,
     /// Two-phase FoV recovery (Section III-B).
     pub fov_guard: bool,
+    /// With `fov_guard`: time constant (s) of the blend from phase 1 into the law
+    /// ([`FovGuard::with_blend`]); 0 = the paper's switch in one period.
+    pub fov_blend_s: f64,
     /// Margin (px) used by the FoV guard and condition.
     pub margin_px: f64,
     pub saturation: Saturation,
@@ -149,6 +152,12 @@ impl SimConfig {
     pub fn validate(&self) -> Result<(), SimError> {
         self.law.gain.check()?;
         self.steps()?;
+        if !(self.fov_blend_s.is_finite() && self.fov_blend_s >= 0.0) {
+            return Err(SimError::Invalid(format!(
+                "the FoV blend time constant must be ≥ 0 s, got {}",
+                crate::numfmt::Num(self.fov_blend_s)
+            )));
+        }
         if !(self.margin_px.is_finite() && self.margin_px >= 0.0) {
             return Err(SimError::Invalid(format!(
                 "margin must be ≥ 0 px, got {}",
@@ -291,7 +300,7 @@ pub fn run(
     let mut pts: Vec<Vector3<f64>> = initial.to_vec();
     let mut active = vec![true; n];
     let mut guard = if cfg.fov_guard {
-        Some(FovGuard::new(k, initial, target, cfg.margin_px)?)
+        Some(FovGuard::new(k, initial, target, cfg.margin_px)?.with_blend(cfg.fov_blend_s, cfg.dt))
     } else {
         None
     };
@@ -462,13 +471,14 @@ pub(crate) fn command(
     tgt: &[Vector3<f64>],
     law: &Law,
 ) -> Result<Command, SimError> {
-    if let Some(g) = guard {
-        // Phase 1 runs far from the goal by construction (the features do not fit the view):
-        // an adaptive gain applies its far-away value λ∞ there.
-        let lambda = match law.gain {
-            Gain::Constant { lambda } => lambda,
-            Gain::Adaptive(a) => a.at_infinity,
-        };
+    let mut guard = guard;
+    // Phase 1 runs far from the goal by construction (the features do not fit the view): an
+    // adaptive gain applies its far-away value λ∞ there.
+    let lambda = match law.gain {
+        Gain::Constant { lambda } => lambda,
+        Gain::Adaptive(a) => a.at_infinity,
+    };
+    if let Some(g) = guard.as_deref_mut() {
         match g.step(k, cur, lambda) {
             Ok(Some(raw)) => return Ok(Command::Move { raw, phase: 1 }),
             Ok(None) => {}
@@ -482,7 +492,13 @@ pub(crate) fn command(
         }
     }
     match law.twist_unchecked(cur, tgt) {
-        Ok(raw) => Ok(Command::Move { raw, phase: 2 }),
+        Ok(raw) => Ok(Command::Move {
+            raw: match guard {
+                Some(g) => g.blend(raw),
+                None => raw,
+            },
+            phase: 2,
+        }),
         Err(e @ crate::control::LawError::NonFinite) => Ok(Command::Stop {
             reason: e.to_string(),
             phase: 2,
@@ -499,9 +515,63 @@ pub(crate) fn command(
 /// Measured data (`smooth = true`: noise, or the vision loop): ‖e‖ is smoothed by a centred
 /// moving average over ±0.5 s and differenced at that stride; samples within ±1 s of a change
 /// in the number of features are skipped (a lost feature makes ‖e‖ jump: that is not
-/// curvature), second differences below `10⁻⁶ ‖e(0)‖` are ignored, a new sign must hold for
-/// 0.5 s before it counts, and the analysis stops at the noise floor (‖e‖ < 1 % ‖e(0)‖). The time reported is where the new sign first appears.
+/// curvature), second differences below `10⁻⁶ ‖e(0)‖` or below 3 robust standard deviations
+/// of the noise's own second difference (the residual of the smoothing, smoothed and
+/// differenced the same way) are ignored, a new sign must hold for
+/// 0.5 s before it counts, and the analysis stops at the noise floor (‖e‖ < 1 % ‖e(0)‖). The
+/// time reported is where the new sign first appears. Finally sign changes closer than
+/// [`INFLECTION_MERGE_S`] are merged ([`merge_inflections`]): tracking noise makes the
+/// curvature flip and flip back (pairs such as 7.13/7.17 s), which is no change of concavity.
 pub fn inflection_times(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
+    let raw = inflection_candidates(samples, smooth, dt);
+    if smooth {
+        merge_inflections(&raw, INFLECTION_MERGE_S)
+    } else {
+        raw
+    }
+}
+
+/// Window (s) within which the sign changes of measured (smoothed) data are merged.
+pub const INFLECTION_MERGE_S: f64 = 1.0;
+
+/// Merge sign changes closer than `window`: consecutive times less than `window` apart form
+/// a cluster; a cluster of an even number of sign changes (flip and flip back) is no net
+/// change of concavity and is dropped, an odd one is one inflection, reported at its first
+/// time. `times` must be sorted.
+pub fn merge_inflections(times: &[f64], window: f64) -> Vec<f64> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < times.len() {
+        let mut j = i + 1;
+        while j < times.len() && times[j] - times[j - 1] < window {
+            j += 1;
+        }
+        if (j - i) % 2 == 1 {
+            out.push(times[i]);
+        }
+        i = j;
+    }
+    out
+}
+
+/// Centred moving average over ±`w` samples (truncated at the ends).
+fn moving_average(x: &[f64], w: usize) -> Vec<f64> {
+    let n = x.len();
+    let mut prefix = vec![0.0; n + 1];
+    for i in 0..n {
+        prefix[i + 1] = prefix[i] + x[i];
+    }
+    (0..n)
+        .map(|i| {
+            let a = i.saturating_sub(w);
+            let b = (i + w).min(n - 1);
+            (prefix[b + 1] - prefix[a]) / (b - a + 1) as f64
+        })
+        .collect()
+}
+
+/// The sign changes of [`inflection_times`] before merging.
+fn inflection_candidates(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
     let n = samples.len();
     if n < 3 {
         return Vec::new();
@@ -517,18 +587,24 @@ pub fn inflection_times(samples: &[Sample], smooth: bool, dt: f64) -> Vec<f64> {
     } else {
         (1, 1e-13 * e0, 1)
     };
+    let mut eps = eps;
     let e: Vec<f64> = if smooth {
-        let mut prefix = vec![0.0; n + 1];
-        for i in 0..n {
-            prefix[i + 1] = prefix[i] + raw[i];
+        let e = moving_average(&raw, w);
+        // The noise's own curvature: the residual raw − e, smoothed and differenced the same
+        // way; a second difference must exceed 3 of its robust standard deviations
+        // (1.4826 · median absolute value) to have a sign.
+        let resid: Vec<f64> = raw.iter().zip(&e).map(|(r, s)| r - s).collect();
+        let rs = moving_average(&resid, w);
+        let mut d2: Vec<f64> = (w..n.saturating_sub(w))
+            .map(|i| (rs[i + w] - 2.0 * rs[i] + rs[i - w]).abs())
+            .filter(|x| x.is_finite())
+            .collect();
+        if !d2.is_empty() {
+            let mid = d2.len() / 2;
+            d2.select_nth_unstable_by(mid, f64::total_cmp);
+            eps = eps.max(3.0 * 1.4826 * d2[mid]);
         }
-        (0..n)
-            .map(|i| {
-                let a = i.saturating_sub(w);
-                let b = (i + w).min(n - 1);
-                (prefix[b + 1] - prefix[a]) / (b - a + 1) as f64
-            })
-            .collect()
+        e
     } else {
         raw
     };
