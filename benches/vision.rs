@@ -140,7 +140,10 @@ fn bench_law_kinds(c: &mut Criterion) {
             ("constant", Gain::Constant { lambda: LAMBDA }),
             ("adaptive", Gain::Adaptive(adaptive)),
         ] {
-            let law = Law { interaction: kind, gain };
+            let law = Law {
+                interaction: kind,
+                gain,
+            };
             let mut servo = ServoReference::new(vk).expect("vpServo");
             if let Gain::Adaptive(a) = gain {
                 servo
@@ -148,9 +151,14 @@ fn bench_law_kinds(c: &mut Criterion) {
                     .expect("vpAdaptiveGain");
             }
             let ours = law.twist(&cur, &tgt).expect("law").to_array();
-            let visp = servo.compute_flat(&cur_flat, &tgt_flat, LAMBDA).expect("vpServo");
+            let visp = servo
+                .compute_flat(&cur_flat, &tgt_flat, LAMBDA)
+                .expect("vpServo");
             assert!(rel_diff(&ours, &visp) < 1e-9, "{kind:?} {gain_name}");
-            let mut g = c.benchmark_group(format!("law_kinds/{}_{gain_name}/n{N_FEATURES}", kind.name()));
+            let mut g = c.benchmark_group(format!(
+                "law_kinds/{}_{gain_name}/n{N_FEATURES}",
+                kind.name()
+            ));
             g.measurement_time(Duration::from_secs(1))
                 .warm_up_time(Duration::from_millis(300));
             g.bench_function("vs3d", |b| {

@@ -143,7 +143,9 @@ fn every_interaction_kind_and_adaptive_gain_matches_vpservo() {
             let mut servo = ServoReference::new(visp_kind).expect("vpServo");
             let g = AdaptiveGain::new(4.0, 0.4, 30.0).unwrap();
             if adaptive {
-                servo.set_adaptive_gain(4.0, 0.4, 30.0).expect("vpAdaptiveGain");
+                servo
+                    .set_adaptive_gain(4.0, 0.4, 30.0)
+                    .expect("vpAdaptiveGain");
             }
             let mut worst = 0.0f64;
             for trial in 0..150 {

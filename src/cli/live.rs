@@ -632,9 +632,10 @@ impl Servo {
                     Ok(false) => {}
                     Err(e) => {
                         // A dead display: the robot stops now, not at the end of the run.
-                        if let Ok(mut o) = out.lock() {
-                            let (stamp, frame) = o.last().map_or((0.0, 0), |m| (m.stamp, m.frame));
-                            let _ = o.stop(stamp, frame);
+                        if let Ok(mut output) = out.lock() {
+                            let (stamp, frame) =
+                                output.last().map_or((0.0, 0), |m| (m.stamp, m.frame));
+                            let _ = output.stop(stamp, frame);
                         }
                         return Err(format!("{e:#}"));
                     }
