@@ -128,24 +128,31 @@ fn view_window_shows_the_overlay_and_q_stops_with_a_zero_twist() {
         .next()
         .map(str::to_string)
         .unwrap_or_else(|| panic!("no window named {TITLE:?} appeared"));
-    // Give it a few frames, then photograph the whole screen.
-    std::thread::sleep(Duration::from_millis(700));
+    // The window opens before the robot output and the initial matching, so it may stay blank
+    // for a while: photograph the whole screen until the overlay is on it (bounded).
     let shot = dir.path().join("screen.png");
-    let o = x(
-        &xvfb.display,
-        "import",
-        &["-window", "root", shot.to_str().unwrap()],
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    // Keep a copy for a person to look at.
     let keep = Path::new(env!("CARGO_TARGET_TMPDIR")).join("live-view-screenshot.png");
+    let t_shot = Instant::now();
+    let cyan = loop {
+        std::thread::sleep(Duration::from_millis(300));
+        let o = x(
+            &xvfb.display,
+            "import",
+            &["-window", "root", shot.to_str().unwrap()],
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let img = image::open(&shot).expect("screenshot PNG").to_rgb8();
+        // The tracked features' markers are filled cyan (RGB 0, 210, 255) in the overlay.
+        let cyan = img
+            .pixels()
+            .filter(|p| p[0] < 40 && (190..=230).contains(&p[1]) && p[2] > 225)
+            .count();
+        if cyan > 500 || t_shot.elapsed() > Duration::from_secs(30) {
+            break cyan;
+        }
+    };
+    // Keep a copy for a person to look at.
     let _ = std::fs::copy(&shot, &keep);
-    let img = image::open(&shot).expect("screenshot PNG").to_rgb8();
-    // The tracked features' markers are filled cyan (RGB 0, 210, 255) in the overlay.
-    let cyan = img
-        .pixels()
-        .filter(|p| p[0] < 40 && (190..=230).contains(&p[1]) && p[2] > 225)
-        .count();
     assert!(
         cyan > 500,
         "the screenshot ({}) shows {cyan} cyan pixels: the overlay is not on screen",

@@ -74,10 +74,12 @@ impl ViewProcess {
         };
         let (tx, replies) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
-            for b in stdout.bytes() {
-                match b {
-                    Ok(b) if tx.send(b).is_ok() => {}
-                    _ => return,
+            // Unbuffered on purpose: each answer is one byte, wanted as soon as it is written.
+            let mut stdout = stdout;
+            let mut buf = [0u8; 64];
+            while let Ok(n) = stdout.read(&mut buf) {
+                if n == 0 || buf[..n].iter().any(|b| tx.send(*b).is_err()) {
+                    return;
                 }
             }
         });
@@ -149,9 +151,9 @@ impl ViewProcess {
             .lock()
             .map(|t| {
                 t.lines()
+                    .rev()
                     .map(str::trim)
-                    .filter(|l| !l.is_empty())
-                    .last()
+                    .find(|l| !l.is_empty())
                     .unwrap_or("")
                     .to_string()
             })
