@@ -98,7 +98,7 @@ impl UdpSink {
         // is its IPv4 address). Nothing has been sent anywhere yet.
         if let Some(why) = not_one_robot(dest.ip().to_canonical()) {
             return Err(bad(format!(
-                "{dest} is {why}, not a single robot's address: give the robot's own address (e.g. udp:192.168.1.10:9000, or udp:127.0.0.1:9000 for a driver on this machine)"
+                "{dest} is {why}, not a single robot's address: give the robot's own address (udp:ROBOT_HOST:PORT, or udp:127.0.0.1:9000 for a driver on this machine)"
             )));
         }
         if dest.port() == 0 {
@@ -164,7 +164,8 @@ mod tests {
     use super::*;
 
     /// Regression (issue #20): `udp:0.0.0.0:PORT` was accepted as one robot's address. Only
-    /// parsed: the refusal comes before any socket exists, nothing is sent.
+    /// parsed: the refusal comes before any socket exists, nothing is sent. (Multicast is
+    /// refused by the same check; `robot::tests::sink_specs_are_checked` covers it.)
     #[test]
     fn unspecified_broadcast_and_multicast_are_refused() {
         let msg = |spec: &str| match open_sink(spec) {
@@ -173,17 +174,13 @@ mod tests {
         };
         assert_eq!(
             msg("udp:0.0.0.0:9000"),
-            "robot output \"udp:0.0.0.0:9000\": 0.0.0.0:9000 is the unspecified address (any interface), not a single robot's address: give the robot's own address (e.g. udp:192.168.1.10:9000, or udp:127.0.0.1:9000 for a driver on this machine)"
+            "robot output \"udp:0.0.0.0:9000\": 0.0.0.0:9000 is the unspecified address (any interface), not a single robot's address: give the robot's own address (udp:ROBOT_HOST:PORT, or udp:127.0.0.1:9000 for a driver on this machine)"
         );
         for (spec, why) in [
             ("udp:[::]:9000", "the unspecified address"),
             ("udp:[::ffff:0.0.0.0]:9000", "the unspecified address"),
             ("udp:255.255.255.255:9000", "the broadcast address"),
             ("udp:[::ffff:255.255.255.255]:9000", "the broadcast address"),
-            ("udp:239.1.2.3:9000", "a multicast address"),
-            ("udp:224.0.0.1:9000", "a multicast address"),
-            ("udp:[ff02::1]:9000", "a multicast address"),
-            ("udp:[::ffff:239.1.2.3]:9000", "a multicast address"),
         ] {
             let m = msg(spec);
             assert!(
@@ -192,7 +189,7 @@ mod tests {
             );
         }
         assert!(msg("udp:127.0.0.1:0").contains("port 0 is not a port a robot listens on"));
-        assert_eq!(not_one_robot("192.168.1.10".parse().unwrap()), None);
+        assert_eq!(not_one_robot("127.0.0.2".parse().unwrap()), None);
         assert_eq!(not_one_robot("::1".parse().unwrap()), None);
     }
 }
