@@ -700,7 +700,9 @@ impl Servo {
         let recording = match recorder {
             Some(mut w) => {
                 // The source's frame rate, from the stamps (a 15 fps camera is recorded as 15).
-                if let Some(fps) = measured_fps(w.frames_written(), stamps) {
+                if let Some(fps) =
+                    vs3d::dataset::fps_from_span(w.frames_written(), stamps.1 - stamps.0)
+                {
                     w.set_fps(fps);
                 }
                 let m = match &stop_reason {
@@ -755,12 +757,6 @@ impl Servo {
             None => 3,
         })
     }
-}
-
-/// Frames per second from the first and last stamps of `n` frames.
-fn measured_fps(n: usize, (first, last): (f64, f64)) -> Option<f64> {
-    let span = last - first;
-    (n >= 2 && span.is_finite() && span > 0.0).then(|| (n - 1) as f64 / span)
 }
 
 /// `--record DIR` must not write into the sequence the run reads (`what` is its flag).

@@ -84,3 +84,10 @@ fn frame_err(what: &str, path: &Path, msg: impl Into<String>) -> DatasetError {
         msg: msg.into(),
     }
 }
+
+/// Frames per second of `n` frames spanning `span` seconds (first to last stamp); `None` when
+/// that is undefined (fewer than 2 frames, a zero or non-finite span). The one rule of the
+/// readers (bags, TUM) and of `live servo --record`.
+pub fn fps_from_span(n: usize, span: f64) -> Option<f64> {
+    (n >= 2 && span.is_finite() && span > 0.0).then(|| (n - 1) as f64 / span)
+}

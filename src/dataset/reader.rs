@@ -248,11 +248,7 @@ fn open_bag(path: &Path, topics: &BagTopics) -> Result<Sequence, DatasetError> {
         depth_sensor: None,
         depth_scale: bag.depth_scale,
         depth_encoding: DepthEncoding::RosImage,
-        fps: if span > 0.0 {
-            (frames.len() - 1) as f64 / span
-        } else {
-            0.0
-        },
+        fps: crate::dataset::fps_from_span(frames.len(), span).unwrap_or(0.0),
         target: None,
         frames,
         recording: None,

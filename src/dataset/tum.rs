@@ -422,11 +422,7 @@ pub fn open_tum(dir: &Path) -> Result<Sequence, DatasetError> {
         depth_sensor: None,
         depth_scale: 1.0 / depth_factor,
         depth_encoding: DepthEncoding::Png,
-        fps: if span > 0.0 {
-            (frames.len() - 1) as f64 / span
-        } else {
-            0.0
-        },
+        fps: crate::dataset::fps_from_span(frames.len(), span).unwrap_or(0.0),
         target: None,
         frames,
         recording: None,
