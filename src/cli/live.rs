@@ -103,19 +103,28 @@ struct SourceArgs {
     /// error (exit 1).
     #[arg(long, value_name = "S", default_value = "10", value_parser = parse_positive, help_heading = "Source")]
     source_timeout: f64,
+    /// dataset:DIR only: play the recording again and again (frame numbers and stamps keep
+    /// increasing across the wrap): a long run without a camera. Stop it with --frames N or a
+    /// signal.
+    #[arg(long = "loop", help_heading = "Source")]
+    looped: bool,
 }
 
 impl SourceArgs {
     /// Open `--source SPEC`.
     fn open(&self) -> anyhow::Result<Box<dyn FrameSource>> {
         let spec = self.source.as_str();
+        if self.looped && !spec.starts_with("dataset:") {
+            bail!("--loop plays a recording again and again: it needs --source dataset:DIR, not {spec}");
+        }
         if spec == "ros2" || spec.starts_with("ros2:") {
             return open_ros2(self, super::common::ros_domain(self.ros_domain)?);
         }
         if let Some(dir) = spec.strip_prefix("dataset:") {
             let seq =
                 Sequence::open(Path::new(dir), None).with_context(|| format!("--source {spec}"))?;
-            return Ok(Box::new(vs3d::dataset::source::DatasetSource::new(seq)));
+            let src = vs3d::dataset::source::DatasetSource::new(seq);
+            return Ok(Box::new(if self.looped { src.looping() } else { src }));
         }
         if spec == "realsense" || spec.starts_with("realsense:") || spec.starts_with("playback:") {
             return open_realsense(spec);
