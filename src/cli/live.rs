@@ -111,12 +111,21 @@ struct SourceArgs {
 }
 
 impl SourceArgs {
+    /// `--loop` needs a recording (checked before anything is sent).
+    fn check_loop(&self) -> anyhow::Result<()> {
+        if self.looped && !self.source.starts_with("dataset:") {
+            bail!(
+                "--loop plays a recording again and again: it needs --source dataset:DIR, not {}",
+                self.source
+            );
+        }
+        Ok(())
+    }
+
     /// Open `--source SPEC`.
     fn open(&self) -> anyhow::Result<Box<dyn FrameSource>> {
+        self.check_loop()?;
         let spec = self.source.as_str();
-        if self.looped && !spec.starts_with("dataset:") {
-            bail!("--loop plays a recording again and again: it needs --source dataset:DIR, not {spec}");
-        }
         if spec == "ros2" || spec.starts_with("ros2:") {
             return open_ros2(self, super::common::ros_domain(self.ros_domain)?);
         }
@@ -373,6 +382,7 @@ impl Servo {
         if self.opts.last_frame.is_some() {
             bail!("--last-frame is a replay setting; live servo takes the source's frames as they come: use --frames N to stop after N frames");
         }
+        self.src.check_loop()?;
         let hand_eye = match &self.hand_eye {
             Some(p) => Some(
                 vs3d::dataset::visp::read_pose(p)

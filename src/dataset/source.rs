@@ -130,8 +130,15 @@ mod tests {
         let mut w = SequenceWriter::create(dir, k, 15.0, None).unwrap();
         w.write_target(&[0; 12], &[0.5; 12], None).unwrap();
         for i in [0u64, 1, 3] {
-            w.push(i, i as f64 / 15.0, &[10 * i as u8; 12], &[0.5; 12], None, None)
-                .unwrap();
+            w.push(
+                i,
+                i as f64 / 15.0,
+                &[10 * i as u8; 12],
+                &[0.5; 12],
+                None,
+                None,
+            )
+            .unwrap();
         }
         w.finish().unwrap();
         Sequence::open(dir, None).unwrap()
@@ -178,7 +185,12 @@ mod tests {
             assert_eq!(*grey, 10 * (n % 4) as u8, "frame {n}: lap pixels differ");
         }
         for w in got.windows(2) {
-            assert!(w[1].0 > w[0].0 && w[1].1 > w[0].1, "{:?} then {:?}", w[0], w[1]);
+            assert!(
+                w[1].0 > w[0].0 && w[1].1 > w[0].1,
+                "{:?} then {:?}",
+                w[0],
+                w[1]
+            );
         }
         assert_eq!(src.laps(), 3);
     }
