@@ -151,21 +151,52 @@ fn a_failing_sink_is_an_error_not_a_panic() {
 /// exists: nothing is ever sent to them (the addresses below are only parsed).
 #[test]
 fn sink_specs_are_checked() {
-    assert!(open_sink("none").is_ok());
-    assert!(open_sink("stdout").is_ok());
-    for bad in [
-        "tcp:127.0.0.1:9",
-        "udp:",
-        "udp:127.0.0.1",
-        "udp:127.0.0.1:0",
-        "udp:239.1.2.3:9000",
-        "udp:255.255.255.255:9000",
-        "udp:[ff02::1]:9000",
+    assert_eq!(open_sink("none").unwrap().describe(), "none");
+    assert_eq!(open_sink("stdout").unwrap().describe(), "stdout");
+    // Each refusal says what is wrong with that spec (every SinkError starts with "robot
+    // output SPEC", so the whole message is compared).
+    let not_one = |addr: &str, why: &str| {
+        format!("{addr} is {why}, not a single robot's address: give the robot's own address (udp:ROBOT_HOST:PORT, or udp:127.0.0.1:9000 for a driver on this machine)")
+    };
+    for (bad, want) in [
+        (
+            "tcp:127.0.0.1:9",
+            "unknown robot output: use none, stdout or udp:HOST:PORT (e.g. udp:127.0.0.1:9000)"
+                .to_string(),
+        ),
+        (
+            "udp:",
+            "cannot resolve \"\" as HOST:PORT: invalid socket address".to_string(),
+        ),
+        (
+            "udp:127.0.0.1",
+            "cannot resolve \"127.0.0.1\" as HOST:PORT: invalid socket address".to_string(),
+        ),
+        (
+            "udp:127.0.0.1:0",
+            "127.0.0.1:0: port 0 is not a port a robot listens on: give the robot driver's port (e.g. udp:127.0.0.1:9000)".to_string(),
+        ),
+        (
+            "udp:239.1.2.3:9000",
+            not_one("239.1.2.3:9000", "a multicast address"),
+        ),
+        (
+            "udp:255.255.255.255:9000",
+            not_one("255.255.255.255:9000", "the broadcast address"),
+        ),
+        (
+            "udp:[ff02::1]:9000",
+            not_one("[ff02::1]:9000", "a multicast address"),
+        ),
     ] {
         let e = open_sink(bad)
             .err()
             .unwrap_or_else(|| panic!("{bad} accepted"));
-        assert!(e.to_string().contains("robot output"), "{bad}: {e}");
+        assert!(
+            matches!(&e, SinkError::Spec { spec, .. } if spec == bad),
+            "{bad}: {e:?}"
+        );
+        assert_eq!(e.to_string(), format!("robot output {bad:?}: {want}"), "{bad}");
     }
 }
 
