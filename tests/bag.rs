@@ -325,11 +325,14 @@ fn broken_bags_are_clear_errors() {
         *b = 0xA5;
     }
     bad.push(("garbled-summary.mcap", flipped));
+    // Each its own message, naming the file (every name here ends in .mcap, so the file name
+    // alone says nothing about the diagnosis): cut short or corrupt.
+    let truncated = "truncated MCAP file: it does not end with MCAP's closing magic (an unfinished or cut recording?); `mcap recover` can rebuild a readable file from it";
     for (name, data) in &bad[..2] {
-        // Cut short: said so.
+        // Found a bag without --format, and said so.
         let p = dir.path().join(name);
         std::fs::write(&p, data).unwrap();
-        replay_fails(&p, &dir.path().join("o3"), &[], "truncated MCAP file");
+        replay_fails(&p, &dir.path().join("o3"), &[], truncated);
     }
     for (name, data) in &bad {
         let p = dir.path().join(name);
@@ -345,10 +348,20 @@ fn broken_bags_are_clear_errors() {
             .assert()
             .code(1);
         let err = String::from_utf8_lossy(&a.get_output().stderr).to_string();
-        assert!(
-            err.contains(name) && (err.contains("MCAP") || err.contains("mcap")),
-            "{name}: {err}"
-        );
+        let head = format!("error: {}: ", p.display());
+        let diagnosis = err
+            .trim_end()
+            .strip_prefix(&head)
+            .unwrap_or_else(|| panic!("{name}: not one error naming the file: {err}"));
+        if *name == "garbled-summary.mcap" {
+            // The rest is the mcap crate's account of the bad record.
+            assert!(
+                diagnosis.starts_with("corrupt MCAP file: record with opcode a5"),
+                "{name}: {err}"
+            );
+        } else {
+            assert_eq!(diagnosis, truncated, "{name}");
+        }
         assert!(!err.contains("panicked"), "{name}: {err}");
         assert!(!out.join("replay.csv").exists(), "{name}");
     }
@@ -363,7 +376,10 @@ fn broken_bags_are_clear_errors() {
 }
 
 /// `vs3d regress` finds a bag directory with `expected/` inside and a directory holding one
-/// `.mcap` and `expected/`, and passes on both after `--update`.
+/// `.mcap` and `expected/`. What `--update` writes for each bag is checked against an
+/// independent expectation: the replay of the sequence the bags were made from (same target and
+/// gain, given as the bags' `replay_args`), every cell equal but the ground truth. The pass that
+/// follows is then a pass against the sequence's output, and a changed expected cell fails.
 #[test]
 fn regress_discovers_bags() {
     let dir = tempfile::tempdir().unwrap();
@@ -371,6 +387,22 @@ fn regress_discovers_bags() {
     write_bag(&tree.join("bag-dir"), &["--colour", "mono8"]);
     std::fs::create_dir_all(tree.join("single")).unwrap();
     write_bag(&tree.join("single/take.mcap"), &["--single-mcap"]);
+    let args = ["--target-frame", "4", "--lambda", LAMBDA];
+    let seq_out = dir.path().join("seq");
+    // (`replay` passes the sequence's gain itself.)
+    replay(&root().join(SEQUENCE), &seq_out, &args[..2]);
+    let expected_json = serde_json::json!({
+        "replay_args": args, "frames": 0, "complete": false,
+        "tolerances": {"n_features": 0.0, "frame": 0.0}, "default_tolerance": 1e-6,
+    });
+    for exp in ["bag-dir/expected", "single/expected"] {
+        std::fs::create_dir_all(tree.join(exp)).unwrap();
+        std::fs::write(
+            tree.join(exp).join("expected.json"),
+            expected_json.to_string(),
+        )
+        .unwrap();
+    }
     for seq in ["bag-dir", "single/take.mcap"] {
         vs3d()
             .arg("regress")
@@ -379,8 +411,17 @@ fn regress_discovers_bags() {
             .assert()
             .success();
     }
-    assert!(tree.join("bag-dir/expected/replay.csv").is_file());
-    assert!(tree.join("single/expected/replay.csv").is_file());
+    for exp in ["bag-dir/expected", "single/expected"] {
+        let e: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(tree.join(exp).join("expected.json")).unwrap())
+                .unwrap();
+        assert_eq!(e["replay_args"], serde_json::json!(args), "{exp}: {e}");
+        assert_eq!((&e["frames"], &e["complete"]), (&10.into(), &true.into()));
+        assert_same_but_ground_truth(
+            &tree.join(exp).join("replay.csv"),
+            &seq_out.join("replay.csv"),
+        );
+    }
     let a = vs3d()
         .arg("regress")
         .arg("--json")
@@ -404,4 +445,28 @@ fn regress_discovers_bags() {
         .unwrap()
         .iter()
         .all(|o| o["pass"] == true && o["frames"] == 10));
+    // The comparison compares: one feature count off in the single-file bag's expected output
+    // is a failure there (tolerance 0), naming the cell; the other bag still passes.
+    let csv = tree.join("single/expected/replay.csv");
+    let (header, rows) = read_csv(&csv);
+    let col = header.iter().position(|h| h == "n_features").unwrap();
+    let n: u64 = rows[3][col].parse().unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let mut cells: Vec<String> = lines[4].split(',').map(String::from).collect();
+    cells[col] = (n + 1).to_string();
+    lines[4] = cells.join(",");
+    std::fs::write(&csv, lines.join("\n") + "\n").unwrap();
+    let a = vs3d()
+        .arg("regress")
+        .arg("--json")
+        .arg(&tree)
+        .assert()
+        .code(1);
+    let v: serde_json::Value = serde_json::from_slice(&a.get_output().stdout).unwrap();
+    let r = v.as_array().unwrap();
+    assert_eq!(r[0]["pass"], true, "{v}");
+    assert_eq!(r[1]["pass"], false, "{v}");
+    let why = format!("n_features: replayed {n}, expected {} (tolerance 0)", n + 1);
+    assert!(r[1].to_string().contains(&why), "{why}: {v}");
 }
