@@ -65,14 +65,17 @@ fn run(reacquire: Option<ReacquireConfig>) -> (Trace, usize) {
             feats,
             st.added.iter().map(|(id, _)| *id).collect(),
         ));
-        // Every feature in the law is within the consistency threshold of the set's motion.
-        if let Some(r) = &fr.rigid {
-            assert!(
-                r.rms_residual < 3e-3,
-                "frame {i}: rigid RMS {}",
-                r.rms_residual
-            );
-        }
+        // Every feature in the law is within the consistency threshold of the set's motion:
+        // every castel frame has its rigid fit (a frame without one would skip the check).
+        let r = fr
+            .rigid
+            .as_ref()
+            .unwrap_or_else(|| panic!("frame {i}: no rigid fit of the tracked set"));
+        assert!(
+            r.rms_residual < 3e-3,
+            "frame {i}: rigid RMS {}",
+            r.rms_residual
+        );
     }
     (trace, matched.ids.len())
 }
@@ -165,11 +168,16 @@ fn background_reacquisition_merges_on_a_later_frame() {
         .iter()
         .map(|m| seq.load(m, "frame").unwrap())
         .collect();
-    let (mut launched, mut merged_after) = (None, Vec::new());
+    // Each launch and the merge of its own result: one job is in flight at a time, so a merge
+    // belongs to the latest launch before it, and a launch comes only after the previous
+    // job's result came back (merged, possibly with nothing added).
+    let mut launches: Vec<usize> = Vec::new();
+    let mut merged_after: Vec<usize> = Vec::new();
+    let mut merged_launch: Option<usize> = None;
     let mut max_id = n0 - 1;
-    // The frames once, then the last frame again until a merge happens (bounded: a slow
-    // machine may not have finished the first job within 30 frames).
-    let order = (0..frames.len()).chain(std::iter::repeat_n(frames.len() - 1, 400));
+    // The frames once, then the last frame again until two launches have each merged
+    // (bounded: a slow machine may not have finished a job within 30 frames).
+    let order = (0..frames.len()).chain(std::iter::repeat_n(frames.len() - 1, 800));
     for (step, i) in order.enumerate() {
         let st = fe.step(&frames[i].grey, &frames[i].depth).unwrap();
         let fr = st.frame.as_ref().expect("castel never holds");
@@ -178,23 +186,31 @@ fn background_reacquisition_merges_on_a_later_frame() {
                 st.added.is_empty(),
                 "step {step}: the result came back on its own frame"
             );
-            launched.get_or_insert(step);
+            launches.push(step);
         }
         if !st.added.is_empty() {
-            let at = launched.expect("a merge before any launch");
+            let at = *launches.last().expect("a merge before any launch");
             assert!(step > at, "merged on step {step}, launched on {at}");
+            assert_ne!(
+                merged_launch,
+                Some(at),
+                "step {step}: a second merge for the launch of step {at}"
+            );
+            merged_launch = Some(at);
             merged_after.push(step - at);
             for (id, _) in &st.added {
                 assert!(*id > max_id, "id {id} not fresh");
                 max_id = *id;
+                // In the law's set, or dropped by the book on this very frame (and then said
+                // so): never silently lost.
                 assert!(
-                    fr.set.ids.contains(id),
-                    "added id {id} not in the law's set"
+                    fr.set.ids.contains(id) || fr.dropped.contains(id),
+                    "step {step}: added id {id} neither in the law's set nor dropped"
                 );
             }
             assert!(fr.rigid.unwrap().rms_residual < 3e-3);
         }
-        if step >= frames.len() && !merged_after.is_empty() {
+        if step >= frames.len() && merged_after.len() >= 2 {
             break;
         }
         if step < frames.len() {
@@ -203,18 +219,22 @@ fn background_reacquisition_merges_on_a_later_frame() {
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
     println!(
-        "background: merged {} results, {:?} steps after launch; {:?}",
+        "background: launched on steps {launches:?}; merged {} results, {:?} steps after their launch; {:?}",
         merged_after.len(),
         merged_after,
         fe.stats
     );
     assert!(
-        launched.is_some(),
-        "no background re-acquisition was started"
+        launches.len() >= 2,
+        "fewer than two background re-acquisitions were started: {launches:?}"
     );
-    assert!(!merged_after.is_empty(), "no background result was merged");
     assert!(
-        fe.stats.added > 0 && fe.stats.successes >= 1,
+        merged_after.len() >= 2,
+        "fewer than two background results were merged: {merged_after:?}"
+    );
+    assert_eq!(fe.stats.attempts, launches.len(), "{:?}", fe.stats);
+    assert!(
+        fe.stats.added > 0 && fe.stats.successes >= 2,
         "{:?}",
         fe.stats
     );
