@@ -204,22 +204,57 @@ fn live_servo_publishes_on_a_ros2_topic_with_a_zero_twist_last() {
         String::from_utf8_lossy(&o.stderr)
     );
     let msgs = messages(rx);
-    assert!(!msgs.is_empty(), "nothing received");
-    for m in &msgs {
-        assert!(twist(m).iter().all(|x| x.is_finite()));
-    }
-    let last = msgs.last().unwrap();
+    let stamp_of =
+        |m: &serde_json::Value| m["sec"].as_f64().unwrap() + m["nanosec"].as_f64().unwrap() * 1e-9;
+    // live.csv: what was sent, one row per frame (stamp `t`, the twist).
+    let rows: Vec<(f64, Vec<f64>)> = common::csv_columns(&out.join("live.csv"), &["t"])
+        .iter()
+        .map(|t| t[0])
+        .zip(common::csv_columns(
+            &out.join("live.csv"),
+            &common::TWIST_COLUMNS,
+        ))
+        .collect();
+    assert_eq!(rows.len(), 10, "the recording's 10 frames");
+    let (last, sent) = msgs.split_last().expect("nothing received");
     assert!(twist(last).iter().all(|x| *x == 0.0), "{last}");
-    // What was received is what live.csv says was sent (the first frames may go out before
-    // the DDS reader is matched: compare the tail, row by row).
-    let csv = common::csv_columns(&out.join("live.csv"), &common::TWIST_COLUMNS);
-    let sent = &msgs[..msgs.len() - 1];
-    assert!(sent.len() <= csv.len());
-    for (m, row) in sent.iter().rev().zip(csv.iter().rev()) {
-        for (a, b) in twist(m).iter().zip(row) {
-            assert!((a - b).abs() <= 1e-9 * b.abs().max(1e-6), "{a} vs {b}");
+    // The commands themselves arrive, not only the final zero: each one is the live.csv row
+    // of its stamp, in order, with no row missing from the first received to the last frame
+    // (the writer may publish a first frame before the DDS reader is matched; with --realtime
+    // at 15 fps that leaves at most the first two).
+    assert!(
+        sent.len() >= rows.len() - 2,
+        "{} of {} commands received: {msgs:?}",
+        sent.len(),
+        rows.len()
+    );
+    println!("{} of {} commands received", sent.len(), rows.len());
+    let skip = rows.len() - sent.len();
+    for (m, (t, tw)) in sent.iter().zip(&rows[skip..]) {
+        assert_eq!(m["frame_id"], "camera");
+        // live.csv keeps 6 decimals of t.
+        assert!(
+            (stamp_of(m) - t).abs() < 1e-6,
+            "stamp {} vs t {t}",
+            stamp_of(m)
+        );
+        let got = twist(m);
+        for (a, b) in got.iter().zip(tw) {
+            assert!(
+                (a - b).abs() <= 1e-9 * b.abs().max(1e-6),
+                "{a} vs {b} at t = {t}"
+            );
         }
+        assert!(
+            got.iter().any(|x| *x != 0.0),
+            "a zero command while tracking at t = {t}"
+        );
     }
+    // The final zero carries the last frame's stamp.
+    assert!(
+        (stamp_of(last) - rows[rows.len() - 1].0).abs() < 1e-6,
+        "{last}"
+    );
 }
 
 #[test]
@@ -401,12 +436,14 @@ fn capture_target_from_ros2_is_the_published_frame() {
     let seq: serde_json::Value =
         serde_json::from_slice(&std::fs::read(camera_sequence().join("sequence.json")).unwrap())
             .unwrap();
-    let f = seq["frames"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|f| (f["t"].as_f64().unwrap() - t).abs() < 1e-6)
-        .unwrap_or_else(|| panic!("no recorded frame at t = {t}"));
+    // `--after-frames 3`: the three first published frames are skipped, the fourth is the
+    // target (the publisher waits for every reader and publishes reliably, so none is lost).
+    let f = &seq["frames"][3];
+    assert!(
+        (f["t"].as_f64().unwrap() - t).abs() < 1e-6,
+        "the target is the frame at t = {t}, not the published frame 3 ({f})"
+    );
+    assert_eq!(m["recording"]["source_frame"], 3, "{m}");
     for (ours, theirs) in [
         (
             out.join("target/rgb.png"),
