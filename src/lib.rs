@@ -8,9 +8,15 @@
 //! ViSP/OpenCV); `imageio`, `dataset`, `frontend::tracker`, `sim::vision` and `report::frames`
 //! need it. See README.md, "Layout", for the whole map.
 
+// The command line lives in the library so that the Python package (python/) runs the same
+// functions as the `vs3d` binary; `cli` names this crate `vs3d::…` as the binary did.
+extern crate self as vs3d;
+
 pub mod analysis;
 pub mod atomic;
 pub mod camera;
+#[doc(hidden)]
+pub mod cli;
 pub mod control;
 #[cfg(feature = "vision")]
 pub mod dataset;

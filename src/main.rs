@@ -1,6 +1,6 @@
 //! `vs3d` command line: parse, dispatch, report errors once.
 
-mod cli;
+use vs3d::cli;
 
 use clap::Parser;
 

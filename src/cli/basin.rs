@@ -171,7 +171,7 @@ impl Basin {
     pub fn run(self) -> anyhow::Result<i32> {
         let (cfg, target) = self.config()?;
         let pb = ProgressBar::new(self.trials as u64);
-        if std::io::stderr().is_terminal() {
+        if std::io::stderr().is_terminal() && !super::out::capturing() {
             pb.set_style(
                 ProgressStyle::with_template("{bar:40} {pos}/{len} trials  {elapsed} (eta {eta})")
                     .unwrap_or_else(|_| ProgressStyle::default_bar()),

@@ -13,6 +13,9 @@ use vs3d::vision::MatcherConfig;
 #[cfg(feature = "vision")]
 pub fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {
     let tpl = format!("{{bar:40}} {{pos}}/{{len}} {unit}  {{elapsed}} (eta {{eta}})");
+    if super::out::capturing() {
+        return indicatif::ProgressBar::hidden();
+    }
     indicatif::ProgressBar::new(len).with_style(
         indicatif::ProgressStyle::with_template(&tpl)
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),

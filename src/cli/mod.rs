@@ -3,6 +3,7 @@
 // First: the printing macros (`outln!`, `errln!`, …) are visible in the modules below.
 #[macro_use]
 pub mod out;
+pub mod api;
 mod args;
 mod basin;
 mod common;

@@ -25,8 +25,62 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+thread_local! {
+    /// While [`capture`] runs on this thread: what its command printed (stdout, stderr).
+    static CAPTURED: std::cell::RefCell<Option<(String, String)>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// What a command run by [`capture`] printed.
+#[derive(Debug, Default, Clone)]
+pub struct Captured {
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Run `f` with this thread's [`outln!`]/[`errln!`] output kept in memory instead of written
+/// to the process's streams (the Python package runs commands in-process this way, one per
+/// thread). Nested calls keep the outer capture.
+pub fn capture<T>(f: impl FnOnce() -> T) -> (T, Captured) {
+    let outer = CAPTURED.with(|c| c.borrow_mut().replace(Default::default()));
+    let r = f();
+    let got = CAPTURED.with(|c| {
+        let mut c = c.borrow_mut();
+        let got = c.take().unwrap_or_default();
+        *c = outer;
+        got
+    });
+    (
+        r,
+        Captured {
+            stdout: got.0,
+            stderr: got.1,
+        },
+    )
+}
+
+/// Whether this thread's output is being captured (progress bars stay hidden then).
+pub fn capturing() -> bool {
+    CAPTURED.with(|c| c.borrow().is_some())
+}
+
+/// Append to this thread's capture; false when nothing captures.
+fn captured(args: fmt::Arguments, stderr: bool) -> bool {
+    CAPTURED.with(|c| match c.borrow_mut().as_mut() {
+        Some((o, e)) => {
+            let buf = if stderr { e } else { o };
+            let _ = fmt::Write::write_fmt(buf, args);
+            true
+        }
+        None => false,
+    })
+}
+
 /// Write to standard output (flushed); on failure remember the error and skip later writes.
 pub fn stdout(args: fmt::Arguments) {
+    if captured(args, false) {
+        return;
+    }
     if lock(&STDOUT_FAILED).is_some() {
         return;
     }
@@ -38,6 +92,9 @@ pub fn stdout(args: fmt::Arguments) {
 
 /// Write to standard error; a failure is remembered (nothing else can report it).
 pub fn stderr(args: fmt::Arguments) {
+    if captured(args, true) {
+        return;
+    }
     if *lock(&STDERR_FAILED) {
         return;
     }
