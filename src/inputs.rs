@@ -15,6 +15,10 @@ const ELOOP: i32 = 40;
 #[cfg(not(any(target_os = "linux", target_os = "android")))]
 const ELOOP: i32 = 62;
 
+/// The problem of an input that does not exist (callers such as the Python package's
+/// `FileNotFoundError` recognise it by this text).
+pub const MISSING: &str = "missing (no such file or directory)";
+
 /// What an input must be.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Expect {
@@ -110,7 +114,7 @@ fn file_kind(ft: &std::fs::FileType) -> &'static str {
 /// The problem of a failed `lstat`/`stat`.
 fn lookup_problem(e: &io::Error) -> String {
     match e.kind() {
-        io::ErrorKind::NotFound => "missing (no such file or directory)".into(),
+        io::ErrorKind::NotFound => MISSING.into(),
         io::ErrorKind::PermissionDenied => {
             "cannot be reached (permission denied on a folder of its path)".into()
         }

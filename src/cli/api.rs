@@ -49,6 +49,10 @@ fn classify(e: anyhow::Error) -> ApiError {
             }
         }
     }
+    // Inputs checked by `vs3d::inputs` carry its text instead of the io::Error.
+    if msg.contains(vs3d::inputs::MISSING) {
+        return ApiError::NotFound(msg);
+    }
     ApiError::Failed(msg)
 }
 
