@@ -177,7 +177,8 @@ def run_one(command: str, flags: Dict[str, Any], out_dir: str) -> Dict[str, Any]
     fails gives a row with status "failed" and its error; it never raises."""
     import vs3d
 
-    flags = dict(flags)
+    # TOML has no null: "" leaves a flag out (e.g. a grid over `adaptive_gain = ["", "4,0.4,30"]`).
+    flags = {k: v for k, v in flags.items() if v != ""}
     row: Dict[str, Any] = {}
     t0 = time.perf_counter()
     try:
