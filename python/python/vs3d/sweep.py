@@ -277,9 +277,11 @@ class _Progress:
                 print(line, file=sys.stderr, flush=True)
 
 
-def plot_summary(path: Path, rows: Dict[str, Dict[str, Any]], varied: List[str]) -> bool:
+def plot_summary(path: Path, rows: Dict[str, Dict[str, Any]], varied: List[str],
+                 binned: Tuple[str, ...] = ()) -> bool:
     """DIR/summary.png: for each varied flag, the convergence rate and the median time to 1 %
-    per value. False when matplotlib is missing or nothing varied."""
+    per value (the flags in `binned`, random starts' angles, in 8 equal bins). Random axes and
+    translations are not plotted. False when matplotlib is missing."""
     try:
         import matplotlib
 
@@ -287,39 +289,33 @@ def plot_summary(path: Path, rows: Dict[str, Dict[str, Any]], varied: List[str])
         import matplotlib.pyplot as plt
     except ImportError:
         return False
-    flags = [k for k in varied if k not in ("start", "axis", "translation")]
-    if not flags:
-        flags = ["run"]
+    flags = [k for k in varied if k not in ("start", "axis", "translation")] or ["run"]
     fig, axes = plt.subplots(2, len(flags), figsize=(4.2 * len(flags), 6.5), squeeze=False)
     for j, k in enumerate(flags):
-        groups: Dict[str, List[Dict[str, Any]]] = {}
+        label = _binner([r.get(k) for r in rows.values()]) if k in binned else None
+        groups: Dict[Any, List[Dict[str, Any]]] = {}
         for r in rows.values():
-            groups.setdefault(_cell(r.get(k)) if k != "run" else "all", []).append(r)
-
-        def order(v: str):
-            try:
-                return (0, float(v))
-            except ValueError:
-                return (1, v)
-
-        keys = sorted(groups, key=order)
+            key = "all" if k == "run" else (label(r.get(k)) if label else _cell(r.get(k)))
+            groups.setdefault(key, []).append(r)
+        keys = sorted(groups, key=_order)
         rate, t1 = [], []
         for v in keys:
             g = groups[v]
             conv = [str(r.get("converged")).lower() in ("true", "1") for r in g]
             rate.append(100.0 * sum(conv) / len(g))
-            ts = [float(r["time_to_1pct"]) for r in g if r.get("time_to_1pct") not in (None, "")]
-            t1.append(sorted(ts)[len(ts) // 2] if ts else float("nan"))
-        x = range(len(keys))
+            ts = sorted(float(r["time_to_1pct"]) for r in g if r.get("time_to_1pct") not in (None, ""))
+            t1.append(ts[len(ts) // 2] if ts else float("nan"))
+        x = list(range(len(keys)))
+        names = [v[1] if isinstance(v, tuple) else v for v in keys]
         axes[0][j].bar(x, rate, color="tab:blue")
         axes[0][j].set_ylim(0, 100)
         axes[0][j].set_ylabel("converged (%)")
         axes[1][j].bar(x, t1, color="tab:orange")
         axes[1][j].set_ylabel("median time to 1 % (s)")
         for a in (axes[0][j], axes[1][j]):
-            a.set_xticks(list(x))
-            a.set_xticklabels(keys, rotation=30, ha="right")
-            a.set_xlabel(k)
+            a.set_xticks(x)
+            a.set_xticklabels(names, rotation=30, ha="right")
+            a.set_xlabel(k + (" (bins)" if label else ""))
     fig.suptitle(f"vs3d sweep: {len(rows)} runs")
     fig.tight_layout()
     tmp = path.with_name(path.name + ".tmp.png")
@@ -327,6 +323,30 @@ def plot_summary(path: Path, rows: Dict[str, Dict[str, Any]], varied: List[str])
     plt.close(fig)
     os.replace(tmp, path)
     return True
+
+
+def _order(v: Any):
+    if isinstance(v, tuple):
+        return (0, v[0])
+    try:
+        return (0, float(v))
+    except ValueError:
+        return (1, v)
+
+
+def _binner(values: List[Any], bins: int = 8):
+    """A function from a value to its bin, as (bin index, "lo–hi")."""
+    xs = [float(v) for v in values if v not in (None, "")]
+    lo, hi = (min(xs), max(xs)) if xs else (0.0, 1.0)
+    w = (hi - lo) / bins or 1.0
+
+    def label(v: Any):
+        if v in (None, ""):
+            return (bins, "none")
+        i = min(int((float(v) - lo) / w), bins - 1)
+        return (i, f"{lo + i * w:.0f}–{lo + (i + 1) * w:.0f}")
+
+    return label
 
 
 def _client(scheduler: Optional[str], workers: Optional[int]):
@@ -394,7 +414,8 @@ def sweep(spec: dict, out: Path, scheduler: Optional[str] = None, workers: Optio
             if cluster is not None:
                 cluster.close()
     mine = {k: r for k, r in rows.items() if k in wanted}
-    plotted = plot_summary(out / "summary.png", mine, varied) if mine else False
+    binned = tuple(k for k in ("angle",) if spec["random"] and spec["random"].get(k) is not None)
+    plotted = plot_summary(out / "summary.png", mine, varied, binned) if mine else False
     failed = sum(1 for r in mine.values() if r.get("status") != "ok")
     return {
         "runs": len(runs),
