@@ -63,7 +63,8 @@ pub fn run(argv: Vec<String>) -> Result<Outcome, ApiError> {
         .chain(argv.into_iter().map(Into::into))
         .collect();
     let argv = super::expand_config(argv).map_err(classify)?;
-    let cli = super::Cli::try_parse_from(argv).map_err(|e| ApiError::Usage(e.render().to_string()))?;
+    let cli =
+        super::Cli::try_parse_from(argv).map_err(|e| ApiError::Usage(e.render().to_string()))?;
     let (r, printed) = super::out::capture(|| {
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| cli.run()))
     });
@@ -155,7 +156,10 @@ mod tests {
             "/nonexistent/c.json".into(),
         ]) {
             Err(ApiError::NotFound(m)) => {
-                assert!(m.contains("cannot read points file /nonexistent/t.json"), "{m}")
+                assert!(
+                    m.contains("cannot read points file /nonexistent/t.json"),
+                    "{m}"
+                )
             }
             r => panic!("{r:?}"),
         }
@@ -172,7 +176,12 @@ mod tests {
 
     #[test]
     fn the_law_equals_diagnose_twist() {
-        let t = [[0.1, 0.0, 0.5], [0.0, 0.1, 0.6], [-0.1, -0.05, 0.55], [0.05, -0.1, 0.5]];
+        let t = [
+            [0.1, 0.0, 0.5],
+            [0.0, 0.1, 0.6],
+            [-0.1, -0.05, 0.55],
+            [0.05, -0.1, 0.5],
+        ];
         let c: Vec<[f64; 3]> = t.iter().map(|p| [p[0] + 0.01, p[1], p[2] + 0.02]).collect();
         let tw = law(&t, &c, vec!["--lambda".into(), "0.5".into()]).unwrap();
         // A pure translation p: e = s − s* = p at every point, L = [−I, [s]×] gives L⁺e =
