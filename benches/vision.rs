@@ -36,7 +36,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::Vector3;
 use vs3d::camera::Intrinsics;
 use vs3d::control::{law, law_unchecked, projection_norms};
-use vs3d::frontend::depth::{DepthImage, DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_DEPTH, MIN_DEPTH};
+use vs3d::depth_image::{DepthImage, DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_DEPTH, MIN_DEPTH};
 use vs3d::frontend::tracker::{ReacquireConfig, TrackingConfig, VisualTracker};
 use vs3d::frontend::tracks::{FeatureBook, TrackedPixel};
 use vs3d::geometry::{rotation_from_axis_angle, Rigid};

@@ -14,6 +14,7 @@ pub mod camera;
 pub mod control;
 #[cfg(feature = "vision")]
 pub mod dataset;
+pub mod depth_image;
 pub mod features;
 pub mod fov;
 pub mod frontend;

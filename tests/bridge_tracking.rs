@@ -284,7 +284,7 @@ fn klt_forward_backward_gate_and_seeded_points() {
 /// forward–backward pass run in between (which must not disturb the forward tracks).
 #[test]
 fn shared_pyramid_klt_is_bit_identical_to_plain_vpkltopencv() {
-    use vs3d::frontend::depth::{DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_DEPTH, MIN_DEPTH};
+    use vs3d::depth_image::{DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_DEPTH, MIN_DEPTH};
     use vs3d::vision::bench::{BenchDepthRule, BenchReference};
     let Views {
         scene,

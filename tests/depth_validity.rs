@@ -8,7 +8,7 @@ mod common;
 use common::*;
 use nalgebra::{Matrix3, Vector3};
 use vs3d::dataset::Sequence;
-use vs3d::frontend::depth::{DepthImage, DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_INCIDENCE_DEG};
+use vs3d::depth_image::{DepthImage, DEPTH_EDGE_ABS, DEPTH_EDGE_REL, MAX_INCIDENCE_DEG};
 use vs3d::vision::{look_at, GreyImage, KeypointMatcher, MatcherConfig};
 
 const R: i64 = 7; // the default 15 px KLT window

@@ -9,7 +9,7 @@
 use nalgebra::Vector3;
 use vs3d::camera::Intrinsics;
 use vs3d::control::Saturation;
-use vs3d::frontend::depth::DepthImage;
+use vs3d::depth_image::DepthImage;
 use vs3d::frontend::ransac::RIGID_INLIER_M;
 use vs3d::frontend::tracker::TrackingConfig;
 use vs3d::geometry::Rigid;

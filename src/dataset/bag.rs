@@ -33,7 +33,7 @@ use super::cdr::{CameraInfo, Image, Time};
 use super::ros_image::{self, ImageRef};
 use super::{frame_err, manifest_err, DatasetError};
 use crate::camera::Intrinsics;
-use crate::frontend::depth::DepthImage;
+use crate::depth_image::DepthImage;
 use mcap::sans_io::{
     IndexedReadEvent, IndexedReader, IndexedReaderOptions, SummaryReadEvent, SummaryReader,
     SummaryReaderOptions,

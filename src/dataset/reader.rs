@@ -3,7 +3,7 @@
 use super::bag::{Bag, BagTopics};
 use super::{frame_err, manifest, manifest_err, register, tum, visp, DatasetError, MANIFEST};
 use crate::camera::Intrinsics;
-use crate::frontend::depth::DepthImage;
+use crate::depth_image::DepthImage;
 use crate::geometry::Rigid;
 use crate::imageio::{read_grey, read_u16};
 use crate::numfmt::Num;

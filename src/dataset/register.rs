@@ -11,7 +11,7 @@
 //! several depth pixels land, the nearest wins (z-buffer). Lens distortion is not modelled.
 
 use crate::camera::Intrinsics;
-use crate::frontend::depth::DepthImage;
+use crate::depth_image::DepthImage;
 use crate::geometry::Rigid;
 use nalgebra::Vector3;
 

@@ -15,7 +15,7 @@
 //!   model `plumb_bob` (or empty, `none`) with an all-zero `d`.
 
 use crate::camera::Intrinsics;
-use crate::frontend::depth::DepthImage;
+use crate::depth_image::DepthImage;
 use crate::imageio::{grey_from_colour, ChannelOrder};
 
 /// Metres per unit of a `16UC1` depth image (ROS's depth convention: millimetres).

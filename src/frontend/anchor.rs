@@ -28,7 +28,7 @@
 //! consistency check still judges it.
 
 use crate::camera::Intrinsics;
-use crate::frontend::depth::DepthImage;
+use crate::depth_image::DepthImage;
 use crate::geometry::Rigid;
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 

@@ -8,7 +8,9 @@
 //! - [`tracker`] (feature `vision`) drives ViSP's matcher and KLT tracker through the bridge.
 
 pub mod anchor;
-pub mod depth;
+/// The depth image moved down to [`crate::depth_image`] (every source produces one); this name
+/// stays for the front end's own lookups.
+pub use crate::depth_image as depth;
 pub mod ransac;
 #[cfg(feature = "vision")]
 pub mod tracker;

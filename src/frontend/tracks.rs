@@ -2,9 +2,9 @@
 //! the target's `s*_i`; invalid depth, leaving the image and rigid inconsistency drop a pair
 //! from both `s` and `s*` (for good: a dropped track is not re-admitted).
 
-use super::depth::DepthImage;
 use super::ransac::prune_inconsistent;
 use crate::camera::Intrinsics;
+use crate::depth_image::DepthImage;
 use crate::features::{FeatureSet, MIN_FEATURES};
 use crate::geometry::RigidFit;
 use nalgebra::Vector3;

@@ -8,8 +8,8 @@
 
 use super::{inflection_times, Pivot, SimConfig, SimError, Summary};
 
+use crate::depth_image::{add_stereo_noise, DepthImage};
 use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Sphere};
-use crate::frontend::depth::{add_stereo_noise, DepthImage};
 pub use crate::frontend::tracker::{
     MatchReport, Matched, ReacquireStats, TrackingConfig, VisualTracker,
 };

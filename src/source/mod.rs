@@ -6,7 +6,7 @@
 //! [`FrameSource::command`].
 
 use crate::camera::Intrinsics;
-use crate::frontend::depth::DepthImage;
+use crate::depth_image::DepthImage;
 use crate::geometry::Rigid;
 use thiserror::Error;
 

@@ -41,7 +41,7 @@ mod rs2;
 
 use super::{FrameSource, SourceError, SourceFrame, SourceInfo};
 use crate::camera::Intrinsics;
-use crate::frontend::depth::DepthImage;
+use crate::depth_image::DepthImage;
 use convert::{check_distortion, grey_from, metres_from, ColourFormat};
 use realsense_rust::frame::{ColorFrame, CompositeFrame, DepthFrame, FrameEx};
 use realsense_rust::kind::{Rs2Format, Rs2StreamKind};

@@ -1,7 +1,7 @@
 //! [`BenchReference`]: the per-frame work of the vision loop written as a plain ViSP program
 //! (`cpp/src/bench_reference.cpp`), one C++ call per frame. It exists for `benches/vision.rs`,
 //! which times it against the same work done by vs3d (KLT through [`super::KltTracker`], depth
-//! through `frontend::depth::DepthImage::lookup`, [`crate::control::law`] and
+//! through `depth_image::DepthImage::lookup`, [`crate::control::law`] and
 //! [`crate::control::projection_norms`]).
 //!
 //! One [`step`](BenchReference::step): `vpKltOpencv::track`; for every surviving point with a
@@ -20,7 +20,7 @@ use crate::camera::Intrinsics;
 pub use ffi::BenchFrame;
 
 /// The depth validity rule the C++ loop applies (the front end's constants, see
-/// `frontend::depth`): depth in `[min_depth, max_depth]` m, and a depth edge where neighbouring
+/// `depth_image`): depth in `[min_depth, max_depth]` m, and a depth edge where neighbouring
 /// samples differ by more than `edge_abs + edge_rel · z`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BenchDepthRule {

@@ -124,7 +124,7 @@ pub(crate) mod bridge {
     }
 
     /// Settings of [`BenchReference`] (benchmarks only): the KLT parameters, the camera, the
-    /// depth validity rule of `frontend::depth::DepthImage::lookup` (passed from the Rust
+    /// depth validity rule of `depth_image::DepthImage::lookup` (passed from the Rust
     /// constants so that both sides apply the same rule) and the gain.
     #[derive(Debug, Clone, Copy, PartialEq)]
     struct BenchParams {

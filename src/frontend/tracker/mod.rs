@@ -22,11 +22,11 @@
 mod reacquire;
 
 use super::anchor::{Grey, Template};
-use super::depth::DepthImage;
 use super::ransac::{ransac_rigid, RANSAC_ITERATIONS};
 use super::tracks::{FeatureBook, Frame, TrackedPixel};
 use super::FrontendError;
 use crate::camera::Intrinsics;
+use crate::depth_image::DepthImage;
 use crate::geometry::Rigid;
 use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker, MatcherConfig};
 use nalgebra::Vector3;

@@ -2,12 +2,12 @@
 //! background thread for live use), gating the new pairs against the tracked set's motion, and
 //! admitting them (see the parent module's doc for the rules).
 
-use super::super::depth::DepthImage;
 use super::super::ransac::{ransac_rigid, RANSAC_ITERATIONS};
 use super::super::tracks::{Frame, TrackedPixel};
 use super::super::FrontendError;
 use super::{Added, VisualTracker, FRESH_MIN_INLIERS, GATE_FLOOR_M, REACQUIRE_RETRY_FRAMES};
 use crate::camera::Intrinsics;
+use crate::depth_image::DepthImage;
 use crate::geometry::Rigid;
 use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltTracker, Match};
 use nalgebra::Vector3;
