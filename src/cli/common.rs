@@ -505,6 +505,9 @@ pub enum Detector {
     Fast,
     Sift,
     Akaze,
+    /// SIFT and ORB keypoints, matched separately and merged before one RANSAC.
+    #[value(name = "sift+orb")]
+    SiftOrb,
 }
 
 #[cfg(feature = "vision")]
@@ -516,6 +519,7 @@ impl Detector {
             Detector::Fast => MatcherConfig::fast_orb(),
             Detector::Sift => MatcherConfig::sift(),
             Detector::Akaze => MatcherConfig::akaze(),
+            Detector::SiftOrb => MatcherConfig::sift_orb(),
         }
     }
 }

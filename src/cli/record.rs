@@ -63,7 +63,7 @@ impl Record {
             "adaptive_gain": s.adaptive_gain.map(|g| [g.at_zero, g.at_infinity, g.slope_at_zero]),
             "fov_guard": s.fov_guard, "margin_px": s.margin,
             "max_linear": s.max_linear, "max_angular_deg": s.max_angular,
-            "detector": format!("{:?}", v.detector).to_lowercase(), "ratio": v.ratio, "max_keypoints": v.max_keypoints,
+            "detector": clap::ValueEnum::to_possible_value(&v.detector).map(|p| p.get_name().to_string()).unwrap_or_default(), "ratio": v.ratio, "max_keypoints": v.max_keypoints,
             "ransac_mm": v.ransac_mm, "consistency_mm": v.consistency_mm, "fb_gate": v.fb_gate,
             "klt_window": v.klt_window, "klt_levels": v.klt_levels, "border": v.border,
             "d435i_noise": v.d435i_noise, "seed": s.seed,

@@ -21,6 +21,12 @@ pub struct MatcherConfig {
     pub ratio: f64,
     /// Keep at most this many keypoints per image (strongest responses); 0 = no cap.
     pub max_features: u32,
+    /// Further detectors whose keypoints the front end matches separately (each against its
+    /// own reference of the target) and merges before one RANSAC, e.g. ORB beside SIFT
+    /// (`--detector sift+orb`): SIFT's blobs on textured surfaces, ORB's corners on
+    /// textureless ones. Their `ratio` and `max_features` are this configuration's. A
+    /// [`KeypointMatcher`] itself is one detector and ignores this list.
+    pub also: Vec<MatcherConfig>,
 }
 
 impl Default for MatcherConfig {
@@ -37,6 +43,7 @@ impl MatcherConfig {
             matcher: matcher.into(),
             ratio: DEFAULT_RATIO,
             max_features: DEFAULT_MAX_FEATURES,
+            also: Vec::new(),
         }
     }
     /// ORB + ORB + Hamming brute force (ViSP's default).
@@ -54,6 +61,29 @@ impl MatcherConfig {
     /// AKAZE + AKAZE (binary MLDB descriptors) + Hamming brute force.
     pub fn akaze() -> Self {
         Self::named("AKAZE", "AKAZE", "BruteForce-Hamming")
+    }
+    /// SIFT and ORB, matched separately and merged before one RANSAC (see [`Self::also`]).
+    pub fn sift_orb() -> Self {
+        MatcherConfig {
+            also: vec![Self::orb()],
+            ..Self::sift()
+        }
+    }
+
+    /// Every detector of this configuration (itself first, then [`Self::also`]), each with this
+    /// configuration's ratio and keypoint cap and no further list.
+    pub fn each(&self) -> Vec<MatcherConfig> {
+        std::iter::once(self)
+            .chain(&self.also)
+            .map(|c| MatcherConfig {
+                detector: c.detector.clone(),
+                extractor: c.extractor.clone(),
+                matcher: c.matcher.clone(),
+                ratio: self.ratio,
+                max_features: self.max_features,
+                also: Vec::new(),
+            })
+            .collect()
     }
 
     fn validate(&self) -> Result<(), VisionError> {

@@ -20,6 +20,7 @@
 //! frame number), so simulation and replay are deterministic.
 
 mod reacquire;
+mod refine;
 
 use super::anchor::{Grey, Template};
 use super::ransac::{ransac_rigid, RANSAC_ITERATIONS};
@@ -166,8 +167,12 @@ pub struct ReacquireStats {
 /// The front end: target reference (`vpKeyPoint`), KLT tracker, feature book, templates.
 pub struct VisualTracker {
     cfg: TrackingConfig,
-    matcher: KeypointMatcher,
+    /// One `vpKeyPoint` reference per detector ([`MatcherConfig::each`]), with the offset of
+    /// its reference indices in the merged numbering.
+    matchers: Vec<(KeypointMatcher, u32)>,
     n_ref: u32,
+    /// The target view (grey and depth): the reference windows of matched keypoints.
+    grey_t: Vec<u8>,
     depth_t: DepthImage,
     klt: KltTracker,
     pub book: FeatureBook,
@@ -240,7 +245,6 @@ impl VisualTracker {
         }
         let (w, h) = (k.width, k.height);
         let half = cfg.klt.window_size.max(1) / 2;
-        let mut m = KeypointMatcher::new(matcher)?;
         let mask = depth_t.detection_mask(half as u32);
         if mask.iter().all(|&b| b == 0) {
             return Err(FrontendError::Matching(format!(
@@ -248,7 +252,28 @@ impl VisualTracker {
                 2 * half + 1
             )));
         }
-        let n_ref = m.build_reference_masked(&GreyImage::packed(grey_t, w, h)?, Some(&mask))?;
+        // One reference per detector; the reference indices of detector j follow those of
+        // detectors 0..j, so one index names one reference keypoint across detectors.
+        let build = || -> Result<(Vec<(KeypointMatcher, u32)>, u32), FrontendError> {
+            let mut ms = Vec::new();
+            let mut n = 0u32;
+            for c in matcher.each() {
+                let mut m = KeypointMatcher::new(&c)?;
+                // A detector that finds nothing where the target has depth adds nothing (the
+                // other detectors may); fewer than 3 in all is refused below.
+                let k = match m
+                    .build_reference_masked(&GreyImage::packed(grey_t, w, h)?, Some(&mask))
+                {
+                    Ok(k) => k,
+                    Err(_) if !matcher.also.is_empty() => continue,
+                    Err(e) => return Err(e.into()),
+                };
+                ms.push((m, n));
+                n += k;
+            }
+            Ok((ms, n))
+        };
+        let (matchers, n_ref) = build()?;
         if n_ref < 3 {
             return Err(FrontendError::Matching(format!(
                 "only {n_ref} keypoints in the target image where it has depth: the target view shows too little texture"
@@ -258,9 +283,7 @@ impl VisualTracker {
             Some(r) if r.background => {
                 // The worker's own reference: the same detector on the same image and mask
                 // gives the same keypoints, so reference indices mean the same on both sides.
-                let mut wm = KeypointMatcher::new(matcher)?;
-                let n =
-                    wm.build_reference_masked(&GreyImage::packed(grey_t, w, h)?, Some(&mask))?;
+                let (wm, n) = build()?;
                 if n != n_ref {
                     return Err(FrontendError::Invalid(format!(
                         "the background matcher's reference has {n} keypoints, the main one {n_ref}"
@@ -272,8 +295,9 @@ impl VisualTracker {
         };
         Ok(VisualTracker {
             cfg: cfg.clone(),
-            matcher: m,
+            matchers,
             n_ref,
+            grey_t: grey_t.to_vec(),
             depth_t: depth_t.clone(),
             klt: KltTracker::new(&cfg.klt)?,
             book: FeatureBook::new(&[], &[], cfg.consistency, cfg.border_px),
@@ -296,7 +320,14 @@ impl VisualTracker {
 
     /// Keypoints of the target reference (`id` = reference index).
     pub fn reference_keypoints(&self) -> Result<Vec<Keypoint>, FrontendError> {
-        Ok(self.matcher.reference_keypoints()?)
+        let mut out = Vec::new();
+        for (m, off) in &self.matchers {
+            out.extend(m.reference_keypoints()?.into_iter().map(|kp| Keypoint {
+                id: kp.id + *off as i64,
+                ..kp
+            }));
+        }
+        Ok(out)
     }
 
     /// Keypoints in the target reference.
@@ -357,6 +388,14 @@ impl VisualTracker {
                 cons.n_inliers
             )));
         }
+        // Re-align every pair's current pixel onto its target window under the consensus
+        // motion (see `refine`), then the consensus again on the refined pairs.
+        let (refined, ok) = self.refine(&pairs, grey0, depth0, &cons.fit.cur_from_des);
+        let (pairs, cons) =
+            match Self::refined_consensus(&refined, &ok, self.cfg.ransac_threshold, 1) {
+                Some(c) => (refined, c),
+                None => (pairs, cons),
+            };
         let fit = cons.fit.cur_from_des;
         let (ax, an) = (cons.fit.axis, cons.fit.angle);
         let report = MatchReport {

@@ -28,7 +28,7 @@ pub(super) struct Pairs {
 /// where `mask` allows. Returns the number of matches and the pairs.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn match_pairs(
-    matcher: &mut KeypointMatcher,
+    matchers: &mut [(KeypointMatcher, u32)],
     k: &Intrinsics,
     half: i32,
     depth_t: &DepthImage,
@@ -37,8 +37,19 @@ pub(super) fn match_pairs(
     mask: &[u8],
     used: &BTreeSet<u32>,
 ) -> Result<(usize, Pairs), FrontendError> {
-    let matches: Vec<Match> =
-        matcher.match_image_masked(&GreyImage::packed(grey, k.width, k.height)?, Some(mask))?;
+    // Every detector against its own reference; reference indices in the merged numbering.
+    let img = GreyImage::packed(grey, k.width, k.height)?;
+    let mut matches: Vec<Match> = Vec::new();
+    for (m, off) in matchers.iter_mut() {
+        matches.extend(
+            m.match_image_masked(&img, Some(mask))?
+                .into_iter()
+                .map(|x| Match {
+                    train_index: x.train_index + *off,
+                    ..x
+                }),
+        );
+    }
     let mut out = Pairs::default();
     let mut seen_train = BTreeSet::new();
     let r = half as u32;
@@ -98,7 +109,7 @@ pub(super) struct Worker {
 
 impl Worker {
     pub(super) fn spawn(
-        mut matcher: KeypointMatcher,
+        mut matchers: Vec<(KeypointMatcher, u32)>,
         k: Intrinsics,
         half: i32,
         depth_t: DepthImage,
@@ -110,7 +121,7 @@ impl Worker {
             .spawn(move || {
                 while let Ok(job) = jobs_rx.recv() {
                     let pairs = match_pairs(
-                        &mut matcher,
+                        &mut matchers,
                         &k,
                         half,
                         &depth_t,
@@ -162,7 +173,7 @@ impl VisualTracker {
         used: &BTreeSet<u32>,
     ) -> Result<(usize, Pairs), FrontendError> {
         match_pairs(
-            &mut self.matcher,
+            &mut self.matchers,
             &self.k,
             self.half,
             &self.depth_t,
@@ -326,6 +337,7 @@ impl VisualTracker {
             return Vec::new();
         }
         let thr = self.cfg.ransac_threshold;
+        let refined: Pairs;
         let (accept, drift): (Vec<usize>, Rigid) = match frame
             .and_then(|f| f.drift_fit.map(|d| (f, d)))
         {
@@ -338,8 +350,11 @@ impl VisualTracker {
                     None => (drift, thr),
                 };
                 let gate = (3.0 * rms).max(GATE_FLOOR_M).min(thr);
-                let ok = (0..pairs.cur.len())
-                    .filter(|i| (pairs.cur[*i] - raw.apply(&pairs.tgt[*i])).norm() <= gate)
+                // Refined onto their target windows under the tracked set's motion first:
+                // the gate then judges the match, not the detector's localisation.
+                refined = self.refine(pairs, grey, depth, &raw).0;
+                let ok = (0..refined.cur.len())
+                    .filter(|i| (refined.cur[*i] - raw.apply(&refined.tgt[*i])).norm() <= gate)
                     .collect();
                 (ok, drift)
             }
@@ -356,8 +371,18 @@ impl VisualTracker {
                 if cons.n_inliers < FRESH_MIN_INLIERS {
                     return Vec::new();
                 }
-                let ok: Vec<usize> = (0..pairs.cur.len()).filter(|i| cons.inliers[*i]).collect();
-                let tg: Vec<Vector3<f64>> = ok.iter().map(|i| pairs.tgt[*i]).collect();
+                // Refined under the consensus motion, then the consensus again.
+                let flags;
+                (refined, flags) = self.refine(pairs, grey, depth, &cons.fit.cur_from_des);
+                let Some(cons) =
+                    Self::refined_consensus(&refined, &flags, thr, self.frame_no.wrapping_add(1))
+                else {
+                    return Vec::new();
+                };
+                let ok: Vec<usize> = (0..refined.cur.len())
+                    .filter(|i| cons.inliers[*i])
+                    .collect();
+                let tg: Vec<Vector3<f64>> = ok.iter().map(|i| refined.tgt[*i]).collect();
                 if crate::features::validate_points("re-acquired", &tg, true).is_err() {
                     return Vec::new();
                 }
@@ -366,8 +391,8 @@ impl VisualTracker {
         };
         let mut added = Vec::new();
         for i in accept {
-            let id = self.admit(pairs, i, grey, depth, &drift);
-            added.push((id, pairs.px[i].0));
+            let id = self.admit(&refined, i, grey, depth, &drift);
+            added.push((id, refined.px[i].0));
         }
         added
     }
