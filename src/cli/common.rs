@@ -374,9 +374,10 @@ impl From<PivotArg> for Pivot {
 /// Vision-mode options (ignored with --geometry).
 #[derive(Debug, Args)]
 pub struct VisionArgs {
-    /// Keypoint detector/extractor for matching the target to the initial image. SIFT is the
-    /// default here: its sub-pixel keypoints match with ~0.4 mm 3D residual on the rendered
-    /// scene against ~1.5 mm for ORB, and its tracks survive the 178° run (see README).
+    /// Keypoint detector/extractor for matching the target to the initial image (matched
+    /// pairs are refined onto the target's windows). SIFT is the default: the only one that
+    /// passes the 178° run and castel; ORB and sift+orb fit textureless objects (ViSP's
+    /// Castle-simu) where SIFT finds almost nothing (see README, "Detectors").
     #[arg(long, value_enum, default_value_t = Detector::Sift, help_heading = "Vision mode")]
     pub detector: Detector,
     /// Lowe ratio-test threshold of the matcher, in ]0, 1].
