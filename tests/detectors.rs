@@ -118,3 +118,24 @@ fn sift_orb_fits_castle_simu() {
         );
     }
 }
+
+/// The textureless scene (`datasets/scenes/textureless_blocks.json`: flat-shaded blocks, a few
+/// dark windows and hatches, like ViSP's castle): ORB and sift+orb close the loop from 30°
+/// about z with ground truth (measured: ORB 42 features throughout, 0.025° / 0.15 mm;
+/// sift+orb 47, 0.029° / 0.16 mm), where SIFT alone falls to 5 features (0.185° / 2.3 mm).
+#[test]
+fn corner_detectors_close_the_loop_on_the_textureless_scene() {
+    let scene =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/scenes/textureless_blocks.json");
+    for d in ["orb", "sift+orb"] {
+        let s = main_job(d, &["--scene", scene.to_str().unwrap(), "--angle", "30"]);
+        assert_eq!(s["converged"], true, "{d}: {s}");
+        let min = s["min_features"].as_u64().unwrap();
+        assert!(min >= 30, "{d}: min {min} features");
+        let (deg, m) = (
+            s["final_pose_error_deg"].as_f64().unwrap(),
+            s["final_pose_error_m"].as_f64().unwrap(),
+        );
+        assert!(deg <= 0.5 && m <= 0.002, "{d}: final {deg}° / {m} m");
+    }
+}
