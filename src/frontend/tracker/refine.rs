@@ -29,6 +29,10 @@ use crate::depth_image::DepthImage;
 use crate::frontend::anchor::{Grey, Template};
 use crate::frontend::ransac::{ransac_rigid, Consensus, RANSAC_ITERATIONS};
 use crate::geometry::Rigid;
+use nalgebra::Vector3;
+
+/// A refined pair's current pixel and 3D point.
+type Refined = Option<((f64, f64), Vector3<f64>)>;
 
 impl VisualTracker {
     /// The pairs of `pairs` with their current pixels re-aligned onto their target windows
@@ -46,7 +50,7 @@ impl VisualTracker {
             width: self.width,
             height: self.height,
         };
-        let refine_one = |i: usize| -> Option<((f64, f64), nalgebra::Vector3<f64>)> {
+        let refine_one = |i: usize| -> Refined {
             let (cpx, tpx) = pairs.px[i];
             let t = Template::cut(
                 grey_t,
@@ -63,16 +67,15 @@ impl VisualTracker {
             let z = depth.lookup(u, v).ok()?;
             Some(((u, v), k.back_project(u, v, z).ok()?))
         };
-        let refined: Vec<Option<((f64, f64), nalgebra::Vector3<f64>)>> =
-            if pairs.cur.len() >= super::PARALLEL_ANCHOR_MIN {
-                use rayon::prelude::*;
-                (0..pairs.cur.len())
-                    .into_par_iter()
-                    .map(refine_one)
-                    .collect()
-            } else {
-                (0..pairs.cur.len()).map(refine_one).collect()
-            };
+        let refined: Vec<Refined> = if pairs.cur.len() >= super::PARALLEL_ANCHOR_MIN {
+            use rayon::prelude::*;
+            (0..pairs.cur.len())
+                .into_par_iter()
+                .map(refine_one)
+                .collect()
+        } else {
+            (0..pairs.cur.len()).map(refine_one).collect()
+        };
         let mut out = Pairs::default();
         let mut ok = Vec::with_capacity(refined.len());
         for (i, r) in refined.into_iter().enumerate() {
