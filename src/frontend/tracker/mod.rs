@@ -219,6 +219,33 @@ fn to_keypoints(px: &[TrackedPixel]) -> Vec<Keypoint> {
         .collect()
 }
 
+/// The tracks this frame keeps: the book's features when it made a frame, else (holding) every
+/// tracked pixel still in the book.
+fn kept_pixels(
+    fr: &Result<Frame, String>,
+    px: &[TrackedPixel],
+    book: &FeatureBook,
+) -> Vec<TrackedPixel> {
+    match fr {
+        Ok(f) => f
+            .set
+            .ids
+            .iter()
+            .zip(&f.pixels)
+            .map(|(id, (u, v))| TrackedPixel {
+                id: *id,
+                u: *u,
+                v: *v,
+            })
+            .collect(),
+        Err(_) => px
+            .iter()
+            .filter(|p| book.target(p.id).is_some())
+            .copied()
+            .collect(),
+    }
+}
+
 impl VisualTracker {
     /// Build the `vpKeyPoint` reference from the target view, detecting only where the target's
     /// depth window is complete ([`DepthImage::detection_mask`]).
@@ -448,65 +475,91 @@ impl VisualTracker {
                 depth.width, depth.height, self.width, self.height
             )));
         }
-        // Whether KLT's last image is this frame (then its points can be replaced in place,
-        // keeping the image's pyramid).
-        let mut klt_on_this_frame = false;
         let mut timings = StepTimings::default();
-        let t0 = Instant::now();
-        let px = if !self.started {
-            self.started = true;
-            to_pixels(&self.klt.features()?)
-        } else {
-            self.frame_no += 1;
-            if self.book.is_empty() {
-                Vec::new()
-            } else {
-                let kps = match self.cfg.fb_gate_px {
-                    Some(g) => self.klt.track_forward_backward(&img, g)?,
-                    None => self.klt.track(&img)?,
-                };
-                klt_on_this_frame = true;
-                timings.klt = t0.elapsed().as_secs_f64();
-                let t1 = Instant::now();
-                let mut px = to_pixels(&kps);
-                px.retain(|p| self.book.target(p.id).is_some());
-                // KLT continues from the re-aligned positions (and forgets dropped ids).
-                if self.anchor(grey, depth, &mut px) > 0 || px.len() < kps.len() {
-                    self.klt.set_points(&to_keypoints(&px))?;
-                }
-                timings.anchor = t1.elapsed().as_secs_f64();
-                px
-            }
-        };
+        let (px, klt_on_this_frame) = self.track(&img, grey, depth, &mut timings)?;
         let before: BTreeMap<u64, (f64, f64)> = px.iter().map(|p| (p.id, (p.u, p.v))).collect();
         let t2 = Instant::now();
         let mut fr = self.book.frame(&self.k, depth, &px);
         timings.book = t2.elapsed().as_secs_f64();
         let t3 = Instant::now();
-        let mut attempted = false;
-        let kept = |fr: &Result<Frame, String>,
-                    px: &[TrackedPixel],
-                    book: &FeatureBook|
-         -> Vec<TrackedPixel> {
-            match fr {
-                Ok(f) => f
-                    .set
-                    .ids
-                    .iter()
-                    .zip(&f.pixels)
-                    .map(|(id, (u, v))| TrackedPixel {
-                        id: *id,
-                        u: *u,
-                        v: *v,
-                    })
-                    .collect(),
-                Err(_) => px
-                    .iter()
-                    .filter(|p| book.target(p.id).is_some())
-                    .copied()
-                    .collect(),
+        let (attempted, added, kept_px) = self.reacquire_when_due(grey, depth, &px, &fr)?;
+        if !added.is_empty() {
+            fr = self.join(&img, depth, kept_px, &added, fr, klt_on_this_frame)?;
+        }
+        // Forget the templates of features that left the book.
+        let live: BTreeSet<u64> = self.book.ids().collect();
+        self.templates.retain(|id, _| live.contains(id));
+        self.train_of.retain(|id, _| live.contains(id));
+        timings.reacquire = t3.elapsed().as_secs_f64();
+        let (frame, state, hold_reason) = match fr {
+            Ok(frame) => {
+                let state = if added.is_empty() {
+                    TrackState::Tracking
+                } else {
+                    TrackState::Reacquired
+                };
+                (Some(frame), state, None)
             }
+            Err(reason) => (None, TrackState::Holding, Some(reason)),
         };
+        Ok(Step {
+            frame,
+            state,
+            hold_reason,
+            added,
+            before,
+            attempted,
+            timings,
+        })
+    }
+
+    /// The tracked pixels of this frame: the first frame's as matched by
+    /// [`start`](Self::start); later frames through KLT (forward, and backward when gated) and
+    /// anchoring, with KLT continuing from the re-aligned positions. Also whether KLT's last
+    /// image is now this frame (then its points can be replaced in place, keeping the pyramid).
+    fn track(
+        &mut self,
+        img: &GreyImage<'_>,
+        grey: &[u8],
+        depth: &DepthImage,
+        timings: &mut StepTimings,
+    ) -> Result<(Vec<TrackedPixel>, bool), FrontendError> {
+        if !self.started {
+            self.started = true;
+            return Ok((to_pixels(&self.klt.features()?), false));
+        }
+        self.frame_no += 1;
+        if self.book.is_empty() {
+            return Ok((Vec::new(), false));
+        }
+        let t0 = Instant::now();
+        let kps = match self.cfg.fb_gate_px {
+            Some(g) => self.klt.track_forward_backward(img, g)?,
+            None => self.klt.track(img)?,
+        };
+        timings.klt = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let mut px = to_pixels(&kps);
+        px.retain(|p| self.book.target(p.id).is_some());
+        // KLT continues from the re-aligned positions (and forgets dropped ids).
+        if self.anchor(grey, depth, &mut px) > 0 || px.len() < kps.len() {
+            self.klt.set_points(&to_keypoints(&px))?;
+        }
+        timings.anchor = t1.elapsed().as_secs_f64();
+        Ok((px, true))
+    }
+
+    /// Re-acquire when due: inline, or on the background worker (merge a finished job, else
+    /// start one). Returns whether an attempt started on this frame, the features added, and
+    /// the kept tracks they join (empty when nothing was added).
+    fn reacquire_when_due(
+        &mut self,
+        grey: &[u8],
+        depth: &DepthImage,
+        px: &[TrackedPixel],
+        fr: &Result<Frame, String>,
+    ) -> Result<(bool, Added, Vec<TrackedPixel>), FrontendError> {
+        let mut attempted = false;
         let mut added = Vec::new();
         let mut kept_px = Vec::new();
         if self.worker.is_some() {
@@ -519,7 +572,7 @@ impl VisualTracker {
                 Err(_) => None,
             });
             if let Some(d) = done {
-                kept_px = kept(&fr, &px, &self.book);
+                kept_px = kept_pixels(fr, px, &self.book);
                 added = self.merge(d, grey, depth, &kept_px, fr.as_ref().ok())?;
                 if !added.is_empty() {
                     self.stats.successes += 1;
@@ -528,7 +581,7 @@ impl VisualTracker {
                 attempted = true;
                 self.last_attempt = Some(self.frame_no);
                 self.stats.attempts += 1;
-                let k = kept(&fr, &px, &self.book);
+                let k = kept_pixels(fr, px, &self.book);
                 let (mask, used) = self.request(depth, &k);
                 let job = Job {
                     frame_no: self.frame_no,
@@ -537,79 +590,65 @@ impl VisualTracker {
                     mask,
                     used,
                 };
-                let w = self.worker.as_mut().expect("worker");
-                let sent = w.jobs.as_ref().is_some_and(|j| j.send(job).is_ok());
+                let sent = self
+                    .worker
+                    .as_mut()
+                    .is_some_and(|w| w.jobs.as_ref().is_some_and(|j| j.send(job).is_ok()));
                 if !sent {
                     return Err(FrontendError::Invalid(
                         "the re-acquisition thread has stopped".into(),
                     ));
                 }
-                w.busy = true;
+                if let Some(w) = self.worker.as_mut() {
+                    w.busy = true;
+                }
             }
         } else if self.due(fr.is_err()) {
             attempted = true;
             self.last_attempt = Some(self.frame_no);
             self.stats.attempts += 1;
-            kept_px = kept(&fr, &px, &self.book);
+            kept_px = kept_pixels(fr, px, &self.book);
             added = self.reacquire(grey, depth, &kept_px, fr.as_ref().ok())?;
             if !added.is_empty() {
                 self.stats.successes += 1;
             }
         }
-        if !added.is_empty() {
-            self.stats.added += added.len();
-            let mut all = kept_px;
-            all.extend(added.iter().map(|(id, (u, v))| TrackedPixel {
-                id: *id,
-                u: *u,
-                v: *v,
-            }));
-            let dropped_before: Vec<u64> =
-                fr.as_ref().map(|f| f.dropped.clone()).unwrap_or_default();
-            let inconsistent_before = fr
-                .as_ref()
-                .map(|f| f.inconsistent.clone())
-                .unwrap_or_default();
-            fr = self.book.frame(&self.k, depth, &all).map(|mut f| {
-                f.dropped.extend(dropped_before);
-                f.inconsistent.extend(inconsistent_before);
-                f
-            });
-            if klt_on_this_frame {
-                self.klt.set_points(&to_keypoints(&all))?;
-            } else {
-                self.klt.init_with_points(&img, &to_keypoints(&all))?;
-            }
+        Ok((attempted, added, kept_px))
+    }
+
+    /// The book's frame again with the `added` features beside the `kept` tracks (the drops of
+    /// the first pass carried over), and KLT given every point.
+    fn join(
+        &mut self,
+        img: &GreyImage<'_>,
+        depth: &DepthImage,
+        kept: Vec<TrackedPixel>,
+        added: &Added,
+        fr: Result<Frame, String>,
+        klt_on_this_frame: bool,
+    ) -> Result<Result<Frame, String>, FrontendError> {
+        self.stats.added += added.len();
+        let mut all = kept;
+        all.extend(added.iter().map(|(id, (u, v))| TrackedPixel {
+            id: *id,
+            u: *u,
+            v: *v,
+        }));
+        let (dropped_before, inconsistent_before) = match &fr {
+            Ok(f) => (f.dropped.clone(), f.inconsistent.clone()),
+            Err(_) => Default::default(),
+        };
+        let fr = self.book.frame(&self.k, depth, &all).map(|mut f| {
+            f.dropped.extend(dropped_before);
+            f.inconsistent.extend(inconsistent_before);
+            f
+        });
+        if klt_on_this_frame {
+            self.klt.set_points(&to_keypoints(&all))?;
+        } else {
+            self.klt.init_with_points(img, &to_keypoints(&all))?;
         }
-        // Forget the templates of features that left the book.
-        let live: BTreeSet<u64> = self.book.ids().collect();
-        self.templates.retain(|id, _| live.contains(id));
-        self.train_of.retain(|id, _| live.contains(id));
-        timings.reacquire = t3.elapsed().as_secs_f64();
-        Ok(match fr {
-            Ok(frame) => Step {
-                frame: Some(frame),
-                state: if added.is_empty() {
-                    TrackState::Tracking
-                } else {
-                    TrackState::Reacquired
-                },
-                hold_reason: None,
-                added,
-                before,
-                attempted,
-                timings,
-            },
-            Err(reason) => Step {
-                frame: None,
-                state: TrackState::Holding,
-                hold_reason: Some(reason),
-                added,
-                before,
-                attempted,
-                timings,
-            },
-        })
+        Ok(fr)
     }
 
     /// Re-align the tracks against their reference windows; returns how many moved.
