@@ -20,6 +20,7 @@ pub mod cli;
 pub mod control;
 #[cfg(feature = "vision")]
 pub mod dataset;
+pub mod depth_image;
 pub mod features;
 pub mod fov;
 pub mod frontend;

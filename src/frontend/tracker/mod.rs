@@ -20,13 +20,14 @@
 //! frame number), so simulation and replay are deterministic.
 
 mod reacquire;
+mod refine;
 
 use super::anchor::{Grey, Template};
-use super::depth::DepthImage;
 use super::ransac::{ransac_rigid, RANSAC_ITERATIONS};
 use super::tracks::{FeatureBook, Frame, TrackedPixel};
 use super::FrontendError;
 use crate::camera::Intrinsics;
+use crate::depth_image::DepthImage;
 use crate::geometry::Rigid;
 use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker, MatcherConfig};
 use nalgebra::Vector3;
@@ -166,8 +167,12 @@ pub struct ReacquireStats {
 /// The front end: target reference (`vpKeyPoint`), KLT tracker, feature book, templates.
 pub struct VisualTracker {
     cfg: TrackingConfig,
-    matcher: KeypointMatcher,
+    /// One `vpKeyPoint` reference per detector ([`MatcherConfig::each`]), with the offset of
+    /// its reference indices in the merged numbering.
+    matchers: Vec<(KeypointMatcher, u32)>,
     n_ref: u32,
+    /// The target view (grey and depth): the reference windows of matched keypoints.
+    grey_t: Vec<u8>,
     depth_t: DepthImage,
     klt: KltTracker,
     pub book: FeatureBook,
@@ -214,6 +219,33 @@ fn to_keypoints(px: &[TrackedPixel]) -> Vec<Keypoint> {
         .collect()
 }
 
+/// The tracks this frame keeps: the book's features when it made a frame, else (holding) every
+/// tracked pixel still in the book.
+fn kept_pixels(
+    fr: &Result<Frame, String>,
+    px: &[TrackedPixel],
+    book: &FeatureBook,
+) -> Vec<TrackedPixel> {
+    match fr {
+        Ok(f) => f
+            .set
+            .ids
+            .iter()
+            .zip(&f.pixels)
+            .map(|(id, (u, v))| TrackedPixel {
+                id: *id,
+                u: *u,
+                v: *v,
+            })
+            .collect(),
+        Err(_) => px
+            .iter()
+            .filter(|p| book.target(p.id).is_some())
+            .copied()
+            .collect(),
+    }
+}
+
 impl VisualTracker {
     /// Build the `vpKeyPoint` reference from the target view, detecting only where the target's
     /// depth window is complete ([`DepthImage::detection_mask`]).
@@ -240,7 +272,6 @@ impl VisualTracker {
         }
         let (w, h) = (k.width, k.height);
         let half = cfg.klt.window_size.max(1) / 2;
-        let mut m = KeypointMatcher::new(matcher)?;
         let mask = depth_t.detection_mask(half as u32);
         if mask.iter().all(|&b| b == 0) {
             return Err(FrontendError::Matching(format!(
@@ -248,7 +279,28 @@ impl VisualTracker {
                 2 * half + 1
             )));
         }
-        let n_ref = m.build_reference_masked(&GreyImage::packed(grey_t, w, h)?, Some(&mask))?;
+        // One reference per detector; the reference indices of detector j follow those of
+        // detectors 0..j, so one index names one reference keypoint across detectors.
+        let build = || -> Result<(Vec<(KeypointMatcher, u32)>, u32), FrontendError> {
+            let mut ms = Vec::new();
+            let mut n = 0u32;
+            for c in matcher.each() {
+                let mut m = KeypointMatcher::new(&c)?;
+                // A detector that finds nothing where the target has depth adds nothing (the
+                // other detectors may); fewer than 3 in all is refused below.
+                let k = match m
+                    .build_reference_masked(&GreyImage::packed(grey_t, w, h)?, Some(&mask))
+                {
+                    Ok(k) => k,
+                    Err(_) if !matcher.also.is_empty() => continue,
+                    Err(e) => return Err(e.into()),
+                };
+                ms.push((m, n));
+                n += k;
+            }
+            Ok((ms, n))
+        };
+        let (matchers, n_ref) = build()?;
         if n_ref < 3 {
             return Err(FrontendError::Matching(format!(
                 "only {n_ref} keypoints in the target image where it has depth: the target view shows too little texture"
@@ -258,9 +310,7 @@ impl VisualTracker {
             Some(r) if r.background => {
                 // The worker's own reference: the same detector on the same image and mask
                 // gives the same keypoints, so reference indices mean the same on both sides.
-                let mut wm = KeypointMatcher::new(matcher)?;
-                let n =
-                    wm.build_reference_masked(&GreyImage::packed(grey_t, w, h)?, Some(&mask))?;
+                let (wm, n) = build()?;
                 if n != n_ref {
                     return Err(FrontendError::Invalid(format!(
                         "the background matcher's reference has {n} keypoints, the main one {n_ref}"
@@ -272,8 +322,9 @@ impl VisualTracker {
         };
         Ok(VisualTracker {
             cfg: cfg.clone(),
-            matcher: m,
+            matchers,
             n_ref,
+            grey_t: grey_t.to_vec(),
             depth_t: depth_t.clone(),
             klt: KltTracker::new(&cfg.klt)?,
             book: FeatureBook::new(&[], &[], cfg.consistency, cfg.border_px),
@@ -296,7 +347,14 @@ impl VisualTracker {
 
     /// Keypoints of the target reference (`id` = reference index).
     pub fn reference_keypoints(&self) -> Result<Vec<Keypoint>, FrontendError> {
-        Ok(self.matcher.reference_keypoints()?)
+        let mut out = Vec::new();
+        for (m, off) in &self.matchers {
+            out.extend(m.reference_keypoints()?.into_iter().map(|kp| Keypoint {
+                id: kp.id + *off as i64,
+                ..kp
+            }));
+        }
+        Ok(out)
     }
 
     /// Keypoints in the target reference.
@@ -357,6 +415,14 @@ impl VisualTracker {
                 cons.n_inliers
             )));
         }
+        // Re-align every pair's current pixel onto its target window under the consensus
+        // motion (see `refine`), then the consensus again on the refined pairs.
+        let (refined, ok) = self.refine(&pairs, grey0, depth0, &cons.fit.cur_from_des);
+        let (pairs, cons) =
+            match Self::refined_consensus(&refined, &ok, self.cfg.ransac_threshold, 1) {
+                Some(c) => (refined, c),
+                None => (pairs, cons),
+            };
         let fit = cons.fit.cur_from_des;
         let (ax, an) = (cons.fit.axis, cons.fit.angle);
         let report = MatchReport {
@@ -409,65 +475,91 @@ impl VisualTracker {
                 depth.width, depth.height, self.width, self.height
             )));
         }
-        // Whether KLT's last image is this frame (then its points can be replaced in place,
-        // keeping the image's pyramid).
-        let mut klt_on_this_frame = false;
         let mut timings = StepTimings::default();
-        let t0 = Instant::now();
-        let px = if !self.started {
-            self.started = true;
-            to_pixels(&self.klt.features()?)
-        } else {
-            self.frame_no += 1;
-            if self.book.is_empty() {
-                Vec::new()
-            } else {
-                let kps = match self.cfg.fb_gate_px {
-                    Some(g) => self.klt.track_forward_backward(&img, g)?,
-                    None => self.klt.track(&img)?,
-                };
-                klt_on_this_frame = true;
-                timings.klt = t0.elapsed().as_secs_f64();
-                let t1 = Instant::now();
-                let mut px = to_pixels(&kps);
-                px.retain(|p| self.book.target(p.id).is_some());
-                // KLT continues from the re-aligned positions (and forgets dropped ids).
-                if self.anchor(grey, depth, &mut px) > 0 || px.len() < kps.len() {
-                    self.klt.set_points(&to_keypoints(&px))?;
-                }
-                timings.anchor = t1.elapsed().as_secs_f64();
-                px
-            }
-        };
+        let (px, klt_on_this_frame) = self.track(&img, grey, depth, &mut timings)?;
         let before: BTreeMap<u64, (f64, f64)> = px.iter().map(|p| (p.id, (p.u, p.v))).collect();
         let t2 = Instant::now();
         let mut fr = self.book.frame(&self.k, depth, &px);
         timings.book = t2.elapsed().as_secs_f64();
         let t3 = Instant::now();
-        let mut attempted = false;
-        let kept = |fr: &Result<Frame, String>,
-                    px: &[TrackedPixel],
-                    book: &FeatureBook|
-         -> Vec<TrackedPixel> {
-            match fr {
-                Ok(f) => f
-                    .set
-                    .ids
-                    .iter()
-                    .zip(&f.pixels)
-                    .map(|(id, (u, v))| TrackedPixel {
-                        id: *id,
-                        u: *u,
-                        v: *v,
-                    })
-                    .collect(),
-                Err(_) => px
-                    .iter()
-                    .filter(|p| book.target(p.id).is_some())
-                    .copied()
-                    .collect(),
+        let (attempted, added, kept_px) = self.reacquire_when_due(grey, depth, &px, &fr)?;
+        if !added.is_empty() {
+            fr = self.join(&img, depth, kept_px, &added, fr, klt_on_this_frame)?;
+        }
+        // Forget the templates of features that left the book.
+        let live: BTreeSet<u64> = self.book.ids().collect();
+        self.templates.retain(|id, _| live.contains(id));
+        self.train_of.retain(|id, _| live.contains(id));
+        timings.reacquire = t3.elapsed().as_secs_f64();
+        let (frame, state, hold_reason) = match fr {
+            Ok(frame) => {
+                let state = if added.is_empty() {
+                    TrackState::Tracking
+                } else {
+                    TrackState::Reacquired
+                };
+                (Some(frame), state, None)
             }
+            Err(reason) => (None, TrackState::Holding, Some(reason)),
         };
+        Ok(Step {
+            frame,
+            state,
+            hold_reason,
+            added,
+            before,
+            attempted,
+            timings,
+        })
+    }
+
+    /// The tracked pixels of this frame: the first frame's as matched by
+    /// [`start`](Self::start); later frames through KLT (forward, and backward when gated) and
+    /// anchoring, with KLT continuing from the re-aligned positions. Also whether KLT's last
+    /// image is now this frame (then its points can be replaced in place, keeping the pyramid).
+    fn track(
+        &mut self,
+        img: &GreyImage<'_>,
+        grey: &[u8],
+        depth: &DepthImage,
+        timings: &mut StepTimings,
+    ) -> Result<(Vec<TrackedPixel>, bool), FrontendError> {
+        if !self.started {
+            self.started = true;
+            return Ok((to_pixels(&self.klt.features()?), false));
+        }
+        self.frame_no += 1;
+        if self.book.is_empty() {
+            return Ok((Vec::new(), false));
+        }
+        let t0 = Instant::now();
+        let kps = match self.cfg.fb_gate_px {
+            Some(g) => self.klt.track_forward_backward(img, g)?,
+            None => self.klt.track(img)?,
+        };
+        timings.klt = t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let mut px = to_pixels(&kps);
+        px.retain(|p| self.book.target(p.id).is_some());
+        // KLT continues from the re-aligned positions (and forgets dropped ids).
+        if self.anchor(grey, depth, &mut px) > 0 || px.len() < kps.len() {
+            self.klt.set_points(&to_keypoints(&px))?;
+        }
+        timings.anchor = t1.elapsed().as_secs_f64();
+        Ok((px, true))
+    }
+
+    /// Re-acquire when due: inline, or on the background worker (merge a finished job, else
+    /// start one). Returns whether an attempt started on this frame, the features added, and
+    /// the kept tracks they join (empty when nothing was added).
+    fn reacquire_when_due(
+        &mut self,
+        grey: &[u8],
+        depth: &DepthImage,
+        px: &[TrackedPixel],
+        fr: &Result<Frame, String>,
+    ) -> Result<(bool, Added, Vec<TrackedPixel>), FrontendError> {
+        let mut attempted = false;
         let mut added = Vec::new();
         let mut kept_px = Vec::new();
         if self.worker.is_some() {
@@ -480,7 +572,7 @@ impl VisualTracker {
                 Err(_) => None,
             });
             if let Some(d) = done {
-                kept_px = kept(&fr, &px, &self.book);
+                kept_px = kept_pixels(fr, px, &self.book);
                 added = self.merge(d, grey, depth, &kept_px, fr.as_ref().ok())?;
                 if !added.is_empty() {
                     self.stats.successes += 1;
@@ -489,7 +581,7 @@ impl VisualTracker {
                 attempted = true;
                 self.last_attempt = Some(self.frame_no);
                 self.stats.attempts += 1;
-                let k = kept(&fr, &px, &self.book);
+                let k = kept_pixels(fr, px, &self.book);
                 let (mask, used) = self.request(depth, &k);
                 let job = Job {
                     frame_no: self.frame_no,
@@ -498,79 +590,65 @@ impl VisualTracker {
                     mask,
                     used,
                 };
-                let w = self.worker.as_mut().expect("worker");
-                let sent = w.jobs.as_ref().is_some_and(|j| j.send(job).is_ok());
+                let sent = self
+                    .worker
+                    .as_mut()
+                    .is_some_and(|w| w.jobs.as_ref().is_some_and(|j| j.send(job).is_ok()));
                 if !sent {
                     return Err(FrontendError::Invalid(
                         "the re-acquisition thread has stopped".into(),
                     ));
                 }
-                w.busy = true;
+                if let Some(w) = self.worker.as_mut() {
+                    w.busy = true;
+                }
             }
         } else if self.due(fr.is_err()) {
             attempted = true;
             self.last_attempt = Some(self.frame_no);
             self.stats.attempts += 1;
-            kept_px = kept(&fr, &px, &self.book);
+            kept_px = kept_pixels(fr, px, &self.book);
             added = self.reacquire(grey, depth, &kept_px, fr.as_ref().ok())?;
             if !added.is_empty() {
                 self.stats.successes += 1;
             }
         }
-        if !added.is_empty() {
-            self.stats.added += added.len();
-            let mut all = kept_px;
-            all.extend(added.iter().map(|(id, (u, v))| TrackedPixel {
-                id: *id,
-                u: *u,
-                v: *v,
-            }));
-            let dropped_before: Vec<u64> =
-                fr.as_ref().map(|f| f.dropped.clone()).unwrap_or_default();
-            let inconsistent_before = fr
-                .as_ref()
-                .map(|f| f.inconsistent.clone())
-                .unwrap_or_default();
-            fr = self.book.frame(&self.k, depth, &all).map(|mut f| {
-                f.dropped.extend(dropped_before);
-                f.inconsistent.extend(inconsistent_before);
-                f
-            });
-            if klt_on_this_frame {
-                self.klt.set_points(&to_keypoints(&all))?;
-            } else {
-                self.klt.init_with_points(&img, &to_keypoints(&all))?;
-            }
+        Ok((attempted, added, kept_px))
+    }
+
+    /// The book's frame again with the `added` features beside the `kept` tracks (the drops of
+    /// the first pass carried over), and KLT given every point.
+    fn join(
+        &mut self,
+        img: &GreyImage<'_>,
+        depth: &DepthImage,
+        kept: Vec<TrackedPixel>,
+        added: &Added,
+        fr: Result<Frame, String>,
+        klt_on_this_frame: bool,
+    ) -> Result<Result<Frame, String>, FrontendError> {
+        self.stats.added += added.len();
+        let mut all = kept;
+        all.extend(added.iter().map(|(id, (u, v))| TrackedPixel {
+            id: *id,
+            u: *u,
+            v: *v,
+        }));
+        let (dropped_before, inconsistent_before) = match &fr {
+            Ok(f) => (f.dropped.clone(), f.inconsistent.clone()),
+            Err(_) => Default::default(),
+        };
+        let fr = self.book.frame(&self.k, depth, &all).map(|mut f| {
+            f.dropped.extend(dropped_before);
+            f.inconsistent.extend(inconsistent_before);
+            f
+        });
+        if klt_on_this_frame {
+            self.klt.set_points(&to_keypoints(&all))?;
+        } else {
+            self.klt.init_with_points(img, &to_keypoints(&all))?;
         }
-        // Forget the templates of features that left the book.
-        let live: BTreeSet<u64> = self.book.ids().collect();
-        self.templates.retain(|id, _| live.contains(id));
-        self.train_of.retain(|id, _| live.contains(id));
-        timings.reacquire = t3.elapsed().as_secs_f64();
-        Ok(match fr {
-            Ok(frame) => Step {
-                frame: Some(frame),
-                state: if added.is_empty() {
-                    TrackState::Tracking
-                } else {
-                    TrackState::Reacquired
-                },
-                hold_reason: None,
-                added,
-                before,
-                attempted,
-                timings,
-            },
-            Err(reason) => Step {
-                frame: None,
-                state: TrackState::Holding,
-                hold_reason: Some(reason),
-                added,
-                before,
-                attempted,
-                timings,
-            },
-        })
+        Ok(fr)
     }
 
     /// Re-align the tracks against their reference windows; returns how many moved.
