@@ -128,19 +128,6 @@ impl Rigid {
     }
 }
 
-/// A camera-frame velocity twist expressed in another frame rigidly attached to the camera, e.g.
-/// the end effector with `b_from_cam = ee_from_camera` (hand-eye): `ω_b = R ω_c`,
-/// `v_b = R v_c + p × (R ω_c)` — the velocity twist matrix `[R, [p]× R; 0, R]` of ViSP's
-/// `vpVelocityTwistMatrix(bMc)`. (The velocity of the point of the body at the origin of `b`.)
-pub fn twist_in_frame(b_from_cam: &Rigid, t: &crate::control::Twist) -> crate::control::Twist {
-    let r = b_from_cam.rot();
-    let w = r * t.w;
-    crate::control::Twist {
-        v: r * t.v + b_from_cam.trans().cross(&w),
-        w,
-    }
-}
-
 /// SE(3) exponential of a body twist held for `dt`: returns `cam_old_from_cam_new`, the pose of
 /// the camera after the motion expressed in the camera frame before it. This is what
 /// `vpSimulatorCamera` does (`wMc ← wMc · vpExponentialMap::direct(v, dt)`).
@@ -306,32 +293,6 @@ mod tests {
             rotation_from_axis_angle(&Vector3::zeros(), 1.0),
             Err(GeometryError::ZeroAxis)
         );
-    }
-
-    #[test]
-    fn twist_in_frame_is_the_motion_of_the_other_frame() {
-        // ee_from_cam: 30° about a tilted axis, 10 cm offset.
-        let r = rotation_from_axis_angle(&Vector3::new(0.3, -0.5, 0.8), 0.52).unwrap();
-        let ee_from_cam = Rigid::new(r, Vector3::new(0.02, -0.05, 0.1));
-        let t = crate::control::Twist {
-            v: Vector3::new(0.03, -0.01, 0.02),
-            w: Vector3::new(0.2, 0.1, -0.3),
-        };
-        let te = twist_in_frame(&ee_from_cam, &t);
-        // The end effector's own motion over a short dt, from the camera's.
-        let dt = 1e-6;
-        let ee_old_from_ee_new = ee_from_cam
-            .compose(&se3_exp(&t.v, &t.w, dt))
-            .compose(&ee_from_cam.inverse());
-        let v = ee_old_from_ee_new.trans() / dt;
-        let (axis, angle) = axis_angle(ee_old_from_ee_new.rot());
-        let w = axis * angle / dt;
-        assert!((v - te.v).norm() < 1e-6, "{v} vs {}", te.v);
-        assert!((w - te.w).norm() < 1e-6, "{w} vs {}", te.w);
-        // Hand-derived: identity rotation, offset p: v_e = v_c + p × ω_c.
-        let p = Vector3::new(0.0, 0.0, 0.1);
-        let te = twist_in_frame(&Rigid::new(Matrix3::identity(), p), &t);
-        assert!((te.v - (t.v + p.cross(&t.w))).norm() < 1e-15 && te.w == t.w);
     }
 
     #[test]

@@ -29,6 +29,7 @@ pub mod robot;
 pub mod runner;
 pub mod sim;
 pub mod source;
+pub mod step;
 pub mod trace;
 #[cfg(feature = "vision")]
 pub mod vision;

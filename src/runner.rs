@@ -5,7 +5,7 @@
 //! [`Outcome`] (samples and key frames, CSV rows, the robot output).
 //!
 //! Per frame: the front end tracks (and re-acquires, [`VisualTracker::step`]); with features the
-//! command is the FoV guard's recovery twist or the law (9) ([`crate::sim`]'s `command`),
+//! command is the FoV guard's recovery twist or the law (9) ([`crate::step`]),
 //! saturated; without (holding) it is a zero twist, and after `hold_timeout` of holding the run
 //! stops with the reason. The command goes to the source ([`FrameSource::command`]: the
 //! simulated camera moves) after the observer has seen the frame. Nothing is printed here.
@@ -133,14 +133,12 @@ pub fn run(
                     Err(e) => stop = Some(format!("{what}: {e}")),
                 }
                 if stop.is_none() {
-                    match crate::sim::command(guard.as_deref_mut(), &k, cur, tgt, &cfg.law) {
-                        Ok(crate::sim::Command::Move { raw: r, phase: p }) => {
-                            raw = r;
-                            phase = p;
-                        }
-                        Ok(crate::sim::Command::Stop { reason, phase: p }) => {
-                            phase = p;
-                            stop = Some(reason);
+                    let sat = &cfg.saturation;
+                    match crate::step::twist(guard.as_deref_mut(), &k, cur, tgt, &cfg.law, sat) {
+                        Ok(t) => {
+                            raw = t.raw;
+                            phase = t.phase;
+                            stop = t.stop;
                         }
                         Err(e) => stop = Some(format!("{what}: the law failed: {e}")),
                     }

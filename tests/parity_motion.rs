@@ -167,9 +167,8 @@ fn twist_in_frame_matches_vp_velocity_twist_matrix() {
         let p = random_unit(&mut rng) * rng.gen_range(0.0..0.5);
         let b_from_cam = vs3d::geometry::Rigid::new(*rot.matrix(), p);
         let t = random_twist(&mut rng, 0.5, 2.0);
-        let ours =
-            vs3d::geometry::twist_in_frame(&b_from_cam, &vs3d::control::Twist::from_array(t))
-                .to_array();
+        let ours = vs3d::control::twist_in_frame(&b_from_cam, &vs3d::control::Twist::from_array(t))
+            .to_array();
         let visp = vs3d::vision::vp_velocity_twist(&Pose::from_rigid(&b_from_cam), &t).unwrap();
         for i in 0..6 {
             assert!((ours[i] - visp[i]).abs() < 1e-14, "{ours:?} vs {visp:?}");

@@ -9,6 +9,10 @@ use vs3d::sim::Pivot;
 #[cfg(feature = "vision")]
 use vs3d::vision::MatcherConfig;
 
+/// The message of a command that needs the vision bridge in a build without it (`CMD` is
+/// replaced by the command).
+#[cfg_attr(feature = "vision", allow(dead_code))]
+pub(super) const NO_VISION: &str = "`vs3d CMD` needs the vision bridge (ViSP and OpenCV), and this vs3d was built without it (cargo --no-default-features). Install ViSP and OpenCV (scripts/setup) and rebuild with the default features: cargo build --release";
 /// A progress bar on stderr; indicatif hides it when stderr is not a terminal.
 #[cfg(feature = "vision")]
 pub fn progress(len: u64, unit: &str) -> indicatif::ProgressBar {

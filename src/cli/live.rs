@@ -7,12 +7,11 @@ use super::args::*;
 use super::replay::ReplayOpts;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use vs3d::control::Saturation;
-use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
+use vs3d::dataset::replay::{ReplayRow, RowCsv};
 use vs3d::dataset::{Sequence, SequenceWriter};
 use vs3d::fov::FovGuard;
 use vs3d::frontend::tracker::{MatchReport, VisualTracker};
@@ -453,9 +452,8 @@ impl Servo {
         }
         let mut csv = match &self.out {
             Some(d) => {
-                let mut f = vs3d::atomic::AtomicFile::create(&d.join("live.csv"))
+                let f = RowCsv::create(&d.join("live.csv"), &["latency_ms"])
                     .with_context(|| format!("{}", d.join("live.csv").display()))?;
-                writeln!(f, "{CSV_HEADER},latency_ms")?;
                 Some(f)
             }
             None => None,
@@ -581,7 +579,7 @@ impl Servo {
             let row = ReplayRow::from_outcome(o, world_from_des.as_ref(), prev);
             prev = Some(o.frame.number);
             if let Some(f) = csv.as_mut() {
-                writeln!(f, "{},{latency:.3}", row.to_csv())
+                f.write_row(&row, &[format!("{latency:.3}")])
                     .map_err(|e| format!("live.csv: {e}"))?;
             }
             if let Some(w) = recorder.as_mut() {
@@ -691,6 +689,7 @@ impl Servo {
         };
         let complete = stop_reason.is_none();
         if let Some(f) = csv {
+            let f = f.finish().context("live.csv")?;
             if complete {
                 f.commit()?;
             } else if let Some(d) = &self.out {
@@ -886,7 +885,7 @@ impl LiveView {
 
     /// Draw and show one frame; `true` when the user asked to quit.
     fn show(&mut self, o: &Outcome, caption: &str) -> anyhow::Result<bool> {
-        use vs3d::fov::{project_sphere, Sphere};
+        use vs3d::fov::{ellipse_at, shared_radius};
         use vs3d::geometry::centroid;
         self.reacquired
             .extend(o.step.added.iter().map(|(id, _)| *id));
@@ -899,18 +898,9 @@ impl LiveView {
                     .zip(&f.pixels)
                     .map(|(id, (u, v))| (*id, *u, *v))
                     .collect();
-                let radius = Sphere::wrapping(&f.set.current)
-                    .radius
-                    .max(Sphere::wrapping(&f.set.target).radius);
-                let ell = |pts: &[nalgebra::Vector3<f64>]| {
-                    project_sphere(
-                        &self.k,
-                        &Sphere {
-                            centre: centroid(pts),
-                            radius,
-                        },
-                    )
-                };
+                let radius = shared_radius(&f.set.current, &f.set.target);
+                let ell =
+                    |pts: &[nalgebra::Vector3<f64>]| ellipse_at(&self.k, centroid(pts), radius);
                 (tracked, (ell(&f.set.current), ell(&f.set.target)))
             }
             None => (Vec::new(), (None, None)),

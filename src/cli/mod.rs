@@ -37,11 +37,6 @@ use without_vision as live;
 #[cfg(not(feature = "vision"))]
 use without_vision as paper;
 
-/// The message of a command that needs the vision bridge in a build without it (`CMD` is
-/// replaced by the command).
-#[cfg_attr(feature = "vision", allow(dead_code))]
-const NO_VISION: &str = "`vs3d CMD` needs the vision bridge (ViSP and OpenCV), and this vs3d was built without it (cargo --no-default-features). Install ViSP and OpenCV (scripts/setup) and rebuild with the default features: cargo build --release";
-
 use clap::{Parser, Subcommand};
 
 pub use config::expand as expand_config;

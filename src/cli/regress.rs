@@ -6,7 +6,7 @@ use clap::Args;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
+use vs3d::dataset::replay::{ReplayRow, RowCsv, CSV_HEADER};
 
 /// Replay recorded sequences and compare with their expected outputs; exit 1 on a regression.
 ///
@@ -210,32 +210,6 @@ fn check_tolerances(exp: &Expected, path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A CSV writer over an atomic file, with the header written.
-pub(super) fn csv_writer(
-    path: &Path,
-) -> anyhow::Result<csv::Writer<std::io::BufWriter<vs3d::atomic::AtomicFile>>> {
-    let f = vs3d::atomic::AtomicFile::create(path)
-        .with_context(|| format!("cannot create {}", path.display()))?;
-    let mut w = csv::WriterBuilder::new()
-        .terminator(csv::Terminator::Any(b'\n'))
-        .from_writer(std::io::BufWriter::new(f));
-    w.write_record(CSV_HEADER.split(','))
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(w)
-}
-
-/// Flush a [`csv_writer`] and hand back its atomic file, to commit.
-pub(super) fn finish_csv(
-    w: csv::Writer<std::io::BufWriter<vs3d::atomic::AtomicFile>>,
-    path: &Path,
-) -> anyhow::Result<vs3d::atomic::AtomicFile> {
-    let buf = w
-        .into_inner()
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error()))?;
-    buf.into_inner()
-        .map_err(|e| anyhow::anyhow!("cannot write {}: {}", path.display(), e.error()))
-}
-
 /// Every sequence below `root` (`root` itself included) that has `expected/` (or, with
 /// `update`, will get it): see [`sequence_in`]. The search does not descend into a sequence,
 /// nor into hidden directories, nor follow symbolic links. Sorted.
@@ -347,14 +321,15 @@ fn run_one(dir: &Path, update: bool, keep: Option<&Path>) -> anyhow::Result<Outc
         let opts = ReplayOpts::from_args(&exp.replay_args)?;
         std::fs::create_dir_all(&exp_dir)
             .with_context(|| format!("cannot create {}", exp_dir.display()))?;
-        let mut w = csv_writer(&exp_csv)?;
-        let mut on_row = |r: &ReplayRow| w.write_record(r.fields()).map_err(|e| e.to_string());
+        let mut w = RowCsv::create(&exp_csv, &[])
+            .with_context(|| format!("cannot create {}", exp_csv.display()))?;
+        let mut on_row = |r: &ReplayRow| w.write_row(r, &[]).map_err(|e| e.to_string());
         let s = run_streaming(dir, &opts, &mut on_row)?;
         warn_incomplete_recording(&name, &s);
         // The expected output of a sequence is what its replay gives, complete or not (the
         // completeness is part of what is compared).
-        finish_csv(w, &exp_csv)?
-            .commit()
+        w.finish()
+            .and_then(|f| f.commit())
             .with_context(|| format!("cannot write {}", exp_csv.display()))?;
         exp.frames = s.frames;
         exp.complete = s.complete;
@@ -409,14 +384,16 @@ fn run_one(dir: &Path, update: bool, keep: Option<&Path>) -> anyhow::Result<Outc
             std::fs::create_dir_all(k)
                 .with_context(|| format!("--keep: cannot create {}", k.display()))?;
             let p = k.join("replay.csv");
-            Some((csv_writer(&p)?, p))
+            let w = RowCsv::create(&p, &[])
+                .with_context(|| format!("--keep: cannot create {}", p.display()))?;
+            Some((w, p))
         }
         None => None,
     };
     let mut on_row = |r: &ReplayRow| -> Result<(), String> {
         let got = r.fields();
         if let Some((w, p)) = kept_csv.as_mut() {
-            w.write_record(&got)
+            w.write_fields(&got)
                 .map_err(|e| format!("--keep: cannot write {}: {e}", p.display()))?;
         }
         match records.next() {
@@ -443,8 +420,8 @@ fn run_one(dir: &Path, update: bool, keep: Option<&Path>) -> anyhow::Result<Outc
     let s = run_prepared(&seq, &cfg, &mut on_row)?;
     warn_incomplete_recording(&name, &s);
     if let (Some((w, p)), Some(k)) = (kept_csv, &kept) {
-        finish_csv(w, &p)?
-            .commit()
+        w.finish()
+            .and_then(|f| f.commit())
             .with_context(|| format!("--keep: cannot write {}", p.display()))?;
         let mut json = serde_json::to_value(&s)?;
         json["settings"] = super::replay::settings(&cfg);

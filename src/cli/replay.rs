@@ -458,16 +458,19 @@ impl Replay {
         ensure_dir(&self.out)?;
         let csv = self.out.join("replay.csv");
         let partial = self.out.join("replay.csv.partial");
-        let mut w = super::regress::csv_writer(&csv)?;
+        let mut w = vs3d::dataset::replay::RowCsv::create(&csv, &[])
+            .with_context(|| format!("cannot create {}", csv.display()))?;
         let mut plot = Decimator::new(4000);
         let mut on_row = |r: &ReplayRow| -> Result<(), String> {
             plot.push(r.sample());
-            w.write_record(r.fields())
+            w.write_row(r, &[])
                 .map_err(|e| format!("cannot write {}: {e}", csv.display()))
         };
         // An error before the first row drops the temporary: an existing replay.csv stays.
         let summary = run_prepared(&seq, &cfg, &mut on_row)?;
-        let file = super::regress::finish_csv(w, &csv)?;
+        let file = w
+            .finish()
+            .with_context(|| format!("cannot write {}", csv.display()))?;
         let mut json = serde_json::to_value(&summary)?;
         json["settings"] = settings(&cfg);
         json["target_is_default_last_frame"] = default_target.into();

@@ -144,7 +144,7 @@ fn vision_mode(a: &SimArgs) -> anyhow::Result<i32> {
 fn vision_mode(_: &SimArgs) -> anyhow::Result<i32> {
     bail!(
         "{}",
-        super::NO_VISION.replace(
+        super::common::NO_VISION.replace(
             "CMD",
             "simulate (vision mode; use --geometry for the geometric loop)"
         )

@@ -15,7 +15,7 @@ macro_rules! needs_vision {
         }
         impl $name {
             pub fn run(self) -> anyhow::Result<i32> {
-                anyhow::bail!("{}", super::NO_VISION.replace("CMD", $cmd))
+                anyhow::bail!("{}", super::common::NO_VISION.replace("CMD", $cmd))
             }
         }
     };

@@ -24,8 +24,9 @@
 //! experiments stall. vs3d therefore implements the exact form above and tests it against the
 //! SVD pseudo-inverse on random, noisy, non-rigid sets.
 
+use super::twist::Twist;
 use crate::features::{validate_points, FeatureError};
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use thiserror::Error;
 
 /// Relative singular-value cut-off for the SVD pseudo-inverse (`σ < RANK_TOL · σ_max` is
@@ -50,43 +51,6 @@ pub enum LawError {
     RankDeficient(usize),
     #[error("the control law produced a non-finite twist")]
     NonFinite,
-}
-
-/// A camera body twist `(v, ω)` in the camera frame (m/s, rad/s).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Twist {
-    pub v: Vector3<f64>,
-    pub w: Vector3<f64>,
-}
-
-impl Twist {
-    pub fn zero() -> Self {
-        Twist {
-            v: Vector3::zeros(),
-            w: Vector3::zeros(),
-        }
-    }
-    pub fn to_array(&self) -> [f64; 6] {
-        [self.v.x, self.v.y, self.v.z, self.w.x, self.w.y, self.w.z]
-    }
-    pub fn from_array(a: [f64; 6]) -> Self {
-        Twist {
-            v: Vector3::new(a[0], a[1], a[2]),
-            w: Vector3::new(a[3], a[4], a[5]),
-        }
-    }
-    pub fn to_vector6(&self) -> Vector6<f64> {
-        Vector6::from_row_slice(&self.to_array())
-    }
-    pub fn is_finite(&self) -> bool {
-        self.v.iter().chain(self.w.iter()).all(|x| x.is_finite())
-    }
-    pub fn scale(&self, k: f64) -> Self {
-        Twist {
-            v: self.v * k,
-            w: self.w * k,
-        }
-    }
 }
 
 /// Check the gain of eq. (9).

@@ -2,8 +2,10 @@
 
 mod law;
 mod saturation;
+mod twist;
 pub mod variants;
 
 pub use law::*;
 pub use saturation::*;
+pub use twist::{twist_in_frame, Twist};
 pub use variants::{AdaptiveGain, Gain, Interaction, Law};

@@ -33,6 +33,7 @@ pub mod reader;
 pub mod register;
 pub mod replay;
 pub mod ros_image;
+pub mod sequence;
 pub mod source;
 pub mod tum;
 pub mod visp;
@@ -41,8 +42,9 @@ pub mod writer;
 pub use manifest::{
     mat4_from_rigid, rigid_from_mat4, DepthSensor, FrameEntry, Manifest, Mat4, TargetEntry,
 };
-pub(crate) use reader::validate_frames;
-pub use reader::{detect, DepthEncoding, FrameMeta, LoadedFrame, Sequence, SequenceFormat};
+pub use reader::detect;
+pub(crate) use sequence::validate_frames;
+pub use sequence::{DepthEncoding, FrameMeta, LoadedFrame, Sequence, SequenceFormat};
 pub use writer::{depth_to_u16, SequenceWriter};
 
 use std::path::Path;

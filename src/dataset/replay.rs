@@ -131,11 +131,6 @@ impl ReplayRow {
         f
     }
 
-    /// The CSV line (no newline): [`ReplayRow::fields`] joined by commas.
-    pub fn to_csv(&self) -> String {
-        self.fields().join(",")
-    }
-
     /// As a [`crate::trace::Sample`] for the plots (phase 2, visible = n). While holding there
     /// is no error: the norms are 0 and the state says `Holding` (the plot leaves a gap and
     /// shades the span).
@@ -430,6 +425,51 @@ impl<T> Decimator<T> {
     }
 }
 
+/// `replay.csv` (replay, regress's `expected/` and `--keep`) and `live.csv` (the same columns,
+/// then `extra` ones): one writer, over an atomic file the caller commits (complete) or commits as
+/// `.partial`. Every field is a number or a state word, so no field is quoted: the bytes are the
+/// csv crate's (`\n` terminator), checked in the tests.
+pub struct RowCsv {
+    out: std::io::BufWriter<crate::atomic::AtomicFile>,
+}
+
+impl RowCsv {
+    /// Create `path` (a temporary until [`RowCsv::finish`] and a commit) and write the header:
+    /// [`CSV_HEADER`], then the `extra` columns.
+    pub fn create(path: &std::path::Path, extra: &[&str]) -> std::io::Result<Self> {
+        let mut w = RowCsv {
+            out: std::io::BufWriter::new(crate::atomic::AtomicFile::create(path)?),
+        };
+        let header: Vec<&str> = CSV_HEADER.split(',').chain(extra.iter().copied()).collect();
+        w.write_fields(&header)?;
+        Ok(w)
+    }
+
+    /// One row: `row`'s fields, then `extra`.
+    pub fn write_row(&mut self, row: &ReplayRow, extra: &[String]) -> std::io::Result<()> {
+        let mut f = row.fields();
+        f.extend_from_slice(extra);
+        self.write_fields(&f)
+    }
+
+    /// One line of fields as they are (a row already split, e.g. regress's).
+    pub fn write_fields<S: AsRef<str>>(&mut self, fields: &[S]) -> std::io::Result<()> {
+        use std::io::Write;
+        for (i, f) in fields.iter().enumerate() {
+            if i > 0 {
+                self.out.write_all(b",")?;
+            }
+            self.out.write_all(f.as_ref().as_bytes())?;
+        }
+        self.out.write_all(b"\n")
+    }
+
+    /// Flush, and hand back the atomic file to commit.
+    pub fn finish(self) -> std::io::Result<crate::atomic::AtomicFile> {
+        self.out.into_inner().map_err(|e| e.into_error())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -443,5 +483,38 @@ mod tests {
         assert_eq!(d.kept[0], 0);
         let step = d.kept[1] - d.kept[0];
         assert!(d.kept.windows(2).all(|w| w[1] - w[0] == step));
+    }
+
+    #[test]
+    fn row_csv_writes_what_the_csv_crate_writes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rows.csv");
+        let row = ReplayRow {
+            frame: 3,
+            t: 0.1,
+            n_features: 12,
+            norms: None,
+            rigid: None,
+            twist: [0.0, -1e-3, 2.5, 0.0, 0.0, 1.0],
+            gt: Some((0.5, 1e-4)),
+            dropped_before: 1,
+            state: TrackState::Holding,
+            features_added: 0,
+        };
+        let mut w = RowCsv::create(&path, &["latency_ms"]).unwrap();
+        w.write_row(&row, &["1.250".to_string()]).unwrap();
+        w.finish().unwrap().commit().unwrap();
+        let mut want = csv::WriterBuilder::new()
+            .terminator(csv::Terminator::Any(b'\n'))
+            .from_writer(Vec::new());
+        want.write_record(CSV_HEADER.split(',').chain(["latency_ms"]))
+            .unwrap();
+        let mut f = row.fields();
+        f.push("1.250".into());
+        want.write_record(&f).unwrap();
+        let want = String::from_utf8(want.into_inner().unwrap()).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), want);
+        let line = want.lines().nth(1).unwrap();
+        assert!(line.starts_with("3,0.100000,12,,,,") && line.ends_with(",1,holding,0,1.250"));
     }
 }

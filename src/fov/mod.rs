@@ -94,6 +94,20 @@ pub fn project_sphere(k: &Intrinsics, sphere: &Sphere) -> Option<PixelEllipse> {
     })
 }
 
+/// The one radius the FoV condition gives two feature sets (the current and the target): the
+/// larger of their wrapping spheres' radii (36), so that one sphere wraps either set.
+pub fn shared_radius(current: &[Vector3<f64>], target: &[Vector3<f64>]) -> f64 {
+    Sphere::wrapping(current)
+        .radius
+        .max(Sphere::wrapping(target).radius)
+}
+
+/// The ellipse (42) of the sphere of `radius` centred at `centre` ([`project_sphere`]): the one
+/// projection every loop, overlay and the recovery use.
+pub fn ellipse_at(k: &Intrinsics, centre: Vector3<f64>, radius: f64) -> Option<PixelEllipse> {
+    project_sphere(k, &Sphere { centre, radius })
+}
+
 /// Sphere centred at `s_Σ(γ) = γ s*_Σ + (1 − γ) s_Σ0` (eq. 38) with the given radius.
 pub fn sphere_on_segment(
     start: &Vector3<f64>,

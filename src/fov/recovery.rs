@@ -13,7 +13,7 @@
 //! the ellipse has `slack` pixels to spare, the switch happens in finite time (after roughly
 //! `ln(d₀/d_slack)/λ` seconds).
 
-use super::{project_sphere, PixelEllipse, Sphere};
+use super::{ellipse_at, shared_radius, PixelEllipse};
 use crate::camera::Intrinsics;
 use crate::control::Twist;
 use crate::geometry::centroid;
@@ -80,7 +80,7 @@ pub fn plan_recovery(
         let g = i as f64 / GAMMA_STEPS as f64;
         let c = target * g + start * (1.0 - g);
         let w = Vector3::new(c.x, c.y, start.z);
-        project_sphere(k, &Sphere { centre: w, radius })
+        ellipse_at(k, w, radius)
             .filter(|e| e.inside(k, margin))
             .map(|ellipse| RecoveryPlan {
                 gamma: g,
@@ -123,26 +123,13 @@ impl FovGuard {
         target: &[Vector3<f64>],
         margin: f64,
     ) -> Result<FovGuard, FovError> {
-        let s0 = Sphere::wrapping(current);
-        let st = Sphere::wrapping(target);
-        let radius = s0.radius.max(st.radius);
-        let et = project_sphere(
-            k,
-            &Sphere {
-                centre: st.centre,
-                radius,
-            },
-        );
+        let (c0, ct) = (centroid(current), centroid(target));
+        let radius = shared_radius(current, target);
+        let et = ellipse_at(k, ct, radius);
         if !et.is_some_and(|e| e.inside(k, margin)) {
             return Err(FovError::TargetOutside(et.map(|e| e.min_margin(k))));
         }
-        let e0 = project_sphere(
-            k,
-            &Sphere {
-                centre: s0.centre,
-                radius,
-            },
-        );
+        let e0 = ellipse_at(k, c0, radius);
         if e0.is_some_and(|e| e.inside(k, margin)) {
             return Ok(FovGuard {
                 plan: None,
@@ -155,17 +142,8 @@ impl FovGuard {
                 offset: None,
             });
         }
-        let plan = plan_recovery(
-            k,
-            &s0.centre,
-            &st.centre,
-            radius,
-            margin + RECOVERY_SLACK_PX,
-        )
-        .ok_or(FovError::NoWaypoint {
-            z: s0.centre.z,
-            radius,
-        })?;
+        let plan = plan_recovery(k, &c0, &ct, radius, margin + RECOVERY_SLACK_PX)
+            .ok_or(FovError::NoWaypoint { z: c0.z, radius })?;
         Ok(FovGuard {
             plan: Some(plan),
             phase: Phase::Recovery,
@@ -241,13 +219,7 @@ impl FovGuard {
             return Ok(None);
         };
         let c = centroid(current);
-        let e = project_sphere(
-            k,
-            &Sphere {
-                centre: c,
-                radius: self.radius,
-            },
-        );
+        let e = ellipse_at(k, c, self.radius);
         if e.is_some_and(|e| e.inside(k, self.margin)) {
             self.phase = Phase::Servo;
             return Ok(None);
@@ -272,6 +244,7 @@ impl FovGuard {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fov::{project_sphere, Sphere};
 
     fn grid(cx: f64, cy: f64, z: f64) -> Vec<Vector3<f64>> {
         let mut v = Vec::new();

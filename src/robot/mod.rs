@@ -13,7 +13,7 @@
 //! ```
 //!
 //! in m/s and rad/s, `seq` strictly increasing from 0, `frame_id` `camera` or `ee` (with a
-//! hand-eye transform, [`crate::geometry::twist_in_frame`]), `state` one of [`OutputState`].
+//! hand-eye transform, [`crate::control::twist_in_frame`]), `state` one of [`OutputState`].
 //! Pure Rust over `std::net`; ROS 2 sinks plug in through the same trait.
 
 pub mod signals;
@@ -230,7 +230,7 @@ impl SafeOutput {
             Twist::zero()
         };
         let out = match &self.hand_eye {
-            Some(ee_from_cam) => crate::geometry::twist_in_frame(ee_from_cam, &cam),
+            Some(ee_from_cam) => crate::control::twist_in_frame(ee_from_cam, &cam),
             None => cam,
         };
         // Saturated in the frame it is sent in (the robot's limits apply there); `apply` also

@@ -12,7 +12,7 @@ pub mod scene_file;
 pub mod vision;
 
 use crate::camera::Intrinsics;
-use crate::control::{projection_norms, Gain, Law, Saturation, Twist};
+use crate::control::{projection_norms, Law, Saturation, Twist};
 use crate::features::{validate_points, FeatureError};
 use crate::fov::{FovError, FovGuard, RecoveryPlan};
 use crate::geometry::{centroid, rotation_from_axis_angle, se3_exp, GeometryError};
@@ -41,6 +41,8 @@ pub enum SimError {
     Law(#[from] crate::control::LawError),
     #[error(transparent)]
     Frontend(#[from] crate::frontend::FrontendError),
+    #[error(transparent)]
+    Step(#[from] crate::step::StepError),
 }
 
 /// Which point eq. (11) rotates about when building the initial features.
@@ -390,16 +392,14 @@ pub fn run(
         let (en, ein, enn) = projection_norms(&cur, &tgt)?;
         let converged_now = en <= CONVERGED_FRACTION * *e0.get_or_insert(en);
         // Control.
-        let (raw, phase) = match command(guard.as_mut(), k, &cur, &tgt, &cfg.law)? {
-            Command::Move { raw, phase } => (raw, phase),
-            Command::Stop { reason, phase } => {
-                stop_reason = Some(format!(
-                    "t = {t:.3} s: {reason}; camera stopped (zero twist)"
-                ));
-                (Twist::default(), phase)
-            }
-        };
-        let sat = cfg.saturation.apply(&raw);
+        let step_twist =
+            crate::step::twist(guard.as_mut(), k, &cur, &tgt, &cfg.law, &cfg.saturation)?;
+        let (phase, sat) = (step_twist.phase, step_twist.saturated);
+        if let Some(reason) = step_twist.stop {
+            stop_reason = Some(format!(
+                "t = {t:.3} s: {reason}; camera stopped (zero twist)"
+            ));
+        }
         if sat.scale < 1.0 {
             saturated_steps += 1;
         }
@@ -449,62 +449,6 @@ pub fn run(
         summary,
         final_points: pts,
     })
-}
-
-/// What a loop commands at one step ([`command`]).
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) enum Command {
-    /// Command `raw` (before saturation) in `phase` (1 = FoV recovery, 2 = the law).
-    Move { raw: Twist, phase: u8 },
-    /// The twist of `phase` is not finite: stop the camera (zero twist) and end the run.
-    Stop { reason: String, phase: u8 },
-}
-
-/// The twist of one step, shared by the geometric and vision loops: the FoV guard's phase-1
-/// recovery twist while it lasts, else the law (9). A non-finite twist of either phase is never
-/// commanded: it is [`Command::Stop`] with the reason, the caller stops the camera. Other law
-/// failures are errors.
-pub(crate) fn command(
-    guard: Option<&mut FovGuard>,
-    k: &Intrinsics,
-    cur: &[Vector3<f64>],
-    tgt: &[Vector3<f64>],
-    law: &Law,
-) -> Result<Command, SimError> {
-    let mut guard = guard;
-    // Phase 1 runs far from the goal by construction (the features do not fit the view): an
-    // adaptive gain applies its far-away value λ∞ there.
-    let lambda = match law.gain {
-        Gain::Constant { lambda } => lambda,
-        Gain::Adaptive(a) => a.at_infinity,
-    };
-    if let Some(g) = guard.as_deref_mut() {
-        match g.step(k, cur, lambda) {
-            Ok(Some(raw)) => return Ok(Command::Move { raw, phase: 1 }),
-            Ok(None) => {}
-            Err(e @ FovError::NonFiniteTwist { .. }) => {
-                return Ok(Command::Stop {
-                    reason: e.to_string(),
-                    phase: 1,
-                })
-            }
-            Err(e) => return Err(e.into()),
-        }
-    }
-    match law.twist_unchecked(cur, tgt) {
-        Ok(raw) => Ok(Command::Move {
-            raw: match guard {
-                Some(g) => g.blend(raw),
-                None => raw,
-            },
-            phase: 2,
-        }),
-        Err(e @ crate::control::LawError::NonFinite) => Ok(Command::Stop {
-            reason: e.to_string(),
-            phase: 2,
-        }),
-        Err(e) => Err(e.into()),
-    }
 }
 
 /// Times at which the second difference of ‖e(t)‖ changes sign.

@@ -1,6 +1,7 @@
 use super::*;
 use crate::analysis::equilibria;
 use crate::control::{law, Law};
+use crate::step::{command, Command};
 
 pub(crate) fn paper_target() -> Vec<Vector3<f64>> {
     let s = include_str!("../../datasets/paper_target_37.json");

@@ -8,7 +8,7 @@
 
 use super::{inflection_times, Pivot, SimConfig, SimError, Summary};
 
-use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Sphere};
+use crate::fov::{ellipse_at, shared_radius, swept_region, FovGuard, PixelEllipse};
 use crate::frontend::depth::{add_stereo_noise, DepthImage};
 pub use crate::frontend::tracker::{
     MatchReport, Matched, ReacquireStats, TrackingConfig, VisualTracker,
@@ -319,16 +319,8 @@ pub fn run_vision(
         None
     };
     let recovery = guard.as_ref().and_then(|g| g.plan);
-    let radius = Sphere::wrapping(&init_pts)
-        .radius
-        .max(Sphere::wrapping(&targets).radius);
-    let target_ellipse = project_sphere(
-        &k,
-        &Sphere {
-            centre: centroid(&targets),
-            radius,
-        },
-    );
+    let radius = shared_radius(&init_pts, &targets);
+    let target_ellipse = ellipse_at(&k, centroid(&targets), radius);
     let swept: Vec<PixelEllipse> =
         swept_region(&k, &centroid(&init_pts), &centroid(&targets), radius, 60)
             .into_iter()
@@ -487,13 +479,7 @@ pub fn run_vision(
                     state: st.state,
                     sample: Some(sample),
                     last,
-                    current_ellipse: project_sphere(
-                        &k,
-                        &Sphere {
-                            centre: centroid(&fr.set.current),
-                            radius,
-                        },
-                    ),
+                    current_ellipse: ellipse_at(&k, centroid(&fr.set.current), radius),
                     target_ellipse,
                     swept: &swept,
                     depth: &f.depth.data,

@@ -117,7 +117,7 @@ pub fn vp_exponential_map(twist: &[f64; 6], dt: f64) -> Result<Pose, VisionError
 
 /// `vpVelocityTwistMatrix(bMc) · ξ`: the camera-frame twist `ξ` expressed in frame `b`
 /// (`b_from_cam`, e.g. the hand-eye `ee_from_camera`). The reference of
-/// [`crate::geometry::twist_in_frame`].
+/// [`crate::control::twist_in_frame`].
 pub fn vp_velocity_twist(b_from_cam: &Pose, twist: &[f64; 6]) -> Result<[f64; 6], VisionError> {
     if twist.iter().any(|x| !x.is_finite()) {
         return Err(VisionError::InvalidArgument("non-finite twist".into()));

@@ -28,14 +28,11 @@ mod overlay;
 mod tests;
 mod video;
 
+pub use overlay::{render_overlay, write_keyframe};
 pub use video::VideoSink;
 
 use super::ReportError;
 use crate::fov::PixelEllipse;
-use crate::imageio::encode_png;
-use opencv::prelude::*;
-use overlay::render_mat;
-use std::path::Path;
 
 /// What to draw over one camera image.
 #[derive(Debug, Clone, Copy)]
@@ -70,21 +67,6 @@ pub const MAX_DRAW_SIDE: u32 = 16_384;
 
 // ---------------------------------------------------------------------------------------------
 // Public API
-
-/// Draw `o` over its grey image; returns BGR 8-bit pixels, `width * height * 3` bytes, no padding.
-pub fn render_overlay(o: &Overlay) -> Result<Vec<u8>, ReportError> {
-    let label = "camera view";
-    let mat = render_mat(o, label)?;
-    Ok(mat.data_bytes().map_err(cv(label))?.to_vec())
-}
-
-/// Render `o` and write it as a PNG at `path` (atomically).
-pub fn write_keyframe(path: &Path, o: &Overlay) -> Result<(), ReportError> {
-    let label = path.display().to_string();
-    let mat = render_mat(o, &label)?;
-    let png = encode_png(&mat, &label)?;
-    Ok(crate::imageio::write_file(path, &png)?)
-}
 
 // ---------------------------------------------------------------------------------------------
 // Errors and checks

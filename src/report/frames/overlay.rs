@@ -5,11 +5,13 @@
 
 use super::{check_draw_size, cv, plot_err, Overlay, ReportError};
 use crate::fov::PixelEllipse;
+use crate::imageio::encode_png;
 use crate::report::clip::Rect;
 use opencv::core::{self, Mat, Point, Scalar, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 use std::collections::HashMap;
+use std::path::Path;
 
 // Colours, BGR.
 const ORANGE: Scalar = Scalar::new(0.0, 140.0, 255.0, 0.0);
@@ -30,6 +32,21 @@ const BOX_KEEP: f64 = 0.25;
 const SHIFT: i32 = 4;
 const ONE: f64 = (1 << SHIFT) as f64;
 /// Geometry is clipped to the image grown by this margin (px), beyond any stroke width.
+/// Draw `o` over its grey image; returns BGR 8-bit pixels, `width * height * 3` bytes, no padding.
+pub fn render_overlay(o: &Overlay) -> Result<Vec<u8>, ReportError> {
+    let label = "camera view";
+    let mat = render_mat(o, label)?;
+    Ok(mat.data_bytes().map_err(cv(label))?.to_vec())
+}
+
+/// Render `o` and write it as a PNG at `path` (atomically).
+pub fn write_keyframe(path: &Path, o: &Overlay) -> Result<(), ReportError> {
+    let label = path.display().to_string();
+    let mat = render_mat(o, &label)?;
+    let png = encode_png(&mat, &label)?;
+    Ok(crate::imageio::write_file(path, &png)?)
+}
+
 const CLIP_MARGIN: f64 = 32.0;
 const FONT: i32 = imgproc::FONT_HERSHEY_SIMPLEX;
 

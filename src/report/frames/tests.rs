@@ -3,10 +3,13 @@
 
 use super::overlay::{ascii_text, clip_polygon, clip_segment, Pt};
 use super::*;
+use crate::imageio::encode_png;
 use crate::imageio::ImageError;
 use crate::report::clip::Rect;
 use opencv::core::{self, Mat};
+use opencv::prelude::*;
 use opencv::videoio;
+use std::path::Path;
 
 const W: u32 = 640;
 const H: u32 = 480;

@@ -1,7 +1,8 @@
 //! [`VideoSink`]: rendered overlays appended to an MJPG `.avi` through OpenCV's `videoio`,
 //! written to a temporary beside the target and renamed by [`VideoSink::finish`].
 
-use super::{check_draw_size, cv, plot_err, render_mat, Overlay, ReportError};
+use super::overlay::render_mat;
+use super::{check_draw_size, cv, plot_err, Overlay, ReportError};
 use crate::atomic::AtomicFile;
 use opencv::core::Size;
 use opencv::prelude::*;
