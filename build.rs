@@ -235,7 +235,7 @@ mod ros2 {
     use std::fs;
     use std::path::{Path, PathBuf};
 
-    pub const BRIDGE: &str = "src/vision/dds.rs";
+    pub const BRIDGE: &str = "src/ros/dds.rs";
 
     /// The messages vs3d publishes and subscribes to (their dependencies come along).
     const ROOTS: &[&str] = &[

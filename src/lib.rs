@@ -25,6 +25,7 @@ pub mod linalg;
 pub mod numfmt;
 pub mod report;
 pub mod robot;
+pub mod ros;
 #[cfg(feature = "vision")]
 pub mod runner;
 pub mod sim;

@@ -209,24 +209,9 @@ pub fn ros_domain(flag: Option<u32>) -> anyhow::Result<u32> {
     }
 }
 
-/// Open a robot output: `ros2:TOPIC` here (it needs the DDS side of the bridge), everything else
-/// through [`vs3d::robot::open_sink`].
+/// Open a robot output ([`vs3d::robot::open_sink_in_domain`]: `ros2:TOPIC` on `ros_domain`).
 pub fn open_robot(spec: &str, ros_domain: u32) -> anyhow::Result<Box<dyn vs3d::robot::TwistSink>> {
-    if let Some(topic) = spec.strip_prefix("ros2:") {
-        #[cfg(feature = "ros2")]
-        {
-            let sink = vs3d::vision::dds::Ros2TwistSink::open(topic, ros_domain, "camera", "ee")?;
-            return Ok(Box::new(sink));
-        }
-        #[cfg(not(feature = "ros2"))]
-        {
-            let _ = ros_domain;
-            anyhow::bail!(
-                "--robot ros2:{topic}: this vs3d was built without ROS 2; run `scripts/setup --ros2`, then `cargo build --release --features ros2`"
-            );
-        }
-    }
-    Ok(vs3d::robot::open_sink(spec)?)
+    Ok(vs3d::robot::open_sink_in_domain(spec, ros_domain)?)
 }
 
 /// Streams a simulation's commands to a robot output at the pace of the simulated clock.

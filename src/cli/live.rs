@@ -125,7 +125,8 @@ impl SourceArgs {
 
 #[cfg(feature = "ros2")]
 fn open_ros2(a: &SourceArgs, domain: u32) -> anyhow::Result<Box<dyn FrameSource>> {
-    use vs3d::vision::dds::{CameraTopics, Ros2Source, DEFAULT_PREFIX};
+    use vs3d::ros::{CameraTopics, DEFAULT_PREFIX};
+    use vs3d::source::ros2::Ros2Source;
     let spec = a.source.as_str();
     let prefix = spec.strip_prefix("ros2:").unwrap_or(DEFAULT_PREFIX);
     let topics = CameraTopics::with(

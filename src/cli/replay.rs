@@ -99,7 +99,7 @@ pub struct ReplayOpts {
     /// PREFIX/color/camera_info (sensor_msgs/msg/CameraInfo, zero distortion).
     #[arg(long, default_value = vs3d::dataset::bag::DEFAULT_PREFIX, value_name = "PREFIX", help_heading = "Sequence")]
     pub bag_prefix: String,
-    /// Bag colour topic, replacing PREFIX/color/image_raw.
+    /// Bag colour topic, replacing PREFIX/color/image_raw (a relative name is under PREFIX, as in ROS 2).
     #[arg(
         id = "bag_colour_topic",
         long = "colour-topic",
@@ -107,7 +107,7 @@ pub struct ReplayOpts {
         help_heading = "Sequence"
     )]
     pub colour_topic: Option<String>,
-    /// Bag depth topic (registered to colour), replacing PREFIX/aligned_depth_to_color/image_raw.
+    /// Bag depth topic (registered to colour), replacing PREFIX/aligned_depth_to_color/image_raw (relative: under PREFIX).
     #[arg(
         id = "bag_depth_topic",
         long = "depth-topic",
@@ -115,7 +115,7 @@ pub struct ReplayOpts {
         help_heading = "Sequence"
     )]
     pub depth_topic: Option<String>,
-    /// Bag camera info topic of the colour camera, replacing PREFIX/color/camera_info.
+    /// Bag camera info topic of the colour camera, replacing PREFIX/color/camera_info (relative: under PREFIX).
     #[arg(
         id = "bag_info_topic",
         long = "info-topic",
@@ -185,19 +185,15 @@ impl ReplayOpts {
             .opts)
     }
 
-    /// The bag topics: the prefix's, each replaced by its own flag when given.
+    /// The bag topics: the prefix's, each replaced by its own flag when given (ROS 2's rule,
+    /// [`vs3d::ros::names`]: a relative name is under the prefix, an absolute one as it is).
     pub fn bag_topics(&self) -> BagTopics {
-        let mut t = BagTopics::with_prefix(&self.bag_prefix);
-        for (slot, flag) in [
-            (&mut t.colour, &self.colour_topic),
-            (&mut t.depth, &self.depth_topic),
-            (&mut t.info, &self.info_topic),
-        ] {
-            if let Some(v) = flag {
-                slot.clone_from(v);
-            }
-        }
-        t
+        BagTopics::with(
+            &self.bag_prefix,
+            self.colour_topic.as_deref(),
+            self.depth_topic.as_deref(),
+            self.info_topic.as_deref(),
+        )
     }
 
     /// Open the sequence and build the replay configuration.

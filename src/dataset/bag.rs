@@ -15,7 +15,7 @@
 //!   rectified images: the distortion model must be `plumb_bob` (or empty, `none`) with an
 //!   all-zero `d`.
 //!
-//! Messages must be CDR-encoded (`message_encoding` `cdr`; decoded by [`super::cdr`]) with the
+//! Messages must be CDR-encoded (`message_encoding` `cdr`; decoded by [`crate::ros::cdr`]) with the
 //! MCAP schema names above. Colour and depth are paired by header stamp (exact equality of `sec`
 //! and `nanosec`); the unpaired ones are skipped and counted ([`BagInfo`]). Pair `K` (counted
 //! from 0 in stamp order) is frame `K` of the sequence, at `t` = its stamp minus the first
@@ -29,11 +29,12 @@
 //! hold that log time are read), so memory stays flat however long the bag. A file without a
 //! summary (an unfinished or truncated recording) is an error.
 
-use super::cdr::{CameraInfo, Image, Time};
-use super::ros_image::{self, ImageRef};
 use super::{frame_err, manifest_err, DatasetError};
 use crate::camera::Intrinsics;
 use crate::frontend::depth::DepthImage;
+use crate::ros::cdr::{CameraInfo, Image, Time};
+use crate::ros::image::{self as ros_image, ImageRef};
+use crate::ros::CameraTopics;
 use mcap::sans_io::{
     IndexedReadEvent, IndexedReader, IndexedReaderOptions, SummaryReadEvent, SummaryReader,
     SummaryReaderOptions,
@@ -47,8 +48,8 @@ use std::path::{Path, PathBuf};
 
 /// rosbag2's metadata file of a bag directory.
 pub const METADATA: &str = "metadata.yaml";
-/// `realsense2_camera`'s default topic prefix (namespace `camera`, node `camera`).
-pub const DEFAULT_PREFIX: &str = "/camera/camera";
+/// `realsense2_camera`'s default topic prefix: the one of [`crate::ros`].
+pub use crate::ros::DEFAULT_PREFIX;
 /// Schema names the channels must have.
 pub const IMAGE_SCHEMA: &str = "sensor_msgs/msg/Image";
 pub const CAMERA_INFO_SCHEMA: &str = "sensor_msgs/msg/CameraInfo";
@@ -60,31 +61,9 @@ const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
 /// so the file size is not the bound here.
 const MAX_RECORD_BYTES: usize = 1 << 30;
 
-/// The three topics read from a bag.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
-pub struct BagTopics {
-    pub colour: String,
-    pub depth: String,
-    pub info: String,
-}
-
-impl BagTopics {
-    /// `realsense2_camera`'s topics under `prefix` (e.g. `/camera/camera`).
-    pub fn with_prefix(prefix: &str) -> Self {
-        let p = prefix.trim_end_matches('/');
-        BagTopics {
-            colour: format!("{p}/color/image_raw"),
-            depth: format!("{p}/aligned_depth_to_color/image_raw"),
-            info: format!("{p}/color/camera_info"),
-        }
-    }
-}
-
-impl Default for BagTopics {
-    fn default() -> Self {
-        BagTopics::with_prefix(DEFAULT_PREFIX)
-    }
-}
+/// The three topics read from a bag: [`crate::ros::CameraTopics`], named by ROS 2's rule
+/// ([`crate::ros::names`]) as the live topics are.
+pub type BagTopics = CameraTopics;
 
 /// What the bag held, for the replay summary.
 #[derive(Debug, Clone, Serialize)]
@@ -906,7 +885,7 @@ mod tests {
 
     #[test]
     fn topics_follow_the_prefix() {
-        let t = BagTopics::with_prefix("/cam/");
+        let t = BagTopics::under("/cam/");
         assert_eq!(t.colour, "/cam/color/image_raw");
         assert_eq!(t.depth, "/cam/aligned_depth_to_color/image_raw");
         assert_eq!(t.info, "/cam/color/camera_info");
@@ -919,7 +898,7 @@ mod tests {
     #[test]
     fn only_rectified_camera_infos_are_accepted() {
         let mut ci = CameraInfo {
-            header: super::super::cdr::Header {
+            header: crate::ros::cdr::Header {
                 stamp: Time { sec: 0, nanosec: 0 },
                 frame_id: "",
             },

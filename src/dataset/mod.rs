@@ -27,12 +27,10 @@
 //! commanded camera body twists (m/s, rad/s). Frame `index` values must strictly increase (a
 //! gap is a dropped frame, reported by replay), and so must `t`.
 pub mod bag;
-pub mod cdr;
 pub mod manifest;
 pub mod reader;
 pub mod register;
 pub mod replay;
-pub mod ros_image;
 pub mod sequence;
 pub mod source;
 pub mod tum;

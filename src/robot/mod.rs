@@ -16,11 +16,13 @@
 //! hand-eye transform, [`crate::control::twist_in_frame`]), `state` one of [`OutputState`].
 //! Pure Rust over `std::net`; ROS 2 sinks plug in through the same trait.
 
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod signals;
 pub mod sinks;
 pub mod watchdog;
 
-pub use sinks::{open_sink, MemorySink, NullSink, StdoutSink, UdpSink};
+pub use sinks::{open_sink, open_sink_in_domain, MemorySink, NullSink, StdoutSink, UdpSink};
 pub use watchdog::Watchdog;
 
 use crate::control::{Saturation, Twist};

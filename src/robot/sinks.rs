@@ -6,7 +6,29 @@ use std::io::Write;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::sync::{Arc, Mutex};
 
-/// `--robot SPEC`: `none`, `stdout` or `udp:HOST:PORT`.
+/// `--robot SPEC` with `ros2:TOPIC` on ROS 2 domain `ros_domain` (feature `ros2`:
+/// [`super::ros2::Ros2TwistSink`], `header.frame_id` `camera` or `ee`); any other spec as
+/// [`open_sink`].
+pub fn open_sink_in_domain(spec: &str, ros_domain: u32) -> Result<Box<dyn TwistSink>, SinkError> {
+    let Some(topic) = spec.strip_prefix("ros2:") else {
+        return open_sink(spec);
+    };
+    #[cfg(feature = "ros2")]
+    {
+        let sink = super::ros2::Ros2TwistSink::open(topic, ros_domain, "camera", "ee")?;
+        Ok(Box::new(sink))
+    }
+    #[cfg(not(feature = "ros2"))]
+    {
+        let _ = (topic, ros_domain);
+        Err(SinkError::Spec {
+            spec: spec.to_string(),
+            msg: "this vs3d was built without ROS 2; run `scripts/setup --ros2`, then `cargo build --release --features ros2`".into(),
+        })
+    }
+}
+
+/// `--robot SPEC`: `none`, `stdout` or `udp:HOST:PORT` (`ros2:TOPIC`: [`open_sink_in_domain`]).
 pub fn open_sink(spec: &str) -> Result<Box<dyn TwistSink>, SinkError> {
     let bad = |msg: String| SinkError::Spec {
         spec: spec.to_string(),

@@ -12,6 +12,8 @@ use thiserror::Error;
 
 #[cfg(feature = "realsense")]
 pub mod realsense;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 
 #[derive(Debug, Error)]
 pub enum SourceError {

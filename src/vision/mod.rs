@@ -23,8 +23,6 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bench;
-#[cfg(feature = "ros2")]
-pub mod dds;
 mod ffi;
 mod klt;
 mod matcher;

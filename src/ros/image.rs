@@ -1,5 +1,5 @@
 //! What vs3d takes from ROS 2 camera messages, for every reader of them: rosbag2 bags
-//! ([`super::bag`]) and the live DDS source (`vision::dds`, feature `ros2`), so that a bag and
+//! ([`crate::dataset::bag`]) and the live DDS source ([`crate::source::ros2`], feature `ros2`), so that a bag and
 //! the stream it was recorded from give the same frames.
 //!
 //! * `sensor_msgs/msg/Image`, colour: `rgb8` and `bgr8` turn grey by OpenCV's `cvtColor`, bit for
