@@ -801,7 +801,7 @@ fn no_import_cycle_between_src_files() {
         "files not placed in the module tree: {missed:?}"
     );
     for (from, to) in [
-        ("src/runner.rs", "src/step.rs"),
+        ("src/runner/mod.rs", "src/step.rs"),
         ("src/fov/recovery.rs", "src/fov/mod.rs"),
         ("src/robot/mod.rs", "src/control/twist.rs"),
         ("src/cli/replay.rs", "src/dataset/replay.rs"),

@@ -14,10 +14,10 @@ use vs3d::control::Saturation;
 use vs3d::dataset::replay::{ReplayRow, RowCsv};
 use vs3d::dataset::{Sequence, SequenceWriter};
 use vs3d::fov::FovGuard;
-use vs3d::frontend::tracker::{MatchReport, VisualTracker};
+use vs3d::frontend::tracker::VisualTracker;
 use vs3d::robot::watchdog::{auto_timeout, FramePeriod, WATCHDOG_AUTO_MS};
 use vs3d::robot::{OutputState, SafeOutput, Watchdog};
-use vs3d::runner::{run, Outcome, RunConfig};
+use vs3d::runner::{first_match, run, FirstMatch, Outcome, RunConfig};
 use vs3d::source::{FrameSource, SourceError};
 
 /// Live mode: servo a camera back to a target view, streaming velocities to a robot.
@@ -500,8 +500,10 @@ impl Servo {
         // When the frame the runner is working on arrived (set by TimedSource; the first frame's
         // latency also includes the initial matching).
         let arrived = std::rc::Rc::new(std::cell::Cell::new(Instant::now()));
-        let (matching, first_error, mut guard) = match tracker.start(&first.grey, &first.depth) {
-            Ok(m) => {
+        let reacquire = cfg.tracking.reacquire.is_some();
+        let (matching, first_error, mut guard) = match first_match(&mut tracker, &first, reacquire)
+        {
+            Ok(FirstMatch::Matched(m)) => {
                 let guard = if self.fov_guard {
                     Some(FovGuard::new(&k, &m.initial, &m.targets, self.margin)?)
                 } else {
@@ -509,13 +511,7 @@ impl Servo {
                 };
                 (m.report, None, guard)
             }
-            Err(vs3d::frontend::FrontendError::Matching(e)) if cfg.tracking.reacquire.is_some() => {
-                (
-                    MatchReport::none(tracker.reference_keypoints_count()),
-                    Some(e),
-                    None,
-                )
-            }
+            Ok(FirstMatch::Holding { report, error }) => (report, Some(error), None),
             Err(e) => {
                 out.lock()
                     .expect("output")

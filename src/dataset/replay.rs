@@ -266,14 +266,9 @@ pub fn replay(
     };
     // A first frame that does not match is not the end: replay holds (zero twist) and
     // re-acquires on the following frames, as a servo loop would.
-    let (matching, initial_match_error) = match tracker.start(&first.grey, &first.depth) {
-        Ok(m) => (m.report, None),
-        Err(crate::frontend::FrontendError::Matching(e)) if cfg.tracking.reacquire.is_some() => (
-            MatchReport::none(tracker.reference_keypoints_count()),
-            Some(e),
-        ),
-        Err(e) => return Err(setup(e)),
-    };
+    let start = crate::runner::first_match(&mut tracker, &first, cfg.tracking.reacquire.is_some())
+        .map_err(setup)?;
+    let (matching, initial_match_error) = start.into_report();
     let world_from_des: Option<Rigid> = target.world_from_cam;
 
     let mut summary = ReplaySummary {

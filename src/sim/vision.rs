@@ -299,9 +299,15 @@ pub fn run_vision(
         .next_frame()
         .map_err(|e| SimError::Invalid(e.to_string()))?
         .ok_or_else(|| SimError::Invalid("the simulation delivered no frame".into()))?;
-    let matched = tracker
-        .start(&first.grey, &first.depth)
-        .map_err(|e| SimError::Invalid(e.to_string()))?;
+    // The shared first match; the rendered loop needs the matched features from its first
+    // frame (its tracks and key frames start from them), so a miss is an error here.
+    let matched = match crate::runner::first_match(&mut tracker, &first, false) {
+        Ok(crate::runner::FirstMatch::Matched(m)) => m,
+        Ok(crate::runner::FirstMatch::Holding { error, .. }) => {
+            return Err(SimError::Invalid(error))
+        }
+        Err(e) => return Err(SimError::Invalid(e.to_string())),
+    };
     let Matched {
         ids,
         targets,

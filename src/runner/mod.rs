@@ -10,6 +10,10 @@
 //! stops with the reason. The command goes to the source ([`FrameSource::command`]: the
 //! simulated camera moves) after the observer has seen the frame. Nothing is printed here.
 
+mod start;
+
+pub use start::{first_match, FirstMatch};
+
 use crate::camera::Intrinsics;
 use crate::control::{projection_norms, Saturation, Twist};
 use crate::fov::FovGuard;
