@@ -345,26 +345,13 @@ impl Tree {
                     i = k;
                     continue;
                 }
-                Tok::Ident(w) if w == "macro_rules" && at_module_scope(&stack) => {
-                    if let (Some(Tok::Punct('!')), Some(name)) = (toks.get(i + 1), ident(i + 2)) {
+                Tok::Ident(w) if at_module_scope(&stack) && is_item_start(&toks, i, w) => {
+                    // `macro_rules! name` or `fn name`, `struct name`, …
+                    let at = if w == "macro_rules" { i + 2 } else { i + 1 };
+                    if let Some(name) = ident(at) {
                         let here = current(&stack);
-                        self.modules
-                            .entry(here)
-                            .or_default()
-                            .defined
-                            .insert(name.to_string());
-                    }
-                }
-                Tok::Ident(w) if ITEM_KEYWORDS.contains(&w.as_str()) && at_module_scope(&stack) => {
-                    if let Some(name) = ident(i + 1) {
-                        if !ITEM_KEYWORDS.contains(&name) && name != "_" {
-                            let here = current(&stack);
-                            self.modules
-                                .entry(here)
-                                .or_default()
-                                .defined
-                                .insert(name.to_string());
-                        }
+                        let m = self.modules.entry(here).or_default();
+                        m.defined.insert(name.to_string());
                     }
                 }
                 Tok::Ident(w) => {
@@ -536,6 +523,16 @@ impl Tree {
         }
         g
     }
+}
+
+/// Whether the word `w` at `i` starts an item that names something: `macro_rules!`, or an item
+/// keyword followed by a name (not `const fn`, not `const _`).
+fn is_item_start(toks: &[Tok], i: usize, w: &str) -> bool {
+    if w == "macro_rules" {
+        return toks.get(i + 1) == Some(&Tok::Punct('!'));
+    }
+    ITEM_KEYWORDS.contains(&w)
+        && matches!(toks.get(i + 1), Some(Tok::Ident(n)) if !ITEM_KEYWORDS.contains(&n.as_str()) && n != "_")
 }
 
 /// Whether the `use` at `i` is `pub` (`pub use`, `pub(crate) use`, …).

@@ -6,7 +6,7 @@
 
 #include <dds/dds.h>
 
-#include "vs3d/src/vision/dds.rs.h" // RosImage, RosCameraInfo (shared structs of the bridge)
+#include "vs3d/src/ros/dds.rs.h" // RosImage, RosCameraInfo (shared structs of the bridge)
 #include "vs3d_ros2.h"
 
 namespace vs3d {
