@@ -32,10 +32,12 @@ pub mod linalg;
 pub mod numfmt;
 pub mod report;
 pub mod robot;
+pub mod ros;
 #[cfg(feature = "vision")]
 pub mod runner;
 pub mod sim;
 pub mod source;
+pub mod step;
 pub mod trace;
 #[cfg(feature = "vision")]
 pub mod vision;

@@ -7,18 +7,17 @@ use super::args::*;
 use super::replay::ReplayOpts;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use vs3d::control::Saturation;
-use vs3d::dataset::replay::{ReplayRow, CSV_HEADER};
+use vs3d::dataset::replay::{ReplayRow, RowCsv};
 use vs3d::dataset::{Sequence, SequenceWriter};
 use vs3d::fov::FovGuard;
-use vs3d::frontend::tracker::{MatchReport, VisualTracker};
+use vs3d::frontend::tracker::VisualTracker;
 use vs3d::robot::watchdog::{auto_timeout, FramePeriod, WATCHDOG_AUTO_MS};
 use vs3d::robot::{OutputState, SafeOutput, Watchdog};
-use vs3d::runner::{run, Outcome, RunConfig};
+use vs3d::runner::{first_match, run, FirstMatch, Outcome, RunConfig};
 use vs3d::source::{FrameSource, SourceError};
 
 /// Live mode: servo a camera back to a target view, streaming velocities to a robot.
@@ -144,7 +143,8 @@ impl SourceArgs {
 
 #[cfg(feature = "ros2")]
 fn open_ros2(a: &SourceArgs, domain: u32) -> anyhow::Result<Box<dyn FrameSource>> {
-    use vs3d::vision::dds::{CameraTopics, Ros2Source, DEFAULT_PREFIX};
+    use vs3d::ros::{CameraTopics, DEFAULT_PREFIX};
+    use vs3d::source::ros2::Ros2Source;
     let spec = a.source.as_str();
     let prefix = spec.strip_prefix("ros2:").unwrap_or(DEFAULT_PREFIX);
     let topics = CameraTopics::with(
@@ -472,9 +472,8 @@ impl Servo {
         }
         let mut csv = match &self.out {
             Some(d) => {
-                let mut f = vs3d::atomic::AtomicFile::create(&d.join("live.csv"))
+                let f = RowCsv::create(&d.join("live.csv"), &["latency_ms"])
                     .with_context(|| format!("{}", d.join("live.csv").display()))?;
-                writeln!(f, "{CSV_HEADER},latency_ms")?;
                 Some(f)
             }
             None => None,
@@ -520,8 +519,10 @@ impl Servo {
         // When the frame the runner is working on arrived (set by TimedSource; the first frame's
         // latency also includes the initial matching).
         let arrived = std::rc::Rc::new(std::cell::Cell::new(Instant::now()));
-        let (matching, first_error, mut guard) = match tracker.start(&first.grey, &first.depth) {
-            Ok(m) => {
+        let reacquire = cfg.tracking.reacquire.is_some();
+        let (matching, first_error, mut guard) = match first_match(&mut tracker, &first, reacquire)
+        {
+            Ok(FirstMatch::Matched(m)) => {
                 let guard = if self.fov_guard {
                     Some(FovGuard::new(&k, &m.initial, &m.targets, self.margin)?)
                 } else {
@@ -529,13 +530,7 @@ impl Servo {
                 };
                 (m.report, None, guard)
             }
-            Err(vs3d::frontend::FrontendError::Matching(e)) if cfg.tracking.reacquire.is_some() => {
-                (
-                    MatchReport::none(tracker.reference_keypoints_count()),
-                    Some(e),
-                    None,
-                )
-            }
+            Ok(FirstMatch::Holding { report, error }) => (report, Some(error), None),
             Err(e) => {
                 out.lock()
                     .expect("output")
@@ -600,7 +595,7 @@ impl Servo {
             let row = ReplayRow::from_outcome(o, world_from_des.as_ref(), prev);
             prev = Some(o.frame.number);
             if let Some(f) = csv.as_mut() {
-                writeln!(f, "{},{latency:.3}", row.to_csv())
+                f.write_row(&row, &[format!("{latency:.3}")])
                     .map_err(|e| format!("live.csv: {e}"))?;
             }
             if let Some(w) = recorder.as_mut() {
@@ -710,6 +705,7 @@ impl Servo {
         };
         let complete = stop_reason.is_none();
         if let Some(f) = csv {
+            let f = f.finish().context("live.csv")?;
             if complete {
                 f.commit()?;
             } else if let Some(d) = &self.out {
@@ -905,7 +901,7 @@ impl LiveView {
 
     /// Draw and show one frame; `true` when the user asked to quit.
     fn show(&mut self, o: &Outcome, caption: &str) -> anyhow::Result<bool> {
-        use vs3d::fov::{project_sphere, Sphere};
+        use vs3d::fov::{ellipse_at, shared_radius};
         use vs3d::geometry::centroid;
         self.reacquired
             .extend(o.step.added.iter().map(|(id, _)| *id));
@@ -918,18 +914,9 @@ impl LiveView {
                     .zip(&f.pixels)
                     .map(|(id, (u, v))| (*id, *u, *v))
                     .collect();
-                let radius = Sphere::wrapping(&f.set.current)
-                    .radius
-                    .max(Sphere::wrapping(&f.set.target).radius);
-                let ell = |pts: &[nalgebra::Vector3<f64>]| {
-                    project_sphere(
-                        &self.k,
-                        &Sphere {
-                            centre: centroid(pts),
-                            radius,
-                        },
-                    )
-                };
+                let radius = shared_radius(&f.set.current, &f.set.target);
+                let ell =
+                    |pts: &[nalgebra::Vector3<f64>]| ellipse_at(&self.k, centroid(pts), radius);
                 (tracked, (ell(&f.set.current), ell(&f.set.target)))
             }
             None => (Vec::new(), (None, None)),

@@ -13,14 +13,16 @@
 //! ```
 //!
 //! in m/s and rad/s, `seq` strictly increasing from 0, `frame_id` `camera` or `ee` (with a
-//! hand-eye transform, [`crate::geometry::twist_in_frame`]), `state` one of [`OutputState`].
+//! hand-eye transform, [`crate::control::twist_in_frame`]), `state` one of [`OutputState`].
 //! Pure Rust over `std::net`; ROS 2 sinks plug in through the same trait.
 
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod signals;
 pub mod sinks;
 pub mod watchdog;
 
-pub use sinks::{open_sink, MemorySink, NullSink, StdoutSink, UdpSink};
+pub use sinks::{open_sink, open_sink_in_domain, MemorySink, NullSink, StdoutSink, UdpSink};
 pub use watchdog::Watchdog;
 
 use crate::control::{Saturation, Twist};
@@ -230,7 +232,7 @@ impl SafeOutput {
             Twist::zero()
         };
         let out = match &self.hand_eye {
-            Some(ee_from_cam) => crate::geometry::twist_in_frame(ee_from_cam, &cam),
+            Some(ee_from_cam) => crate::control::twist_in_frame(ee_from_cam, &cam),
             None => cam,
         };
         // Saturated in the frame it is sent in (the robot's limits apply there); `apply` also

@@ -9,7 +9,7 @@
 use super::{inflection_times, Pivot, SimConfig, SimError, Summary};
 
 use crate::depth_image::{add_stereo_noise, DepthImage};
-use crate::fov::{project_sphere, swept_region, FovGuard, PixelEllipse, Sphere};
+use crate::fov::{ellipse_at, shared_radius, swept_region, FovGuard, PixelEllipse};
 pub use crate::frontend::tracker::{
     MatchReport, Matched, ReacquireStats, TrackingConfig, VisualTracker,
 };
@@ -299,9 +299,15 @@ pub fn run_vision(
         .next_frame()
         .map_err(|e| SimError::Invalid(e.to_string()))?
         .ok_or_else(|| SimError::Invalid("the simulation delivered no frame".into()))?;
-    let matched = tracker
-        .start(&first.grey, &first.depth)
-        .map_err(|e| SimError::Invalid(e.to_string()))?;
+    // The shared first match; the rendered loop needs the matched features from its first
+    // frame (its tracks and key frames start from them), so a miss is an error here.
+    let matched = match crate::runner::first_match(&mut tracker, &first, false) {
+        Ok(crate::runner::FirstMatch::Matched(m)) => m,
+        Ok(crate::runner::FirstMatch::Holding { error, .. }) => {
+            return Err(SimError::Invalid(error))
+        }
+        Err(e) => return Err(SimError::Invalid(e.to_string())),
+    };
     let Matched {
         ids,
         targets,
@@ -319,16 +325,8 @@ pub fn run_vision(
         None
     };
     let recovery = guard.as_ref().and_then(|g| g.plan);
-    let radius = Sphere::wrapping(&init_pts)
-        .radius
-        .max(Sphere::wrapping(&targets).radius);
-    let target_ellipse = project_sphere(
-        &k,
-        &Sphere {
-            centre: centroid(&targets),
-            radius,
-        },
-    );
+    let radius = shared_radius(&init_pts, &targets);
+    let target_ellipse = ellipse_at(&k, centroid(&targets), radius);
     let swept: Vec<PixelEllipse> =
         swept_region(&k, &centroid(&init_pts), &centroid(&targets), radius, 60)
             .into_iter()
@@ -487,13 +485,7 @@ pub fn run_vision(
                     state: st.state,
                     sample: Some(sample),
                     last,
-                    current_ellipse: project_sphere(
-                        &k,
-                        &Sphere {
-                            centre: centroid(&fr.set.current),
-                            radius,
-                        },
-                    ),
+                    current_ellipse: ellipse_at(&k, centroid(&fr.set.current), radius),
                     target_ellipse,
                     swept: &swept,
                     depth: &f.depth.data,
