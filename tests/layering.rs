@@ -3,7 +3,7 @@
 //! This test reads every `src/**/*.rs` file (no build, no external crate), builds the graph of
 //! which file uses which, and fails naming each cycle with the names that tie it. A file `A`
 //! uses a file `B` when `A` names an item that `B` defines: a `use` (`crate::…`, `super::…`,
-//! `self::…`, a child module, `vs3d::…` from the binary) or a path in the code. A path is
+//! `self::…`, a child module, `vs3d::…` from the binary, or from the library, which names itself `vs3d`) or a path in the code. A path is
 //! followed through `pub use` re-exports to the file that defines the item (so `control/mod.rs`
 //! re-exporting `law.rs` does not make every user of `crate::control::Twist` a user of
 //! `mod.rs`); a glob (`use super::*`) or an item not found uses the module's own file. `mod x;`
@@ -401,7 +401,9 @@ impl Tree {
         let mut rest = &path[1..];
         match first.as_str() {
             "crate" => base.1.clear(),
-            "vs3d" if here.0 != self.lib => base = (self.lib, Vec::new()),
+            // The binary's name for the library, and the library's own (`extern crate self as
+            // vs3d` in src/lib.rs, so that `cli` reads the same in either crate).
+            "vs3d" => base = (self.lib, Vec::new()),
             "self" => {}
             "super" => {
                 base.1.pop();
