@@ -1,6 +1,11 @@
 //! Integration tests: run the real `vs3d` binary on real files (CLI contracts of issue #2).
 
+/// The report's starts (`vs3d paper`), shared instead of written again.
+#[path = "../src/cli/paper/scenario.rs"]
+mod scenario;
+
 use assert_cmd::Command;
+use scenario::Scenario;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
@@ -225,21 +230,14 @@ fn simulate_geometry_json_contract_and_outputs() {
         vs3d()
             .args(["simulate", "--geometry", "--target"])
             .arg(&tp)
-            .args([
-                "--axis",
-                "0,0,1",
-                "--angle",
-                "178",
-                "--translation=0,0,-0.12",
-                "--lambda",
-                "0.5",
-                "--dt",
-                "0.0333333",
-                "--duration",
-                "40",
-                "--json",
-                "--out",
-            ])
+            .args(
+                Scenario::fig3_pose()
+                    .lambda("0.5")
+                    .flag("--dt", "0.0333333")
+                    .duration(40.0)
+                    .args(["--json", "--out"])
+                    .words(),
+            )
             .arg(&out),
     );
     assert_eq!(v["converged"], true);
@@ -276,21 +274,15 @@ fn simulate_geometry_json_contract_and_outputs() {
 
 #[test]
 fn simulate_122deg_centroid_pivot_fast_and_ignore_fov() {
-    let v = run_json(vs3d().args([
-        "simulate",
-        "--geometry",
-        "--axis=0.2,-0.05,-0.98",
-        "--angle",
-        "122",
-        "--translation=0,0,-0.12",
-        "--pivot",
-        "centroid",
-        "--lambda",
-        "0.5",
-        "--duration",
-        "30",
-        "--json",
-    ]));
+    let v = run_json(
+        vs3d().args(["simulate", "--geometry"]).args(
+            Scenario::pose_122()
+                .lambda("0.5")
+                .duration(30.0)
+                .arg("--json")
+                .words(),
+        ),
+    );
     assert_eq!(v["converged"], true);
     assert!(v["inflection_times"].as_array().unwrap().len() <= 1);
     // Eq. (11) literally about the camera centre: the object leaves the view; --ignore-fov still converges.

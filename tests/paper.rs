@@ -276,16 +276,6 @@ fn quick_report_verdicts_are_pinned() {
     assert!(r.contains("features in view: 6 of 6"), "{r}");
     assert!(r.contains("‖Δω‖ 14.97 →"), "{r}");
     // Ranges where the value is a measurement of a run.
-    let num_after = |r: &str, key: &str| -> f64 {
-        let i = r.find(key).unwrap_or_else(|| panic!("{key:?} not in {r}")) + key.len();
-        r[i..]
-            .trim_start()
-            .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == 'e' || c == '-'))
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap_or_else(|_| panic!("no number after {key:?} in {r}"))
-    };
     let r = row("Prop. 1:");
     assert!(num_after(&r, "ŝ_c:") < 1e-9, "{r}");
     let r = row("Section III-A, (36)");
@@ -386,6 +376,124 @@ fn every_printed_command_runs_as_printed() {
         ran += 1;
     }
     assert!(ran >= 30);
+}
+
+/// The number right after `key` in `r` (a decimal or 1.2e-3 form).
+fn num_after(r: &str, key: &str) -> f64 {
+    let i = r.find(key).unwrap_or_else(|| panic!("{key:?} not in {r}")) + key.len();
+    r[i..]
+        .trim_start()
+        .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == 'e' || c == '-'))
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap_or_else(|_| panic!("no number after {key:?} in {r}"))
+}
+
+/// The values behind the verdicts (quick mode, seed 1): exact where the computation is exact
+/// and deterministic (the equation checks, the Prop. 3 counts with the seed, the geometric runs'
+/// counts), ranges where a run measures them (the vision runs: SIFT/KLT differ across builds).
+#[test]
+fn quick_report_values_are_pinned() {
+    let q = quick();
+    let rows = table(&q.md);
+    let row = |quantity: &str| -> String {
+        rows.iter()
+            .find(|r| r[1].starts_with(quantity))
+            .map(|r| r[3].clone())
+            .unwrap_or_else(|| panic!("no row {quantity:?}"))
+    };
+    // The equations as printed against the exact law: closed forms, exact to round-off.
+    let r = row("Eq. (28)");
+    assert!(
+        num_after(&r, "law (9):") < 1e-12 && num_after(&r, "(r = z),") < 1e-12,
+        "{r}"
+    );
+    let r = row("Eq. (29)");
+    assert!(r.contains("0.555 at the Fig. 3 start"), "{r}");
+    assert!(num_after(&r, "start;") < 1e-12, "{r}");
+    let r = row("Eq. (27)");
+    assert!(r.contains("0.432 at the Fig. 3 start"), "{r}");
+    assert!(num_after(&r, "start;") < 1e-12, "{r}");
+    let r = row("Eq. (30)");
+    assert!(r.contains("= 1.413;") && r.contains("S(r̂): 8.6e-4"), "{r}");
+    let r = row("Eq. (33)");
+    assert!(
+        r.contains("r̂_c: 2.000;") && r.contains("(32)): 2.0e-4"),
+        "{r}"
+    );
+    let r = row("Eq. (13b)");
+    for key in ["ŝ_c =", "e-"] {
+        assert!(r.contains(key), "{r}");
+    }
+    let twists: Vec<f64> = r
+        .split("ŝ_c = ")
+        .nth(1)
+        .unwrap()
+        .split(", ")
+        .map(|x| x.parse().unwrap())
+        .collect();
+    assert!(
+        twists.len() == 3 && twists.iter().all(|x| *x < 1e-12),
+        "{r}"
+    );
+    // Proposition 3 with seed 1: every one of the 2000 starts converges; the times are a
+    // measurement of the sampled loop (ranges).
+    let r = row("Prop. 3");
+    assert!(r.starts_with("2000 / 2000 converged (100.00 %)"), "{r}");
+    assert!((3.5..6.0).contains(&num_after(&r, "median")), "{r}");
+    assert!((4.0..8.0).contains(&num_after(&r, "p95")), "{r}");
+    assert!((5.0..20.0).contains(&num_after(&r, "max")), "{r}");
+    // Geometric runs: counts exact, times in ranges.
+    let r = row("Fig. 7 (simulation)");
+    assert!(
+        r.starts_with("1 of 6 leave") && r.contains("with the FoV guard: 0 of 6"),
+        "{r}"
+    );
+    assert!((2.0..4.0).contains(&num_after(&r, "first at")), "{r}");
+    let r = row("Fig. 4: 122° start");
+    assert!(r.starts_with("inflections: none;"), "{r}");
+    assert!((20.0..30.0).contains(&num_after(&r, "1 % at")), "{r}");
+    let r = row("Fig. 4: θ0 = 180°");
+    assert!(r.contains("ends at ‖e‖ = 1.0125 m"), "{r}");
+    assert!(num_after(&r, "max‖ω‖ =") < 1e-9, "{r}");
+    assert!((5.0..60.0).contains(&num_after(&r, "from")), "{r}");
+    let r = row("Prop. 2, eq. (22)");
+    assert!(r.contains("e^(−λt)‖e_I(0)‖) − 1∣ = 0.039;"), "{r}");
+    assert!(num_after(&r, "(1 − λ dt)^k:") < 1e-6, "{r}");
+    assert!(num_after(&r, "‖ê‖∣/‖ê‖ =") < 1e-12, "{r}");
+    let r = row("Lemma 1");
+    for run in ["178°", "170°", "160°", "180° (r = z)", "122°"] {
+        assert!(num_after(&r, &format!("{run} ")) <= 1e-3, "{run}: {r}");
+    }
+    let r = row("Fig. 6: the sufficient condition at 122°");
+    assert!(
+        r.starts_with(
+            "condition (initial and target ellipses inside V): false geometric, false vision"
+        ),
+        "{r}"
+    );
+    let r = row("Section III-A: the sufficient condition holds");
+    assert!(
+        r.contains("initial margin 60.8 px, target 41.3 px") && r.contains("37 of 37"),
+        "{r}"
+    );
+    let r = row("Fig. 9 right");
+    assert!(r.contains("γ′ = 0.949"), "{r}");
+    assert!((6.0..9.0).contains(&num_after(&r, "until")), "{r}");
+    // Vision runs: ranges.
+    let r = row("Fig. 2: number of matched features");
+    assert!(
+        num_after(&r, "vision:") >= 100.0 && num_after(&r, "matches,") >= 100.0,
+        "{r}"
+    );
+    let r = row("Fig. 3: simulation from the experiment's e(0)");
+    let x = num_after(&r, "mm =");
+    assert!((0.5..2.0).contains(&x), "{r}");
+    let r = row("Fig. 3: initial linear speed");
+    assert!((2.0..5.0).contains(&num_after(&r, "vision")), "{r}");
+    let r = row("Fig. 3: initial angular speed");
+    assert!((0.5..3.0).contains(&num_after(&r, "vision")), "{r}");
 }
 
 #[test]

@@ -9,9 +9,13 @@
 //! degrees). Convergence is the product's own criterion, ‖e‖ ≤ 1% ‖e(0)‖.
 
 mod common;
+/// The report's starts (`vs3d paper`), shared instead of written again.
+#[path = "../src/cli/paper/scenario.rs"]
+mod scenario;
 
 use assert_cmd::Command;
 use common::copy_dir;
+use scenario::Scenario;
 use serde_json::Value;
 
 fn run(args: &[&str]) -> (Value, String) {
@@ -63,23 +67,15 @@ fn paper_178deg_start_converges_in_the_vision_loop() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("run");
     let out_s = out.to_str().unwrap();
-    let (v, _) = run(&[
-        "simulate",
-        "--angle",
-        "178",
-        "--axis",
-        "0,0,1",
-        "--translation=0,0,-0.12",
-        "--lambda",
-        "0.5",
-        "--duration",
-        "24",
-        "--json",
-        "--keyframes",
-        "3",
-        "--out",
-        out_s,
-    ]);
+    let sc = Scenario::new()
+        .arg("simulate")
+        .args(Scenario::fig3_pose().words().iter().cloned())
+        .lambda("0.5")
+        .duration(24.0)
+        .arg("--json")
+        .flag("--keyframes", 3)
+        .flag("--out", out_s);
+    let (v, _) = run(&sc.strs());
     // Regression (issue #8, "the 178° run drops its tracks"): frame-to-frame KLT crept 3–4 px
     // during the rotation and the rigid-consistency check dropped ~176 of ~220 tracks; with
     // anchoring to the first frame (src/frontend/anchor.rs) ~156 remain (measured) and the
@@ -112,22 +108,14 @@ fn paper_178deg_start_converges_in_the_vision_loop() {
 
 #[test]
 fn paper_122deg_start_about_the_centroid_converges() {
-    let (v, _) = run(&[
-        "simulate",
-        "--axis=0.2,-0.05,-0.98",
-        "--angle",
-        "122",
-        "--translation=0,0,-0.12",
-        "--pivot",
-        "centroid",
-        "--lambda",
-        "0.5",
-        "--duration",
-        "24",
-        "--json",
-        "--keyframes",
-        "0",
-    ]);
+    let sc = Scenario::new()
+        .arg("simulate")
+        .args(Scenario::pose_122().words().iter().cloned())
+        .lambda("0.5")
+        .duration(24.0)
+        .arg("--json")
+        .flag("--keyframes", 0);
+    let (v, _) = run(&sc.strs());
     check_converged(&v, 10);
 }
 

@@ -4,15 +4,29 @@
 //! Every run is a `vs3d simulate` (or `basin`) command line: the report parses that very
 //! command with the subcommand's own clap parser and calls the same library functions, so the
 //! command printed next to each figure reproduces it exactly (each run also writes its usual
-//! `trajectory.csv`, `summary.json` and plots under `DIR/runs/NAME`). The stages are in
-//! `figures.rs`, the table and Markdown helpers in `text.rs`.
+//! `trajectory.csv`, `summary.json` and plots under `DIR/runs/NAME`). One file per figure
+//! group (`fig1.rs` … `beyond.rs`, listed in [`stages`]); the starts are built by
+//! `scenario.rs`, the runs one stage keeps for another are carried in [`Ctx::kept`]
+//! (`kept.rs`), shared helpers are in `common.rs`, the table and Markdown helpers in `text.rs`.
 
-mod figures;
+mod beyond;
+mod claims;
+mod common;
+mod equations;
+mod fig1;
+mod fig3;
+mod fig4;
+mod fig6;
+mod fov;
+mod kept;
+mod prop3;
+pub(crate) mod scenario;
 mod text;
 
 use super::common::SimArgs;
 use anyhow::Context;
 use clap::{Args, Parser};
+use scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use text::Row;
@@ -100,6 +114,8 @@ pub(crate) struct Ctx {
     /// `(figure, command)` in the order run.
     pub commands: Vec<(String, String)>,
     pub timings: Vec<(String, f64)>,
+    /// Runs kept by one stage for later ones (each stage's `keeps`/`needs`).
+    pub kept: kept::Kept,
 }
 
 impl Ctx {
@@ -114,11 +130,11 @@ impl Ctx {
         &mut self,
         figure: &str,
         name: &str,
-        args: &[&str],
+        args: &[String],
     ) -> anyhow::Result<SimArgs> {
         let out = self.path(&format!("runs/{name}"));
         let mut argv: Vec<String> = vec!["vs3d simulate".into()];
-        argv.extend(args.iter().map(|s| s.to_string()));
+        argv.extend(args.iter().cloned());
         argv.push("--out".into());
         argv.push(out);
         let mut a = SimulateLine::try_parse_from(&argv)
@@ -134,10 +150,10 @@ impl Ctx {
         &mut self,
         figure: &str,
         name: &str,
-        args: &[&str],
+        sc: &Scenario,
     ) -> anyhow::Result<super::simulate::GeometryRun> {
-        let mut full = vec!["--geometry"];
-        full.extend_from_slice(args);
+        let mut full = vec!["--geometry".to_string()];
+        full.extend_from_slice(sc.words());
         let a = self.simulate_line(figure, name, &full)?;
         super::simulate::run_geometry(&a).with_context(|| format!("{figure}: run {name}"))
     }
@@ -147,9 +163,9 @@ impl Ctx {
         &mut self,
         figure: &str,
         name: &str,
-        args: &[&str],
+        sc: &Scenario,
     ) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
-        let a = self.simulate_line(figure, name, args)?;
+        let a = self.simulate_line(figure, name, sc.words())?;
         super::simulate_vision::execute(&a).with_context(|| format!("{figure}: run {name}"))
     }
 
@@ -157,10 +173,10 @@ impl Ctx {
     pub fn basin(
         &mut self,
         figure: &str,
-        args: &[&str],
+        sc: &Scenario,
     ) -> anyhow::Result<vs3d::sim::basin::BasinResult> {
         let mut argv: Vec<String> = vec!["vs3d basin".into()];
-        argv.extend(args.iter().map(|s| s.to_string()));
+        argv.extend_from_slice(sc.words());
         let b = BasinLine::try_parse_from(&argv)
             .with_context(|| format!("internal: the command of {figure} does not parse"))?
             .args;
@@ -198,7 +214,82 @@ impl Ctx {
     }
 }
 
-type Stage = (&'static str, fn(&mut Ctx) -> anyhow::Result<()>);
+/// One stage of the report: a figure group or a set of claims.
+pub(crate) struct Stage {
+    pub name: &'static str,
+    pub run: fn(&mut Ctx) -> anyhow::Result<()>,
+    /// Runs it keeps in [`Ctx::kept`] for later stages.
+    pub keeps: &'static [&'static str],
+    /// Runs of earlier stages it reads from [`Ctx::kept`].
+    pub needs: &'static [&'static str],
+}
+
+/// Check that every run a stage reads from [`Ctx::kept`] is kept by an earlier stage, and that
+/// no two stages keep the same name.
+fn check_order(stages: &[Stage]) -> anyhow::Result<()> {
+    let mut kept: Vec<&str> = Vec::new();
+    for s in stages {
+        for n in s.needs {
+            anyhow::ensure!(
+                kept.contains(n),
+                "internal: stage “{}” needs run {n}, which no earlier stage keeps",
+                s.name
+            );
+        }
+        for k in s.keeps {
+            anyhow::ensure!(!kept.contains(k), "internal: run {k} is kept twice");
+            kept.push(k);
+        }
+    }
+    Ok(())
+}
+
+/// The stages in the order they run (and appear in the report).
+pub(crate) fn stages() -> Vec<Stage> {
+    let st = |name, run, keeps, needs| Stage {
+        name,
+        run,
+        keeps,
+        needs,
+    };
+    vec![
+        st("Fig. 1: rigid-displacement cloud", fig1::fig1, &[], &[]),
+        st(
+            "Fig. 3: 178° geometric and vision",
+            fig3::fig3,
+            fig3::KEEPS,
+            &[],
+        ),
+        st(
+            "Fig. 4: 170°, 160°, 180°, 122°",
+            fig4::fig4,
+            fig4::KEEPS,
+            fig4::NEEDS,
+        ),
+        st(
+            "Fig. 6: image plane, swept region",
+            fig6::fig6,
+            fig6::KEEPS,
+            &[],
+        ),
+        st("Figs. 7–9: FoV violation and recovery", fov::fig7, &[], &[]),
+        st("Proposition 3: basin Monte-Carlo", prop3::prop3, &[], &[]),
+        st("Eqs. (13), (27)–(33)", equations::equations, &[], &[]),
+        st(
+            "Claims: Lemma 1, Props. 1–2, Section III-A, two slips",
+            claims::claims,
+            &[],
+            claims::NEEDS,
+        ),
+        st(
+            "Beyond: D435i noise, re-acquisition",
+            beyond::noise,
+            &[],
+            beyond::NOISE_NEEDS,
+        ),
+        st("Beyond: λ·dt sweep", beyond::lambda_sweep, &[], &[]),
+    ]
+}
 
 impl Paper {
     pub fn run(self) -> anyhow::Result<i32> {
@@ -214,8 +305,10 @@ impl Paper {
             rows: Vec::new(),
             commands: Vec::new(),
             timings: Vec::new(),
+            kept: kept::Kept::default(),
         };
-        let stages = figures::stages();
+        let stages = stages();
+        check_order(&stages)?;
         let pb = indicatif::ProgressBar::new(stages.len() as u64).with_style(
             indicatif::ProgressStyle::with_template(
                 "{bar:30} {pos}/{len} stages  {elapsed}  {msg}",
@@ -226,11 +319,11 @@ impl Paper {
             pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
         }
         let mut body = String::new();
-        for (name, f) in stages {
+        for Stage { name, run, .. } in stages {
             pb.set_message(name);
             let ts = Instant::now();
             ctx.md.clear();
-            f(&mut ctx).with_context(|| format!("stage “{name}”"))?;
+            run(&mut ctx).with_context(|| format!("stage “{name}”"))?;
             body.push_str(&ctx.md);
             ctx.timings
                 .push((name.to_string(), ts.elapsed().as_secs_f64()));
@@ -258,4 +351,19 @@ fn write_report(dir: &Path, md: &str) -> anyhow::Result<()> {
     });
     vs3d::report::write_atomic(&dir.join("report.html"), html.as_bytes())?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_needed_run_is_kept_by_an_earlier_stage() {
+        check_order(&stages()).unwrap();
+        // The check is real: Fig. 4 before Fig. 3 fails, naming what is missing.
+        let mut s = stages();
+        s.swap(1, 2);
+        let e = check_order(&s).unwrap_err().to_string();
+        assert!(e.contains("needs run 178"), "{e}");
+    }
 }
