@@ -122,7 +122,7 @@ fn quick_report_is_complete_and_filled() {
     // The table: header and at least the rows the issue asks for, each with a verdict and a
     // number in the vs3d column.
     let rows = table(md);
-    assert!(rows.len() >= 29, "only {} table rows", rows.len());
+    assert!(rows.len() >= 35, "only {} table rows", rows.len());
     for r in &rows {
         assert_eq!(r.len(), 7, "{r:?}");
         assert!(
@@ -166,6 +166,7 @@ fn quick_report_is_complete_and_filled() {
         "## Figs. 7–9",
         "## Proposition 3",
         "## Beyond the paper",
+        "## Beyond the paper — the interaction matrix and the gain",
         "## Every command",
         "## Run time",
     ] {
@@ -240,6 +241,22 @@ fn quick_report_verdicts_are_pinned() {
         ("Section II-B: ker(L_e) = ker(L_eᵀ)", "paper inconsistent"),
         ("Fig. 2 caption vs the text", "paper inconsistent"),
         ("Beyond the paper: a smooth FoV guard", "agrees"),
+        ("Beyond the paper: jerk of the twist", "agrees"),
+        ("Beyond the paper: ‖ω(0)‖ at 178° about r̂_c", "agrees"),
+        (
+            "Beyond the paper: time to ‖e‖ ≤ 1 % per interaction",
+            "agrees",
+        ),
+        (
+            "Beyond the paper: the basin Monte-Carlo per interaction",
+            "agrees",
+        ),
+        // The adaptive gain reads the slow start near π as convergence (row text).
+        ("Beyond the paper: adaptive gain", "differs"),
+        (
+            "Beyond the paper: sampled-data stability of the adaptive gain",
+            "agrees",
+        ),
     ] {
         assert_eq!(verdict(quantity), want, "row {quantity:?}");
     }
@@ -481,6 +498,46 @@ fn quick_report_values_are_pinned() {
     let r = row("Fig. 9 right");
     assert!(r.contains("γ′ = 0.949"), "{r}");
     assert!((6.0..9.0).contains(&num_after(&r, "until")), "{r}");
+    // Beyond the paper: the interaction matrix and the gain (geometric and basin runs).
+    let r = row("Beyond the paper: ‖ω(0)‖ at 178° about r̂_c");
+    assert!(
+        r.contains("current 0.400 °/s (predicted 0.400 °/s); desired 0.400 °/s (predicted 0.400 °/s); mean 90.000 °/s (predicted 1312.989 °/s, saturated"),
+        "{r}"
+    );
+    let r = row("Beyond the paper: time to ‖e‖ ≤ 1 % per interaction");
+    let (c, m) = (num_after(&r, "(r = z): current"), num_after(&r, "mean"));
+    assert!(
+        m < c && (35.0..50.0).contains(&c) && (15.0..30.0).contains(&m),
+        "{r}"
+    );
+    let r = row("Beyond the paper: the basin Monte-Carlo per interaction");
+    for i in ["current", "desired", "mean"] {
+        assert!(r.contains(&format!("{i}: 2000 / 2000 converged")), "{r}");
+    }
+    let r = row("Beyond the paper: adaptive gain");
+    let (at178, at122) = r.split_once("; 122°:").unwrap();
+    for part in [at178, at122] {
+        assert!(num_after(part, "(initial twists within") < 1e-5, "{r}");
+    }
+    // 178°: slower than the constant gain with the same start; 122°: faster.
+    let t = |p: &str| (num_after(p, "time to 1 %"), num_after(p, "adaptive vs"));
+    let ((a1, c1), (a2, c2)) = (t(at178), t(at122));
+    assert!(a1 > c1 && a2 < c2, "{r}");
+    assert!((9.0..14.0).contains(&a1) && (4.0..7.0).contains(&c1), "{r}");
+    let r = row("Beyond the paper: sampled-data stability of the adaptive gain");
+    for x in ["0.5", "1.5", "1.9"] {
+        assert!(num_after(&r, &format!("λ₀·dt = {x}:")) < 1e-2, "{r}");
+    }
+    for x in ["2.1", "2.5"] {
+        assert!(num_after(&r, &format!("λ₀·dt = {x}:")) > 1e-2, "{r}");
+    }
+    let r = row("Beyond the paper: jerk of the twist");
+    let j: Vec<f64> = r.split([' ', ',']).filter_map(|w| w.parse().ok()).collect();
+    // Largest v, ω, then RMS v, ω: each pair (switch, blended) reduced at least 5×.
+    assert_eq!(j.len(), 8, "{r}");
+    for k in [0, 2, 4, 6] {
+        assert!(j[k] >= 5.0 * j[k + 1], "{r}");
+    }
     // Vision runs: ranges.
     let r = row("Fig. 2: number of matched features");
     assert!(

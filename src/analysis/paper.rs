@@ -243,6 +243,38 @@ pub fn largest_twist_jump(samples: &[Sample], angular: bool) -> Option<((f64, f6
     Some((best, jumps[jumps.len() / 2].1))
 }
 
+/// The jerk of the commanded twist: the largest `‖Δ²x‖ / Δt²` of the linear (`angular = false`,
+/// m/s³) or angular (`angular = true`, rad/s³) part over consecutive sample triples, with its
+/// time `(t, jerk)`, and the RMS jerk over the run. A twist held for `dt` and changed in one
+/// step by `Δ` gives a jerk of `Δ/dt²` twice (up, then down): the step a robot feels, in the
+/// units of a jerk limit. `None` for fewer than three samples.
+pub fn twist_jerk(samples: &[Sample], angular: bool) -> Option<((f64, f64), f64)> {
+    let k0 = if angular { 3 } else { 0 };
+    let j: Vec<(f64, f64)> = samples
+        .windows(3)
+        .filter_map(|w| {
+            let h0 = w[1].t - w[0].t;
+            let h1 = w[2].t - w[1].t;
+            if !(h0 > 0.0 && h1 > 0.0) {
+                return None;
+            }
+            let h = 0.5 * (h0 + h1);
+            let d: f64 = (k0..k0 + 3)
+                .map(|k| {
+                    let a =
+                        (w[2].twist[k] - w[1].twist[k]) / h1 - (w[1].twist[k] - w[0].twist[k]) / h0;
+                    (a / h).powi(2)
+                })
+                .sum::<f64>()
+                .sqrt();
+            d.is_finite().then_some((w[1].t, d))
+        })
+        .collect();
+    let best = *j.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    let rms = (j.iter().map(|x| x.1 * x.1).sum::<f64>() / j.len() as f64).sqrt();
+    Some((best, rms))
+}
+
 /// The paper's "very small camera velocity [...] followed by an increase in the angular
 /// velocity", measured on the twist itself: the first stretch, before ‖ω‖ reaches its peak,
 /// where ‖v‖ < `frac`·max‖v‖ and ‖ω‖ < `frac`·max‖ω‖ (both speeds small). It ends at the first
@@ -678,5 +710,32 @@ mod tests {
         for p in &pts {
             assert!((sphere_radius(p) - rho).abs() < 1e-12 * rho.max(1.0));
         }
+    }
+
+    #[test]
+    fn jerk_of_a_step_and_of_a_ramp() {
+        let dt = 0.1;
+        let mk = |w: &[f64]| -> Vec<Sample> {
+            w.iter()
+                .enumerate()
+                .map(|(k, &x)| sample(k as f64 * dt, 0.0, x))
+                .collect()
+        };
+        // A step of 1 rad/s: jerk 1/dt² = 100 rad/s³ on each side of it, none on v.
+        let step = mk(&[0.0, 0.0, 1.0, 1.0, 1.0]);
+        let ((t, j), rms) = twist_jerk(&step, true).unwrap();
+        assert!(
+            (j - 100.0).abs() < 1e-9 && (t - 0.1).abs() < 1e-12,
+            "{t} {j}"
+        );
+        assert!(
+            (rms - (2.0f64 * 100.0 * 100.0 / 3.0).sqrt()).abs() < 1e-9,
+            "{rms}"
+        );
+        assert_eq!(twist_jerk(&step, false).unwrap().0 .1, 0.0);
+        // A ramp has no jerk except where it starts and stops.
+        let ramp = mk(&[0.0, 0.1, 0.2, 0.3, 0.4]);
+        assert!(twist_jerk(&ramp, true).unwrap().0 .1 < 1e-9);
+        assert!(twist_jerk(&step[..2], true).is_none());
     }
 }

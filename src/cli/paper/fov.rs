@@ -7,7 +7,7 @@ use super::scenario::Scenario;
 use super::text::{converges, count, num, opt, row};
 use super::Ctx;
 use nalgebra::Vector3;
-use vs3d::analysis::paper::{compare, largest_twist_jump, Verdict};
+use vs3d::analysis::paper::{compare, largest_twist_jump, twist_jerk, Verdict};
 use vs3d::camera::Intrinsics;
 
 /// The corner-sweep target of `sim::tests`: a planar set facing the camera at 1 m, two features
@@ -201,25 +201,81 @@ fn blend_row(
         if blend_ok { Verdict::Agrees } else { Verdict::Differs },
         format!("`--fov-guard --fov-blend 1`: at the first phase-2 step the twist repeats the last phase-1 twist and its difference to the law decays as e^(−t/1 s) (continuous sequencing, as ViSP's computeControlLaw(t)); step reduced {}× in v and {}× in ω; `--fov-guard` alone keeps the paper's switch", num(sw_v / bl_v, 1), num(sw_w / bl_w, 1)),
     ).rule("agrees iff the blended run's largest ‖Δv‖ and ‖Δω‖ from the switch on are both ≤ 1/5 of the paper's switch and no feature leaves the image; else differs"));
+    jerk_row(ctx, guard, blend);
     (sw_v, sw_w, bl_v, bl_w)
 }
 
-/// Fig. 8 (experiment): the vision loop on the central-object scene, plain and guarded (full
-/// mode only).
+/// The jerk of the commanded twist with the paper's switch and with the blend, from the last
+/// phase-1 step on (where the two differ).
+fn jerk_row(ctx: &mut Ctx, guard: &GeometryRun, blend: &GeometryRun) {
+    let from_switch = |r: &GeometryRun, angular: bool| {
+        let i = r
+            .result
+            .samples
+            .iter()
+            .position(|s| s.phase == 2)
+            .unwrap_or(0)
+            .saturating_sub(2);
+        twist_jerk(&r.result.samples[i..], angular)
+            .map(|((_, j), rms)| (j, rms))
+            .unwrap_or((f64::NAN, f64::NAN))
+    };
+    let (gv, gw) = (from_switch(guard, false), from_switch(guard, true));
+    let (bv, bw) = (from_switch(blend, false), from_switch(blend, true));
+    let ok = bv.0 * 5.0 <= gv.0 && bw.0 * 5.0 <= gw.0;
+    ctx.rows.push(row(
+        "Beyond the paper: jerk of the twist at the FoV guard's switch (paper's switch vs blended, T = 1 s)",
+        "the paper switches in one period (Section III-B)",
+        format!(
+            "largest ‖Δ²v‖/dt² {} → {} m/s³, ‖Δ²ω‖/dt² {} → {} °/s³; RMS from the switch on {} → {} m/s³, {} → {} °/s³",
+            num(gv.0, 3),
+            num(bv.0, 4),
+            num(gw.0.to_degrees(), 1),
+            num(bw.0.to_degrees(), 2),
+            num(gv.1, 4),
+            num(bv.1, 4),
+            num(gw.1.to_degrees(), 2),
+            num(bw.1.to_degrees(), 2)
+        ),
+        if ok { Verdict::Agrees } else { Verdict::Differs },
+        format!("second differences of the commanded twist at dt = 1/30 s (a one-period step Δ gives Δ/dt² twice); reduced {}× in v and {}× in ω", num(gv.0 / bv.0, 1), num(gw.0 / bw.0, 1)),
+    ).rule("agrees iff the blended run's largest jerk from the switch on is ≤ 1/5 of the paper's switch, in v and in ω; else differs"));
+}
+
+/// A bundled scene's path: relative to the repository root when run from it (the printed
+/// command then runs as printed there), else absolute.
+fn scene_path(rel: &'static str, abs: &'static str) -> &'static str {
+    if std::path::Path::new(rel).exists() {
+        rel
+    } else {
+        abs
+    }
+}
+
+/// The closest approach of any tracked feature to the image border (px; negative = outside).
+fn closest_to_border(k: &Intrinsics, tracks: &[vs3d::trace::FeatureTrack]) -> f64 {
+    tracks
+        .iter()
+        .flat_map(|t| t.points.iter())
+        .map(|&(u, v, _)| u.min(v).min(k.width as f64 - u).min(k.height as f64 - v))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Fig. 8 (experiment): the vision loop on the central-object scene, plain and guarded, and on
+/// a wide textured plane (full mode only).
 fn fig8(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
     if ctx.budget.vision_fig8 <= 0.0 {
         ctx.push("Fig. 8 (the experiment) is run by the vision loop in the full report only (`--quick` skips it).\n");
         return Ok(());
     }
-    let scene = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/datasets/scenes/central_object.json"
+    let k = Intrinsics::d435i();
+    let scene = scene_path(
+        "datasets/scenes/central_object.json",
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/datasets/scenes/central_object.json"
+        ),
     );
-    let scene = if std::path::Path::new("datasets/scenes/central_object.json").exists() {
-        "datasets/scenes/central_object.json"
-    } else {
-        scene
-    };
     let base = Scenario::new()
         .flag("--scene", scene)
         .args([
@@ -237,18 +293,50 @@ fn fig8(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
     let (p, _) = ctx.vision(fig, "fig8-vision-plain", &base)?;
     let ga = base.clone().arg("--fov-guard");
     let (g, _) = ctx.vision(fig, "fig8-vision-fov-guard", &ga)?;
+    // A scene whose features spread over most of the image: the Fig. 7 start (148.5° about the
+    // optical axis through the centroid) makes one leave in the vision loop too.
+    let wide = scene_path(
+        "datasets/scenes/wide_plane.json",
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/datasets/scenes/wide_plane.json"
+        ),
+    );
+    let wa = Scenario::new()
+        .flag("--scene", wide)
+        .args([
+            "--axis",
+            "0,0,1",
+            "--angle",
+            "148.5",
+            "--translation=0,-0.1,0",
+            "--pivot",
+            "centroid",
+        ])
+        .lambda("0.5")
+        .duration(ctx.budget.vision_fig8)
+        .args(["--no-reacquire", "--keyframes", "1"]);
+    let (w, _) = ctx.vision(fig, "fig8-vision-wide-plain", &wa)?;
+    let wrep = vs3d::fov::analyse(&k, &w.initial_points, &w.target_points, 0.0);
+    let (po, go, wo) = (
+        p.summary.drops.outside,
+        g.summary.drops.outside,
+        w.summary.drops.outside,
+    );
+    let central_ok = po > 0 && go == 0;
+    let d_central = closest_to_border(&k, &p.tracks);
     ctx.rows.push(row(
         "Fig. 8 (experiment): features leaving the image, vision loop",
         "3 features leave without the algorithm; none with it",
-        format!("plain: {} left the image ({} lost by KLT); guarded: {} (phase 1 until {})", p.summary.drops.outside, p.summary.drops.lost, g.summary.drops.outside, opt(g.summary.base.phases.phase1_until, 2, " s")),
-        if p.summary.drops.outside > 0 && g.summary.drops.outside == 0 { Verdict::Agrees } else { Verdict::Differs },
-        if p.summary.drops.outside == 0 {
-            "not reproduced in the vision loop: on vs3d's central-object scene the initial ellipse crosses the border, yet no feature leaves even without the guard (the condition is sufficient, not necessary); the geometric Fig. 7 start above does reproduce the loss".into()
-        } else {
+        format!("central object: plain {po} left the image ({} lost by KLT; closest approach of a track to the border {} px), guarded {go} (phase 1 until {}); wide plane, Fig. 7's 148.5° start: plain {wo} left (of {} matched), the guard {}", p.summary.drops.lost, num(d_central, 1), opt(g.summary.base.phases.phase1_until, 2, " s"), w.target_points.len(), if wrep.target_inside { "can run".to_string() } else { format!("refuses the start: the target's ellipse is {} px outside V", num(-wrep.target_margin_px.unwrap_or(f64::NAN), 1)) }),
+        if central_ok { Verdict::Agrees } else { Verdict::Differs },
+        if central_ok {
             "vs3d's central-object scene, its initial ellipse crossing the border of V".into()
+        } else {
+            format!("not reproduced with the guard: on the central-object scene the matched features lie within ~{} px of their centroid, so their paths stay in the band swept by the sphere (the centroid moves on a straight line, (37)–(38)) and none leaves, though the initial ellipse crosses the border (the condition is sufficient, not necessary); on a plane whose features spread over the image, {} in the plain run, but its target view's sphere does not fit in the image, so the sufficient condition cannot hold at the target and the guard refuses (a scene needs features wide enough to leave and a target sphere inside V: the two pull against each other at this view distance); the geometric Fig. 7 start reproduces both halves", num(vs3d::fov::analyse(&k, &p.initial_points, &p.target_points, 0.0).initial_ellipse.map(|e| e.ru).unwrap_or(f64::NAN), 0), count(wo, "feature leaves", "features leave"))
         },
-    ).rule("features that left the image (not lost by KLT): agrees iff ≥ 1 plain and 0 guarded; else differs"));
-    ctx.push(&format!("Fig. 8 analogue (vision loop, `datasets/scenes/central_object.json`, {} s): plain run {} features left the image; with the guard {} (phase 1 until {}).\n", ctx.budget.vision_fig8, p.summary.drops.outside, g.summary.drops.outside, opt(g.summary.base.phases.phase1_until, 2, " s")));
+    ).rule("features that left the image (not lost by KLT): agrees iff ≥ 1 plain and 0 guarded on the same start; else differs"));
+    ctx.push(&format!("Fig. 8 analogue (vision loop, {} s): on `datasets/scenes/central_object.json` the plain run lost {po} features to the border, the guarded one {go} (phase 1 until {}); on `datasets/scenes/wide_plane.json` from Fig. 7's start {wo} left without the guard.\n", ctx.budget.vision_fig8, opt(g.summary.base.phases.phase1_until, 2, " s")));
     ctx.figure(
         "runs/fig8-vision-plain/image_plane.png",
         "Fig. 8 left (vision loop): plain servoing",
@@ -256,6 +344,10 @@ fn fig8(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
     ctx.figure(
         "runs/fig8-vision-fov-guard/image_plane.png",
         "Fig. 8 right (vision loop): two-phase recovery",
+    );
+    ctx.figure(
+        "runs/fig8-vision-wide-plain/image_plane.png",
+        "Fig. 8, wide textured plane, Fig. 7's start without the guard: a feature leaves",
     );
     Ok(())
 }

@@ -22,6 +22,7 @@ mod kept;
 mod prop3;
 pub(crate) mod scenario;
 mod text;
+mod variants;
 
 use super::common::SimArgs;
 use anyhow::Context;
@@ -288,6 +289,12 @@ pub(crate) fn stages() -> Vec<Stage> {
             beyond::NOISE_NEEDS,
         ),
         st("Beyond: λ·dt sweep", beyond::lambda_sweep, &[], &[]),
+        st(
+            "Beyond: interaction matrix and gain",
+            variants::variants,
+            &[],
+            &[],
+        ),
     ]
 }
 
