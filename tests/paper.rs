@@ -122,7 +122,7 @@ fn quick_report_is_complete_and_filled() {
     // The table: header and at least the rows the issue asks for, each with a verdict and a
     // number in the vs3d column.
     let rows = table(md);
-    assert!(rows.len() >= 35, "only {} table rows", rows.len());
+    assert!(rows.len() >= 36, "only {} table rows", rows.len());
     for r in &rows {
         assert_eq!(r.len(), 7, "{r:?}");
         assert!(
@@ -232,6 +232,7 @@ fn quick_report_verdicts_are_pinned() {
         ("Eq. (30)", "paper inconsistent"),
         ("Eq. (33)", "paper inconsistent"),
         ("Eq. (13b)", "paper inconsistent"),
+        ("Eq. (32) off an eigen-axis", "paper inconsistent"),
         ("Lemma 1, eq. (17)", "agrees"),
         ("Prop. 1:", "agrees"),
         ("Prop. 2, eq. (26)", "agrees"),
@@ -454,6 +455,14 @@ fn quick_report_values_are_pinned() {
         twists.len() == 3 && twists.iter().all(|x| *x < 1e-12),
         "{r}"
     );
+    // Eq. (32) at the r = z start: with the first-order R it predicts the law's 1.64 °/s.
+    let r = row("Eq. (32) off an eigen-axis");
+    assert!(r.contains("the law 1.643 °/s"), "{r}");
+    assert!(
+        num_after(&r, "row") > 1.6 && num_after(&r, "row") < 1.7,
+        "{r}"
+    );
+    assert!(num_after(&r, "(30)") < 0.5, "{r}");
     // Proposition 3 with seed 1: every one of the 2000 starts converges; the times are a
     // measurement of the sampled loop (ranges).
     let r = row("Prop. 3");

@@ -42,6 +42,31 @@ pub fn omega_eq28(
     Some(-lambda * rot * g_inv * sum)
 }
 
+/// Eq. (32) as printed: `ω = λ (π − θ) r̂ + 2λ R̃ G⁻¹ Sᵀ(r̂) M̂ r̂`, with `R̃` of (30) when
+/// `corrected` is false, or the first-order form [`r_first_order_at_pi`] when true. Its second
+/// term vanishes on an eigen-axis of `M̂` (giving (33)) but not off one, where it does not
+/// shrink with `π − θ`. `None` if `G` is singular.
+pub fn omega_eq32(
+    target: &[Vector3<f64>],
+    axis: &Vector3<f64>,
+    angle: f64,
+    lambda: f64,
+    corrected: bool,
+) -> Option<Vector3<f64>> {
+    let r = axis.normalize();
+    let rt = if corrected {
+        r_first_order_at_pi(&r, angle)
+    } else {
+        r_tilde_eq30(&r, angle)
+    };
+    let g_inv = g_matrix(target).try_inverse()?;
+    let m = super::m_hat(target);
+    Some(
+        lambda * (std::f64::consts::PI - angle) * r
+            + 2.0 * lambda * rt * g_inv * r.cross_matrix().transpose() * m * r,
+    )
+}
+
 /// Eq. (29) as printed: `v = λ p + S(p) ω`.
 pub fn v_eq29(p: &Vector3<f64>, omega: &Vector3<f64>, lambda: f64) -> Vector3<f64> {
     lambda * p + p.cross(omega)
@@ -565,6 +590,34 @@ mod tests {
             "{}",
             c.eq33.rel_error
         );
+    }
+
+    #[test]
+    fn eq32_second_term_vanishes_only_on_an_eigen_axis() {
+        let t = target();
+        let eq = crate::analysis::equilibria(&t).unwrap();
+        let th = 178f64.to_radians();
+        let first = 0.2 * (std::f64::consts::PI - th);
+        for corrected in [false, true] {
+            // On r̂_c: (32) is its first term λ(π − θ) r̂ (hence (33)).
+            let axis = Vector3::from(eq[2].axis);
+            let w = omega_eq32(&t, &axis, th, 0.2, corrected).unwrap();
+            assert!((w - first * axis.normalize()).norm() < 1e-12 * first, "{w}");
+        }
+        // Off it (r = z, the paper's start): with the first-order R the second term predicts the
+        // law's rotation (1.64 °/s, four times the first term); with R̃ of (30) as printed it
+        // does not.
+        let rot = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), th);
+        let p = Vector3::new(0.0, 0.0, -0.12);
+        let cur: Vec<Vector3<f64>> = t.iter().map(|s| rot * s + p).collect();
+        let w_law = crate::control::law(&cur, &t, 0.2).unwrap().w.norm();
+        let wc = omega_eq32(&t, &Vector3::z(), th, 0.2, true).unwrap().norm();
+        let wp = omega_eq32(&t, &Vector3::z(), th, 0.2, false)
+            .unwrap()
+            .norm();
+        assert!(w_law > 3.0 * first, "{w_law}");
+        assert!((wc - w_law).abs() < 0.01 * w_law, "{wc} vs {w_law}");
+        assert!((wp - w_law).abs() > 0.5 * w_law, "{wp} vs {w_law}");
     }
 
     fn sample(t: f64, v: f64, w: f64) -> Sample {

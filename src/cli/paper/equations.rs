@@ -1,11 +1,11 @@
 //! Eqs. (13), (27)–(33) of Section II as printed, evaluated literally against the exact law.
 
-use super::common::target37;
+use super::common::{angle_deg, target37};
 use super::text::{num, row};
 use super::Ctx;
 use nalgebra::Vector3;
 use vs3d::analysis::equilibria;
-use vs3d::analysis::paper::{section_ii_c, Verdict};
+use vs3d::analysis::paper::{omega_eq32, section_ii_c, Verdict};
 
 pub(super) fn equations(ctx: &mut Ctx) -> anyhow::Result<()> {
     let t = target37()?;
@@ -73,6 +73,32 @@ pub(super) fn equations(ctx: &mut Ctx) -> anyhow::Result<()> {
         judge(at_c.eq33.rel_error, at_c.eq33_sign_of_32.rel_error, 1.0, 1e-2),
         "magnitude right (|ω| = λ|δθ|, the slow start), sign wrong: (32) gives λ(π − θ) r̂ = −λ δθ r̂, and the law agrees with (32); exactly ω = λ sin θ r̂ on an eigen-axis".into(),
     ).rule("first order in δθ = −2°: paper inconsistent iff (33) is > 100 % off the law while −(33) is within 1e-2; agrees iff (33) within 1e-2"));
+    // Eq. (32) off an eigen-axis: the paper's start r = z.
+    let w_law = vs3d::control::law(
+        &t.iter()
+            .map(|s| nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), th) * s + p)
+            .collect::<Vec<_>>(),
+        &t,
+        0.2,
+    )?
+    .w
+    .norm();
+    let w32 = omega_eq32(&t, &Vector3::z(), th, 0.2, false)
+        .map(|w| w.norm())
+        .unwrap_or(f64::NAN);
+    let w32c = omega_eq32(&t, &Vector3::z(), th, 0.2, true)
+        .map(|w| w.norm())
+        .unwrap_or(f64::NAN);
+    let w32_first = 0.2 * (std::f64::consts::PI - th);
+    let off32 = (w32 - w_law).abs() / w_law;
+    let off32c = (w32c - w_law).abs() / w_law;
+    ctx.rows.push(row(
+        "Eq. (32) off an eigen-axis: ‖ω(0)‖ of the r = z start",
+        "ω = λ(π − θ) r̂ + 2λ R̃ G⁻¹ Sᵀ(r̂) M̂ r̂; the second term vanishes only on an eigen-axis",
+        format!("at 178° about r = z: the law {} °/s; (32) with R̃ of (30) {} °/s ({} % off); with the first-order R of the (30) row {} °/s ({} % off); its first term alone {} °/s", num(w_law.to_degrees(), 3), num(w32.to_degrees(), 3), num(100.0 * off32, 1), num(w32c.to_degrees(), 3), num(100.0 * off32c, 1), num(w32_first.to_degrees(), 3)),
+        if off32 <= 0.1 { Verdict::Agrees } else if off32c <= 0.1 { Verdict::PaperInconsistent } else { Verdict::Differs },
+        format!("off an eigen-axis the second term does not shrink with π − θ: it is what makes the paper's own r = z start rotate faster than the λ(π − θ) = {} °/s of (33) (z is {}° from r̂_c here)", num(w32_first.to_degrees(), 3), num(angle_deg(&Vector3::z(), &rc), 1)),
+    ).rule("agrees iff ‖ω‖ of (32) as printed is within 10 % of the law's at the Fig. 3 start; paper inconsistent iff only (32) with the first-order R (the corrected (30)) is; else differs"));
     let eq_twist = eqs
         .iter()
         .map(|q| vs3d::control::law(&q.features, &t, 0.2).map(|tw| tw.v.norm() + tw.w.norm()))
