@@ -122,7 +122,7 @@ fn quick_report_is_complete_and_filled() {
     // The table: header and at least the rows the issue asks for, each with a verdict and a
     // number in the vs3d column.
     let rows = table(md);
-    assert!(rows.len() >= 36, "only {} table rows", rows.len());
+    assert!(rows.len() >= 37, "only {} table rows", rows.len());
     for r in &rows {
         assert_eq!(r.len(), 7, "{r:?}");
         assert!(
@@ -238,6 +238,7 @@ fn quick_report_verdicts_are_pinned() {
         ("Prop. 2, eq. (26)", "agrees"),
         ("Prop. 2, eq. (22)", "agrees"),
         ("Section III-A, (36)", "agrees"),
+        ("Section III-A, (37)–(38)", "agrees"),
         ("Section III-A: the sufficient condition holds", "agrees"),
         ("Section II-B: ker(L_e) = ker(L_eᵀ)", "paper inconsistent"),
         ("Fig. 2 caption vs the text", "paper inconsistent"),
@@ -463,6 +464,13 @@ fn quick_report_values_are_pinned() {
         "{r}"
     );
     assert!(num_after(&r, "(30)") < 0.5, "{r}");
+    // (37)–(38): the centroid's distance from its segment in the sampled loop.
+    let r = row("Section III-A, (37)–(38)");
+    for run in ["178°", "122°", "160°"] {
+        let d = num_after(&r, &format!("{run} "));
+        assert!(d > 0.0 && d < 1e-3, "{run}: {r}");
+    }
+    assert!(num_after(&r, "(γ decreasing):") <= 1e-9, "{r}");
     // Proposition 3 with seed 1: every one of the 2000 starts converges; the times are a
     // measurement of the sampled loop (ranges).
     let r = row("Prop. 3");

@@ -37,6 +37,7 @@ pub(super) fn claims(ctx: &mut Ctx) -> anyhow::Result<()> {
     let count_p1 = proposition1(ctx, &t, &eqs)?;
     let t_bar = proposition2(ctx, &eqs)?;
     radius(ctx, &t)?;
+    centroid_path(ctx, &t)?;
     fov_holds(ctx, fig)?;
     slips(ctx)?;
     ctx.push(&format!(
@@ -210,6 +211,42 @@ fn radius(ctx: &mut Ctx, t: &[Vector3<f64>]) -> anyhow::Result<()> {
         format!("true features; on the vision run's matched points ρ_s(0) and ρ*_s differ by {} % (matching errors: the sphere of (36) is then only approximately the same)", num(100.0 * vis_rho, 2)),
     ).rule("agrees iff the relative change of ρ_s along the runs is ≤ 1e-9; else differs"));
 
+    Ok(())
+}
+
+/// Section III-A, (37)–(38): the centroid of the features moves on the straight segment from
+/// s_Σ(0) to s*_Σ (ṡ_Σ = −λ ē for the law (9), also when the twist is scaled by the
+/// saturation), measured on the true features of the sampled loop (SE(3) steps held for dt).
+fn centroid_path(ctx: &mut Ctx, t: &[Vector3<f64>]) -> anyhow::Result<()> {
+    let cs = vs3d::geometry::centroid(t);
+    let mut worst: f64 = 0.0;
+    let mut back: f64 = 0.0;
+    let mut parts = Vec::new();
+    for (name, label) in [("178", "178°"), ("122", "122°"), ("160", "160°")] {
+        let g = ctx.kept.geom(name)?.clone();
+        let c0 = vs3d::geometry::centroid(&g.initial);
+        let d = cs - c0;
+        let len = d.norm().max(f64::MIN_POSITIVE);
+        let u = d / len;
+        let (mut dev, mut last_gamma, mut run_back) = (0.0f64, 0.0f64, 0.0f64);
+        for p in replay_points(&g.initial, &g.samples, g.dt) {
+            let c = vs3d::geometry::centroid(&p) - c0;
+            let gamma = c.dot(&u) / len;
+            dev = dev.max((c - u * c.dot(&u)).norm() / len);
+            run_back = run_back.max(last_gamma - gamma);
+            last_gamma = gamma;
+        }
+        worst = worst.max(dev);
+        back = back.max(run_back);
+        parts.push(format!("{label} {} (segment {} m)", sci(dev), num(len, 3)));
+    }
+    ctx.rows.push(row(
+        "Section III-A, (37)–(38): the centroid moves on a straight line",
+        "s_Σ(t) = s*_Σ + (s_Σ(0) − s*_Σ) e^(−λt): the segment from s_Σ(0) to s*_Σ",
+        format!("largest distance of s_Σ(t) from the segment / its length, sampled loop (dt = 1/30 s): {}; largest step back along it (γ decreasing): {}", parts.join(", "), sci(back)),
+        if worst <= 1e-3 && back <= 1e-9 { Verdict::Agrees } else { Verdict::Differs },
+        "true features replayed from the recorded twists (each held for dt, the SE(3) exponential): within a step the features move on helices, so the centroid leaves the line only by what one step's rotation bends it".into(),
+    ).rule("agrees iff on every listed run the centroid stays within 1e-3 of the segment's length from it and never moves back along it (by more than 1e-9); else differs"));
     Ok(())
 }
 

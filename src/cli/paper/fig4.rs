@@ -148,11 +148,11 @@ fn charts(ctx: &mut Ctx, r: &Runs) -> anyhow::Result<()> {
     )?;
     let plane: Vec<(String, &[Sample])> = chart.iter().map(|(l, s, _)| (l.clone(), *s)).collect();
     let all: Vec<&[Sample]> = plane.iter().map(|p| p.1).collect();
-    let cloud = clipped_cloud(&t37, 0.18, 20000, ctx.seed, &all, &eqs);
+    let cloud = clipped_cloud(&t37, 0.18, 20000, ctx.seed, &all, eqs);
     plots::projection_plane_multi(
         &ctx.out.join("fig4_projection_plane.png"),
         &plane,
-        &eq_lines(&eqs),
+        &eq_lines(eqs),
         &cloud,
         "Fig. 4: error trajectories on (‖e_N‖, ‖e_I‖)",
     )?;
@@ -279,12 +279,12 @@ fn rows(ctx: &mut Ctx, r: &Runs, m: &Manifold) {
     let inf = |i: usize| &runs[i].1.result.summary.inflection_times;
     let depth =
         |s: &[Sample], ts: &[f64]| ts.first().map(|t| flex_depth(s, *t)).unwrap_or(f64::NAN);
-    let d178 = depth(&s178, &i178);
+    let d178 = depth(s178, i178);
     let d170 = depth(&runs[0].1.result.samples, inf(0));
     let d160 = depth(&runs[1].1.result.samples, inf(1));
     let has = |v: &[f64]| !v.is_empty();
     let mut broken = Vec::new();
-    if !has(&i178) {
+    if !has(i178) {
         broken.push("178° has none");
     }
     if !has(inf(0)) {
@@ -299,12 +299,12 @@ fn rows(ctx: &mut Ctx, r: &Runs, m: &Manifold) {
     ctx.rows.push(row(
         "Fig. 3/4: which starts show an inflection (point of flex)",
         "178°: yes; 170°: yes, less evident; 160°: \"not visible anymore\"; 122°: no",
-        format!("178°: {}; 170°: {}; 160°: {}; 122°: {}", times(&i178), times(inf(0)), times(inf(1)), times(inf(3))),
+        format!("178°: {}; 170°: {}; 160°: {}; 122°: {}", times(i178), times(inf(0)), times(inf(1)), times(inf(3))),
         if broken.is_empty() { Verdict::Agrees } else { Verdict::Differs },
         format!("{}plateau depth ∣ė(t_flex)∣/max∣ė∣: 178° {}, 170° {}, 160° {} — the flex weakens away from 180° as the paper says, but at 160° it is still there", if broken.is_empty() { String::new() } else { format!("{}; ", broken.join(", ")) }, num(d178, 2), num(d170, 2), num(d160, 2)),
     ).rule("an inflection = a sign change of d²‖e‖/dt² (geometric runs, r = z): agrees iff 178° and 170° have one and 160° and 122° none; else differs"));
     let r122 = &runs[3].1.result.summary;
-    let t178 = kept_t1(&s178);
+    let t178 = kept_t1(s178);
     let faster = matches!((r122.time_to_1pct, t178), (Some(a), Some(b)) if a < b);
     ctx.rows.push(row(
         "Fig. 4: 122° start",
