@@ -122,7 +122,7 @@ fn quick_report_is_complete_and_filled() {
     // The table: header and at least the rows the issue asks for, each with a verdict and a
     // number in the vs3d column.
     let rows = table(md);
-    assert!(rows.len() >= 29, "only {} table rows", rows.len());
+    assert!(rows.len() >= 37, "only {} table rows", rows.len());
     for r in &rows {
         assert_eq!(r.len(), 7, "{r:?}");
         assert!(
@@ -166,6 +166,7 @@ fn quick_report_is_complete_and_filled() {
         "## Figs. 7–9",
         "## Proposition 3",
         "## Beyond the paper",
+        "## Beyond the paper — the interaction matrix and the gain",
         "## Every command",
         "## Run time",
     ] {
@@ -231,15 +232,33 @@ fn quick_report_verdicts_are_pinned() {
         ("Eq. (30)", "paper inconsistent"),
         ("Eq. (33)", "paper inconsistent"),
         ("Eq. (13b)", "paper inconsistent"),
+        ("Eq. (32) off an eigen-axis", "paper inconsistent"),
         ("Lemma 1, eq. (17)", "agrees"),
         ("Prop. 1:", "agrees"),
         ("Prop. 2, eq. (26)", "agrees"),
         ("Prop. 2, eq. (22)", "agrees"),
         ("Section III-A, (36)", "agrees"),
+        ("Section III-A, (37)–(38)", "agrees"),
         ("Section III-A: the sufficient condition holds", "agrees"),
         ("Section II-B: ker(L_e) = ker(L_eᵀ)", "paper inconsistent"),
         ("Fig. 2 caption vs the text", "paper inconsistent"),
         ("Beyond the paper: a smooth FoV guard", "agrees"),
+        ("Beyond the paper: jerk of the twist", "agrees"),
+        ("Beyond the paper: ‖ω(0)‖ at 178° about r̂_c", "agrees"),
+        (
+            "Beyond the paper: time to ‖e‖ ≤ 1 % per interaction",
+            "agrees",
+        ),
+        (
+            "Beyond the paper: the basin Monte-Carlo per interaction",
+            "agrees",
+        ),
+        // The adaptive gain reads the slow start near π as convergence (row text).
+        ("Beyond the paper: adaptive gain", "differs"),
+        (
+            "Beyond the paper: sampled-data stability of the adaptive gain",
+            "agrees",
+        ),
     ] {
         assert_eq!(verdict(quantity), want, "row {quantity:?}");
     }
@@ -276,16 +295,6 @@ fn quick_report_verdicts_are_pinned() {
     assert!(r.contains("features in view: 6 of 6"), "{r}");
     assert!(r.contains("‖Δω‖ 14.97 →"), "{r}");
     // Ranges where the value is a measurement of a run.
-    let num_after = |r: &str, key: &str| -> f64 {
-        let i = r.find(key).unwrap_or_else(|| panic!("{key:?} not in {r}")) + key.len();
-        r[i..]
-            .trim_start()
-            .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == 'e' || c == '-'))
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap_or_else(|_| panic!("no number after {key:?} in {r}"))
-    };
     let r = row("Prop. 1:");
     assert!(num_after(&r, "ŝ_c:") < 1e-9, "{r}");
     let r = row("Section III-A, (36)");
@@ -386,6 +395,179 @@ fn every_printed_command_runs_as_printed() {
         ran += 1;
     }
     assert!(ran >= 30);
+}
+
+/// The number right after `key` in `r` (a decimal or 1.2e-3 form).
+fn num_after(r: &str, key: &str) -> f64 {
+    let i = r.find(key).unwrap_or_else(|| panic!("{key:?} not in {r}")) + key.len();
+    r[i..]
+        .trim_start()
+        .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == 'e' || c == '-'))
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap_or_else(|_| panic!("no number after {key:?} in {r}"))
+}
+
+/// The values behind the verdicts (quick mode, seed 1): exact where the computation is exact
+/// and deterministic (the equation checks, the Prop. 3 counts with the seed, the geometric runs'
+/// counts), ranges where a run measures them (the vision runs: SIFT/KLT differ across builds).
+#[test]
+fn quick_report_values_are_pinned() {
+    let q = quick();
+    let rows = table(&q.md);
+    let row = |quantity: &str| -> String {
+        rows.iter()
+            .find(|r| r[1].starts_with(quantity))
+            .map(|r| r[3].clone())
+            .unwrap_or_else(|| panic!("no row {quantity:?}"))
+    };
+    // The equations as printed against the exact law: closed forms, exact to round-off.
+    let r = row("Eq. (28)");
+    assert!(
+        num_after(&r, "law (9):") < 1e-12 && num_after(&r, "(r = z),") < 1e-12,
+        "{r}"
+    );
+    let r = row("Eq. (29)");
+    assert!(r.contains("0.555 at the Fig. 3 start"), "{r}");
+    assert!(num_after(&r, "start;") < 1e-12, "{r}");
+    let r = row("Eq. (27)");
+    assert!(r.contains("0.432 at the Fig. 3 start"), "{r}");
+    assert!(num_after(&r, "start;") < 1e-12, "{r}");
+    let r = row("Eq. (30)");
+    assert!(r.contains("= 1.413;") && r.contains("S(r̂): 8.6e-4"), "{r}");
+    let r = row("Eq. (33)");
+    assert!(
+        r.contains("r̂_c: 2.000;") && r.contains("(32)): 2.0e-4"),
+        "{r}"
+    );
+    let r = row("Eq. (13b)");
+    for key in ["ŝ_c =", "e-"] {
+        assert!(r.contains(key), "{r}");
+    }
+    let twists: Vec<f64> = r
+        .split("ŝ_c = ")
+        .nth(1)
+        .unwrap()
+        .split(", ")
+        .map(|x| x.parse().unwrap())
+        .collect();
+    assert!(
+        twists.len() == 3 && twists.iter().all(|x| *x < 1e-12),
+        "{r}"
+    );
+    // Eq. (32) at the r = z start: with the first-order R it predicts the law's 1.64 °/s.
+    let r = row("Eq. (32) off an eigen-axis");
+    assert!(r.contains("the law 1.643 °/s"), "{r}");
+    assert!(
+        num_after(&r, "row") > 1.6 && num_after(&r, "row") < 1.7,
+        "{r}"
+    );
+    assert!(num_after(&r, "(30)") < 0.5, "{r}");
+    // (37)–(38): the centroid's distance from its segment in the sampled loop.
+    let r = row("Section III-A, (37)–(38)");
+    for run in ["178°", "122°", "160°"] {
+        let d = num_after(&r, &format!("{run} "));
+        assert!(d > 0.0 && d < 1e-3, "{run}: {r}");
+    }
+    assert!(num_after(&r, "(γ decreasing):") <= 1e-9, "{r}");
+    // Proposition 3 with seed 1: every one of the 2000 starts converges; the times are a
+    // measurement of the sampled loop (ranges).
+    let r = row("Prop. 3");
+    assert!(r.starts_with("2000 / 2000 converged (100.00 %)"), "{r}");
+    assert!((3.5..6.0).contains(&num_after(&r, "median")), "{r}");
+    assert!((4.0..8.0).contains(&num_after(&r, "p95")), "{r}");
+    assert!((5.0..20.0).contains(&num_after(&r, "max")), "{r}");
+    // Geometric runs: counts exact, times in ranges.
+    let r = row("Fig. 7 (simulation)");
+    assert!(
+        r.starts_with("1 of 6 leave") && r.contains("with the FoV guard: 0 of 6"),
+        "{r}"
+    );
+    assert!((2.0..4.0).contains(&num_after(&r, "first at")), "{r}");
+    let r = row("Fig. 4: 122° start");
+    assert!(r.starts_with("inflections: none;"), "{r}");
+    assert!((20.0..30.0).contains(&num_after(&r, "1 % at")), "{r}");
+    let r = row("Fig. 4: θ0 = 180°");
+    assert!(r.contains("ends at ‖e‖ = 1.0125 m"), "{r}");
+    assert!(num_after(&r, "max‖ω‖ =") < 1e-9, "{r}");
+    assert!((5.0..60.0).contains(&num_after(&r, "from")), "{r}");
+    let r = row("Prop. 2, eq. (22)");
+    assert!(r.contains("e^(−λt)‖e_I(0)‖) − 1∣ = 0.039;"), "{r}");
+    assert!(num_after(&r, "(1 − λ dt)^k:") < 1e-6, "{r}");
+    assert!(num_after(&r, "‖ê‖∣/‖ê‖ =") < 1e-12, "{r}");
+    let r = row("Lemma 1");
+    for run in ["178°", "170°", "160°", "180° (r = z)", "122°"] {
+        assert!(num_after(&r, &format!("{run} ")) <= 1e-3, "{run}: {r}");
+    }
+    let r = row("Fig. 6: the sufficient condition at 122°");
+    assert!(
+        r.starts_with(
+            "condition (initial and target ellipses inside V): false geometric, false vision"
+        ),
+        "{r}"
+    );
+    let r = row("Section III-A: the sufficient condition holds");
+    assert!(
+        r.contains("initial margin 60.8 px, target 41.3 px") && r.contains("37 of 37"),
+        "{r}"
+    );
+    let r = row("Fig. 9 right");
+    assert!(r.contains("γ′ = 0.949"), "{r}");
+    assert!((6.0..9.0).contains(&num_after(&r, "until")), "{r}");
+    // Beyond the paper: the interaction matrix and the gain (geometric and basin runs).
+    let r = row("Beyond the paper: ‖ω(0)‖ at 178° about r̂_c");
+    assert!(
+        r.contains("current 0.400 °/s (predicted 0.400 °/s); desired 0.400 °/s (predicted 0.400 °/s); mean 90.000 °/s (predicted 1312.989 °/s, saturated"),
+        "{r}"
+    );
+    let r = row("Beyond the paper: time to ‖e‖ ≤ 1 % per interaction");
+    let (c, m) = (num_after(&r, "(r = z): current"), num_after(&r, "mean"));
+    assert!(
+        m < c && (35.0..50.0).contains(&c) && (15.0..30.0).contains(&m),
+        "{r}"
+    );
+    let r = row("Beyond the paper: the basin Monte-Carlo per interaction");
+    for i in ["current", "desired", "mean"] {
+        assert!(r.contains(&format!("{i}: 2000 / 2000 converged")), "{r}");
+    }
+    let r = row("Beyond the paper: adaptive gain");
+    let (at178, at122) = r.split_once("; 122°:").unwrap();
+    for part in [at178, at122] {
+        assert!(num_after(part, "(initial twists within") < 1e-5, "{r}");
+    }
+    // 178°: slower than the constant gain with the same start; 122°: faster.
+    let t = |p: &str| (num_after(p, "time to 1 %"), num_after(p, "adaptive vs"));
+    let ((a1, c1), (a2, c2)) = (t(at178), t(at122));
+    assert!(a1 > c1 && a2 < c2, "{r}");
+    assert!((9.0..14.0).contains(&a1) && (4.0..7.0).contains(&c1), "{r}");
+    let r = row("Beyond the paper: sampled-data stability of the adaptive gain");
+    for x in ["0.5", "1.5", "1.9"] {
+        assert!(num_after(&r, &format!("λ₀·dt = {x}:")) < 1e-2, "{r}");
+    }
+    for x in ["2.1", "2.5"] {
+        assert!(num_after(&r, &format!("λ₀·dt = {x}:")) > 1e-2, "{r}");
+    }
+    let r = row("Beyond the paper: jerk of the twist");
+    let j: Vec<f64> = r.split([' ', ',']).filter_map(|w| w.parse().ok()).collect();
+    // Largest v, ω, then RMS v, ω: each pair (switch, blended) reduced at least 5×.
+    assert_eq!(j.len(), 8, "{r}");
+    for k in [0, 2, 4, 6] {
+        assert!(j[k] >= 5.0 * j[k + 1], "{r}");
+    }
+    // Vision runs: ranges.
+    let r = row("Fig. 2: number of matched features");
+    assert!(
+        num_after(&r, "vision:") >= 100.0 && num_after(&r, "matches,") >= 100.0,
+        "{r}"
+    );
+    let r = row("Fig. 3: simulation from the experiment's e(0)");
+    let x = num_after(&r, "mm =");
+    assert!((0.5..2.0).contains(&x), "{r}");
+    let r = row("Fig. 3: initial linear speed");
+    assert!((2.0..5.0).contains(&num_after(&r, "vision")), "{r}");
+    let r = row("Fig. 3: initial angular speed");
+    assert!((0.5..3.0).contains(&num_after(&r, "vision")), "{r}");
 }
 
 #[test]

@@ -42,6 +42,31 @@ pub fn omega_eq28(
     Some(-lambda * rot * g_inv * sum)
 }
 
+/// Eq. (32) as printed: `ω = λ (π − θ) r̂ + 2λ R̃ G⁻¹ Sᵀ(r̂) M̂ r̂`, with `R̃` of (30) when
+/// `corrected` is false, or the first-order form [`r_first_order_at_pi`] when true. Its second
+/// term vanishes on an eigen-axis of `M̂` (giving (33)) but not off one, where it does not
+/// shrink with `π − θ`. `None` if `G` is singular.
+pub fn omega_eq32(
+    target: &[Vector3<f64>],
+    axis: &Vector3<f64>,
+    angle: f64,
+    lambda: f64,
+    corrected: bool,
+) -> Option<Vector3<f64>> {
+    let r = axis.normalize();
+    let rt = if corrected {
+        r_first_order_at_pi(&r, angle)
+    } else {
+        r_tilde_eq30(&r, angle)
+    };
+    let g_inv = g_matrix(target).try_inverse()?;
+    let m = super::m_hat(target);
+    Some(
+        lambda * (std::f64::consts::PI - angle) * r
+            + 2.0 * lambda * rt * g_inv * r.cross_matrix().transpose() * m * r,
+    )
+}
+
 /// Eq. (29) as printed: `v = λ p + S(p) ω`.
 pub fn v_eq29(p: &Vector3<f64>, omega: &Vector3<f64>, lambda: f64) -> Vector3<f64> {
     lambda * p + p.cross(omega)
@@ -241,6 +266,38 @@ pub fn largest_twist_jump(samples: &[Sample], angular: bool) -> Option<((f64, f6
     let best = *jumps.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
     jumps.sort_by(|a, b| a.1.total_cmp(&b.1));
     Some((best, jumps[jumps.len() / 2].1))
+}
+
+/// The jerk of the commanded twist: the largest `‖Δ²x‖ / Δt²` of the linear (`angular = false`,
+/// m/s³) or angular (`angular = true`, rad/s³) part over consecutive sample triples, with its
+/// time `(t, jerk)`, and the RMS jerk over the run. A twist held for `dt` and changed in one
+/// step by `Δ` gives a jerk of `Δ/dt²` twice (up, then down): the step a robot feels, in the
+/// units of a jerk limit. `None` for fewer than three samples.
+pub fn twist_jerk(samples: &[Sample], angular: bool) -> Option<((f64, f64), f64)> {
+    let k0 = if angular { 3 } else { 0 };
+    let j: Vec<(f64, f64)> = samples
+        .windows(3)
+        .filter_map(|w| {
+            let h0 = w[1].t - w[0].t;
+            let h1 = w[2].t - w[1].t;
+            if !(h0 > 0.0 && h1 > 0.0) {
+                return None;
+            }
+            let h = 0.5 * (h0 + h1);
+            let d: f64 = (k0..k0 + 3)
+                .map(|k| {
+                    let a =
+                        (w[2].twist[k] - w[1].twist[k]) / h1 - (w[1].twist[k] - w[0].twist[k]) / h0;
+                    (a / h).powi(2)
+                })
+                .sum::<f64>()
+                .sqrt();
+            d.is_finite().then_some((w[1].t, d))
+        })
+        .collect();
+    let best = *j.iter().max_by(|a, b| a.1.total_cmp(&b.1))?;
+    let rms = (j.iter().map(|x| x.1 * x.1).sum::<f64>() / j.len() as f64).sqrt();
+    Some((best, rms))
 }
 
 /// The paper's "very small camera velocity [...] followed by an increase in the angular
@@ -535,6 +592,34 @@ mod tests {
         );
     }
 
+    #[test]
+    fn eq32_second_term_vanishes_only_on_an_eigen_axis() {
+        let t = target();
+        let eq = crate::analysis::equilibria(&t).unwrap();
+        let th = 178f64.to_radians();
+        let first = 0.2 * (std::f64::consts::PI - th);
+        for corrected in [false, true] {
+            // On r̂_c: (32) is its first term λ(π − θ) r̂ (hence (33)).
+            let axis = Vector3::from(eq[2].axis);
+            let w = omega_eq32(&t, &axis, th, 0.2, corrected).unwrap();
+            assert!((w - first * axis.normalize()).norm() < 1e-12 * first, "{w}");
+        }
+        // Off it (r = z, the paper's start): with the first-order R the second term predicts the
+        // law's rotation (1.64 °/s, four times the first term); with R̃ of (30) as printed it
+        // does not.
+        let rot = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), th);
+        let p = Vector3::new(0.0, 0.0, -0.12);
+        let cur: Vec<Vector3<f64>> = t.iter().map(|s| rot * s + p).collect();
+        let w_law = crate::control::law(&cur, &t, 0.2).unwrap().w.norm();
+        let wc = omega_eq32(&t, &Vector3::z(), th, 0.2, true).unwrap().norm();
+        let wp = omega_eq32(&t, &Vector3::z(), th, 0.2, false)
+            .unwrap()
+            .norm();
+        assert!(w_law > 3.0 * first, "{w_law}");
+        assert!((wc - w_law).abs() < 0.01 * w_law, "{wc} vs {w_law}");
+        assert!((wp - w_law).abs() > 0.5 * w_law, "{wp} vs {w_law}");
+    }
+
     fn sample(t: f64, v: f64, w: f64) -> Sample {
         Sample {
             t,
@@ -678,5 +763,32 @@ mod tests {
         for p in &pts {
             assert!((sphere_radius(p) - rho).abs() < 1e-12 * rho.max(1.0));
         }
+    }
+
+    #[test]
+    fn jerk_of_a_step_and_of_a_ramp() {
+        let dt = 0.1;
+        let mk = |w: &[f64]| -> Vec<Sample> {
+            w.iter()
+                .enumerate()
+                .map(|(k, &x)| sample(k as f64 * dt, 0.0, x))
+                .collect()
+        };
+        // A step of 1 rad/s: jerk 1/dt² = 100 rad/s³ on each side of it, none on v.
+        let step = mk(&[0.0, 0.0, 1.0, 1.0, 1.0]);
+        let ((t, j), rms) = twist_jerk(&step, true).unwrap();
+        assert!(
+            (j - 100.0).abs() < 1e-9 && (t - 0.1).abs() < 1e-12,
+            "{t} {j}"
+        );
+        assert!(
+            (rms - (2.0f64 * 100.0 * 100.0 / 3.0).sqrt()).abs() < 1e-9,
+            "{rms}"
+        );
+        assert_eq!(twist_jerk(&step, false).unwrap().0 .1, 0.0);
+        // A ramp has no jerk except where it starts and stops.
+        let ramp = mk(&[0.0, 0.1, 0.2, 0.3, 0.4]);
+        assert!(twist_jerk(&ramp, true).unwrap().0 .1 < 1e-9);
+        assert!(twist_jerk(&step[..2], true).is_none());
     }
 }
