@@ -834,18 +834,11 @@ fn no_import_cycle_between_src_files() {
 
 /// Cycles known and left for now, each with its reason; the test fails when one disappears
 /// (take it off) as when a new one appears.
-const KNOWN: &[(&str, &str)] = &[
-    (
-        "[src/cli/paper/figures.rs, src/cli/paper/mod.rs, src/cli/paper/text.rs]",
-        "the paper stages take the context from mod.rs, which lists them; src/cli/paper/ is \
-         being split per figure group by the report engineer (issue #17): left to them",
-    ),
-    (
-        "[src/frontend/tracker/mod.rs, src/frontend/tracker/reacquire.rs]",
-        "the re-acquisition worker and the tracker share constants and types both ways; \
+const KNOWN: &[(&str, &str)] = &[(
+    "[src/frontend/tracker/mod.rs, src/frontend/tracker/reacquire.rs]",
+    "the re-acquisition worker and the tracker share constants and types both ways; \
      src/frontend/ is the front-end engineer's (issue #17): left to them",
-    ),
-];
+)];
 
 // ---------------------------------------------------------------------------------------------
 // The checker on made-up code

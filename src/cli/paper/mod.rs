@@ -12,6 +12,7 @@
 mod beyond;
 mod claims;
 mod common;
+mod ctx;
 mod equations;
 mod fig1;
 mod fig3;
@@ -24,13 +25,11 @@ pub(crate) mod scenario;
 mod text;
 mod variants;
 
-use super::common::SimArgs;
 use anyhow::Context;
-use clap::{Args, Parser};
-use scenario::Scenario;
+use clap::Args;
+pub(crate) use ctx::{Budget, Ctx};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use text::Row;
 
 /// Regenerate the paper's evidence (Figs. 1, 3, 4, 6–9, Proposition 3, eqs. 27–33) from fresh
 /// runs, with a paper-vs-vs3d table and verdicts, the command behind every figure and, beyond
@@ -48,171 +47,6 @@ pub struct Paper {
     /// Seed of the random parts (cloud, basin, noise).
     #[arg(long, default_value = "1")]
     seed: u64,
-}
-
-/// Sizes of the runs, by mode.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Budget {
-    pub cloud: usize,
-    pub basin_trials: usize,
-    /// Vision-loop durations (s): Fig. 3, Fig. 6 (122°), the noisy runs, the Fig. 8 pair
-    /// (0 = skipped).
-    pub vision_fig3: f64,
-    pub vision_122: f64,
-    pub vision_noise: f64,
-    pub vision_fig8: f64,
-}
-
-impl Budget {
-    fn of(quick: bool) -> Self {
-        if quick {
-            Budget {
-                cloud: 10_000,
-                basin_trials: 2_000,
-                vision_fig3: 12.0,
-                vision_122: 8.0,
-                vision_noise: 6.0,
-                vision_fig8: 0.0,
-            }
-        } else {
-            Budget {
-                cloud: 60_000,
-                basin_trials: 10_000,
-                vision_fig3: 60.0,
-                vision_122: 40.0,
-                vision_noise: 30.0,
-                vision_fig8: 15.0,
-            }
-        }
-    }
-}
-
-/// A `simulate` command line parsed by `simulate`'s own flags.
-#[derive(Debug, Parser)]
-#[command(name = "vs3d simulate")]
-struct SimulateLine {
-    #[command(flatten)]
-    args: SimArgs,
-}
-
-/// A `basin` command line parsed by `basin`'s own flags.
-#[derive(Debug, Parser)]
-#[command(name = "vs3d basin")]
-struct BasinLine {
-    #[command(flatten)]
-    args: super::basin::Basin,
-}
-
-/// What the stages share: the output directory, the Markdown being written, the table, the
-/// commands and the stage timings.
-pub(crate) struct Ctx {
-    pub out: PathBuf,
-    pub quick: bool,
-    pub seed: u64,
-    pub budget: Budget,
-    pub md: String,
-    pub rows: Vec<Row>,
-    /// `(figure, command)` in the order run.
-    pub commands: Vec<(String, String)>,
-    pub timings: Vec<(String, f64)>,
-    /// Runs kept by one stage for later ones (each stage's `keeps`/`needs`).
-    pub kept: kept::Kept,
-}
-
-impl Ctx {
-    /// `DIR/rel` as a string for a command line.
-    pub fn path(&self, rel: &str) -> String {
-        self.out.join(rel).display().to_string()
-    }
-
-    /// Parse `vs3d simulate ARGS --out DIR/runs/NAME` and return the parsed flags, recording
-    /// the command under `figure`.
-    fn simulate_line(
-        &mut self,
-        figure: &str,
-        name: &str,
-        args: &[String],
-    ) -> anyhow::Result<SimArgs> {
-        let out = self.path(&format!("runs/{name}"));
-        let mut argv: Vec<String> = vec!["vs3d simulate".into()];
-        argv.extend(args.iter().cloned());
-        argv.push("--out".into());
-        argv.push(out);
-        let mut a = SimulateLine::try_parse_from(&argv)
-            .with_context(|| format!("internal: the command of {figure} does not parse"))?
-            .args;
-        a.quiet = true;
-        self.commands.push((figure.into(), text::shell_line(&argv)));
-        Ok(a)
-    }
-
-    /// Run a `simulate --geometry` command in-process.
-    pub fn geometry(
-        &mut self,
-        figure: &str,
-        name: &str,
-        sc: &Scenario,
-    ) -> anyhow::Result<super::simulate::GeometryRun> {
-        let mut full = vec!["--geometry".to_string()];
-        full.extend_from_slice(sc.words());
-        let a = self.simulate_line(figure, name, &full)?;
-        super::simulate::run_geometry(&a).with_context(|| format!("{figure}: run {name}"))
-    }
-
-    /// Run a vision-mode `simulate` command in-process.
-    pub fn vision(
-        &mut self,
-        figure: &str,
-        name: &str,
-        sc: &Scenario,
-    ) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
-        let a = self.simulate_line(figure, name, sc.words())?;
-        super::simulate_vision::execute(&a).with_context(|| format!("{figure}: run {name}"))
-    }
-
-    /// Run a `basin` command in-process.
-    pub fn basin(
-        &mut self,
-        figure: &str,
-        sc: &Scenario,
-    ) -> anyhow::Result<vs3d::sim::basin::BasinResult> {
-        let mut argv: Vec<String> = vec!["vs3d basin".into()];
-        argv.extend_from_slice(sc.words());
-        let b = BasinLine::try_parse_from(&argv)
-            .with_context(|| format!("internal: the command of {figure} does not parse"))?
-            .args;
-        self.commands.push((figure.into(), text::shell_line(&argv)));
-        let (cfg, target) = b.config()?;
-        Ok(vs3d::sim::basin::run_basin(&cfg, &target, &|| {})?)
-    }
-
-    pub fn push(&mut self, s: &str) {
-        self.md.push_str(s);
-        if !s.ends_with('\n') {
-            self.md.push('\n');
-        }
-    }
-
-    /// An image line with its caption (path relative to DIR).
-    pub fn figure(&mut self, rel: &str, caption: &str) {
-        self.push(&format!("\n![{caption}]({rel})\n"));
-    }
-
-    /// The commands recorded for `figure`, as a code block.
-    pub fn commands_of(&mut self, figure: &str) {
-        let lines: Vec<String> = self
-            .commands
-            .iter()
-            .filter(|(f, _)| f == figure)
-            .map(|(_, c)| c.clone())
-            .collect();
-        if !lines.is_empty() {
-            self.push(&format!(
-                "\nCommands ({figure}):\n\n```sh\n{}\n```\n",
-                lines.join("\n")
-            ));
-        }
-    }
 }
 
 /// One stage of the report: a figure group or a set of claims.
@@ -338,7 +172,7 @@ impl Paper {
         }
         pb.finish_and_clear();
         let total = t0.elapsed().as_secs_f64();
-        let md = text::assemble(&ctx, &body, total);
+        let md = ctx::assemble(&ctx, &body, total);
         write_report(&self.out, &md)?;
         outln!(
             "report: {} and {} ({} rows, {:.1} s)",
