@@ -165,18 +165,21 @@ fn scalar_or_list(v: &toml::Value) -> Result<String, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    #[cfg(feature = "vision")]
     use clap::Parser;
 
     fn argv(args: &[&str]) -> Vec<OsString> {
         args.iter().map(OsString::from).collect()
     }
 
+    #[cfg(feature = "vision")]
     fn strings(v: Vec<OsString>) -> Vec<String> {
         v.into_iter()
             .map(|s| s.to_string_lossy().into_owned())
             .collect()
     }
 
+    #[cfg(feature = "vision")]
     fn file(text: &str) -> tempfile::NamedTempFile {
         let f = tempfile::Builder::new().suffix(".toml").tempfile().unwrap();
         std::fs::write(f.path(), text).unwrap();
@@ -193,6 +196,9 @@ mod tests {
         "t",
     ];
 
+    // `live servo`'s flags: the vision build's (without it, `live` takes any arguments and says
+    // what to install).
+    #[cfg(feature = "vision")]
     #[test]
     fn a_file_becomes_flags_and_the_command_line_wins() {
         let f = file(
@@ -244,6 +250,9 @@ mod tests {
         assert_eq!(expand(r.clone()).unwrap(), r);
     }
 
+    // `live servo`'s flags: the vision build's (without it, `live` takes any arguments and says
+    // what to install).
+    #[cfg(feature = "vision")]
     #[test]
     fn bad_files_are_errors_naming_the_key() {
         for (text, needle) in [
@@ -290,6 +299,9 @@ mod tests {
     }
 
     /// A value the option's own parser refuses is refused as on the command line.
+    // `live servo`'s flags: the vision build's (without it, `live` takes any arguments and says
+    // what to install).
+    #[cfg(feature = "vision")]
     #[test]
     fn values_go_through_the_options_own_checks() {
         let f = file("max_linear = -1.0\n");

@@ -83,7 +83,9 @@ impl Cli {
     }
 }
 
-#[cfg(test)]
+// The vision build's command tree (without it, the vision commands are stand-ins that say what
+// to install; scripts/check-no-vision runs those).
+#[cfg(all(test, feature = "vision"))]
 mod tests {
     use clap::CommandFactory;
 
