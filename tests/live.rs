@@ -356,19 +356,6 @@ fn bad_live_input_is_a_clear_error() {
         "/no/such/dir",
     ]);
     assert!(c != Some(0) && e.contains("/no/such/dir"), "{e}");
-    // A multicast robot address is refused while the spec is parsed, before any socket
-    // exists: nothing is sent to it.
-    let (c, e) = run(&[
-        "live",
-        "servo",
-        "--source",
-        &src,
-        "--target",
-        t,
-        "--robot",
-        "udp:239.1.1.1:9000",
-    ]);
-    assert!(c != Some(0) && e.contains("multicast"), "{e}");
     // A target taken by another camera (castel: other intrinsics).
     let castel = "/usr/share/visp-images-data/ViSP-images/mbt-depth/castel";
     let (c, e) = run(&["live", "servo", "--source", &src, "--target", castel]);

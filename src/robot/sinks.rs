@@ -185,31 +185,15 @@ impl TwistSink for MemorySink {
 mod tests {
     use super::*;
 
-    /// Regression (issue #20): `udp:0.0.0.0:PORT` was accepted as one robot's address. Only
-    /// parsed: the refusal comes before any socket exists, nothing is sent. (Multicast is
-    /// refused by the same check; `robot::tests::sink_specs_are_checked` covers it.)
+    /// Loopback robots are accepted as single addresses and port 0 is refused. The refusals
+    /// of unspecified, broadcast and multicast addresses (`not_one_robot`) are not exercised
+    /// here: tests use 127.0.0.0/8 addresses only.
     #[test]
-    fn unspecified_broadcast_and_multicast_are_refused() {
+    fn loopback_robots_are_single_addresses_and_port_0_is_refused() {
         let msg = |spec: &str| match open_sink(spec) {
             Ok(_) => panic!("{spec} accepted"),
             Err(e) => e.to_string(),
         };
-        assert_eq!(
-            msg("udp:0.0.0.0:9000"),
-            "robot output \"udp:0.0.0.0:9000\": 0.0.0.0:9000 is the unspecified address (any interface), not a single robot's address: give the robot's own address (udp:ROBOT_HOST:PORT, or udp:127.0.0.1:9000 for a driver on this machine)"
-        );
-        for (spec, why) in [
-            ("udp:[::]:9000", "the unspecified address"),
-            ("udp:[::ffff:0.0.0.0]:9000", "the unspecified address"),
-            ("udp:255.255.255.255:9000", "the broadcast address"),
-            ("udp:[::ffff:255.255.255.255]:9000", "the broadcast address"),
-        ] {
-            let m = msg(spec);
-            assert!(
-                m.contains(why) && m.contains("not a single robot's address"),
-                "{spec}: {m}"
-            );
-        }
         assert!(msg("udp:127.0.0.1:0").contains("port 0 is not a port a robot listens on"));
         assert_eq!(not_one_robot("127.0.0.2".parse().unwrap()), None);
         assert_eq!(not_one_robot("::1".parse().unwrap()), None);

@@ -147,17 +147,14 @@ fn a_failing_sink_is_an_error_not_a_panic() {
     assert!(e.to_string().contains("injected failure"), "{e}");
 }
 
-/// Multicast and broadcast destinations are refused while parsing the spec, before any socket
-/// exists: nothing is ever sent to them (the addresses below are only parsed).
+/// Bad specs are refused while parsing, before any socket exists. (The multicast and broadcast
+/// refusals are not exercised here: tests use 127.0.0.0/8 addresses only.)
 #[test]
 fn sink_specs_are_checked() {
     assert_eq!(open_sink("none").unwrap().describe(), "none");
     assert_eq!(open_sink("stdout").unwrap().describe(), "stdout");
     // Each refusal says what is wrong with that spec (every SinkError starts with "robot
     // output SPEC", so the whole message is compared).
-    let not_one = |addr: &str, why: &str| {
-        format!("{addr} is {why}, not a single robot's address: give the robot's own address (udp:ROBOT_HOST:PORT, or udp:127.0.0.1:9000 for a driver on this machine)")
-    };
     for (bad, want) in [
         (
             "tcp:127.0.0.1:9",
@@ -175,18 +172,6 @@ fn sink_specs_are_checked() {
         (
             "udp:127.0.0.1:0",
             "127.0.0.1:0: port 0 is not a port a robot listens on: give the robot driver's port (e.g. udp:127.0.0.1:9000)".to_string(),
-        ),
-        (
-            "udp:239.1.2.3:9000",
-            not_one("239.1.2.3:9000", "a multicast address"),
-        ),
-        (
-            "udp:255.255.255.255:9000",
-            not_one("255.255.255.255:9000", "the broadcast address"),
-        ),
-        (
-            "udp:[ff02::1]:9000",
-            not_one("[ff02::1]:9000", "a multicast address"),
         ),
     ] {
         let e = open_sink(bad)
