@@ -4,7 +4,7 @@
 //! Nothing here prints, exits or panics on bad input: every failure is an [`ApiError`] with the
 //! message the CLI would print after `error: `.
 
-use super::args::{law_from, parse_adaptive_gain, parse_finite, InteractionArg};
+use super::args::LawArgs;
 use clap::Parser;
 use nalgebra::Vector3;
 
@@ -92,12 +92,8 @@ pub fn run(argv: Vec<String>) -> Result<Outcome, ApiError> {
 #[derive(Debug, Parser)]
 #[command(name = "law", no_binary_name = true)]
 struct LawFlags {
-    #[arg(long, default_value = "0.2", value_parser = parse_finite)]
-    lambda: f64,
-    #[arg(long, value_enum, default_value_t = InteractionArg::Current)]
-    interaction: InteractionArg,
-    #[arg(long, value_name = "L0,LINF,SLOPE0", value_parser = parse_adaptive_gain, conflicts_with = "lambda")]
-    adaptive_gain: Option<vs3d::control::AdaptiveGain>,
+    #[command(flatten)]
+    law: LawArgs,
 }
 
 /// Eq. (9) (or the chosen interaction matrix and gain): the twist `[v; ω]` for the current
@@ -110,7 +106,7 @@ pub fn law(
     flags: Vec<String>,
 ) -> Result<[f64; 6], ApiError> {
     let f = LawFlags::try_parse_from(flags).map_err(|e| ApiError::Usage(e.render().to_string()))?;
-    let law = law_from(f.interaction, f.lambda, f.adaptive_gain).map_err(classify)?;
+    let law = f.law.law().map_err(classify)?;
     let v = |p: &[[f64; 3]]| p.iter().map(|x| Vector3::from(*x)).collect::<Vec<_>>();
     let fs = vs3d::features::FeatureSet::from_matched(v(current), v(target))
         .map_err(|e| ApiError::Failed(format!("invalid feature pair: {e}")))?;

@@ -98,6 +98,31 @@ pub fn parse_adaptive_gain(s: &str) -> Result<vs3d::control::AdaptiveGain, Strin
     vs3d::control::AdaptiveGain::new(v[0], v[1], v[2]).map_err(|e| e.to_string())
 }
 
+/// The law's three flags, as `simulate`, `diagnose`, `basin` and the Python `law()` spell them
+/// (`replay`/`live` have their own: each defaults to the recording's settings).
+#[derive(Debug, Clone, clap::Args)]
+pub struct LawArgs {
+    /// Gain λ > 0 of the law v = −λ L⁺ e (1/s).
+    #[arg(long, default_value = "0.2", value_parser = parse_finite, allow_hyphen_values = true)]
+    pub lambda: f64,
+    /// The interaction matrix the law inverts: current L(s) (the paper's law), desired L(s*)
+    /// (constant; ViSP's default) or mean (L(s) + L(s*))/2. All three share the paper's
+    /// equilibria; see the README ("Interaction matrix and gain").
+    #[arg(long, value_enum, default_value_t = InteractionArg::Current)]
+    pub interaction: InteractionArg,
+    /// ViSP's adaptive gain λ(x) = (λ0 − λ∞) exp(−λ'0 x / (λ0 − λ∞)) + λ∞ evaluated at
+    /// x = ‖L⁺e‖∞, as L0,LINF,SLOPE0 (e.g. 4,0.4,30), instead of the constant --lambda.
+    #[arg(long, value_name = "L0,LINF,SLOPE0", value_parser = parse_adaptive_gain, conflicts_with = "lambda")]
+    pub adaptive_gain: Option<vs3d::control::AdaptiveGain>,
+}
+
+impl LawArgs {
+    /// The law of `--interaction`, `--lambda` / `--adaptive-gain`.
+    pub fn law(&self) -> anyhow::Result<vs3d::control::Law> {
+        law_from(self.interaction, self.lambda, self.adaptive_gain)
+    }
+}
+
 /// The law from the gain flags: `--adaptive-gain` if given, else the constant `--lambda`.
 pub fn law_from(
     interaction: InteractionArg,

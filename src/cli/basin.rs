@@ -36,15 +36,8 @@ pub struct Basin {
     /// Rotation about the camera centre (eq. 11) or the target centroid.
     #[arg(long, value_enum, default_value_t = super::common::PivotArg::Camera)]
     pivot: super::common::PivotArg,
-    /// Gain λ (1/s); the default is `simulate`'s.
-    #[arg(long, default_value = "0.2", value_parser = parse_finite, allow_hyphen_values = true)]
-    lambda: f64,
-    /// The interaction matrix: current L(s) (the paper's), desired L(s*) or mean.
-    #[arg(long, value_enum, default_value_t = InteractionArg::Current)]
-    interaction: InteractionArg,
-    /// ViSP's adaptive gain L0,LINF,SLOPE0 (e.g. 4,0.4,30) instead of --lambda.
-    #[arg(long, value_name = "L0,LINF,SLOPE0", value_parser = parse_adaptive_gain, conflicts_with = "lambda")]
-    adaptive_gain: Option<vs3d::control::AdaptiveGain>,
+    #[command(flatten)]
+    law: LawArgs,
     /// Control period (s).
     #[arg(long, default_value = "0.0333333333333", value_parser = parse_finite, allow_hyphen_values = true)]
     dt: f64,
@@ -69,7 +62,7 @@ impl Basin {
     /// The validated Monte-Carlo configuration and target of these flags (shared with
     /// `paper`, which runs the same configuration in-process).
     pub fn config(&self) -> anyhow::Result<(BasinConfig, Vec<nalgebra::Vector3<f64>>)> {
-        let law = law_from(self.interaction, self.lambda, self.adaptive_gain)?;
+        let law = self.law.law()?;
         if self.trials > vs3d::sim::basin::MAX_TRIALS {
             anyhow::bail!("{}", vs3d::sim::basin::too_many_trials(self.trials));
         }
@@ -123,7 +116,7 @@ impl Basin {
         let pivot = self.pivot_name();
         let mut command = format!(
             "vs3d basin --trials {} --seed {} --angle-min {} --angle-max {} --translation-box {},{},{} --pivot {pivot} --lambda {} --dt {} --duration {}",
-            self.trials, self.seed, self.angle_min, self.angle_max, b[0], b[1], b[2], self.lambda, self.dt, self.duration
+            self.trials, self.seed, self.angle_min, self.angle_max, b[0], b[1], b[2], self.law.lambda, self.dt, self.duration
         );
         if let Some(p) = &self.target {
             command.push_str(&format!(" --target {}", p.display()));
@@ -131,15 +124,15 @@ impl Basin {
         if self.respect_fov {
             command.push_str(" --respect-fov");
         }
-        if self.interaction != InteractionArg::Current {
+        if self.law.interaction != InteractionArg::Current {
             command.push_str(&format!(
                 " --interaction {}",
-                vs3d::control::Interaction::from(self.interaction).name()
+                vs3d::control::Interaction::from(self.law.interaction).name()
             ));
         }
-        if let Some(g) = self.adaptive_gain {
+        if let Some(g) = self.law.adaptive_gain {
             // --adaptive-gain replaces --lambda.
-            command = command.replace(&format!(" --lambda {}", self.lambda), "");
+            command = command.replace(&format!(" --lambda {}", self.law.lambda), "");
             command.push_str(&format!(
                 " --adaptive-gain {},{},{}",
                 g.at_zero, g.at_infinity, g.slope_at_zero
@@ -151,7 +144,7 @@ impl Basin {
             "target": target,
             "trials": self.trials,
             "seed": self.seed,
-            "lambda": self.lambda,
+            "lambda": self.law.lambda,
             "law": cfg.sim.law,
             "dt": self.dt,
             "duration_s": self.duration,
@@ -202,7 +195,7 @@ impl Basin {
             );
             outln!(
                 "λ = {} 1/s, dt = {} s, at most {} s per start; θ ∈ [{}°, {}°], p ∈ ±[{}, {}, {}] m, pivot {}, seed {}",
-                self.lambda,
+                self.law.lambda,
                 self.dt,
                 self.duration,
                 self.angle_min,

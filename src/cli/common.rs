@@ -81,18 +81,8 @@ pub struct SimArgs {
     /// target centroid.
     #[arg(long, value_enum, default_value_t = PivotArg::Camera)]
     pub pivot: PivotArg,
-    /// Gain λ > 0 of the law v = −λ L⁺ e (1/s).
-    #[arg(long, default_value = "0.2", value_parser = parse_finite, allow_hyphen_values = true)]
-    pub lambda: f64,
-    /// The interaction matrix the law inverts: current L(s) (the paper's law), desired L(s*)
-    /// (constant; ViSP's default) or mean (L(s) + L(s*))/2. All three share the paper's
-    /// equilibria; see the README ("Interaction matrix and gain").
-    #[arg(long, value_enum, default_value_t = InteractionArg::Current)]
-    pub interaction: InteractionArg,
-    /// ViSP's adaptive gain λ(x) = (λ0 − λ∞) exp(−λ'0 x / (λ0 − λ∞)) + λ∞ evaluated at
-    /// x = ‖L⁺e‖∞, as L0,LINF,SLOPE0 (e.g. 4,0.4,30), instead of the constant --lambda.
-    #[arg(long, value_name = "L0,LINF,SLOPE0", value_parser = parse_adaptive_gain, conflicts_with = "lambda")]
-    pub adaptive_gain: Option<vs3d::control::AdaptiveGain>,
+    #[command(flatten)]
+    pub law: LawArgs,
     /// Control period: the twist is held for dt seconds.
     #[arg(long, default_value = "0.0333333333333", value_parser = parse_finite, allow_hyphen_values = true)]
     pub dt: f64,
@@ -350,7 +340,7 @@ pub enum PivotArg {
 impl SimArgs {
     /// The law of `--interaction`, `--lambda` / `--adaptive-gain`.
     pub fn law(&self) -> anyhow::Result<vs3d::control::Law> {
-        law_from(self.interaction, self.lambda, self.adaptive_gain)
+        self.law.law()
     }
 }
 

@@ -21,16 +21,8 @@ pub struct Diagnose {
     /// Current features s (JSON points file, matched to the target by order).
     #[arg(long)]
     current: PathBuf,
-    /// Gain λ > 0 of the law v = −λ L⁺ e.
-    #[arg(long, default_value = "0.2", value_parser = parse_finite)]
-    lambda: f64,
-    /// The interaction matrix of the law: current L(s) (the paper's), desired L(s*) or mean
-    /// (L(s) + L(s*))/2. The equilibria are reported for all three.
-    #[arg(long, value_enum, default_value_t = InteractionArg::Current)]
-    interaction: InteractionArg,
-    /// ViSP's adaptive gain L0,LINF,SLOPE0 (e.g. 4,0.4,30) instead of --lambda.
-    #[arg(long, value_name = "L0,LINF,SLOPE0", value_parser = parse_adaptive_gain, conflicts_with = "lambda")]
-    adaptive_gain: Option<vs3d::control::AdaptiveGain>,
+    #[command(flatten)]
+    law: LawArgs,
     /// Camera preset for the FoV analysis.
     #[arg(long, default_value = "d435i")]
     camera: String,
@@ -44,7 +36,7 @@ pub struct Diagnose {
 
 impl Diagnose {
     pub fn run(self) -> anyhow::Result<i32> {
-        let law = law_from(self.interaction, self.lambda, self.adaptive_gain)?;
+        let law = self.law.law()?;
         let k = camera(&self.camera)?;
         let target = load_points(&self.target)?;
         let current = load_points(&self.current)?;
@@ -72,7 +64,7 @@ impl Diagnose {
         let f = fov::analyse(&k, &fs.current, &fs.target, self.margin);
         let out = json!({
             "n": fs.len(),
-            "lambda": self.lambda,
+            "lambda": self.law.lambda,
             "law": law,
             "twist": tw.to_array(),
             "error_norm": en,

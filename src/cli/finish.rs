@@ -141,7 +141,7 @@ pub fn finish_run(
     summary["mode"] = mode.into();
     summary["pivot"] = format!("{:?}", s.pivot).to_lowercase().into();
     let law = s.law()?;
-    summary["lambda"] = s.lambda.into();
+    summary["lambda"] = s.law.lambda.into();
     summary["law"] = serde_json::to_value(law)?;
     summary["dt"] = s.dt.into();
     summary["fov"] = serde_json::to_value(&fov0)?;
@@ -174,7 +174,7 @@ pub fn finish_run(
                 s.axis[1],
                 s.axis[2],
                 if law.is_paper() {
-                    format!("λ = {}", s.lambda)
+                    format!("λ = {}", s.law.lambda)
                 } else {
                     law.describe()
                 }

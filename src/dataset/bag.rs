@@ -33,7 +33,7 @@ use super::{frame_err, manifest_err, DatasetError};
 use crate::camera::Intrinsics;
 use crate::depth_image::DepthImage;
 use crate::ros::cdr::{CameraInfo, Image, Time};
-use crate::ros::image::{self as ros_image, ImageRef};
+use crate::ros::image as ros_image;
 use crate::ros::CameraTopics;
 use mcap::sans_io::{
     IndexedReadEvent, IndexedReader, IndexedReaderOptions, SummaryReadEvent, SummaryReader,
@@ -462,7 +462,7 @@ impl Bag {
                         let Some(bpp) = ros_image::bytes_per_pixel(is_depth, img.encoding) else {
                             return Err(bad(ros_image::unsupported(is_depth, img.encoding)));
                         };
-                        ros_image::check_layout(&pixels(&img), bpp).map_err(bad)?;
+                        ros_image::check_layout(&img, bpp).map_err(bad)?;
                         let slot = &mut encodings[(*role == Role::Depth) as usize];
                         let this = (img.encoding.to_string(), img.width, img.height);
                         match slot {
@@ -648,7 +648,7 @@ impl Bag {
         let img = Image::decode(&cbytes).map_err(|e| frame_err(what, cpath, e.to_string()))?;
         let (w, h) = (img.width, img.height);
         let bad = |m: String| frame_err(what, cpath, format!("{}: {m}", t.colour));
-        let grey = ros_image::grey(&pixels(&img), &t.colour).map_err(bad)?;
+        let grey = ros_image::grey(&img, &t.colour).map_err(bad)?;
         let dbytes = self.fetch(d, &t.depth, what)?;
         let dpath = &self.files[d.file].path;
         let img = Image::decode(&dbytes).map_err(|e| frame_err(what, dpath, e.to_string()))?;
@@ -659,20 +659,8 @@ impl Bag {
                 img.width, img.height
             )));
         }
-        let depth = ros_image::depth(&pixels(&img)).map_err(bad)?;
+        let depth = ros_image::depth(&img).map_err(bad)?;
         Ok((grey, depth))
-    }
-}
-
-/// The pixel fields of a decoded `Image`.
-fn pixels<'a>(img: &Image<'a>) -> ImageRef<'a> {
-    ImageRef {
-        width: img.width,
-        height: img.height,
-        encoding: img.encoding,
-        is_bigendian: img.is_bigendian != 0,
-        step: img.step,
-        data: img.data,
     }
 }
 

@@ -67,6 +67,29 @@ pub(crate) mod ffi {
 
 pub use ffi::{RosCameraInfo, RosImage};
 
+impl RosImage {
+    /// This sample as the one `Image` message type the bag reader decodes too
+    /// ([`crate::ros::cdr::Image`]), borrowing its strings and pixels: the FFI struct only
+    /// carries the sample across the bridge.
+    pub fn message(&self) -> crate::ros::cdr::Image<'_> {
+        crate::ros::cdr::Image {
+            header: crate::ros::cdr::Header {
+                stamp: crate::ros::cdr::Time {
+                    sec: self.sec,
+                    nanosec: self.nanosec,
+                },
+                frame_id: &self.frame_id,
+            },
+            height: self.height,
+            width: self.width,
+            encoding: &self.encoding,
+            is_bigendian: self.is_bigendian,
+            step: self.step,
+            data: &self.data,
+        }
+    }
+}
+
 // Cyclone DDS entities may be used from any thread.
 unsafe impl Send for ffi::TwistPublisher {}
 unsafe impl Send for ffi::CameraSubscriber {}

@@ -10,6 +10,9 @@
 //!   ±inf, 0 and negative values mean no measurement.
 //! * Rows may be padded (`step` ≥ width × bytes per pixel), in either byte order
 //!   (`is_bigendian`); every size is checked against the data before it is read.
+//! * Both readers hand the same message type, [`Image`] (the CDR decoder's, borrowing its
+//!   pixels): a bag's bytes decode into it, and a DDS sample is viewed as it
+//!   ([`crate::ros::dds::RosImage::message`]).
 //! * `sensor_msgs/msg/CameraInfo`: the intrinsics are `k` (`fx = k[0]`, `cx = k[2]`, `fy = k[4]`,
 //!   `cy = k[5]`). vs3d does not undistort, so the images must be rectified: the distortion
 //!   model `plumb_bob` (or empty, `none`) with an all-zero `d`.
@@ -17,20 +20,10 @@
 use crate::camera::Intrinsics;
 use crate::depth_image::DepthImage;
 use crate::imageio::{grey_from_colour, ChannelOrder};
+pub use crate::ros::cdr::Image;
 
 /// Metres per unit of a `16UC1` depth image (ROS's depth convention: millimetres).
 pub const DEPTH_16UC1_SCALE: f64 = 0.001;
-
-/// The fields of an `Image` message that describe its pixels, borrowed.
-#[derive(Debug, Clone, Copy)]
-pub struct ImageRef<'a> {
-    pub width: u32,
-    pub height: u32,
-    pub encoding: &'a str,
-    pub is_bigendian: bool,
-    pub step: u32,
-    pub data: &'a [u8],
-}
 
 /// Bytes per pixel of a supported colour (`depth == false`) or depth encoding.
 pub fn bytes_per_pixel(depth: bool, encoding: &str) -> Option<usize> {
@@ -54,7 +47,7 @@ pub fn unsupported(depth: bool, encoding: &str) -> String {
 
 /// Check the layout of `img` (`bpp` bytes a pixel) against its step and data; returns the
 /// packed row length in bytes.
-pub fn check_layout(img: &ImageRef<'_>, bpp: usize) -> Result<usize, String> {
+pub fn check_layout(img: &Image<'_>, bpp: usize) -> Result<usize, String> {
     let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
     if w == 0 || h == 0 {
         return Err(format!("empty image ({w}×{h})"));
@@ -79,7 +72,7 @@ pub fn check_layout(img: &ImageRef<'_>, bpp: usize) -> Result<usize, String> {
 }
 
 /// The pixel rows of `img` (packed, `bpp` bytes a pixel), checked by [`check_layout`].
-pub fn packed_rows(img: &ImageRef<'_>, bpp: usize) -> Result<Vec<u8>, String> {
+pub fn packed_rows(img: &Image<'_>, bpp: usize) -> Result<Vec<u8>, String> {
     let row = check_layout(img, bpp)?;
     let (h, step) = (img.height as usize, img.step as usize);
     if step == row {
@@ -93,7 +86,7 @@ pub fn packed_rows(img: &ImageRef<'_>, bpp: usize) -> Result<Vec<u8>, String> {
 }
 
 /// The 8-bit grey image of a colour `Image` (`label` names it in errors).
-pub fn grey(img: &ImageRef<'_>, label: &str) -> Result<Vec<u8>, String> {
+pub fn grey(img: &Image<'_>, label: &str) -> Result<Vec<u8>, String> {
     let bpp =
         bytes_per_pixel(false, img.encoding).ok_or_else(|| unsupported(false, img.encoding))?;
     let rows = packed_rows(img, bpp)?;
@@ -106,10 +99,10 @@ pub fn grey(img: &ImageRef<'_>, label: &str) -> Result<Vec<u8>, String> {
 }
 
 /// The depth (metres, 0 = none) of a depth `Image`.
-pub fn depth(img: &ImageRef<'_>) -> Result<DepthImage, String> {
+pub fn depth(img: &Image<'_>) -> Result<DepthImage, String> {
     let bpp = bytes_per_pixel(true, img.encoding).ok_or_else(|| unsupported(true, img.encoding))?;
     let rows = packed_rows(img, bpp)?;
-    let big = img.is_bigendian;
+    let big = img.is_bigendian != 0;
     let (w, h) = (img.width, img.height);
     if bpp == 2 {
         let raw: Vec<u16> = rows
@@ -172,12 +165,16 @@ pub fn intrinsics(
 mod tests {
     use super::*;
 
-    fn image<'a>(enc: &'a str, w: u32, h: u32, step: u32, data: &'a [u8]) -> ImageRef<'a> {
-        ImageRef {
+    fn image<'a>(enc: &'a str, w: u32, h: u32, step: u32, data: &'a [u8]) -> Image<'a> {
+        Image {
+            header: crate::ros::cdr::Header {
+                stamp: crate::ros::cdr::Time { sec: 0, nanosec: 0 },
+                frame_id: "camera",
+            },
             width: w,
             height: h,
             encoding: enc,
-            is_bigendian: false,
+            is_bigendian: 0,
             step,
             data,
         }
@@ -232,7 +229,7 @@ mod tests {
             vec![1.0, 0.0]
         );
         let mut be = image("16UC1", 1, 1, 2, &[0x03, 0xe8]);
-        be.is_bigendian = true;
+        be.is_bigendian = 1;
         assert_eq!(depth(&be).unwrap().data, vec![1.0]);
         let mut f = 0.75f32.to_le_bytes().to_vec();
         for bad in [f32::NAN, f32::INFINITY, -1.0, 0.0] {

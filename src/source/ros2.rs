@@ -3,7 +3,7 @@
 //! [`crate::ros::image`] as a bag's are.
 
 use crate::ros::dds::{ffi, RosCameraInfo, RosImage, MAX_DOMAIN};
-use crate::ros::image::{self as ros_image, ImageRef};
+use crate::ros::image as ros_image;
 use crate::ros::{dds_topic, CameraTopics};
 
 /// Colour and depth images waiting for their partner, paired by exact header stamp
@@ -47,18 +47,6 @@ impl StampPairs {
         let c = self.colour.remove(&key)?;
         let d = self.depth.remove(&key)?;
         Some((key, c, d))
-    }
-}
-
-/// The pixel fields of a received `Image`.
-fn pixels(m: &RosImage) -> ImageRef<'_> {
-    ImageRef {
-        width: m.width,
-        height: m.height,
-        encoding: &m.encoding,
-        is_bigendian: m.is_bigendian != 0,
-        step: m.step,
-        data: &m.data,
     }
 }
 
@@ -181,9 +169,9 @@ impl Ros2Source {
                 )));
             }
         }
-        let grey = ros_image::grey(&pixels(&c), &self.topics.colour)
+        let grey = ros_image::grey(&c.message(), &self.topics.colour)
             .map_err(|e| SourceError::Frame(format!("{}: {e}", self.topics.colour)))?;
-        let depth = ros_image::depth(&pixels(&d))
+        let depth = ros_image::depth(&d.message())
             .map_err(|e| SourceError::Frame(format!("{}: {e}", self.topics.depth)))?;
         let frame = crate::source::SourceFrame {
             number: self.number,
