@@ -50,48 +50,123 @@ fn spans_where(samples: &[&Sample], pred: impl Fn(&Sample) -> bool) -> Vec<(f64,
     spans
 }
 
-fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawResult {
-    const N_X: usize = 12;
-    const N_Y: usize = 8;
-    let (t_lo, t_hi) = extent(samples.iter().map(|s| s.t)).unwrap_or((0.0, 1.0));
-    let (t0, t1) = if t_hi - t_lo > 1e-12 {
-        (t_lo, t_hi)
-    } else {
-        pad_range(t_lo, t_hi, 0.0, 0.5)
-    };
-    let t_fmt = tick_formatter(t1 - t0, N_X);
+/// What both panels draw, computed once from the samples.
+struct Panels {
+    /// Time range and its tick formatter (shared, so that both time axes line up).
+    t: (f64, f64),
+    /// `vx, vy, vz` (cm/s) and `ωx, ωy, ωz` (deg/s), each as runs of finite points.
+    lin: Vec<Vec<Vec<(f64, f64)>>>,
+    ang: Vec<Vec<Vec<(f64, f64)>>>,
+    /// `‖e‖` in `e_unit`, with a gap while holding.
+    err: Vec<Vec<(f64, f64)>>,
+    e_unit: &'static str,
+    /// FoV-recovery (phase 1) and holding spans, widened to be visible.
+    spans: Vec<(f64, f64)>,
+    holds: Vec<(f64, f64)>,
+}
 
-    let lin: Vec<Vec<Vec<(f64, f64)>>> = (0..3)
-        .map(|k| runs(samples.iter().map(|s| Some((s.t, s.twist[k] * 100.0)))))
-        .collect();
-    let ang: Vec<Vec<Vec<(f64, f64)>>> = (3..6)
-        .map(|k| runs(samples.iter().map(|s| Some((s.t, s.twist[k].to_degrees())))))
-        .collect();
-    let e_max = extent(samples.iter().map(|s| s.error_norm)).map(|(_, hi)| hi);
-    let (e_scale, e_unit) = match e_max {
-        Some(m) if m >= 0.1 => (1.0, "m"),
-        _ => (1000.0, "mm"),
-    };
-    // No error while holding (no features): the curve has a gap there.
-    let err = runs(
-        samples
+const N_X: usize = 12;
+const N_Y: usize = 8;
+// Shared horizontal layout, so that both time axes line up.
+const Y_AREA: u32 = 80;
+const RIGHT_AREA: u32 = 80;
+const COLOURS: [RGBColor; 3] = [C_RED, C_GREEN, C_BLUE];
+
+impl Panels {
+    fn new(samples: &[&Sample]) -> Self {
+        let (t_lo, t_hi) = extent(samples.iter().map(|s| s.t)).unwrap_or((0.0, 1.0));
+        let (t0, t1) = if t_hi - t_lo > 1e-12 {
+            (t_lo, t_hi)
+        } else {
+            pad_range(t_lo, t_hi, 0.0, 0.5)
+        };
+        let lin = (0..3)
+            .map(|k| runs(samples.iter().map(|s| Some((s.t, s.twist[k] * 100.0)))))
+            .collect();
+        let ang = (3..6)
+            .map(|k| runs(samples.iter().map(|s| Some((s.t, s.twist[k].to_degrees())))))
+            .collect();
+        let e_max = extent(samples.iter().map(|s| s.error_norm)).map(|(_, hi)| hi);
+        let (e_scale, e_unit) = match e_max {
+            Some(m) if m >= 0.1 => (1.0, "m"),
+            _ => (1000.0, "mm"),
+        };
+        // No error while holding (no features): the curve has a gap there.
+        let err =
+            runs(samples.iter().map(|s| {
+                (s.state != TrackState::Holding).then_some((s.t, s.error_norm * e_scale))
+            }));
+        let widen = |v: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
+            v.into_iter()
+                .map(|(a, b)| {
+                    if b - a < 2e-3 * (t1 - t0) {
+                        (a, a + 2e-3 * (t1 - t0))
+                    } else {
+                        (a, b)
+                    }
+                })
+                .collect()
+        };
+        Panels {
+            t: (t0, t1),
+            lin,
+            ang,
+            err,
+            e_unit,
+            spans: widen(spans_where(samples, |s| s.phase == 1)),
+            holds: widen(spans_where(samples, |s| s.state == TrackState::Holding)),
+        }
+    }
+
+    /// The legend of the top (linear) or bottom (angular) panel.
+    fn legend(&self, angular: bool) -> Vec<Entry> {
+        let names = if angular {
+            ["ωx", "ωy", "ωz"]
+        } else {
+            ["vx", "vy", "vz"]
+        };
+        let mut entries: Vec<Entry> = names
             .iter()
-            .map(|s| (s.state != TrackState::Holding).then_some((s.t, s.error_norm * e_scale))),
-    );
-    let widen = |v: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
-        v.into_iter()
-            .map(|(a, b)| {
-                if b - a < 2e-3 * (t1 - t0) {
-                    (a, a + 2e-3 * (t1 - t0))
-                } else {
-                    (a, b)
-                }
-            })
-            .collect()
-    };
-    let spans = widen(spans_where(samples, |s| s.phase == 1));
-    let holds = widen(spans_where(samples, |s| s.state == TrackState::Holding));
+            .zip(COLOURS)
+            .map(|(n, c)| entry(Glyph::Line(c, 2), *n))
+            .collect();
+        if !angular {
+            entries.push(entry(
+                Glyph::Line(BLACK, 2),
+                format!("‖e‖ ({}, right axis)", self.e_unit),
+            ));
+        }
+        if !self.spans.is_empty() {
+            entries.push(entry(
+                Glyph::Fill(PHASE1_SHADE, RGBColor(240, 170, 90)),
+                "FoV recovery (phase 1)",
+            ));
+        }
+        if !self.holds.is_empty() {
+            entries.push(entry(
+                Glyph::Fill(HOLD_SHADE, RGBColor(150, 150, 165)),
+                "holding (< 3 features, zero twist)",
+            ));
+        }
+        entries
+    }
 
+    /// The secondary (right) axis range of `‖e‖`, from 0.
+    fn error_range(&self) -> (f64, f64) {
+        zero_based(
+            self.err
+                .iter()
+                .flatten()
+                .map(|p| p.1)
+                .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))),
+            0.06,
+            1.0,
+        )
+    }
+}
+
+fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawResult {
+    let p = Panels::new(samples);
     let body = titled(root, title)?;
     let panels = body.split_evenly((2, 1));
     let (top, bottom) = match panels.as_slice() {
@@ -99,149 +174,107 @@ fn draw_error_and_twist(root: &Area, samples: &[&Sample], title: &str) -> DrawRe
         _ => return Err("cannot split the drawing area".into()),
     };
     let (w, _) = top.dim_in_pixel();
-
-    let names_lin = ["vx", "vy", "vz"];
-    let names_ang = ["ωx", "ωy", "ωz"];
-    let colours = [C_RED, C_GREEN, C_BLUE];
-
-    // Shared horizontal layout, so that both time axes line up.
-    const Y_AREA: u32 = 80;
-    const RIGHT_AREA: u32 = 80;
-
-    for (panel_idx, panel) in [top, bottom].into_iter().enumerate() {
-        let angular = panel_idx == 1;
-        let series = if angular { &ang } else { &lin };
-        let names = if angular { names_ang } else { names_lin };
-        let mut entries: Vec<Entry> = names
-            .iter()
-            .zip(colours)
-            .map(|(n, c)| entry(Glyph::Line(c, 2), *n))
-            .collect();
-        if !angular {
-            entries.push(entry(
-                Glyph::Line(BLACK, 2),
-                format!("‖e‖ ({e_unit}, right axis)"),
-            ));
-        }
-        if !spans.is_empty() {
-            entries.push(entry(
-                Glyph::Fill(PHASE1_SHADE, RGBColor(240, 170, 90)),
-                "FoV recovery (phase 1)",
-            ));
-        }
-        if !holds.is_empty() {
-            entries.push(entry(
-                Glyph::Fill(HOLD_SHADE, RGBColor(150, 150, 165)),
-                "holding (< 3 features, zero twist)",
-            ));
-        }
+    for (angular, panel) in [(false, top), (true, bottom)] {
+        let entries = p.legend(angular);
         let lh = legend_height(&entries, w)?;
         let (leg, plot) = panel.split_vertically(lh);
         draw_legend(&leg, &entries)?;
+        draw_panel(&plot, &p, angular)?;
+    }
+    Ok(())
+}
 
-        let (y_lo, y_hi) =
-            extent(series.iter().flatten().flatten().map(|p| p.1)).unwrap_or((0.0, 0.0));
-        let (y0, y1) = pad_range(y_lo.min(0.0), y_hi.max(0.0), 0.06, 1.0);
-        let y_fmt = tick_formatter(y1 - y0, N_Y);
-        let y_desc = if angular {
-            "angular velocity (deg/s)"
-        } else {
-            "linear velocity (cm/s)"
-        };
+/// One panel: its axes, the shaded spans, the zero line, the three twist components and, on
+/// the top panel, `‖e‖` on the right axis.
+fn draw_panel(plot: &Area, p: &Panels, angular: bool) -> DrawResult {
+    let (t0, t1) = p.t;
+    let t_fmt = tick_formatter(t1 - t0, N_X);
+    let series = if angular { &p.ang } else { &p.lin };
+    let (y_lo, y_hi) = extent(series.iter().flatten().flatten().map(|p| p.1)).unwrap_or((0.0, 0.0));
+    let (y0, y1) = pad_range(y_lo.min(0.0), y_hi.max(0.0), 0.06, 1.0);
+    let y_fmt = tick_formatter(y1 - y0, N_Y);
+    let y_desc = if angular {
+        "angular velocity (deg/s)"
+    } else {
+        "linear velocity (cm/s)"
+    };
 
-        let mut builder = ChartBuilder::on(&plot);
-        builder
-            .margin_left(10)
-            .margin_right(10)
-            .margin_top(8)
-            .margin_bottom(6)
-            .x_label_area_size(if angular { 50 } else { 32 })
-            .y_label_area_size(Y_AREA)
-            .right_y_label_area_size(RIGHT_AREA);
-        let (e0, e1) = zero_based(
-            err.iter()
-                .flatten()
-                .map(|p| p.1)
-                .fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v)))),
-            0.06,
-            1.0,
-        );
-        let e_fmt = tick_formatter(e1 - e0, N_Y);
-        let mut chart = builder
-            .build_cartesian_2d(t0..t1, y0..y1)
-            .map_err(s)?
-            .set_secondary_coord(t0..t1, e0..e1);
+    let mut builder = ChartBuilder::on(plot);
+    builder
+        .margin_left(10)
+        .margin_right(10)
+        .margin_top(8)
+        .margin_bottom(6)
+        .x_label_area_size(if angular { 50 } else { 32 })
+        .y_label_area_size(Y_AREA)
+        .right_y_label_area_size(RIGHT_AREA);
+    let (e0, e1) = p.error_range();
+    let e_fmt = tick_formatter(e1 - e0, N_Y);
+    let mut chart = builder
+        .build_cartesian_2d(t0..t1, y0..y1)
+        .map_err(s)?
+        .set_secondary_coord(t0..t1, e0..e1);
 
-        let mut mesh = chart.configure_mesh();
-        mesh.x_labels(N_X)
+    let mut mesh = chart.configure_mesh();
+    mesh.x_labels(N_X)
+        .y_labels(N_Y)
+        .x_label_formatter(&t_fmt)
+        .y_label_formatter(&y_fmt)
+        .y_desc(y_desc)
+        .label_style((FONT, TICK_SIZE))
+        .axis_desc_style((FONT, DESC_SIZE))
+        .light_line_style(C_GRID)
+        .bold_line_style(C_GRID_BOLD)
+        .max_light_lines(1);
+    if angular {
+        mesh.x_desc("time (s)");
+    }
+    mesh.draw().map_err(s)?;
+    if !angular {
+        chart
+            .configure_secondary_axes()
             .y_labels(N_Y)
-            .x_label_formatter(&t_fmt)
-            .y_label_formatter(&y_fmt)
-            .y_desc(y_desc)
+            .y_label_formatter(&e_fmt)
+            .y_desc(format!("error norm ‖e‖ ({})", p.e_unit))
             .label_style((FONT, TICK_SIZE))
             .axis_desc_style((FONT, DESC_SIZE))
-            .light_line_style(C_GRID)
-            .bold_line_style(C_GRID_BOLD)
-            .max_light_lines(1);
-        if angular {
-            mesh.x_desc("time (s)");
-        }
-        mesh.draw().map_err(s)?;
-        if !angular {
-            chart
-                .configure_secondary_axes()
-                .y_labels(N_Y)
-                .y_label_formatter(&e_fmt)
-                .y_desc(format!("error norm ‖e‖ ({e_unit})"))
-                .label_style((FONT, TICK_SIZE))
-                .axis_desc_style((FONT, DESC_SIZE))
-                .draw()
-                .map_err(s)?;
-        }
+            .draw()
+            .map_err(s)?;
+    }
 
+    for (spans, shade) in [(&p.spans, PHASE1_SHADE), (&p.holds, HOLD_SHADE)] {
         chart
             .draw_series(
                 spans
                     .iter()
-                    .map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], PHASE1_SHADE.filled())),
+                    .map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], shade.filled())),
             )
             .map_err(s)?;
+    }
+    if y0 < 0.0 && y1 > 0.0 {
         chart
-            .draw_series(
-                holds
-                    .iter()
-                    .map(|&(a, b)| Rectangle::new([(a, y0), (b, y1)], HOLD_SHADE.filled())),
-            )
+            .draw_series(LineSeries::new(
+                [(t0, 0.0), (t1, 0.0)],
+                C_ZERO.stroke_width(1),
+            ))
             .map_err(s)?;
-        if y0 < 0.0 && y1 > 0.0 {
-            chart
-                .draw_series(LineSeries::new(
-                    [(t0, 0.0), (t1, 0.0)],
-                    C_ZERO.stroke_width(1),
-                ))
-                .map_err(s)?;
-        }
-        for (runs_k, colour) in series.iter().zip(colours) {
-            draw_runs(&mut chart, runs_k, colour, 2)?;
-        }
-        if !angular {
-            for r in &err {
-                if r.len() == 1 {
-                    chart
-                        .draw_secondary_series(std::iter::once(Circle::new(
-                            r[0],
-                            3,
-                            BLACK.filled(),
-                        )))
-                        .map_err(s)?;
-                } else {
-                    chart
-                        .draw_secondary_series(LineSeries::new(
-                            r.iter().copied(),
-                            BLACK.stroke_width(2),
-                        ))
-                        .map_err(s)?;
-                }
+    }
+    for (runs_k, colour) in series.iter().zip(COLOURS) {
+        draw_runs(&mut chart, runs_k, colour, 2)?;
+    }
+    if !angular {
+        for r in &p.err {
+            if r.len() == 1 {
+                chart
+                    .draw_secondary_series(std::iter::once(Circle::new(r[0], 3, BLACK.filled())))
+                    .map_err(s)?;
+            } else {
+                chart
+                    .draw_secondary_series(LineSeries::new(
+                        r.iter().copied(),
+                        BLACK.stroke_width(2),
+                    ))
+                    .map_err(s)?;
             }
         }
     }

@@ -3,13 +3,14 @@
 //! displacements, with the undesired equilibria `ρ_x` as labelled dashed verticals.
 
 use super::axes::{extent, tick_formatter, zero_based};
-use super::legend::{draw_legend, entry, legend_height, Glyph, LEGEND_ROW_H};
+use super::legend::{draw_legend, entry, legend_height, Entry, Glyph, LEGEND_ROW_H};
 use super::{
     draw_runs, ok, plot_err, render, runs, s, titled, Area, DrawResult, C_BLUE, C_CLOUD, C_DARK,
     C_EQUILIBRIUM, C_GRID, C_GRID_BOLD, DESC_SIZE, FONT, LEGEND_SIZE, SERIES, TICK_SIZE,
 };
 use crate::report::ReportError;
 use crate::trace::Sample;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
@@ -85,6 +86,11 @@ fn trajectory(samples: &[Sample]) -> Vec<Option<(f64, f64)>> {
         .collect()
 }
 
+type Plot<'a> = ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+const N_X: usize = 10;
+const N_Y: usize = 8;
+
 fn draw_projection_plane(
     root: &Area,
     series: &[Trajectory],
@@ -92,8 +98,6 @@ fn draw_projection_plane(
     cloud: &[(f64, f64)],
     title: &str,
 ) -> DrawResult {
-    const N_X: usize = 10;
-    const N_Y: usize = 8;
     let cloud: Vec<(f64, f64)> = cloud
         .iter()
         .copied()
@@ -118,28 +122,7 @@ fn draw_projection_plane(
 
     let body = titled(root, title)?;
     let (w, _) = body.dim_in_pixel();
-    let mut entries = Vec::new();
-    if !cloud.is_empty() {
-        entries.push(entry(Glyph::Dot(C_CLOUD), "random rigid displacements"));
-    }
-    for t in series {
-        entries.push(entry(Glyph::Line(t.colour, 2), t.label.clone()));
-    }
-    if !series.is_empty() {
-        let c = if series.len() == 1 {
-            series[0].colour
-        } else {
-            C_DARK
-        };
-        entries.push(entry(Glyph::Circle(c), "start"));
-        entries.push(entry(Glyph::Triangle(c), "end"));
-    }
-    if !eqs.is_empty() {
-        entries.push(entry(
-            Glyph::Dashed(C_EQUILIBRIUM, 2),
-            "undesired equilibria ‖ê_x‖",
-        ));
-    }
+    let entries = legend(series, !cloud.is_empty(), !eqs.is_empty());
     let lh = legend_height(&entries, w)?;
     let (leg, plot) = body.split_vertically(lh);
     draw_legend(&leg, &entries)?;
@@ -176,11 +159,46 @@ fn draw_projection_plane(
             }),
         )
         .map_err(s)?;
+    draw_equilibria(&mut chart, &eqs, (y0, y1))?;
+    for (t, lines) in series.iter().zip(&lines) {
+        draw_trajectory(&mut chart, t.colour, lines)?;
+    }
+    Ok(())
+}
 
-    // Equilibria: dashed verticals, labels staggered so that close lines stay readable.
+/// The legend: the cloud, each trajectory, the start/end markers and the equilibria, each
+/// when drawn.
+fn legend(series: &[Trajectory], cloud: bool, equilibria: bool) -> Vec<Entry> {
+    let mut entries = Vec::new();
+    if cloud {
+        entries.push(entry(Glyph::Dot(C_CLOUD), "random rigid displacements"));
+    }
+    for t in series {
+        entries.push(entry(Glyph::Line(t.colour, 2), t.label.clone()));
+    }
+    if !series.is_empty() {
+        let c = if series.len() == 1 {
+            series[0].colour
+        } else {
+            C_DARK
+        };
+        entries.push(entry(Glyph::Circle(c), "start"));
+        entries.push(entry(Glyph::Triangle(c), "end"));
+    }
+    if equilibria {
+        entries.push(entry(
+            Glyph::Dashed(C_EQUILIBRIUM, 2),
+            "undesired equilibria ‖ê_x‖",
+        ));
+    }
+    entries
+}
+
+/// Equilibria: dashed verticals, labels staggered so that close lines stay readable.
+fn draw_equilibria(chart: &mut Plot<'_>, eqs: &[(&str, f64)], (y0, y1): (f64, f64)) -> DrawResult {
     let label_font = (FONT, LEGEND_SIZE).into_font();
     let (px_range, _) = chart.plotting_area().get_pixel_range();
-    let mut sorted: Vec<(&str, f64)> = eqs.clone();
+    let mut sorted: Vec<(&str, f64)> = eqs.to_vec();
     sorted.sort_by(|a, b| a.1.total_cmp(&b.1));
     let mut row_right: Vec<i32> = Vec::new();
     for (name, x) in sorted {
@@ -226,27 +244,33 @@ fn draw_projection_plane(
             ))
             .map_err(s)?;
     }
+    Ok(())
+}
 
-    for (t, lines) in series.iter().zip(&lines) {
-        draw_runs(&mut chart, lines, t.colour, 2)?;
-        if let Some(&start) = lines.first().and_then(|r| r.first()) {
-            chart
-                .draw_series(std::iter::once(Circle::new(
-                    start,
-                    7,
-                    t.colour.stroke_width(2),
-                )))
-                .map_err(s)?;
-        }
-        if let Some(&end) = lines.last().and_then(|r| r.last()) {
-            chart
-                .draw_series(std::iter::once(TriangleMarker::new(
-                    end,
-                    8,
-                    t.colour.filled(),
-                )))
-                .map_err(s)?;
-        }
+/// One trajectory's runs, a circle at its start and a triangle at its end.
+fn draw_trajectory(
+    chart: &mut Plot<'_>,
+    colour: RGBColor,
+    lines: &[Vec<(f64, f64)>],
+) -> DrawResult {
+    draw_runs(chart, lines, colour, 2)?;
+    if let Some(&start) = lines.first().and_then(|r| r.first()) {
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                start,
+                7,
+                colour.stroke_width(2),
+            )))
+            .map_err(s)?;
+    }
+    if let Some(&end) = lines.last().and_then(|r| r.last()) {
+        chart
+            .draw_series(std::iter::once(TriangleMarker::new(
+                end,
+                8,
+                colour.filled(),
+            )))
+            .map_err(s)?;
     }
     Ok(())
 }

@@ -4,12 +4,13 @@
 //! starts with their inflection points, the basin's time distribution, the λ·dt sweep).
 
 use super::axes::{extent, pad_range, tick_formatter};
-use super::legend::{draw_legend, entry, legend_height, Glyph};
+use super::legend::{draw_legend, entry, legend_height, Entry, Glyph};
 use super::{
     ok, plot_err, render, s, titled, Area, DrawResult, C_EQUILIBRIUM, C_GRID, C_GRID_BOLD,
     DESC_SIZE, FONT, LEGEND_SIZE, SERIES, TICK_SIZE,
 };
 use crate::report::ReportError;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
@@ -76,9 +77,12 @@ pub fn xy_chart(path: &Path, chart: &Chart) -> Result<(), ReportError> {
     render(path, chart.size, |root| draw(root, chart, &data))
 }
 
-fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
-    const N_X: usize = 10;
-    const N_Y: usize = 8;
+const N_X: usize = 10;
+const N_Y: usize = 8;
+
+/// The plotted x and y ranges (y in log₁₀ units on a log axis): the data, the bars' right
+/// edges and the reference lines, padded; a linear axis of positive data or bars starts at 0.
+fn ranges(chart: &Chart, data: &[Vec<(f64, f64)>]) -> ((f64, f64), (f64, f64)) {
     let bars_right = chart
         .series
         .iter()
@@ -104,8 +108,8 @@ fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
     } else {
         yl
     };
-    let (x0, x1) = pad_range(xl, xh, 0.03, 0.5);
-    let (y0, y1) = if chart.log_y {
+    let x = pad_range(xl, xh, 0.03, 0.5);
+    let y = if chart.log_y {
         // Bars on a log axis start one decade below the smallest, so a bar of the smallest
         // value still has a height.
         let lo = if has_bars {
@@ -118,6 +122,32 @@ fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
         let (a, b) = pad_range(yl, yh, 0.06, 0.5);
         (if yl >= 0.0 { a.max(0.0) } else { a }, b)
     };
+    (x, y)
+}
+
+/// The legend: one entry per labelled series, drawn as the series is.
+fn legend(chart: &Chart) -> Vec<Entry> {
+    chart
+        .series
+        .iter()
+        .filter(|s| !s.label.is_empty())
+        .map(|s| {
+            let c = SERIES[s.colour % SERIES.len()];
+            let g = match s.style {
+                SeriesStyle::Line(w) => Glyph::Line(c, w),
+                SeriesStyle::Dashed => Glyph::Dashed(c, 2),
+                SeriesStyle::Markers => Glyph::Circle(c),
+                SeriesStyle::Bars { .. } => Glyph::Fill(c.mix(0.6), c),
+            };
+            entry(g, s.label.clone())
+        })
+        .collect()
+}
+
+type Plot<'a> = ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
+    let ((x0, x1), (y0, y1)) = ranges(chart, data);
     let x_fmt = tick_formatter(x1 - x0, N_X);
     let y_lin = tick_formatter(y1 - y0, N_Y);
     let log_y = chart.log_y;
@@ -137,30 +167,15 @@ fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
     };
     let body = titled(root, &chart.title)?;
     let (w, _) = body.dim_in_pixel();
-    let entries: Vec<_> = chart
-        .series
-        .iter()
-        .filter(|s| !s.label.is_empty())
-        .map(|s| {
-            let c = SERIES[s.colour % SERIES.len()];
-            let g = match s.style {
-                SeriesStyle::Line(w) => Glyph::Line(c, w),
-                SeriesStyle::Dashed => Glyph::Dashed(c, 2),
-                SeriesStyle::Markers => Glyph::Circle(c),
-                SeriesStyle::Bars { .. } => Glyph::Fill(c.mix(0.6), c),
-            };
-            entry(g, s.label.clone())
-        })
-        .collect();
-    let (plot, leg_h) = if entries.is_empty() {
-        (body.clone(), 0)
+    let entries = legend(chart);
+    let plot = if entries.is_empty() {
+        body.clone()
     } else {
         let lh = legend_height(&entries, w)?;
         let (leg, plot) = body.split_vertically(lh);
         draw_legend(&leg, &entries)?;
-        (plot, lh)
+        plot
     };
-    let _ = leg_h;
     let y_steps = if log_y {
         ((y1 - y0).round() as usize + 1).max(2)
     } else {
@@ -191,41 +206,56 @@ fn draw(root: &Area, chart: &Chart, data: &[Vec<(f64, f64)>]) -> DrawResult {
         .map_err(s)?;
     let base = if log_y { y0 } else { 0.0f64.max(y0) };
     for (ser, d) in chart.series.iter().zip(data) {
-        let col = SERIES[ser.colour % SERIES.len()];
-        match ser.style {
-            SeriesStyle::Line(w) => {
-                c.draw_series(LineSeries::new(d.iter().copied(), col.stroke_width(w)))
-                    .map_err(s)?;
-            }
-            SeriesStyle::Dashed => {
-                c.draw_series(DashedLineSeries::new(
-                    d.iter().copied(),
-                    8,
-                    6,
-                    col.stroke_width(2),
-                ))
+        draw_one(&mut c, ser, d, base)?;
+    }
+    draw_vlines(&mut c, &chart.vlines, (y0, y1))
+}
+
+/// One series in its style; bars stand on `base`.
+fn draw_one(c: &mut Plot<'_>, ser: &Series, d: &[(f64, f64)], base: f64) -> DrawResult {
+    let col = SERIES[ser.colour % SERIES.len()];
+    match ser.style {
+        SeriesStyle::Line(w) => {
+            c.draw_series(LineSeries::new(d.iter().copied(), col.stroke_width(w)))
                 .map_err(s)?;
-            }
-            SeriesStyle::Markers => {
-                c.draw_series(d.iter().map(|&p| Circle::new(p, 6, col.filled())))
-                    .map_err(s)?;
-                c.draw_series(d.iter().map(|&p| Circle::new(p, 6, BLACK.stroke_width(1))))
-                    .map_err(s)?;
-            }
-            SeriesStyle::Bars { width } => {
-                c.draw_series(d.iter().map(|&(x, y)| {
+        }
+        SeriesStyle::Dashed => {
+            c.draw_series(DashedLineSeries::new(
+                d.iter().copied(),
+                8,
+                6,
+                col.stroke_width(2),
+            ))
+            .map_err(s)?;
+        }
+        SeriesStyle::Markers => {
+            c.draw_series(d.iter().map(|&p| Circle::new(p, 6, col.filled())))
+                .map_err(s)?;
+            c.draw_series(d.iter().map(|&p| Circle::new(p, 6, BLACK.stroke_width(1))))
+                .map_err(s)?;
+        }
+        SeriesStyle::Bars { width } => {
+            c.draw_series(
+                d.iter().map(|&(x, y)| {
                     Rectangle::new([(x, base), (x + width, y)], col.mix(0.6).filled())
-                }))
-                .map_err(s)?;
-                c.draw_series(d.iter().map(|&(x, y)| {
+                }),
+            )
+            .map_err(s)?;
+            c.draw_series(
+                d.iter().map(|&(x, y)| {
                     Rectangle::new([(x, base), (x + width, y)], col.stroke_width(1))
-                }))
-                .map_err(s)?;
-            }
+                }),
+            )
+            .map_err(s)?;
         }
     }
+    Ok(())
+}
+
+/// The labelled vertical reference lines over `(y0, y1)`, labels stacked at the top.
+fn draw_vlines(c: &mut Plot<'_>, vlines: &[(String, f64)], (y0, y1): (f64, f64)) -> DrawResult {
     let font = (FONT, LEGEND_SIZE).into_font();
-    for (i, (label, x)) in chart.vlines.iter().enumerate() {
+    for (i, (label, x)) in vlines.iter().enumerate() {
         c.draw_series(DashedLineSeries::new(
             [(*x, y0), (*x, y1)],
             8,
