@@ -307,19 +307,10 @@ pub fn run(
         None
     };
     let recovery = guard.as_ref().and_then(|g| g.plan);
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.noise.map(|n| n.seed).unwrap_or(0));
-    let px_noise = cfg.noise.and_then(|n| Normal::new(0.0, n.pixel_sigma).ok());
-    let z_noise = cfg.noise.and_then(|n| Normal::new(0.0, n.depth_sigma).ok());
-
+    let mut sensor = Sensor::new(cfg);
     let mut samples = Vec::with_capacity(steps + 1);
-    let mut tracks: Vec<FeatureTrack> = if cfg.record_tracks {
-        (0..n)
-            .map(|i| FeatureTrack {
-                id: i as u64,
-                points: Vec::new(),
-                target: k.project(&target[i]),
-            })
-            .collect()
+    let mut tracks = if cfg.record_tracks {
+        initial_tracks(k, target)
     } else {
         Vec::new()
     };
@@ -331,31 +322,8 @@ pub fn run(
     let mut n_active_prev = usize::MAX;
     for step in 0..=steps {
         let t = step as f64 * cfg.dt;
-        // Visibility and feature loss.
-        let mut visible = 0;
-        for i in 0..n {
-            let sees = k.sees(&pts[i], 0.0);
-            visible += sees as usize;
-            if !cfg.ignore_fov && !sees {
-                active[i] = false;
-            }
-        }
-        // Measured features.
-        cur.clear();
-        tgt.clear();
-        for i in (0..n).filter(|&i| active[i]) {
-            let p = pts[i];
-            let m = match (px_noise, z_noise, k.project(&p)) {
-                (Some(pn), Some(zn), Some((u, v))) => {
-                    let z = p.z + zn.sample(&mut rng);
-                    let (u, v) = (u + pn.sample(&mut rng), v + pn.sample(&mut rng));
-                    k.back_project(u, v, z).unwrap_or(p)
-                }
-                _ => p,
-            };
-            cur.push(m);
-            tgt.push(target[i]);
-        }
+        let visible = update_visibility(cfg, &pts, &mut active);
+        sensor.measure(&pts, &active, target, &mut cur, &mut tgt);
         let n_active = cur.len();
         // The set changes only when features are lost (or every step with noise): validate then.
         let valid = if n_active != n_active_prev || cfg.noise.is_some() {
@@ -366,27 +334,7 @@ pub fn run(
         n_active_prev = n_active;
         if let Err(e) = valid {
             stop_reason = Some(format!("t = {t:.3} s: {e}; camera stopped (zero twist)"));
-            samples.push(Sample {
-                t,
-                error_norm: f64::NAN,
-                e_i_norm: f64::NAN,
-                e_n_norm: f64::NAN,
-                twist: [0.0; 6],
-                visible,
-                n_features: n_active,
-                phase: 2,
-                state: Default::default(),
-                features_added: 0,
-            });
-            // Do not leave NaN in the record: use the last finite norms.
-            if let Some(prev) = samples.iter().rev().nth(1).copied() {
-                let last = samples.last_mut().expect("just pushed");
-                last.error_norm = prev.error_norm;
-                last.e_i_norm = prev.e_i_norm;
-                last.e_n_norm = prev.e_n_norm;
-            } else {
-                samples.pop();
-            }
+            push_stop_sample(&mut samples, t, visible, n_active);
             break;
         }
         let (en, ein, enn) = projection_norms(&cur, &tgt)?;
@@ -423,10 +371,7 @@ pub fn run(
                 }
             }
         }
-        if stop_reason.is_some() || (cfg.stop_when_converged && converged_now) {
-            break;
-        }
-        if step == steps {
+        if stop_reason.is_some() || (cfg.stop_when_converged && converged_now) || step == steps {
             break;
         }
         // Hold the twist for dt: points move into the new camera frame.
@@ -449,6 +394,99 @@ pub fn run(
         summary,
         final_points: pts,
     })
+}
+
+/// One empty image track per target point, with its target pixel.
+fn initial_tracks(k: &Intrinsics, target: &[Vector3<f64>]) -> Vec<FeatureTrack> {
+    target
+        .iter()
+        .enumerate()
+        .map(|(i, t)| FeatureTrack {
+            id: i as u64,
+            points: Vec::new(),
+            target: k.project(t),
+        })
+        .collect()
+}
+
+/// Count the points the camera sees; unless FoV is ignored, a point out of view is lost for
+/// good. Returns the visible count.
+fn update_visibility(cfg: &SimConfig, pts: &[Vector3<f64>], active: &mut [bool]) -> usize {
+    let mut visible = 0;
+    for (p, a) in pts.iter().zip(active.iter_mut()) {
+        let sees = cfg.camera.sees(p, 0.0);
+        visible += sees as usize;
+        if !cfg.ignore_fov && !sees {
+            *a = false;
+        }
+    }
+    visible
+}
+
+/// The simulated sensor: exact points, or with `cfg.noise` each active point re-measured from
+/// its noisy pixel and depth (one seeded stream: depth, then u, then v, point by point).
+struct Sensor<'a> {
+    k: &'a Intrinsics,
+    rng: ChaCha8Rng,
+    px_noise: Option<Normal<f64>>,
+    z_noise: Option<Normal<f64>>,
+}
+
+impl<'a> Sensor<'a> {
+    fn new(cfg: &'a SimConfig) -> Self {
+        Sensor {
+            k: &cfg.camera,
+            rng: ChaCha8Rng::seed_from_u64(cfg.noise.map(|n| n.seed).unwrap_or(0)),
+            px_noise: cfg.noise.and_then(|n| Normal::new(0.0, n.pixel_sigma).ok()),
+            z_noise: cfg.noise.and_then(|n| Normal::new(0.0, n.depth_sigma).ok()),
+        }
+    }
+
+    /// The measured active features into `cur`, their targets into `tgt`.
+    fn measure(
+        &mut self,
+        pts: &[Vector3<f64>],
+        active: &[bool],
+        target: &[Vector3<f64>],
+        cur: &mut Vec<Vector3<f64>>,
+        tgt: &mut Vec<Vector3<f64>>,
+    ) {
+        cur.clear();
+        tgt.clear();
+        for i in (0..pts.len()).filter(|&i| active[i]) {
+            let p = pts[i];
+            let m = match (self.px_noise, self.z_noise, self.k.project(&p)) {
+                (Some(pn), Some(zn), Some((u, v))) => {
+                    let z = p.z + zn.sample(&mut self.rng);
+                    let (u, v) = (u + pn.sample(&mut self.rng), v + pn.sample(&mut self.rng));
+                    self.k.back_project(u, v, z).unwrap_or(p)
+                }
+                _ => p,
+            };
+            cur.push(m);
+            tgt.push(target[i]);
+        }
+    }
+}
+
+/// The zero-twist sample of a stop on an invalid feature set, with the last finite norms (no
+/// NaN in the record); none if the very first step stops.
+fn push_stop_sample(samples: &mut Vec<Sample>, t: f64, visible: usize, n_features: usize) {
+    let Some(prev) = samples.last().copied() else {
+        return;
+    };
+    samples.push(Sample {
+        t,
+        error_norm: prev.error_norm,
+        e_i_norm: prev.e_i_norm,
+        e_n_norm: prev.e_n_norm,
+        twist: [0.0; 6],
+        visible,
+        n_features,
+        phase: 2,
+        state: Default::default(),
+        features_added: 0,
+    });
 }
 
 /// Times at which the second difference of ‖e(t)‖ changes sign.
