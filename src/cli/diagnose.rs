@@ -5,10 +5,13 @@ use anyhow::Context;
 use clap::Args;
 use serde_json::json;
 use std::path::PathBuf;
-use vs3d::analysis::{equilibria, slow_start};
+use vs3d::analysis::variants::ChoiceEquilibrium;
+use vs3d::analysis::{equilibria, slow_start, Equilibrium, SlowStart};
 use vs3d::control::projection_norms;
 use vs3d::features::FeatureSet;
 use vs3d::fov;
+use vs3d::fov::FovReport;
+use vs3d::geometry::RigidFit;
 
 /// Diagnose one current/target feature pair: twist of the law (9), ‖e‖, ‖e_I‖, ‖e_N‖, the rigid
 /// fit s ≈ R s* + p (11), the three undesired equilibria (13)–(16), a slow-start warning
@@ -34,15 +37,43 @@ pub struct Diagnose {
     json: bool,
 }
 
+/// Everything `diagnose` reports, computed once; printed as JSON or as text.
+struct Diagnosis {
+    n: usize,
+    law: vs3d::control::Law,
+    twist: vs3d::control::Twist,
+    /// ‖e‖, ‖e_I‖, ‖e_N‖.
+    norms: (f64, f64, f64),
+    fit: RigidFit,
+    eqs: [Equilibrium; 3],
+    slow: SlowStart,
+    per_choice: Vec<(vs3d::control::Interaction, Vec<ChoiceEquilibrium>)>,
+    fov: FovReport,
+    margin: f64,
+}
+
 impl Diagnose {
     pub fn run(self) -> anyhow::Result<i32> {
+        let d = self.diagnose()?;
+        if self.json {
+            outln!(
+                "{}",
+                serde_json::to_string_pretty(&d.json(self.law.lambda))?
+            );
+        } else {
+            d.print();
+        }
+        Ok(0)
+    }
+
+    fn diagnose(&self) -> anyhow::Result<Diagnosis> {
         let law = self.law.law()?;
         let k = camera(&self.camera)?;
         let target = load_points(&self.target)?;
         let current = load_points(&self.current)?;
         let fs = FeatureSet::from_matched(current, target).context("invalid feature pair")?;
-        let tw = law.twist(&fs.current, &fs.target)?;
-        let (en, ei, enn) = projection_norms(&fs.current, &fs.target)?;
+        let twist = law.twist(&fs.current, &fs.target)?;
+        let norms = projection_norms(&fs.current, &fs.target)?;
         let eqs = equilibria(&fs.target)?;
         // The slow start of Section II-C (its λ is the gain near the equilibrium, λ(0)); it
         // does not apply to the mean matrix (analysis::variants).
@@ -61,12 +92,30 @@ impl Diagnose {
                 vs3d::analysis::variants::equilibria_for(&l, &fs.target).map(|e| (k, e))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let f = fov::analyse(&k, &fs.current, &fs.target, self.margin);
-        let out = json!({
-            "n": fs.len(),
-            "lambda": self.law.lambda,
-            "law": law,
-            "twist": tw.to_array(),
+        Ok(Diagnosis {
+            n: fs.len(),
+            law,
+            twist,
+            norms,
+            fit,
+            eqs,
+            slow,
+            per_choice,
+            fov: fov::analyse(&k, &fs.current, &fs.target, self.margin),
+            margin: self.margin,
+        })
+    }
+}
+
+impl Diagnosis {
+    fn json(&self, lambda: f64) -> serde_json::Value {
+        let (en, ei, enn) = self.norms;
+        let fit = &self.fit;
+        json!({
+            "n": self.n,
+            "lambda": lambda,
+            "law": self.law,
+            "twist": self.twist.to_array(),
             "error_norm": en,
             "e_I_norm": ei,
             "e_N_norm": enn,
@@ -76,7 +125,7 @@ impl Diagnose {
                 "translation": arr(fit.cur_from_des.trans()),
                 "rms_residual": fit.rms_residual,
             },
-            "equilibria": eqs.iter().map(|e| json!({
+            "equilibria": self.eqs.iter().map(|e| json!({
                 "name": e.name.to_string(),
                 "axis": e.axis,
                 "eigenvalue": e.eigenvalue,
@@ -84,21 +133,35 @@ impl Diagnose {
                 "translation": e.translation,
                 "kind": e.kind,
             })).collect::<Vec<_>>(),
-            "slow_start": slow,
-            "equilibria_per_interaction": per_choice.iter().map(|(k, e)| json!({
+            "slow_start": self.slow,
+            "equilibria_per_interaction": self.per_choice.iter().map(|(k, e)| json!({
                 "interaction": k.name(), "equilibria": e,
             })).collect::<Vec<_>>(),
-            "fov": f,
-        });
-        if self.json {
-            outln!("{}", serde_json::to_string_pretty(&out)?);
-            return Ok(0);
-        }
+            "fov": self.fov,
+        })
+    }
+
+    fn print(&self) {
+        self.print_law();
+        self.print_equilibria();
+        outln!(
+            "{}{}",
+            if self.slow.warning { "WARNING: " } else { "" },
+            self.slow.message
+        );
+        outln!();
+        self.print_fov();
+    }
+
+    /// The twist, the error norms and the rigid fit.
+    fn print_law(&self) {
+        let (tw, fit) = (&self.twist, &self.fit);
+        let (en, ei, enn) = self.norms;
         let t = tw.to_array();
         outln!(
             "vs3d diagnose — {} matched features, law: {}",
-            fs.len(),
-            law.describe()
+            self.n,
+            self.law.describe()
         );
         outln!();
         outln!(
@@ -122,8 +185,12 @@ impl Diagnose {
             fit.cur_from_des.trans().x, fit.cur_from_des.trans().y, fit.cur_from_des.trans().z, fit.rms_residual * 1e3
         );
         outln!();
+    }
+
+    /// The three undesired equilibria, and their kinds under each interaction matrix.
+    fn print_equilibria(&self) {
         outln!("undesired equilibria (13)–(16), θ̂ = π, r̂ eigenvector of M̂:");
-        for e in &eqs {
+        for e in &self.eqs {
             outln!(
                 "  {}  μ = {:.6e} m²  r̂ = [{:+.4}, {:+.4}, {:+.4}]  ‖ê‖ = {:.6} m  ({})",
                 e.name,
@@ -139,8 +206,8 @@ impl Diagnose {
         outln!(
             "the same equilibria under each interaction matrix (kinds from the linearised loop):"
         );
-        for (k, es) in &per_choice {
-            let mark = if *k == law.interaction { "*" } else { " " };
+        for (k, es) in &self.per_choice {
+            let mark = if *k == self.law.interaction { "*" } else { " " };
             let kinds: Vec<String> = es
                 .iter()
                 .map(|e| format!("{}: {}", e.name, e.kind))
@@ -153,12 +220,11 @@ impl Diagnose {
             outln!("  {mark}{:<8} {}; {slow_txt}", k.name(), kinds.join(", "));
         }
         outln!();
-        outln!(
-            "{}{}",
-            if slow.warning { "WARNING: " } else { "" },
-            slow.message
-        );
-        outln!();
+    }
+
+    /// The FoV condition of Section III-A.
+    fn print_fov(&self) {
+        let f = &self.fov;
         let yn = |b: bool| if b { "yes" } else { "NO" };
         let mm = |m: Option<f64>| {
             m.map(|m| format!("{m:+.1} px"))
@@ -188,6 +254,5 @@ impl Diagnose {
             "  whole swept region inside:           {}",
             yn(f.swept_inside)
         );
-        Ok(0)
     }
 }
