@@ -301,48 +301,10 @@ fn keep_dir(root: &Path, seq: &Path) -> PathBuf {
 fn run_one(dir: &Path, update: bool, keep: Option<&Path>) -> anyhow::Result<Outcome> {
     let exp_dir = expected_dir(dir);
     let exp_json = exp_dir.join("expected.json");
-    let exp_csv = exp_dir.join("replay.csv");
     let name = dir.display().to_string();
-    let existing: Option<Expected> = if exp_json.is_file() {
-        let text = std::fs::read_to_string(&exp_json)
-            .with_context(|| format!("cannot read {}", exp_json.display()))?;
-        Some(
-            serde_json::from_str(&text)
-                .with_context(|| format!("{}: invalid expected file", exp_json.display()))?,
-        )
-    } else {
-        None
-    };
+    let existing = read_expected(&exp_json)?;
     if update {
-        if let Some(e) = &existing {
-            check_tolerances(e, &exp_json)?;
-        }
-        let mut exp = existing.unwrap_or_else(|| Expected::defaults(Vec::new()));
-        let opts = ReplayOpts::from_args(&exp.replay_args)?;
-        std::fs::create_dir_all(&exp_dir)
-            .with_context(|| format!("cannot create {}", exp_dir.display()))?;
-        let mut w = RowCsv::create(&exp_csv, &[])
-            .with_context(|| format!("cannot create {}", exp_csv.display()))?;
-        let mut on_row = |r: &ReplayRow| w.write_row(r, &[]).map_err(|e| e.to_string());
-        let s = run_streaming(dir, &opts, &mut on_row)?;
-        warn_incomplete_recording(&name, &s);
-        // The expected output of a sequence is what its replay gives, complete or not (the
-        // completeness is part of what is compared).
-        w.finish()
-            .and_then(|f| f.commit())
-            .with_context(|| format!("cannot write {}", exp_csv.display()))?;
-        exp.frames = s.frames;
-        exp.complete = s.complete;
-        vs3d::report::write_json(&exp_json, &exp)?;
-        return Ok(Outcome {
-            sequence: name,
-            frames: s.frames,
-            worst: 0.0,
-            worst_at: "updated".into(),
-            pass: true,
-            reason: None,
-            kept: None,
-        });
+        return update_one(dir, &exp_dir, existing, name);
     }
     let Some(exp) = existing else {
         return Ok(Outcome {
@@ -359,12 +321,70 @@ fn run_one(dir: &Path, update: bool, keep: Option<&Path>) -> anyhow::Result<Outc
         });
     };
     check_tolerances(&exp, &exp_json)?;
+    compare_one(dir, &exp_dir.join("replay.csv"), &exp, keep, name)
+}
+
+/// The sequence's `expected.json`, if it has one.
+fn read_expected(exp_json: &Path) -> anyhow::Result<Option<Expected>> {
+    if !exp_json.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(exp_json)
+        .with_context(|| format!("cannot read {}", exp_json.display()))?;
+    Ok(Some(serde_json::from_str(&text).with_context(|| {
+        format!("{}: invalid expected file", exp_json.display())
+    })?))
+}
+
+/// `--update`: replay with the expected file's arguments (defaults for a new one) and write
+/// what it gives as the expected output, complete or not (the completeness is part of what is
+/// compared).
+fn update_one(
+    dir: &Path,
+    exp_dir: &Path,
+    existing: Option<Expected>,
+    name: String,
+) -> anyhow::Result<Outcome> {
+    let exp_json = exp_dir.join("expected.json");
+    let exp_csv = exp_dir.join("replay.csv");
+    if let Some(e) = &existing {
+        check_tolerances(e, &exp_json)?;
+    }
+    let mut exp = existing.unwrap_or_else(|| Expected::defaults(Vec::new()));
     let opts = ReplayOpts::from_args(&exp.replay_args)?;
+    std::fs::create_dir_all(exp_dir)
+        .with_context(|| format!("cannot create {}", exp_dir.display()))?;
+    let mut w = RowCsv::create(&exp_csv, &[])
+        .with_context(|| format!("cannot create {}", exp_csv.display()))?;
+    let mut on_row = |r: &ReplayRow| w.write_row(r, &[]).map_err(|e| e.to_string());
+    let s = run_streaming(dir, &opts, &mut on_row)?;
+    warn_incomplete_recording(&name, &s);
+    w.finish()
+        .and_then(|f| f.commit())
+        .with_context(|| format!("cannot write {}", exp_csv.display()))?;
+    exp.frames = s.frames;
+    exp.complete = s.complete;
+    vs3d::report::write_json(&exp_json, &exp)?;
+    Ok(Outcome {
+        sequence: name,
+        frames: s.frames,
+        worst: 0.0,
+        worst_at: "updated".into(),
+        pass: true,
+        reason: None,
+        kept: None,
+    })
+}
+
+/// The expected `replay.csv`, its header checked against this vs3d's.
+fn open_expected_csv(
+    exp_csv: &Path,
+    header: &[&str],
+) -> anyhow::Result<csv::StringRecordsIntoIter<std::fs::File>> {
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(true)
-        .from_path(&exp_csv)
+        .from_path(exp_csv)
         .with_context(|| format!("cannot open {}", exp_csv.display()))?;
-    let header: Vec<&str> = CSV_HEADER.split(',').collect();
     let got_header = reader
         .headers()
         .with_context(|| format!("cannot read {}", exp_csv.display()))?;
@@ -374,30 +394,51 @@ fn run_one(dir: &Path, update: bool, keep: Option<&Path>) -> anyhow::Result<Outc
             exp_csv.display()
         );
     }
-    let mut records = reader.into_records();
+    Ok(reader.into_records())
+}
+
+/// `--keep DIR`: the directory and the writer of this sequence's `replay.csv`.
+fn open_kept(keep: Option<&Path>, dir: &Path) -> anyhow::Result<Option<(PathBuf, RowCsv)>> {
+    let Some(k) = keep.map(|k| keep_dir(k, dir)) else {
+        return Ok(None);
+    };
+    std::fs::create_dir_all(&k)
+        .with_context(|| format!("--keep: cannot create {}", k.display()))?;
+    let p = k.join("replay.csv");
+    let w = RowCsv::create(&p, &[])
+        .with_context(|| format!("--keep: cannot create {}", p.display()))?;
+    Ok(Some((k, w)))
+}
+
+/// Replay `dir` and compare it row by row with the expected `replay.csv`, within `exp`'s
+/// tolerances; the first difference that is not a deviation (a missing or extra row, a
+/// malformed record, the frame count, the completeness) is the reason of a failure.
+fn compare_one(
+    dir: &Path,
+    exp_csv: &Path,
+    exp: &Expected,
+    keep: Option<&Path>,
+    name: String,
+) -> anyhow::Result<Outcome> {
+    let opts = ReplayOpts::from_args(&exp.replay_args)?;
+    let header: Vec<&str> = CSV_HEADER.split(',').collect();
+    let mut records = open_expected_csv(exp_csv, &header)?;
     let mut worst = (0.0f64, String::new());
     let mut reason: Option<String> = None;
     let (seq, cfg) = opts.prepare(dir)?;
-    let kept = keep.map(|k| keep_dir(k, dir));
-    let mut kept_csv = match &kept {
-        Some(k) => {
-            std::fs::create_dir_all(k)
-                .with_context(|| format!("--keep: cannot create {}", k.display()))?;
-            let p = k.join("replay.csv");
-            let w = RowCsv::create(&p, &[])
-                .with_context(|| format!("--keep: cannot create {}", p.display()))?;
-            Some((w, p))
-        }
-        None => None,
-    };
+    let mut kept = open_kept(keep, dir)?;
     let mut on_row = |r: &ReplayRow| -> Result<(), String> {
         let got = r.fields();
-        if let Some((w, p)) = kept_csv.as_mut() {
-            w.write_fields(&got)
-                .map_err(|e| format!("--keep: cannot write {}: {e}", p.display()))?;
+        if let Some((k, w)) = kept.as_mut() {
+            w.write_fields(&got).map_err(|e| {
+                format!(
+                    "--keep: cannot write {}: {e}",
+                    k.join("replay.csv").display()
+                )
+            })?;
         }
         match records.next() {
-            Some(Ok(want)) => match compare(&got, &want, &header, &exp) {
+            Some(Ok(want)) => match compare(&got, &want, &header, exp) {
                 Ok((d, col)) => {
                     if d > worst.0 || (d.is_infinite() && worst.1.is_empty()) {
                         worst = (d, format!("frame {}: {col}", r.frame));
@@ -419,15 +460,20 @@ fn run_one(dir: &Path, update: bool, keep: Option<&Path>) -> anyhow::Result<Outc
     };
     let s = run_prepared(&seq, &cfg, &mut on_row)?;
     warn_incomplete_recording(&name, &s);
-    if let (Some((w, p)), Some(k)) = (kept_csv, &kept) {
-        w.finish()
-            .and_then(|f| f.commit())
-            .with_context(|| format!("--keep: cannot write {}", p.display()))?;
-        let mut json = serde_json::to_value(&s)?;
-        json["settings"] = super::replay::settings(&cfg);
-        json["replay_args"] = serde_json::json!(exp.replay_args);
-        vs3d::report::write_json(&k.join("replay.json"), &json)?;
-    }
+    let kept_csv = match kept {
+        Some((k, w)) => {
+            let p = k.join("replay.csv");
+            w.finish()
+                .and_then(|f| f.commit())
+                .with_context(|| format!("--keep: cannot write {}", p.display()))?;
+            let mut json = serde_json::to_value(&s)?;
+            json["settings"] = super::replay::settings(&cfg);
+            json["replay_args"] = serde_json::json!(exp.replay_args);
+            vs3d::report::write_json(&k.join("replay.json"), &json)?;
+            Some(p.display().to_string())
+        }
+        None => None,
+    };
     let extra = records.count();
     if extra > 0 {
         reason.get_or_insert(format!("{extra} expected rows were not produced"));
@@ -456,7 +502,7 @@ fn run_one(dir: &Path, update: bool, keep: Option<&Path>) -> anyhow::Result<Outc
         worst_at: worst.1,
         pass: reason.is_none(),
         reason,
-        kept: kept.map(|k| k.join("replay.csv").display().to_string()),
+        kept: kept_csv,
     })
 }
 
