@@ -206,29 +206,19 @@ fn fov_guard_two_phases_in_the_vision_loop() {
     );
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("fov");
-    let (v, _) = run(&[
-        "simulate",
-        "--scene",
-        scene,
-        "--axis",
-        "0,0,1",
-        "--angle",
-        "40",
-        "--translation=0.3,0.18,-0.1",
-        "--pivot",
-        "centroid",
-        "--lambda",
-        "0.5",
-        "--duration",
-        "15",
-        "--fov-guard",
-        "--json",
-        "--keyframes",
-        "0",
-        "--no-plots",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    // The report's Fig. 8 start (`vs3d paper`), written once in scenario.rs.
+    let sc = Scenario::new()
+        .arg("simulate")
+        .args(
+            Scenario::fig8_central(scene)
+                .duration(15.0)
+                .words()
+                .iter()
+                .cloned(),
+        )
+        .args(["--fov-guard", "--json", "--keyframes", "0", "--no-plots"])
+        .flag("--out", out.to_str().unwrap());
+    let (v, _) = run(&sc.strs());
     assert_eq!(v["fov"]["initial_inside"], false);
     assert_eq!(v["fov"]["target_inside"], true);
     assert!(v["recovery"]["gamma"].as_f64().is_some());

@@ -12,6 +12,9 @@ use crate::trace::Sample;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use serde::Serialize;
 
+mod section3;
+pub use section3::*;
+
 /// `G = Σ S²(q*_i)` of (27).
 fn g_matrix(target: &[Vector3<f64>]) -> Matrix3<f64> {
     let c = centroid(target);

@@ -2,9 +2,10 @@
 //! Propositions 1 and 2, the radius invariance (36), a start where the FoV condition holds, and
 //! two slips of the paper.
 
-use super::common::{inside_swept, sci, swept_of, target37};
-use super::kept::Geom;
+use super::common::{bundled_scene, inside_swept, sci, swept_of, target37};
+use super::kept::{Geom, Vision};
 use super::scenario::{Scenario, LAMBDA};
+use super::section3;
 use super::text::{converges, num, opt, row};
 use super::Ctx;
 use anyhow::Context;
@@ -25,6 +26,7 @@ pub(super) const NEEDS: &[&str] = &[
     "180-exact",
     "180-perturbed",
     "178-vision",
+    "122-vision",
 ];
 
 /// The claims of Sections II–III the figures do not show, each checked on runs.
@@ -38,10 +40,28 @@ pub(super) fn claims(ctx: &mut Ctx) -> anyhow::Result<()> {
     let t_bar = proposition2(ctx, &eqs)?;
     radius(ctx, &t)?;
     centroid_path(ctx, &t)?;
-    fov_holds(ctx, fig)?;
+    let holds = fov_holds(ctx, fig)?;
+    section3::ellipse_row(ctx);
+    let holds_vision = section3::vision_holds(ctx, fig, &bundled_scene("central_object.json"))?;
+    let geoms: Vec<(&str, Geom)> = vec![
+        ("178°", ctx.kept.geom("178")?.clone()),
+        ("122°", ctx.kept.geom("122")?.clone()),
+        ("160°", ctx.kept.geom("160")?.clone()),
+        ("the start where the condition holds", holds),
+    ];
+    let visions: Vec<(&str, Vision)> = vec![
+        ("178° (Fig. 3)", ctx.kept.vision("178-vision")?.clone()),
+        ("122° (Fig. 6)", ctx.kept.vision("122-vision")?.clone()),
+        ("the vision start where the condition holds", holds_vision),
+    ];
+    section3::containment_row(
+        ctx,
+        &geoms.iter().map(|(l, g)| (*l, g)).collect::<Vec<_>>(),
+        &visions.iter().map(|(l, v)| (*l, v)).collect::<Vec<_>>(),
+    );
     slips(ctx)?;
     ctx.push(&format!(
-        "Lemma 1 is checked at the end of the converging geometric runs, Proposition 1 on {count_p1} random translations of each undesired equilibrium, the second half of Proposition 2 on the perturbed 180° run (its ‖e − ê‖ falls while the camera translates and grows from t̄ = {} s, when the rotation the noise started takes over), the radius invariance (36) on the true features of three runs, and the sufficient condition of Section III-A on a start where it holds (so \"condition satisfied ⇒ features stay in view\" is exercised, not only its violation). Rows above.\n",
+        "Lemma 1 is checked at the end of the converging geometric runs, Proposition 1 on {count_p1} random translations of each undesired equilibrium, the second half of Proposition 2 on the perturbed 180° run (its ‖e − ê‖ falls while the camera translates and grows from t̄ = {} s, when the rotation the noise started takes over), the radius invariance (36) on the true features of three runs, the sufficient condition of Section III-A on a start where it holds, geometric and in the vision loop (so \"condition satisfied ⇒ features stay in view\" is exercised, not only its violation), the ellipse formulas (39)–(42) against a conic fitted to the projected contour of random spheres, and the convex-hull argument (every feature inside its step's projected sphere) on the geometric and vision runs. The γ′ search and the straight phase-1 paths of Section III-B are rows of Figs. 7–9. Rows above.\n",
         num(t_bar, 1)
     ));
     ctx.figure(
@@ -51,6 +71,10 @@ pub(super) fn claims(ctx: &mut Ctx) -> anyhow::Result<()> {
     ctx.figure(
         "runs/fov-condition-holds/image_plane.png",
         "Section III-A: a start where the sufficient condition holds; the trajectories stay in the swept region",
+    );
+    ctx.figure(
+        "runs/fov-condition-holds-vision/image_plane.png",
+        "Section III-A in the vision loop: a start where the sufficient condition holds (rendered central object)",
     );
     ctx.commands_of(fig);
     Ok(())
@@ -263,8 +287,8 @@ pub(super) fn fov_holds_start() -> Scenario {
     ])
 }
 
-/// The sufficient condition holds ⇒ the features stay in view.
-fn fov_holds(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
+/// The sufficient condition holds ⇒ the features stay in view; returns the run.
+fn fov_holds(ctx: &mut Ctx, fig: &str) -> anyhow::Result<Geom> {
     // A start where the FoV condition holds.
     let g = ctx.geometry(
         fig,
@@ -283,7 +307,7 @@ fn fov_holds(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
         "37-feature target turned 90° about [0.2, −0.1, 0.97] through its centroid and moved 5 cm away: the condition holds (the other starts of this report all violate it)".into(),
     ).rule("differs if the condition does not hold at this start; agrees iff it holds, no feature leaves the image and ≥ 99.9 % of the track points lie in the swept region"));
 
-    Ok(())
+    Ok(Geom::of(&g))
 }
 
 /// ker L_e = ker L_eᵀ and Fig. 2's 120° vs 122°.

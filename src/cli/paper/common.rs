@@ -244,3 +244,28 @@ pub fn sci(x: f64) -> String {
         "—".into()
     }
 }
+
+/// The closest approach of any tracked feature to the image border (px; negative = outside).
+pub fn closest_to_border(k: &Intrinsics, tracks: &[FeatureTrack]) -> f64 {
+    tracks
+        .iter()
+        .flat_map(|t| t.points.iter())
+        .map(|&(u, v, _)| u.min(v).min(k.width as f64 - u).min(k.height as f64 - v))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// A bundled scene `datasets/scenes/NAME`: relative to the repository root when run from it
+/// (the printed command then runs as printed there), else absolute.
+pub fn bundled_scene(name: &str) -> String {
+    let rel = format!("datasets/scenes/{name}");
+    if std::path::Path::new(&rel).exists() {
+        rel
+    } else {
+        format!("{}/{rel}", env!("CARGO_MANIFEST_DIR"))
+    }
+}
+
+/// The time of the first sample that satisfies `pred`.
+pub fn first_time(samples: &[Sample], pred: impl Fn(&Sample) -> bool) -> Option<f64> {
+    samples.iter().find(|s| pred(s)).map(|s| s.t)
+}

@@ -22,6 +22,8 @@ pub(crate) struct Budget {
     pub vision_122: f64,
     pub vision_noise: f64,
     pub vision_fig8: f64,
+    /// The vision run from a start where the FoV condition holds (Section III-A).
+    pub vision_holds: f64,
 }
 
 impl Budget {
@@ -34,6 +36,7 @@ impl Budget {
                 vision_122: 8.0,
                 vision_noise: 6.0,
                 vision_fig8: 0.0,
+                vision_holds: 7.0,
             }
         } else {
             Budget {
@@ -43,6 +46,7 @@ impl Budget {
                 vision_122: 40.0,
                 vision_noise: 30.0,
                 vision_fig8: 15.0,
+                vision_holds: 20.0,
             }
         }
     }

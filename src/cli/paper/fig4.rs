@@ -2,7 +2,9 @@
 //! Proposition 2's eq. (22) on the invariant manifold N_e.
 
 use super::super::simulate::GeometryRun;
-use super::common::{clipped_cloud, eq_lines, error_chart, flex_depth, kept_t1, round3};
+use super::common::{
+    clipped_cloud, eq_lines, error_chart, first_time, flex_depth, kept_t1, round3,
+};
 use super::scenario::{Scenario, LAMBDA, TRANSLATION};
 use super::text::{converges, num, one_percent_at, opt, row, times};
 use super::Ctx;
@@ -323,12 +325,7 @@ fn rows(ctx: &mut Ctx, r: &Runs, m: &Manifold) {
     ).rule("agrees iff the 122° run has no inflection and reaches ‖e‖ ≤ 1 % sooner than the 178° run; else differs"));
     let es = &exact.result.summary;
     let ns = &noisy.result.summary;
-    let rot_start = noisy
-        .result
-        .samples
-        .iter()
-        .find(|s| speeds(s).1 > 1f64.to_radians())
-        .map(|s| s.t);
+    let rot_start = rotation_start(&noisy.result.samples);
     let on_ne = wmax < 1e-9 && (es.final_error_norm - ehat).abs() <= 1e-6 * ehat;
     let lam = 0.2;
     let late_rot = rot_start.is_some_and(|t| t > 1.0 / lam);
@@ -348,18 +345,18 @@ fn rows(ctx: &mut Ctx, r: &Runs, m: &Manifold) {
     ).rule("agrees iff both relative deviations (from the sampled-loop solution (1 − λdt)^k and of ‖e_N‖ from ‖ê‖) are < 1e-6; else differs"));
 }
 
+/// When the perturbed 180° run starts to rotate: the first ‖ω‖ above 1 °/s.
+fn rotation_start(samples: &[Sample]) -> Option<f64> {
+    first_time(samples, |s| speeds(s).1 > 1f64.to_radians())
+}
+
 fn section(ctx: &mut Ctx, r: &Runs, m: &Manifold) {
     let Runs {
         runs, noisy, eqs, ..
     } = r;
     let wmax = m.wmax;
     let ns = &noisy.result.summary;
-    let rot_start = noisy
-        .result
-        .samples
-        .iter()
-        .find(|s| speeds(s).1 > 1f64.to_radians())
-        .map(|s| s.t);
+    let rot_start = rotation_start(&noisy.result.samples);
     ctx.push("## Fig. 4 — 170°, 160°, 180° (on N_e and perturbed), 122°\n");
     ctx.push(&format!(
         "Geometric runs on the 37-feature target, λ = {LAMBDA}. The paper's 180° run is about r = z; here z is not an eigen-axis of M̂ (the eigen-axes are r̂_a = {:?}, r̂_b = {:?}, r̂_c = {:?}), so 180° about z is *not* on N_e: it {}. The run exactly on N_e uses r̂_c: it translates only (max ‖ω‖ = {:.1e} °/s), e_I decays as eq. (22) says and the error stays at ‖ê_c‖ — Proposition 2's invariant manifold. With 0.1 px / 0.5 mm measurement noise the same start leaves N_e (the paper's \"due to the camera noise\"): the rotation starts at {} and it {} (the paper's run was stopped at 25 s by a collision).\n",

@@ -2,13 +2,15 @@
 //! recovery (Section III-B), the blended guard beyond the paper, and Fig. 8 in the vision loop.
 
 use super::super::simulate::GeometryRun;
-use super::common::write_points;
+use super::common::{bundled_scene, closest_to_border, first_time, write_points};
 use super::scenario::Scenario;
+use super::section3;
 use super::text::{converges, count, num, opt, row};
 use super::Ctx;
 use nalgebra::Vector3;
 use vs3d::analysis::paper::{compare, largest_twist_jump, twist_jerk, Verdict};
 use vs3d::camera::Intrinsics;
+use vs3d::sim::vision::VisionResult;
 
 /// The corner-sweep target of `sim::tests`: a planar set facing the camera at 1 m, two features
 /// 215 px from the centre and four 40 px from it.
@@ -61,12 +63,7 @@ pub(super) fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
     let n = plain.target.len();
     let ps = &plain.result.summary;
     let gs = &guard.result.summary;
-    let first_loss = plain
-        .result
-        .samples
-        .iter()
-        .find(|s| s.visible < n)
-        .map(|s| s.t);
+    let first_loss = first_time(&plain.result.samples, |s| s.visible < n);
     let left: Vec<String> = plain
         .result
         .tracks
@@ -162,7 +159,9 @@ pub(super) fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
         "runs/fig7-fov-guard-blend/error_twist.png",
         "Beyond the paper: twist with the blended guard (`--fov-blend 1`): no step at the switch",
     );
-    fig8(ctx, fig)?;
+    let vision_guard = fig8(ctx, fig)?;
+    section3::gamma_row(ctx, &guard);
+    section3::phase1_row(ctx, &guard, vision_guard.as_ref());
     ctx.commands_of(fig);
     Ok(())
 }
@@ -242,80 +241,37 @@ fn jerk_row(ctx: &mut Ctx, guard: &GeometryRun, blend: &GeometryRun) {
     ).rule("agrees iff the blended run's largest jerk from the switch on is ≤ 1/5 of the paper's switch, in v and in ω; else differs"));
 }
 
-/// A bundled scene's path: relative to the repository root when run from it (the printed
-/// command then runs as printed there), else absolute.
-fn scene_path(rel: &'static str, abs: &'static str) -> &'static str {
-    if std::path::Path::new(rel).exists() {
-        rel
-    } else {
-        abs
-    }
-}
-
-/// The closest approach of any tracked feature to the image border (px; negative = outside).
-fn closest_to_border(k: &Intrinsics, tracks: &[vs3d::trace::FeatureTrack]) -> f64 {
-    tracks
-        .iter()
-        .flat_map(|t| t.points.iter())
-        .map(|&(u, v, _)| u.min(v).min(k.width as f64 - u).min(k.height as f64 - v))
-        .fold(f64::INFINITY, f64::min)
-}
-
 /// Fig. 8 (experiment): the vision loop on the central-object scene, plain and guarded, and on
-/// a wide textured plane (full mode only).
-fn fig8(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
+/// a wide textured plane (full mode only); returns the guarded run.
+fn fig8(ctx: &mut Ctx, fig: &str) -> anyhow::Result<Option<VisionResult>> {
     if ctx.budget.vision_fig8 <= 0.0 {
         ctx.push("Fig. 8 (the experiment) is run by the vision loop in the full report only (`--quick` skips it).\n");
-        return Ok(());
+        return Ok(None);
     }
     let k = Intrinsics::d435i();
-    let scene = scene_path(
-        "datasets/scenes/central_object.json",
-        concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/datasets/scenes/central_object.json"
-        ),
+    let duration = ctx.budget.vision_fig8;
+    let vision_run = |sc: Scenario, keyframes: &str| {
+        sc.duration(duration)
+            .args(["--no-reacquire", "--keyframes", keyframes])
+    };
+    let base = vision_run(
+        Scenario::fig8_central(&bundled_scene("central_object.json")),
+        "2",
     );
-    let base = Scenario::new()
-        .flag("--scene", scene)
-        .args([
-            "--axis",
-            "0,0,1",
-            "--angle",
-            "40",
-            "--translation=0.3,0.18,-0.1",
-            "--pivot",
-            "centroid",
-        ])
-        .lambda("0.5")
-        .duration(ctx.budget.vision_fig8)
-        .args(["--no-reacquire", "--keyframes", "2"]);
     let (p, _) = ctx.vision(fig, "fig8-vision-plain", &base)?;
     let ga = base.clone().arg("--fov-guard");
     let (g, _) = ctx.vision(fig, "fig8-vision-fov-guard", &ga)?;
     // A scene whose features spread over most of the image: the Fig. 7 start (148.5° about the
     // optical axis through the centroid) makes one leave in the vision loop too.
-    let wide = scene_path(
-        "datasets/scenes/wide_plane.json",
-        concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/datasets/scenes/wide_plane.json"
-        ),
-    );
-    let wa = Scenario::new()
-        .flag("--scene", wide)
-        .args([
-            "--axis",
-            "0,0,1",
-            "--angle",
+    let wa = vision_run(
+        Scenario::fig8_pose(
+            &bundled_scene("wide_plane.json"),
             "148.5",
             "--translation=0,-0.1,0",
-            "--pivot",
-            "centroid",
-        ])
-        .lambda("0.5")
-        .duration(ctx.budget.vision_fig8)
-        .args(["--no-reacquire", "--keyframes", "1"]);
+        )
+        .lambda("0.5"),
+        "1",
+    );
     let (w, _) = ctx.vision(fig, "fig8-vision-wide-plain", &wa)?;
     let wrep = vs3d::fov::analyse(&k, &w.initial_points, &w.target_points, 0.0);
     let (po, go, wo) = (
@@ -349,5 +305,5 @@ fn fig8(ctx: &mut Ctx, fig: &str) -> anyhow::Result<()> {
         "runs/fig8-vision-wide-plain/image_plane.png",
         "Fig. 8, wide textured plane, Fig. 7's start without the guard: a feature leaves",
     );
-    Ok(())
+    Ok(Some(g))
 }

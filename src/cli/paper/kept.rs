@@ -7,12 +7,13 @@
 use anyhow::Context;
 use nalgebra::Vector3;
 use std::collections::BTreeMap;
-use vs3d::trace::Sample;
+use vs3d::trace::{FeatureTrack, Sample};
 
-/// A geometric run: initial points, samples, dt and summary.
+/// A geometric run: initial and target points, samples, dt and summary.
 #[derive(Clone)]
 pub struct Geom {
     pub initial: Vec<Vector3<f64>>,
+    pub target: Vec<Vector3<f64>>,
     pub samples: Vec<Sample>,
     pub dt: f64,
     pub summary: vs3d::sim::Summary,
@@ -22,6 +23,7 @@ impl Geom {
     pub fn of(r: &super::super::simulate::GeometryRun) -> Self {
         Geom {
             initial: r.initial.clone(),
+            target: r.target.clone(),
             samples: r.result.samples.clone(),
             dt: r.summary["dt"].as_f64().unwrap_or(1.0 / 30.0),
             summary: r.result.summary.clone(),
@@ -33,10 +35,13 @@ impl Geom {
     }
 }
 
-/// A vision run: samples, inflection times, final pose error, matched points.
+/// A vision run: samples, inflection times, final pose error, matched points, tracks and the
+/// control period.
 #[derive(Clone)]
 pub struct Vision {
     pub samples: Vec<Sample>,
+    pub tracks: Vec<FeatureTrack>,
+    pub dt: f64,
     pub inflections: Vec<f64>,
     /// Final pose error (deg, m).
     pub pose: (f64, f64),
@@ -46,8 +51,14 @@ pub struct Vision {
 
 impl Vision {
     pub fn of(r: &vs3d::sim::vision::VisionResult) -> Self {
+        let dt = match r.samples.as_slice() {
+            [a, b, ..] if b.t > a.t => b.t - a.t,
+            _ => 1.0 / 30.0,
+        };
         Vision {
             samples: r.samples.clone(),
+            tracks: r.tracks.clone(),
+            dt,
             inflections: r.summary.base.inflection_times.clone(),
             pose: (r.summary.final_pose_error_deg, r.summary.final_pose_error_m),
             initial: r.initial_points.clone(),

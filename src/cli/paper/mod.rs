@@ -22,6 +22,7 @@ mod fov;
 mod kept;
 mod prop3;
 pub(crate) mod scenario;
+mod section3;
 mod text;
 mod variants;
 

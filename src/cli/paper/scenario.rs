@@ -69,6 +69,27 @@ impl Scenario {
         Self::pose_about_centroid(axis, angle).lambda(LAMBDA)
     }
 
+    /// The vision starts of Figs. 7–8 and Section III-A: the rendered `scene` turned `angle`
+    /// degrees about the optical axis through the target centroid and moved by the
+    /// `--translation=x,y,z` word `translation` (no gain, no duration).
+    pub fn fig8_pose(scene: &str, angle: &str, translation: &str) -> Self {
+        Self::new().flag("--scene", scene).args([
+            "--axis",
+            "0,0,1",
+            "--angle",
+            angle,
+            translation,
+            "--pivot",
+            "centroid",
+        ])
+    }
+
+    /// Fig. 8's vision start: the central object turned 40° and moved by (0.3, 0.18, −0.1) m,
+    /// its initial ellipse across the border of V, with λ = 0.5.
+    pub fn fig8_central(scene: &str) -> Self {
+        Self::fig8_pose(scene, "40", "--translation=0.3,0.18,-0.1").lambda("0.5")
+    }
+
     /// `--axis=x,y,z` for an axis.
     pub fn axis_word(a: &[f64; 3]) -> String {
         format!("--axis={},{},{}", a[0], a[1], a[2])
@@ -137,6 +158,10 @@ mod tests {
         assert_eq!(
             Scenario::start_122().duration(12.5).strs().join(" "),
             "--axis=0.2,-0.05,-0.98 --angle 122 --translation=0,0,-0.12 --pivot centroid --lambda 0.2 --duration 12.5"
+        );
+        assert_eq!(
+            Scenario::fig8_central("s.json").duration(15.0).strs().join(" "),
+            "--scene s.json --axis 0,0,1 --angle 40 --translation=0.3,0.18,-0.1 --pivot centroid --lambda 0.5 --duration 15"
         );
         assert_eq!(
             Scenario::about_centroid(&Scenario::axis_word(&[0.5, -1.0, 0.25]), "180").strs()[0],
