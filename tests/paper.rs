@@ -122,7 +122,7 @@ fn quick_report_is_complete_and_filled() {
     // The table: header and at least the rows the issue asks for, each with a verdict and a
     // number in the vs3d column.
     let rows = table(md);
-    assert!(rows.len() >= 37, "only {} table rows", rows.len());
+    assert!(rows.len() >= 42, "only {} table rows", rows.len());
     for r in &rows {
         assert_eq!(r.len(), 7, "{r:?}");
         assert!(
@@ -240,6 +240,20 @@ fn quick_report_verdicts_are_pinned() {
         ("Section III-A, (36)", "agrees"),
         ("Section III-A, (37)–(38)", "agrees"),
         ("Section III-A: the sufficient condition holds", "agrees"),
+        (
+            "Section III-A, (39)–(42): the image of the sphere",
+            "agrees",
+        ),
+        (
+            "Section III-A: the projected sphere contains the projected features",
+            "agrees",
+        ),
+        (
+            "Section III-A in the vision loop: the condition holds",
+            "agrees",
+        ),
+        ("Section III-B: the γ′ search", "agrees"),
+        ("Section III-B: straight image paths in phase 1", "agrees"),
         ("Section II-B: ker(L_e) = ker(L_eᵀ)", "paper inconsistent"),
         ("Fig. 2 caption vs the text", "paper inconsistent"),
         ("Beyond the paper: a smooth FoV guard", "agrees"),
@@ -302,6 +316,33 @@ fn quick_report_verdicts_are_pinned() {
     let r = row("Prop. 2, eq. (26)");
     let t_bar = num_after(&r, "t̄ =");
     assert!((5.0..45.0).contains(&t_bar), "{r}");
+    // Section III: the new checks (#21), their numbers.
+    let r = row("Section III-A, (39)–(42)");
+    for key in ["points: centre", "(of a), a_e", ", b_e", "radial within"] {
+        assert!(num_after(&r, key) < 1e-9, "{key}: {r}");
+    }
+    assert!(r.contains("0 of the fits failed"), "{r}");
+    let r = row("Section III-A: the projected sphere contains");
+    assert!(
+        r.contains("0 outside the sphere's exact image, 0 outside (42), 0 features outside the sphere in 3D"),
+        "{r}"
+    );
+    assert_eq!(r.matches(" 0 of ").count(), 3, "{r}");
+    let r = row("Section III-A in the vision loop");
+    assert!(
+        r.contains("features that left the image 0")
+            && num_after(&r, "initial ellipse margin") > 0.0,
+        "{r}"
+    );
+    let r = row("Section III-B: the γ′ search");
+    assert!(
+        r.contains("γ′ = 0.949 (the run's 0.949)")
+            && r.contains("only one in 0")
+            && r.contains("waypoints not inside V: 0"),
+        "{r}"
+    );
+    let r = row("Section III-B: straight image paths");
+    assert!(num_after(&r, "paths):") < 1e-9, "{r}");
     // The English of the generated text.
     for bad in [
         "feature(s)",

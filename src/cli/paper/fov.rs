@@ -166,6 +166,14 @@ pub(super) fn fig7(ctx: &mut Ctx) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The samples of a guarded run from `before` steps before its first phase-2 step on (where
+/// the paper's switch and the blend differ).
+fn from_switch(r: &GeometryRun, before: usize) -> &[vs3d::trace::Sample] {
+    let s = &r.result.samples;
+    let i = s.iter().position(|x| x.phase == 2).unwrap_or(0);
+    &s[i.saturating_sub(before)..]
+}
+
 /// Beyond the paper: the blended guard against the paper's switch, the largest one-period
 /// twist changes from the last phase-1 step on; returns them (switch v, ω; blended v, ω).
 fn blend_row(
@@ -175,22 +183,15 @@ fn blend_row(
     n: usize,
 ) -> (f64, f64, f64, f64) {
     let dv = |j: Option<((f64, f64), f64)>| j.map(|((_, d), _)| d).unwrap_or(f64::NAN);
-    let from_switch = |r: &GeometryRun| {
-        let i = r
-            .result
-            .samples
-            .iter()
-            .position(|s| s.phase == 2)
-            .unwrap_or(0)
-            .saturating_sub(1);
-        let s = &r.result.samples[i..];
+    let steps_of = |r: &GeometryRun| {
+        let s = from_switch(r, 1);
         (
             dv(largest_twist_jump(s, false)),
             dv(largest_twist_jump(s, true)),
         )
     };
-    let (sw_v, sw_w) = from_switch(guard);
-    let (bl_v, bl_w) = from_switch(blend);
+    let (sw_v, sw_w) = steps_of(guard);
+    let (bl_v, bl_w) = steps_of(blend);
     let bs = &blend.result.summary;
     let blend_ok = bl_v * 5.0 <= sw_v && bl_w * 5.0 <= sw_w && bs.min_visible == n;
     ctx.rows.push(row(
@@ -207,20 +208,13 @@ fn blend_row(
 /// The jerk of the commanded twist with the paper's switch and with the blend, from the last
 /// phase-1 step on (where the two differ).
 fn jerk_row(ctx: &mut Ctx, guard: &GeometryRun, blend: &GeometryRun) {
-    let from_switch = |r: &GeometryRun, angular: bool| {
-        let i = r
-            .result
-            .samples
-            .iter()
-            .position(|s| s.phase == 2)
-            .unwrap_or(0)
-            .saturating_sub(2);
-        twist_jerk(&r.result.samples[i..], angular)
+    let jerk_of = |r: &GeometryRun, angular: bool| {
+        twist_jerk(from_switch(r, 2), angular)
             .map(|((_, j), rms)| (j, rms))
             .unwrap_or((f64::NAN, f64::NAN))
     };
-    let (gv, gw) = (from_switch(guard, false), from_switch(guard, true));
-    let (bv, bw) = (from_switch(blend, false), from_switch(blend, true));
+    let (gv, gw) = (jerk_of(guard, false), jerk_of(guard, true));
+    let (bv, bw) = (jerk_of(blend, false), jerk_of(blend, true));
     let ok = bv.0 * 5.0 <= gv.0 && bw.0 * 5.0 <= gw.0;
     ctx.rows.push(row(
         "Beyond the paper: jerk of the twist at the FoV guard's switch (paper's switch vs blended, T = 1 s)",
