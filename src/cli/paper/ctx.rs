@@ -34,9 +34,9 @@ impl Budget {
                 basin_trials: 2_000,
                 vision_fig3: 12.0,
                 vision_122: 8.0,
-                vision_noise: 6.0,
+                vision_noise: 4.0,
                 vision_fig8: 0.0,
-                vision_holds: 7.0,
+                vision_holds: 5.0,
             }
         } else {
             Budget {

@@ -249,7 +249,7 @@ pub(super) fn phase1_row(
 /// about the optical axis through its centroid and moved across, its ellipse inside V.
 pub(super) fn vision_holds_start(scene: &str) -> Scenario {
     Scenario::fig8_pose(scene, "30", "--translation=0.2,0.12,-0.05")
-        .lambda("0.8")
+        .lambda("1")
         .args(["--no-reacquire", "--keyframes", "2"])
 }
 
@@ -288,7 +288,7 @@ pub(super) fn vision_holds(ctx: &mut Ctx, fig: &str, scene: &str) -> anyhow::Res
             s.drops.outside, s.drops.lost, s.base.min_features, num(border, 1), num(100.0 * frac, 1), converges(s.base.time_to_1pct, d)
         ),
         if !rep.guaranteed { Verdict::Differs } else if ok { Verdict::Agrees } else { Verdict::Differs },
-        format!("closed loop on rendered frames (SIFT once, KLT, --no-reacquire), λ = 0.8, {d} s: 30° about the optical axis through the centroid and (0.2, 0.12, −0.05) m; the ellipses are those of the matched 3D points (36)"),
+        format!("closed loop on rendered frames (SIFT once, KLT, --no-reacquire), λ = 1, {d} s: 30° about the optical axis through the centroid and (0.2, 0.12, −0.05) m; the ellipses are those of the matched 3D points (36)"),
     ).rule("differs if the condition does not hold at this start; agrees iff it holds, no feature leaves the image and ≥ 99.9 % of the track points lie in the swept region (KLT losses are counted apart); else differs"));
     Ok(kept)
 }
