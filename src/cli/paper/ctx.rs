@@ -46,7 +46,7 @@ impl Budget {
                 vision_122: 40.0,
                 vision_noise: 30.0,
                 vision_fig8: 15.0,
-                vision_holds: 20.0,
+                vision_holds: 10.0,
             }
         }
     }
