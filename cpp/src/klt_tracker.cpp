@@ -195,9 +195,23 @@ struct KltTracker::Impl : public vpKltOpencv {
     m_next_points_id = ids.empty() ? 0 : max + 1;
   }
 
+  // replace_points, then vpKltOpencv::setInitialGuess: the next track() starts each point's
+  // search at its guess (OPTFLOW_USE_INITIAL_FLOW) from its position in the current image.
+  void replace_points_with_guess(const std::vector<cv::Point2f> &pts, const std::vector<cv::Point2f> &guess,
+                                 const std::vector<long> &ids)
+  {
+    replace_points(pts, ids);
+    if (!pts.empty()) {
+      m_points[0] = pts;
+      m_points[1] = guess;
+      m_initial_guess = true;
+    }
+  }
+
   // After init*(): there is no previous frame to track backward into.
   void forget_previous()
   {
+    m_initial_guess = false;
     m_prevGray.release();
     invalidate_pyramids();
   }
@@ -222,6 +236,48 @@ struct KltTracker::Impl : public vpKltOpencv {
         m_points_id.erase(m_points_id.begin() + i);
       }
     }
+  }
+
+  // The forward-backward gate of drop_forward_backward_failures on the points whose id is in
+  // `only` (after a track(), before the points are replaced): the backward pass runs on those
+  // points alone (LK tracks each point independently of the others, so each result is the one
+  // the full pass gives). Returns the ids dropped.
+  std::vector<long> drop_forward_backward_failures_of(const std::vector<long> &only, double max_fb)
+  {
+    std::vector<long> dropped;
+    if (m_points[1].empty() || only.empty())
+      return dropped;
+    if (m_points[0].size() != m_points[1].size() || m_points_id.size() != m_points[1].size())
+      throw std::runtime_error("drop_backward_failures needs the point lists of a track() (call it before set_points)");
+    std::vector<long> wanted(only);
+    std::sort(wanted.begin(), wanted.end());
+    std::vector<std::size_t> idx;
+    std::vector<cv::Point2f> from;
+    for (std::size_t k = 0; k < m_points_id.size(); ++k)
+      if (std::binary_search(wanted.begin(), wanted.end(), m_points_id[k])) {
+        idx.push_back(k);
+        from.push_back(m_points[1][k]);
+      }
+    std::vector<cv::Point2f> back;
+    std::vector<uchar> status;
+    backward(from, back, status);
+    std::vector<bool> drop(m_points_id.size(), false);
+    for (std::size_t j = 0; j < idx.size(); ++j) {
+      const std::size_t k = idx[j];
+      const double du = back[j].x - m_points[0][k].x, dv = back[j].y - m_points[0][k].y;
+      if (!status[j] || !(std::sqrt(du * du + dv * dv) <= max_fb))
+        drop[k] = true;
+    }
+    for (int i = static_cast<int>(m_points_id.size()) - 1; i >= 0; --i) {
+      const std::size_t k = static_cast<std::size_t>(i);
+      if (drop[k]) {
+        dropped.push_back(m_points_id[k]);
+        m_points[0].erase(m_points[0].begin() + i);
+        m_points[1].erase(m_points[1].begin() + i);
+        m_points_id.erase(m_points_id.begin() + i);
+      }
+    }
+    return dropped;
   }
 
   // LK from the current image back to the previous one, starting at `from`.
@@ -328,6 +384,24 @@ void KltTracker::set_points(rust::Slice<const Keypoint> points)
   });
 }
 
+void KltTracker::set_points_with_guess(rust::Slice<const Keypoint> points, rust::Slice<const Keypoint> guesses)
+{
+  detail::guarded("KltTracker::set_points_with_guess", [&] {
+    if (!impl_->has_image)
+      throw std::runtime_error("set_points_with_guess() needs an initialised tracker (init_* or track first)");
+    if (guesses.size() != points.size())
+      throw std::invalid_argument("set_points_with_guess: " + std::to_string(points.size()) + " points but " +
+                                  std::to_string(guesses.size()) + " guesses");
+    std::vector<cv::Point2f> pts, guess;
+    std::vector<long> ids, guess_ids;
+    split_points(points, pts, ids);
+    split_points(guesses, guess, guess_ids);
+    if (guess_ids != ids)
+      throw std::invalid_argument("set_points_with_guess: the guesses' ids differ from the points' ids");
+    impl_->replace_points_with_guess(pts, guess, ids);
+  });
+}
+
 rust::Vec<Keypoint> KltTracker::track(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
                                       std::uint32_t height, std::uint32_t stride)
 {
@@ -366,6 +440,22 @@ rust::Vec<Keypoint> KltTracker::track_forward_backward(rust::Slice<const std::ui
     impl_->do_track(I);
     impl_->drop_forward_backward_failures(max_fb_error_px);
     return impl_->current();
+  });
+}
+
+rust::Vec<std::int64_t> KltTracker::drop_backward_failures(rust::Slice<const std::int64_t> ids, double max_fb_error_px)
+{
+  return detail::guarded("KltTracker::drop_backward_failures", [&] {
+    if (!(max_fb_error_px >= 0.0))
+      throw std::invalid_argument("max_fb_error_px must be >= 0");
+    std::vector<long> only;
+    only.reserve(ids.size());
+    for (std::int64_t id : ids)
+      only.push_back(static_cast<long>(id));
+    rust::Vec<std::int64_t> out;
+    for (long id : impl_->drop_forward_backward_failures_of(only, max_fb_error_px))
+      out.push_back(static_cast<std::int64_t>(id));
+    return out;
   });
 }
 

@@ -53,11 +53,13 @@ pub struct Grey<'a> {
 
 impl Grey<'_> {
     /// Bilinear intensity at `(x, y)` (pixel centres at integers); `None` outside.
+    #[inline]
     fn sample(&self, x: f64, y: f64) -> Option<f64> {
         if !(x >= 0.0 && y >= 0.0) {
             return None;
         }
-        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+        // x, y ≥ 0 here, so truncation is the floor (and needs no libm call).
+        let (x0, y0) = (x as usize, y as usize);
         let (w, h) = (self.width as usize, self.height as usize);
         if x0 + 1 >= w || y0 + 1 >= h {
             return None;
@@ -173,11 +175,25 @@ impl Template {
         start: (f64, f64),
         half: i32,
     ) -> Option<(f64, f64)> {
+        self.realign_rms(k, cur_from_ref, cur, start, half)
+            .map(|(p, _)| p)
+    }
+
+    /// [`realign`](Self::realign), with the RMS intensity residual of the aligned window (grey
+    /// levels, after the brightness offset; see [`align_samples_rms`]).
+    pub fn realign_rms(
+        &self,
+        k: &Intrinsics,
+        cur_from_ref: &Rigid,
+        cur: &Grey,
+        start: (f64, f64),
+        half: i32,
+    ) -> Option<((f64, f64), f64)> {
         let (ox, oy) = (self.origin.0 as f64, self.origin.1 as f64);
         let depth_at = |u: f64, v: f64| self.depth.lookup(u - ox, v - oy).ok();
         let samples = self.samples.as_ref()?;
         let a = local_warp(k, &depth_at, self.x0, self.z0, cur_from_ref, half as f64)?;
-        align_samples(samples, &a, cur, start)
+        align_samples_rms(samples, &a, cur, start)
     }
 }
 
@@ -235,6 +251,18 @@ pub fn align_samples(
     cur: &Grey,
     start: (f64, f64),
 ) -> Option<(f64, f64)> {
+    align_samples_rms(samples, a, cur, start).map(|(p, _)| p)
+}
+
+/// [`align_samples`], with the RMS residual `√(Σ_d r_d² / n)` of the last iteration (grey
+/// levels; `r_d = cur(t + A d) + b − first(x0 + d)`, at the position before the last step,
+/// which is shorter than [`ANCHOR_EPS_PX`]).
+pub fn align_samples_rms(
+    samples: &[TemplateSample],
+    a: &Matrix2<f64>,
+    cur: &Grey,
+    start: (f64, f64),
+) -> Option<((f64, f64), f64)> {
     // Inverse formulation (Hager & Belhumeur 1998): at alignment ∇cur(t + A d) = A⁻ᵀ ∇first(x0 + d),
     // so the Jacobian and the Gauss–Newton matrix come from the template once, and each iteration
     // samples the current image once per pixel.
@@ -253,9 +281,12 @@ pub fn align_samples(
     let mut b = 0.0;
     for _ in 0..ANCHOR_ITERATIONS {
         let mut g = Vector3::<f64>::zeros();
+        let mut ss = 0.0;
         for (ad, i0, j) in &tmpl {
             let p = t + ad;
-            g += j * (cur.sample(p.x, p.y)? + b - i0);
+            let r = cur.sample(p.x, p.y)? + b - i0;
+            g += j * r;
+            ss += r * r;
         }
         let step = hinv * (-g);
         t += Vector2::new(step.x, step.y);
@@ -264,7 +295,7 @@ pub fn align_samples(
             return None;
         }
         if step.x.hypot(step.y) < ANCHOR_EPS_PX {
-            return Some((t.x, t.y));
+            return Some(((t.x, t.y), (ss / tmpl.len() as f64).sqrt()));
         }
     }
     None

@@ -223,6 +223,11 @@ pub(crate) mod bridge {
             points: &[Keypoint],
         ) -> Result<Vec<BackTrack>>;
         fn set_points(self: Pin<&mut KltTracker>, points: &[Keypoint]) -> Result<()>;
+        fn set_points_with_guess(
+            self: Pin<&mut KltTracker>,
+            points: &[Keypoint],
+            guesses: &[Keypoint],
+        ) -> Result<()>;
         fn track_forward_backward(
             self: Pin<&mut KltTracker>,
             grey: &[u8],
@@ -231,6 +236,11 @@ pub(crate) mod bridge {
             stride: u32,
             max_fb_error_px: f64,
         ) -> Result<Vec<Keypoint>>;
+        fn drop_backward_failures(
+            self: Pin<&mut KltTracker>,
+            ids: &[i64],
+            max_fb_error_px: f64,
+        ) -> Result<Vec<i64>>;
         fn features(self: &KltTracker) -> Result<Vec<Keypoint>>;
 
         // 3. vpSimulatorCamera

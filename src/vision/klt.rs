@@ -207,6 +207,29 @@ impl KltTracker {
         Ok(self.inner.pin_mut().set_points(points)?)
     }
 
+    /// [`set_points`](Self::set_points), and start the next [`track`](Self::track)'s search
+    /// for each point at its guess (`guesses[i]`, the same id as `points[i]`: where it is
+    /// expected in the next image) rather than at its current position
+    /// (`OPTFLOW_USE_INITIAL_FLOW`, `vpKltOpencv::setInitialGuess`). A good guess saves LK
+    /// iterations on every pyramid level.
+    pub fn set_points_with_guess(
+        &mut self,
+        points: &[Keypoint],
+        guesses: &[Keypoint],
+    ) -> Result<(), VisionError> {
+        check_points(points)?;
+        check_points(guesses)?;
+        if points.len() != guesses.len() || points.iter().zip(guesses).any(|(p, g)| p.id != g.id) {
+            return Err(VisionError::InvalidArgument(
+                "set_points_with_guess: one guess per point, in the points' order".into(),
+            ));
+        }
+        Ok(self
+            .inner
+            .pin_mut()
+            .set_points_with_guess(points, guesses)?)
+    }
+
     /// Track into `image`, then track the survivors back into the previous image and drop those
     /// that do not come back within `max_fb_error_px` pixels of where they started
     /// (forward–backward error, Kalal et al. 2010). Dropped points leave the tracker.
@@ -230,6 +253,28 @@ impl KltTracker {
         )?;
         self.size = Some((image.width(), image.height()));
         Ok(pts)
+    }
+
+    /// The forward–backward gate of [`track_forward_backward`](Self::track_forward_backward)
+    /// on the points with the given ids only, after a [`track`](Self::track) and before the
+    /// points are replaced: each is tracked back into the previous image and dropped when it
+    /// does not come back within `max_fb_error_px` of where it started (or the backward track
+    /// fails). A point's result is the one the full pass gives (LK tracks points
+    /// independently). Returns the dropped ids; unknown ids are ignored.
+    pub fn drop_backward_failures(
+        &mut self,
+        ids: &[i64],
+        max_fb_error_px: f64,
+    ) -> Result<Vec<i64>, VisionError> {
+        if !(max_fb_error_px >= 0.0 && max_fb_error_px.is_finite()) {
+            return Err(VisionError::InvalidArgument(format!(
+                "max_fb_error_px must be finite and >= 0, got {max_fb_error_px}"
+            )));
+        }
+        Ok(self
+            .inner
+            .pin_mut()
+            .drop_backward_failures(ids, max_fb_error_px)?)
     }
 
     /// The points currently tracked.

@@ -47,6 +47,10 @@ pub const GATE_FLOOR_M: f64 = 0.001;
 /// pairs do not.
 pub const FRESH_MIN_INLIERS: usize = 6;
 
+/// A track whose anchored alignment converged with an RMS intensity residual of at most this
+/// (grey levels) skips KLT's forward–backward check on that frame.
+pub const ANCHOR_TRUST_RMS: f64 = 15.0;
+
 /// From this many tracks on, anchoring runs on all cores (rayon); below it the thread hand-off
 /// costs more than the ~15 µs alignment of a track.
 const PARALLEL_ANCHOR_MIN: usize = 16;
@@ -196,6 +200,10 @@ pub struct VisualTracker {
     pub stats: ReacquireStats,
     /// The background re-acquisition thread (`ReacquireConfig::background`).
     worker: Option<Worker>,
+    /// Per tracked id: its pixel as handed to KLT at the end of the last frame, and of the frame
+    /// before (KLT's motion prediction).
+    last_px: std::collections::HashMap<u64, (f64, f64)>,
+    prev_px: std::collections::HashMap<u64, (f64, f64)>,
 }
 
 fn to_pixels(kps: &[Keypoint]) -> Vec<TrackedPixel> {
@@ -342,6 +350,8 @@ impl VisualTracker {
             started: false,
             stats: ReacquireStats::default(),
             worker,
+            last_px: Default::default(),
+            prev_px: Default::default(),
         })
     }
 
@@ -453,6 +463,7 @@ impl VisualTracker {
         }
         self.klt
             .init_with_points(&GreyImage::packed(grey0, self.width, self.height)?, &kps)?;
+        self.last_px = kps.iter().map(|p| (p.id as u64, (p.u, p.v))).collect();
         self.initial_count = ids.len();
         Ok(Matched {
             target_px: ids.iter().map(|id| (*id, self.target_px[id])).collect(),
@@ -532,21 +543,66 @@ impl VisualTracker {
         if self.book.is_empty() {
             return Ok((Vec::new(), false));
         }
+        self.prev_px = std::mem::take(&mut self.last_px);
         let t0 = Instant::now();
-        let kps = match self.cfg.fb_gate_px {
-            Some(g) => self.klt.track_forward_backward(img, g)?,
-            None => self.klt.track(img)?,
-        };
+        let kps = self.klt.track(img)?;
         timings.klt = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let mut px = to_pixels(&kps);
         px.retain(|p| self.book.target(p.id).is_some());
-        // KLT continues from the re-aligned positions (and forgets dropped ids).
-        if self.anchor(grey, depth, &mut px) > 0 || px.len() < kps.len() {
-            self.klt.set_points(&to_keypoints(&px))?;
-        }
+        let rms = self.anchor(grey, depth, &mut px);
         timings.anchor = t1.elapsed().as_secs_f64();
+        // The forward–backward gate, on the tracks that anchoring did not vouch for: an
+        // alignment against the reference window that converged within ANCHOR_TRUST_RMS is a
+        // stronger check of the track than KLT's own way back.
+        if let Some(g) = self.cfg.fb_gate_px {
+            let t2 = Instant::now();
+            let check: Vec<i64> = px
+                .iter()
+                .zip(&rms)
+                .filter(|(_, r)| !r.is_some_and(|r| r <= ANCHOR_TRUST_RMS))
+                .map(|(p, _)| p.id as i64)
+                .collect();
+            if !check.is_empty() {
+                let dropped: BTreeSet<i64> = self
+                    .klt
+                    .drop_backward_failures(&check, g)?
+                    .into_iter()
+                    .collect();
+                if !dropped.is_empty() {
+                    px.retain(|p| !dropped.contains(&(p.id as i64)));
+                }
+            }
+            timings.klt += t2.elapsed().as_secs_f64();
+        }
+        // KLT continues from the re-aligned positions (and forgets dropped ids), its next
+        // search starting where each track's last displacement takes it.
+        self.set_points_predicted(&px)?;
         Ok((px, true))
+    }
+
+    /// Hand `px` (this frame's positions) to KLT with each track's predicted position in the
+    /// next frame (constant image velocity: `p + (p − p_prev)`, or `p` for a track without a
+    /// position in the previous frame) as the start of its next search, and remember `px`.
+    fn set_points_predicted(&mut self, px: &[TrackedPixel]) -> Result<(), FrontendError> {
+        let guesses: Vec<Keypoint> = px
+            .iter()
+            .map(|p| {
+                let (du, dv) = match self.prev_px.get(&p.id) {
+                    Some(&(u0, v0)) => (p.u - u0, p.v - v0),
+                    None => (0.0, 0.0),
+                };
+                Keypoint {
+                    id: p.id as i64,
+                    u: p.u + du,
+                    v: p.v + dv,
+                }
+            })
+            .collect();
+        self.klt
+            .set_points_with_guess(&to_keypoints(px), &guesses)?;
+        self.last_px = px.iter().map(|p| (p.id, (p.u, p.v))).collect();
+        Ok(())
     }
 
     /// Re-acquire when due: inline, or on the background worker (merge a finished job, else
@@ -644,15 +700,18 @@ impl VisualTracker {
             f
         });
         if klt_on_this_frame {
-            self.klt.set_points(&to_keypoints(&all))?;
+            self.set_points_predicted(&all)?;
         } else {
             self.klt.init_with_points(img, &to_keypoints(&all))?;
+            self.last_px = all.iter().map(|p| (p.id, (p.u, p.v))).collect();
         }
         Ok(fr)
     }
 
-    /// Re-align the tracks against their reference windows; returns how many moved.
-    fn anchor(&self, grey: &[u8], depth: &DepthImage, px: &mut [TrackedPixel]) -> usize {
+    /// Re-align the tracks against their reference windows; returns, per track of `px`, the
+    /// RMS residual of its alignment when it was re-aligned (`None`: not due this frame, no
+    /// template, or the alignment failed; the track keeps its KLT position).
+    fn anchor(&self, grey: &[u8], depth: &DepthImage, px: &mut [TrackedPixel]) -> Vec<Option<f64>> {
         let k = &self.k;
         // The drift motion target → this frame, from the tracks still in the book.
         let (mut cur, mut cor) = (Vec::new(), Vec::new());
@@ -670,7 +729,7 @@ impl VisualTracker {
             }
         }
         let Ok(fit) = crate::geometry::rigid_fit(&cur, &cor) else {
-            return 0;
+            return vec![None; px.len()];
         };
         let g1 = Grey {
             data: grey,
@@ -682,28 +741,22 @@ impl VisualTracker {
         let (templates, half) = (&self.templates, self.half);
         // Each track's alignment is independent of the others: run them on all cores (the
         // result does not depend on the order or the thread).
-        let realign = |p: &mut TrackedPixel| -> bool {
+        let realign = |p: &mut TrackedPixel| -> Option<f64> {
             if !(p.id + frame_no).is_multiple_of(every) {
-                return false;
+                return None;
             }
-            let Some(t) = templates.get(&p.id) else {
-                return false;
-            };
+            let t = templates.get(&p.id)?;
             let cur_from_ref = fit.cur_from_des.compose(&t.ref_from_des.inverse());
-            match t.realign(k, &cur_from_ref, &g1, (p.u, p.v), half) {
-                Some((u, v)) => {
-                    p.u = u;
-                    p.v = v;
-                    true
-                }
-                None => false,
-            }
+            let ((u, v), rms) = t.realign_rms(k, &cur_from_ref, &g1, (p.u, p.v), half)?;
+            p.u = u;
+            p.v = v;
+            Some(rms)
         };
         if px.len() >= PARALLEL_ANCHOR_MIN {
             use rayon::prelude::*;
-            px.par_iter_mut().map(realign).filter(|m| *m).count()
+            px.par_iter_mut().map(realign).collect()
         } else {
-            px.iter_mut().map(realign).filter(|m| *m).count()
+            px.iter_mut().map(realign).collect()
         }
     }
 }
