@@ -370,3 +370,108 @@ fn shared_pyramid_klt_is_bit_identical_to_plain_vpkltopencv() {
         }
     }
 }
+
+/// The front end's KLT calls: the forward–backward gate on a subset after a forward `track`
+/// (`drop_backward_failures`) drops exactly the points of that subset that
+/// `track_forward_backward` drops, and no other; and a search seeded with each point's true
+/// position in the next image (`set_points_with_guess`) ends where the unseeded search does.
+#[test]
+fn backward_gate_on_a_subset_and_seeded_search_agree_with_the_full_calls() {
+    let Views {
+        scene,
+        k,
+        ref_pose,
+        reference,
+    } = table_top_reference();
+    let params = KltParams {
+        window_size: 15,
+        max_features: 200,
+        min_distance: 10.0,
+        ..KltParams::default()
+    };
+    let img0 = reference.grey_image().expect("img");
+    let mut probe = KltTracker::new(&params).expect("klt");
+    let start: Vec<Keypoint> = probe.init_detect(&img0).expect("detect");
+    assert!(start.len() > 100, "only {} corners", start.len());
+    let pose1 = moved(
+        &ref_pose,
+        Vector3::new(0.2, 0.3, 1.0),
+        1.5f64.to_radians(),
+        Vector3::new(0.01, -0.008, 0.005),
+    );
+    let f1 = scene.render(&k, &cam_from_world(&pose1)).expect("render");
+    let img1 = f1.grey_image().expect("img");
+    // A tight gate so that some points fail it.
+    let gate = 0.02;
+    let mut full = KltTracker::new(&params).expect("klt");
+    full.init_with_points(&img0, &start).expect("init");
+    let kept: std::collections::BTreeSet<i64> = full
+        .track_forward_backward(&img1, gate)
+        .expect("fb")
+        .iter()
+        .map(|p| p.id)
+        .collect();
+    let mut ours = KltTracker::new(&params).expect("klt");
+    ours.init_with_points(&img0, &start).expect("init");
+    let fwd = ours.track(&img1).expect("track");
+    let subset: Vec<i64> = fwd.iter().map(|p| p.id).filter(|id| id % 2 == 0).collect();
+    let dropped = ours
+        .drop_backward_failures(&subset, gate)
+        .expect("subset gate");
+    let want: Vec<i64> = subset
+        .iter()
+        .copied()
+        .filter(|id| !kept.contains(id))
+        .collect();
+    assert!(!want.is_empty(), "the gate of {gate} px dropped no even id");
+    assert!(want.len() < subset.len(), "the gate dropped every even id");
+    let mut got = dropped.clone();
+    got.sort();
+    assert_eq!(got, want, "dropped ids");
+    let left: Vec<i64> = ours
+        .features()
+        .expect("features")
+        .iter()
+        .map(|p| p.id)
+        .collect();
+    let expect_left: Vec<i64> = fwd
+        .iter()
+        .map(|p| p.id)
+        .filter(|id| !dropped.contains(id))
+        .collect();
+    assert_eq!(left, expect_left, "only the dropped ids leave the tracker");
+    // After set_points the lists of the forward pass are gone: the gate refuses.
+    ours.set_points(&fwd).expect("set_points");
+    assert!(ours.drop_backward_failures(&subset, gate).is_err());
+
+    // Seeded search: the guess is where the unseeded search ends.
+    let mut plain = KltTracker::new(&params).expect("klt");
+    plain.init_with_points(&img0, &start).expect("init");
+    let unseeded = plain.track(&img1).expect("track");
+    let mut seeded = KltTracker::new(&params).expect("klt");
+    seeded.init_with_points(&img0, &start).expect("init");
+    let pts: Vec<Keypoint> = start
+        .iter()
+        .filter(|p| unseeded.iter().any(|q| q.id == p.id))
+        .copied()
+        .collect();
+    seeded
+        .set_points_with_guess(&pts, &unseeded)
+        .expect("guess");
+    let got = seeded.track(&img1).expect("seeded track");
+    assert!(got.len() as f64 > 0.95 * unseeded.len() as f64);
+    let mut within = 0;
+    for p in &got {
+        let q = unseeded.iter().find(|q| q.id == p.id).expect("same ids");
+        if (p.u - q.u).hypot(p.v - q.v) < 0.05 {
+            within += 1;
+        }
+    }
+    assert!(
+        within as f64 > 0.95 * got.len() as f64,
+        "{within} of {} seeded tracks end within 0.05 px of the unseeded ones",
+        got.len()
+    );
+    // Mismatched guesses are refused.
+    assert!(seeded.set_points_with_guess(&pts, &pts[1..]).is_err());
+}
