@@ -29,6 +29,8 @@ pub mod geometry;
 pub mod imageio;
 pub mod inputs;
 pub mod linalg;
+#[cfg(feature = "vision")]
+pub mod live;
 pub mod numfmt;
 pub mod report;
 pub mod robot;

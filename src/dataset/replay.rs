@@ -13,7 +13,6 @@ use crate::frontend::tracker::{
 use crate::frontend::tracks::Drops;
 use crate::geometry::{axis_angle, rigid_fit, Rigid, RigidFit};
 use crate::runner::{run, Outcome, RunConfig};
-use crate::source::FrameSource;
 use crate::vision::MatcherConfig;
 use serde::Serialize;
 use thiserror::Error;
@@ -254,20 +253,17 @@ pub fn replay(
         VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &target.grey, &target.depth)
             .map_err(setup)?;
     let mut source = DatasetSource::new(seq);
-    let first = match source.next_frame() {
-        Ok(Some(f)) => f,
-        Ok(None) => {
-            return Err(ReplayError::Setup(format!(
-                "{}: no frames",
-                seq.root.display()
-            )))
-        }
-        Err(e) => return Err(ReplayError::Setup(e.to_string())),
-    };
     // A first frame that does not match is not the end: replay holds (zero twist) and
     // re-acquires on the following frames, as a servo loop would.
-    let start = crate::runner::first_match(&mut tracker, &first, cfg.tracking.reacquire.is_some())
-        .map_err(setup)?;
+    let reacquire = cfg.tracking.reacquire.is_some();
+    let started = crate::runner::start(&mut tracker, &mut source, reacquire, &mut |_| {})
+        .map_err(|e| match e {
+            crate::runner::StartError::NoFrames => {
+                ReplayError::Setup(format!("{}: no frames", seq.root.display()))
+            }
+            e => ReplayError::Setup(e.to_string()),
+        })?;
+    let (first, start) = (started.first, started.matched);
     let (matching, initial_match_error) = start.into_report();
     let world_from_des: Option<Rigid> = target.world_from_cam;
 
@@ -316,6 +312,7 @@ pub fn replay(
         // Replay holds to the end of the sequence: every frame gets a row.
         hold_timeout: None,
         reacquire: cfg.tracking.reacquire.is_some(),
+        blend_dt_from_stamps: false,
     };
     let mut observe = |o: &Outcome| -> Result<(), String> {
         let row = ReplayRow::from_outcome(o, world_from_des.as_ref(), prev_number);

@@ -12,7 +12,7 @@
 
 mod start;
 
-pub use start::{first_match, FirstMatch};
+pub use start::{first_match, start, FirstMatch, StartError, Started};
 
 use crate::camera::Intrinsics;
 use crate::control::{projection_norms, Saturation, Twist};
@@ -31,6 +31,9 @@ pub struct RunConfig {
     pub hold_timeout: Option<f64>,
     /// Whether the front end re-acquires (for the stop message only).
     pub reacquire: bool,
+    /// The FoV guard's blend decays by the measured interval between this frame's stamp and
+    /// the previous one (live mode: a camera's period is what it is), not by a nominal period.
+    pub blend_dt_from_stamps: bool,
 }
 
 /// One frame's result, for the observer.
@@ -137,6 +140,14 @@ pub fn run(
                     Err(e) => stop = Some(format!("{what}: {e}")),
                 }
                 if stop.is_none() {
+                    if let (true, Some(g), Some(p)) =
+                        (cfg.blend_dt_from_stamps, guard.as_deref_mut(), prev_stamp)
+                    {
+                        let dt = frame.stamp - p;
+                        if dt.is_finite() && dt > 0.0 {
+                            g.dt = dt;
+                        }
+                    }
                     let sat = &cfg.saturation;
                     match crate::step::twist(guard.as_deref_mut(), &k, cur, tgt, &cfg.law, sat) {
                         Ok(t) => {

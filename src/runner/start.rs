@@ -62,3 +62,38 @@ pub fn first_match(
         Err(e) => Err(e),
     }
 }
+
+/// Why a run could not start ([`start`]).
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// The source ended before its first frame.
+    #[error("no frames")]
+    NoFrames,
+    #[error(transparent)]
+    Source(#[from] crate::source::SourceError),
+    #[error(transparent)]
+    Frontend(#[from] FrontendError),
+}
+
+/// The first frame and how it matched the target ([`start`]).
+pub struct Started {
+    pub first: SourceFrame,
+    pub matched: FirstMatch,
+}
+
+/// The start-up every mode shares (`replay`, `live servo`, `simulate`'s vision loop): read
+/// the source's first frame (`on_first` sees it arrive, before the matching: live mode feeds
+/// its watchdog there), then match the target on it ([`first_match`]): a miss holds (zero
+/// twist, re-acquiring on the following frames) when `tracker` re-acquires, and is an error
+/// otherwise (`reacquire`: whether `tracker` re-acquires).
+pub fn start(
+    tracker: &mut VisualTracker,
+    source: &mut dyn crate::source::FrameSource,
+    reacquire: bool,
+    on_first: &mut dyn FnMut(&SourceFrame),
+) -> Result<Started, StartError> {
+    let first = source.next_frame()?.ok_or(StartError::NoFrames)?;
+    on_first(&first);
+    let matched = first_match(tracker, &first, reacquire)?;
+    Ok(Started { first, matched })
+}

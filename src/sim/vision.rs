@@ -370,6 +370,7 @@ pub fn run_vision(
             None => 0.0,
         }),
         reacquire: cfg.tracking.reacquire.is_some(),
+        blend_dt_from_stamps: false,
     };
     let mut sink_error: Option<SimError> = None;
     let mut observe = |o: &crate::runner::Outcome| -> Result<(), String> {
