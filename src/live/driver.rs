@@ -4,7 +4,8 @@
 
 use super::source::TimedSource;
 use super::start::{Outputs, RunParts};
-use super::{LiveError, ServoOptions};
+use super::error::LiveError;
+use super::options::ServoOptions;
 use crate::dataset::replay::ReplayRow;
 use crate::robot::watchdog::{auto_timeout, FramePeriod};
 use crate::robot::OutputState;

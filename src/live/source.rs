@@ -1,6 +1,6 @@
 //! `--source SPEC` opened, and the timed view of a source that the runner reads.
 
-use super::{fail, Context, LiveError};
+use super::error::{fail, Context, LiveError};
 use crate::dataset::Sequence;
 use crate::source::{FrameSource, SourceError, SourceFrame, SourceInfo};
 use std::cell::Cell;

@@ -3,7 +3,8 @@
 //! its watchdog, the first frame and its match (the runner's shared start-up).
 
 use super::view::{LiveView, Window};
-use super::{chain, fail, Context, LiveError, ServoOptions};
+use super::error::{chain, fail, Context, LiveError};
+use super::options::ServoOptions;
 use crate::dataset::replay::{ReplayConfig, RowCsv};
 use crate::dataset::{LoadedFrame, Sequence, SequenceWriter};
 use crate::fov::FovGuard;
@@ -74,7 +75,7 @@ pub(super) fn start(
         cfg.saturation,
         opts.hand_eye,
     )));
-    let mut source = super::open_source(&opts.source, opts.ros_domain)?;
+    let mut source = super::source::open_source(&opts.source, opts.ros_domain)?;
     // A signal while the source opened (a camera can take seconds).
     crate::robot::signals::check()?;
     let k = source.info().colour;

@@ -4,7 +4,8 @@
 
 use super::driver::{FrameLoop, LoopEnd};
 
-use super::{chain, Context, LiveError, ServoEnd, ServoOptions};
+use super::error::{chain, Context, LiveError};
+use super::options::{ServoEnd, ServoOptions};
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {

@@ -73,7 +73,7 @@ impl LiveView {
             caption,
         };
         let bgr = crate::report::frames::render_overlay(&overlay)
-            .map_err(|e| super::chain(&e))?;
+            .map_err(|e| super::error::chain(&e))?;
         self.window.show(&bgr, w, h)
     }
 }
