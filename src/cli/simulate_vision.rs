@@ -82,9 +82,27 @@ pub fn scene(v: &VisionArgs) -> anyhow::Result<(SceneRenderer, vs3d::geometry::R
 pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
     let (res, _) = execute(s)?;
     let sm = &res.summary;
+    let never_matched = res.target_points.is_empty();
     if !s.json {
         let m = &sm.matching;
-        outln!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3);
+        match &sm.initial_match_error {
+            None => outln!("matching:         {} reference keypoints, {} matches, {} with depth, {} RANSAC inliers (RMS {:.2} mm)", m.reference_keypoints, m.matches, m.with_depth, m.inliers, m.rms_residual * 1e3),
+            Some(e) => {
+                outln!("matching:         the first frame did not match the target ({} reference keypoints): {}", m.reference_keypoints, e.strip_prefix("matching: ").unwrap_or(e));
+                match res.samples.iter().find(|x| x.state != vs3d::trace::TrackState::Holding) {
+                    Some(x) => outln!("first frame:      held (zero twist) until t = {:.3} s, where a re-acquisition matched", x.t),
+                    None => outln!("NEVER MATCHED:    every step held with a zero twist ({} re-acquisition attempts, none matched)", sm.reacquisition.attempts),
+                }
+            }
+        }
+        if never_matched {
+            let r = &sm.reacquisition;
+            outln!("re-acquisition:   {} attempts, none matched; held {:.2} s ({} steps), camera still", r.attempts, sm.holding_time_s, sm.holding_steps);
+            if let Some(r) = &sm.base.stop_reason {
+                outln!("stopped:          {r}");
+            }
+            return Ok(3);
+        }
         print_summary(&sm.base, s.out.as_ref());
         outln!(
             "final pose error: {:.3}° / {:.2} mm (ground truth)",
@@ -262,6 +280,20 @@ pub fn execute(
         .map(|p| p.display().to_string())
         .collect::<Vec<_>>()
         .into();
+    // No frame ever matched: there is no start to analyse (no features); the summary and the
+    // trajectory (every step holding) say so.
+    if res.target_points.is_empty() {
+        summary["mode"] = "vision".into();
+        if let Some(d) = &s.out {
+            ensure_dir(d)?;
+            report::write_trajectory_csv(&d.join("trajectory.csv"), &res.samples)?;
+            report::write_json(&d.join("summary.json"), &summary)?;
+        }
+        if s.json {
+            outln!("{}", serde_json::to_string_pretty(&summary)?);
+        }
+        return Ok((res, summary));
+    }
     // The matched 3D points (the target view's and the initial view's, in the order of the
     // feature ids): `simulate --geometry --target DIR/target_points.json --initial
     // DIR/initial_points.json` re-runs the geometric loop from this run's e(0).

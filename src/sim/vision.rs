@@ -16,6 +16,7 @@ pub use crate::frontend::tracker::{
 use crate::frontend::tracks::Drops;
 use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
 use crate::source::{FrameSource, SourceError, SourceFrame};
+use crate::runner::FirstMatch;
 use crate::trace::TrackState;
 use crate::trace::{FeatureTrack, Sample};
 use crate::vision::{MatcherConfig, Pose, SceneRenderer, SimCamera, VisionError};
@@ -52,6 +53,9 @@ pub struct VisionSummary {
     #[serde(flatten)]
     pub base: Summary,
     pub matching: MatchReport,
+    /// Why the first frame did not match the target (the run then held, zero twist, until a
+    /// re-acquisition matched, if one did).
+    pub initial_match_error: Option<String>,
     pub drops: Drops,
     /// Re-acquisition attempts, successes and features added.
     pub reacquisition: ReacquireStats,
@@ -219,32 +223,30 @@ impl FrameSource for SimSource<'_> {
     }
 }
 
-/// Run the vision closed loop. `target_from_world` is the target view (`world_from_cam` of the
-/// camera at the goal); `sink` receives every frame.
-pub fn run_vision(
-    cfg: &VisionConfig,
-    renderer: &SceneRenderer,
-    world_from_des: &Rigid,
-    sink: &mut dyn FnMut(&FrameView) -> Result<(), SimError>,
-) -> Result<VisionResult, SimError> {
-    let base = &cfg.base;
-    base.validate()?;
+/// The checks of a vision run's settings, before anything is rendered.
+fn check(cfg: &VisionConfig) -> Result<(), SimError> {
+    cfg.base.validate()?;
     cfg.faults
         .validate()
         .map_err(|e| SimError::Invalid(format!("fault injection: {e}")))?;
-    let k = base.camera;
-    // Target view.
-    let (grey_t, depth_t) = render(renderer, cfg, world_from_des, u64::MAX)?;
-    let (w, h) = (k.width, k.height);
     if !(cfg.reacquire_timeout.is_finite() && cfg.reacquire_timeout >= 0.0) {
         return Err(SimError::Invalid(format!(
             "re-acquisition timeout must be a finite number of seconds >= 0, got {}",
             crate::numfmt::Num(cfg.reacquire_timeout)
         )));
     }
-    let mut tracker = VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &grey_t, &depth_t)
-        .map_err(|e| SimError::Invalid(e.to_string()))?;
-    // Initial pose from the displacement: X_cur = R X_des + p' (eq. 11; p' per pivot).
+    Ok(())
+}
+
+/// The initial camera pose from the displacement: `X_cur = R X_des + p'` (eq. 11; `p'` per
+/// pivot: the camera's, or the centroid of the target keypoints with depth).
+fn initial_pose(
+    cfg: &VisionConfig,
+    tracker: &VisualTracker,
+    depth_t: &DepthImage,
+    world_from_des: &Rigid,
+) -> Result<Rigid, SimError> {
+    let k = cfg.base.camera;
     let rot = rotation_from_axis_angle(&cfg.axis, cfg.angle)?;
     let p_cur = match cfg.pivot {
         Pivot::Camera => cfg.translation,
@@ -271,7 +273,16 @@ pub fn run_vision(
         }
     };
     let cur_from_des = Rigid::new(rot, p_cur);
-    let world_from_init = world_from_des.compose(&cur_from_des.inverse());
+    Ok(world_from_des.compose(&cur_from_des.inverse()))
+}
+
+/// The simulated camera at `world_from_init`, as a frame source.
+fn sim_source<'a>(
+    cfg: &'a VisionConfig,
+    renderer: &'a SceneRenderer,
+    world_from_init: Rigid,
+) -> Result<SimSource<'a>, SimError> {
+    let base = &cfg.base;
     let steps = base.steps()?;
     let mut cam = SimCamera::new()?;
     cam.set_sampling_time(base.dt)?;
@@ -280,12 +291,12 @@ pub fn run_vision(
     cam.set_max_translation_velocity(base.saturation.max_linear)?;
     cam.set_max_rotation_velocity(base.saturation.max_angular)?;
     cam.set_position(&pose_of(&world_from_init))?;
-    let mut source = SimSource {
+    Ok(SimSource {
         renderer,
         cfg,
         cam,
         info: crate::source::SourceInfo {
-            colour: k,
+            colour: base.camera,
             depth_scale: 0.001,
             description: "simulation (vpImageSimulator + vpSimulatorCamera)".into(),
         },
@@ -294,100 +305,75 @@ pub fn run_vision(
         steps: steps as u64,
         delivered: 0,
         last_cmd: [0.0; 6],
-    };
-    let first = source
-        .next_frame()
-        .map_err(|e| SimError::Invalid(e.to_string()))?
-        .ok_or_else(|| SimError::Invalid("the simulation delivered no frame".into()))?;
-    // The shared first match; the rendered loop needs the matched features from its first
-    // frame (its tracks and key frames start from them), so a miss is an error here.
-    let matched = match crate::runner::first_match(&mut tracker, &first, false) {
-        Ok(crate::runner::FirstMatch::Matched(m)) => m,
-        Ok(crate::runner::FirstMatch::Holding { error, .. }) => {
-            return Err(SimError::Invalid(error))
+    })
+}
+
+/// What the overlays draw from the start: the wrapping radius shared by the current and
+/// target sets, the target's FoV ellipse, and the region swept along the centroid segment.
+struct StartGeometry {
+    radius: f64,
+    target_ellipse: Option<PixelEllipse>,
+    swept: Vec<PixelEllipse>,
+}
+
+impl StartGeometry {
+    fn new(k: &crate::camera::Intrinsics, init: &[Vector3<f64>], targets: &[Vector3<f64>]) -> Self {
+        let radius = shared_radius(init, targets);
+        StartGeometry {
+            radius,
+            target_ellipse: ellipse_at(k, centroid(targets), radius),
+            swept: swept_region(k, &centroid(init), &centroid(targets), radius, 60)
+                .into_iter()
+                .flatten()
+                .collect(),
         }
-        Err(e) => return Err(SimError::Invalid(e.to_string())),
-    };
-    let Matched {
-        ids,
-        targets,
-        initial: init_pts,
-        target_px,
-        report: matching,
-        ..
-    } = matched;
-    let mut guard = if base.fov_guard {
-        Some(
-            FovGuard::new(&k, &init_pts, &targets, base.margin_px)?
-                .with_blend(base.fov_blend_s, base.dt),
-        )
-    } else {
-        None
-    };
-    let recovery = guard.as_ref().and_then(|g| g.plan);
-    let radius = shared_radius(&init_pts, &targets);
-    let target_ellipse = ellipse_at(&k, centroid(&targets), radius);
-    let swept: Vec<PixelEllipse> =
-        swept_region(&k, &centroid(&init_pts), &centroid(&targets), radius, 60)
-            .into_iter()
-            .flatten()
-            .collect();
-    // Ground truth for the tracking-error diagnostic: each feature's world point.
-    // A re-acquired feature's is the surface point under its pixel when it was matched.
-    let mut world_pts: BTreeMap<u64, Vector3<f64>> = ids
-        .iter()
-        .zip(&init_pts)
-        .map(|(id, p)| (*id, world_from_init.apply(p)))
-        .collect();
-    let mut track_err_max: f64 = 0.0;
-    let mut track_err_sum = 0.0;
-    let mut track_err_n = 0usize;
-    // Per-feature squared error per step, to evaluate ‖e‖ over the features that survive the
-    // whole run (a curve without the jumps of feature loss, for the inflection analysis).
-    let mut per_id_err: BTreeMap<u64, Vec<(usize, f64)>> = BTreeMap::new();
-    let mut samples: Vec<Sample> = Vec::with_capacity(steps + 1);
-    let mut tracks: BTreeMap<u64, FeatureTrack> = ids
-        .iter()
-        .map(|&id| {
-            (
-                id,
-                FeatureTrack {
-                    id,
-                    points: Vec::new(),
-                    target: target_px.get(&id).copied(),
-                },
-            )
-        })
-        .collect();
-    let n_initial = ids.len() as u64;
-    let mut saturated_steps = 0;
-    let run_cfg = crate::runner::RunConfig {
-        law: base.law,
-        saturation: base.saturation,
-        // Without re-acquisition there is nothing to wait for: stop at once.
-        hold_timeout: Some(match cfg.tracking.reacquire {
-            Some(_) => cfg.reacquire_timeout,
-            None => 0.0,
-        }),
-        reacquire: cfg.tracking.reacquire.is_some(),
-        blend_dt_from_stamps: false,
-    };
-    let mut sink_error: Option<SimError> = None;
-    let mut observe = |o: &crate::runner::Outcome| -> Result<(), String> {
-        let f = o.frame;
-        let (step, t) = (f.number as usize, f.stamp);
-        let world_from_cam = f.world_from_cam.unwrap_or(world_from_init);
-        let st = o.step;
-        for (id, (u, v)) in &st.added {
+    }
+}
+
+/// The vision loop's records, frame by frame: samples, feature tracks, the ground-truth
+/// tracking error, and the start (matched on the first frame, or on the first re-acquisition
+/// after a first frame that did not match).
+struct VisionLoop<'a> {
+    k: crate::camera::Intrinsics,
+    steps: usize,
+    world_from_init: Rigid,
+    world_from_des: &'a Rigid,
+    grey_t: &'a [u8],
+    depth_t: &'a DepthImage,
+    /// `None` until the first frame with features.
+    start: Option<StartGeometry>,
+    /// The first tracked set (target, current) when the first frame did not match.
+    first_set: Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>)>,
+    /// Ground truth for the tracking-error diagnostic: each feature's world point. A
+    /// re-acquired feature's is the surface point under its pixel when it was matched.
+    world_pts: BTreeMap<u64, Vector3<f64>>,
+    track_err_max: f64,
+    track_err_sum: f64,
+    track_err_n: usize,
+    /// Per-feature squared error per step, to evaluate ‖e‖ over the features that survive the
+    /// whole run (a curve without the jumps of feature loss, for the inflection analysis).
+    per_id_err: BTreeMap<u64, Vec<(usize, f64)>>,
+    samples: Vec<Sample>,
+    tracks: BTreeMap<u64, FeatureTrack>,
+    /// Ids below this came from the first match.
+    n_initial: u64,
+    saturated_steps: usize,
+}
+
+impl VisionLoop<'_> {
+    /// Features re-acquired on this frame: their world points and new tracks.
+    fn note_added(&mut self, o: &crate::runner::Outcome, world_from_cam: &Rigid) {
+        let (k, f) = (self.k, o.frame);
+        for (id, (u, v)) in &o.step.added {
             if let Some(p) = f
                 .depth
                 .lookup(*u, *v)
                 .ok()
                 .and_then(|z| k.back_project(*u, *v, z).ok())
             {
-                world_pts.insert(*id, world_from_cam.apply(&p));
+                self.world_pts.insert(*id, world_from_cam.apply(&p));
             }
-            tracks.insert(
+            self.tracks.insert(
                 *id,
                 FeatureTrack {
                     id: *id,
@@ -400,6 +386,107 @@ pub fn run_vision(
                 },
             );
         }
+    }
+
+    /// A frame with features: its sample, the tracking error, the tracks.
+    fn record_tracked(
+        &mut self,
+        o: &crate::runner::Outcome,
+        fr: &crate::frontend::tracks::Frame,
+        norms: (f64, f64, f64),
+        visible: usize,
+        world_from_cam: &Rigid,
+    ) -> Sample {
+        let k = self.k;
+        if self.start.is_none() {
+            // Held from the first frame: the start is this first tracked set.
+            self.start = Some(StartGeometry::new(&k, &fr.set.current, &fr.set.target));
+            self.first_set = Some((fr.set.target.clone(), fr.set.current.clone()));
+        }
+        if o.scale < 1.0 {
+            self.saturated_steps += 1;
+        }
+        let cam_from_world = world_from_cam.inverse();
+        for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
+            if let Some((tu, tv)) = self
+                .world_pts
+                .get(id)
+                .and_then(|w| k.project(&cam_from_world.apply(w)))
+            {
+                let e = ((u - tu).powi(2) + (v - tv).powi(2)).sqrt();
+                self.track_err_max = self.track_err_max.max(e);
+                self.track_err_sum += e;
+                self.track_err_n += 1;
+            }
+        }
+        let (en, ein, enn) = norms;
+        let sample = Sample {
+            t: o.frame.stamp,
+            error_norm: en,
+            e_i_norm: ein,
+            e_n_norm: enn,
+            twist: o.twist.to_array(),
+            visible,
+            n_features: fr.set.len(),
+            phase: o.phase,
+            state: o.step.state,
+            features_added: o.step.added.len(),
+        };
+        self.samples.push(sample);
+        for ((id, c), tg) in fr.set.ids.iter().zip(&fr.set.current).zip(&fr.set.target) {
+            self.per_id_err
+                .entry(*id)
+                .or_default()
+                .push((self.samples.len() - 1, (c - tg).norm_squared()));
+        }
+        for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
+            if let Some(tr) = self.tracks.get_mut(id) {
+                tr.points.push((*u, *v, o.phase));
+            }
+        }
+        sample
+    }
+
+    /// A holding frame: zero twist while the front end re-acquires (the norms of the last
+    /// tracked step are kept for the plots; trajectory.csv leaves them empty).
+    fn record_holding(&mut self, o: &crate::runner::Outcome, visible: usize) -> Sample {
+        let t = o.frame.stamp;
+        let prev = self.samples.last().copied();
+        let sample = Sample {
+            t,
+            twist: [0.0; 6],
+            visible,
+            n_features: 0,
+            state: TrackState::Holding,
+            features_added: o.step.added.len(),
+            ..prev.unwrap_or(Sample {
+                t,
+                error_norm: 0.0,
+                e_i_norm: 0.0,
+                e_n_norm: 0.0,
+                twist: [0.0; 6],
+                visible,
+                n_features: 0,
+                phase: 2,
+                state: TrackState::Holding,
+                features_added: 0,
+            })
+        };
+        self.samples.push(sample);
+        sample
+    }
+
+    /// One frame: record it, then hand its view to `sink`.
+    fn observe(
+        &mut self,
+        o: &crate::runner::Outcome,
+        sink: &mut dyn FnMut(&FrameView) -> Result<(), SimError>,
+    ) -> Result<(), SimError> {
+        let f = o.frame;
+        let k = self.k;
+        let world_from_cam = f.world_from_cam.unwrap_or(self.world_from_init);
+        let st = o.step;
+        self.note_added(o, &world_from_cam);
         let visible = st
             .before
             .iter()
@@ -408,213 +495,249 @@ pub fn run_vision(
                     && k.in_image(*u, *v, 0.0)
             })
             .count();
-        let before = &st.before;
-        let last = step == steps || o.stop.is_some();
-        let view = match (&st.frame, o.norms) {
-            (Some(fr), Some((en, ein, enn))) => {
-                if o.scale < 1.0 {
-                    saturated_steps += 1;
-                }
-                let cam_from_world = world_from_cam.inverse();
-                for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
-                    if let Some((tu, tv)) = world_pts
-                        .get(id)
-                        .and_then(|w| k.project(&cam_from_world.apply(w)))
-                    {
-                        let e = ((u - tu).powi(2) + (v - tv).powi(2)).sqrt();
-                        track_err_max = track_err_max.max(e);
-                        track_err_sum += e;
-                        track_err_n += 1;
-                    }
-                }
-                let sample = Sample {
-                    t,
-                    error_norm: en,
-                    e_i_norm: ein,
-                    e_n_norm: enn,
-                    twist: o.twist.to_array(),
-                    visible,
-                    n_features: fr.set.len(),
-                    phase: o.phase,
-                    state: st.state,
-                    features_added: st.added.len(),
-                };
-                samples.push(sample);
-                for ((id, c), tg) in fr.set.ids.iter().zip(&fr.set.current).zip(&fr.set.target) {
-                    per_id_err
-                        .entry(*id)
-                        .or_default()
-                        .push((samples.len() - 1, (c - tg).norm_squared()));
-                }
-                for (id, (u, v)) in fr.set.ids.iter().zip(&fr.pixels) {
-                    if let Some(tr) = tracks.get_mut(id) {
-                        tr.points.push((*u, *v, o.phase));
-                    }
-                }
-                FrameView {
-                    step,
-                    t,
-                    grey: &f.grey,
-                    width: w,
-                    height: h,
-                    tracked: fr
-                        .set
-                        .ids
-                        .iter()
-                        .zip(&fr.pixels)
-                        .map(|(id, (u, v))| (*id, *u, *v))
-                        .collect(),
-                    target: o.target_px.clone(),
-                    dropped: fr
-                        .dropped
-                        .iter()
-                        .filter_map(|id| before.get(id).copied())
-                        .collect(),
-                    inconsistent: fr
-                        .inconsistent
-                        .iter()
-                        .filter_map(|(id, r)| before.get(id).map(|(u, v)| (*id, *u, *v, *r)))
-                        .collect(),
-                    added: st.added.iter().map(|(id, _)| *id).collect(),
-                    reacquired: fr
-                        .set
-                        .ids
-                        .iter()
-                        .copied()
-                        .filter(|id| *id >= n_initial)
-                        .collect(),
-                    state: st.state,
-                    sample: Some(sample),
-                    last,
-                    current_ellipse: ellipse_at(&k, centroid(&fr.set.current), radius),
-                    target_ellipse,
-                    swept: &swept,
-                    depth: &f.depth.data,
-                    world_from_cam,
-                    target_grey: &grey_t,
-                    target_depth: &depth_t.data,
-                    world_from_target: *world_from_des,
-                }
-            }
-            _ => {
-                // Holding: zero twist while the front end re-acquires (the norms of the last
-                // tracked step are kept for the plots; trajectory.csv leaves them empty).
-                let prev = samples.last().copied();
-                let sample = Sample {
-                    t,
-                    twist: [0.0; 6],
-                    visible,
-                    n_features: 0,
-                    state: TrackState::Holding,
-                    features_added: st.added.len(),
-                    ..prev.unwrap_or(Sample {
-                        t,
-                        error_norm: 0.0,
-                        e_i_norm: 0.0,
-                        e_n_norm: 0.0,
-                        twist: [0.0; 6],
-                        visible,
-                        n_features: 0,
-                        phase: 2,
-                        state: TrackState::Holding,
-                        features_added: 0,
-                    })
-                };
-                samples.push(sample);
-                FrameView {
-                    step,
-                    t,
-                    grey: &f.grey,
-                    width: w,
-                    height: h,
-                    tracked: Vec::new(),
-                    target: Vec::new(),
-                    dropped: before.values().copied().collect(),
-                    inconsistent: Vec::new(),
-                    added: Vec::new(),
-                    reacquired: Vec::new(),
-                    state: TrackState::Holding,
-                    sample: Some(sample),
-                    last,
-                    current_ellipse: None,
-                    target_ellipse,
-                    swept: &swept,
-                    depth: &f.depth.data,
-                    world_from_cam,
-                    target_grey: &grey_t,
-                    target_depth: &depth_t.data,
-                    world_from_target: *world_from_des,
-                }
-            }
+        let tracked = match (&st.frame, o.norms) {
+            (Some(fr), Some(n)) => Some((fr, self.record_tracked(o, fr, n, visible, &world_from_cam))),
+            _ => None,
         };
-        if let Err(e) = sink(&view) {
-            let msg = e.to_string();
-            sink_error = Some(e);
-            return Err(msg);
+        let sample = match &tracked {
+            Some((_, s)) => *s,
+            None => self.record_holding(o, visible),
+        };
+        let (radius, target_ellipse, swept) = match &self.start {
+            Some(g) => (g.radius, g.target_ellipse, g.swept.as_slice()),
+            None => (0.0, None, &[][..]),
+        };
+        let before = &st.before;
+        let mut view = FrameView {
+            step: f.number as usize,
+            t: f.stamp,
+            grey: &f.grey,
+            width: k.width,
+            height: k.height,
+            tracked: Vec::new(),
+            target: Vec::new(),
+            dropped: before.values().copied().collect(),
+            inconsistent: Vec::new(),
+            added: Vec::new(),
+            reacquired: Vec::new(),
+            state: TrackState::Holding,
+            sample: Some(sample),
+            last: f.number as usize == self.steps || o.stop.is_some(),
+            current_ellipse: None,
+            target_ellipse,
+            swept,
+            depth: &f.depth.data,
+            world_from_cam,
+            target_grey: self.grey_t,
+            target_depth: &self.depth_t.data,
+            world_from_target: *self.world_from_des,
+        };
+        if let Some((fr, _)) = tracked {
+            let ids = &fr.set.ids;
+            view.tracked = ids
+                .iter()
+                .zip(&fr.pixels)
+                .map(|(id, (u, v))| (*id, *u, *v))
+                .collect();
+            view.target = o.target_px.clone();
+            view.dropped = fr
+                .dropped
+                .iter()
+                .filter_map(|id| before.get(id).copied())
+                .collect();
+            view.inconsistent = fr
+                .inconsistent
+                .iter()
+                .filter_map(|(id, r)| before.get(id).map(|(u, v)| (*id, *u, *v, *r)))
+                .collect();
+            view.added = st.added.iter().map(|(id, _)| *id).collect();
+            view.reacquired = ids.iter().copied().filter(|id| *id >= self.n_initial).collect();
+            view.state = st.state;
+            view.current_ellipse = ellipse_at(&k, centroid(&fr.set.current), radius);
         }
-        Ok(())
+        sink(&view)
+    }
+
+    /// ‖e‖'s inflection times, over the survivors (features present at every recorded step)
+    /// when there are enough of them.
+    fn inflections(&self, dt: f64) -> Vec<f64> {
+        let m = self.samples.len();
+        let survivors: Vec<&Vec<(usize, f64)>> =
+            self.per_id_err.values().filter(|v| v.len() == m).collect();
+        if survivors.len() >= crate::features::MIN_FEATURES {
+            let kept: Vec<Sample> = (0..m)
+                .map(|i| Sample {
+                    error_norm: survivors.iter().map(|v| v[i].1).sum::<f64>().sqrt(),
+                    n_features: survivors.len(),
+                    ..self.samples[i]
+                })
+                .collect();
+            inflection_times(&kept, true, dt)
+        } else {
+            inflection_times(&self.samples, true, dt)
+        }
+    }
+}
+
+/// Run the vision closed loop. `world_from_des` is the target view (`world_from_cam` of the
+/// camera at the goal); `sink` receives every frame. A first frame that does not match the
+/// target holds (zero twist, the camera still) and re-acquires on the following frames, as
+/// `replay` and `live servo` do, when the front end re-acquires; the start of the run (the
+/// FoV analysis, the points files) is then the first tracked set, and the FoV guard, planned
+/// from the first match, is off.
+pub fn run_vision(
+    cfg: &VisionConfig,
+    renderer: &SceneRenderer,
+    world_from_des: &Rigid,
+    sink: &mut dyn FnMut(&FrameView) -> Result<(), SimError>,
+) -> Result<VisionResult, SimError> {
+    check(cfg)?;
+    let base = &cfg.base;
+    let k = base.camera;
+    // Target view.
+    let (grey_t, depth_t) = render(renderer, cfg, world_from_des, u64::MAX)?;
+    let mut tracker = VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &grey_t, &depth_t)
+        .map_err(|e| SimError::Invalid(e.to_string()))?;
+    let world_from_init = initial_pose(cfg, &tracker, &depth_t, world_from_des)?;
+    let mut source = sim_source(cfg, renderer, world_from_init)?;
+    let steps = source.steps as usize;
+    // The shared start-up: the first frame and its match.
+    let reacquire = cfg.tracking.reacquire.is_some();
+    let started = crate::runner::start(&mut tracker, &mut source, reacquire, &mut |_| {})
+        .map_err(|e| match e {
+            crate::runner::StartError::NoFrames => {
+                SimError::Invalid("the simulation delivered no frame".into())
+            }
+            e => SimError::Invalid(e.to_string()),
+        })?;
+    let first = started.first;
+    let mut lp = VisionLoop {
+        k,
+        steps,
+        world_from_init,
+        world_from_des,
+        grey_t: &grey_t,
+        depth_t: &depth_t,
+        start: None,
+        first_set: None,
+        world_pts: BTreeMap::new(),
+        track_err_max: 0.0,
+        track_err_sum: 0.0,
+        track_err_n: 0,
+        per_id_err: BTreeMap::new(),
+        samples: Vec::with_capacity(steps + 1),
+        tracks: BTreeMap::new(),
+        n_initial: 0,
+        saturated_steps: 0,
     };
+    let (matching, initial_match_error, mut guard, points) = match started.matched {
+        FirstMatch::Matched(m) => {
+            let guard = if base.fov_guard {
+                Some(
+                    FovGuard::new(&k, &m.initial, &m.targets, base.margin_px)?
+                        .with_blend(base.fov_blend_s, base.dt),
+                )
+            } else {
+                None
+            };
+            lp.start = Some(StartGeometry::new(&k, &m.initial, &m.targets));
+            lp.world_pts = m
+                .ids
+                .iter()
+                .zip(&m.initial)
+                .map(|(id, p)| (*id, world_from_init.apply(p)))
+                .collect();
+            lp.tracks = m
+                .ids
+                .iter()
+                .map(|&id| {
+                    let target = m.target_px.get(&id).copied();
+                    (id, FeatureTrack { id, points: Vec::new(), target })
+                })
+                .collect();
+            lp.n_initial = m.ids.len() as u64;
+            (m.report, None, guard, Some((m.targets, m.initial)))
+        }
+        FirstMatch::Holding { report, error } => (report, Some(error), None, None),
+    };
+    let recovery = guard.as_ref().and_then(|g| g.plan);
+    let run_cfg = crate::runner::RunConfig {
+        law: base.law,
+        saturation: base.saturation,
+        // Without re-acquisition there is nothing to wait for: stop at once.
+        hold_timeout: Some(match cfg.tracking.reacquire {
+            Some(_) => cfg.reacquire_timeout,
+            None => 0.0,
+        }),
+        reacquire,
+        blend_dt_from_stamps: false,
+    };
+    let mut sink_error: Option<SimError> = None;
     let end = crate::runner::run(
         &mut source,
         &mut tracker,
         first,
         &run_cfg,
         guard.as_mut(),
-        &mut observe,
+        &mut |o: &crate::runner::Outcome| {
+            lp.observe(o, sink).map_err(|e| {
+                let msg = e.to_string();
+                sink_error = Some(e);
+                msg
+            })
+        },
     );
     if let Some(e) = sink_error {
         return Err(e);
     }
-    let holding_steps = end.holding_frames;
-    let holding_time = end.holding_time;
     let stop_reason = end.stop_reason.map(|r| {
-        let t = samples.last().map_or(0.0, |l| l.t);
+        let t = lp.samples.last().map_or(0.0, |l| l.t);
         format!("t = {t:.3} s: {r}; camera stopped (zero twist)")
     });
-    let cam = source.cam;
-    let world_from_cam = cam.position()?.to_rigid();
+    let world_from_cam = source.cam.position()?.to_rigid();
     let pose_err = |w_c: &Rigid| {
         let d = world_from_des.inverse().compose(w_c);
         (axis_angle(d.rot()).1.to_degrees(), d.trans().norm())
     };
     let (fe_deg, fe_m) = pose_err(&world_from_cam);
     let (ie_deg, ie_m) = pose_err(&world_from_init);
-    let base_summary = Summary::from_samples(&samples, stop_reason, recovery, saturated_steps, {
-        // ‖e‖ over the survivors (features present at every recorded step).
-        let m = samples.len();
-        let survivors: Vec<&Vec<(usize, f64)>> =
-            per_id_err.values().filter(|v| v.len() == m).collect();
-        if survivors.len() >= crate::features::MIN_FEATURES {
-            let kept: Vec<Sample> = (0..m)
-                .map(|i| Sample {
-                    error_norm: survivors.iter().map(|v| v[i].1).sum::<f64>().sqrt(),
-                    n_features: survivors.len(),
-                    ..samples[i]
-                })
-                .collect();
-            inflection_times(&kept, true, base.dt)
-        } else {
-            inflection_times(&samples, true, base.dt)
-        }
-    });
+    let inflections = lp.inflections(base.dt);
+    // Held from the first frame: the run's error and twist start where tracking did.
+    let from = match initial_match_error {
+        Some(_) => lp
+            .samples
+            .iter()
+            .position(|x| x.state != TrackState::Holding)
+            .unwrap_or(0),
+        None => 0,
+    };
+    let base_summary = Summary::from_samples(
+        &lp.samples[from..],
+        stop_reason,
+        recovery,
+        lp.saturated_steps,
+        inflections,
+    );
+    let (target_points, initial_points) = points.or(lp.first_set).unwrap_or_default();
     Ok(VisionResult {
-        samples,
-        tracks: tracks.into_values().collect(),
+        samples: lp.samples,
+        tracks: lp.tracks.into_values().collect(),
         summary: VisionSummary {
             base: base_summary,
             matching,
+            initial_match_error,
             drops: tracker.book.drops,
             reacquisition: tracker.stats,
-            holding_steps,
-            holding_time_s: holding_time,
+            holding_steps: end.holding_frames,
+            holding_time_s: end.holding_time,
             final_pose_error_deg: fe_deg,
             final_pose_error_m: fe_m,
             initial_pose_error_deg: ie_deg,
             initial_pose_error_m: ie_m,
-            tracking_error_mean_px: track_err_sum / track_err_n.max(1) as f64,
-            tracking_error_max_px: track_err_max,
+            tracking_error_mean_px: lp.track_err_sum / lp.track_err_n.max(1) as f64,
+            tracking_error_max_px: lp.track_err_max,
         },
-        target_points: targets,
-        initial_points: init_pts,
+        target_points,
+        initial_points,
     })
 }
