@@ -25,12 +25,7 @@ fn vs3d() -> Command {
 fn rows(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     let text = std::fs::read_to_string(path).unwrap();
     let mut lines = text.lines();
-    let header = lines
-        .next()
-        .unwrap()
-        .split(',')
-        .map(String::from)
-        .collect();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
     let rows = lines
         .map(|l| l.split(',').map(String::from).collect())
         .collect();
@@ -75,8 +70,7 @@ fn live_recovers_from_the_occlusion_where_replay_does() {
         assert_eq!(&l[..r.len()], &r[..], "live row differs from replay's");
     }
     let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.path().join("live/live.json")).unwrap())
-            .unwrap();
+        serde_json::from_slice(&std::fs::read(dir.path().join("live/live.json")).unwrap()).unwrap();
     assert_eq!(summary["holding_frames"], 4);
     // One attempt per held frame (5–9, inline), the last one adding the 223 features.
     assert_eq!(summary["reacquisition"]["attempts"], 5);
@@ -111,7 +105,13 @@ fn fov_blend_decays_by_the_measured_frame_interval() {
     vs3d()
         .args(["record", "--scene"])
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/scenes/central_object.json"))
-        .args(["--axis", "0,0,1", "--angle", "40", "--translation=0.3,0.18,-0.1"])
+        .args([
+            "--axis",
+            "0,0,1",
+            "--angle",
+            "40",
+            "--translation=0.3,0.18,-0.1",
+        ])
         .args(["--pivot", "centroid", "--lambda", "0.5", "--fov-guard"])
         .args(["--dt", "0.2", "--duration", "6", "--out"])
         .arg(&rec)

@@ -32,8 +32,24 @@ fn simulate_holds_on_a_first_frame_miss_and_recovers() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sim");
     let o = vs3d()
-        .args(["simulate", "--axis", "0,0,1", "--angle", "26", "--detector", "fast"])
-        .args(["--duration", "1", "--d435i-noise", "--seed", "5", "--no-plots", "--out"])
+        .args([
+            "simulate",
+            "--axis",
+            "0,0,1",
+            "--angle",
+            "26",
+            "--detector",
+            "fast",
+        ])
+        .args([
+            "--duration",
+            "1",
+            "--d435i-noise",
+            "--seed",
+            "5",
+            "--no-plots",
+            "--out",
+        ])
         .arg(&out)
         .assert()
         .success()
@@ -45,7 +61,9 @@ fn simulate_holds_on_a_first_frame_miss_and_recovers() {
         "{text}"
     );
     assert!(
-        text.contains("first frame:      held (zero twist) until t = 0.033 s, where a re-acquisition matched"),
+        text.contains(
+            "first frame:      held (zero twist) until t = 0.033 s, where a re-acquisition matched"
+        ),
         "{text}"
     );
     let s: serde_json::Value =
@@ -75,14 +93,22 @@ fn simulate_holds_on_a_first_frame_miss_and_recovers() {
 
 /// A start no frame ever matches (FAST at 178°: one pair on a rigid motion; the camera holds
 /// still, so every frame is the same): `simulate` holds with a zero twist, retries every
-/// frame, stops after --reacquire-timeout and says so (exit 3), instead of an error before
-/// the first frame.
+/// frame, stops after --reacquire-timeout and says so (exit 3; 4 when the run ends before the
+/// timeout, as replay's "never matched"), instead of an error before the first frame.
 #[test]
 fn simulate_that_never_matches_holds_then_stops_and_says_so() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sim");
     let o = vs3d()
-        .args(["simulate", "--axis", "0,0,1", "--angle", "178", "--detector", "fast"])
+        .args([
+            "simulate",
+            "--axis",
+            "0,0,1",
+            "--angle",
+            "178",
+            "--detector",
+            "fast",
+        ])
         .args(["--duration", "2", "--reacquire-timeout", "0.5", "--out"])
         .arg(&out)
         .assert()
@@ -90,7 +116,10 @@ fn simulate_that_never_matches_holds_then_stops_and_says_so() {
         .get_output()
         .clone();
     let text = String::from_utf8_lossy(&o.stdout);
-    assert!(text.contains("the first frame did not match the target"), "{text}");
+    assert!(
+        text.contains("the first frame did not match the target"),
+        "{text}"
+    );
     assert!(
         text.contains("NEVER MATCHED:    every step held with a zero twist (17 re-acquisition attempts, none matched)"),
         "{text}"
@@ -98,6 +127,11 @@ fn simulate_that_never_matches_holds_then_stops_and_says_so() {
     assert!(
         text.contains("no re-acquisition within 0.500 s (--reacquire-timeout)"),
         "{text}"
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("error: simulate NEVER MATCHED the target: the first frame did not match (matching: 41 matches, 22 with valid depth: no rigid motion is supported by at least 3 well-spread pairs (best consensus 1)), and every step held with a zero twist (17 re-acquisition attempts, none matched)"),
+        "{err}"
     );
     let s: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();

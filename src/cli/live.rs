@@ -9,7 +9,7 @@ use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
 use vs3d::dataset::SequenceWriter;
-use vs3d::live::{Hooks, LiveError, ServoOptions, SourceSpec, Window};
+use vs3d::live::{Hooks, LiveError, OpenWindow, ServoOptions, SourceSpec, Window};
 use vs3d::source::FrameSource;
 
 /// Live mode: servo a camera back to a target view, streaming velocities to a robot.
@@ -380,7 +380,7 @@ impl Servo {
             }
         };
         let mut warning = |w: &str| errln!("\nwarning: {w}");
-        let window: Option<Box<dyn FnOnce() -> Result<Box<dyn Window>, String>>> = if self.view {
+        let window: Option<OpenWindow> = if self.view {
             Some(Box::new(|| {
                 super::view::ViewProcess::open("vs3d live servo")
                     .map(|w| Box::new(ChildWindow(w)) as Box<dyn Window>)

@@ -101,8 +101,19 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
             if let Some(r) = &sm.base.stop_reason {
                 outln!("stopped:          {r}");
             }
-            return Ok(3);
         }
+    }
+    if never_matched {
+        // As replay: a run in which no frame matched is not a success (3 when it stopped,
+        // else 4).
+        errln!(
+            "error: simulate NEVER MATCHED the target: the first frame did not match ({}), and every step held with a zero twist ({} re-acquisition attempts, none matched); try a smaller displacement or another --detector",
+            sm.initial_match_error.as_deref().unwrap_or("?"),
+            sm.reacquisition.attempts
+        );
+        return Ok(if sm.base.stop_reason.is_some() { 3 } else { 4 });
+    }
+    if !s.json {
         print_summary(&sm.base, s.out.as_ref());
         outln!(
             "final pose error: {:.3}° / {:.2} mm (ground truth)",

@@ -256,13 +256,14 @@ pub fn replay(
     // A first frame that does not match is not the end: replay holds (zero twist) and
     // re-acquires on the following frames, as a servo loop would.
     let reacquire = cfg.tracking.reacquire.is_some();
-    let started = crate::runner::start(&mut tracker, &mut source, reacquire, &mut |_| {})
-        .map_err(|e| match e {
+    let started = crate::runner::start(&mut tracker, &mut source, reacquire, &mut |_| {}).map_err(
+        |e| match e {
             crate::runner::StartError::NoFrames => {
                 ReplayError::Setup(format!("{}: no frames", seq.root.display()))
             }
             e => ReplayError::Setup(e.to_string()),
-        })?;
+        },
+    )?;
     let (first, start) = (started.first, started.matched);
     let (matching, initial_match_error) = start.into_report();
     let world_from_des: Option<Rigid> = target.world_from_cam;

@@ -2,10 +2,10 @@
 //! command goes to the robot output, the row to `live.csv`, the frame to the recording, the
 //! status line to the caller, the frame to the `--view` window; `--frames N` ends the run.
 
-use super::source::TimedSource;
-use super::start::{Outputs, RunParts};
 use super::error::LiveError;
 use super::options::ServoOptions;
+use super::source::TimedSource;
+use super::start::{Outputs, RunParts};
 use crate::dataset::replay::ReplayRow;
 use crate::robot::watchdog::{auto_timeout, FramePeriod};
 use crate::robot::OutputState;

@@ -47,4 +47,3 @@ impl<T, E: std::error::Error> Context<T> for Result<T, E> {
 pub(crate) fn fail<T>(msg: impl Into<String>) -> Result<T, LiveError> {
     Err(LiveError::Failed(msg.into()))
 }
-

@@ -26,7 +26,7 @@ mod summary;
 mod view;
 
 pub use error::LiveError;
-pub use options::{Hooks, ServoEnd, ServoOptions};
+pub use options::{Hooks, OpenWindow, ServoEnd, ServoOptions};
 pub use source::{open_source, SourceSpec};
 pub use summary::summary_text;
 pub use view::Window;

@@ -59,11 +59,14 @@ impl ServoOptions {
     }
 }
 
+/// Opens the `--view` window (an error says why it could not).
+pub type OpenWindow<'a> = Box<dyn FnOnce() -> Result<Box<dyn Window>, String> + 'a>;
+
 /// What the caller sees of a run while it goes.
 pub struct Hooks<'a> {
     /// Opens the `--view` window (called before the robot output opens: no display is an
     /// error before anything is sent).
-    pub window: Option<Box<dyn FnOnce() -> Result<Box<dyn Window>, String> + 'a>>,
+    pub window: Option<OpenWindow<'a>>,
     /// The one-line status: on the first frame, then at most every 0.5 s.
     pub status: &'a mut dyn FnMut(&str),
     /// A warning during the run (a `--watchdog-ms` shorter than the frame period).
@@ -82,4 +85,3 @@ pub struct ServoEnd {
     /// summary.
     pub final_zero_error: Option<String>,
 }
-

@@ -2,9 +2,10 @@
 //! against the source's camera), the outputs (`live.csv`, the recording), the robot output and
 //! its watchdog, the first frame and its match (the runner's shared start-up).
 
-use super::view::{LiveView, Window};
 use super::error::{chain, fail, Context, LiveError};
+use super::options::OpenWindow;
 use super::options::ServoOptions;
+use super::view::LiveView;
 use crate::dataset::replay::{ReplayConfig, RowCsv};
 use crate::dataset::{LoadedFrame, Sequence, SequenceWriter};
 use crate::fov::FovGuard;
@@ -53,7 +54,7 @@ pub(super) fn start(
     opts: &ServoOptions,
     tseq: &Sequence,
     mut cfg: ReplayConfig,
-    window: Option<Box<dyn FnOnce() -> Result<Box<dyn Window>, String> + '_>>,
+    window: Option<OpenWindow<'_>>,
 ) -> Result<Started, LiveError> {
     if let Some(r) = cfg.tracking.reacquire.as_mut() {
         r.background = opts.paced();
@@ -81,8 +82,7 @@ pub(super) fn start(
     let k = source.info().colour;
     same_camera(&k, &tseq.colour)?;
     let mut tracker =
-        VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &target.grey, &target.depth)
-            .plain()?;
+        VisualTracker::new(&cfg.tracking, &k, &cfg.matcher, &target.grey, &target.depth).plain()?;
     let viewer = window.map(|w| LiveView::new(w, &k));
     let csv = open_csv(opts)?;
     let recorder = open_recorder(opts, source.as_ref(), &target)?;

@@ -27,7 +27,10 @@ struct OutputEnd {
 }
 
 /// The last message is a zero twist, whatever happened; then the watchdog stops.
-fn stop_output(out: &crate::robot::watchdog::SharedOutput, dog: crate::robot::Watchdog) -> OutputEnd {
+fn stop_output(
+    out: &crate::robot::watchdog::SharedOutput,
+    dog: crate::robot::Watchdog,
+) -> OutputEnd {
     let (last_stamp, last_frame) = out
         .lock()
         .ok()
@@ -75,9 +78,7 @@ fn commit_files(
         return Ok(None);
     };
     // The source's frame rate, from the stamps (a 15 fps camera is recorded as 15).
-    if let Some(fps) =
-        crate::dataset::fps_from_span(w.frames_written(), stamps.1 - stamps.0)
-    {
+    if let Some(fps) = crate::dataset::fps_from_span(w.frames_written(), stamps.1 - stamps.0) {
         w.set_fps(fps);
     }
     let m = match stop_reason {

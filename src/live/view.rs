@@ -72,8 +72,8 @@ impl LiveView {
             swept: &[],
             caption,
         };
-        let bgr = crate::report::frames::render_overlay(&overlay)
-            .map_err(|e| super::error::chain(&e))?;
+        let bgr =
+            crate::report::frames::render_overlay(&overlay).map_err(|e| super::error::chain(&e))?;
         self.window.show(&bgr, w, h)
     }
 }

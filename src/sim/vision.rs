@@ -15,8 +15,8 @@ pub use crate::frontend::tracker::{
 };
 use crate::frontend::tracks::Drops;
 use crate::geometry::{axis_angle, centroid, rotation_from_axis_angle, Rigid};
-use crate::source::{FrameSource, SourceError, SourceFrame};
 use crate::runner::FirstMatch;
+use crate::source::{FrameSource, SourceError, SourceFrame};
 use crate::trace::TrackState;
 use crate::trace::{FeatureTrack, Sample};
 use crate::vision::{MatcherConfig, Pose, SceneRenderer, SimCamera, VisionError};
@@ -330,6 +330,9 @@ impl StartGeometry {
     }
 }
 
+/// Target and initial 3D points (camera frames), in the order of the feature ids.
+type PointSets = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+
 /// The vision loop's records, frame by frame: samples, feature tracks, the ground-truth
 /// tracking error, and the start (matched on the first frame, or on the first re-acquisition
 /// after a first frame that did not match).
@@ -343,7 +346,7 @@ struct VisionLoop<'a> {
     /// `None` until the first frame with features.
     start: Option<StartGeometry>,
     /// The first tracked set (target, current) when the first frame did not match.
-    first_set: Option<(Vec<Vector3<f64>>, Vec<Vector3<f64>>)>,
+    first_set: Option<PointSets>,
     /// Ground truth for the tracking-error diagnostic: each feature's world point. A
     /// re-acquired feature's is the surface point under its pixel when it was matched.
     world_pts: BTreeMap<u64, Vector3<f64>>,
@@ -496,7 +499,9 @@ impl VisionLoop<'_> {
             })
             .count();
         let tracked = match (&st.frame, o.norms) {
-            (Some(fr), Some(n)) => Some((fr, self.record_tracked(o, fr, n, visible, &world_from_cam))),
+            (Some(fr), Some(n)) => {
+                Some((fr, self.record_tracked(o, fr, n, visible, &world_from_cam)))
+            }
             _ => None,
         };
         let sample = match &tracked {
@@ -551,7 +556,11 @@ impl VisionLoop<'_> {
                 .filter_map(|(id, r)| before.get(id).map(|(u, v)| (*id, *u, *v, *r)))
                 .collect();
             view.added = st.added.iter().map(|(id, _)| *id).collect();
-            view.reacquired = ids.iter().copied().filter(|id| *id >= self.n_initial).collect();
+            view.reacquired = ids
+                .iter()
+                .copied()
+                .filter(|id| *id >= self.n_initial)
+                .collect();
             view.state = st.state;
             view.current_ellipse = ellipse_at(&k, centroid(&fr.set.current), radius);
         }
@@ -603,13 +612,14 @@ pub fn run_vision(
     let steps = source.steps as usize;
     // The shared start-up: the first frame and its match.
     let reacquire = cfg.tracking.reacquire.is_some();
-    let started = crate::runner::start(&mut tracker, &mut source, reacquire, &mut |_| {})
-        .map_err(|e| match e {
+    let started = crate::runner::start(&mut tracker, &mut source, reacquire, &mut |_| {}).map_err(
+        |e| match e {
             crate::runner::StartError::NoFrames => {
                 SimError::Invalid("the simulation delivered no frame".into())
             }
             e => SimError::Invalid(e.to_string()),
-        })?;
+        },
+    )?;
     let first = started.first;
     let mut lp = VisionLoop {
         k,
@@ -652,7 +662,14 @@ pub fn run_vision(
                 .iter()
                 .map(|&id| {
                     let target = m.target_px.get(&id).copied();
-                    (id, FeatureTrack { id, points: Vec::new(), target })
+                    (
+                        id,
+                        FeatureTrack {
+                            id,
+                            points: Vec::new(),
+                            target,
+                        },
+                    )
                 })
                 .collect();
             lp.n_initial = m.ids.len() as u64;
