@@ -332,15 +332,8 @@ pub struct Servo {
 }
 
 impl Servo {
-    fn run(self) -> anyhow::Result<i32> {
-        // INT, TERM, HUP and QUIT from here on stop the run with a zero twist.
-        vs3d::robot::signals::install().context("cannot install the signal handlers")?;
-        // Every setting is checked before the robot output opens (nothing is sent on a bad one).
-        if self.opts.last_frame.is_some() {
-            bail!("--last-frame is a replay setting; live servo takes the source's frames as they come: use --frames N to stop after N frames");
-        }
-        let source = self.src.spec();
-        source.check_loop().map_err(lib_error)?;
+    /// The library's options from the flags (`--hand-eye` read).
+    fn options(&self, source: SourceSpec) -> anyhow::Result<ServoOptions> {
         let hand_eye = match &self.hand_eye {
             Some(p) => Some(
                 vs3d::dataset::visp::read_pose(p)
@@ -348,7 +341,7 @@ impl Servo {
             ),
             None => None,
         };
-        let opts = ServoOptions {
+        Ok(ServoOptions {
             source,
             target: self.target.clone(),
             robot: self.robot.clone(),
@@ -365,7 +358,19 @@ impl Servo {
             out: self.out.clone(),
             record: self.record.clone(),
             realtime: self.realtime,
-        };
+        })
+    }
+
+    fn run(self) -> anyhow::Result<i32> {
+        // INT, TERM, HUP and QUIT from here on stop the run with a zero twist.
+        vs3d::robot::signals::install().context("cannot install the signal handlers")?;
+        // Every setting is checked before the robot output opens (nothing is sent on a bad one).
+        if self.opts.last_frame.is_some() {
+            bail!("--last-frame is a replay setting; live servo takes the source's frames as they come: use --frames N to stop after N frames");
+        }
+        let source = self.src.spec();
+        source.check_loop().map_err(lib_error)?;
+        let opts = self.options(source)?;
         let saturation = opts.saturation().map_err(lib_error)?;
         let (tseq, mut cfg) = self.opts.prepare(&self.target)?;
         cfg.saturation = saturation;

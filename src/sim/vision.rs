@@ -363,6 +363,65 @@ struct VisionLoop<'a> {
     saturated_steps: usize,
 }
 
+impl<'a> VisionLoop<'a> {
+    fn new(
+        k: crate::camera::Intrinsics,
+        steps: usize,
+        world_from_init: Rigid,
+        world_from_des: &'a Rigid,
+        grey_t: &'a [u8],
+        depth_t: &'a DepthImage,
+    ) -> Self {
+        VisionLoop {
+            k,
+            steps,
+            world_from_init,
+            world_from_des,
+            grey_t,
+            depth_t,
+            start: None,
+            first_set: None,
+            world_pts: BTreeMap::new(),
+            track_err_max: 0.0,
+            track_err_sum: 0.0,
+            track_err_n: 0,
+            per_id_err: BTreeMap::new(),
+            samples: Vec::with_capacity(steps + 1),
+            tracks: BTreeMap::new(),
+            n_initial: 0,
+            saturated_steps: 0,
+        }
+    }
+
+    /// The first frame matched: the start, the features' world points and their tracks.
+    fn matched(&mut self, m: &Matched) {
+        self.start = Some(StartGeometry::new(&self.k, &m.initial, &m.targets));
+        let w = self.world_from_init;
+        self.world_pts = m
+            .ids
+            .iter()
+            .zip(&m.initial)
+            .map(|(id, p)| (*id, w.apply(p)))
+            .collect();
+        self.tracks = m
+            .ids
+            .iter()
+            .map(|&id| {
+                let target = m.target_px.get(&id).copied();
+                (
+                    id,
+                    FeatureTrack {
+                        id,
+                        points: Vec::new(),
+                        target,
+                    },
+                )
+            })
+            .collect();
+        self.n_initial = m.ids.len() as u64;
+    }
+}
+
 impl VisionLoop<'_> {
     /// Features re-acquired on this frame: their world points and new tracks.
     fn note_added(&mut self, o: &crate::runner::Outcome, world_from_cam: &Rigid) {
@@ -621,25 +680,7 @@ pub fn run_vision(
         },
     )?;
     let first = started.first;
-    let mut lp = VisionLoop {
-        k,
-        steps,
-        world_from_init,
-        world_from_des,
-        grey_t: &grey_t,
-        depth_t: &depth_t,
-        start: None,
-        first_set: None,
-        world_pts: BTreeMap::new(),
-        track_err_max: 0.0,
-        track_err_sum: 0.0,
-        track_err_n: 0,
-        per_id_err: BTreeMap::new(),
-        samples: Vec::with_capacity(steps + 1),
-        tracks: BTreeMap::new(),
-        n_initial: 0,
-        saturated_steps: 0,
-    };
+    let mut lp = VisionLoop::new(k, steps, world_from_init, world_from_des, &grey_t, &depth_t);
     let (matching, initial_match_error, mut guard, points) = match started.matched {
         FirstMatch::Matched(m) => {
             let guard = if base.fov_guard {
@@ -650,29 +691,7 @@ pub fn run_vision(
             } else {
                 None
             };
-            lp.start = Some(StartGeometry::new(&k, &m.initial, &m.targets));
-            lp.world_pts = m
-                .ids
-                .iter()
-                .zip(&m.initial)
-                .map(|(id, p)| (*id, world_from_init.apply(p)))
-                .collect();
-            lp.tracks = m
-                .ids
-                .iter()
-                .map(|&id| {
-                    let target = m.target_px.get(&id).copied();
-                    (
-                        id,
-                        FeatureTrack {
-                            id,
-                            points: Vec::new(),
-                            target,
-                        },
-                    )
-                })
-                .collect();
-            lp.n_initial = m.ids.len() as u64;
+            lp.matched(&m);
             (m.report, None, guard, Some((m.targets, m.initial)))
         }
         FirstMatch::Holding { report, error } => (report, Some(error), None, None),
@@ -707,54 +726,83 @@ pub fn run_vision(
     if let Some(e) = sink_error {
         return Err(e);
     }
-    let stop_reason = end.stop_reason.map(|r| {
-        let t = lp.samples.last().map_or(0.0, |l| l.t);
-        format!("t = {t:.3} s: {r}; camera stopped (zero twist)")
-    });
     let world_from_cam = source.cam.position()?.to_rigid();
-    let pose_err = |w_c: &Rigid| {
-        let d = world_from_des.inverse().compose(w_c);
-        (axis_angle(d.rot()).1.to_degrees(), d.trans().norm())
-    };
-    let (fe_deg, fe_m) = pose_err(&world_from_cam);
-    let (ie_deg, ie_m) = pose_err(&world_from_init);
-    let inflections = lp.inflections(base.dt);
-    // Held from the first frame: the run's error and twist start where tracking did.
-    let from = match initial_match_error {
-        Some(_) => lp
-            .samples
-            .iter()
-            .position(|x| x.state != TrackState::Holding)
-            .unwrap_or(0),
-        None => 0,
-    };
-    let base_summary = Summary::from_samples(
-        &lp.samples[from..],
-        stop_reason,
+    let began = Began {
+        matching,
+        initial_match_error,
         recovery,
-        lp.saturated_steps,
-        inflections,
-    );
-    let (target_points, initial_points) = points.or(lp.first_set).unwrap_or_default();
-    Ok(VisionResult {
-        samples: lp.samples,
-        tracks: lp.tracks.into_values().collect(),
-        summary: VisionSummary {
-            base: base_summary,
-            matching,
-            initial_match_error,
-            drops: tracker.book.drops,
-            reacquisition: tracker.stats,
-            holding_steps: end.holding_frames,
-            holding_time_s: end.holding_time,
-            final_pose_error_deg: fe_deg,
-            final_pose_error_m: fe_m,
-            initial_pose_error_deg: ie_deg,
-            initial_pose_error_m: ie_m,
-            tracking_error_mean_px: lp.track_err_sum / lp.track_err_n.max(1) as f64,
-            tracking_error_max_px: lp.track_err_max,
-        },
-        target_points,
-        initial_points,
-    })
+        points,
+    };
+    Ok(lp.finish(end, &tracker, began, &world_from_cam, base.dt))
+}
+
+/// How the run began, for its result.
+struct Began {
+    matching: MatchReport,
+    initial_match_error: Option<String>,
+    recovery: Option<crate::fov::RecoveryPlan>,
+    /// Target and initial points of the first match (`None`: the first frame did not match).
+    points: Option<PointSets>,
+}
+
+impl VisionLoop<'_> {
+    /// The result of the run that ended with `end`, the camera at `world_from_cam`.
+    fn finish(
+        self,
+        end: crate::runner::RunEnd,
+        tracker: &VisualTracker,
+        began: Began,
+        world_from_cam: &Rigid,
+        dt: f64,
+    ) -> VisionResult {
+        let stop_reason = end.stop_reason.map(|r| {
+            let t = self.samples.last().map_or(0.0, |l| l.t);
+            format!("t = {t:.3} s: {r}; camera stopped (zero twist)")
+        });
+        let pose_err = |w_c: &Rigid| {
+            let d = self.world_from_des.inverse().compose(w_c);
+            (axis_angle(d.rot()).1.to_degrees(), d.trans().norm())
+        };
+        let (fe_deg, fe_m) = pose_err(world_from_cam);
+        let (ie_deg, ie_m) = pose_err(&self.world_from_init);
+        let inflections = self.inflections(dt);
+        // Held from the first frame: the run's error and twist start where tracking did.
+        let from = match began.initial_match_error {
+            Some(_) => self
+                .samples
+                .iter()
+                .position(|x| x.state != TrackState::Holding)
+                .unwrap_or(0),
+            None => 0,
+        };
+        let base_summary = Summary::from_samples(
+            &self.samples[from..],
+            stop_reason,
+            began.recovery,
+            self.saturated_steps,
+            inflections,
+        );
+        let (target_points, initial_points) = began.points.or(self.first_set).unwrap_or_default();
+        VisionResult {
+            samples: self.samples,
+            tracks: self.tracks.into_values().collect(),
+            summary: VisionSummary {
+                base: base_summary,
+                matching: began.matching,
+                initial_match_error: began.initial_match_error,
+                drops: tracker.book.drops,
+                reacquisition: tracker.stats,
+                holding_steps: end.holding_frames,
+                holding_time_s: end.holding_time,
+                final_pose_error_deg: fe_deg,
+                final_pose_error_m: fe_m,
+                initial_pose_error_deg: ie_deg,
+                initial_pose_error_m: ie_m,
+                tracking_error_mean_px: self.track_err_sum / self.track_err_n.max(1) as f64,
+                tracking_error_max_px: self.track_err_max,
+            },
+            target_points,
+            initial_points,
+        }
+    }
 }
