@@ -26,6 +26,22 @@ fn config(reacquire: Option<ReacquireConfig>) -> TrackingConfig {
     }
 }
 
+/// The front end's duplicate radius (`reacquire::DUPLICATE_PX`).
+const DUPLICATE_PX: f64 = 1.0;
+
+/// The features a step added are distinct places: no two within a pixel of each other (session 7 saw ids 78/79 and 89/90 added at identical pixels after a background merge:
+/// the book dropped one of each on that frame, but the step reported both as added).
+fn assert_distinct(what: &str, added: &[(u64, (f64, f64))]) {
+    for (i, (a, (au, av))) in added.iter().enumerate() {
+        for (b, (bu, bv)) in &added[i + 1..] {
+            assert!(
+                (au - bu).abs() > DUPLICATE_PX || (av - bv).abs() > DUPLICATE_PX,
+                "{what}: ids {a} and {b} added at ({au:.2}, {av:.2}) and ({bu:.2}, {bv:.2})"
+            );
+        }
+    }
+}
+
 /// Per frame: state, and the (id, u, v) of the features in the law.
 type Trace = Vec<(TrackState, Vec<(u64, f64, f64)>, Vec<u64>)>;
 
@@ -52,7 +68,14 @@ fn run(reacquire: Option<ReacquireConfig>) -> (Trace, usize) {
             seq.load(meta, "frame").unwrap()
         };
         let st = fe.step(&f.grey, &f.depth).unwrap();
+        assert_distinct(&format!("frame {i}"), &st.added);
         let fr = st.frame.expect("castel never holds");
+        for (id, _) in &st.added {
+            assert!(
+                fr.set.ids.contains(id) || fr.dropped.contains(id),
+                "frame {i}: added id {id} neither in the law's set nor dropped"
+            );
+        }
         let feats = fr
             .set
             .ids
@@ -198,6 +221,7 @@ fn background_reacquisition_merges_on_a_later_frame() {
             );
             merged_launch = Some(at);
             merged_after.push(step - at);
+            assert_distinct(&format!("step {step}"), &st.added);
             for (id, _) in &st.added {
                 assert!(*id > max_id, "id {id} not fresh");
                 max_id = *id;

@@ -5,12 +5,15 @@
 //   the vector and then push_backs); we use getMatches() with getQueryKeyPoints(matches = true)
 //   and getTrainKeyPoints() instead.
 // - setMaxFeatures() only affects ORB and SIFT and only when the detector is (re)created, so we
-//   call it before re-initialising the detector, and additionally keep the max_features strongest
-//   responses of every detector, so that max_features means the same for FAST/AKAZE (the
-//   extractor may still drop a few keypoints near the border afterwards).
+//   call it before re-initialising the detector, and additionally keep max_features keypoints of
+//   every detector, so that max_features means the same for FAST/AKAZE (the extractor may still
+//   drop a few keypoints near the border afterwards): the strongest responses, or for the corner
+//   detectors (ORB, FAST) the strongest spread over a grid (spread_over_grid).
 #include "common.h"
 
 #include <algorithm>
+#include <utility>
+#include <vector>
 
 #include <opencv2/features2d.hpp>
 #include <visp3/core/vpImageConvert.h>
@@ -18,21 +21,62 @@
 
 namespace vs3d {
 
+namespace {
+
+// Corner detectors (FAST, and ORB's FAST-on-a-pyramid) put their strongest responses where the
+// texture is busiest: on the main job ORB's 500 strongest sat mostly on the two boxes, so the
+// features constrained the motion badly (the law turned the camera about x). For these the
+// detector is asked for SPREAD_OVERSAMPLE times the cap and the cap is then taken spread over a
+// grid of cells (spread_over_grid).
+constexpr int SPREAD_OVERSAMPLE = 4;
+constexpr int SPREAD_CELL_PX = 40;
+bool spreads(const std::string &detector) { return detector == "ORB" || detector == "FAST"; }
+
+// Keep `n` keypoints spread over cells of SPREAD_CELL_PX: every cell's strongest first, then
+// every cell's second strongest, and so on (strongest first within a round). A textureless cell
+// gives its quota to the others, so the cap is always filled when there are enough keypoints.
+void spread_over_grid(std::vector<cv::KeyPoint> &kps, std::size_t n, unsigned width, unsigned height)
+{
+  if (kps.size() <= n)
+    return;
+  std::stable_sort(kps.begin(), kps.end(),
+                   [](const cv::KeyPoint &a, const cv::KeyPoint &b) { return a.response > b.response; });
+  const int cols = std::max(1, static_cast<int>((width + SPREAD_CELL_PX - 1) / SPREAD_CELL_PX));
+  const int rows = std::max(1, static_cast<int>((height + SPREAD_CELL_PX - 1) / SPREAD_CELL_PX));
+  std::vector<std::size_t> in_cell(static_cast<std::size_t>(cols) * static_cast<std::size_t>(rows), 0);
+  std::vector<std::pair<std::size_t, std::size_t>> order; // (rank in its cell, index by response)
+  order.reserve(kps.size());
+  for (std::size_t i = 0; i < kps.size(); ++i) {
+    const int cx = std::min(cols - 1, std::max(0, static_cast<int>(kps[i].pt.x) / SPREAD_CELL_PX));
+    const int cy = std::min(rows - 1, std::max(0, static_cast<int>(kps[i].pt.y) / SPREAD_CELL_PX));
+    order.emplace_back(in_cell[static_cast<std::size_t>(cy) * cols + cx]++, i);
+  }
+  std::sort(order.begin(), order.end());
+  std::vector<cv::KeyPoint> kept;
+  kept.reserve(n);
+  for (std::size_t j = 0; j < n; ++j)
+    kept.push_back(kps[order[j].second]);
+  kps.swap(kept);
+}
+
+} // namespace
+
 struct KeypointMatcher::Impl {
   vpKeyPoint kp;
   std::uint32_t max_features;
+  bool spread;
   bool has_reference = false;
 
   explicit Impl(const KeypointMatcherParams &p)
     : kp(std::string(p.detector), std::string(p.extractor), std::string(p.matcher),
          vpKeyPoint::ratioDistanceThreshold),
-      max_features(p.max_features)
+      max_features(p.max_features), spread(spreads(std::string(p.detector)))
   {
     // Be explicit: ratio filtering needs the kNN (k = 2) matcher.
     kp.setFilterMatchingType(vpKeyPoint::ratioDistanceThreshold);
     kp.setMatchingRatioThreshold(p.ratio);
     if (max_features > 0) {
-      kp.setMaxFeatures(static_cast<int>(max_features));
+      kp.setMaxFeatures(static_cast<int>(max_features) * (spread ? SPREAD_OVERSAMPLE : 1));
       kp.setDetector(std::string(p.detector));
       kp.setExtractor(std::string(p.extractor));
     }
@@ -55,7 +99,9 @@ struct KeypointMatcher::Impl {
                       const_cast<std::uint8_t *>(mask.data()));
       kp.detect(img, kps, m);
     }
-    if (max_features > 0 && kps.size() > max_features) {
+    if (spread && max_features > 0) {
+      spread_over_grid(kps, max_features, I.getWidth(), I.getHeight());
+    } else if (max_features > 0 && kps.size() > max_features) {
       // Strongest responses first; a strict cap (cv::KeyPointsFilter::retainBest keeps ties,
       // and SIFT returns one keypoint per orientation with equal responses).
       std::stable_sort(kps.begin(), kps.end(),

@@ -423,6 +423,9 @@ impl VisualTracker {
                 Some(c) => (refined, c),
                 None => (pairs, cons),
             };
+        // The reference keypoints the matching missed, where the consensus puts them (see
+        // `reacquire::guided`).
+        let (pairs, cons) = self.start_guided(pairs, cons, grey0, depth0);
         let fit = cons.fit.cur_from_des;
         let (ax, an) = (cons.fit.axis, cons.fit.angle);
         let report = MatchReport {

@@ -14,6 +14,14 @@ use nalgebra::Vector3;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::mpsc;
 
+/// Two features closer than this (px, in u and in v) are one place: re-acquisition admits
+/// only the first. Half a KLT window (7 px) would also drop distinct corners of a cluttered
+/// edge (ViSP's Castle-simu from its last frame: 8 of 40 frames within 1° / 1 cm instead of 18).
+pub(super) const DUPLICATE_PX: f64 = 1.0;
+
+/// The detectors whose reference keypoints become guided candidates ([`VisualTracker::guided`]).
+const GUIDED_DETECTORS: [&str; 2] = ["ORB", "FAST"];
+
 /// Matched 3D pairs: current and target points, current and target pixels, reference index.
 #[derive(Default)]
 pub(super) struct Pairs {
@@ -243,7 +251,7 @@ impl VisualTracker {
             return Ok(Vec::new());
         }
         let (_, pairs) = self.pairs(grey, depth, &mask, &used)?;
-        Ok(self.gate_and_admit(&pairs, grey, depth, frame))
+        Ok(self.gate_and_admit(&pairs, kept, grey, depth, frame))
     }
 
     /// Merge a background job: track its pairs from the snapshot to this frame (pyramidal LK,
@@ -262,7 +270,8 @@ impl VisualTracker {
             Err(e) => return Err(FrontendError::Invalid(format!("re-acquisition: {e}"))),
         };
         if pairs.cur.is_empty() {
-            return Ok(Vec::new());
+            // Nothing matched: the guided candidates may still join.
+            return Ok(self.gate_and_admit(&Pairs::default(), kept, grey, depth, frame));
         }
         let (w, h) = (self.width, self.height);
         let moved: BTreeMap<u64, (f64, f64)> = if done.frame_no == self.frame_no {
@@ -321,7 +330,7 @@ impl VisualTracker {
             now.px.push(((u, v), pairs.px[i].1));
             now.train.push(pairs.train[i]);
         }
-        Ok(self.gate_and_admit(&now, grey, depth, frame))
+        Ok(self.gate_and_admit(&now, kept, grey, depth, frame))
     }
 
     /// Keep the pairs that agree with the tracked set's motion (or, without one, a fresh
@@ -329,13 +338,11 @@ impl VisualTracker {
     pub(super) fn gate_and_admit(
         &mut self,
         pairs: &Pairs,
+        kept: &[TrackedPixel],
         grey: &[u8],
         depth: &DepthImage,
         frame: Option<&Frame>,
     ) -> Vec<(u64, (f64, f64))> {
-        if pairs.cur.is_empty() {
-            return Vec::new();
-        }
         let thr = self.cfg.ransac_threshold;
         let refined: Pairs;
         let (accept, drift): (Vec<usize>, Rigid) = match frame
@@ -350,15 +357,28 @@ impl VisualTracker {
                     None => (drift, thr),
                 };
                 let gate = (3.0 * rms).max(GATE_FLOOR_M).min(thr);
+                // Beside the matched pairs, every other reference keypoint where the tracked
+                // set's motion puts it (guided: no descriptor involved, see [`Self::guided`]).
+                let n_matched = pairs.cur.len();
+                let mut all = Pairs::default();
+                all.extend(pairs);
+                all.extend(&self.guided(pairs, kept, depth, &raw));
                 // Refined onto their target windows under the tracked set's motion first:
-                // the gate then judges the match, not the detector's localisation.
-                refined = self.refine(pairs, grey, depth, &raw).0;
+                // the gate then judges the match, not the detector's localisation. A guided
+                // pair is kept only when its alignment succeeded (its prediction agrees with
+                // the motion by construction).
+                let flags;
+                (refined, flags) = self.refine(&all, grey, depth, &raw);
                 let ok = (0..refined.cur.len())
+                    .filter(|i| *i < n_matched || flags[*i])
                     .filter(|i| (refined.cur[*i] - raw.apply(&refined.tgt[*i])).norm() <= gate)
                     .collect();
                 (ok, drift)
             }
             _ => {
+                if pairs.cur.is_empty() {
+                    return Vec::new();
+                }
                 let Ok(cons) = ransac_rigid(
                     &pairs.cur,
                     &pairs.tgt,
@@ -389,11 +409,174 @@ impl VisualTracker {
                 (ok, cons.fit.cur_from_des)
             }
         };
-        let mut added = Vec::new();
+        // One feature per place and per reference keypoint: two accepted pairs within
+        // DUPLICATE_PX of each other (a keypoint found twice, at two orientations or pyramid
+        // levels, or two pairs aligned onto one spot) would be one track counted twice.
+        let r = DUPLICATE_PX;
+        let mut added: Added = Vec::new();
+        let mut trains = BTreeSet::new();
         for i in accept {
+            let (u, v) = refined.px[i].0;
+            if !trains.insert(refined.train[i])
+                || added
+                    .iter()
+                    .any(|(_, (au, av))| (au - u).abs() <= r && (av - v).abs() <= r)
+            {
+                continue;
+            }
             let id = self.admit(&refined, i, grey, depth, &drift);
-            added.push((id, refined.px[i].0));
+            added.push((id, (u, v)));
         }
         added
+    }
+
+    /// Guided candidates for a re-acquisition under the tracked set's motion `cur_from_des`:
+    /// every reference keypoint not in `have`, not in use by a live track of `kept`, with a
+    /// complete depth window in the target, put where the motion carries its target point; kept
+    /// when that pixel is in the image (outside the border), has a complete depth window and is
+    /// not on top of a live track. [`Self::refine`] then aligns each onto its target window.
+    ///
+    /// Why: on the paper's main job ORB's descriptor matches at re-acquisition were almost all
+    /// wrong (median 3D residual against the tracked set's motion 140–410 mm, q10 above 60 mm
+    /// in all but 3 of 34 attempts; at grazing views, after the camera turned about x), so 7 of
+    /// 34 re-acquisitions added 11 features in all, while the tracked set's motion knew where
+    /// the reference keypoints were to about a millimetre (guided, one attempt added 15).
+    pub(super) fn guided(
+        &self,
+        have: &Pairs,
+        kept: &[TrackedPixel],
+        depth: &DepthImage,
+        cur_from_des: &Rigid,
+    ) -> Pairs {
+        let k = &self.k;
+        let (half, r) = (self.half as u32, self.half as f64);
+        let used: BTreeSet<u32> = kept
+            .iter()
+            .filter_map(|p| self.train_of.get(&p.id).copied())
+            .chain(have.train.iter().copied())
+            .collect();
+        let mut out = Pairs::default();
+        for (m, off) in &self.matchers {
+            // Corners only: a corner is well localised at the KLT window's scale. A blob (SIFT,
+            // AKAZE) is found at its own scale, often wider than the window, whose centre is
+            // then nearly flat: on the main job AKAZE's guided first set (216 features against
+            // 107 matched) lost tracks in bursts (82 inconsistent, 61 lost; down to 35).
+            if !GUIDED_DETECTORS.contains(&m.config().detector.as_str()) {
+                continue;
+            }
+            let Ok(kps) = m.reference_keypoints() else {
+                continue;
+            };
+            for kp in kps {
+                let Ok(i) = u32::try_from(kp.id) else {
+                    continue;
+                };
+                let train = i + off;
+                if used.contains(&train) || !self.depth_t.window_ok(kp.u, kp.v, half, k) {
+                    continue;
+                }
+                let Some(t) = self
+                    .depth_t
+                    .lookup(kp.u, kp.v)
+                    .ok()
+                    .and_then(|z| k.back_project(kp.u, kp.v, z).ok())
+                else {
+                    continue;
+                };
+                let Some((u, v)) = k.project(&cur_from_des.apply(&t)) else {
+                    continue;
+                };
+                if !k.in_image(u, v, self.cfg.border_px)
+                    || !depth.window_ok(u, v, half, k)
+                    || kept
+                        .iter()
+                        .any(|p| (p.u - u).abs() <= r && (p.v - v).abs() <= r)
+                {
+                    continue;
+                }
+                let Some(c) = depth
+                    .lookup(u, v)
+                    .ok()
+                    .and_then(|z| k.back_project(u, v, z).ok())
+                else {
+                    continue;
+                };
+                out.cur.push(c);
+                out.tgt.push(t);
+                out.px.push(((u, v), (kp.u, kp.v)));
+                out.train.push(train);
+            }
+        }
+        out
+    }
+}
+
+impl VisualTracker {
+    /// The first set with guided candidates (see [`Self::guided`]) beside the matched inliers:
+    /// those whose alignment succeeded, that agree with the consensus within its spread
+    /// (`3 × RMS` in `[GATE_FLOOR_M, threshold]`) and that are not within half a KLT window of
+    /// a feature already in the set join as inliers. On the main job ORB's first set grows from
+    /// 95 matched inliers to 149 (SIFT's and AKAZE's keypoints are not used this way, see [`Self::guided`]): ORB's matches alone were too few
+    /// for the drops at grazing views.
+    pub(super) fn start_guided(
+        &self,
+        mut pairs: Pairs,
+        mut cons: crate::frontend::ransac::Consensus,
+        grey: &[u8],
+        depth: &DepthImage,
+    ) -> (Pairs, crate::frontend::ransac::Consensus) {
+        let motion = cons.fit.cur_from_des;
+        let inl = Pairs {
+            cur: Vec::new(),
+            tgt: Vec::new(),
+            px: Vec::new(),
+            train: (0..pairs.cur.len())
+                .filter(|i| cons.inliers[*i])
+                .map(|i| pairs.train[i])
+                .collect(),
+        };
+        let kept: Vec<TrackedPixel> = (0..pairs.cur.len())
+            .filter(|i| cons.inliers[*i])
+            .map(|i| TrackedPixel {
+                id: u64::MAX,
+                u: pairs.px[i].0 .0,
+                v: pairs.px[i].0 .1,
+            })
+            .collect();
+        let cand = self.guided(&inl, &kept, depth, &motion);
+        let (refined, ok) = self.refine(&cand, grey, depth, &motion);
+        let gate = (3.0 * cons.fit.rms_residual)
+            .max(GATE_FLOOR_M)
+            .min(self.cfg.ransac_threshold);
+        let r = self.half as f64;
+        let mut taken: Vec<(f64, f64)> = kept.iter().map(|p| (p.u, p.v)).collect();
+        for (i, good) in ok.iter().enumerate() {
+            let (u, v) = refined.px[i].0;
+            if !good
+                || (refined.cur[i] - motion.apply(&refined.tgt[i])).norm() > gate
+                || taken
+                    .iter()
+                    .any(|(au, av)| (au - u).abs() <= r && (av - v).abs() <= r)
+            {
+                continue;
+            }
+            taken.push((u, v));
+            pairs.cur.push(refined.cur[i]);
+            pairs.tgt.push(refined.tgt[i]);
+            pairs.px.push(refined.px[i]);
+            pairs.train.push(refined.train[i]);
+            cons.inliers.push(true);
+            cons.n_inliers += 1;
+        }
+        (pairs, cons)
+    }
+}
+
+impl Pairs {
+    fn extend(&mut self, o: &Pairs) {
+        self.cur.extend_from_slice(&o.cur);
+        self.tgt.extend_from_slice(&o.tgt);
+        self.px.extend_from_slice(&o.px);
+        self.train.extend_from_slice(&o.train);
     }
 }
