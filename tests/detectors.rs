@@ -34,22 +34,44 @@ fn main_job(detector: &str, extra: &[&str]) -> serde_json::Value {
     summary(out.path())
 }
 
-/// SIFT and AKAZE hold at least 80 features at every instant of the 60 s run and end within
-/// 0.5° / 2 mm of the true goal (SIFT measured 148 features, 0.023° / 0.23 mm; AKAZE 80,
-/// 0.033° / 0.26 mm).
+/// The must-show of issue #16 on the main job (60 s, 178°): converged, at least 80 features at
+/// every instant, and within 0.5° / 2 mm of the true goal at the end.
+fn converges_with_80_features_throughout(detector: &str, extra: &[&str]) {
+    let s = main_job(detector, extra);
+    let d = format!("{detector} {extra:?}");
+    assert_eq!(s["converged"], true, "{d}: {s}");
+    let min = s["min_features"].as_u64().unwrap();
+    assert!(min >= 80, "{d}: min {min} features");
+    let (deg, m) = (
+        s["final_pose_error_deg"].as_f64().unwrap(),
+        s["final_pose_error_m"].as_f64().unwrap(),
+    );
+    assert!(deg <= 0.5 && m <= 0.002, "{d}: final {deg}° / {m} m");
+}
+
+/// Measured: 167 features at least, 0.023° / 0.22 mm.
 #[test]
-fn sift_and_akaze_converge_on_the_main_job_with_80_features_throughout() {
-    for d in ["sift", "akaze"] {
-        let s = main_job(d, &[]);
-        assert_eq!(s["converged"], true, "{d}: {s}");
-        let min = s["min_features"].as_u64().unwrap();
-        assert!(min >= 80, "{d}: min {min} features");
-        let (deg, m) = (
-            s["final_pose_error_deg"].as_f64().unwrap(),
-            s["final_pose_error_m"].as_f64().unwrap(),
-        );
-        assert!(deg <= 0.5 && m <= 0.002, "{d}: final {deg}° / {m} m");
-    }
+fn sift_converges_on_the_main_job_with_80_features_throughout() {
+    converges_with_80_features_throughout("sift", &[]);
+}
+
+/// Measured: 80 features at least, 0.033° / 0.26 mm.
+#[test]
+fn akaze_converges_on_the_main_job_with_80_features_throughout() {
+    converges_with_80_features_throughout("akaze", &[]);
+}
+
+/// ORB's keypoints spread over a grid, its first set completed by guided candidates and
+/// its re-acquisitions guided by the tracked set's motion (measured: 101 features at least,
+/// 0.053° / 0.49 mm; before: stopped at 19.8 s, 161° off).
+#[test]
+fn orb_converges_on_the_main_job_with_80_features_throughout() {
+    converges_with_80_features_throughout("orb", &[]);
+}
+
+#[test]
+fn orb_converges_on_the_main_job_with_d435i_noise() {
+    converges_with_80_features_throughout("orb", &["--d435i-noise"]);
 }
 
 /// ORB's matched pairs are refined onto their target windows: its first RANSAC fits to
@@ -94,17 +116,16 @@ fn within(csv: &Path) -> (usize, usize) {
     (rows.len(), ok)
 }
 
-/// `sift+orb` on the textureless castle: ORB's corners carry it where SIFT finds almost
-/// nothing (SIFT alone: 16 of 40 frames within 1° / 1 cm from frame 1, 1 of 40 from the last).
+/// The default detector (`sift+orb`) on the textureless castle: from frame 1 all 40 frames
+/// and at least 36 within 1° / 1 cm (measured 40); from the last frame exit 0 and at least 15
+/// (measured 18). SIFT alone: 16 and 1.
 #[test]
-fn sift_orb_fits_castle_simu() {
+fn default_detector_fits_castle_simu() {
     let seq = common::visp("Castle-simu");
     for (target, min_ok) in [(Some("1"), 36), (None, 15)] {
         let out = tempfile::tempdir().unwrap();
         let mut c = vs3d();
-        c.arg("replay")
-            .arg(&seq)
-            .args(["--detector", "sift+orb", "--no-plots", "--out"]);
+        c.arg("replay").arg(&seq).args(["--no-plots", "--out"]);
         c.arg(out.path());
         if let Some(t) = target {
             c.args(["--target-frame", t]);
@@ -119,10 +140,54 @@ fn sift_orb_fits_castle_simu() {
     }
 }
 
+fn median(mut x: Vec<f64>) -> f64 {
+    x.sort_by(f64::total_cmp);
+    let n = x.len();
+    if n % 2 == 1 {
+        x[n / 2]
+    } else {
+        (x[n / 2 - 1] + x[n / 2]) / 2.0
+    }
+}
+
+/// The default detector on ViSP's textured castel, default flags: median at least 60 features
+/// and median rigid RMS at most 3 mm (measured: 181.5 features, 1.16 mm).
+#[test]
+fn default_detector_on_castel() {
+    let seq = common::visp("castel");
+    let out = tempfile::tempdir().unwrap();
+    vs3d()
+        .arg("replay")
+        .arg(&seq)
+        .args(["--no-plots", "--out"])
+        .arg(out.path())
+        .assert()
+        .success();
+    let text = std::fs::read_to_string(out.path().join("replay.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    let (nf, rms) = (col("n_features"), col("rigid_rms"));
+    let (mut feats, mut rmss) = (vec![], vec![]);
+    for l in lines {
+        let f: Vec<&str> = l.split(',').collect();
+        feats.push(f[nf].parse::<f64>().unwrap());
+        if let Ok(r) = f[rms].parse::<f64>() {
+            rmss.push(r);
+        }
+    }
+    assert!(!rmss.is_empty(), "no frame of castel has a rigid fit");
+    let (mf, mr) = (median(feats), median(rmss));
+    assert!(
+        mf >= 60.0 && mr <= 0.003,
+        "castel: median {mf} features, median rigid RMS {mr} m"
+    );
+}
+
 /// The textureless scene (`datasets/scenes/textureless_blocks.json`: flat-shaded blocks, a few
 /// dark windows and hatches, like ViSP's castle): ORB and sift+orb close the loop from 30°
-/// about z with ground truth (measured: ORB 42 features throughout, 0.025° / 0.15 mm;
-/// sift+orb 47, 0.029° / 0.16 mm), where SIFT alone falls to 5 features (0.185° / 2.3 mm).
+/// about z with ground truth (measured: ORB 48 features throughout, 0.024° / 0.13 mm;
+/// sift+orb 53, 0.029° / 0.15 mm), where SIFT alone falls to 5 features (0.185° / 2.3 mm).
 #[test]
 fn corner_detectors_close_the_loop_on_the_textureless_scene() {
     let scene =

@@ -367,10 +367,10 @@ impl From<PivotArg> for Pivot {
 #[derive(Debug, Args)]
 pub struct VisionArgs {
     /// Keypoint detector/extractor for matching the target to the initial image (matched
-    /// pairs are refined onto the target's windows). SIFT is the default: the only one that
-    /// passes the 178° run and castel; ORB and sift+orb fit textureless objects (ViSP's
-    /// Castle-simu) where SIFT finds almost nothing (see README, "Detectors").
-    #[arg(long, value_enum, default_value_t = Detector::Sift, help_heading = "Vision mode")]
+    /// pairs are refined onto the target's windows). The default, sift+orb (SIFT's blobs and
+    /// ORB's corners, matched separately and merged before one RANSAC), passes the 178° run,
+    /// castel and the textureless Castle-simu (see README, "Detectors").
+    #[arg(long, value_enum, default_value_t = Detector::SiftOrb, help_heading = "Vision mode")]
     pub detector: Detector,
     /// Lowe ratio-test threshold of the matcher, in ]0, 1].
     #[arg(long, default_value = "0.85", value_parser = parse_positive, help_heading = "Vision mode")]

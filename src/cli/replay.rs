@@ -134,7 +134,7 @@ pub struct ReplayOpts {
     /// recording's, else a constant gain).
     #[arg(long, value_name = "L0,LINF,SLOPE0", value_parser = parse_adaptive_gain, conflicts_with = "lambda", help_heading = "Law")]
     pub adaptive_gain: Option<vs3d::control::AdaptiveGain>,
-    /// Keypoint detector/extractor (default: the recording's, else sift).
+    /// Keypoint detector/extractor (default: the recording's, else sift+orb).
     #[arg(long, value_enum, help_heading = "Front end")]
     pub detector: Option<Detector>,
     /// Lowe ratio of the matcher, in ]0, 1] (default: the recording's, else 0.85).
@@ -260,7 +260,7 @@ impl ReplayOpts {
                     <Detector as clap::ValueEnum>::from_str(name, true)
                         .map_err(|e| anyhow::anyhow!("recording.detector '{name}': {e}"))?
                 }
-                None => Detector::Sift,
+                None => Detector::SiftOrb,
             },
         };
         let mut matcher = detector.matcher();
