@@ -17,6 +17,8 @@ use std::time::Duration;
 const SEQUENCE: &str = "datasets/sequences/vision-178deg";
 /// The gain the sequence was recorded with (its `recording.lambda`, which a bag cannot carry).
 const LAMBDA: &str = "0.5";
+/// The sequence's recorded detector (its `sequence.json`).
+const DETECTOR: &str = "sift";
 const GT_COLUMNS: &[&str] = &["gt_rot_err_deg", "gt_trans_err_m"];
 
 fn root() -> &'static Path {
@@ -62,7 +64,9 @@ fn replay(input: &Path, out: &Path, args: &[&str]) -> serde_json::Value {
         .arg(input)
         .arg("--out")
         .arg(out)
-        .args(["--no-plots", "--lambda", LAMBDA])
+        // The sequence's recorded gain and detector, given to both sides: a bag carries no
+        // vs3d settings, so it replays with the defaults (detector sift+orb) otherwise.
+        .args(["--no-plots", "--lambda", LAMBDA, "--detector", DETECTOR])
         .args(args)
         .assert()
         .success();
@@ -387,7 +391,7 @@ fn regress_discovers_bags() {
     write_bag(&tree.join("bag-dir"), &["--colour", "mono8"]);
     std::fs::create_dir_all(tree.join("single")).unwrap();
     write_bag(&tree.join("single/take.mcap"), &["--single-mcap"]);
-    let args = ["--target-frame", "4", "--lambda", LAMBDA];
+    let args = ["--target-frame", "4", "--lambda", LAMBDA, "--detector", DETECTOR];
     let seq_out = dir.path().join("seq");
     // (`replay` passes the sequence's gain itself.)
     replay(&root().join(SEQUENCE), &seq_out, &args[..2]);
