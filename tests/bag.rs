@@ -391,7 +391,14 @@ fn regress_discovers_bags() {
     write_bag(&tree.join("bag-dir"), &["--colour", "mono8"]);
     std::fs::create_dir_all(tree.join("single")).unwrap();
     write_bag(&tree.join("single/take.mcap"), &["--single-mcap"]);
-    let args = ["--target-frame", "4", "--lambda", LAMBDA, "--detector", DETECTOR];
+    let args = [
+        "--target-frame",
+        "4",
+        "--lambda",
+        LAMBDA,
+        "--detector",
+        DETECTOR,
+    ];
     let seq_out = dir.path().join("seq");
     // (`replay` passes the sequence's gain itself.)
     replay(&root().join(SEQUENCE), &seq_out, &args[..2]);

@@ -834,11 +834,9 @@ fn no_import_cycle_between_src_files() {
 
 /// Cycles known and left for now, each with its reason; the test fails when one disappears
 /// (take it off) as when a new one appears.
-const KNOWN: &[(&str, &str)] = &[(
-    "[src/frontend/tracker/mod.rs, src/frontend/tracker/reacquire.rs]",
-    "the re-acquisition worker and the tracker share constants and types both ways; \
-     src/frontend/ is the front-end engineer's (issue #17): left to them",
-)];
+/// (None today: the last, `frontend/tracker/{mod,reacquire}.rs`, went when the matched pairs
+/// and the background worker moved below both, to `tracker/worker.rs`.)
+const KNOWN: &[(&str, &str)] = &[];
 
 // ---------------------------------------------------------------------------------------------
 // The checker on made-up code

@@ -72,10 +72,11 @@ fn live_recovers_from_the_occlusion_where_replay_does() {
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("live/live.json")).unwrap()).unwrap();
     assert_eq!(summary["holding_frames"], 4);
-    // One attempt per held frame (5–9, inline), the last one adding the 223 features.
+    // One attempt per held frame (5–9, inline), the last one adding the 191 features (one per
+    // reference keypoint and place: SIFT's second orientation of a point is not a new feature).
     assert_eq!(summary["reacquisition"]["attempts"], 5);
     assert_eq!(summary["reacquisition"]["successes"], 1);
-    assert_eq!(summary["reacquisition"]["added"], 223);
+    assert_eq!(summary["reacquisition"]["added"], 191);
 }
 
 /// Twists `(vx, vy, vz, wx, wy, wz)` and stamps of a live.csv.

@@ -24,32 +24,18 @@ fn trajectory(dir: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
     )
 }
 
-/// FAST at 26° with D435i-like noise (seed 5): the first frame has 5 pairs on one rigid
-/// motion (6 needed), the camera holds still, and frame 1 (other noise) re-acquires 6 features;
-/// the run then servos to the end. Before the shared start-up, `simulate` failed here (exit 1).
+/// A hand over the lens at the start (`--fault-cover 0,0.2,1`: the whole image flat grey, no
+/// depth, for the first 0.2 s) at 30°: the first frame has no keypoint match, the camera holds
+/// still through the 7 covered frames, and the first uncovered one (step 7) re-acquires; the run
+/// then servos to the end. Before the shared start-up, `simulate` failed here (exit 1), and
+/// faults did not apply to the first frame.
 #[test]
 fn simulate_holds_on_a_first_frame_miss_and_recovers() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sim");
     let o = vs3d()
-        .args([
-            "simulate",
-            "--axis",
-            "0,0,1",
-            "--angle",
-            "26",
-            "--detector",
-            "fast",
-        ])
-        .args([
-            "--duration",
-            "1",
-            "--d435i-noise",
-            "--seed",
-            "5",
-            "--no-plots",
-            "--out",
-        ])
+        .args(["simulate", "--angle", "30", "--fault-cover", "0,0.2,1"])
+        .args(["--duration", "1.5", "--no-plots", "--out"])
         .arg(&out)
         .assert()
         .success()
@@ -57,13 +43,7 @@ fn simulate_holds_on_a_first_frame_miss_and_recovers() {
         .clone();
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
-        text.contains("matching:         the first frame did not match the target (482 reference keypoints): 29 matches, 15 with valid depth, only 5 agree on one rigid motion"),
-        "{text}"
-    );
-    assert!(
-        text.contains(
-            "first frame:      held (zero twist) until t = 0.033 s, where a re-acquisition matched"
-        ),
+        text.contains("matching:         the first frame did not match the target (1000 reference keypoints): no keypoint matches between the target and the initial image"),
         "{text}"
     );
     let s: serde_json::Value =
@@ -71,27 +51,34 @@ fn simulate_holds_on_a_first_frame_miss_and_recovers() {
     assert!(s["initial_match_error"]
         .as_str()
         .unwrap()
-        .contains("only 5 agree on one rigid motion"));
-    assert_eq!(s["holding_steps"], 1);
+        .contains("no keypoint matches"));
+    assert_eq!(s["holding_steps"], 7);
     assert_eq!(s["completed"], true);
-    // The run's start is the first tracked step (‖e(0)‖ > 0), not the held one.
-    assert!(s["initial_error_norm"].as_f64().unwrap() > 0.3);
+    // The run's start is the first tracked step (‖e(0)‖ > 0), not the held ones.
+    assert!(s["initial_error_norm"].as_f64().unwrap() > 2.0);
     let (h, rows) = trajectory(&out);
     let col = |n: &str| h.iter().position(|x| x == n).unwrap();
-    assert_eq!(rows[0][col("state")], "holding");
-    for c in ["vx", "vy", "vz", "wx", "wy", "wz"] {
-        assert_eq!(rows[0][col(c)].parse::<f64>().unwrap(), 0.0);
+    for r in &rows[..7] {
+        assert_eq!(r[col("state")], "holding");
+        assert_eq!(r[col("n_features")], "0");
+        for c in ["vx", "vy", "vz", "wx", "wy", "wz"] {
+            assert_eq!(r[col(c)].parse::<f64>().unwrap(), 0.0);
+        }
     }
-    assert_eq!(rows[1][col("state")], "reacquired");
-    assert_eq!(rows[1][col("features_added")], "6");
-    assert!(rows[2..].iter().all(|r| r[col("state")] != "holding"));
+    assert_eq!(rows[7][col("state")], "reacquired");
+    let added: usize = rows[7][col("features_added")].parse().unwrap();
+    assert!(added >= 100, "{added}");
+    assert!(rows[8..].iter().all(|r| r[col("state")] != "holding"));
+    // Servoing after the recovery: ‖e‖ falls.
+    let e = |r: &Vec<String>| r[col("error_norm")].parse::<f64>().unwrap();
+    assert!(e(rows.last().unwrap()) < 0.9 * e(&rows[7]));
     // The points files are the first tracked set.
     let pts: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("target_points.json")).unwrap()).unwrap();
-    assert_eq!(pts["points"].as_array().unwrap().len(), 6);
+    assert_eq!(pts["points"].as_array().unwrap().len(), added);
 }
 
-/// A start no frame ever matches (FAST at 178°: one pair on a rigid motion; the camera holds
+/// A start no frame ever matches (FAST at 178°: no pair on a rigid motion; the camera holds
 /// still, so every frame is the same): `simulate` holds with a zero twist, retries every
 /// frame, stops after --reacquire-timeout and says so (exit 3; 4 when the run ends before the
 /// timeout, as replay's "never matched"), instead of an error before the first frame.
@@ -130,7 +117,7 @@ fn simulate_that_never_matches_holds_then_stops_and_says_so() {
     );
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("error: simulate NEVER MATCHED the target: the first frame did not match (matching: 41 matches, 22 with valid depth: no rigid motion is supported by at least 3 well-spread pairs (best consensus 1)), and every step held with a zero twist (17 re-acquisition attempts, none matched)"),
+        err.contains("error: simulate NEVER MATCHED the target: the first frame did not match (matching: 25 matches, 16 with valid depth: no rigid motion is supported by at least 3 well-spread pairs (best consensus 0)), and every step held with a zero twist (17 re-acquisition attempts, none matched)"),
         "{err}"
     );
     let s: serde_json::Value =

@@ -265,7 +265,8 @@ fn readable(msg: &str) -> bool {
 }
 
 /// Regression: `simulate --fov-guard` on the built-in scene said `min margin
-/// Some(-125.7621701793123) px`; now the distance in words, to 0.1 px.
+/// Some(-125.7621701793123) px`; now the distance in words, to 0.1 px (192.7 px with the
+/// default sift+orb front end, whose matched target features spread wider than SIFT's alone).
 #[test]
 fn fov_margin_is_said_in_words() {
     let tmp = tempfile::tempdir().unwrap();
@@ -285,7 +286,7 @@ fn fov_margin_is_said_in_words() {
     let e = stderr_of(&a);
     assert_eq!(
         e.trim_end(),
-        "error: the target features' FoV ellipse does not lie inside the image (it reaches 125.8 px beyond the image border): no FoV guarantee is possible; choose a target view with the object farther from the image border"
+        "error: the target features' FoV ellipse does not lie inside the image (it reaches 192.7 px beyond the image border): no FoV guarantee is possible; choose a target view with the object farther from the image border"
     );
     assert!(readable(&e), "{e}");
 }

@@ -273,8 +273,10 @@ fn castle_simu_at_tums_factor_5000() {
     );
     let (oa, ob) = (tmp.path().join("visp"), tmp.path().join("tumout"));
     let (ca, cb) = (
-        replay(&src, &oa, &["--target-frame", "1"]),
-        replay(&tum, &ob, &["--target-frame", "1"]),
+        // SIFT, whose quantisation effect the bounds below were measured on (the default
+        // sift+orb tracks ~3× the features, so a flipped depth decision moves more of them).
+        replay(&src, &oa, &["--target-frame", "1", "--detector", "sift"]),
+        replay(&tum, &ob, &["--target-frame", "1", "--detector", "sift"]),
     );
     let (cells, worst) = diff(&ca, &cb);
     eprintln!(

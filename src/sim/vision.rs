@@ -196,12 +196,12 @@ impl FrameSource for SimSource<'_> {
             };
             let (mut grey, mut depth) =
                 render(self.renderer, self.cfg, &world_from_cam, step).map_err(e)?;
-            if step > 0 {
-                let k = &self.cfg.base.camera;
-                self.cfg
-                    .faults
-                    .apply(step, t, &mut grey, &mut depth.data, k.width, k.height);
-            }
+            // Faults from the first frame on: one spanning t = 0 (a hand over the lens at the
+            // start) makes the first match miss, and the loop holds until it can match.
+            let k = &self.cfg.base.camera;
+            self.cfg
+                .faults
+                .apply(step, t, &mut grey, &mut depth.data, k.width, k.height);
             self.delivered = step;
             return Ok(Some(SourceFrame {
                 number: step,

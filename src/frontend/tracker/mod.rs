@@ -21,6 +21,7 @@
 
 mod reacquire;
 mod refine;
+mod worker;
 
 use super::anchor::{Grey, Template};
 use super::ransac::{ransac_rigid, RANSAC_ITERATIONS};
@@ -31,10 +32,10 @@ use crate::depth_image::DepthImage;
 use crate::geometry::Rigid;
 use crate::vision::{GreyImage, Keypoint, KeypointMatcher, KltParams, KltTracker, MatcherConfig};
 use nalgebra::Vector3;
-use reacquire::{Job, Pairs, Worker};
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
 use std::time::Instant;
+use worker::{Job, Pairs, Worker};
 
 /// A threshold-triggered re-acquisition that found nothing is retried after this many frames
 /// (matching costs tens of ms; the view changes little in 5 frames at 30 fps).

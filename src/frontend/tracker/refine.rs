@@ -23,7 +23,7 @@
 //! [`ANCHOR_MAX_SHIFT_PX`](super::super::anchor::ANCHOR_MAX_SHIFT_PX)) or whose refined pixel
 //! has no valid depth window keep their keypoints, and the rigid gates judge them as before.
 
-use super::reacquire::Pairs;
+use super::worker::Pairs;
 use super::{VisualTracker, FRESH_MIN_INLIERS, GATE_FLOOR_M};
 use crate::depth_image::DepthImage;
 use crate::frontend::anchor::{Grey, Template};
