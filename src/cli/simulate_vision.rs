@@ -137,6 +137,90 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
 pub fn execute(
     s: &SimArgs,
 ) -> anyhow::Result<(vs3d::sim::vision::VisionResult, serde_json::Value)> {
+    check_vision_flags(s)?;
+    let cfg = vision_config(s)?;
+    let k = cfg.base.camera;
+    let v = &s.vision;
+    let (renderer, world_from_des) = scene(v)?;
+    let steps = checked_steps(s)?;
+    let frames_dir = s.out.as_ref().map(|d| d.join("frames"));
+    if let Some(d) = &frames_dir {
+        ensure_dir(d)?;
+    }
+    let video = match (&s.out, v.video) {
+        (Some(d), true) => {
+            ensure_dir(d)?;
+            Some(report::frames::VideoSink::create(
+                &d.join("camera.avi"),
+                1.0 / s.dt,
+                k.width,
+                k.height,
+            )?)
+        }
+        _ => None,
+    };
+    let mut out = Frames {
+        pb: if s.quiet {
+            indicatif::ProgressBar::hidden()
+        } else {
+            progress(steps as u64, "frames")
+        },
+        robot: super::common::RobotStream::open(&s.robot, cfg.base.saturation)?,
+        key_steps: key_steps(v.keyframes, steps),
+        frames_dir,
+        video,
+        keyframes_written: Vec::new(),
+    };
+    let res = run_vision(&cfg, &renderer, &world_from_des, &mut |f: &FrameView| {
+        out.frame(f)
+    });
+    // The final zero twist, whatever happened in the loop.
+    let robot_report = match out.robot.take() {
+        Some(r) => Some(r.finish()?),
+        None => None,
+    };
+    // A stop signal ended the loop: that is the run's error (exit 128 + the signal), and OUT
+    // keeps nothing that looks like a finished run.
+    if let Some(i) = vs3d::robot::signals::received() {
+        out.pb.finish_and_clear();
+        if let Some(d) = &out.frames_dir {
+            remove_empty_dir(d);
+        }
+        return Err(anyhow::Error::new(i).context(format!(
+            "simulate --robot {}: the run did not finish",
+            s.robot.robot
+        )));
+    }
+    let res = match res {
+        Ok(r) => r,
+        Err(e) => {
+            if let Some(d) = &out.frames_dir {
+                remove_empty_dir(d);
+            }
+            return Err(e.into());
+        }
+    };
+    out.pb.finish_and_clear();
+    if let Some(vs) = out.video {
+        vs.finish()?;
+    }
+    let mut summary = serde_json::to_value(&res.summary)?;
+    summary["n_features_initial"] = res.target_points.len().into();
+    if let Some(r) = robot_report {
+        summary["robot"] = r;
+    }
+    summary["keyframes"] = out
+        .keyframes_written
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .into();
+    let summary = write_outputs(s, &k, &res, summary)?;
+    Ok((res, summary))
+}
+
+/// The flags that belong to `--geometry` only, refused in vision mode with the reason.
+fn check_vision_flags(s: &SimArgs) -> anyhow::Result<()> {
     s.law()?;
     if s.initial.is_some() {
         bail!("--initial is a points file for --geometry; vision mode starts from the displacement of its scene's target view");
@@ -150,78 +234,43 @@ pub fn execute(
     if s.pixel_noise > 0.0 || s.depth_noise > 0.0 {
         bail!("--pixel-noise/--depth-noise apply to --geometry; in vision mode use --d435i-noise");
     }
-    let cfg = vision_config(s)?;
-    let k = cfg.base.camera;
-    let v = &s.vision;
-    let (renderer, world_from_des) = scene(v)?;
-    let steps = checked_steps(s)?;
-    let frames_dir = s.out.as_ref().map(|d| d.join("frames"));
-    if let Some(d) = &frames_dir {
-        ensure_dir(d)?;
-    }
-    let key_steps: Vec<usize> = if v.keyframes == 0 {
-        Vec::new()
-    } else {
-        (0..v.keyframes)
-            .map(|i| {
-                if v.keyframes == 1 {
-                    0
-                } else {
-                    i * steps / (v.keyframes - 1)
-                }
-            })
-            .collect()
-    };
-    let pb = if s.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        progress(steps as u64, "frames")
-    };
-    let mut video = match (&s.out, v.video) {
-        (Some(d), true) => {
-            ensure_dir(d)?;
-            Some(report::frames::VideoSink::create(
-                &d.join("camera.avi"),
-                1.0 / s.dt,
-                k.width,
-                k.height,
-            )?)
-        }
-        _ => None,
-    };
-    let mut keyframes_written = Vec::new();
-    let mut robot = super::common::RobotStream::open(&s.robot, cfg.base.saturation)?;
-    let mut sink = |f: &FrameView| -> Result<(), vs3d::sim::SimError> {
-        pb.set_position(f.step as u64);
+    Ok(())
+}
+
+/// The steps of `n` keyframes spread evenly over `0..=steps` (the first alone for 1).
+fn key_steps(n: usize, steps: usize) -> Vec<usize> {
+    (0..n)
+        .map(|i| if n == 1 { 0 } else { i * steps / (n - 1) })
+        .collect()
+}
+
+/// What each frame of the loop feeds: the progress bar, the robot stream, the keyframes and
+/// the video.
+struct Frames {
+    pb: indicatif::ProgressBar,
+    robot: Option<super::common::RobotStream>,
+    frames_dir: Option<std::path::PathBuf>,
+    key_steps: Vec<usize>,
+    video: Option<report::frames::VideoSink>,
+    keyframes_written: Vec<std::path::PathBuf>,
+}
+
+impl Frames {
+    fn frame(&mut self, f: &FrameView) -> Result<(), vs3d::sim::SimError> {
+        self.pb.set_position(f.step as u64);
         // The command of this frame, once the wall clock reaches its time (a frame without a
         // sample, e.g. a dropped one, sends nothing: the last command stays, the watchdog
         // covers a gap).
-        if let (Some(r), Some(sm)) = (robot.as_mut(), &f.sample) {
+        if let (Some(r), Some(sm)) = (self.robot.as_mut(), &f.sample) {
             r.send(sm.t, f.step as u64, sm.state.into(), &sm.twist)
                 .map_err(|e| vs3d::sim::SimError::Invalid(format!("--robot: {e:#}")))?;
         }
-        let want_key = frames_dir.is_some()
-            && (key_steps.contains(&f.step) || (f.last && !key_steps.is_empty()));
-        if !want_key && video.is_none() {
+        let want_key = self.frames_dir.is_some()
+            && (self.key_steps.contains(&f.step) || (f.last && !self.key_steps.is_empty()));
+        if !want_key && self.video.is_none() {
             return Ok(());
         }
-        let caption = match &f.sample {
-            Some(_) if f.state == vs3d::trace::TrackState::Holding => {
-                format!("t = {:.2} s   HOLDING (zero twist, re-acquiring)", f.t)
-            }
-            Some(sm) => format!(
-                "t = {:.2} s   |e| = {:.4} m   n = {}{}   phase {}",
-                f.t,
-                sm.error_norm,
-                sm.n_features,
-                match f.added.len() {
-                    0 => String::new(),
-                    a => format!(" (+{a} re-acquired)"),
-                },
-                sm.phase
-            ),
-            None => format!("t = {:.2} s", f.t),
-        };
+        let caption = caption(f);
         let o = report::frames::Overlay {
             grey: f.grey,
             width: f.width,
@@ -238,59 +287,48 @@ pub fn execute(
         };
         let err = |e: report::ReportError| vs3d::sim::SimError::Invalid(e.to_string());
         if want_key {
-            if let Some(d) = &frames_dir {
+            if let Some(d) = &self.frames_dir {
                 let p = d.join(format!("frame_{:05}.png", f.step));
                 report::frames::write_keyframe(&p, &o).map_err(err)?;
-                keyframes_written.push(p);
+                self.keyframes_written.push(p);
             }
         }
-        if let Some(vs) = video.as_mut() {
+        if let Some(vs) = self.video.as_mut() {
             vs.push(&o).map_err(err)?;
         }
         Ok(())
-    };
-    let res = run_vision(&cfg, &renderer, &world_from_des, &mut sink);
-    // The final zero twist, whatever happened in the loop.
-    let robot_report = match robot.take() {
-        Some(r) => Some(r.finish()?),
-        None => None,
-    };
-    // A stop signal ended the loop: that is the run's error (exit 128 + the signal), and OUT
-    // keeps nothing that looks like a finished run.
-    if let Some(i) = vs3d::robot::signals::received() {
-        pb.finish_and_clear();
-        if let Some(d) = &frames_dir {
-            remove_empty_dir(d);
+    }
+}
+
+/// The caption of a keyframe or video frame.
+fn caption(f: &FrameView) -> String {
+    match &f.sample {
+        Some(_) if f.state == vs3d::trace::TrackState::Holding => {
+            format!("t = {:.2} s   HOLDING (zero twist, re-acquiring)", f.t)
         }
-        return Err(anyhow::Error::new(i).context(format!(
-            "simulate --robot {}: the run did not finish",
-            s.robot.robot
-        )));
+        Some(sm) => format!(
+            "t = {:.2} s   |e| = {:.4} m   n = {}{}   phase {}",
+            f.t,
+            sm.error_norm,
+            sm.n_features,
+            match f.added.len() {
+                0 => String::new(),
+                a => format!(" (+{a} re-acquired)"),
+            },
+            sm.phase
+        ),
+        None => format!("t = {:.2} s", f.t),
     }
-    let res = match res {
-        Ok(r) => r,
-        Err(e) => {
-            if let Some(d) = &frames_dir {
-                remove_empty_dir(d);
-            }
-            return Err(e.into());
-        }
-    };
-    pb.finish_and_clear();
-    if let Some(vs) = video {
-        vs.finish()?;
-    }
-    let sm = &res.summary;
-    let mut summary = serde_json::to_value(sm)?;
-    summary["n_features_initial"] = res.target_points.len().into();
-    if let Some(r) = robot_report {
-        summary["robot"] = r;
-    }
-    summary["keyframes"] = keyframes_written
-        .iter()
-        .map(|p| p.display().to_string())
-        .collect::<Vec<_>>()
-        .into();
+}
+
+/// The run's files: with no match ever, the trajectory (every step holding) and the summary
+/// only; else the matched points files and the finished run (plots, summary last).
+fn write_outputs(
+    s: &SimArgs,
+    k: &vs3d::camera::Intrinsics,
+    res: &vs3d::sim::vision::VisionResult,
+    mut summary: serde_json::Value,
+) -> anyhow::Result<serde_json::Value> {
     // No frame ever matched: there is no start to analyse (no features); the summary and the
     // trajectory (every step holding) say so.
     if res.target_points.is_empty() {
@@ -303,7 +341,7 @@ pub fn execute(
         if s.json {
             outln!("{}", serde_json::to_string_pretty(&summary)?);
         }
-        return Ok((res, summary));
+        return Ok(summary);
     }
     // The matched 3D points (the target view's and the initial view's, in the order of the
     // feature ids): `simulate --geometry --target DIR/target_points.json --initial
@@ -322,17 +360,16 @@ pub fn execute(
         )?;
     }
     // `summary.json` is written last, so add everything before handing it over.
-    let summary = finish_run(
+    finish_run(
         s,
         "vision",
         summary,
-        &k,
+        k,
         &res.samples,
         &res.tracks,
         &res.target_points,
         &res.initial_points,
-    )?;
-    Ok((res, summary))
+    )
 }
 
 /// A points file (`{"description", "points"}`, as `--target`/`--initial` read it).

@@ -348,6 +348,159 @@ struct Entry {
     at: MsgRef,
 }
 
+/// The channels of `file` on the three topics, each checked: the expected schema, CDR.
+fn channel_roles(
+    file: &BagFile,
+    topics: &BagTopics,
+) -> Result<HashMap<u16, (Role, String)>, DatasetError> {
+    let role_of = |topic: &str| {
+        if topic == topics.colour {
+            Some(Role::Colour)
+        } else if topic == topics.depth {
+            Some(Role::Depth)
+        } else if topic == topics.info {
+            Some(Role::Info)
+        } else {
+            None
+        }
+    };
+    let path = &file.path;
+    let mut roles = HashMap::new();
+    for ch in file.summary.channels.values() {
+        let Some(role) = role_of(&ch.topic) else {
+            continue;
+        };
+        let want = if role == Role::Info {
+            CAMERA_INFO_SCHEMA
+        } else {
+            IMAGE_SCHEMA
+        };
+        let got = ch.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("");
+        if got != want {
+            return Err(manifest_err(
+                path,
+                format!("topic {} has type '{got}', vs3d needs {want}", ch.topic),
+            ));
+        }
+        if ch.message_encoding != "cdr" {
+            return Err(manifest_err(
+                path,
+                format!(
+                    "topic {} is encoded '{}', vs3d reads only 'cdr' (ROS 2) messages",
+                    ch.topic, ch.message_encoding
+                ),
+            ));
+        }
+        roles.insert(ch.id, (role, ch.topic.clone()));
+    }
+    Ok(roles)
+}
+
+/// What the index pass over a bag gathers: the image messages of each topic, each topic's
+/// encoding and size (first image; they must not change), the first camera info.
+#[derive(Default)]
+struct Scan {
+    colour: Vec<Entry>,
+    depth: Vec<Entry>,
+    /// (encoding, width, height) of colour and depth.
+    encodings: [Option<(String, u32, u32)>; 2],
+    info: Option<(Intrinsics, String)>,
+}
+
+impl Scan {
+    /// One message of `role` at `at`; the error is the message's problem.
+    fn message(&mut self, role: Role, at: MsgRef, data: &[u8]) -> Result<(), String> {
+        if role == Role::Info {
+            if self.info.is_none() {
+                let ci = CameraInfo::decode(data).map_err(|e| e.to_string())?;
+                self.info = Some((intrinsics(&ci)?, ci.header.frame_id.into()));
+            }
+            return Ok(());
+        }
+        let img = Image::decode(data).map_err(|e| e.to_string())?;
+        let is_depth = role == Role::Depth;
+        let Some(bpp) = ros_image::bytes_per_pixel(is_depth, img.encoding) else {
+            return Err(ros_image::unsupported(is_depth, img.encoding));
+        };
+        ros_image::check_layout(&img, bpp)?;
+        let slot = &mut self.encodings[is_depth as usize];
+        let this = (img.encoding.to_string(), img.width, img.height);
+        match slot {
+            None => *slot = Some(this),
+            Some(first) if *first != this => {
+                return Err(format!(
+                    "{} {}×{}, the topic's first image was {} {}×{}: the \
+                     encoding and size must not change",
+                    this.0, this.1, this.2, first.0, first.1, first.2
+                ))
+            }
+            Some(_) => {}
+        }
+        let e = Entry {
+            stamp: img.header.stamp,
+            at,
+        };
+        if is_depth {
+            self.depth.push(e)
+        } else {
+            self.colour.push(e)
+        }
+        Ok(())
+    }
+}
+
+/// Colour `ce` and depth `de` (encoding, width, height) against the camera info: same size,
+/// depth aligned to colour.
+fn check_sizes(
+    path: &Path,
+    ce: &(String, u32, u32),
+    de: &(String, u32, u32),
+    colour_k: &Intrinsics,
+) -> Result<(), DatasetError> {
+    if (ce.1, ce.2) != (colour_k.width, colour_k.height) {
+        return Err(manifest_err(
+            path,
+            format!(
+                "colour images are {}×{}, the camera info says {}×{}",
+                ce.1, ce.2, colour_k.width, colour_k.height
+            ),
+        ));
+    }
+    if (de.1, de.2) != (ce.1, ce.2) {
+        return Err(manifest_err(
+            path,
+            format!(
+                "depth images are {}×{}, colour images {}×{}: vs3d needs depth aligned to \
+                 the colour camera (realsense2_camera's aligned_depth_to_color topic, \
+                 align_depth.enable:=true)",
+                de.1, de.2, ce.1, ce.2
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Colour and depth messages paired by exact stamp, in stamp order; a stamp seen twice on one
+/// topic pairs once.
+fn pair_by_stamp(colour: &[Entry], depth: &[Entry]) -> Vec<(MsgRef, MsgRef, Time)> {
+    let mut depth_at: HashMap<Time, usize> = HashMap::new();
+    for (j, d) in depth.iter().enumerate() {
+        depth_at.entry(d.stamp).or_insert(j);
+    }
+    let mut used = vec![false; depth.len()];
+    let mut pairs = Vec::new();
+    for c in colour {
+        if let Some(&j) = depth_at.get(&c.stamp) {
+            if !used[j] {
+                used[j] = true;
+                pairs.push((c.at, depth[j].at, c.stamp));
+            }
+        }
+    }
+    pairs.sort_by_key(|p| p.2);
+    pairs
+}
+
 fn describe_topics(files: &[BagFile]) -> String {
     let mut t: Vec<String> = files
         .iter()
@@ -376,51 +529,9 @@ impl Bag {
             .iter()
             .map(|p| open_file(p))
             .collect::<Result<Vec<_>, _>>()?;
-        let role_of = |topic: &str| {
-            if topic == topics.colour {
-                Some(Role::Colour)
-            } else if topic == topics.depth {
-                Some(Role::Depth)
-            } else if topic == topics.info {
-                Some(Role::Info)
-            } else {
-                None
-            }
-        };
-        let (mut colour, mut depth) = (Vec::<Entry>::new(), Vec::<Entry>::new());
-        let mut encodings: [Option<(String, u32, u32)>; 2] = [None, None];
-        let mut info: Option<(Intrinsics, String)> = None;
+        let mut scan = Scan::default();
         for (fi, file) in files.iter().enumerate() {
-            let path = &file.path;
-            // Channels of the three topics: CDR, and the expected schema.
-            let mut roles: HashMap<u16, (Role, String)> = HashMap::new();
-            for ch in file.summary.channels.values() {
-                let Some(role) = role_of(&ch.topic) else {
-                    continue;
-                };
-                let want = if role == Role::Info {
-                    CAMERA_INFO_SCHEMA
-                } else {
-                    IMAGE_SCHEMA
-                };
-                let got = ch.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("");
-                if got != want {
-                    return Err(manifest_err(
-                        path,
-                        format!("topic {} has type '{got}', vs3d needs {want}", ch.topic),
-                    ));
-                }
-                if ch.message_encoding != "cdr" {
-                    return Err(manifest_err(
-                        path,
-                        format!(
-                            "topic {} is encoded '{}', vs3d reads only 'cdr' (ROS 2) messages",
-                            ch.topic, ch.message_encoding
-                        ),
-                    ));
-                }
-                roles.insert(ch.id, (role, ch.topic.clone()));
-            }
+            let roles = channel_roles(file, topics)?;
             if roles.is_empty() {
                 continue;
             }
@@ -448,51 +559,14 @@ impl Bag {
                     nth: slot.1 - 1,
                 };
                 let what = format!("{topic} message at log time {log_time} ns");
-                let bad = |msg: String| frame_err(&what, path, msg);
-                match role {
-                    Role::Info => {
-                        if info.is_none() {
-                            let ci = CameraInfo::decode(data).map_err(|e| bad(e.to_string()))?;
-                            info = Some((intrinsics(&ci).map_err(bad)?, ci.header.frame_id.into()));
-                        }
-                    }
-                    Role::Colour | Role::Depth => {
-                        let img = Image::decode(data).map_err(|e| bad(e.to_string()))?;
-                        let is_depth = *role == Role::Depth;
-                        let Some(bpp) = ros_image::bytes_per_pixel(is_depth, img.encoding) else {
-                            return Err(bad(ros_image::unsupported(is_depth, img.encoding)));
-                        };
-                        ros_image::check_layout(&img, bpp).map_err(bad)?;
-                        let slot = &mut encodings[(*role == Role::Depth) as usize];
-                        let this = (img.encoding.to_string(), img.width, img.height);
-                        match slot {
-                            None => *slot = Some(this),
-                            Some(first) if *first != this => {
-                                return Err(bad(format!(
-                                    "{} {}×{}, the topic's first image was {} {}×{}: the \
-                                     encoding and size must not change",
-                                    this.0, this.1, this.2, first.0, first.1, first.2
-                                )))
-                            }
-                            Some(_) => {}
-                        }
-                        let e = Entry {
-                            stamp: img.header.stamp,
-                            at,
-                        };
-                        if *role == Role::Colour {
-                            colour.push(e)
-                        } else {
-                            depth.push(e)
-                        }
-                    }
-                }
+                scan.message(*role, at, data)
+                    .map_err(|msg| frame_err(&what, &file.path, msg))?;
                 Ok(true)
             })?;
         }
-        let (colour_count, depth_count) = (colour.len(), depth.len());
-        let [Some(ce), Some(de)] = encodings else {
-            let missing = if colour.is_empty() {
+        let (colour_count, depth_count) = (scan.colour.len(), scan.depth.len());
+        let [Some(ce), Some(de)] = scan.encodings else {
+            let missing = if scan.colour.is_empty() {
                 &topics.colour
             } else {
                 &topics.depth
@@ -506,7 +580,7 @@ impl Bag {
                 ),
             ));
         };
-        let Some((colour_k, camera_frame)) = info else {
+        let Some((colour_k, camera_frame)) = scan.info else {
             return Err(manifest_err(
                 path,
                 format!(
@@ -517,42 +591,8 @@ impl Bag {
                 ),
             ));
         };
-        if (ce.1, ce.2) != (colour_k.width, colour_k.height) {
-            return Err(manifest_err(
-                path,
-                format!(
-                    "colour images are {}×{}, the camera info says {}×{}",
-                    ce.1, ce.2, colour_k.width, colour_k.height
-                ),
-            ));
-        }
-        if (de.1, de.2) != (ce.1, ce.2) {
-            return Err(manifest_err(
-                path,
-                format!(
-                    "depth images are {}×{}, colour images {}×{}: vs3d needs depth aligned to \
-                     the colour camera (realsense2_camera's aligned_depth_to_color topic, \
-                     align_depth.enable:=true)",
-                    de.1, de.2, ce.1, ce.2
-                ),
-            ));
-        }
-        // Pair by exact stamp; a stamp seen twice on one topic pairs once.
-        let mut depth_at: HashMap<Time, usize> = HashMap::new();
-        for (j, d) in depth.iter().enumerate() {
-            depth_at.entry(d.stamp).or_insert(j);
-        }
-        let mut used = vec![false; depth.len()];
-        let mut pairs = Vec::new();
-        for c in &colour {
-            if let Some(&j) = depth_at.get(&c.stamp) {
-                if !used[j] {
-                    used[j] = true;
-                    pairs.push((c.at, depth[j].at, c.stamp));
-                }
-            }
-        }
-        pairs.sort_by_key(|p| p.2);
+        check_sizes(path, &ce, &de, &colour_k)?;
+        let pairs = pair_by_stamp(&scan.colour, &scan.depth);
         if pairs.is_empty() {
             return Err(manifest_err(
                 path,
