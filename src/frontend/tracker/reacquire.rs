@@ -161,18 +161,12 @@ impl VisualTracker {
         for (i, (u, v)) in moved {
             let i = i as usize;
             if used.contains(&pairs.train[i])
-                || kept
-                    .iter()
-                    .any(|p| (p.u - u).abs() <= r && (p.v - v).abs() <= r)
+                || near_kept(kept, u, v, r)
                 || !depth.window_ok(u, v, self.half as u32, &k)
             {
                 continue;
             }
-            let Some(c) = depth
-                .lookup(u, v)
-                .ok()
-                .and_then(|z| k.back_project(u, v, z).ok())
-            else {
+            let Some(c) = point_at(depth, &k, u, v) else {
                 continue;
             };
             now.cur.push(c);
@@ -325,12 +319,7 @@ impl VisualTracker {
                 if used.contains(&train) || !self.depth_t.window_ok(kp.u, kp.v, half, k) {
                     continue;
                 }
-                let Some(t) = self
-                    .depth_t
-                    .lookup(kp.u, kp.v)
-                    .ok()
-                    .and_then(|z| k.back_project(kp.u, kp.v, z).ok())
-                else {
+                let Some(t) = point_at(&self.depth_t, k, kp.u, kp.v) else {
                     continue;
                 };
                 let Some((u, v)) = k.project(&cur_from_des.apply(&t)) else {
@@ -338,17 +327,11 @@ impl VisualTracker {
                 };
                 if !k.in_image(u, v, self.cfg.border_px)
                     || !depth.window_ok(u, v, half, k)
-                    || kept
-                        .iter()
-                        .any(|p| (p.u - u).abs() <= r && (p.v - v).abs() <= r)
+                    || near_kept(kept, u, v, r)
                 {
                     continue;
                 }
-                let Some(c) = depth
-                    .lookup(u, v)
-                    .ok()
-                    .and_then(|z| k.back_project(u, v, z).ok())
-                else {
+                let Some(c) = point_at(depth, k, u, v) else {
                     continue;
                 };
                 out.cur.push(c);
@@ -420,4 +403,23 @@ impl VisualTracker {
         }
         (pairs, cons)
     }
+}
+
+/// `(u, v)` within `r` px (in u and in v) of a kept track.
+fn near_kept(kept: &[TrackedPixel], u: f64, v: f64, r: f64) -> bool {
+    kept.iter()
+        .any(|p| (p.u - u).abs() <= r && (p.v - v).abs() <= r)
+}
+
+/// The 3D point under pixel `(u, v)`: its depth back-projected, if it has one.
+fn point_at(
+    depth: &DepthImage,
+    k: &crate::camera::Intrinsics,
+    u: f64,
+    v: f64,
+) -> Option<Vector3<f64>> {
+    depth
+        .lookup(u, v)
+        .ok()
+        .and_then(|z| k.back_project(u, v, z).ok())
 }
