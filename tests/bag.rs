@@ -11,6 +11,8 @@
 //!
 //! The venv is required: without it these tests fail (they do not skip).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -87,21 +89,10 @@ fn replay_fails(bag: &Path, out: &Path, extra: &[&str], msg: &str) {
         .stderr(predicates::str::contains(msg));
 }
 
-/// The rows of a replay.csv as (header, rows of cells).
-fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut lines = text.lines();
-    let header = lines.next().unwrap().split(',').map(String::from).collect();
-    let rows = lines
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect();
-    (header, rows)
-}
-
 /// Every cell equal except the ground truth, which the bag's side must leave empty.
 fn assert_same_but_ground_truth(bag_csv: &Path, seq_csv: &Path) {
-    let (hb, rb) = read_csv(bag_csv);
-    let (hs, rs) = read_csv(seq_csv);
+    let (hb, rb) = common::csv_table(bag_csv);
+    let (hs, rs) = common::csv_table(seq_csv);
     assert_eq!(hb, hs);
     assert_eq!(rb.len(), rs.len(), "row counts");
     let mut gt_seen = 0;
@@ -459,7 +450,7 @@ fn regress_discovers_bags() {
     // The comparison compares: one feature count off in the single-file bag's expected output
     // is a failure there (tolerance 0), naming the cell; the other bag still passes.
     let csv = tree.join("single/expected/replay.csv");
-    let (header, rows) = read_csv(&csv);
+    let (header, rows) = common::csv_table(&csv);
     let col = header.iter().position(|h| h == "n_features").unwrap();
     let n: u64 = rows[3][col].parse().unwrap();
     let text = std::fs::read_to_string(&csv).unwrap();

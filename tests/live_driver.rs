@@ -5,6 +5,8 @@
 //! and `--fov-blend T` decays the phase-1 twist by e^(−Δt/T) with Δt the measured interval
 //! between the frames' stamps, not a nominal period.
 
+mod common;
+
 use assert_cmd::Command;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -19,17 +21,6 @@ fn vs3d() -> Command {
     let mut c = Command::cargo_bin("vs3d").unwrap();
     c.timeout(Duration::from_secs(300));
     c
-}
-
-/// The rows of a replay.csv/live.csv: header, then the fields of each row.
-fn rows(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let text = std::fs::read_to_string(path).unwrap();
-    let mut lines = text.lines();
-    let header = lines.next().unwrap().split(',').map(String::from).collect();
-    let rows = lines
-        .map(|l| l.split(',').map(String::from).collect())
-        .collect();
-    (header, rows)
 }
 
 /// `live servo` on `occlusion-hold-recover` recovers where `replay` does (frame 9), with the
@@ -55,8 +46,8 @@ fn live_recovers_from_the_occlusion_where_replay_does() {
         .arg(dir.path().join("live"))
         .assert()
         .success();
-    let (rh, replay) = rows(&dir.path().join("replay/replay.csv"));
-    let (lh, live) = rows(&dir.path().join("live/live.csv"));
+    let (rh, replay) = common::csv_table(&dir.path().join("replay/replay.csv"));
+    let (lh, live) = common::csv_table(&dir.path().join("live/live.csv"));
     assert_eq!(&lh[..rh.len()], &rh[..]);
     assert_eq!(lh.last().map(String::as_str), Some("latency_ms"));
     let state = rh.iter().position(|h| h == "state").unwrap();
@@ -81,7 +72,7 @@ fn live_recovers_from_the_occlusion_where_replay_does() {
 
 /// Twists `(vx, vy, vz, wx, wy, wz)` and stamps of a live.csv.
 fn twists(path: &Path) -> Vec<(f64, [f64; 6])> {
-    let (h, rows) = rows(path);
+    let (h, rows) = common::csv_table(path);
     let col = |n: &str| h.iter().position(|x| x == n).unwrap();
     let (t, vx) = (col("t"), col("vx"));
     rows.iter()

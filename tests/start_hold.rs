@@ -3,6 +3,8 @@
 //! frame that does not match the target holds (zero twist) and re-acquires on the following
 //! frames in `simulate` too, as it does in `replay` and `live servo`.
 
+mod common;
+
 use assert_cmd::Command;
 use std::time::Duration;
 
@@ -13,15 +15,7 @@ fn vs3d() -> Command {
 }
 
 fn trajectory(dir: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
-    let text = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
-    let mut lines = text.lines();
-    let h = lines.next().unwrap().split(',').map(String::from).collect();
-    (
-        h,
-        lines
-            .map(|l| l.split(',').map(String::from).collect())
-            .collect(),
-    )
+    common::csv_table(&dir.join("trajectory.csv"))
 }
 
 /// A hand over the lens at the start (`--fault-cover 0,0.2,1`: the whole image flat grey, no

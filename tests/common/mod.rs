@@ -216,3 +216,15 @@ pub fn keep_path(root: &std::path::Path, seq: &std::path::Path) -> std::path::Pa
     }
     d
 }
+
+/// The rows of a CSV file the binary wrote (`replay.csv`, `live.csv`, `trajectory.csv`): the
+/// header, then the fields of each row (no quoting: vs3d writes none).
+pub fn csv_table(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    (header, rows)
+}
