@@ -208,12 +208,20 @@ struct KltTracker::Impl : public vpKltOpencv {
     }
   }
 
-  // After init*(): there is no previous frame to track backward into.
+  // After init*(): there is no previous frame to track backward into. The new image's pyramid
+  // is built now (the first track() needs it as its previous image), and the other pyramid's
+  // buffers are sized too (the first track() builds the next image into them), so that the
+  // first frame after an initialisation costs what every later frame costs: no second pyramid
+  // and no fresh allocation (page faults) on the frame the robot waits for.
   void forget_previous()
   {
     m_initial_guess = false;
     m_prevGray.release();
     invalidate_pyramids();
+    if (!m_gray.empty()) {
+      build_pyramid(m_gray, pyr_prev); // buffers only: pyr_prev_ok stays false
+      gray_pyramid();
+    }
   }
 
   // Drop the points whose backward track (current -> previous image) fails or ends farther than

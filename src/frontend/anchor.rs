@@ -52,6 +52,27 @@ pub struct Grey<'a> {
 }
 
 impl Grey<'_> {
+    /// Bilinear intensity at `(x, y)`, for a point the caller has checked to lie in
+    /// `[0, width − 1) × [0, height − 1)` (then it equals [`sample`](Self::sample)). Outside,
+    /// the indices are clamped into the image rather than read out of bounds.
+    #[inline(always)]
+    fn sample_inside(&self, x: f64, y: f64) -> f64 {
+        let w = self.width as i32;
+        // `as` saturates (NaN gives 0) and truncates, which is the floor for x, y ≥ 0; the
+        // clamps keep the 2×2 neighbourhood inside the image whatever the caller checked.
+        let x0 = (x as i32).clamp(0, w - 2);
+        let y0 = (y as i32).clamp(0, self.height as i32 - 2);
+        let (a, b) = (x - x0 as f64, y - y0 as f64);
+        let i = (y0 * w + x0) as usize;
+        let w = w as usize;
+        let d = self.data;
+        let (p00, p10) = (d[i] as f64, d[i + 1] as f64);
+        let (p01, p11) = (d[i + w] as f64, d[i + w + 1] as f64);
+        let top = p00 + a * (p10 - p00);
+        let bottom = p01 + a * (p11 - p01);
+        top + b * (bottom - top)
+    }
+
     /// Bilinear intensity at `(x, y)` (pixel centres at integers); `None` outside.
     #[inline]
     fn sample(&self, x: f64, y: f64) -> Option<f64> {
@@ -110,7 +131,7 @@ pub struct Template {
     origin: (i64, i64),
     depth: DepthImage,
     /// The alignment template ([`template_samples`]), `None` when the window leaves the image.
-    samples: Option<Vec<TemplateSample>>,
+    samples: Option<AlignTemplate>,
     /// The feature's pixel (full image) and depth in the reference frame.
     pub x0: (f64, f64),
     pub z0: f64,
@@ -199,34 +220,67 @@ impl Template {
 
 /// The template of the alignment: for each pixel offset `d` of the `(2 half + 1)²` window, the
 /// reference intensity `first(x0 + d)` and gradient `∇first(x0 + d)` (central differences,
-/// bilinear). They do not change from frame to frame, so a [`Template`] computes them once.
-/// `None` when the window (with its gradient margin) leaves `first`.
-pub fn template_samples(first: &Grey, x0: (f64, f64), half: i32) -> Option<Vec<TemplateSample>> {
-    let mut out = Vec::with_capacity(((2 * half + 1) * (2 * half + 1)) as usize);
+/// bilinear), and the sums the Gauss–Newton matrix is made of. They do not change from frame to
+/// frame, so a [`Template`] computes them once. `None` when the window (with its gradient
+/// margin) leaves `first`.
+pub fn template_samples(first: &Grey, x0: (f64, f64), half: i32) -> Option<AlignTemplate> {
+    let n = ((2 * half + 1) * (2 * half + 1)) as usize;
+    let mut t = AlignTemplate {
+        half,
+        i0: Vec::with_capacity(n),
+        gx: Vec::with_capacity(n),
+        gy: Vec::with_capacity(n),
+        sxx: 0.0,
+        sxy: 0.0,
+        syy: 0.0,
+        sx: 0.0,
+        sy: 0.0,
+    };
     for dy in -half..=half {
         for dx in -half..=half {
             let (x, y) = (x0.0 + dx as f64, x0.1 + dy as f64);
             let i0 = first.sample(x, y)?;
-            let g0 = Vector2::new(
-                (first.sample(x + 1.0, y)? - first.sample(x - 1.0, y)?) / 2.0,
-                (first.sample(x, y + 1.0)? - first.sample(x, y - 1.0)?) / 2.0,
-            );
-            out.push(TemplateSample {
-                d: Vector2::new(dx as f64, dy as f64),
-                i0,
-                g0,
-            });
+            let gx = (first.sample(x + 1.0, y)? - first.sample(x - 1.0, y)?) / 2.0;
+            let gy = (first.sample(x, y + 1.0)? - first.sample(x, y - 1.0)?) / 2.0;
+            t.i0.push(i0);
+            t.gx.push(gx);
+            t.gy.push(gy);
+            t.sxx += gx * gx;
+            t.sxy += gx * gy;
+            t.syy += gy * gy;
+            t.sx += gx;
+            t.sy += gy;
         }
     }
-    Some(out)
+    Some(t)
 }
 
-/// One pixel of an alignment template: offset, intensity, gradient.
-#[derive(Debug, Clone, Copy)]
-pub struct TemplateSample {
-    pub d: Vector2<f64>,
-    pub i0: f64,
-    pub g0: Vector2<f64>,
+/// An alignment template ([`template_samples`]): per pixel of the window (row-major, offsets
+/// `-half..=half` in x then y) its intensity and gradient, and the gradient sums `Σ g gᵀ`,
+/// `Σ g` of the Gauss–Newton matrix.
+#[derive(Debug, Clone)]
+pub struct AlignTemplate {
+    half: i32,
+    i0: Vec<f64>,
+    gx: Vec<f64>,
+    gy: Vec<f64>,
+    sxx: f64,
+    sxy: f64,
+    syy: f64,
+    sx: f64,
+    sy: f64,
+}
+
+impl AlignTemplate {
+    /// Pixels in the window.
+    pub fn len(&self) -> usize {
+        self.i0.len()
+    }
+
+    /// Whether the window is empty (never, for a template that was built).
+    pub fn is_empty(&self) -> bool {
+        self.i0.is_empty()
+    }
 }
 
 /// Align the `(2 half + 1)²` window of `first` around `x0`, warped by `A`, to `cur`, starting
@@ -244,58 +298,96 @@ pub fn align(
     align_samples(&template_samples(first, x0, half)?, a, cur, start)
 }
 
-/// [`align`] over precomputed [`template_samples`].
+/// [`align`] over a precomputed [`template_samples`].
 pub fn align_samples(
-    samples: &[TemplateSample],
+    tmpl: &AlignTemplate,
     a: &Matrix2<f64>,
     cur: &Grey,
     start: (f64, f64),
 ) -> Option<(f64, f64)> {
-    align_samples_rms(samples, a, cur, start).map(|(p, _)| p)
+    align_samples_rms(tmpl, a, cur, start).map(|(p, _)| p)
 }
 
 /// [`align_samples`], with the RMS residual `√(Σ_d r_d² / n)` of the last iteration (grey
 /// levels; `r_d = cur(t + A d) + b − first(x0 + d)`, at the position before the last step,
 /// which is shorter than [`ANCHOR_EPS_PX`]).
 pub fn align_samples_rms(
-    samples: &[TemplateSample],
+    tmpl: &AlignTemplate,
     a: &Matrix2<f64>,
     cur: &Grey,
     start: (f64, f64),
 ) -> Option<((f64, f64), f64)> {
     // Inverse formulation (Hager & Belhumeur 1998): at alignment ∇cur(t + A d) = A⁻ᵀ ∇first(x0 + d),
-    // so the Jacobian and the Gauss–Newton matrix come from the template once, and each iteration
-    // samples the current image once per pixel.
-    let ait = a.try_inverse()?.transpose();
-    let mut tmpl = Vec::with_capacity(samples.len());
-    let mut hm = Matrix3::<f64>::zeros();
-    for s in samples {
-        let g = ait * s.g0;
-        let j = Vector3::new(g.x, g.y, 1.0);
-        hm += j * j.transpose();
-        tmpl.push((a * s.d, s.i0, j));
+    // so the Jacobian of pixel d is j_d = (A⁻ᵀ g_d, 1) with g_d the template's gradient. Then
+    // the Gauss–Newton matrix Σ j jᵀ = [[A⁻ᵀ (Σ g gᵀ) A⁻¹, A⁻ᵀ Σ g], [·, n]] comes from the
+    // template's sums, and the gradient Σ j r = (A⁻ᵀ Σ g r, Σ r) from two sums per iteration:
+    // each iteration samples the current image once per pixel and does nothing else per pixel.
+    let n = tmpl.len();
+    if n == 0 {
+        return None;
     }
+    let ait = a.try_inverse()?.transpose();
+    let sgg = Matrix2::new(tmpl.sxx, tmpl.sxy, tmpl.sxy, tmpl.syy);
+    let m = ait * sgg * ait.transpose();
+    let q = ait * Vector2::new(tmpl.sx, tmpl.sy);
+    #[rustfmt::skip]
+    let hm = Matrix3::new(
+        m[(0, 0)], m[(0, 1)], q.x,
+        m[(1, 0)], m[(1, 1)], q.y,
+        q.x, q.y, n as f64,
+    );
     let hinv = hm.try_inverse()?;
+    let h = tmpl.half as f64;
+    let (a00, a01, a10, a11) = (a[(0, 0)], a[(0, 1)], a[(1, 0)], a[(1, 1)]);
+    // The warped window's extent about t: its corners are its extreme points.
+    let ex = h * (a00.abs() + a01.abs());
+    let ey = h * (a10.abs() + a11.abs());
+    let (w, hh) = (cur.width as usize, cur.height as usize);
+    if w < 2 || hh < 2 || cur.data.len() < w * hh {
+        return None;
+    }
+    let (xmax, ymax) = ((w - 1) as f64, (hh - 1) as f64);
     let start = Vector2::new(start.0, start.1);
     let mut t = start;
     let mut b = 0.0;
+    let side = (2 * tmpl.half + 1) as usize;
     for _ in 0..ANCHOR_ITERATIONS {
-        let mut g = Vector3::<f64>::zeros();
-        let mut ss = 0.0;
-        for (ad, i0, j) in &tmpl {
-            let p = t + ad;
-            let r = cur.sample(p.x, p.y)? + b - i0;
-            g += j * r;
-            ss += r * r;
+        // Every sample must be inside the image (with its bilinear neighbours): the window's
+        // bounding box, with a margin for the rounding of the per-pixel positions.
+        const MARGIN: f64 = 1e-9;
+        if !(t.x - ex >= MARGIN
+            && t.y - ey >= MARGIN
+            && t.x + ex < xmax - MARGIN
+            && t.y + ey < ymax - MARGIN)
+        {
+            return None;
         }
-        let step = hinv * (-g);
+        let (mut sgx, mut sgy, mut sr, mut ss) = (0.0, 0.0, 0.0, 0.0);
+        let mut i = 0;
+        for ky in 0..side {
+            let dy = ky as f64 - h;
+            // The row's first position, then one column step (A's first column) per pixel.
+            let (rx, ry) = (t.x + a01 * dy, t.y + a11 * dy);
+            for kx in 0..side {
+                let dx = kx as f64 - h;
+                let (x, y) = (rx + a00 * dx, ry + a10 * dx);
+                let r = cur.sample_inside(x, y) + b - tmpl.i0[i];
+                sgx += tmpl.gx[i] * r;
+                sgy += tmpl.gy[i] * r;
+                sr += r;
+                ss += r * r;
+                i += 1;
+            }
+        }
+        let gt = ait * Vector2::new(sgx, sgy);
+        let step = hinv * (-Vector3::new(gt.x, gt.y, sr));
         t += Vector2::new(step.x, step.y);
         b += step.z;
         if (t - start).norm() > ANCHOR_MAX_SHIFT_PX {
             return None;
         }
         if step.x.hypot(step.y) < ANCHOR_EPS_PX {
-            return Some(((t.x, t.y), (ss / tmpl.len() as f64).sqrt()));
+            return Some(((t.x, t.y), (ss / n as f64).sqrt()));
         }
     }
     None
@@ -357,5 +449,97 @@ mod tests {
         let got = align(&g0, x0, &a, &g1, (truth.0 + 1.5, truth.1 - 1.2), 7).unwrap();
         let e = (got.0 - truth.0).hypot(got.1 - truth.1);
         assert!(e < 0.2, "error {e} px");
+    }
+
+    /// The straightforward formulation of the alignment (per-pixel Jacobians and Gauss–Newton
+    /// matrix, every sample bounds-checked), to check the one that runs against.
+    fn reference_align(
+        first: &Grey,
+        x0: (f64, f64),
+        a: &Matrix2<f64>,
+        cur: &Grey,
+        start: (f64, f64),
+        half: i32,
+    ) -> Option<((f64, f64), f64)> {
+        let ait = a.try_inverse()?.transpose();
+        let mut tm = Vec::new();
+        let mut hm = Matrix3::<f64>::zeros();
+        for dy in -half..=half {
+            for dx in -half..=half {
+                let (x, y) = (x0.0 + dx as f64, x0.1 + dy as f64);
+                let i0 = first.sample(x, y)?;
+                let g0 = Vector2::new(
+                    (first.sample(x + 1.0, y)? - first.sample(x - 1.0, y)?) / 2.0,
+                    (first.sample(x, y + 1.0)? - first.sample(x, y - 1.0)?) / 2.0,
+                );
+                let g = ait * g0;
+                let j = Vector3::new(g.x, g.y, 1.0);
+                hm += j * j.transpose();
+                tm.push((a * Vector2::new(dx as f64, dy as f64), i0, j));
+            }
+        }
+        let hinv = hm.try_inverse()?;
+        let start = Vector2::new(start.0, start.1);
+        let (mut t, mut b) = (start, 0.0);
+        for _ in 0..ANCHOR_ITERATIONS {
+            let (mut g, mut ss) = (Vector3::<f64>::zeros(), 0.0);
+            for (ad, i0, j) in &tm {
+                let p = t + ad;
+                let r = cur.sample(p.x, p.y)? + b - i0;
+                g += j * r;
+                ss += r * r;
+            }
+            let step = hinv * (-g);
+            t += Vector2::new(step.x, step.y);
+            b += step.z;
+            if (t - start).norm() > ANCHOR_MAX_SHIFT_PX {
+                return None;
+            }
+            if step.x.hypot(step.y) < ANCHOR_EPS_PX {
+                return Some(((t.x, t.y), (ss / tm.len() as f64).sqrt()));
+            }
+        }
+        None
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(300))]
+        /// The alignment that runs (Gauss–Newton matrix from the template's sums, one bounds
+        /// check per iteration) gives the straightforward formulation's result: the same
+        /// position and residual, and the same failures, near the border too.
+        #[test]
+        fn alignment_equals_the_per_pixel_formulation(
+            ang in -3.2f64..3.2,
+            scale in 0.7f64..1.4,
+            shear in -0.2f64..0.2,
+            sx in -2.0f64..2.0,
+            sy in -2.0f64..2.0,
+            px in 2.0f64..78.0,
+            py in 2.0f64..78.0,
+            ox in -2.5f64..2.5,
+            oy in -2.5f64..2.5,
+        ) {
+            let (w, h) = (80u32, 80u32);
+            let c = (40.0, 40.0);
+            let f0 = texture(w, h, 0.0, c, (0.0, 0.0));
+            let f1 = texture(w, h, ang, c, (sx, sy));
+            let g0 = Grey { data: &f0, width: w, height: h };
+            let g1 = Grey { data: &f1, width: w, height: h };
+            let (s, co) = ang.sin_cos();
+            let a = Matrix2::new(co, -s, s, co) * Matrix2::new(scale, shear, 0.0, 1.0 / scale);
+            let x0 = (px, py);
+            let start = (px + ox, py + oy);
+            let want = reference_align(&g0, x0, &a, &g1, start, 7);
+            let got = template_samples(&g0, x0, 7)
+                .and_then(|t| align_samples_rms(&t, &a, &g1, start));
+            match (want, got) {
+                (None, None) => {}
+                (Some((p, r)), Some((q, rq))) => {
+                    proptest::prop_assert!((p.0 - q.0).abs() < 1e-9 && (p.1 - q.1).abs() < 1e-9, "{p:?} vs {q:?}");
+                    proptest::prop_assert!((r - rq).abs() < 1e-9 * (1.0 + r), "{r} vs {rq}");
+                }
+                (w_, g_) => proptest::prop_assert!(false, "reference {w_:?}, fast {g_:?}"),
+            }
+        }
     }
 }
