@@ -734,10 +734,12 @@ fn bench_front_end(c: &mut Criterion) {
         // without re-acquisition: p50 / p99 over 10 passes of the sequence.
         let sat = vs3d::control::Saturation::default();
         let mut times = Vec::new();
+        // The first tracked frame after each match, apart (a live run has one such frame).
+        let mut first = Vec::new();
         let mut stages: [Vec<f64>; 4] = Default::default();
         for _ in 0..10 {
             let mut t = new_front_end(&seq, None);
-            for f in &seq.frames[1..] {
+            for (j, f) in seq.frames[1..].iter().enumerate() {
                 let t0 = Instant::now();
                 let st = t.step(&f.grey, &f.depth).expect("step");
                 let tm = st.timings;
@@ -751,17 +753,27 @@ fn bench_front_end(c: &mut Criterion) {
                 let n = projection_norms(&fr.set.current, &fr.set.target).expect("norms");
                 let tw = law_unchecked(&fr.set.current, &fr.set.target, LAMBDA).expect("law");
                 black_box((n, sat.apply(&tw)));
-                times.push(t0.elapsed().as_secs_f64() * 1e6);
+                let us = t0.elapsed().as_secs_f64() * 1e6;
+                times.push(us);
+                if j == 0 {
+                    first.push(us);
+                }
             }
         }
-        times.sort_by(|a, b| a.total_cmp(b));
-        let q = |p: f64| times[((times.len() - 1) as f64 * p).round() as usize];
+        let sorted = |mut v: Vec<f64>| {
+            v.sort_by(|a, b| a.total_cmp(b));
+            v
+        };
+        let q = |v: &[f64], p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+        let (times, first) = (sorted(times), sorted(first));
         println!(
-            "front_end latency (frame in → twist out, {} frames, 219 features): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+            "front_end latency (frame in → twist out, {} frames, 219 features): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; the first frame after each of the 10 matches: median {:.0} µs, max {:.0} µs",
             times.len(),
-            q(0.5),
-            q(0.99),
-            times.last().unwrap()
+            q(&times, 0.5),
+            q(&times, 0.99),
+            times.last().unwrap(),
+            q(&first, 0.5),
+            first.last().unwrap()
         );
         let med = |v: &mut Vec<f64>| median(v);
         let [a, b, c_, d] = &mut stages;
