@@ -651,3 +651,109 @@ fn huge_scene_up_vector_gave_a_degenerate_view() {
         Err(e) => assert!(e.to_string().contains("view"), "{e}"),
     }
 }
+
+/// `--max-keypoints` (simulate, record, replay, live servo) and a recording's `max_keypoints`
+/// were unbounded: 0 ran uncapped (2821 keypoints on the main job's target), and a cap above
+/// 536870911 overflowed the C++ `int` of ORB's ×4 oversampling. Each is now a range error
+/// before anything runs: exit 2 for a flag, exit 1 naming the manifest for a recording.
+#[test]
+fn out_of_range_max_keypoints_is_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    let seq = repo(REPO_SEQ);
+    let source = format!("dataset:{}", seq.display());
+    let run = |args: &[&std::ffi::OsStr]| {
+        Command::cargo_bin("vs3d")
+            .unwrap()
+            .args(args)
+            .timeout(Duration::from_secs(120))
+            .output()
+            .unwrap()
+    };
+    for value in ["0", "100001", "600000000", "4294967295", "99999999999"] {
+        let value = std::ffi::OsStr::new(value);
+        let flag = [
+            "--max-keypoints".as_ref(),
+            value,
+            "--out".as_ref(),
+            out.as_os_str(),
+        ];
+        let sim = ["simulate", "--duration", "0.1", "--keyframes", "0"].map(std::ffi::OsStr::new);
+        let rec = ["record", "--duration", "0.1"].map(std::ffi::OsStr::new);
+        let replay = ["replay".as_ref(), seq.as_os_str()];
+        let live = [
+            "live".as_ref(),
+            "servo".as_ref(),
+            "--source".as_ref(),
+            source.as_ref(),
+            "--target".as_ref(),
+            seq.as_os_str(),
+        ];
+        for cmd in [&sim[..], &rec[..], &replay[..], &live[..]] {
+            let o = run(&[cmd, &flag[..]].concat());
+            let what = format!("{cmd:?} --max-keypoints {value:?}");
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{what}: {err}");
+            assert!(
+                err.contains(&format!(
+                    "error: invalid value '{}' for '--max-keypoints <MAX_KEYPOINTS>': must be a \
+                     whole number from 1 to 100000 (keypoints kept per image)",
+                    value.to_string_lossy()
+                )),
+                "{what}: {err}"
+            );
+            assert!(!out.exists(), "{what} created {}", out.display());
+        }
+    }
+    // The bound itself is accepted.
+    let o = run(&[
+        "replay".as_ref(),
+        seq.as_os_str(),
+        "--max-keypoints".as_ref(),
+        "100000".as_ref(),
+        "--last-frame".as_ref(),
+        "1".as_ref(),
+        "--no-plots".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_dir_all(&out).unwrap();
+    // A recording's value: replay and live servo (the target recording's settings).
+    let bad = d.path().join("seq");
+    std::fs::create_dir_all(&bad).unwrap();
+    let mut m = small_sequence(&bad, 2, false);
+    let manifest = bad.join("sequence.json");
+    for value in [
+        serde_json::json!(0),
+        serde_json::json!(100001),
+        serde_json::json!(4294967295u64),
+    ] {
+        m["recording"] = serde_json::json!({ "max_keypoints": value });
+        std::fs::write(&manifest, m.to_string()).unwrap();
+        let replay = ["replay".as_ref(), bad.as_os_str()];
+        let live = [
+            "live".as_ref(),
+            "servo".as_ref(),
+            "--source".as_ref(),
+            source.as_ref(),
+            "--target".as_ref(),
+            bad.as_os_str(),
+        ];
+        for cmd in [&replay[..], &live[..]] {
+            let o = run(&[cmd, &["--out".as_ref(), out.as_os_str()][..]].concat());
+            let what = format!("{cmd:?} with recording.max_keypoints = {value}");
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(1), "{what}: {err}");
+            assert!(
+                err.contains(&format!(
+                    "error: {}: recording setting 'max_keypoints' must be a whole number from 1 \
+                     to 100000, got {value}",
+                    manifest.display()
+                )),
+                "{what}: {err}"
+            );
+            assert!(!out.exists(), "{what} created {}", out.display());
+        }
+    }
+}

@@ -12,6 +12,7 @@
 #include "common.h"
 
 #include <algorithm>
+#include <limits>
 #include <utility>
 #include <vector>
 
@@ -31,6 +32,13 @@ namespace {
 constexpr int SPREAD_OVERSAMPLE = 4;
 constexpr int SPREAD_CELL_PX = 40;
 bool spreads(const std::string &detector) { return detector == "ORB" || detector == "FAST"; }
+
+// The largest keypoint cap whose detector request (the cap, times SPREAD_OVERSAMPLE for the
+// corner detectors) fits an int: vpKeyPoint::setMaxFeatures takes an int.
+std::uint32_t max_cap(bool spread)
+{
+  return static_cast<std::uint32_t>(std::numeric_limits<int>::max() / (spread ? SPREAD_OVERSAMPLE : 1));
+}
 
 // Keep `n` keypoints spread over cells of SPREAD_CELL_PX: every cell's strongest first, then
 // every cell's second strongest, and so on (strongest first within a round). A textureless cell
@@ -75,11 +83,10 @@ struct KeypointMatcher::Impl {
     // Be explicit: ratio filtering needs the kNN (k = 2) matcher.
     kp.setFilterMatchingType(vpKeyPoint::ratioDistanceThreshold);
     kp.setMatchingRatioThreshold(p.ratio);
-    if (max_features > 0) {
-      kp.setMaxFeatures(static_cast<int>(max_features) * (spread ? SPREAD_OVERSAMPLE : 1));
-      kp.setDetector(std::string(p.detector));
-      kp.setExtractor(std::string(p.extractor));
-    }
+    // new_keypoint_matcher() checked 0 < max_features <= max_cap(): the product fits an int.
+    kp.setMaxFeatures(static_cast<int>(max_features) * (spread ? SPREAD_OVERSAMPLE : 1));
+    kp.setDetector(std::string(p.detector));
+    kp.setExtractor(std::string(p.extractor));
   }
 
   void detect_describe(const vpImage<unsigned char> &I, rust::Slice<const std::uint8_t> mask,
@@ -99,9 +106,9 @@ struct KeypointMatcher::Impl {
                       const_cast<std::uint8_t *>(mask.data()));
       kp.detect(img, kps, m);
     }
-    if (spread && max_features > 0) {
+    if (spread) {
       spread_over_grid(kps, max_features, I.getWidth(), I.getHeight());
-    } else if (max_features > 0 && kps.size() > max_features) {
+    } else if (kps.size() > max_features) {
       // Strongest responses first; a strict cap (cv::KeyPointsFilter::retainBest keeps ties,
       // and SIFT returns one keypoint per orientation with equal responses).
       std::stable_sort(kps.begin(), kps.end(),
@@ -121,6 +128,10 @@ std::unique_ptr<KeypointMatcher> new_keypoint_matcher(const KeypointMatcherParam
   return detail::guarded("KeypointMatcher::new", [&] {
     if (!(params.ratio > 0.0 && params.ratio <= 1.0))
       throw std::invalid_argument("ratio must be in ]0, 1], got " + std::to_string(params.ratio));
+    const std::uint32_t cap = max_cap(spreads(std::string(params.detector)));
+    if (params.max_features == 0 || params.max_features > cap)
+      throw std::invalid_argument("max_features must be in [1, " + std::to_string(cap) + "], got " +
+                                  std::to_string(params.max_features));
     return std::unique_ptr<KeypointMatcher>(new KeypointMatcher(params));
   });
 }

@@ -151,6 +151,22 @@ pub fn parse_non_negative(s: &str) -> Result<f64, String> {
     Ok(v)
 }
 
+/// The largest `--max-keypoints`: the vision front end's own bound
+/// (`vs3d::vision::MAX_FEATURES_LIMIT`), also here for the build without ViSP.
+pub const MAX_KEYPOINTS: u32 = 100_000;
+#[cfg(feature = "vision")]
+const _: () = assert!(MAX_KEYPOINTS == vs3d::vision::MAX_FEATURES_LIMIT);
+
+/// Parse `--max-keypoints`: a whole number in 1..=[`MAX_KEYPOINTS`].
+pub fn parse_max_keypoints(s: &str) -> Result<u32, String> {
+    match s.trim().parse::<u64>() {
+        Ok(n) if (1..=u64::from(MAX_KEYPOINTS)).contains(&n) => Ok(n as u32),
+        _ => Err(format!(
+            "must be a whole number from 1 to {MAX_KEYPOINTS} (keypoints kept per image)"
+        )),
+    }
+}
+
 /// A points file: `{"points": [[x, y, z], ...]}` (other keys, e.g. `description`, are allowed).
 #[derive(Debug, Deserialize)]
 struct PointsFile {

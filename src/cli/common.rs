@@ -365,8 +365,8 @@ pub struct VisionArgs {
     /// Lowe ratio-test threshold of the matcher, in ]0, 1].
     #[arg(long, default_value = "0.85", value_parser = parse_positive, help_heading = "Vision mode")]
     pub ratio: f64,
-    /// Keypoints kept per image (strongest).
-    #[arg(long, default_value = "500", help_heading = "Vision mode")]
+    /// Keypoints kept per image (strongest), 1 to 100000.
+    #[arg(long, default_value = "500", value_parser = parse_max_keypoints, help_heading = "Vision mode")]
     pub max_keypoints: u32,
     /// RANSAC inlier threshold on the matched 3D pairs (mm).
     #[arg(long, default_value_t = RIGID_INLIER_M * 1e3, value_parser = parse_positive, help_heading = "Vision mode")]

@@ -140,8 +140,8 @@ pub struct ReplayOpts {
     /// Lowe ratio of the matcher, in ]0, 1] (default: the recording's, else 0.85).
     #[arg(long, value_parser = parse_positive, help_heading = "Front end")]
     pub ratio: Option<f64>,
-    /// Keypoints kept per image (default: the recording's, else 500).
-    #[arg(long, help_heading = "Front end")]
+    /// Keypoints kept per image, 1 to 100000 (default: the recording's, else 500).
+    #[arg(long, value_parser = parse_max_keypoints, help_heading = "Front end")]
     pub max_keypoints: Option<u32>,
     /// RANSAC inlier threshold on the matched 3D pairs, mm (default: the recording's, else 5).
     #[arg(long, value_parser = parse_positive, help_heading = "Front end")]
@@ -205,7 +205,10 @@ impl ReplayOpts {
                 bail!("--last-frame {last}: no frame has an index ≤ {last}");
             }
         }
-        let rec = RecordingSettings(seq.recording.as_ref());
+        let rec = RecordingSettings {
+            settings: seq.recording.as_ref(),
+            file: seq.root.join(vs3d::dataset::MANIFEST),
+        };
         let lambda = match self.lambda {
             Some(l) => l,
             None => rec.number("lambda", Range::Positive)?.unwrap_or(0.2),
@@ -215,10 +218,17 @@ impl ReplayOpts {
             None => match rec.get("interaction") {
                 Some(v) => {
                     let name = v.as_str().with_context(|| {
-                        format!("recording setting 'interaction' must be a string, got {v}")
+                        format!(
+                            "{}: recording setting 'interaction' must be a string, got {v}",
+                            rec.file.display()
+                        )
                     })?;
-                    <InteractionArg as clap::ValueEnum>::from_str(name, true)
-                        .map_err(|e| anyhow::anyhow!("recording.interaction '{name}': {e}"))?
+                    <InteractionArg as clap::ValueEnum>::from_str(name, true).map_err(|e| {
+                        anyhow::anyhow!(
+                            "{}: recording.interaction '{name}': {e}",
+                            rec.file.display()
+                        )
+                    })?
                 }
                 None => InteractionArg::Current,
             },
@@ -231,11 +241,15 @@ impl ReplayOpts {
                 Some(v) => {
                     let a: Option<[f64; 3]> = serde_json::from_value(v.clone()).ok();
                     let a = a.with_context(|| {
-                        format!("recording setting 'adaptive_gain' must be [λ0, λ∞, λ'0], got {v}")
+                        format!(
+                            "{}: recording setting 'adaptive_gain' must be [λ0, λ∞, λ'0], got {v}",
+                            rec.file.display()
+                        )
                     })?;
                     Some(
-                        vs3d::control::AdaptiveGain::new(a[0], a[1], a[2])
-                            .map_err(|e| anyhow::anyhow!("recording.adaptive_gain: {e}"))?,
+                        vs3d::control::AdaptiveGain::new(a[0], a[1], a[2]).map_err(|e| {
+                            anyhow::anyhow!("{}: recording.adaptive_gain: {e}", rec.file.display())
+                        })?,
                     )
                 }
                 None => None,
@@ -255,10 +269,14 @@ impl ReplayOpts {
             None => match rec.get("detector") {
                 Some(v) => {
                     let name = v.as_str().with_context(|| {
-                        format!("recording setting 'detector' must be a string, got {v}")
+                        format!(
+                            "{}: recording setting 'detector' must be a string, got {v}",
+                            rec.file.display()
+                        )
                     })?;
-                    <Detector as clap::ValueEnum>::from_str(name, true)
-                        .map_err(|e| anyhow::anyhow!("recording.detector '{name}': {e}"))?
+                    <Detector as clap::ValueEnum>::from_str(name, true).map_err(|e| {
+                        anyhow::anyhow!("{}: recording.detector '{name}': {e}", rec.file.display())
+                    })?
                 }
                 None => Detector::SiftOrb,
             },
@@ -276,16 +294,20 @@ impl ReplayOpts {
         matcher.max_features = match self.max_keypoints {
             Some(m) => m,
             None => rec
-                .integer::<u32>("max_keypoints", 1)?
+                .integer::<u32>("max_keypoints", 1..=i64::from(MAX_KEYPOINTS))?
                 .unwrap_or(DEFAULT_MAX_FEATURES),
         };
         let window_size = match self.klt_window {
             Some(w) => w,
-            None => rec.integer::<i32>("klt_window", 1)?.unwrap_or(15),
+            None => rec
+                .integer::<i32>("klt_window", 1..=i64::from(i32::MAX))?
+                .unwrap_or(15),
         };
         let pyramid_levels = match self.klt_levels {
             Some(l) => l,
-            None => rec.integer::<i32>("klt_levels", 0)?.unwrap_or(3),
+            None => rec
+                .integer::<i32>("klt_levels", 0..=i64::from(i32::MAX))?
+                .unwrap_or(3),
         };
         let klt = KltParams {
             window_size,
@@ -352,49 +374,62 @@ enum Range {
 }
 
 /// The `recording` object of a sequence's manifest: each value read is checked (type and
-/// range) with an error naming its key; an absent or `null` key is `None` (the default applies).
-struct RecordingSettings<'a>(Option<&'a serde_json::Value>);
+/// range) with an error naming the manifest and the key; an absent or `null` key is `None` (the
+/// default applies).
+struct RecordingSettings<'a> {
+    settings: Option<&'a serde_json::Value>,
+    /// The manifest the settings come from (named in the errors).
+    file: PathBuf,
+}
 
 impl RecordingSettings<'_> {
     fn get(&self, key: &str) -> Option<&serde_json::Value> {
-        self.0.and_then(|r| r.get(key)).filter(|v| !v.is_null())
+        self.settings
+            .and_then(|r| r.get(key))
+            .filter(|v| !v.is_null())
     }
 
     fn number(&self, key: &str, range: Range) -> anyhow::Result<Option<f64>> {
         let Some(v) = self.get(key) else {
             return Ok(None);
         };
-        let x = v
-            .as_f64()
-            .with_context(|| format!("recording setting '{key}' must be a number, got {v}"))?;
+        let file = self.file.display();
+        let x = v.as_f64().with_context(|| {
+            format!("{file}: recording setting '{key}' must be a number, got {v}")
+        })?;
         let (ok, what) = match range {
             Range::Positive => (x.is_finite() && x > 0.0, "finite and > 0"),
             Range::NonNegative => (x.is_finite() && x >= 0.0, "finite and ≥ 0"),
             Range::UnitRatio => (x > 0.0 && x <= 1.0, "in ]0, 1]"),
         };
         if !ok {
-            bail!("recording setting '{key}' must be {what}, got {}", Num(x));
+            bail!(
+                "{file}: recording setting '{key}' must be {what}, got {}",
+                Num(x)
+            );
         }
         Ok(Some(x))
     }
 
-    /// A whole number ≥ `min` that fits `T` (no float is truncated: 2.5 or 1e30 is an error).
+    /// A whole number in `range` that fits `T` (no float is truncated: 2.5 or 1e30 is an error).
     fn integer<T: TryFrom<i64> + std::fmt::Display>(
         &self,
         key: &str,
-        min: i64,
+        range: std::ops::RangeInclusive<i64>,
     ) -> anyhow::Result<Option<T>> {
         let Some(v) = self.get(key) else {
             return Ok(None);
         };
         let bad = || {
             anyhow::anyhow!(
-                "recording setting '{key}' must be a whole number ≥ {min} that fits an {}, got {v}",
-                std::any::type_name::<T>()
+                "{}: recording setting '{key}' must be a whole number from {} to {}, got {v}",
+                self.file.display(),
+                range.start(),
+                range.end()
             )
         };
         let i = v.as_i64().ok_or_else(bad)?;
-        if i < min {
+        if !range.contains(&i) {
             return Err(bad());
         }
         T::try_from(i).map(Some).map_err(|_| bad())

@@ -93,7 +93,8 @@ pub(crate) mod bridge {
         matcher: String,
         /// Lowe ratio test threshold in ]0, 1] (`vpKeyPoint::ratioDistanceThreshold`).
         ratio: f64,
-        /// Keep at most this many keypoints per image (strongest response); 0 = no cap.
+        /// Keep at most this many keypoints per image (strongest response), > 0; the C++ side
+        /// throws `std::invalid_argument` on 0 or on a cap whose oversampling overflows `int`.
         max_features: u32,
     }
 

@@ -8,6 +8,10 @@ use super::{non_null, GreyImage, Keypoint, Match, VisionError};
 pub const DEFAULT_RATIO: f64 = 0.85;
 /// Default cap on keypoints per image: ORB's own default (`cv::ORB::create()`, 500).
 pub const DEFAULT_MAX_FEATURES: u32 = 500;
+/// The largest keypoint cap accepted (`--max-keypoints`): a 1280×720 image gives a few
+/// thousand keypoints, so no user needs more, and the corner detectors' oversampling
+/// (4 × the cap, in C++ `int`) stays far from overflowing.
+pub const MAX_FEATURES_LIMIT: u32 = 100_000;
 
 /// Which detector / extractor / matcher `vpKeyPoint` should create (OpenCV names), and the
 /// filtering. Binary descriptors (ORB, BRISK, AKAZE) go with `"BruteForce-Hamming"`, float ones
@@ -19,7 +23,8 @@ pub struct MatcherConfig {
     pub matcher: String,
     /// Lowe ratio threshold in ]0, 1]: keep a match when `d₁ / d₂ < ratio`.
     pub ratio: f64,
-    /// Keep at most this many keypoints per image (strongest responses); 0 = no cap.
+    /// Keep at most this many keypoints per image (strongest responses), in
+    /// 1..=[`MAX_FEATURES_LIMIT`].
     pub max_features: u32,
     /// Further detectors whose keypoints the front end matches separately (each against its
     /// own reference of the target) and merges before one RANSAC, e.g. ORB beside SIFT
@@ -102,6 +107,12 @@ impl MatcherConfig {
             return Err(VisionError::InvalidArgument(format!(
                 "ratio must be in ]0, 1], got {}",
                 self.ratio
+            )));
+        }
+        if !(1..=MAX_FEATURES_LIMIT).contains(&self.max_features) {
+            return Err(VisionError::InvalidArgument(format!(
+                "the keypoint cap (max_features) must be in 1..={MAX_FEATURES_LIMIT}, got {}",
+                self.max_features
             )));
         }
         Ok(())
@@ -200,5 +211,81 @@ impl KeypointMatcher {
     /// The reference keypoints, `id` = index (= [`Match::train_index`]).
     pub fn reference_keypoints(&self) -> Result<Vec<Keypoint>, VisionError> {
         Ok(self.inner.reference_keypoints()?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A cap of 0 or above [`MAX_FEATURES_LIMIT`] is refused before the C++ side is called.
+    #[test]
+    fn keypoint_cap_out_of_range_is_refused() {
+        for cap in [0, MAX_FEATURES_LIMIT + 1, 600_000_000, u32::MAX] {
+            let c = MatcherConfig {
+                max_features: cap,
+                ..MatcherConfig::orb()
+            };
+            let Err(e) = KeypointMatcher::new(&c) else {
+                panic!("max_features {cap} accepted");
+            };
+            assert_eq!(
+                e.to_string(),
+                format!("invalid argument: the keypoint cap (max_features) must be in 1..=100000, got {cap}")
+            );
+        }
+        let c = MatcherConfig {
+            max_features: MAX_FEATURES_LIMIT,
+            ..MatcherConfig::orb()
+        };
+        assert!(KeypointMatcher::new(&c).is_ok());
+    }
+
+    /// The C++ side on its own (the Rust checks bypassed): 0 and a cap whose oversampling
+    /// (×4 for ORB and FAST) would overflow an int are `std::invalid_argument`, not a negative
+    /// or wrapped detector request.
+    #[test]
+    fn cpp_refuses_a_zero_or_overflowing_cap() {
+        let params =
+            |detector: &str, extractor: &str, matcher: &str, cap: u32| ffi::KeypointMatcherParams {
+                detector: detector.into(),
+                extractor: extractor.into(),
+                matcher: matcher.into(),
+                ratio: DEFAULT_RATIO,
+                max_features: cap,
+            };
+        let int_max = i32::MAX as u32;
+        for (detector, extractor, matcher, cap, limit) in [
+            ("ORB", "ORB", "BruteForce-Hamming", 0, int_max / 4),
+            ("ORB", "ORB", "BruteForce-Hamming", 600_000_000, int_max / 4),
+            (
+                "FAST",
+                "ORB",
+                "BruteForce-Hamming",
+                int_max / 4 + 1,
+                int_max / 4,
+            ),
+            ("SIFT", "SIFT", "BruteForce", 0, int_max),
+            ("SIFT", "SIFT", "BruteForce", u32::MAX, int_max),
+        ] {
+            let Err(e) = ffi::new_keypoint_matcher(&params(detector, extractor, matcher, cap))
+            else {
+                panic!("{detector}: max_features {cap} accepted");
+            };
+            assert_eq!(
+                e.what(),
+                format!("KeypointMatcher::new: max_features must be in [1, {limit}], got {cap}"),
+                "{detector}"
+            );
+        }
+        for (detector, extractor, matcher, cap) in [
+            ("ORB", "ORB", "BruteForce-Hamming", int_max / 4),
+            ("SIFT", "SIFT", "BruteForce", int_max),
+        ] {
+            assert!(
+                ffi::new_keypoint_matcher(&params(detector, extractor, matcher, cap)).is_ok(),
+                "{detector}: max_features {cap} refused"
+            );
+        }
     }
 }

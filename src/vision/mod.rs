@@ -41,7 +41,9 @@ pub use ffi::bridge::{
     BackTrack, CameraTwist, InteractionMatrixKind, Keypoint, KltParams, Match, Pose, RenderedFrame,
 };
 pub use klt::KltTracker;
-pub use matcher::{KeypointMatcher, MatcherConfig, DEFAULT_MAX_FEATURES, DEFAULT_RATIO};
+pub use matcher::{
+    KeypointMatcher, MatcherConfig, DEFAULT_MAX_FEATURES, DEFAULT_RATIO, MAX_FEATURES_LIMIT,
+};
 pub use scene::{
     look_at, procedural_texture, visp_images_dir, SceneRenderer, Texture, TexturedQuad,
     VISP_IMAGES_DEFAULT, VISP_IMAGES_ENV,
