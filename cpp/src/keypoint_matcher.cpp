@@ -74,6 +74,7 @@ struct KeypointMatcher::Impl {
   std::uint32_t max_features;
   bool spread;
   bool has_reference = false;
+  std::size_t last_query = 0; // keypoints of the last match_image() image
 
   explicit Impl(const KeypointMatcherParams &p)
     : kp(std::string(p.detector), std::string(p.extractor), std::string(p.matcher),
@@ -165,7 +166,9 @@ rust::Vec<Match> KeypointMatcher::match_image(rust::Slice<const std::uint8_t> gr
     const vpImage<unsigned char> I = detail::to_vp_image(grey, width, height, stride);
     std::vector<cv::KeyPoint> kps;
     cv::Mat desc;
+    impl_->last_query = 0;
     impl_->detect_describe(I, mask, kps, desc);
+    impl_->last_query = kps.size();
     rust::Vec<Match> out;
     if (kps.empty())
       return out;
@@ -194,6 +197,11 @@ rust::Vec<Match> KeypointMatcher::match_image(rust::Slice<const std::uint8_t> gr
     }
     return out;
   });
+}
+
+std::uint32_t KeypointMatcher::last_query_keypoints() const
+{
+  return static_cast<std::uint32_t>(std::min<std::size_t>(impl_->last_query, UINT32_MAX));
 }
 
 rust::Vec<Keypoint> KeypointMatcher::reference_keypoints() const

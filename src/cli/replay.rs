@@ -362,6 +362,12 @@ impl ReplayOpts {
     }
 }
 
+/// Did the start fail because the first image showed nothing to match (no texture, a covered
+/// lens, too dark; [`vs3d::frontend::BLIND_START`]) rather than matching too little?
+pub(super) fn blind_start(initial_match_error: Option<&str>) -> bool {
+    initial_match_error.is_some_and(|e| e.starts_with(vs3d::frontend::BLIND_START))
+}
+
 /// The range a numeric recording setting must be in.
 #[derive(Debug, Clone, Copy)]
 enum Range {
@@ -558,8 +564,13 @@ impl Replay {
             return Ok(3);
         }
         if summary.first_tracked_frame.is_none() {
+            let hint = if blind_start(summary.initial_match_error.as_deref()) {
+                "the first frame showed nothing to match: check the recording's images and the camera that took them"
+            } else {
+                "check --target-frame, the target view and the detector settings"
+            };
             errln!(
-                "error: replay NEVER MATCHED the target: all {} frames held with a zero twist ({} re-acquisition attempts); the outputs in {} describe no tracking (check --target-frame, the target view and the detector settings)",
+                "error: replay NEVER MATCHED the target: all {} frames held with a zero twist ({} re-acquisition attempts); the outputs in {} describe no tracking ({hint})",
                 summary.frames,
                 summary.reacquisition.attempts,
                 self.out.display()

@@ -106,8 +106,13 @@ pub fn run(s: &SimArgs) -> anyhow::Result<i32> {
     if never_matched {
         // As replay: a run in which no frame matched is not a success (3 when it stopped,
         // else 4).
+        let hint = if super::replay::blind_start(sm.initial_match_error.as_deref()) {
+            "the camera saw nothing to match: check the --fault-* flags and the scene's textures"
+        } else {
+            "try a smaller displacement or another --detector"
+        };
         errln!(
-            "error: simulate NEVER MATCHED the target: the first frame did not match ({}), and every step held with a zero twist ({} re-acquisition attempts, none matched); try a smaller displacement or another --detector",
+            "error: simulate NEVER MATCHED the target: the first frame did not match ({}), and every step held with a zero twist ({} re-acquisition attempts, none matched); {hint}",
             sm.initial_match_error.as_deref().unwrap_or("?"),
             sm.reacquisition.attempts
         );

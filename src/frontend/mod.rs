@@ -18,6 +18,16 @@ pub mod tracks;
 
 use thiserror::Error;
 
+/// How a start's error begins when the first image itself gives fewer than
+/// [`BLIND_KEYPOINTS`] keypoints where it has depth: a covered lens, a black, uniform or too dark
+/// image, or no surface in the depth range. The hint is then to check the camera, not to move
+/// it (the views sharing too little of the scene is another error).
+pub const BLIND_START: &str = "the initial image shows nothing to match";
+
+/// Fewer keypoints than this in the first image (where it has depth, every detector together)
+/// is a camera that sees nothing ([`BLIND_START`]).
+pub const BLIND_KEYPOINTS: usize = 10;
+
 /// Errors of the front end.
 #[derive(Debug, Error)]
 pub enum FrontendError {

@@ -162,6 +162,11 @@ pub fn summary_text(s: &serde_json::Value) -> String {
         )
     };
     t.push_str(&format!("run:              {outcome}\n"));
+    if let Some(e) = s["initial_match_error"].as_str() {
+        t.push_str(&format!(
+            "first frame:      did not match the target (held, zero twist): {e}\n"
+        ));
+    }
     t.push_str(&format!(
         "frames:           {} from {}, {:.1} s wall time\n",
         u("frames"),

@@ -190,6 +190,7 @@ pub(crate) mod bridge {
             mask: &[u8],
         ) -> Result<Vec<Match>>;
         fn reference_keypoints(self: &KeypointMatcher) -> Result<Vec<Keypoint>>;
+        fn last_query_keypoints(self: &KeypointMatcher) -> u32;
 
         // 2. vpKltOpencv
         type KltTracker;

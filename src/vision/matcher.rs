@@ -208,6 +208,13 @@ impl KeypointMatcher {
         )?)
     }
 
+    /// How many keypoints the last [`match_image`](Self::match_image) image gave (detected
+    /// within its mask and described), matched or not; 0 before the first. Few of them means
+    /// the image itself shows nothing to match (no texture, a covered lens, too dark).
+    pub fn last_query_keypoints(&self) -> u32 {
+        self.inner.last_query_keypoints()
+    }
+
     /// The reference keypoints, `id` = index (= [`Match::train_index`]).
     pub fn reference_keypoints(&self) -> Result<Vec<Keypoint>, VisionError> {
         Ok(self.inner.reference_keypoints()?)

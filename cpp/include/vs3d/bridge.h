@@ -45,6 +45,9 @@ public:
   rust::Vec<Match> match_image(rust::Slice<const std::uint8_t> grey, std::uint32_t width, std::uint32_t height,
                                std::uint32_t stride, rust::Slice<const std::uint8_t> mask);
   rust::Vec<Keypoint> reference_keypoints() const;
+  // The keypoints detected (within the mask) and described in the last match_image() image
+  // (0 before the first), whether or not they matched.
+  std::uint32_t last_query_keypoints() const;
 
   struct Impl;
 

@@ -405,7 +405,22 @@ impl VisualTracker {
         let mask = depth0.detection_mask(self.half as u32);
         let (n_matches, pairs) = self.pairs(grey0, depth0, &mask, &BTreeSet::new())?;
         if n_matches == 0 {
-            return Err(FrontendError::Matching("no keypoint matches between the target and the initial image: the views share too little of the scene; use a smaller displacement".into()));
+            // Too few keypoints to match in the image itself (where it has depth): the camera
+            // sees nothing, so moving it is not the cure; else the views share too little.
+            let detected: u32 = self
+                .matchers
+                .iter()
+                .map(|(m, _)| m.last_query_keypoints())
+                .sum();
+            if (detected as usize) < super::BLIND_KEYPOINTS {
+                let with_depth = mask.iter().filter(|&&b| b != 0).count() as f64;
+                return Err(FrontendError::Matching(format!(
+                    "{} ({detected} keypoints detected where it has depth, {:.0} % of the image): no texture there, a covered lens or too dark an image; check the camera",
+                    super::BLIND_START,
+                    100.0 * with_depth / mask.len().max(1) as f64
+                )));
+            }
+            return Err(FrontendError::Matching(format!("no keypoint matches between the target and the initial image ({detected} keypoints detected in it): the views share too little of the scene; use a smaller displacement")));
         }
         let with_depth = pairs.cur.len();
         let cons = ransac_rigid(
