@@ -660,45 +660,40 @@ fn huge_scene_up_vector_gave_a_degenerate_view() {
 fn out_of_range_max_keypoints_is_refused() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("out");
-    let seq = repo(REPO_SEQ);
-    let source = format!("dataset:{}", seq.display());
-    let run = |args: &[&std::ffi::OsStr]| {
-        Command::cargo_bin("vs3d")
+    let seq = repo(REPO_SEQ).display().to_string();
+    let source = format!("dataset:{seq}");
+    let words = |w: &[&str]| w.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let replay = |target: &str| words(&["replay", target]);
+    let live = |target: &str| words(&["live", "servo", "--source", &source, "--target", target]);
+    // `cmd`, then `more`, then --out.
+    let run = |cmd: &[String], more: &[&str]| {
+        let o = Command::cargo_bin("vs3d")
             .unwrap()
-            .args(args)
+            .args(cmd)
+            .args(more)
+            .arg("--out")
+            .arg(&out)
             .timeout(Duration::from_secs(120))
             .output()
-            .unwrap()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        (o.status.code(), err)
     };
+    let flag_cmds = [
+        words(&["simulate", "--duration", "0.1", "--keyframes", "0"]),
+        words(&["record", "--duration", "0.1"]),
+        replay(&seq),
+        live(&seq),
+    ];
     for value in ["0", "100001", "600000000", "4294967295", "99999999999"] {
-        let value = std::ffi::OsStr::new(value);
-        let flag = [
-            "--max-keypoints".as_ref(),
-            value,
-            "--out".as_ref(),
-            out.as_os_str(),
-        ];
-        let sim = ["simulate", "--duration", "0.1", "--keyframes", "0"].map(std::ffi::OsStr::new);
-        let rec = ["record", "--duration", "0.1"].map(std::ffi::OsStr::new);
-        let replay = ["replay".as_ref(), seq.as_os_str()];
-        let live = [
-            "live".as_ref(),
-            "servo".as_ref(),
-            "--source".as_ref(),
-            source.as_ref(),
-            "--target".as_ref(),
-            seq.as_os_str(),
-        ];
-        for cmd in [&sim[..], &rec[..], &replay[..], &live[..]] {
-            let o = run(&[cmd, &flag[..]].concat());
-            let what = format!("{cmd:?} --max-keypoints {value:?}");
-            let err = String::from_utf8_lossy(&o.stderr);
-            assert_eq!(o.status.code(), Some(2), "{what}: {err}");
+        for cmd in &flag_cmds {
+            let (code, err) = run(cmd, &["--max-keypoints", value]);
+            let what = format!("{cmd:?} --max-keypoints {value}");
+            assert_eq!(code, Some(2), "{what}: {err}");
             assert!(
                 err.contains(&format!(
-                    "error: invalid value '{}' for '--max-keypoints <MAX_KEYPOINTS>': must be a \
-                     whole number from 1 to 100000 (keypoints kept per image)",
-                    value.to_string_lossy()
+                    "error: invalid value '{value}' for '--max-keypoints <MAX_KEYPOINTS>': must \
+                     be a whole number from 1 to 100000 (keypoints kept per image)"
                 )),
                 "{what}: {err}"
             );
@@ -706,24 +701,24 @@ fn out_of_range_max_keypoints_is_refused() {
         }
     }
     // The bound itself is accepted.
-    let o = run(&[
-        "replay".as_ref(),
-        seq.as_os_str(),
-        "--max-keypoints".as_ref(),
-        "100000".as_ref(),
-        "--last-frame".as_ref(),
-        "1".as_ref(),
-        "--no-plots".as_ref(),
-        "--out".as_ref(),
-        out.as_os_str(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (code, err) = run(
+        &replay(&seq),
+        &[
+            "--max-keypoints",
+            "100000",
+            "--last-frame",
+            "1",
+            "--no-plots",
+        ],
+    );
+    assert_eq!(code, Some(0), "{err}");
     std::fs::remove_dir_all(&out).unwrap();
     // A recording's value: replay and live servo (the target recording's settings).
     let bad = d.path().join("seq");
     std::fs::create_dir_all(&bad).unwrap();
     let mut m = small_sequence(&bad, 2, false);
     let manifest = bad.join("sequence.json");
+    let bad = bad.display().to_string();
     for value in [
         serde_json::json!(0),
         serde_json::json!(100001),
@@ -731,20 +726,10 @@ fn out_of_range_max_keypoints_is_refused() {
     ] {
         m["recording"] = serde_json::json!({ "max_keypoints": value });
         std::fs::write(&manifest, m.to_string()).unwrap();
-        let replay = ["replay".as_ref(), bad.as_os_str()];
-        let live = [
-            "live".as_ref(),
-            "servo".as_ref(),
-            "--source".as_ref(),
-            source.as_ref(),
-            "--target".as_ref(),
-            bad.as_os_str(),
-        ];
-        for cmd in [&replay[..], &live[..]] {
-            let o = run(&[cmd, &["--out".as_ref(), out.as_os_str()][..]].concat());
+        for cmd in [replay(&bad), live(&bad)] {
+            let (code, err) = run(&cmd, &[]);
             let what = format!("{cmd:?} with recording.max_keypoints = {value}");
-            let err = String::from_utf8_lossy(&o.stderr);
-            assert_eq!(o.status.code(), Some(1), "{what}: {err}");
+            assert_eq!(code, Some(1), "{what}: {err}");
             assert!(
                 err.contains(&format!(
                     "error: {}: recording setting 'max_keypoints' must be a whole number from 1 \
