@@ -9,7 +9,7 @@
 
 mod common;
 
-use common::twist;
+use common::{receive_one, twist, udp_robot};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::net::UdpSocket;
@@ -55,21 +55,6 @@ fn long_recording() -> &'static Path {
     p
 }
 
-/// A loopback robot.
-fn robot() -> (UdpSocket, String) {
-    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let spec = format!("udp:127.0.0.1:{}", rx.local_addr().unwrap().port());
-    (rx, spec)
-}
-
-fn recv(rx: &UdpSocket, timeout: Duration) -> Option<Value> {
-    rx.set_read_timeout(Some(timeout)).unwrap();
-    let mut buf = [0u8; 4096];
-    let (n, from) = rx.recv_from(&mut buf).ok()?;
-    assert!(from.ip().is_loopback());
-    Some(serde_json::from_slice(&buf[..n]).expect("a JSON datagram"))
-}
-
 fn wait(child: &mut std::process::Child, limit: Duration) -> ExitStatus {
     let t0 = Instant::now();
     loop {
@@ -102,7 +87,7 @@ fn interrupt(mut cmd: Command, rx: &UdpSocket, sig: i32) -> Interrupted {
     let mut msgs = Vec::new();
     let t0 = Instant::now();
     loop {
-        let m = recv(rx, Duration::from_secs(120)).expect("a command before the signal");
+        let m = receive_one(rx, Duration::from_secs(120)).expect("a command before the signal");
         let moving = twist(&m).iter().any(|x| *x != 0.0);
         msgs.push(m);
         if moving {
@@ -112,7 +97,7 @@ fn interrupt(mut cmd: Command, rx: &UdpSocket, sig: i32) -> Interrupted {
     }
     assert_eq!(unsafe { kill(child.id() as i32, sig) }, 0);
     let status = wait(&mut child, Duration::from_secs(60));
-    while let Some(m) = recv(rx, Duration::from_millis(500)) {
+    while let Some(m) = receive_one(rx, Duration::from_millis(500)) {
         msgs.push(m);
         assert!(msgs.len() < 10_000);
     }
@@ -163,7 +148,7 @@ fn live_servo_stops_with_a_zero_twist_on_int_term_hup_and_quit() {
         (SIGHUP, "SIGHUP"),
         (SIGQUIT, "SIGQUIT"),
     ] {
-        let (rx, spec) = robot();
+        let (rx, spec) = udp_robot();
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("out");
         let mut c = live_servo(rec, &spec);
@@ -198,7 +183,7 @@ fn simulate_stops_its_stream_with_a_zero_twist_on_int_term_hup_and_quit() {
         (SIGHUP, "SIGHUP"),
         (SIGQUIT, "SIGQUIT"),
     ] {
-        let (rx, spec) = robot();
+        let (rx, spec) = udp_robot();
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("sim");
         let mut c = Command::new(bin());
@@ -221,7 +206,7 @@ fn simulate_stops_its_stream_with_a_zero_twist_on_int_term_hup_and_quit() {
 
 #[test]
 fn simulate_vision_mode_stops_with_a_zero_twist_on_sigterm() {
-    let (rx, spec) = robot();
+    let (rx, spec) = udp_robot();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("sim");
     let mut c = Command::new(bin());
@@ -255,7 +240,7 @@ fn bad_klt_settings_are_refused_before_the_first_command() {
         ["--klt-levels=-1", "--klt-window=15"],
     ] {
         let flag = bad[0].split('=').next().unwrap();
-        let (rx, spec) = robot();
+        let (rx, spec) = udp_robot();
         let o = live_servo(&s, &spec)
             .args(["--target-frame", "9"])
             .args(bad)
@@ -265,11 +250,11 @@ fn bad_klt_settings_are_refused_before_the_first_command() {
         assert_eq!(o.status.code(), Some(1), "{bad:?}: {err}");
         assert!(err.contains(flag), "{bad:?}: {err}");
         assert!(
-            recv(&rx, Duration::from_millis(300)).is_none(),
+            receive_one(&rx, Duration::from_millis(300)).is_none(),
             "{bad:?}: a command went out"
         );
         // simulate refuses them the same way, before its robot output opens.
-        let (rx, spec) = robot();
+        let (rx, spec) = udp_robot();
         let o = Command::new(bin())
             .args(["simulate", "--duration", "1", "--robot", &spec])
             .args(bad)
@@ -278,7 +263,7 @@ fn bad_klt_settings_are_refused_before_the_first_command() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "simulate {bad:?}: {err}");
         assert!(err.contains(flag), "simulate {bad:?}: {err}");
-        assert!(recv(&rx, Duration::from_millis(300)).is_none());
+        assert!(receive_one(&rx, Duration::from_millis(300)).is_none());
     }
 }
 
@@ -314,7 +299,7 @@ fn a_closed_command_stream_is_a_clear_stop() {
 #[test]
 fn a_closed_stdout_still_ends_the_robot_stream_with_a_zero() {
     let s = seq("vision-178deg");
-    let (rx, spec) = robot();
+    let (rx, spec) = udp_robot();
     let mut child = live_servo(&s, &spec)
         .args(["--target-frame", "9"])
         .stdout(Stdio::piped())
@@ -326,7 +311,7 @@ fn a_closed_stdout_still_ends_the_robot_stream_with_a_zero() {
     let mut err = String::new();
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
     let mut msgs = Vec::new();
-    while let Some(m) = recv(&rx, Duration::from_millis(500)) {
+    while let Some(m) = receive_one(&rx, Duration::from_millis(500)) {
         msgs.push(m);
         assert!(msgs.len() < 1000);
     }
@@ -416,7 +401,7 @@ fn live_outputs_refuse_what_would_mislead() {
     let src = dir.path().join("src");
     common::copy_dir(&seq("vision-178deg"), &src);
     let before = std::fs::read(src.join("sequence.json")).unwrap();
-    let (rx, spec) = robot();
+    let (rx, spec) = udp_robot();
     let o = live_servo(&src, &spec)
         .args(["--target-frame", "9", "--record"])
         .arg(&src)
@@ -428,7 +413,7 @@ fn live_outputs_refuse_what_would_mislead() {
         err.contains("--record") && err.contains("overwrite"),
         "{err}"
     );
-    assert!(recv(&rx, Duration::from_millis(300)).is_none());
+    assert!(receive_one(&rx, Duration::from_millis(300)).is_none());
     assert_eq!(std::fs::read(src.join("sequence.json")).unwrap(), before);
 
     let o = live_servo(&src, "none")

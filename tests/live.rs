@@ -8,9 +8,8 @@
 mod common;
 
 use assert_cmd::Command;
-use common::{receive_all, twist};
+use common::{receive_all, receive_one, run_with_udp_robot, twist, udp_robot};
 use serde_json::Value;
-use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -51,15 +50,13 @@ fn servo_on_a_recording_streams_safe_twists_over_udp() {
     let s = seq("vision-178deg");
     let target = dir.path().join("target");
     capture(&s, 9, &target);
-    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let port = rx.local_addr().unwrap().port();
     let out = dir.path().join("out");
     let rec = dir.path().join("rec");
-    let child = std::thread::spawn({
+    let (o, msgs) = run_with_udp_robot(100, {
         let (s, target, out, rec) = (s.clone(), target.clone(), out.clone(), rec.clone());
-        move || {
+        move |robot| {
             assert_cmd::Command::from_std(servo(&s, &target))
-                .args(["--robot", &format!("udp:127.0.0.1:{port}")])
+                .args(["--robot", robot])
                 .args(["--max-linear", "0.005", "--max-angular", "0.3"])
                 // Frames here take longer than 100 ms when the machine is loaded (tests run
                 // in parallel); the watchdog has its own test.
@@ -73,8 +70,6 @@ fn servo_on_a_recording_streams_safe_twists_over_udp() {
                 .unwrap()
         }
     });
-    let msgs = receive_all(&rx, 100);
-    let o = child.join().unwrap();
     assert_eq!(
         o.status.code(),
         Some(0),
@@ -191,19 +186,15 @@ fn sigint_stops_with_a_zero_twist() {
     let s = seq("occlusion-hold-recover");
     let target = dir.path().join("target");
     capture(&s, 15, &target);
-    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let port = rx.local_addr().unwrap().port();
+    let (rx, robot) = udp_robot();
     let mut child = servo(&s, &target)
-        .args(["--robot", &format!("udp:127.0.0.1:{port}"), "--realtime"])
+        .args(["--robot", &robot, "--realtime"])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    rx.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
-    let mut buf = [0u8; 4096];
     // The first command arrives after the initial matching; then interrupt.
-    let (n, _) = rx.recv_from(&mut buf).expect("a first datagram");
-    let first: Value = serde_json::from_slice(&buf[..n]).unwrap();
+    let first = receive_one(&rx, Duration::from_secs(60)).expect("a first datagram");
     assert_eq!(first["seq"], 0);
     let pid = child.id() as i32;
     assert_eq!(unsafe { libc_kill(pid, 2) }, 0);
@@ -398,12 +389,10 @@ fn bad_live_input_is_a_clear_error() {
 #[test]
 fn simulate_streams_its_trajectory_to_a_udp_robot() {
     let dir = tempfile::tempdir().unwrap();
-    let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let port = rx.local_addr().unwrap().port();
     let out = dir.path().join("sim");
-    let child = std::thread::spawn({
+    let (o, msgs) = run_with_udp_robot(1000, {
         let out = out.clone();
-        move || {
+        move |robot| {
             vs3d()
                 .args([
                     "simulate",
@@ -413,12 +402,7 @@ fn simulate_streams_its_trajectory_to_a_udp_robot() {
                     "0",
                     "--no-plots",
                 ])
-                .args([
-                    "--robot",
-                    &format!("udp:127.0.0.1:{port}"),
-                    "--watchdog-ms",
-                    "5000",
-                ])
+                .args(["--robot", robot, "--watchdog-ms", "5000"])
                 .arg("--out")
                 .arg(&out)
                 .timeout(Duration::from_secs(300))
@@ -426,8 +410,6 @@ fn simulate_streams_its_trajectory_to_a_udp_robot() {
                 .unwrap()
         }
     });
-    let msgs = receive_all(&rx, 1000);
-    let o = child.join().unwrap();
     assert_eq!(
         o.status.code(),
         Some(0),

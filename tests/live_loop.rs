@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{receive_all, twist};
+use common::{receive_all, receive_one, twist, udp_robot};
 use std::path::Path;
 use std::time::Duration;
 
@@ -27,8 +27,7 @@ fn vs3d() -> assert_cmd::Command {
 fn a_looped_recording_streams_increasing_frames_and_stamps_across_the_wrap() {
     let dir = tempfile::tempdir().unwrap();
     let seq = root().join(SEQ);
-    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let port = rx.local_addr().unwrap().port();
+    let (rx, robot) = udp_robot();
     let out = dir.path().join("out");
     let o = vs3d()
         .args(["live", "servo", "--loop", "--source"])
@@ -43,12 +42,7 @@ fn a_looped_recording_streams_increasing_frames_and_stamps_across_the_wrap() {
             "--watchdog-ms",
             "5000",
         ])
-        .args([
-            "--robot",
-            &format!("udp:127.0.0.1:{port}"),
-            "--json",
-            "--out",
-        ])
+        .args(["--robot", &robot, "--json", "--out"])
         .arg(&out)
         .output()
         .unwrap();
@@ -112,16 +106,13 @@ fn a_looped_recording_streams_increasing_frames_and_stamps_across_the_wrap() {
 #[test]
 fn loop_needs_a_dataset_source() {
     let seq = root().join(SEQ);
-    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    rx.set_read_timeout(Some(Duration::from_millis(300)))
-        .unwrap();
-    let port = rx.local_addr().unwrap().port();
+    let (rx, robot) = udp_robot();
     let o = vs3d()
         .args(["live", "servo", "--loop", "--source", "playback:x.bag"])
         .arg("--target")
         .arg(&seq)
         .args(["--target-frame", "9"])
-        .args(["--robot", &format!("udp:127.0.0.1:{port}")])
+        .args(["--robot", &robot])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
@@ -133,6 +124,8 @@ fn loop_needs_a_dataset_source() {
         "{err}"
     );
     // Checked before the robot output opens: nothing at all is sent.
-    let mut buf = [0u8; 256];
-    assert!(rx.recv_from(&mut buf).is_err(), "a datagram was sent");
+    assert!(
+        receive_one(&rx, Duration::from_millis(300)).is_none(),
+        "a datagram was sent"
+    );
 }

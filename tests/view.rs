@@ -5,6 +5,9 @@
 //! exit 0; without a display `--view` is a clear error. Needs Xvfb, xdotool and ImageMagick's
 //! `import` (installed by scripts/setup). No network: Xvfb listens on a local socket only.
 
+mod common;
+
+use common::{receive_one, udp_robot};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -235,20 +238,6 @@ fn view_without_a_display_is_a_clear_error() {
     assert!(!err.contains("panicked"), "{err}");
 }
 
-/// A loopback robot: its socket and `--robot` spec.
-fn udp_robot() -> (std::net::UdpSocket, String) {
-    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let spec = format!("udp:127.0.0.1:{}", rx.local_addr().unwrap().port());
-    (rx, spec)
-}
-
-fn datagram(rx: &std::net::UdpSocket, timeout: Duration) -> Option<serde_json::Value> {
-    rx.set_read_timeout(Some(timeout)).unwrap();
-    let mut buf = [0u8; 4096];
-    let (n, _) = rx.recv_from(&mut buf).ok()?;
-    Some(serde_json::from_slice(&buf[..n]).unwrap())
-}
-
 fn is_zero(m: &serde_json::Value) -> bool {
     m["twist"]
         .as_array()
@@ -290,7 +279,7 @@ fn view_display_killed_mid_run_ends_with_a_zero_twist() {
         .unwrap();
     let mut msgs = Vec::new();
     loop {
-        let m = datagram(&rx, Duration::from_secs(60)).expect("a command");
+        let m = receive_one(&rx, Duration::from_secs(60)).expect("a command");
         let moving = !is_zero(&m);
         msgs.push(m);
         if moving && msgs.len() >= 5 {
@@ -311,7 +300,7 @@ fn view_display_killed_mid_run_ends_with_a_zero_twist() {
         );
         std::thread::sleep(Duration::from_millis(20));
     };
-    while let Some(m) = datagram(&rx, Duration::from_millis(500)) {
+    while let Some(m) = receive_one(&rx, Duration::from_millis(500)) {
         msgs.push(m);
         assert!(msgs.len() < 1000);
     }
@@ -368,7 +357,7 @@ fn view_on_a_display_nobody_serves_is_an_error_before_any_command() {
     );
     assert!(!err.contains("panicked"), "{err}");
     assert!(
-        datagram(&rx, Duration::from_millis(300)).is_none(),
+        receive_one(&rx, Duration::from_millis(300)).is_none(),
         "a command went out"
     );
 }

@@ -145,19 +145,34 @@ pub fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
     }
 }
 
+/// A loopback robot (`--robot udp:…`): the socket that receives its datagrams and the spec.
+pub fn udp_robot() -> (std::net::UdpSocket, String) {
+    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let spec = format!("udp:127.0.0.1:{}", rx.local_addr().unwrap().port());
+    (rx, spec)
+}
+
+/// The robot output's next datagram on a loopback socket, parsed (it must come from loopback
+/// and be JSON); `None` when none came within `timeout`.
+pub fn receive_one(
+    rx: &std::net::UdpSocket,
+    timeout: std::time::Duration,
+) -> Option<serde_json::Value> {
+    rx.set_read_timeout(Some(timeout)).unwrap();
+    let mut buf = [0u8; 4096];
+    let (n, from) = rx.recv_from(&mut buf).ok()?;
+    assert!(from.ip().is_loopback());
+    Some(serde_json::from_slice(&buf[..n]).expect("a JSON datagram"))
+}
+
 /// The robot output's datagrams on a loopback socket (tests of `vs3d live`).
 /// Every datagram until the final `stopped` one (at most `max`, 5 s timeout each).
 pub fn receive_all(rx: &std::net::UdpSocket, max: usize) -> Vec<serde_json::Value> {
-    rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
-        .unwrap();
-    let mut buf = [0u8; 4096];
     let mut out = Vec::new();
     while out.len() < max {
-        let Ok((n, from)) = rx.recv_from(&mut buf) else {
+        let Some(v) = receive_one(rx, std::time::Duration::from_secs(5)) else {
             break;
         };
-        assert!(from.ip().is_loopback());
-        let v: serde_json::Value = serde_json::from_slice(&buf[..n]).expect("a JSON datagram");
         let stop = v["state"] == "stopped";
         out.push(v);
         if stop {
@@ -165,6 +180,18 @@ pub fn receive_all(rx: &std::net::UdpSocket, max: usize) -> Vec<serde_json::Valu
         }
     }
     out
+}
+
+/// Run `cmd` on a thread, given a loopback robot's `--robot` spec, while this thread receives
+/// the robot output ([`receive_all`], at most `max`): the command's output and the datagrams.
+pub fn run_with_udp_robot(
+    max: usize,
+    cmd: impl FnOnce(&str) -> std::process::Output + Send + 'static,
+) -> (std::process::Output, Vec<serde_json::Value>) {
+    let (rx, spec) = udp_robot();
+    let child = std::thread::spawn(move || cmd(&spec));
+    let msgs = receive_all(&rx, max);
+    (child.join().unwrap(), msgs)
 }
 
 /// The `twist` array of a robot-output message (UDP/stdout JSON, or the ROS 2 echo's line).
