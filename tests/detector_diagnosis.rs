@@ -14,14 +14,15 @@
 //!   pixel carried by the true motion), of the tracks dropped in that frame, by reason, and of
 //!   the features a re-acquisition added.
 
+mod common;
+
 use nalgebra::Vector3;
 use vs3d::camera::Intrinsics;
 use vs3d::depth_image::DepthImage;
 use vs3d::frontend::ransac::RIGID_INLIER_M;
 use vs3d::geometry::{rotation_from_axis_angle, Rigid};
-use vs3d::sim::vision::{run_vision, VisionConfig};
-use vs3d::sim::{Pivot, SimConfig};
-use vs3d::vision::{GreyImage, KeypointMatcher, KltParams, MatcherConfig, SceneRenderer};
+use vs3d::sim::vision::run_vision;
+use vs3d::vision::{GreyImage, KeypointMatcher, MatcherConfig, SceneRenderer};
 
 fn quantiles(mut x: Vec<f64>) -> String {
     if x.is_empty() {
@@ -184,45 +185,7 @@ fn closed_loop(name: &str) {
     let k = Intrinsics::d435i();
     let renderer = SceneRenderer::table_top().unwrap();
     let world_from_des = SceneRenderer::table_top_view().unwrap().to_rigid();
-    let mut matcher = matcher_of(name);
-    matcher.max_features = 500;
-    let cfg = VisionConfig {
-        base: SimConfig {
-            camera: k,
-            law: vs3d::control::Law::paper(0.2),
-            dt: 0.0333333333333,
-            duration: 60.0,
-            ignore_fov: false,
-            fov_guard: false,
-            fov_blend_s: 0.0,
-            margin_px: 0.0,
-            saturation: vs3d::control::Saturation::new(1.0, 90f64.to_radians()).unwrap(),
-            noise: None,
-            stop_when_converged: false,
-            record_tracks: false,
-        },
-        matcher,
-        tracking: vs3d::frontend::tracker::TrackingConfig {
-            klt: KltParams {
-                window_size: 15,
-                pyramid_levels: 3,
-                ..KltParams::default()
-            },
-            fb_gate_px: Some(1.0),
-            ransac_threshold: RIGID_INLIER_M,
-            consistency: Some(0.005),
-            border_px: 8.0,
-            reacquire: Some(Default::default()),
-            anchor_every: 1,
-        },
-        depth_noise_seed: None,
-        faults: Default::default(),
-        axis: Vector3::z(),
-        angle: 178f64.to_radians(),
-        translation: Vector3::new(0.0, 0.0, -0.12),
-        pivot: Pivot::Camera,
-        reacquire_timeout: 5.0,
-    };
+    let cfg = common::main_job_config(matcher_of(name));
     let mut depth_t: Option<DepthImage> = None;
     let mut prev: std::collections::BTreeMap<u64, (f64, f64, f64)> = Default::default();
     let (mut live_err, mut incons_err, mut other_drop_err, mut added_err) =

@@ -6,63 +6,25 @@
 //! distribution. Slow (a full 60 s run): `cargo test --release --test drop_diagnosis --
 //! --ignored --nocapture`.
 
-use nalgebra::Vector3;
-use vs3d::camera::Intrinsics;
-use vs3d::control::Saturation;
+mod common;
+
 use vs3d::depth_image::DepthImage;
-use vs3d::frontend::ransac::RIGID_INLIER_M;
-use vs3d::frontend::tracker::TrackingConfig;
 use vs3d::geometry::Rigid;
 use vs3d::sim::vision::{run_vision, VisionConfig};
-use vs3d::sim::{Pivot, SimConfig};
-use vs3d::vision::{KltParams, MatcherConfig, SceneRenderer};
+use vs3d::vision::{MatcherConfig, SceneRenderer};
 
 /// A frame's camera pose and the `(id, u, v)` of the features the check kept.
 type KeptFrame = (Rigid, Vec<(u64, f64, f64)>);
 
-/// The `simulate` defaults (src/cli/common.rs).
+/// The main job (tests/common, `main_job_config`) with SIFT and the tracks matched once.
 fn paper_config(noise: Option<u64>) -> VisionConfig {
-    let mut matcher = MatcherConfig::sift();
-    matcher.ratio = 0.85;
-    matcher.max_features = 500;
-    VisionConfig {
-        base: SimConfig {
-            camera: Intrinsics::d435i(),
-            law: vs3d::control::Law::paper(0.2),
-            dt: 0.0333333333333,
-            duration: 60.0,
-            ignore_fov: false,
-            fov_guard: false,
-            fov_blend_s: 0.0,
-            margin_px: 0.0,
-            saturation: Saturation::new(1.0, 90f64.to_radians()).unwrap(),
-            noise: None,
-            stop_when_converged: false,
-            record_tracks: true,
-        },
-        matcher,
-        tracking: TrackingConfig {
-            klt: KltParams {
-                window_size: 15,
-                pyramid_levels: 3,
-                ..KltParams::default()
-            },
-            fb_gate_px: Some(1.0),
-            ransac_threshold: RIGID_INLIER_M,
-            consistency: Some(0.005),
-            border_px: 8.0,
-            // The diagnosis is of the tracks matched once (the paper's scheme).
-            reacquire: None,
-            anchor_every: 1,
-        },
-        depth_noise_seed: noise,
-        faults: Default::default(),
-        axis: Vector3::z(),
-        angle: 178f64.to_radians(),
-        translation: Vector3::new(0.0, 0.0, -0.12),
-        pivot: Pivot::Camera,
-        reacquire_timeout: 0.0,
-    }
+    let mut cfg = common::main_job_config(MatcherConfig::sift());
+    cfg.base.record_tracks = true;
+    // The diagnosis is of the tracks matched once (the paper's scheme).
+    cfg.tracking.reacquire = None;
+    cfg.reacquire_timeout = 0.0;
+    cfg.depth_noise_seed = noise;
+    cfg
 }
 
 struct Drop {

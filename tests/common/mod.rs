@@ -255,3 +255,53 @@ pub fn csv_table(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
         .collect();
     (header, rows)
 }
+
+/// The paper's main job as the ground-truth diagnoses run it (tests/drop_diagnosis.rs,
+/// tests/detector_diagnosis.rs): 178° about z, p = (0, 0, −0.12) m, 60 s at λ = 0.2 in the
+/// rendered table-top, `simulate`'s front-end settings (ratio 0.85, 500 keypoints, KLT 15 px /
+/// 3 levels, 1 px forward–backward gate, 5 mm RANSAC and consistency, 8 px border) with
+/// `matcher`, re-acquisition on (`--reacquire-timeout 5`), no depth noise, no tracks recorded.
+pub fn main_job_config(
+    mut matcher: vs3d::vision::MatcherConfig,
+) -> vs3d::sim::vision::VisionConfig {
+    use vs3d::frontend::ransac::RIGID_INLIER_M;
+    matcher.ratio = 0.85;
+    matcher.max_features = 500;
+    vs3d::sim::vision::VisionConfig {
+        base: vs3d::sim::SimConfig {
+            camera: Intrinsics::d435i(),
+            law: vs3d::control::Law::paper(0.2),
+            dt: 0.0333333333333,
+            duration: 60.0,
+            ignore_fov: false,
+            fov_guard: false,
+            fov_blend_s: 0.0,
+            margin_px: 0.0,
+            saturation: vs3d::control::Saturation::new(1.0, 90f64.to_radians()).unwrap(),
+            noise: None,
+            stop_when_converged: false,
+            record_tracks: false,
+        },
+        matcher,
+        tracking: vs3d::frontend::tracker::TrackingConfig {
+            klt: vs3d::vision::KltParams {
+                window_size: 15,
+                pyramid_levels: 3,
+                ..vs3d::vision::KltParams::default()
+            },
+            fb_gate_px: Some(1.0),
+            ransac_threshold: RIGID_INLIER_M,
+            consistency: Some(0.005),
+            border_px: 8.0,
+            reacquire: Some(Default::default()),
+            anchor_every: 1,
+        },
+        depth_noise_seed: None,
+        faults: Default::default(),
+        axis: Vector3::z(),
+        angle: 178f64.to_radians(),
+        translation: Vector3::new(0.0, 0.0, -0.12),
+        pivot: vs3d::sim::Pivot::Camera,
+        reacquire_timeout: 5.0,
+    }
+}
