@@ -28,15 +28,14 @@ fn bridge_objects_work_after_moving_to_another_thread() {
         ref_pose,
         reference,
     } = table_top_reference();
-    let cur_pose = moved(
+    let (_, current) = render_moved(
+        &scene,
+        &k,
         &ref_pose,
         Vector3::new(0.0, 0.0, 1.0),
         2f64.to_radians(),
         Vector3::new(0.01, 0.0, 0.0),
     );
-    let current = scene
-        .render(&k, &cam_from_world(&cur_pose))
-        .expect("render current");
     let (ref_grey, cur_grey) = (reference.grey.clone(), current.grey.clone());
     let (w, h) = (reference.width, reference.height);
 

@@ -20,15 +20,14 @@ fn geometric_inliers(config: &MatcherConfig) -> (usize, usize) {
         ref_pose,
         reference,
     } = table_top_reference();
-    let cur_pose = moved(
+    let (cur_pose, current) = render_moved(
+        &scene,
+        &k,
         &ref_pose,
         Vector3::new(0.2, -0.3, 1.0),
         6f64.to_radians(),
         Vector3::new(0.03, -0.02, 0.04),
     );
-    let current = scene
-        .render(&k, &cam_from_world(&cur_pose))
-        .expect("render current");
     let mut m = KeypointMatcher::new(config).expect("vpKeyPoint");
     let n_ref = m
         .build_reference(&reference.grey_image().expect("img"))
@@ -171,13 +170,15 @@ fn klt_tracks_a_small_motion_with_stable_ids() {
     let mut pose = ref_pose;
     let mut frames = vec![(ref_pose, reference)];
     for _ in 0..3 {
-        pose = moved(
+        let (next, f) = render_moved(
+            &scene,
+            &k,
             &pose,
             Vector3::new(0.1, 0.3, 1.0),
             0.4f64.to_radians(),
             Vector3::new(0.004, -0.002, 0.003),
         );
-        let f = scene.render(&k, &cam_from_world(&pose)).expect("render");
+        pose = next;
         frames.push((pose, f));
     }
     let mut previous: Vec<Keypoint> = start.clone();
@@ -249,13 +250,14 @@ fn klt_forward_backward_gate_and_seeded_points() {
         ),
         "duplicate id accepted"
     );
-    let pose = moved(
+    let (_, f) = render_moved(
+        &scene,
+        &k,
         &ref_pose,
         Vector3::z(),
         0.5f64.to_radians(),
         Vector3::new(0.003, 0.0, 0.0),
     );
-    let f = scene.render(&k, &cam_from_world(&pose)).expect("render");
     let kept = klt
         .track_forward_backward(&f.grey_image().expect("img"), 0.5)
         .expect("fb");
@@ -277,6 +279,21 @@ fn klt_forward_backward_gate_and_seeded_points() {
     ));
 }
 
+/// The KLT settings of the comparisons with the full calls below (15 px window, up to 200
+/// corners 10 px apart) and the corners they detect on `img` (more than 100).
+fn klt_corners(img: &GreyImage<'_>) -> (KltParams, Vec<Keypoint>) {
+    let params = KltParams {
+        window_size: 15,
+        max_features: 200,
+        min_distance: 10.0,
+        ..KltParams::default()
+    };
+    let mut probe = KltTracker::new(&params).expect("klt");
+    let start: Vec<Keypoint> = probe.init_detect(img).expect("detect");
+    assert!(start.len() > 100, "only {} corners", start.len());
+    (params, start)
+}
+
 /// vs3d's KLT builds one pyramid per image and shares it between the forward pass, the backward
 /// pass and the next frame; `vpKltOpencv::track` rebuilds both pyramids on every call. The tracks
 /// must be bit-identical to a plain `vpKltOpencv` (the C++ loop of the benchmarks) over a
@@ -292,17 +309,7 @@ fn shared_pyramid_klt_is_bit_identical_to_plain_vpkltopencv() {
         ref_pose,
         reference,
     } = table_top_reference();
-    let params = KltParams {
-        window_size: 15,
-        max_features: 200,
-        min_distance: 10.0,
-        ..KltParams::default()
-    };
-    let mut probe = KltTracker::new(&params).expect("klt");
-    let start: Vec<Keypoint> = probe
-        .init_detect(&reference.grey_image().expect("img"))
-        .expect("detect");
-    assert!(start.len() > 100, "only {} corners", start.len());
+    let (params, start) = klt_corners(&reference.grey_image().expect("img"));
     let rule = BenchDepthRule {
         min_depth: MIN_DEPTH,
         max_depth: MAX_DEPTH,
@@ -319,13 +326,15 @@ fn shared_pyramid_klt_is_bit_identical_to_plain_vpkltopencv() {
         .expect("init");
     let mut pose = ref_pose;
     for frame in 1..=8 {
-        pose = moved(
+        let (next, f) = render_moved(
+            &scene,
+            &k,
             &pose,
             Vector3::new(0.2, 0.3, 1.0),
             0.6f64.to_radians(),
             Vector3::new(0.004, -0.003, 0.002),
         );
-        let f = scene.render(&k, &cam_from_world(&pose)).expect("render");
+        pose = next;
         let img = f.grey_image().expect("img");
         let got = ours.track(&img).expect("track");
         plain.step(&img, &f.depth).expect("plain step");
@@ -383,23 +392,16 @@ fn backward_gate_on_a_subset_and_seeded_search_agree_with_the_full_calls() {
         ref_pose,
         reference,
     } = table_top_reference();
-    let params = KltParams {
-        window_size: 15,
-        max_features: 200,
-        min_distance: 10.0,
-        ..KltParams::default()
-    };
     let img0 = reference.grey_image().expect("img");
-    let mut probe = KltTracker::new(&params).expect("klt");
-    let start: Vec<Keypoint> = probe.init_detect(&img0).expect("detect");
-    assert!(start.len() > 100, "only {} corners", start.len());
-    let pose1 = moved(
+    let (params, start) = klt_corners(&img0);
+    let (_, f1) = render_moved(
+        &scene,
+        &k,
         &ref_pose,
         Vector3::new(0.2, 0.3, 1.0),
         1.5f64.to_radians(),
         Vector3::new(0.01, -0.008, 0.005),
     );
-    let f1 = scene.render(&k, &cam_from_world(&pose1)).expect("render");
     let img1 = f1.grey_image().expect("img");
     // A tight gate so that some points fail it.
     let gate = 0.02;

@@ -94,6 +94,20 @@ pub fn moved(
     Pose::from_rigid(&world_from_cam.to_rigid().compose(&delta))
 }
 
+/// The pose `from` moved by a motion in the camera frame ([`moved`]) and `scene` rendered there.
+pub fn render_moved(
+    scene: &SceneRenderer,
+    k: &Intrinsics,
+    from: &Pose,
+    rot_axis_cam: Vector3<f64>,
+    angle: f64,
+    trans_cam: Vector3<f64>,
+) -> (Pose, RenderedFrame) {
+    let pose = moved(from, rot_axis_cam, angle, trans_cam);
+    let frame = scene.render(k, &cam_from_world(&pose)).expect("render");
+    (pose, frame)
+}
+
 pub struct Views {
     pub scene: SceneRenderer,
     pub k: Intrinsics,
