@@ -651,3 +651,94 @@ fn huge_scene_up_vector_gave_a_degenerate_view() {
         Err(e) => assert!(e.to_string().contains("view"), "{e}"),
     }
 }
+
+/// `--max-keypoints` (simulate, record, replay, live servo) and a recording's `max_keypoints`
+/// were unbounded: 0 ran uncapped (2821 keypoints on the main job's target), and a cap above
+/// 536870911 overflowed the C++ `int` of ORB's ×4 oversampling. Each is now a range error
+/// before anything runs: exit 2 for a flag, exit 1 naming the manifest for a recording.
+#[test]
+fn out_of_range_max_keypoints_is_refused() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    let seq = repo(REPO_SEQ).display().to_string();
+    let source = format!("dataset:{seq}");
+    let words = |w: &[&str]| w.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let replay = |target: &str| words(&["replay", target]);
+    let live = |target: &str| words(&["live", "servo", "--source", &source, "--target", target]);
+    // `cmd`, then `more`, then --out.
+    let run = |cmd: &[String], more: &[&str]| {
+        let o = Command::cargo_bin("vs3d")
+            .unwrap()
+            .args(cmd)
+            .args(more)
+            .arg("--out")
+            .arg(&out)
+            .timeout(Duration::from_secs(120))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        (o.status.code(), err)
+    };
+    let flag_cmds = [
+        words(&["simulate", "--duration", "0.1", "--keyframes", "0"]),
+        words(&["record", "--duration", "0.1"]),
+        replay(&seq),
+        live(&seq),
+    ];
+    for value in ["0", "100001", "600000000", "4294967295", "99999999999"] {
+        for cmd in &flag_cmds {
+            let (code, err) = run(cmd, &["--max-keypoints", value]);
+            let what = format!("{cmd:?} --max-keypoints {value}");
+            assert_eq!(code, Some(2), "{what}: {err}");
+            assert!(
+                err.contains(&format!(
+                    "error: invalid value '{value}' for '--max-keypoints <MAX_KEYPOINTS>': must \
+                     be a whole number from 1 to 100000 (keypoints kept per image)"
+                )),
+                "{what}: {err}"
+            );
+            assert!(!out.exists(), "{what} created {}", out.display());
+        }
+    }
+    // The bound itself is accepted.
+    let (code, err) = run(
+        &replay(&seq),
+        &[
+            "--max-keypoints",
+            "100000",
+            "--last-frame",
+            "1",
+            "--no-plots",
+        ],
+    );
+    assert_eq!(code, Some(0), "{err}");
+    std::fs::remove_dir_all(&out).unwrap();
+    // A recording's value: replay and live servo (the target recording's settings).
+    let bad = d.path().join("seq");
+    std::fs::create_dir_all(&bad).unwrap();
+    let mut m = small_sequence(&bad, 2, false);
+    let manifest = bad.join("sequence.json");
+    let bad = bad.display().to_string();
+    for value in [
+        serde_json::json!(0),
+        serde_json::json!(100001),
+        serde_json::json!(4294967295u64),
+    ] {
+        m["recording"] = serde_json::json!({ "max_keypoints": value });
+        std::fs::write(&manifest, m.to_string()).unwrap();
+        for cmd in [replay(&bad), live(&bad)] {
+            let (code, err) = run(&cmd, &[]);
+            let what = format!("{cmd:?} with recording.max_keypoints = {value}");
+            assert_eq!(code, Some(1), "{what}: {err}");
+            assert!(
+                err.contains(&format!(
+                    "error: {}: recording setting 'max_keypoints' must be a whole number from 1 \
+                     to 100000, got {value}",
+                    manifest.display()
+                )),
+                "{what}: {err}"
+            );
+            assert!(!out.exists(), "{what} created {}", out.display());
+        }
+    }
+}

@@ -94,6 +94,20 @@ pub fn moved(
     Pose::from_rigid(&world_from_cam.to_rigid().compose(&delta))
 }
 
+/// The pose `from` moved by a motion in the camera frame ([`moved`]) and `scene` rendered there.
+pub fn render_moved(
+    scene: &SceneRenderer,
+    k: &Intrinsics,
+    from: &Pose,
+    rot_axis_cam: Vector3<f64>,
+    angle: f64,
+    trans_cam: Vector3<f64>,
+) -> (Pose, RenderedFrame) {
+    let pose = moved(from, rot_axis_cam, angle, trans_cam);
+    let frame = scene.render(k, &cam_from_world(&pose)).expect("render");
+    (pose, frame)
+}
+
 pub struct Views {
     pub scene: SceneRenderer,
     pub k: Intrinsics,
@@ -145,19 +159,34 @@ pub fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
     }
 }
 
+/// A loopback robot (`--robot udp:…`): the socket that receives its datagrams and the spec.
+pub fn udp_robot() -> (std::net::UdpSocket, String) {
+    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let spec = format!("udp:127.0.0.1:{}", rx.local_addr().unwrap().port());
+    (rx, spec)
+}
+
+/// The robot output's next datagram on a loopback socket, parsed (it must come from loopback
+/// and be JSON); `None` when none came within `timeout`.
+pub fn receive_one(
+    rx: &std::net::UdpSocket,
+    timeout: std::time::Duration,
+) -> Option<serde_json::Value> {
+    rx.set_read_timeout(Some(timeout)).unwrap();
+    let mut buf = [0u8; 4096];
+    let (n, from) = rx.recv_from(&mut buf).ok()?;
+    assert!(from.ip().is_loopback());
+    Some(serde_json::from_slice(&buf[..n]).expect("a JSON datagram"))
+}
+
 /// The robot output's datagrams on a loopback socket (tests of `vs3d live`).
 /// Every datagram until the final `stopped` one (at most `max`, 5 s timeout each).
 pub fn receive_all(rx: &std::net::UdpSocket, max: usize) -> Vec<serde_json::Value> {
-    rx.set_read_timeout(Some(std::time::Duration::from_secs(5)))
-        .unwrap();
-    let mut buf = [0u8; 4096];
     let mut out = Vec::new();
     while out.len() < max {
-        let Ok((n, from)) = rx.recv_from(&mut buf) else {
+        let Some(v) = receive_one(rx, std::time::Duration::from_secs(5)) else {
             break;
         };
-        assert!(from.ip().is_loopback());
-        let v: serde_json::Value = serde_json::from_slice(&buf[..n]).expect("a JSON datagram");
         let stop = v["state"] == "stopped";
         out.push(v);
         if stop {
@@ -165,6 +194,18 @@ pub fn receive_all(rx: &std::net::UdpSocket, max: usize) -> Vec<serde_json::Valu
         }
     }
     out
+}
+
+/// Run `cmd` on a thread, given a loopback robot's `--robot` spec, while this thread receives
+/// the robot output ([`receive_all`], at most `max`): the command's output and the datagrams.
+pub fn run_with_udp_robot(
+    max: usize,
+    cmd: impl FnOnce(&str) -> std::process::Output + Send + 'static,
+) -> (std::process::Output, Vec<serde_json::Value>) {
+    let (rx, spec) = udp_robot();
+    let child = std::thread::spawn(move || cmd(&spec));
+    let msgs = receive_all(&rx, max);
+    (child.join().unwrap(), msgs)
 }
 
 /// The `twist` array of a robot-output message (UDP/stdout JSON, or the ROS 2 echo's line).
@@ -227,4 +268,54 @@ pub fn csv_table(path: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
         .map(|l| l.split(',').map(String::from).collect())
         .collect();
     (header, rows)
+}
+
+/// The paper's main job as the ground-truth diagnoses run it (tests/drop_diagnosis.rs,
+/// tests/detector_diagnosis.rs): 178° about z, p = (0, 0, −0.12) m, 60 s at λ = 0.2 in the
+/// rendered table-top, `simulate`'s front-end settings (ratio 0.85, 500 keypoints, KLT 15 px /
+/// 3 levels, 1 px forward–backward gate, 5 mm RANSAC and consistency, 8 px border) with
+/// `matcher`, re-acquisition on (`--reacquire-timeout 5`), no depth noise, no tracks recorded.
+pub fn main_job_config(
+    mut matcher: vs3d::vision::MatcherConfig,
+) -> vs3d::sim::vision::VisionConfig {
+    use vs3d::frontend::ransac::RIGID_INLIER_M;
+    matcher.ratio = 0.85;
+    matcher.max_features = 500;
+    vs3d::sim::vision::VisionConfig {
+        base: vs3d::sim::SimConfig {
+            camera: Intrinsics::d435i(),
+            law: vs3d::control::Law::paper(0.2),
+            dt: 0.0333333333333,
+            duration: 60.0,
+            ignore_fov: false,
+            fov_guard: false,
+            fov_blend_s: 0.0,
+            margin_px: 0.0,
+            saturation: vs3d::control::Saturation::new(1.0, 90f64.to_radians()).unwrap(),
+            noise: None,
+            stop_when_converged: false,
+            record_tracks: false,
+        },
+        matcher,
+        tracking: vs3d::frontend::tracker::TrackingConfig {
+            klt: vs3d::vision::KltParams {
+                window_size: 15,
+                pyramid_levels: 3,
+                ..vs3d::vision::KltParams::default()
+            },
+            fb_gate_px: Some(1.0),
+            ransac_threshold: RIGID_INLIER_M,
+            consistency: Some(0.005),
+            border_px: 8.0,
+            reacquire: Some(Default::default()),
+            anchor_every: 1,
+        },
+        depth_noise_seed: None,
+        faults: Default::default(),
+        axis: Vector3::z(),
+        angle: 178f64.to_radians(),
+        translation: Vector3::new(0.0, 0.0, -0.12),
+        pivot: vs3d::sim::Pivot::Camera,
+        reacquire_timeout: 5.0,
+    }
 }
