@@ -458,7 +458,7 @@ fn backward_gate_on_a_subset_and_seeded_search_agree_with_the_full_calls() {
         .copied()
         .collect();
     seeded
-        .set_points_with_guess(&pts, &unseeded)
+        .set_points_with_guess(&pts, &unseeded, None)
         .expect("guess");
     let got = seeded.track(&img1).expect("seeded track");
     assert!(got.len() as f64 > 0.95 * unseeded.len() as f64);
@@ -474,6 +474,79 @@ fn backward_gate_on_a_subset_and_seeded_search_agree_with_the_full_calls() {
         "{within} of {} seeded tracks end within 0.05 px of the unseeded ones",
         got.len()
     );
-    // Mismatched guesses are refused.
-    assert!(seeded.set_points_with_guess(&pts, &pts[1..]).is_err());
+    // Mismatched guesses and negative levels are refused.
+    assert!(seeded.set_points_with_guess(&pts, &pts[1..], None).is_err());
+    assert!(seeded
+        .set_points_with_guess(&pts, &unseeded, Some(-1))
+        .is_err());
+
+    // A point searched over the finest levels only (here level 0 alone) from a good guess
+    // ends where the full unseeded search does.
+    let mut fine = KltTracker::new(&params).expect("klt");
+    fine.init_with_points(&img0, &start).expect("init");
+    fine.set_points_with_guess(&pts, &unseeded, Some(0))
+        .expect("guess");
+    let got = fine.track(&img1).expect("fine-level track");
+    let close = got
+        .iter()
+        .filter(|p| {
+            let q = unseeded.iter().find(|q| q.id == p.id).expect("same ids");
+            (p.u - q.u).hypot(p.v - q.v) < 0.05
+        })
+        .count();
+    assert!(
+        close as f64 > 0.95 * unseeded.len() as f64,
+        "{close} of {} fine-level tracks end within 0.05 px of the full search",
+        unseeded.len()
+    );
+
+    // From a guess 25 px off, level 0 alone cannot find the points; `retrack` searches them
+    // again over all levels from where they were, and then they are exactly the unseeded
+    // track's (the same LK call as a track without a guess).
+    let far: Vec<Keypoint> = unseeded
+        .iter()
+        .map(|q| Keypoint {
+            u: q.u + 25.0,
+            v: q.v - 25.0,
+            ..*q
+        })
+        .collect();
+    let mut lost = KltTracker::new(&params).expect("klt");
+    lost.init_with_points(&img0, &start).expect("init");
+    lost.set_points_with_guess(&pts, &far, Some(0))
+        .expect("guess");
+    let off = lost.track(&img1).expect("track from far guesses");
+    let wrong: Vec<i64> = off
+        .iter()
+        .filter(|p| {
+            unseeded
+                .iter()
+                .find(|q| q.id == p.id)
+                .is_none_or(|q| (p.u - q.u).hypot(p.v - q.v) > 1.0)
+        })
+        .map(|p| p.id)
+        .collect();
+    assert!(
+        wrong.len() as f64 > 0.5 * off.len() as f64,
+        "only {} of {} tracks went wrong from guesses 25 px off",
+        wrong.len(),
+        off.len()
+    );
+    let again = lost.retrack(&wrong).expect("retrack");
+    for p in &again {
+        let q = unseeded.iter().find(|q| q.id == p.id).expect("same ids");
+        assert_eq!(
+            (p.u, p.v),
+            (q.u, q.v),
+            "id {}: retrack ends where the unseeded track does",
+            p.id
+        );
+    }
+    let now = lost.features().expect("features");
+    for p in now.iter().filter(|p| wrong.contains(&p.id)) {
+        assert!(again
+            .iter()
+            .any(|q| q.id == p.id && (q.u, q.v) == (p.u, p.v)));
+    }
+    assert!(!again.is_empty());
 }

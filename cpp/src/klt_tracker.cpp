@@ -77,6 +77,9 @@ void split_points(rust::Slice<const Keypoint> points, std::vector<cv::Point2f> &
 struct KltTracker::Impl : public vpKltOpencv {
   KltParams params{};
   bool has_image = false;
+  // set_points_with_guess: the pyramid levels the next track() searches the points over from
+  // their guesses; < 0 or >= m_pyrMaxLevel: all of them.
+  int guess_levels = -1;
 
   // Current points with their ids, as ViSP reports them (getFeatures() / getFeaturesId()).
   rust::Vec<Keypoint> current() const
@@ -160,9 +163,12 @@ struct KltTracker::Impl : public vpKltOpencv {
       pyr_prev_ok = false;
     }
     std::vector<uchar> status;
-    std::vector<float> err;
-    cv::calcOpticalFlowPyrLK(prev_pyramid(), gray_pyramid(), m_points[0], m_points[1], status, err,
-                             cv::Size(m_winSize, m_winSize), m_pyrMaxLevel, m_termcrit, flags, m_minEigThreshold);
+    const int levels = guess_levels;
+    guess_levels = -1;
+    if ((flags & cv::OPTFLOW_USE_INITIAL_FLOW) && levels >= 0 && levels < m_pyrMaxLevel)
+      lk_predicted(levels, status);
+    else
+      lk(m_points[0], m_points[1], status, m_pyrMaxLevel, flags);
     for (int i = static_cast<int>(status.size()) - 1; i >= 0; --i) {
       if (status[static_cast<std::size_t>(i)] == 0) {
         m_points[0].erase(m_points[0].begin() + i);
@@ -170,6 +176,87 @@ struct KltTracker::Impl : public vpKltOpencv {
         m_points_id.erase(m_points_id.begin() + i);
       }
     }
+  }
+
+  // LK from `from` (previous image) to `to` (current image; with OPTFLOW_USE_INITIAL_FLOW, the
+  // start of each search) over `max_level` levels of the shared pyramids. The error output is
+  // not asked for: OpenCV then skips its extra pass over each window (the tracks and the status
+  // are the same).
+  void lk(const std::vector<cv::Point2f> &from, std::vector<cv::Point2f> &to, std::vector<uchar> &status,
+          int max_level, int flags)
+  {
+    status.assign(from.size(), 0);
+    if (from.empty())
+      return;
+    cv::calcOpticalFlowPyrLK(prev_pyramid(), gray_pyramid(), from, to, status, cv::noArray(),
+                             cv::Size(m_winSize, m_winSize), max_level, m_termcrit, flags, m_minEigThreshold);
+  }
+
+  // The forward pass when the points have guesses (m_points[1]) and guess_levels is below the
+  // tracker's levels: every point is searched from its guess over `levels` levels; a point LK
+  // loses there is searched again over all levels from its position, as without a guess.
+  void lk_predicted(int levels, std::vector<uchar> &status)
+  {
+    lk(m_points[0], m_points[1], status, levels, cv::OPTFLOW_USE_INITIAL_FLOW);
+    std::vector<std::size_t> lost;
+    std::vector<cv::Point2f> from, to;
+    for (std::size_t k = 0; k < status.size(); ++k)
+      if (!status[k]) {
+        lost.push_back(k);
+        from.push_back(m_points[0][k]);
+      }
+    if (lost.empty())
+      return;
+    to = from;
+    std::vector<uchar> st;
+    lk(from, to, st, m_pyrMaxLevel, cv::OPTFLOW_USE_INITIAL_FLOW);
+    for (std::size_t j = 0; j < lost.size(); ++j) {
+      m_points[1][lost[j]] = to[j];
+      status[lost[j]] = st[j];
+    }
+  }
+
+  // Search the points whose id is in `only` again over all levels from their positions in the
+  // previous image, as a track() without a guess would (after a track(), before the points are
+  // replaced); their current positions become the new ones, and those LK loses leave the
+  // tracker. Returns the new positions of the points found.
+  std::vector<std::pair<long, cv::Point2f>> retrack_of(const std::vector<long> &only)
+  {
+    std::vector<std::pair<long, cv::Point2f>> out;
+    if (m_points[1].empty() || only.empty())
+      return out;
+    if (m_points[0].size() != m_points[1].size() || m_points_id.size() != m_points[1].size())
+      throw std::runtime_error("retrack needs the point lists of a track() (call it before set_points)");
+    std::vector<long> wanted(only);
+    std::sort(wanted.begin(), wanted.end());
+    std::vector<std::size_t> idx;
+    std::vector<cv::Point2f> from, to;
+    for (std::size_t k = 0; k < m_points_id.size(); ++k)
+      if (std::binary_search(wanted.begin(), wanted.end(), m_points_id[k])) {
+        idx.push_back(k);
+        from.push_back(m_points[0][k]);
+      }
+    to = from;
+    std::vector<uchar> st;
+    lk(from, to, st, m_pyrMaxLevel, cv::OPTFLOW_USE_INITIAL_FLOW);
+    std::vector<bool> drop(m_points_id.size(), false);
+    for (std::size_t j = 0; j < idx.size(); ++j) {
+      if (st[j]) {
+        m_points[1][idx[j]] = to[j];
+        out.emplace_back(m_points_id[idx[j]], to[j]);
+      } else {
+        drop[idx[j]] = true;
+      }
+    }
+    for (int i = static_cast<int>(m_points_id.size()) - 1; i >= 0; --i) {
+      const std::size_t k = static_cast<std::size_t>(i);
+      if (drop[k]) {
+        m_points[0].erase(m_points[0].begin() + i);
+        m_points[1].erase(m_points[1].begin() + i);
+        m_points_id.erase(m_points_id.begin() + i);
+      }
+    }
+    return out;
   }
 
   void do_track(const cv::Mat &I)
@@ -186,6 +273,7 @@ struct KltTracker::Impl : public vpKltOpencv {
   void replace_points(const std::vector<cv::Point2f> &pts, const std::vector<long> &ids)
   {
     m_initial_guess = false;
+    guess_levels = -1;
     m_points[1] = pts;
     m_points[0].clear();
     m_points_id = ids;
@@ -198,9 +286,10 @@ struct KltTracker::Impl : public vpKltOpencv {
   // replace_points, then vpKltOpencv::setInitialGuess: the next track() starts each point's
   // search at its guess (OPTFLOW_USE_INITIAL_FLOW) from its position in the current image.
   void replace_points_with_guess(const std::vector<cv::Point2f> &pts, const std::vector<cv::Point2f> &guess,
-                                 const std::vector<long> &ids)
+                                 const std::vector<long> &ids, int levels)
   {
     replace_points(pts, ids);
+    guess_levels = levels;
     if (!pts.empty()) {
       m_points[0] = pts;
       m_points[1] = guess;
@@ -216,6 +305,7 @@ struct KltTracker::Impl : public vpKltOpencv {
   void forget_previous()
   {
     m_initial_guess = false;
+    guess_levels = -1;
     m_prevGray.release();
     invalidate_pyramids();
     if (!m_gray.empty()) {
@@ -297,8 +387,7 @@ struct KltTracker::Impl : public vpKltOpencv {
       return;
     if (m_prevGray.empty() || m_gray.empty())
       throw std::runtime_error("backward tracking needs two frames (call track() first)");
-    std::vector<float> err;
-    cv::calcOpticalFlowPyrLK(gray_pyramid(), prev_pyramid(), from, to, status, err, cv::Size(m_winSize, m_winSize),
+    cv::calcOpticalFlowPyrLK(gray_pyramid(), prev_pyramid(), from, to, status, cv::noArray(), cv::Size(m_winSize, m_winSize),
                              m_pyrMaxLevel, m_termcrit, cv::OPTFLOW_USE_INITIAL_FLOW, m_minEigThreshold);
   }
 };
@@ -392,7 +481,8 @@ void KltTracker::set_points(rust::Slice<const Keypoint> points)
   });
 }
 
-void KltTracker::set_points_with_guess(rust::Slice<const Keypoint> points, rust::Slice<const Keypoint> guesses)
+void KltTracker::set_points_with_guess(rust::Slice<const Keypoint> points, rust::Slice<const Keypoint> guesses,
+                                       std::int32_t levels)
 {
   detail::guarded("KltTracker::set_points_with_guess", [&] {
     if (!impl_->has_image)
@@ -406,7 +496,7 @@ void KltTracker::set_points_with_guess(rust::Slice<const Keypoint> points, rust:
     split_points(guesses, guess, guess_ids);
     if (guess_ids != ids)
       throw std::invalid_argument("set_points_with_guess: the guesses' ids differ from the points' ids");
-    impl_->replace_points_with_guess(pts, guess, ids);
+    impl_->replace_points_with_guess(pts, guess, ids, levels);
   });
 }
 
@@ -463,6 +553,20 @@ rust::Vec<std::int64_t> KltTracker::drop_backward_failures(rust::Slice<const std
     rust::Vec<std::int64_t> out;
     for (long id : impl_->drop_forward_backward_failures_of(only, max_fb_error_px))
       out.push_back(static_cast<std::int64_t>(id));
+    return out;
+  });
+}
+
+rust::Vec<Keypoint> KltTracker::retrack(rust::Slice<const std::int64_t> ids)
+{
+  return detail::guarded("KltTracker::retrack", [&] {
+    std::vector<long> only;
+    only.reserve(ids.size());
+    for (std::int64_t id : ids)
+      only.push_back(static_cast<long>(id));
+    rust::Vec<Keypoint> out;
+    for (const auto &p : impl_->retrack_of(only))
+      out.push_back(Keypoint{static_cast<std::int64_t>(p.first), p.second.x, p.second.y});
     return out;
   });
 }

@@ -229,7 +229,9 @@ pub(crate) mod bridge {
             self: Pin<&mut KltTracker>,
             points: &[Keypoint],
             guesses: &[Keypoint],
+            levels: i32,
         ) -> Result<()>;
+        fn retrack(self: Pin<&mut KltTracker>, ids: &[i64]) -> Result<Vec<Keypoint>>;
         fn track_forward_backward(
             self: Pin<&mut KltTracker>,
             grey: &[u8],

@@ -212,10 +212,17 @@ impl KltTracker {
     /// expected in the next image) rather than at its current position
     /// (`OPTFLOW_USE_INITIAL_FLOW`, `vpKltOpencv::setInitialGuess`). A good guess saves LK
     /// iterations on every pyramid level.
+    ///
+    /// With `levels: Some(l)` below the tracker's pyramid levels, the points are searched from
+    /// their guesses over pyramid levels `0..=l` only: the coarser levels are there to find a
+    /// large motion, which a good guess has already taken up. A point LK loses there is
+    /// searched again over all levels from its position; one it misleads is the caller's to
+    /// find and [`retrack`](Self::retrack). `None`: all levels.
     pub fn set_points_with_guess(
         &mut self,
         points: &[Keypoint],
         guesses: &[Keypoint],
+        levels: Option<i32>,
     ) -> Result<(), VisionError> {
         check_points(points)?;
         check_points(guesses)?;
@@ -224,10 +231,24 @@ impl KltTracker {
                 "set_points_with_guess: one guess per point, in the points' order".into(),
             ));
         }
+        if let Some(l) = levels.filter(|l| *l < 0) {
+            return Err(VisionError::InvalidArgument(format!(
+                "set_points_with_guess: levels must be >= 0, got {l}"
+            )));
+        }
         Ok(self
             .inner
             .pin_mut()
-            .set_points_with_guess(points, guesses)?)
+            .set_points_with_guess(points, guesses, levels.unwrap_or(-1))?)
+    }
+
+    /// After a [`track`](Self::track) and before the points are replaced: search the points
+    /// with the given ids again over all pyramid levels from their positions in the previous
+    /// image, as a track without a guess does. Their new positions replace those of the track
+    /// (also for [`drop_backward_failures`](Self::drop_backward_failures)); a point LK loses
+    /// leaves the tracker. Returns the points found (unknown ids are ignored).
+    pub fn retrack(&mut self, ids: &[i64]) -> Result<Vec<Keypoint>, VisionError> {
+        Ok(self.inner.pin_mut().retrack(ids)?)
     }
 
     /// Track into `image`, then track the survivors back into the previous image and drop those

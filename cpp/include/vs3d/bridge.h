@@ -77,7 +77,9 @@ public:
                             std::uint32_t stride);
   rust::Vec<BackTrack> track_backward(rust::Slice<const Keypoint> points);
   void set_points(rust::Slice<const Keypoint> points);
-  void set_points_with_guess(rust::Slice<const Keypoint> points, rust::Slice<const Keypoint> guesses);
+  void set_points_with_guess(rust::Slice<const Keypoint> points, rust::Slice<const Keypoint> guesses,
+                             std::int32_t levels);
+  rust::Vec<Keypoint> retrack(rust::Slice<const std::int64_t> ids);
   rust::Vec<Keypoint> track_forward_backward(rust::Slice<const std::uint8_t> grey, std::uint32_t width,
                                              std::uint32_t height, std::uint32_t stride, double max_fb_error_px);
   rust::Vec<std::int64_t> drop_backward_failures(rust::Slice<const std::int64_t> ids, double max_fb_error_px);

@@ -52,6 +52,15 @@ pub const FRESH_MIN_INLIERS: usize = 6;
 /// (grey levels) skips KLT's forward–backward check on that frame.
 pub const ANCHOR_TRUST_RMS: f64 = 15.0;
 
+/// The pyramid levels KLT searches the tracks over from their predicted positions (`0..=1`:
+/// full and half resolution). The constant-velocity prediction has already taken up the frame's
+/// motion, so what is left is its change from one frame to the next (at 30 Hz well under the
+/// ≈ 2 × 7 px the half-resolution level reaches with a 15 px window; a track without a past,
+/// predicted where it is, moves that little between two frames at the start, when the robot
+/// is at rest). The coarser levels, built for large motions, are searched only for a track
+/// that is lost there or that anchoring does not vouch for ([`KltTracker::retrack`]).
+pub const PREDICTED_KLT_LEVELS: i32 = 1;
+
 /// From this many tracks on, anchoring runs on all cores (rayon); below it the thread hand-off
 /// costs more than the ~15 µs alignment of a track.
 const PARALLEL_ANCHOR_MIN: usize = 16;
@@ -482,7 +491,9 @@ impl VisualTracker {
         }
         self.klt
             .init_with_points(&GreyImage::packed(grey0, self.width, self.height)?, &kps)?;
-        self.last_px = kps.iter().map(|p| (p.id as u64, (p.u, p.v))).collect();
+        // The first search as every later one (no past: each predicted where it is).
+        self.prev_px.clear();
+        self.set_points_predicted(&to_pixels(&kps))?;
         self.initial_count = ids.len();
         Ok(Matched {
             target_px: ids.iter().map(|id| (*id, self.target_px[id])).collect(),
@@ -569,19 +580,68 @@ impl VisualTracker {
         let t1 = Instant::now();
         let mut px = to_pixels(&kps);
         px.retain(|p| self.book.target(p.id).is_some());
-        let rms = self.anchor(grey, depth, &mut px);
+        let g1 = Grey {
+            data: grey,
+            width: self.width,
+            height: self.height,
+        };
+        let fit = self.drift_fit(depth, &px);
+        let mut rms = self.anchor(&g1, fit.as_ref(), &mut px);
         timings.anchor = t1.elapsed().as_secs_f64();
+        let untrusted = |px: &[TrackedPixel], rms: &[Option<f64>]| -> Vec<i64> {
+            px.iter()
+                .zip(rms)
+                .filter(|(_, r)| !r.is_some_and(|r| r <= ANCHOR_TRUST_RMS))
+                .map(|(p, _)| p.id as i64)
+                .collect()
+        };
+        // A track searched over the finest levels only that anchoring does not vouch for is
+        // searched again over all levels, as without a prediction, and anchored again.
+        let retrack = untrusted(&px, &rms);
+        if !retrack.is_empty() && self.predicted_levels().is_some() {
+            let t2 = Instant::now();
+            let found: BTreeMap<i64, (f64, f64)> = self
+                .klt
+                .retrack(&retrack)?
+                .into_iter()
+                .map(|k| (k.id, (k.u, k.v)))
+                .collect();
+            let lost: BTreeSet<i64> = retrack
+                .iter()
+                .filter(|id| !found.contains_key(id))
+                .copied()
+                .collect();
+            let mut again = Vec::new();
+            let (mut keep_px, mut keep_rms) = (Vec::with_capacity(px.len()), Vec::new());
+            for (p, r) in px.into_iter().zip(rms) {
+                let id = p.id as i64;
+                if lost.contains(&id) {
+                    continue;
+                }
+                match found.get(&id) {
+                    Some(&(u, v)) => {
+                        again.push(keep_px.len());
+                        keep_px.push(TrackedPixel { id: p.id, u, v });
+                    }
+                    None => keep_px.push(p),
+                }
+                keep_rms.push(r);
+            }
+            let mut sub: Vec<TrackedPixel> = again.iter().map(|&i| keep_px[i]).collect();
+            let sub_rms = self.anchor(&g1, fit.as_ref(), &mut sub);
+            for ((&i, p), r) in again.iter().zip(sub).zip(sub_rms) {
+                keep_px[i] = p;
+                keep_rms[i] = r;
+            }
+            (px, rms) = (keep_px, keep_rms);
+            timings.klt += t2.elapsed().as_secs_f64();
+        }
         // The forward–backward gate, on the tracks that anchoring did not vouch for: an
         // alignment against the reference window that converged within ANCHOR_TRUST_RMS is a
         // stronger check of the track than KLT's own way back.
         if let Some(g) = self.cfg.fb_gate_px {
             let t2 = Instant::now();
-            let check: Vec<i64> = px
-                .iter()
-                .zip(&rms)
-                .filter(|(_, r)| !r.is_some_and(|r| r <= ANCHOR_TRUST_RMS))
-                .map(|(p, _)| p.id as i64)
-                .collect();
+            let check = untrusted(&px, &rms);
             if !check.is_empty() {
                 let dropped: BTreeSet<i64> = self
                     .klt
@@ -598,6 +658,15 @@ impl VisualTracker {
         // search starting where each track's last displacement takes it.
         self.set_points_predicted(&px)?;
         Ok((px, true))
+    }
+
+    /// The pyramid levels KLT searches predicted tracks over: [`PREDICTED_KLT_LEVELS`] when
+    /// that is fewer than the configured ones and anchoring checks every track on every frame
+    /// (then a track the finest levels lost or misled is caught and searched again); `None`
+    /// (all levels) otherwise.
+    fn predicted_levels(&self) -> Option<i32> {
+        (self.cfg.anchor_every <= 1 && self.cfg.klt.pyramid_levels > PREDICTED_KLT_LEVELS)
+            .then_some(PREDICTED_KLT_LEVELS)
     }
 
     /// Hand `px` (this frame's positions) to KLT with each track's predicted position in the
@@ -618,8 +687,9 @@ impl VisualTracker {
                 }
             })
             .collect();
+        let levels = self.predicted_levels();
         self.klt
-            .set_points_with_guess(&to_keypoints(px), &guesses)?;
+            .set_points_with_guess(&to_keypoints(px), &guesses, levels)?;
         self.last_px = px.iter().map(|p| (p.id, (p.u, p.v))).collect();
         Ok(())
     }
@@ -722,19 +792,17 @@ impl VisualTracker {
             self.set_points_predicted(&all)?;
         } else {
             self.klt.init_with_points(img, &to_keypoints(&all))?;
-            self.last_px = all.iter().map(|p| (p.id, (p.u, p.v))).collect();
+            self.set_points_predicted(&all)?;
         }
         Ok(fr)
     }
 
-    /// Re-align the tracks against their reference windows; returns, per track of `px`, the
-    /// RMS residual of its alignment when it was re-aligned (`None`: not due this frame, no
-    /// template, or the alignment failed; the track keeps its KLT position).
-    fn anchor(&self, grey: &[u8], depth: &DepthImage, px: &mut [TrackedPixel]) -> Vec<Option<f64>> {
+    /// The drift motion target → this frame (`cur_from_des`), fitted to the tracks of `px`
+    /// still in the book (at their KLT positions); `None` when it cannot be fitted.
+    fn drift_fit(&self, depth: &DepthImage, px: &[TrackedPixel]) -> Option<Rigid> {
         let k = &self.k;
-        // The drift motion target → this frame, from the tracks still in the book.
         let (mut cur, mut cor) = (Vec::new(), Vec::new());
-        for p in px.iter() {
+        for p in px {
             let Some(c) = self.book.corrected(p.id) else {
                 continue;
             };
@@ -747,13 +815,19 @@ impl VisualTracker {
                 cor.push(c);
             }
         }
-        let Ok(fit) = crate::geometry::rigid_fit(&cur, &cor) else {
+        crate::geometry::rigid_fit(&cur, &cor)
+            .ok()
+            .map(|f| f.cur_from_des)
+    }
+
+    /// Re-align the tracks against their reference windows under the drift motion `fit`;
+    /// returns, per track of `px`, the RMS residual of its alignment when it was re-aligned
+    /// (`None`: no fit, not due this frame, no template, or the alignment failed; the track
+    /// keeps its KLT position).
+    fn anchor(&self, g1: &Grey, fit: Option<&Rigid>, px: &mut [TrackedPixel]) -> Vec<Option<f64>> {
+        let k = &self.k;
+        let Some(fit) = fit else {
             return vec![None; px.len()];
-        };
-        let g1 = Grey {
-            data: grey,
-            width: self.width,
-            height: self.height,
         };
         let every = self.cfg.anchor_every.max(1);
         let frame_no = self.frame_no;
@@ -765,8 +839,8 @@ impl VisualTracker {
                 return None;
             }
             let t = templates.get(&p.id)?;
-            let cur_from_ref = fit.cur_from_des.compose(&t.ref_from_des.inverse());
-            let ((u, v), rms) = t.realign_rms(k, &cur_from_ref, &g1, (p.u, p.v), half)?;
+            let cur_from_ref = fit.compose(&t.ref_from_des.inverse());
+            let ((u, v), rms) = t.realign_rms(k, &cur_from_ref, g1, (p.u, p.v), half)?;
             p.u = u;
             p.v = v;
             Some(rms)
