@@ -501,8 +501,8 @@ fn backward_gate_on_a_subset_and_seeded_search_agree_with_the_full_calls() {
     );
 
     // From a guess 25 px off, level 0 alone cannot find the points; `retrack` searches them
-    // again over all levels from where they were, and then they are exactly the unseeded
-    // track's (the same LK call as a track without a guess).
+    // again over all levels from the same guesses, and then they are exactly where a track
+    // over all levels from those guesses ends (the same LK call).
     let far: Vec<Keypoint> = unseeded
         .iter()
         .map(|q| Keypoint {
@@ -532,16 +532,32 @@ fn backward_gate_on_a_subset_and_seeded_search_agree_with_the_full_calls() {
         wrong.len(),
         off.len()
     );
+    let mut full = KltTracker::new(&params).expect("klt");
+    full.init_with_points(&img0, &start).expect("init");
+    full.set_points_with_guess(&pts, &far, None).expect("guess");
+    let all_levels = full.track(&img1).expect("track over all levels");
     let again = lost.retrack(&wrong).expect("retrack");
     for p in &again {
-        let q = unseeded.iter().find(|q| q.id == p.id).expect("same ids");
+        let q = all_levels.iter().find(|q| q.id == p.id).expect("same ids");
         assert_eq!(
             (p.u, p.v),
             (q.u, q.v),
-            "id {}: retrack ends where the unseeded track does",
+            "id {}: retrack ends where the track over all levels does",
             p.id
         );
     }
+    let right = again
+        .iter()
+        .filter(|p| {
+            let q = unseeded.iter().find(|q| q.id == p.id).expect("same ids");
+            (p.u - q.u).hypot(p.v - q.v) < 0.05
+        })
+        .count();
+    assert!(
+        right as f64 > 0.9 * again.len() as f64,
+        "{right} of {} retracked points found again",
+        again.len()
+    );
     let now = lost.features().expect("features");
     for p in now.iter().filter(|p| wrong.contains(&p.id)) {
         assert!(again

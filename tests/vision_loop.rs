@@ -641,3 +641,48 @@ fn holding_past_the_reacquire_timeout_stops_with_the_reason() {
         "{summary}"
     );
 }
+
+/// Twelve frames lost at full speed (λ = 1, steps 90–101): the next frame is far from where the
+/// constant-velocity prediction puts the tracks. KLT searches them over the finest levels first
+/// (`PREDICTED_KLT_LEVELS`); when most fail there, every track is searched again over all
+/// levels from the prediction and the drift motion fitted again. Without that fallback three
+/// wrong but mutually consistent tracks survived, re-acquisition (gated by their motion) could
+/// not add any, and the loop "converged" 28° / 220 mm from the goal. Measured: 11 features at
+/// the fewest, then re-acquisition, 0.0085° / 0.04 mm.
+#[test]
+fn a_gap_of_twelve_frames_at_full_speed_is_tracked_through() {
+    let drops: Vec<String> = (90..=101).map(|i| i.to_string()).collect();
+    let drops = drops.join(",");
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("run");
+    let (v, _) = run(&[
+        "simulate",
+        "--detector",
+        "sift",
+        "--lambda",
+        "1",
+        "--duration",
+        "20",
+        "--fault-drop",
+        &drops,
+        "--json",
+        "--no-plots",
+        "--keyframes",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(v["converged"], true, "{v}");
+    assert!(
+        v["final_pose_error_deg"].as_f64().unwrap() < 0.5
+            && v["final_pose_error_m"].as_f64().unwrap() < 0.002,
+        "final pose error {}° / {} m",
+        v["final_pose_error_deg"],
+        v["final_pose_error_m"]
+    );
+    assert!(
+        v["min_features"].as_u64().unwrap() >= 5,
+        "{}",
+        v["min_features"]
+    );
+}

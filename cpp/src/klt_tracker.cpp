@@ -21,6 +21,7 @@
 #include "common.h"
 
 #include <algorithm>
+#include <map>
 #include <cmath>
 
 #include <opencv2/video/tracking.hpp>
@@ -80,6 +81,9 @@ struct KltTracker::Impl : public vpKltOpencv {
   // set_points_with_guess: the pyramid levels the next track() searches the points over from
   // their guesses; < 0 or >= m_pyrMaxLevel: all of them.
   int guess_levels = -1;
+  // The guesses of the last track() that searched the finest levels only, by id: retrack()
+  // starts from them.
+  std::map<long, cv::Point2f> last_guess;
 
   // Current points with their ids, as ViSP reports them (getFeatures() / getFeaturesId()).
   rust::Vec<Keypoint> current() const
@@ -197,6 +201,9 @@ struct KltTracker::Impl : public vpKltOpencv {
   // loses there is searched again over all levels from its position, as without a guess.
   void lk_predicted(int levels, std::vector<uchar> &status)
   {
+    last_guess.clear();
+    for (std::size_t k = 0; k < m_points_id.size() && k < m_points[1].size(); ++k)
+      last_guess[m_points_id[k]] = m_points[1][k];
     lk(m_points[0], m_points[1], status, levels, cv::OPTFLOW_USE_INITIAL_FLOW);
     std::vector<std::size_t> lost;
     std::vector<cv::Point2f> from, to;
@@ -216,10 +223,11 @@ struct KltTracker::Impl : public vpKltOpencv {
     }
   }
 
-  // Search the points whose id is in `only` again over all levels from their positions in the
-  // previous image, as a track() without a guess would (after a track(), before the points are
-  // replaced); their current positions become the new ones, and those LK loses leave the
-  // tracker. Returns the new positions of the points found.
+  // Search the points whose id is in `only` again over all levels, from the guesses of the last
+  // track() (from their positions in the previous image when it had none), as a track() over
+  // all levels would (after a track(), before the points are replaced); their current positions
+  // become the new ones, and those LK loses leave the tracker. Returns the new positions of the
+  // points found.
   std::vector<std::pair<long, cv::Point2f>> retrack_of(const std::vector<long> &only)
   {
     std::vector<std::pair<long, cv::Point2f>> out;
@@ -235,8 +243,9 @@ struct KltTracker::Impl : public vpKltOpencv {
       if (std::binary_search(wanted.begin(), wanted.end(), m_points_id[k])) {
         idx.push_back(k);
         from.push_back(m_points[0][k]);
+        const auto g = last_guess.find(m_points_id[k]);
+        to.push_back(g == last_guess.end() ? m_points[0][k] : g->second);
       }
-    to = from;
     std::vector<uchar> st;
     lk(from, to, st, m_pyrMaxLevel, cv::OPTFLOW_USE_INITIAL_FLOW);
     std::vector<bool> drop(m_points_id.size(), false);
@@ -274,6 +283,7 @@ struct KltTracker::Impl : public vpKltOpencv {
   {
     m_initial_guess = false;
     guess_levels = -1;
+    last_guess.clear();
     m_points[1] = pts;
     m_points[0].clear();
     m_points_id = ids;
@@ -306,6 +316,7 @@ struct KltTracker::Impl : public vpKltOpencv {
   {
     m_initial_guess = false;
     guess_levels = -1;
+    last_guess.clear();
     m_prevGray.release();
     invalidate_pyramids();
     if (!m_gray.empty()) {

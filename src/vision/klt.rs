@@ -243,8 +243,8 @@ impl KltTracker {
     }
 
     /// After a [`track`](Self::track) and before the points are replaced: search the points
-    /// with the given ids again over all pyramid levels from their positions in the previous
-    /// image, as a track without a guess does. Their new positions replace those of the track
+    /// with the given ids again over all pyramid levels, from that track's guesses (from their
+    /// positions in the previous image when it had none), as a track over all levels does. Their new positions replace those of the track
     /// (also for [`drop_backward_failures`](Self::drop_backward_failures)); a point LK loses
     /// leaves the tracker. Returns the points found (unknown ids are ignored).
     pub fn retrack(&mut self, ids: &[i64]) -> Result<Vec<Keypoint>, VisionError> {

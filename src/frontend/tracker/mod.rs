@@ -61,6 +61,11 @@ pub const ANCHOR_TRUST_RMS: f64 = 15.0;
 /// that is lost there or that anchoring does not vouch for ([`KltTracker::retrack`]).
 pub const PREDICTED_KLT_LEVELS: i32 = 1;
 
+/// When more than this fraction of the tracks searched over the finest levels is not vouched
+/// for by anchoring, every track of the frame is searched again over all levels (normally
+/// about 2 % are not: the prediction held).
+pub const RETRACK_ALL_FRACTION: f64 = 0.125;
+
 /// From this many tracks on, anchoring runs on all cores (rayon); below it the thread hand-off
 /// costs more than the ~15 µs alignment of a track.
 const PARALLEL_ANCHOR_MIN: usize = 16;
@@ -234,6 +239,16 @@ fn to_keypoints(px: &[TrackedPixel]) -> Vec<Keypoint> {
             u: p.u,
             v: p.v,
         })
+        .collect()
+}
+
+/// The ids of the tracks anchoring did not vouch for: not re-aligned, or re-aligned with an RMS
+/// residual above [`ANCHOR_TRUST_RMS`].
+fn untrusted(px: &[TrackedPixel], rms: &[Option<f64>]) -> Vec<i64> {
+    px.iter()
+        .zip(rms)
+        .filter(|(_, r)| !r.is_some_and(|r| r <= ANCHOR_TRUST_RMS))
+        .map(|(p, _)| p.id as i64)
         .collect()
 }
 
@@ -588,52 +603,9 @@ impl VisualTracker {
         let fit = self.drift_fit(depth, &px);
         let mut rms = self.anchor(&g1, fit.as_ref(), &mut px);
         timings.anchor = t1.elapsed().as_secs_f64();
-        let untrusted = |px: &[TrackedPixel], rms: &[Option<f64>]| -> Vec<i64> {
-            px.iter()
-                .zip(rms)
-                .filter(|(_, r)| !r.is_some_and(|r| r <= ANCHOR_TRUST_RMS))
-                .map(|(p, _)| p.id as i64)
-                .collect()
-        };
-        // A track searched over the finest levels only that anchoring does not vouch for is
-        // searched again over all levels, as without a prediction, and anchored again.
-        let retrack = untrusted(&px, &rms);
-        if !retrack.is_empty() && self.predicted_levels().is_some() {
+        if self.predicted_levels().is_some() {
             let t2 = Instant::now();
-            let found: BTreeMap<i64, (f64, f64)> = self
-                .klt
-                .retrack(&retrack)?
-                .into_iter()
-                .map(|k| (k.id, (k.u, k.v)))
-                .collect();
-            let lost: BTreeSet<i64> = retrack
-                .iter()
-                .filter(|id| !found.contains_key(id))
-                .copied()
-                .collect();
-            let mut again = Vec::new();
-            let (mut keep_px, mut keep_rms) = (Vec::with_capacity(px.len()), Vec::new());
-            for (p, r) in px.into_iter().zip(rms) {
-                let id = p.id as i64;
-                if lost.contains(&id) {
-                    continue;
-                }
-                match found.get(&id) {
-                    Some(&(u, v)) => {
-                        again.push(keep_px.len());
-                        keep_px.push(TrackedPixel { id: p.id, u, v });
-                    }
-                    None => keep_px.push(p),
-                }
-                keep_rms.push(r);
-            }
-            let mut sub: Vec<TrackedPixel> = again.iter().map(|&i| keep_px[i]).collect();
-            let sub_rms = self.anchor(&g1, fit.as_ref(), &mut sub);
-            for ((&i, p), r) in again.iter().zip(sub).zip(sub_rms) {
-                keep_px[i] = p;
-                keep_rms[i] = r;
-            }
-            (px, rms) = (keep_px, keep_rms);
+            (px, rms) = self.retrack_untrusted(&g1, depth, fit, px, rms)?;
             timings.klt += t2.elapsed().as_secs_f64();
         }
         // The forward–backward gate, on the tracks that anchoring did not vouch for: an
@@ -658,6 +630,65 @@ impl VisualTracker {
         // search starting where each track's last displacement takes it.
         self.set_points_predicted(&px)?;
         Ok((px, true))
+    }
+
+    /// After KLT searched the tracks over the finest levels ([`PREDICTED_KLT_LEVELS`]) and
+    /// anchoring re-aligned them: the tracks anchoring does not vouch for are searched again over
+    /// all levels from where they were ([`KltTracker::retrack`], as without a prediction) and
+    /// anchored again; those LK loses are dropped. When more than [`RETRACK_ALL_FRACTION`] of
+    /// the tracks are not vouched for, the prediction did not hold for this frame (a jerk,
+    /// dropped frames): every track is searched again, and the drift motion fitted again
+    /// before anchoring, since the first fit came from those searches too.
+    fn retrack_untrusted(
+        &mut self,
+        g1: &Grey,
+        depth: &DepthImage,
+        fit: Option<Rigid>,
+        px: Vec<TrackedPixel>,
+        rms: Vec<Option<f64>>,
+    ) -> Result<(Vec<TrackedPixel>, Vec<Option<f64>>), FrontendError> {
+        let doubt = untrusted(&px, &rms);
+        if doubt.is_empty() {
+            return Ok((px, rms));
+        }
+        let all = doubt.len() as f64 > RETRACK_ALL_FRACTION * px.len() as f64;
+        let ids: Vec<i64> = if all {
+            px.iter().map(|p| p.id as i64).collect()
+        } else {
+            doubt
+        };
+        let found: BTreeMap<i64, (f64, f64)> = self
+            .klt
+            .retrack(&ids)?
+            .into_iter()
+            .map(|k| (k.id, (k.u, k.v)))
+            .collect();
+        let wanted: BTreeSet<i64> = ids.into_iter().collect();
+        let mut again = Vec::new();
+        let (mut keep_px, mut keep_rms) = (Vec::with_capacity(px.len()), Vec::new());
+        for (p, r) in px.into_iter().zip(rms) {
+            let id = p.id as i64;
+            if !wanted.contains(&id) {
+                keep_px.push(p);
+                keep_rms.push(r);
+            } else if let Some(&(u, v)) = found.get(&id) {
+                again.push(keep_px.len());
+                keep_px.push(TrackedPixel { id: p.id, u, v });
+                keep_rms.push(None);
+            }
+        }
+        let fit = if all {
+            self.drift_fit(depth, &keep_px)
+        } else {
+            fit
+        };
+        let mut sub: Vec<TrackedPixel> = again.iter().map(|&i| keep_px[i]).collect();
+        let sub_rms = self.anchor(g1, fit.as_ref(), &mut sub);
+        for ((&i, p), r) in again.iter().zip(sub).zip(sub_rms) {
+            keep_px[i] = p;
+            keep_rms[i] = r;
+        }
+        Ok((keep_px, keep_rms))
     }
 
     /// The pyramid levels KLT searches predicted tracks over: [`PREDICTED_KLT_LEVELS`] when
