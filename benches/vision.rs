@@ -735,7 +735,7 @@ fn bench_front_end(c: &mut Criterion) {
         let sat = vs3d::control::Saturation::default();
         let mut times = Vec::new();
         // The first tracked frame after each match, apart (a live run has one such frame).
-        let mut first = Vec::new();
+        let (mut first, mut later) = (Vec::new(), Vec::new());
         let mut stages: [Vec<f64>; 4] = Default::default();
         for _ in 0..10 {
             let mut t = new_front_end(&seq, None);
@@ -757,6 +757,8 @@ fn bench_front_end(c: &mut Criterion) {
                 times.push(us);
                 if j == 0 {
                     first.push(us);
+                } else {
+                    later.push(us);
                 }
             }
         }
@@ -765,15 +767,18 @@ fn bench_front_end(c: &mut Criterion) {
             v
         };
         let q = |v: &[f64], p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
-        let (times, first) = (sorted(times), sorted(first));
+        let (times, first, later) = (sorted(times), sorted(first), sorted(later));
         println!(
-            "front_end latency (frame in → twist out, {} frames, 219 features): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; the first frame after each of the 10 matches: median {:.0} µs, max {:.0} µs",
+            "front_end latency (frame in → twist out, {} frames, 219 features): p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; the first frame after each of the 10 matches: median {:.0} µs, max {:.0} µs; the {} others: p50 {:.0} µs, p99 {:.0} µs",
             times.len(),
             q(&times, 0.5),
             q(&times, 0.99),
             times.last().unwrap(),
             q(&first, 0.5),
-            first.last().unwrap()
+            first.last().unwrap(),
+            later.len(),
+            q(&later, 0.5),
+            q(&later, 0.99)
         );
         let med = |v: &mut Vec<f64>| median(v);
         let [a, b, c_, d] = &mut stages;
