@@ -198,7 +198,7 @@ struct KltTracker::Impl : public vpKltOpencv {
 
   // The forward pass when the points have guesses (m_points[1]) and guess_levels is below the
   // tracker's levels: every point is searched from its guess over `levels` levels; a point LK
-  // loses there is searched again over all levels from its position, as without a guess.
+  // loses there is searched again over all levels from its guess, as a full search would.
   void lk_predicted(int levels, std::vector<uchar> &status)
   {
     last_guess.clear();
@@ -211,10 +211,10 @@ struct KltTracker::Impl : public vpKltOpencv {
       if (!status[k]) {
         lost.push_back(k);
         from.push_back(m_points[0][k]);
+        to.push_back(last_guess[m_points_id[k]]);
       }
     if (lost.empty())
       return;
-    to = from;
     std::vector<uchar> st;
     lk(from, to, st, m_pyrMaxLevel, cv::OPTFLOW_USE_INITIAL_FLOW);
     for (std::size_t j = 0; j < lost.size(); ++j) {

@@ -216,8 +216,8 @@ impl KltTracker {
     /// With `levels: Some(l)` below the tracker's pyramid levels, the points are searched from
     /// their guesses over pyramid levels `0..=l` only: the coarser levels are there to find a
     /// large motion, which a good guess has already taken up. A point LK loses there is
-    /// searched again over all levels from its position; one it misleads is the caller's to
-    /// find and [`retrack`](Self::retrack). `None`: all levels.
+    /// searched again over all levels from its guess; one it misleads is the caller's to find
+    /// and [`retrack`](Self::retrack). `None`: all levels.
     pub fn set_points_with_guess(
         &mut self,
         points: &[Keypoint],

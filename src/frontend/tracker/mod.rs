@@ -634,11 +634,12 @@ impl VisualTracker {
 
     /// After KLT searched the tracks over the finest levels ([`PREDICTED_KLT_LEVELS`]) and
     /// anchoring re-aligned them: the tracks anchoring does not vouch for are searched again over
-    /// all levels from where they were ([`KltTracker::retrack`], as without a prediction) and
-    /// anchored again; those LK loses are dropped. When more than [`RETRACK_ALL_FRACTION`] of
-    /// the tracks are not vouched for, the prediction did not hold for this frame (a jerk,
-    /// dropped frames): every track is searched again, and the drift motion fitted again
-    /// before anchoring, since the first fit came from those searches too.
+    /// all levels from their predictions ([`KltTracker::retrack`], as the full search would) and
+    /// anchored again, under the drift motion fitted again to the tracks as they are then (the
+    /// first fit also had the positions the finest levels misled); those LK loses are dropped.
+    /// When more than [`RETRACK_ALL_FRACTION`] of the tracks are not vouched for, the
+    /// prediction did not hold for this frame (a jerk, dropped frames): every track is searched
+    /// again.
     fn retrack_untrusted(
         &mut self,
         g1: &Grey,
@@ -677,11 +678,9 @@ impl VisualTracker {
                 keep_rms.push(None);
             }
         }
-        let fit = if all {
-            self.drift_fit(depth, &keep_px)
-        } else {
-            fit
-        };
+        // The drift motion again, from the tracks as they are now (the first fit also had the
+        // positions the finest levels misled).
+        let fit = self.drift_fit(depth, &keep_px).or(fit);
         let mut sub: Vec<TrackedPixel> = again.iter().map(|&i| keep_px[i]).collect();
         let sub_rms = self.anchor(g1, fit.as_ref(), &mut sub);
         for ((&i, p), r) in again.iter().zip(sub).zip(sub_rms) {
