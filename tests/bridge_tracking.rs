@@ -384,6 +384,17 @@ fn shared_pyramid_klt_is_bit_identical_to_plain_vpkltopencv() {
 /// (`drop_backward_failures`) drops exactly the points of that subset that
 /// `track_forward_backward` drops, and no other; and a search seeded with each point's true
 /// position in the next image (`set_points_with_guess`) ends where the unseeded search does.
+/// How many of `got` end within `tol` px of the point with the same id in `reference` (every
+/// id of `got` must be there).
+fn near_count(got: &[Keypoint], reference: &[Keypoint], tol: f64) -> usize {
+    got.iter()
+        .filter(|p| {
+            let q = reference.iter().find(|q| q.id == p.id).expect("same ids");
+            (p.u - q.u).hypot(p.v - q.v) < tol
+        })
+        .count()
+}
+
 #[test]
 fn backward_gate_on_a_subset_and_seeded_search_agree_with_the_full_calls() {
     let Views {
@@ -462,13 +473,7 @@ fn backward_gate_on_a_subset_and_seeded_search_agree_with_the_full_calls() {
         .expect("guess");
     let got = seeded.track(&img1).expect("seeded track");
     assert!(got.len() as f64 > 0.95 * unseeded.len() as f64);
-    let mut within = 0;
-    for p in &got {
-        let q = unseeded.iter().find(|q| q.id == p.id).expect("same ids");
-        if (p.u - q.u).hypot(p.v - q.v) < 0.05 {
-            within += 1;
-        }
-    }
+    let within = near_count(&got, &unseeded, 0.05);
     assert!(
         within as f64 > 0.95 * got.len() as f64,
         "{within} of {} seeded tracks end within 0.05 px of the unseeded ones",
@@ -487,13 +492,7 @@ fn backward_gate_on_a_subset_and_seeded_search_agree_with_the_full_calls() {
     fine.set_points_with_guess(&pts, &unseeded, Some(0))
         .expect("guess");
     let got = fine.track(&img1).expect("fine-level track");
-    let close = got
-        .iter()
-        .filter(|p| {
-            let q = unseeded.iter().find(|q| q.id == p.id).expect("same ids");
-            (p.u - q.u).hypot(p.v - q.v) < 0.05
-        })
-        .count();
+    let close = near_count(&got, &unseeded, 0.05);
     assert!(
         close as f64 > 0.95 * unseeded.len() as f64,
         "{close} of {} fine-level tracks end within 0.05 px of the full search",
@@ -546,13 +545,7 @@ fn backward_gate_on_a_subset_and_seeded_search_agree_with_the_full_calls() {
             p.id
         );
     }
-    let right = again
-        .iter()
-        .filter(|p| {
-            let q = unseeded.iter().find(|q| q.id == p.id).expect("same ids");
-            (p.u - q.u).hypot(p.v - q.v) < 0.05
-        })
-        .count();
+    let right = near_count(&again, &unseeded, 0.05);
     assert!(
         right as f64 > 0.9 * again.len() as f64,
         "{right} of {} retracked points found again",

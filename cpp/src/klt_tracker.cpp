@@ -22,6 +22,7 @@
 
 #include <algorithm>
 #include <map>
+#include <string>
 #include <cmath>
 
 #include <opencv2/video/tracking.hpp>
@@ -223,6 +224,40 @@ struct KltTracker::Impl : public vpKltOpencv {
     }
   }
 
+  // The indices (in m_points_id order) of the points whose id is in `only`, after a track()
+  // and before the points are replaced (`what` names the caller in the error).
+  std::vector<std::size_t> indices_of(const std::vector<long> &only, const char *what) const
+  {
+    std::vector<std::size_t> idx;
+    if (m_points[1].empty() || only.empty())
+      return idx;
+    if (m_points[0].size() != m_points[1].size() || m_points_id.size() != m_points[1].size())
+      throw std::runtime_error(std::string(what) +
+                               " needs the point lists of a track() (call it before set_points)");
+    std::vector<long> wanted(only);
+    std::sort(wanted.begin(), wanted.end());
+    for (std::size_t k = 0; k < m_points_id.size(); ++k)
+      if (std::binary_search(wanted.begin(), wanted.end(), m_points_id[k]))
+        idx.push_back(k);
+    return idx;
+  }
+
+  // Remove the points flagged in `drop` (m_points_id order) from the tracker; returns their ids.
+  std::vector<long> erase_flagged(const std::vector<bool> &drop)
+  {
+    std::vector<long> dropped;
+    for (int i = static_cast<int>(m_points_id.size()) - 1; i >= 0; --i) {
+      const std::size_t k = static_cast<std::size_t>(i);
+      if (drop[k]) {
+        dropped.push_back(m_points_id[k]);
+        m_points[0].erase(m_points[0].begin() + i);
+        m_points[1].erase(m_points[1].begin() + i);
+        m_points_id.erase(m_points_id.begin() + i);
+      }
+    }
+    return dropped;
+  }
+
   // Search the points whose id is in `only` again over all levels, from the guesses of the last
   // track() (from their positions in the previous image when it had none), as a track() over
   // all levels would (after a track(), before the points are replaced); their current positions
@@ -231,21 +266,15 @@ struct KltTracker::Impl : public vpKltOpencv {
   std::vector<std::pair<long, cv::Point2f>> retrack_of(const std::vector<long> &only)
   {
     std::vector<std::pair<long, cv::Point2f>> out;
-    if (m_points[1].empty() || only.empty())
+    const std::vector<std::size_t> idx = indices_of(only, "retrack");
+    if (idx.empty())
       return out;
-    if (m_points[0].size() != m_points[1].size() || m_points_id.size() != m_points[1].size())
-      throw std::runtime_error("retrack needs the point lists of a track() (call it before set_points)");
-    std::vector<long> wanted(only);
-    std::sort(wanted.begin(), wanted.end());
-    std::vector<std::size_t> idx;
     std::vector<cv::Point2f> from, to;
-    for (std::size_t k = 0; k < m_points_id.size(); ++k)
-      if (std::binary_search(wanted.begin(), wanted.end(), m_points_id[k])) {
-        idx.push_back(k);
-        from.push_back(m_points[0][k]);
-        const auto g = last_guess.find(m_points_id[k]);
-        to.push_back(g == last_guess.end() ? m_points[0][k] : g->second);
-      }
+    for (std::size_t k : idx) {
+      from.push_back(m_points[0][k]);
+      const auto g = last_guess.find(m_points_id[k]);
+      to.push_back(g == last_guess.end() ? m_points[0][k] : g->second);
+    }
     std::vector<uchar> st;
     lk(from, to, st, m_pyrMaxLevel, cv::OPTFLOW_USE_INITIAL_FLOW);
     std::vector<bool> drop(m_points_id.size(), false);
@@ -257,14 +286,7 @@ struct KltTracker::Impl : public vpKltOpencv {
         drop[idx[j]] = true;
       }
     }
-    for (int i = static_cast<int>(m_points_id.size()) - 1; i >= 0; --i) {
-      const std::size_t k = static_cast<std::size_t>(i);
-      if (drop[k]) {
-        m_points[0].erase(m_points[0].begin() + i);
-        m_points[1].erase(m_points[1].begin() + i);
-        m_points_id.erase(m_points_id.begin() + i);
-      }
-    }
+    erase_flagged(drop);
     return out;
   }
 
@@ -353,20 +375,12 @@ struct KltTracker::Impl : public vpKltOpencv {
   // the full pass gives). Returns the ids dropped.
   std::vector<long> drop_forward_backward_failures_of(const std::vector<long> &only, double max_fb)
   {
-    std::vector<long> dropped;
-    if (m_points[1].empty() || only.empty())
-      return dropped;
-    if (m_points[0].size() != m_points[1].size() || m_points_id.size() != m_points[1].size())
-      throw std::runtime_error("drop_backward_failures needs the point lists of a track() (call it before set_points)");
-    std::vector<long> wanted(only);
-    std::sort(wanted.begin(), wanted.end());
-    std::vector<std::size_t> idx;
+    const std::vector<std::size_t> idx = indices_of(only, "drop_backward_failures");
+    if (idx.empty())
+      return {};
     std::vector<cv::Point2f> from;
-    for (std::size_t k = 0; k < m_points_id.size(); ++k)
-      if (std::binary_search(wanted.begin(), wanted.end(), m_points_id[k])) {
-        idx.push_back(k);
-        from.push_back(m_points[1][k]);
-      }
+    for (std::size_t k : idx)
+      from.push_back(m_points[1][k]);
     std::vector<cv::Point2f> back;
     std::vector<uchar> status;
     backward(from, back, status);
@@ -377,16 +391,7 @@ struct KltTracker::Impl : public vpKltOpencv {
       if (!status[j] || !(std::sqrt(du * du + dv * dv) <= max_fb))
         drop[k] = true;
     }
-    for (int i = static_cast<int>(m_points_id.size()) - 1; i >= 0; --i) {
-      const std::size_t k = static_cast<std::size_t>(i);
-      if (drop[k]) {
-        dropped.push_back(m_points_id[k]);
-        m_points[0].erase(m_points[0].begin() + i);
-        m_points[1].erase(m_points[1].begin() + i);
-        m_points_id.erase(m_points_id.begin() + i);
-      }
-    }
-    return dropped;
+    return erase_flagged(drop);
   }
 
   // LK from the current image back to the previous one, starting at `from`.
