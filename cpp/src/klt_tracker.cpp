@@ -170,6 +170,7 @@ struct KltTracker::Impl : public vpKltOpencv {
     std::vector<uchar> status;
     const int levels = guess_levels;
     guess_levels = -1;
+    last_guess.clear(); // only this track()'s guesses (lk_predicted) are retrack()'s starts
     if ((flags & cv::OPTFLOW_USE_INITIAL_FLOW) && levels >= 0 && levels < m_pyrMaxLevel)
       lk_predicted(levels, status);
     else
@@ -202,7 +203,6 @@ struct KltTracker::Impl : public vpKltOpencv {
   // loses there is searched again over all levels from its guess, as a full search would.
   void lk_predicted(int levels, std::vector<uchar> &status)
   {
-    last_guess.clear();
     for (std::size_t k = 0; k < m_points_id.size() && k < m_points[1].size(); ++k)
       last_guess[m_points_id[k]] = m_points[1][k];
     lk(m_points[0], m_points[1], status, levels, cv::OPTFLOW_USE_INITIAL_FLOW);
