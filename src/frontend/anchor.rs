@@ -224,27 +224,30 @@ impl Template {
 /// frame, so a [`Template`] computes them once. `None` when the window (with its gradient
 /// margin) leaves `first`.
 pub fn template_samples(first: &Grey, x0: (f64, f64), half: i32) -> Option<AlignTemplate> {
-    let n = ((2 * half + 1) * (2 * half + 1)) as usize;
+    let side = (2 * half + 1).max(0) as usize;
+    let stride = side.div_ceil(LANES) * LANES;
     let mut t = AlignTemplate {
         half,
-        i0: Vec::with_capacity(n),
-        gx: Vec::with_capacity(n),
-        gy: Vec::with_capacity(n),
+        stride,
+        i0: vec![0.0; side * stride],
+        gx: vec![0.0; side * stride],
+        gy: vec![0.0; side * stride],
         sxx: 0.0,
         sxy: 0.0,
         syy: 0.0,
         sx: 0.0,
         sy: 0.0,
     };
-    for dy in -half..=half {
-        for dx in -half..=half {
+    for (ky, dy) in (-half..=half).enumerate() {
+        for (kx, dx) in (-half..=half).enumerate() {
             let (x, y) = (x0.0 + dx as f64, x0.1 + dy as f64);
             let i0 = first.sample(x, y)?;
             let gx = (first.sample(x + 1.0, y)? - first.sample(x - 1.0, y)?) / 2.0;
             let gy = (first.sample(x, y + 1.0)? - first.sample(x, y - 1.0)?) / 2.0;
-            t.i0.push(i0);
-            t.gx.push(gx);
-            t.gy.push(gy);
+            let i = ky * stride + kx;
+            t.i0[i] = i0;
+            t.gx[i] = gx;
+            t.gy[i] = gy;
             t.sxx += gx * gx;
             t.sxy += gx * gy;
             t.syy += gy * gy;
@@ -256,11 +259,13 @@ pub fn template_samples(first: &Grey, x0: (f64, f64), half: i32) -> Option<Align
 }
 
 /// An alignment template ([`template_samples`]): per pixel of the window (row-major, offsets
-/// `-half..=half` in x then y) its intensity and gradient, and the gradient sums `Σ g gᵀ`,
-/// `Σ g` of the Gauss–Newton matrix.
+/// `-half..=half` in x then y, each row padded with zeros to `stride`, a multiple of
+/// [`LANES`]) its intensity and gradient, and the gradient sums `Σ g gᵀ`, `Σ g` of the
+/// Gauss–Newton matrix.
 #[derive(Debug, Clone)]
 pub struct AlignTemplate {
     half: i32,
+    stride: usize,
     i0: Vec<f64>,
     gx: Vec<f64>,
     gy: Vec<f64>,
@@ -274,12 +279,13 @@ pub struct AlignTemplate {
 impl AlignTemplate {
     /// Pixels in the window.
     pub fn len(&self) -> usize {
-        self.i0.len()
+        let side = (2 * self.half + 1).max(0) as usize;
+        side * side
     }
 
     /// Whether the window is empty (never, for a template that was built).
     pub fn is_empty(&self) -> bool {
-        self.i0.is_empty()
+        self.len() == 0
     }
 }
 
@@ -350,7 +356,6 @@ pub fn align_samples_rms(
     let start = Vector2::new(start.0, start.1);
     let mut t = start;
     let mut b = 0.0;
-    let side = (2 * tmpl.half + 1) as usize;
     for _ in 0..ANCHOR_ITERATIONS {
         // Every sample must be inside the image (with its bilinear neighbours): the window's
         // bounding box, with a margin for the rounding of the per-pixel positions.
@@ -362,23 +367,7 @@ pub fn align_samples_rms(
         {
             return None;
         }
-        let (mut sgx, mut sgy, mut sr, mut ss) = (0.0, 0.0, 0.0, 0.0);
-        let mut i = 0;
-        for ky in 0..side {
-            let dy = ky as f64 - h;
-            // The row's first position, then one column step (A's first column) per pixel.
-            let (rx, ry) = (t.x + a01 * dy, t.y + a11 * dy);
-            for kx in 0..side {
-                let dx = kx as f64 - h;
-                let (x, y) = (rx + a00 * dx, ry + a10 * dx);
-                let r = cur.sample_inside(x, y) + b - tmpl.i0[i];
-                sgx += tmpl.gx[i] * r;
-                sgy += tmpl.gy[i] * r;
-                sr += r;
-                ss += r * r;
-                i += 1;
-            }
-        }
+        let [sgx, sgy, sr, ss] = window_sums(tmpl, a, cur, t, b);
         let gt = ait * Vector2::new(sgx, sgy);
         let step = hinv * (-Vector3::new(gt.x, gt.y, sr));
         t += Vector2::new(step.x, step.y);
@@ -391,6 +380,192 @@ pub fn align_samples_rms(
         }
     }
     None
+}
+
+/// Samples the vector kernel of [`window_sums`] handles at once (four `f64`s of AVX2); the
+/// template's rows are padded to a multiple of it.
+pub const LANES: usize = 4;
+
+/// One Gauss–Newton iteration's sums over the window warped by `a` about `t`, brightness
+/// offset `b`: `[Σ gx r, Σ gy r, Σ r, Σ r²]` with `r = cur(t + A d) + b − first(x0 + d)`.
+/// The caller has checked that every sample (with its bilinear neighbours) lies inside `cur`
+/// (outside, the reads are clamped into the image). On x86-64 with AVX2 and FMA (detected at
+/// run time) [`LANES`] samples are computed at once; elsewhere one at a time. Both give the
+/// same sums up to the order of the additions and FMA's rounding (≈ 1e-16 relative).
+#[inline]
+fn window_sums(
+    tmpl: &AlignTemplate,
+    a: &Matrix2<f64>,
+    cur: &Grey,
+    t: Vector2<f64>,
+    b: f64,
+) -> [f64; 4] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let (w, h) = (cur.width as usize, cur.height as usize);
+        let sound = w >= 2 && h >= 2 && cur.data.len() >= w * h && w * h < i32::MAX as usize;
+        if sound
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above), and `cur` is a w × h image
+            // (w, h ≥ 2) whose offsets fit in an i32.
+            return unsafe { window_sums_avx2(tmpl, a, cur, t, b) };
+        }
+    }
+    window_sums_scalar(tmpl, a, cur, t, b)
+}
+
+/// [`window_sums`], one sample at a time.
+fn window_sums_scalar(
+    tmpl: &AlignTemplate,
+    a: &Matrix2<f64>,
+    cur: &Grey,
+    t: Vector2<f64>,
+    b: f64,
+) -> [f64; 4] {
+    let h = tmpl.half as f64;
+    let side = (2 * tmpl.half + 1) as usize;
+    let (a00, a01, a10, a11) = (a[(0, 0)], a[(0, 1)], a[(1, 0)], a[(1, 1)]);
+    let (mut sgx, mut sgy, mut sr, mut ss) = (0.0, 0.0, 0.0, 0.0);
+    for ky in 0..side {
+        let dy = ky as f64 - h;
+        // The row's first position, then one column step (A's first column) per pixel.
+        let (rx, ry) = (t.x + a01 * dy, t.y + a11 * dy);
+        let row = ky * tmpl.stride;
+        for kx in 0..side {
+            let dx = kx as f64 - h;
+            let (x, y) = (rx + a00 * dx, ry + a10 * dx);
+            let i = row + kx;
+            let r = cur.sample_inside(x, y) + b - tmpl.i0[i];
+            sgx += tmpl.gx[i] * r;
+            sgy += tmpl.gy[i] * r;
+            sr += r;
+            ss += r * r;
+        }
+    }
+    [sgx, sgy, sr, ss]
+}
+
+/// [`window_sums`], [`LANES`] samples at a time (AVX2 + FMA).
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA, and `cur` must be a `width × height` image with width,
+/// height ≥ 2, at least `width · height` bytes and offsets that fit in an `i32` (every read is
+/// clamped into it).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn window_sums_avx2(
+    tmpl: &AlignTemplate,
+    a: &Matrix2<f64>,
+    cur: &Grey,
+    t: Vector2<f64>,
+    b: f64,
+) -> [f64; 4] {
+    use std::arch::x86_64::*;
+    let half = tmpl.half;
+    let h = half as f64;
+    let side = (2 * half + 1) as usize;
+    let (a00, a01, a10, a11) = (a[(0, 0)], a[(0, 1)], a[(1, 0)], a[(1, 1)]);
+    let w = cur.width as i32;
+    let data = cur.data.as_ptr();
+    let (zero, xhi, yhi) = (
+        _mm_setzero_si128(),
+        _mm_set1_epi32(w - 2),
+        _mm_set1_epi32(cur.height as i32 - 2),
+    );
+    let (va00, va10) = (_mm256_set1_pd(a00), _mm256_set1_pd(a10));
+    let vb = _mm256_set1_pd(b);
+    let vw = _mm_set1_epi32(w);
+    let byte = _mm_set1_epi32(0xff);
+    let (mut sgx, mut sgy, mut sr, mut ss) = (
+        _mm256_setzero_pd(),
+        _mm256_setzero_pd(),
+        _mm256_setzero_pd(),
+        _mm256_setzero_pd(),
+    );
+    let chunks = tmpl.stride / LANES;
+    // Per chunk of a row: the lanes' column offsets and which lanes are in the window. Padding
+    // lanes (past the row's end) sample the row's last pixel and their r is masked to 0 (their
+    // template entries are 0 too).
+    const MAX_CHUNKS: usize = 8;
+    let mut vdxs = [_mm256_setzero_pd(); MAX_CHUNKS];
+    let mut masks = [_mm256_setzero_pd(); MAX_CHUNKS];
+    if chunks > MAX_CHUNKS {
+        return window_sums_scalar(tmpl, a, cur, t, b);
+    }
+    for c in 0..chunks {
+        let k0 = c * LANES;
+        let dx = |l: usize| ((k0 + l).min(side - 1) as f64) - h;
+        vdxs[c] = _mm256_set_pd(dx(3), dx(2), dx(1), dx(0));
+        let on = |l: usize| if k0 + l < side { -1i64 } else { 0 };
+        masks[c] = _mm256_castsi256_pd(_mm256_set_epi64x(on(3), on(2), on(1), on(0)));
+    }
+    for ky in 0..side {
+        let dy = ky as f64 - h;
+        let (vrx, vry) = (
+            _mm256_set1_pd(t.x + a01 * dy),
+            _mm256_set1_pd(t.y + a11 * dy),
+        );
+        let row = ky * tmpl.stride;
+        for c in 0..chunks {
+            let k0 = c * LANES;
+            let (vdx, mask) = (vdxs[c], masks[c]);
+            let x = _mm256_fmadd_pd(va00, vdx, vrx);
+            let y = _mm256_fmadd_pd(va10, vdx, vry);
+            // Truncation is the floor for x, y ≥ 0; the clamps keep every read inside the image
+            // whatever the caller checked (as `Grey::sample_inside` does).
+            let xi = _mm_min_epi32(_mm_max_epi32(_mm256_cvttpd_epi32(x), zero), xhi);
+            let yi = _mm_min_epi32(_mm_max_epi32(_mm256_cvttpd_epi32(y), zero), yhi);
+            let fx = _mm256_sub_pd(x, _mm256_cvtepi32_pd(xi));
+            let fy = _mm256_sub_pd(y, _mm256_cvtepi32_pd(yi));
+            let idx = _mm_add_epi32(_mm_mullo_epi32(yi, vw), xi);
+            // Each lane's 2×2 neighbourhood: two bytes from its row and two from the row below
+            // (AVX2's gather is slower than four loads on CPUs with the gather-data-sampling
+            // microcode fix).
+            let mut ix = [0i32; LANES];
+            _mm_storeu_si128(ix.as_mut_ptr() as *mut __m128i, idx);
+            // SAFETY: xi ≤ w − 2 and yi ≤ h − 2 (clamped), so both bytes at o and o + w are
+            // inside data, whose length is at least w·h.
+            let pair =
+                |o: i32| unsafe { (data.add(o as usize) as *const u16).read_unaligned() as i32 };
+            let g0 = _mm_set_epi32(pair(ix[3]), pair(ix[2]), pair(ix[1]), pair(ix[0]));
+            let g1 = _mm_set_epi32(
+                pair(ix[3] + w),
+                pair(ix[2] + w),
+                pair(ix[1] + w),
+                pair(ix[0] + w),
+            );
+            let p00 = _mm256_cvtepi32_pd(_mm_and_si128(g0, byte));
+            let p10 = _mm256_cvtepi32_pd(_mm_and_si128(_mm_srli_epi32::<8>(g0), byte));
+            let p01 = _mm256_cvtepi32_pd(_mm_and_si128(g1, byte));
+            let p11 = _mm256_cvtepi32_pd(_mm_and_si128(_mm_srli_epi32::<8>(g1), byte));
+            let top = _mm256_fmadd_pd(fx, _mm256_sub_pd(p10, p00), p00);
+            let bottom = _mm256_fmadd_pd(fx, _mm256_sub_pd(p11, p01), p01);
+            let val = _mm256_fmadd_pd(fy, _mm256_sub_pd(bottom, top), top);
+            let i = row + k0;
+            // SAFETY: i + LANES <= side * stride, the templates' length.
+            let (i0, gx, gy) = unsafe {
+                (
+                    _mm256_loadu_pd(tmpl.i0.as_ptr().add(i)),
+                    _mm256_loadu_pd(tmpl.gx.as_ptr().add(i)),
+                    _mm256_loadu_pd(tmpl.gy.as_ptr().add(i)),
+                )
+            };
+            let r = _mm256_and_pd(_mm256_sub_pd(_mm256_add_pd(val, vb), i0), mask);
+            sgx = _mm256_fmadd_pd(gx, r, sgx);
+            sgy = _mm256_fmadd_pd(gy, r, sgy);
+            sr = _mm256_add_pd(sr, r);
+            ss = _mm256_fmadd_pd(r, r, ss);
+        }
+    }
+    let hsum = |v: __m256d| {
+        let mut o = [0.0f64; 4];
+        // SAFETY: o has room for 4 f64.
+        unsafe { _mm256_storeu_pd(o.as_mut_ptr(), v) };
+        (o[0] + o[1]) + (o[2] + o[3])
+    };
+    [hsum(sgx), hsum(sgy), hsum(sr), hsum(ss)]
 }
 
 #[cfg(test)]
@@ -500,6 +675,40 @@ mod tests {
             }
         }
         None
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(500))]
+        /// The vector kernel of one iteration's sums (AVX2, when this CPU has it) gives the
+        /// one-sample-at-a-time sums, for any warp, window size and position, including
+        /// windows that reach past the image (where both clamp their reads the same way).
+        #[test]
+        fn vector_window_sums_equal_the_scalar_ones(
+            ang in -3.2f64..3.2,
+            scale in 0.5f64..2.0,
+            shear in -0.3f64..0.3,
+            half in 0i32..12,
+            tx in -5.0f64..85.0,
+            ty in -5.0f64..65.0,
+            b in -30.0f64..30.0,
+        ) {
+            let (w, h) = (80u32, 60u32);
+            let f0 = texture(w, h, 0.3, (40.0, 30.0), (0.0, 0.0));
+            let f1 = texture(w, h, 0.0, (40.0, 30.0), (0.0, 0.0));
+            let g0 = Grey { data: &f0, width: w, height: h };
+            let g1 = Grey { data: &f1, width: w, height: h };
+            let Some(t) = template_samples(&g0, (40.0, 30.0), half) else {
+                return Ok(());
+            };
+            let (s, co) = ang.sin_cos();
+            let a = Matrix2::new(co, -s, s, co) * Matrix2::new(scale, shear, 0.0, 1.0 / scale);
+            let at = Vector2::new(tx, ty);
+            let want = window_sums_scalar(&t, &a, &g1, at, b);
+            let got = window_sums(&t, &a, &g1, at, b);
+            for (x, y) in want.iter().zip(got) {
+                proptest::prop_assert!((x - y).abs() <= 1e-9 * (1.0 + x.abs()), "{want:?} vs {got:?}");
+            }
+        }
     }
 
     proptest::proptest! {
