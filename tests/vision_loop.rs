@@ -642,16 +642,17 @@ fn holding_past_the_reacquire_timeout_stops_with_the_reason() {
     );
 }
 
-/// Twelve frames lost at full speed (λ = 1, steps 90–101): the next frame is far from where the
-/// constant-velocity prediction puts the tracks. KLT searches them over the finest levels first
+/// Twelve frames lost at full speed (λ = 1): the next frame is far from where the
+/// constant-velocity prediction puts the tracks. KLT searches them over the finest level first
 /// (`PREDICTED_KLT_LEVELS`); when most fail there, every track is searched again over all
-/// levels from the prediction and the drift motion fitted again. Without that fallback three
-/// wrong but mutually consistent tracks survived, re-acquisition (gated by their motion) could
-/// not add any, and the loop "converged" 28° / 220 mm from the goal. Measured: 11 features at
-/// the fewest, then re-acquisition, 0.0085° / 0.04 mm.
-#[test]
-fn a_gap_of_twelve_frames_at_full_speed_is_tracked_through() {
-    let drops: Vec<String> = (90..=101).map(|i| i.to_string()).collect();
+/// levels from the prediction and the drift motion fitted again. A handful of tracks survives
+/// such a gap, and they may be wrong but agree with each other: re-acquisition then needs a
+/// fresh consensus of its own, not their motion (`FRESH_MIN_INLIERS`). Before that rule the gap
+/// at steps 85–96 ended holding with no feature (not converged, 114° off) and the one at 95–106
+/// "converged" 65.8° from the goal on three wrong tracks; 90–101 went through. Measured with
+/// it: 7, 9 and 16 features at the fewest, 0.003° from the goal.
+fn twelve_frames_lost_at_full_speed(first: u32) {
+    let drops: Vec<String> = (first..first + 12).map(|i| i.to_string()).collect();
     let drops = drops.join(",");
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("run");
@@ -672,17 +673,32 @@ fn a_gap_of_twelve_frames_at_full_speed_is_tracked_through() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(v["converged"], true, "{v}");
+    assert_eq!(v["converged"], true, "gap from step {first}: {v}");
     assert!(
         v["final_pose_error_deg"].as_f64().unwrap() < 0.5
             && v["final_pose_error_m"].as_f64().unwrap() < 0.002,
-        "final pose error {}° / {} m",
+        "gap from step {first}: final pose error {}° / {} m",
         v["final_pose_error_deg"],
         v["final_pose_error_m"]
     );
     assert!(
         v["min_features"].as_u64().unwrap() >= 5,
-        "{}",
+        "gap from step {first}: {} features at the fewest",
         v["min_features"]
     );
+}
+
+#[test]
+fn a_gap_of_twelve_frames_from_step_85_is_recovered_by_a_fresh_consensus() {
+    twelve_frames_lost_at_full_speed(85);
+}
+
+#[test]
+fn a_gap_of_twelve_frames_from_step_90_is_tracked_through() {
+    twelve_frames_lost_at_full_speed(90);
+}
+
+#[test]
+fn a_gap_of_twelve_frames_from_step_95_does_not_converge_on_wrong_tracks() {
+    twelve_frames_lost_at_full_speed(95);
 }

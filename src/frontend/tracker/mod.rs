@@ -13,8 +13,9 @@
 //! reference. Keypoints are detected only where the depth window is complete and away from the
 //! live tracks, and matches to reference keypoints already in use are skipped. The new 3D pairs
 //! must agree with the rigid motion of the tracked set (within 3× its RMS residual, between
-//! [`GATE_FLOOR_M`] and the RANSAC threshold) or, while holding (no usable tracked set), form
-//! a fresh RANSAC consensus of at least [`FRESH_MIN_INLIERS`]. They join with new ids (never reused), their
+//! [`GATE_FLOOR_M`] and the RANSAC threshold) or, while holding (no usable tracked set) or when
+//! fewer than [`FRESH_MIN_INLIERS`] tracks are left (too few to vouch for a motion), form a
+//! fresh RANSAC consensus of at least [`FRESH_MIN_INLIERS`]. They join with new ids (never reused), their
 //! matching offsets taken against the same motion so the consistency check sees them as part
 //! of one rigid set. Everything is a function of the frames alone (RANSAC is seeded with the
 //! frame number), so simulation and replay are deterministic.
@@ -52,14 +53,16 @@ pub const FRESH_MIN_INLIERS: usize = 6;
 /// (grey levels) skips KLT's forward–backward check on that frame.
 pub const ANCHOR_TRUST_RMS: f64 = 15.0;
 
-/// The pyramid levels KLT searches the tracks over from their predicted positions (`0..=1`:
-/// full and half resolution). The constant-velocity prediction has already taken up the frame's
+/// The pyramid levels KLT searches the tracks over from their predicted positions (`0..=0`:
+/// full resolution only). The constant-velocity prediction has already taken up the frame's
 /// motion, so what is left is its change from one frame to the next (at 30 Hz well under the
-/// ≈ 2 × 7 px the half-resolution level reaches with a 15 px window; a track without a past,
-/// predicted where it is, moves that little between two frames at the start, when the robot
-/// is at rest). The coarser levels, built for large motions, are searched only for a track
-/// that is lost there or that anchoring does not vouch for ([`KltTracker::retrack`]).
-pub const PREDICTED_KLT_LEVELS: i32 = 1;
+/// ≈ 7 px a 15 px window reaches at full resolution; a track without a past, predicted where it
+/// is, moves that little between two frames at the start, when the robot is at rest), and
+/// anchoring re-aligns every track afterwards. The coarser levels, built for large motions, are
+/// searched only for a track that is lost there or that anchoring does not vouch for
+/// ([`KltTracker::retrack`]). Searching level 1 too (session 9) cost ~45 % more LK time for the
+/// same must-show figures.
+pub const PREDICTED_KLT_LEVELS: i32 = 0;
 
 /// When more than this fraction of the tracks searched over the finest levels is not vouched
 /// for by anchoring, every track of the frame is searched again over all levels (normally

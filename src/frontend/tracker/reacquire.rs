@@ -189,7 +189,13 @@ impl VisualTracker {
     ) -> Vec<(u64, (f64, f64))> {
         let thr = self.cfg.ransac_threshold;
         let refined: Pairs;
-        let (accept, drift): (Vec<usize>, Rigid) = match frame
+        // A tracked set smaller than a fresh consensus does not vouch for a motion: what is
+        // left after a collapse (a gap of many frames, a jerk) can be a few wrong tracks that
+        // agree with each other, and gating by their motion would only ever admit pairs that
+        // agree with them. The new pairs then need a fresh consensus, as while holding; joined
+        // with it, wrong survivors are the minority the book's consistency check drops.
+        let vouching = frame.filter(|f| f.set.ids.len() >= FRESH_MIN_INLIERS);
+        let (accept, drift): (Vec<usize>, Rigid) = match vouching
             .and_then(|f| f.drift_fit.map(|d| (f, d)))
         {
             Some((f, drift)) => {
