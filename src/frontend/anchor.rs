@@ -225,10 +225,9 @@ impl Template {
 /// margin) leaves `first`.
 pub fn template_samples(first: &Grey, x0: (f64, f64), half: i32) -> Option<AlignTemplate> {
     let side = (2 * half + 1).max(0) as usize;
-    let stride = side.div_ceil(LANES) * LANES;
+    let stride = padded_row(side);
     let mut t = AlignTemplate {
         half,
-        stride,
         i0: vec![0.0; side * stride],
         gx: vec![0.0; side * stride],
         gy: vec![0.0; side * stride],
@@ -259,13 +258,12 @@ pub fn template_samples(first: &Grey, x0: (f64, f64), half: i32) -> Option<Align
 }
 
 /// An alignment template ([`template_samples`]): per pixel of the window (row-major, offsets
-/// `-half..=half` in x then y, each row padded with zeros to `stride`, a multiple of
+/// `-half..=half` in x then y, each row padded with zeros to [`AlignTemplate::stride`], a multiple of
 /// [`LANES`]) its intensity and gradient, and the gradient sums `Σ g gᵀ`, `Σ g` of the
 /// Gauss–Newton matrix.
 #[derive(Debug, Clone)]
 pub struct AlignTemplate {
     half: i32,
-    stride: usize,
     i0: Vec<f64>,
     gx: Vec<f64>,
     gy: Vec<f64>,
@@ -281,6 +279,12 @@ impl AlignTemplate {
     pub fn len(&self) -> usize {
         let side = (2 * self.half + 1).max(0) as usize;
         side * side
+    }
+
+    /// The length of a padded row of `i0`, `gx`, `gy`: the window's side rounded up to
+    /// [`LANES`].
+    pub fn stride(&self) -> usize {
+        padded_row((2 * self.half + 1).max(0) as usize)
     }
 
     /// Whether the window is empty (never, for a template that was built).
@@ -386,6 +390,11 @@ pub fn align_samples_rms(
 /// template's rows are padded to a multiple of it.
 pub const LANES: usize = 4;
 
+/// A row of `side` samples padded to a multiple of [`LANES`].
+fn padded_row(side: usize) -> usize {
+    side.div_ceil(LANES) * LANES
+}
+
 /// One Gauss–Newton iteration's sums over the window warped by `a` about `t`, brightness
 /// offset `b`: `[Σ gx r, Σ gy r, Σ r, Σ r²]` with `r = cur(t + A d) + b − first(x0 + d)`.
 /// The caller has checked that every sample (with its bilinear neighbours) lies inside `cur`
@@ -432,7 +441,7 @@ fn window_sums_scalar(
         let dy = ky as f64 - h;
         // The row's first position, then one column step (A's first column) per pixel.
         let (rx, ry) = (t.x + a01 * dy, t.y + a11 * dy);
-        let row = ky * tmpl.stride;
+        let row = ky * tmpl.stride();
         for kx in 0..side {
             let dx = kx as f64 - h;
             let (x, y) = (rx + a00 * dx, ry + a10 * dx);
@@ -484,7 +493,7 @@ unsafe fn window_sums_avx2(
         _mm256_setzero_pd(),
         _mm256_setzero_pd(),
     );
-    let chunks = tmpl.stride / LANES;
+    let chunks = tmpl.stride() / LANES;
     // Per chunk of a row: the lanes' column offsets and which lanes are in the window. Padding
     // lanes (past the row's end) sample the row's last pixel and their r is masked to 0 (their
     // template entries are 0 too).
@@ -507,7 +516,7 @@ unsafe fn window_sums_avx2(
             _mm256_set1_pd(t.x + a01 * dy),
             _mm256_set1_pd(t.y + a11 * dy),
         );
-        let row = ky * tmpl.stride;
+        let row = ky * tmpl.stride();
         for c in 0..chunks {
             let k0 = c * LANES;
             let (vdx, mask) = (vdxs[c], masks[c]);
@@ -544,14 +553,13 @@ unsafe fn window_sums_avx2(
             let bottom = _mm256_fmadd_pd(fx, _mm256_sub_pd(p11, p01), p01);
             let val = _mm256_fmadd_pd(fy, _mm256_sub_pd(bottom, top), top);
             let i = row + k0;
-            // SAFETY: i + LANES <= side * stride, the templates' length.
-            let (i0, gx, gy) = unsafe {
-                (
-                    _mm256_loadu_pd(tmpl.i0.as_ptr().add(i)),
-                    _mm256_loadu_pd(tmpl.gx.as_ptr().add(i)),
-                    _mm256_loadu_pd(tmpl.gy.as_ptr().add(i)),
-                )
+            // Bounds-checked slices of LANES values (the rows are padded to a multiple of it).
+            let lanes = |v: &[f64]| -> __m256d {
+                let c = &v[i..i + LANES];
+                // SAFETY: c holds LANES = 4 f64s; loadu has no alignment requirement.
+                unsafe { _mm256_loadu_pd(c.as_ptr()) }
             };
+            let (i0, gx, gy) = (lanes(&tmpl.i0), lanes(&tmpl.gx), lanes(&tmpl.gy));
             let r = _mm256_and_pd(_mm256_sub_pd(_mm256_add_pd(val, vb), i0), mask);
             sgx = _mm256_fmadd_pd(gx, r, sgx);
             sgy = _mm256_fmadd_pd(gy, r, sgy);
